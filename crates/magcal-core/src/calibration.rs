@@ -1,0 +1,460 @@
+//! The calibration model h_c = M (h_r − b) and the geometric method that finds it.
+//!
+//! Conventions, everywhere a number leaves this crate: column vectors; `matrix` is M stored
+//! row-major (`matrix[i][j]` multiplies component j of the input to give component i); the
+//! offset b is subtracted before M is applied; all quantities are in the units of the samples.
+
+use core::fmt;
+use core::str::FromStr;
+
+use nalgebra::{Matrix3, SymmetricEigen};
+
+use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
+use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
+use crate::{Error, math};
+
+/// How the calibration was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
+pub enum Method {
+    /// The geometric approach: algebraic ellipsoid fit, M and b from the ellipsoid.
+    #[default]
+    Ellipsoid,
+}
+
+impl Method {
+    /// The name used in the JSON and on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Method::Ellipsoid => "ellipsoid",
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "ellipsoid" => Ok(Method::Ellipsoid),
+            _ => Err(Error::InvalidOption { name: "method", expected: "ellipsoid" }),
+        }
+    }
+}
+
+/// Which of the many matrices M with |M (h − b)| = B on the ellipsoid to return. They differ
+/// only by a rotation of the output frame, so all give the same magnitudes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MatrixForm {
+    /// Upper-triangular M from the Cholesky factor of the ellipsoid's shape matrix. Keeps the
+    /// sensor's x axis and the x-y plane. The default.
+    #[default]
+    Cholesky,
+    /// Symmetric M = B A^½ (the paper's M = S⁻¹R′ with the smallest rotation).
+    Symmetric,
+}
+
+impl MatrixForm {
+    /// The name used in the JSON and on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            MatrixForm::Cholesky => "cholesky",
+            MatrixForm::Symmetric => "symmetric",
+        }
+    }
+}
+
+impl FromStr for MatrixForm {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "cholesky" => Ok(MatrixForm::Cholesky),
+            "symmetric" => Ok(MatrixForm::Symmetric),
+            _ => Err(Error::InvalidOption { name: "matrix", expected: "cholesky or symmetric" }),
+        }
+    }
+}
+
+/// The radius B of the sphere the calibration maps onto.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum FieldReference {
+    /// The fitted ellipsoid's geometric-mean radius: keeps the sensor's own average gain
+    /// (det M = 1). The default.
+    #[default]
+    MeanRadius,
+    /// The median of the raw norms |h_r| (the paper's choice). Right only when the offset is
+    /// small next to the field; a warning says when it is not. Needs `alloc`.
+    Median,
+    /// A value the user knows (a scalar magnetometer, a geomagnetic model), in sample units.
+    Value(f64),
+}
+
+impl FieldReference {
+    /// The name used in the JSON.
+    pub const fn name(self) -> &'static str {
+        match self {
+            FieldReference::MeanRadius => "mean-radius",
+            FieldReference::Median => "median",
+            FieldReference::Value(_) => "given",
+        }
+    }
+}
+
+/// Settings of the geometric calibration. `Options::default()` is a full fit with Cholesky M
+/// onto the mean radius, no averaging, repeated samples skipped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    /// Ellipsoid kind. Default [`FitKind::Full`].
+    pub fit: FitKind,
+    /// Form of M. Default [`MatrixForm::Cholesky`].
+    pub matrix: MatrixForm,
+    /// Reference field B. Default [`FieldReference::MeanRadius`].
+    pub field: FieldReference,
+    /// Moving-average window in samples applied before fitting; 0 or 1 = off. Default 0.
+    /// Longer windows need `alloc`.
+    pub window: usize,
+    /// Leave out of the fit a sample bit-identical to the one before it (a log written faster
+    /// than the sensor updates). Metrics still count every sample. Default true.
+    pub skip_repeats: bool,
+    /// Coverage (0..=1) below which a warning is raised; `None` = the fit kind's default
+    /// ([`min_coverage`]).
+    pub min_coverage: Option<f64>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            fit: FitKind::Full,
+            matrix: MatrixForm::Cholesky,
+            field: FieldReference::MeanRadius,
+            window: 0,
+            skip_repeats: true,
+            min_coverage: None,
+        }
+    }
+}
+
+impl Options {
+    /// Checks every setting; [`calibrate`] calls it first.
+    pub fn validate(&self) -> Result<(), Error> {
+        if let FieldReference::Value(b) = self.field {
+            if !(b.is_finite() && b > 0.0) {
+                return Err(Error::InvalidOption { name: "field", expected: "a finite field magnitude > 0" });
+            }
+        }
+        if let Some(c) = self.min_coverage {
+            if !(0.0..=1.0).contains(&c) {
+                return Err(Error::InvalidOption { name: "min_coverage", expected: "a fraction in 0..=1" });
+            }
+        }
+        #[cfg(not(feature = "alloc"))]
+        {
+            if self.window > 1 {
+                return Err(Error::InvalidOption { name: "window", expected: "0 without alloc (use filter::MovingAverage)" });
+            }
+            if self.field == FieldReference::Median {
+                return Err(Error::InvalidOption { name: "field", expected: "not median without alloc" });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Coverage below which a fit kind is not trusted, as a fraction of the sphere's area.
+///
+/// A full fit has 9 unknowns and needs directions on every side; a sphere has 4 and is held by
+/// much less. These are the defaults, not laws: a calibration below them is usually right on the
+/// samples and wrong elsewhere (see the simulator's full-sphere judge).
+pub const fn min_coverage(fit: FitKind) -> f64 {
+    match fit {
+        FitKind::Full => 0.5,
+        FitKind::Diagonal => 0.35,
+        FitKind::Offset => 0.2,
+    }
+}
+
+/// A reason to distrust a calibration that was nevertheless computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Warning {
+    /// The calibrated directions cover less of the sphere than the fit kind needs.
+    LowCoverage {
+        /// Measured coverage, 0..=1.
+        coverage: f64,
+        /// The threshold it fell below.
+        threshold: f64,
+        /// The fit kind asked for.
+        fit: FitKind,
+    },
+    /// The median of the raw norms, used as B, differs from the ellipsoid's mean radius: the
+    /// offset is not small, and the calibrated magnitude is scaled by that much.
+    MedianFieldBiased {
+        /// Median of |h_r|.
+        median: f64,
+        /// Geometric-mean radius of the fitted ellipsoid.
+        mean_radius: f64,
+    },
+}
+
+impl fmt::Display for Warning {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Warning::LowCoverage { coverage, threshold, fit } => write!(
+                f,
+                "low coverage: the samples cover {:.0}% of the sphere of directions, the {fit} fit needs {:.0}%; \
+                 the calibration may be wrong in the orientations not visited (rotate the sensor through more of them)",
+                coverage * 100.0,
+                threshold * 100.0
+            ),
+            Warning::MedianFieldBiased { median, mean_radius } => write!(
+                f,
+                "median field biased: the median of the raw norms ({median:.6}) differs from the fitted mean radius \
+                 ({mean_radius:.6}) by {:.2}%; the offset is not small next to the field",
+                (median / mean_radius - 1.0) * 100.0
+            ),
+        }
+    }
+}
+
+/// A short fixed-capacity list of warnings (no allocation).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Warnings {
+    items: [Option<Warning>; 4],
+}
+
+impl Warnings {
+    /// Adds a warning (the list holds every kind once; extra ones are dropped).
+    pub fn push(&mut self, w: Warning) {
+        if let Some(slot) = self.items.iter_mut().find(|s| s.is_none()) {
+            *slot = Some(w);
+        }
+    }
+    /// The warnings, in the order raised.
+    pub fn iter(&self) -> impl Iterator<Item = &Warning> {
+        self.items.iter().flatten()
+    }
+    /// True when there is none.
+    pub fn is_empty(&self) -> bool {
+        self.items[0].is_none()
+    }
+    /// True when the coverage was too low for the fit kind.
+    pub fn low_coverage(&self) -> bool {
+        self.iter().any(|w| matches!(w, Warning::LowCoverage { .. }))
+    }
+}
+
+/// How well a calibration does on a set of samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quality {
+    /// Samples assessed.
+    pub samples: usize,
+    /// Samples left out of the fit as repeats of the one before.
+    pub repeats: usize,
+    /// Fraction of the sphere's area (0..=1) covered by the calibrated directions.
+    pub coverage: f64,
+    /// |h_r| of the raw samples.
+    pub before: Metrics,
+    /// |h_c| of the calibrated samples.
+    pub after: Metrics,
+    /// Reasons to distrust the calibration.
+    pub warnings: Warnings,
+}
+
+/// A magnetometer calibration: h_c = M (h_r − b), with |h_c| = B in every orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Calibration {
+    /// M, row-major, applied to column vectors.
+    pub matrix: [[f64; 3]; 3],
+    /// b, the hard-iron offset, subtracted before M (sample units).
+    pub offset: [f64; 3],
+    /// B, the field magnitude the calibrated vectors have (sample units).
+    pub field: f64,
+    /// How it was found.
+    pub method: Method,
+    /// The ellipsoid kind fitted.
+    pub fit: FitKind,
+    /// Figures on the calibration data; `None` when built from an accumulator alone.
+    pub quality: Option<Quality>,
+}
+
+impl Calibration {
+    /// The identity calibration (M = I, b = 0) for a field of magnitude `field`.
+    pub fn identity(field: f64) -> Self {
+        Self {
+            matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            offset: [0.0; 3],
+            field,
+            method: Method::Ellipsoid,
+            fit: FitKind::Full,
+            quality: None,
+        }
+    }
+
+    /// The calibration that maps `ellipsoid` onto the sphere of radius `field`.
+    pub fn from_ellipsoid(ellipsoid: &Ellipsoid, fit: FitKind, form: MatrixForm, field: f64) -> Result<Self, Error> {
+        let a = Matrix3::from_fn(|i, j| ellipsoid.shape[i][j]);
+        let unit = match form {
+            // With A = L Lᵀ, U = Lᵀ is upper triangular and |U y|² = yᵀ A y.
+            MatrixForm::Cholesky => a
+                .cholesky()
+                .ok_or(Error::SolverFailed { step: "the Cholesky factor of the ellipsoid" })?
+                .l()
+                .transpose(),
+            MatrixForm::Symmetric => {
+                let eig = SymmetricEigen::new(a);
+                let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));
+                eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose()
+            }
+        };
+        let m = unit * field;
+        Ok(Self {
+            matrix: core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)])),
+            offset: ellipsoid.center,
+            field,
+            method: Method::Ellipsoid,
+            fit,
+            quality: None,
+        })
+    }
+
+    /// h_c = M (h_r − b) for one sample.
+    #[inline]
+    pub fn apply(&self, raw: [f64; 3]) -> [f64; 3] {
+        let y = [raw[0] - self.offset[0], raw[1] - self.offset[1], raw[2] - self.offset[2]];
+        let m = &self.matrix;
+        [
+            m[0][0] * y[0] + m[0][1] * y[1] + m[0][2] * y[2],
+            m[1][0] * y[0] + m[1][1] * y[1] + m[1][2] * y[2],
+            m[2][0] * y[0] + m[2][1] * y[1] + m[2][2] * y[2],
+        ]
+    }
+
+    /// Calibrates `raw` into `out` (which must be as long), without allocating.
+    pub fn apply_to(&self, raw: &[[f64; 3]], out: &mut [[f64; 3]]) -> Result<(), Error> {
+        if raw.len() != out.len() {
+            return Err(Error::InvalidOption { name: "out", expected: "an output slice as long as the input" });
+        }
+        for (o, &r) in out.iter_mut().zip(raw) {
+            *o = self.apply(r);
+        }
+        Ok(())
+    }
+
+    /// Calibrates every sample in place.
+    pub fn apply_in_place(&self, samples: &mut [[f64; 3]]) {
+        for s in samples {
+            *s = self.apply(*s);
+        }
+    }
+
+    /// Measures this calibration on `samples`: |h| before and after, coverage, and the
+    /// coverage warning for the fit kind (threshold `min_coverage`, or the kind's default).
+    pub fn assess<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, min_coverage: Option<f64>) -> Quality {
+        let mut before = MagnitudeStats::new();
+        let mut after = MagnitudeStats::new();
+        let mut map = CoverageMap::new();
+        let mut n = 0;
+        for raw in samples {
+            let c = self.apply(raw);
+            before.push_vector(raw);
+            after.push_vector(c);
+            map.push(c);
+            n += 1;
+        }
+        let coverage = map.fraction();
+        let threshold = min_coverage.unwrap_or(self::min_coverage(self.fit));
+        let mut warnings = Warnings::default();
+        if coverage < threshold {
+            warnings.push(Warning::LowCoverage { coverage, threshold, fit: self.fit });
+        }
+        Quality {
+            samples: n,
+            repeats: 0,
+            coverage,
+            before: before.finish(self.field),
+            after: after.finish(self.field),
+            warnings,
+        }
+    }
+}
+
+/// Calibrates a slice of raw samples (sample units, any). See [`calibrate_iter`].
+pub fn calibrate(samples: &[[f64; 3]], options: &Options) -> Result<Calibration, Error> {
+    calibrate_iter(samples.iter().copied(), options)
+}
+
+/// Calibrates raw samples by the geometric method: optional moving average, algebraic ellipsoid
+/// fit (repeats skipped), M and b from the ellipsoid, B from `options.field`, then the quality
+/// figures and warnings over every sample. The iterator is walked twice (three times for the
+/// median field), so it must be cheap to clone.
+pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
+where
+    I: IntoIterator<Item = [f64; 3]>,
+    I::IntoIter: Clone,
+{
+    options.validate()?;
+    let samples = samples.into_iter();
+    #[cfg(feature = "alloc")]
+    if options.window > 1 {
+        let mut avg = crate::filter::MovingAverage::new(options.window)?;
+        let mut smoothed = alloc::vec::Vec::new();
+        for (i, x) in samples.enumerate() {
+            if !math::is_finite3(x) {
+                return Err(Error::NonFinite { index: i });
+            }
+            smoothed.extend(avg.push(x));
+        }
+        return fit_series(smoothed.iter().copied(), options);
+    }
+    fit_series(samples, options)
+}
+
+fn fit_series<I: Iterator<Item = [f64; 3]> + Clone>(samples: I, options: &Options) -> Result<Calibration, Error> {
+    let mut acc = EllipsoidAccumulator::new();
+    let mut previous = None;
+    let mut repeats = 0;
+    for (i, x) in samples.clone().enumerate() {
+        if !math::is_finite3(x) {
+            return Err(Error::NonFinite { index: i });
+        }
+        if options.skip_repeats && previous == Some(x) {
+            repeats += 1;
+            continue;
+        }
+        previous = Some(x);
+        acc.push(x)?;
+    }
+    let ellipsoid = acc.fit(options.fit)?;
+    let mean_radius = ellipsoid.mean_radius();
+    let field = match options.field {
+        FieldReference::MeanRadius => mean_radius,
+        FieldReference::Value(b) => b,
+        #[cfg(feature = "alloc")]
+        FieldReference::Median => median_norm(samples.clone()),
+        #[cfg(not(feature = "alloc"))]
+        FieldReference::Median => unreachable!("validate() refuses the median without alloc"),
+    };
+    let mut cal = Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?;
+    let mut quality = cal.assess(samples, options.min_coverage);
+    quality.repeats = repeats;
+    if options.field == FieldReference::Median && (field / mean_radius - 1.0).abs() > 0.01 {
+        quality.warnings.push(Warning::MedianFieldBiased { median: field, mean_radius });
+    }
+    cal.quality = Some(quality);
+    Ok(cal)
+}
+
+/// Median of |h| (the mean of the two middle values for an even count).
+#[cfg(feature = "alloc")]
+pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
+    let mut norms: alloc::vec::Vec<f64> = samples.map(math::norm).collect();
+    let n = norms.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let (_, &mut upper, _) = norms.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        upper
+    } else {
+        let lower = norms[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lower + upper)
+    }
+}

@@ -1,0 +1,592 @@
+//! The ellipsoid that raw readings of a constant field lie on, fitted from streamed samples.
+//!
+//! # How the fit works
+//! An [`EllipsoidAccumulator`] keeps the 35 power sums Σ y₁ᵃ y₂ᵇ y₃ᶜ (a + b + c ≤ 4) of the
+//! samples taken relative to the first sample, y = x − x₀. That is all the algebraic fit needs,
+//! in fixed memory, whatever the number of samples. Since x₀ lies on the data shell, |y| is at
+//! most the shell's diameter, so readings far from the origin (offsets of 100 field radii, or
+//! 50,000 nT fields) never put their raw fourth powers into the sums.
+//!
+//! To fit, the sums are moved exactly (binomial expansion) to the data mean and scaled by the
+//! RMS spread, giving the moments of z = (x − mean) / spread, which are of order one. The
+//! quadric zᵀQz + 2pᵀz + r = 0 is the unit vector v of its 10 coefficients that minimises
+//! vᵀSv, S being the 10×10 scatter of the monomials (z₁², z₂², z₃², z₁z₂, z₁z₃, z₂z₃, z₁, z₂,
+//! z₃, 1): its eigenvector of smallest eigenvalue. Unlike the 9-parameter "Dv = 1" form this
+//! also holds when the origin lies inside the data shell. The `diagonal` and `offset` kinds
+//! restrict v to axis-aligned ellipsoids and spheres.
+//!
+//! With an allocator the eigen-solve runs on faer; without one on nalgebra's fixed-size types.
+//! Both are tested to agree.
+
+use core::fmt;
+use core::str::FromStr;
+
+use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
+
+use crate::{Degeneracy, Error, math};
+
+/// Which ellipsoids the fit may return.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
+pub enum FitKind {
+    /// A sphere: offset and one gain (hard iron only). 4 unknowns.
+    Offset,
+    /// An axis-aligned ellipsoid: offset and three gains. 6 unknowns.
+    Diagonal,
+    /// A general ellipsoid: offset, gains and non-orthogonality (hard and soft iron). 9 unknowns.
+    #[default]
+    Full,
+}
+
+impl FitKind {
+    /// Every kind, simplest first.
+    pub const ALL: [FitKind; 3] = [FitKind::Offset, FitKind::Diagonal, FitKind::Full];
+
+    /// Number of unknowns of the ellipsoid (its quadric up to scale).
+    pub const fn unknowns(self) -> usize {
+        match self {
+            FitKind::Offset => 4,
+            FitKind::Diagonal => 6,
+            FitKind::Full => 9,
+        }
+    }
+
+    /// The name used in the JSON and on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            FitKind::Offset => "offset",
+            FitKind::Diagonal => "diagonal",
+            FitKind::Full => "full",
+        }
+    }
+}
+
+impl fmt::Display for FitKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for FitKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        FitKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or(Error::InvalidOption { name: "fit", expected: "one of offset, diagonal, full" })
+    }
+}
+
+/// The solid { x : (x − c)ᵀ A (x − c) = 1 }, A symmetric positive definite, in sample units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ellipsoid {
+    /// Centre c: the hard-iron offset.
+    pub center: [f64; 3],
+    /// Shape matrix A (units⁻²), symmetric, row-major.
+    pub shape: [[f64; 3]; 3],
+}
+
+impl Ellipsoid {
+    /// Semi-axis lengths, ascending (sample units).
+    pub fn radii(&self) -> [f64; 3] {
+        let eig = SymmetricEigen::new(mat3(self.shape)).eigenvalues;
+        let mut r = [1.0 / math::sqrt(eig[0]), 1.0 / math::sqrt(eig[1]), 1.0 / math::sqrt(eig[2])];
+        r.sort_by(f64::total_cmp);
+        r
+    }
+
+    /// Geometric mean of the semi-axes, det(A)^(−1/6): the radius of the sphere of equal volume.
+    pub fn mean_radius(&self) -> f64 {
+        1.0 / math::sqrt(math::cbrt(mat3(self.shape).determinant()))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Power sums
+
+/// Number of monomials y₁ᵃ y₂ᵇ y₃ᶜ with a + b + c ≤ 4.
+const MOMENTS: usize = 35;
+
+/// Position of the monomial (a, b, c) in the power-sum array; `u8::MAX` where a + b + c > 4.
+const INDEX: [[[u8; 5]; 5]; 5] = {
+    let mut t = [[[u8::MAX; 5]; 5]; 5];
+    let mut k = 0u8;
+    let mut a = 0;
+    while a < 5 {
+        let mut b = 0;
+        while a + b < 5 {
+            let mut c = 0;
+            while a + b + c < 5 {
+                t[a][b][c] = k;
+                k += 1;
+                c += 1;
+            }
+            b += 1;
+        }
+        a += 1;
+    }
+    t
+};
+
+/// Exponents of each power sum, in `INDEX` order.
+const EXPONENTS: [[u8; 3]; MOMENTS] = {
+    let mut e = [[0u8; 3]; MOMENTS];
+    let mut a = 0;
+    while a < 5 {
+        let mut b = 0;
+        while a + b < 5 {
+            let mut c = 0;
+            while a + b + c < 5 {
+                e[INDEX[a][b][c] as usize] = [a as u8, b as u8, c as u8];
+                c += 1;
+            }
+            b += 1;
+        }
+        a += 1;
+    }
+    e
+};
+
+const BINOMIAL: [[f64; 5]; 5] = [
+    [1.0, 0.0, 0.0, 0.0, 0.0],
+    [1.0, 1.0, 0.0, 0.0, 0.0],
+    [1.0, 2.0, 1.0, 0.0, 0.0],
+    [1.0, 3.0, 3.0, 1.0, 0.0],
+    [1.0, 4.0, 6.0, 4.0, 1.0],
+];
+
+#[inline]
+fn idx(a: u8, b: u8, c: u8) -> usize {
+    INDEX[a as usize][b as usize][c as usize] as usize
+}
+
+/// Power sums of y about a new origin: y' = y + d. Exact up to rounding.
+fn shift(m: &[f64; MOMENTS], d: [f64; 3]) -> [f64; MOMENTS] {
+    let pow = |x: f64| [1.0, x, x * x, x * x * x, x * x * x * x];
+    let (p0, p1, p2) = (pow(d[0]), pow(d[1]), pow(d[2]));
+    let mut out = [0.0; MOMENTS];
+    for (k, &[a, b, c]) in EXPONENTS.iter().enumerate() {
+        let mut s = 0.0;
+        for i in 0..=a {
+            for j in 0..=b {
+                for l in 0..=c {
+                    s += BINOMIAL[a as usize][i as usize]
+                        * BINOMIAL[b as usize][j as usize]
+                        * BINOMIAL[c as usize][l as usize]
+                        * p0[(a - i) as usize]
+                        * p1[(b - j) as usize]
+                        * p2[(c - l) as usize]
+                        * m[idx(i, j, l)];
+                }
+            }
+        }
+        out[k] = s;
+    }
+    out
+}
+
+/// Streaming accumulator of everything the algebraic ellipsoid fit needs.
+///
+/// Fixed memory (about 300 bytes), no allocation, any number of samples, any units.
+/// Two accumulators [`merge`](Self::merge) into the accumulator of both sample sets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EllipsoidAccumulator {
+    /// Origin of the power sums: the first sample pushed.
+    origin: [f64; 3],
+    count: usize,
+    sums: [f64; MOMENTS],
+}
+
+impl Default for EllipsoidAccumulator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Moments of the normalised samples z = (x − mean) / scale, divided by the sample count.
+#[derive(Debug, Clone, Copy)]
+struct Normalised {
+    mean: [f64; 3],
+    scale: f64,
+    moments: [f64; MOMENTS],
+}
+
+/// The 10 monomials of the quadric, as exponents: z₁², z₂², z₃², z₁z₂, z₁z₃, z₂z₃, z₁, z₂, z₃, 1.
+const QUADRIC_TERMS: [[u8; 3]; 10] = [
+    [2, 0, 0], [0, 2, 0], [0, 0, 2], [1, 1, 0], [1, 0, 1], [0, 1, 1],
+    [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0],
+];
+
+/// A point cloud thinner than this fraction of its extent (in any direction) is planar.
+pub const FLATNESS_LIMIT: f64 = 1e-2;
+
+impl EllipsoidAccumulator {
+    /// An empty accumulator.
+    pub const fn new() -> Self {
+        Self { origin: [0.0; 3], count: 0, sums: [0.0; MOMENTS] }
+    }
+
+    /// Number of samples pushed.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Adds one sample. A non-finite sample is refused and leaves the accumulator unchanged.
+    pub fn push(&mut self, x: [f64; 3]) -> Result<(), Error> {
+        if !math::is_finite3(x) {
+            return Err(Error::NonFinite { index: self.count });
+        }
+        if self.count == 0 {
+            self.origin = x;
+        }
+        let y = [x[0] - self.origin[0], x[1] - self.origin[1], x[2] - self.origin[2]];
+        let pow = |v: f64| {
+            let v2 = v * v;
+            [1.0, v, v2, v2 * v, v2 * v2]
+        };
+        let (p0, p1, p2) = (pow(y[0]), pow(y[1]), pow(y[2]));
+        for (s, &[a, b, c]) in self.sums.iter_mut().zip(EXPONENTS.iter()) {
+            *s += p0[a as usize] * p1[b as usize] * p2[c as usize];
+        }
+        self.count += 1;
+        Ok(())
+    }
+
+    /// Adds every sample of a slice; stops at the first non-finite one and reports its index
+    /// in the slice.
+    pub fn extend(&mut self, samples: &[[f64; 3]]) -> Result<(), Error> {
+        for (i, &x) in samples.iter().enumerate() {
+            self.push(x).map_err(|_| Error::NonFinite { index: i })?;
+        }
+        Ok(())
+    }
+
+    /// Adds the samples of `other`, as if they had been pushed here.
+    pub fn merge(&mut self, other: &Self) {
+        if other.count == 0 {
+            return;
+        }
+        if self.count == 0 {
+            *self = other.clone();
+            return;
+        }
+        let d = [
+            other.origin[0] - self.origin[0],
+            other.origin[1] - self.origin[1],
+            other.origin[2] - self.origin[2],
+        ];
+        let moved = shift(&other.sums, d);
+        for (s, m) in self.sums.iter_mut().zip(moved.iter()) {
+            *s += m;
+        }
+        self.count += other.count;
+    }
+
+    /// Mean of the samples.
+    pub fn mean(&self) -> [f64; 3] {
+        let n = self.count.max(1) as f64;
+        core::array::from_fn(|k| {
+            let e = [(k == 0) as u8, (k == 1) as u8, (k == 2) as u8];
+            self.origin[k] + self.sums[idx(e[0], e[1], e[2])] / n
+        })
+    }
+
+    /// Moves the sums to the mean, checks the cloud is three-dimensional, scales it to unit
+    /// RMS spread.
+    fn normalise(&self) -> Result<Normalised, Error> {
+        let n = self.count as f64;
+        let d = [self.sums[idx(1, 0, 0)] / n, self.sums[idx(0, 1, 0)] / n, self.sums[idx(0, 0, 1)] / n];
+        let mut m = shift(&self.sums, [-d[0], -d[1], -d[2]]);
+        let mean = [self.origin[0] + d[0], self.origin[1] + d[1], self.origin[2] + d[2]];
+
+        let cov = Matrix3::new(
+            m[idx(2, 0, 0)], m[idx(1, 1, 0)], m[idx(1, 0, 1)],
+            m[idx(1, 1, 0)], m[idx(0, 2, 0)], m[idx(0, 1, 1)],
+            m[idx(1, 0, 1)], m[idx(0, 1, 1)], m[idx(0, 0, 2)],
+        ) / n;
+        let mut spread = SymmetricEigen::new(cov).eigenvalues;
+        spread.as_mut_slice().sort_by(f64::total_cmp);
+        let largest = spread[2].max(0.0);
+        let size = math::norm(mean).max(math::sqrt(largest));
+        // Nothing but rounding noise around the mean: the sensor did not move.
+        if !(largest > (size * 1e-12) * (size * 1e-12)) {
+            return Err(Error::Degenerate { shape: Degeneracy::Stationary, ratio: 0.0, limit: FLATNESS_LIMIT });
+        }
+        let middle = math::sqrt(spread[1].max(0.0) / largest);
+        if middle < FLATNESS_LIMIT {
+            return Err(Error::Degenerate { shape: Degeneracy::Line, ratio: middle, limit: FLATNESS_LIMIT });
+        }
+        let thin = math::sqrt(spread[0].max(0.0) / largest);
+        if thin < FLATNESS_LIMIT {
+            return Err(Error::Degenerate { shape: Degeneracy::Plane, ratio: thin, limit: FLATNESS_LIMIT });
+        }
+
+        let scale = math::sqrt(cov.trace());
+        let inv = [1.0, 1.0 / scale, 1.0 / (scale * scale), 1.0 / (scale * scale * scale), 1.0 / (scale * scale * scale * scale)];
+        for (s, &[a, b, c]) in m.iter_mut().zip(EXPONENTS.iter()) {
+            *s *= inv[(a + b + c) as usize] / n;
+        }
+        Ok(Normalised { mean, scale, moments: m })
+    }
+
+    /// Fits an ellipsoid of the given kind.
+    pub fn fit(&self, kind: FitKind) -> Result<Ellipsoid, Error> {
+        #[cfg(feature = "alloc")]
+        let solver = eigen::smallest_faer;
+        #[cfg(not(feature = "alloc"))]
+        let solver = eigen::smallest_nalgebra;
+        self.fit_with(kind, solver)
+    }
+
+    fn fit_with(&self, kind: FitKind, smallest: fn(&[[f64; 10]; 10]) -> Result<[f64; 10], Error>) -> Result<Ellipsoid, Error> {
+        let need = kind.unknowns();
+        if self.count < need {
+            return Err(Error::TooFewSamples { got: self.count, need, fit: kind });
+        }
+        let norm = self.normalise()?;
+        let m = &norm.moments;
+        let mut scatter = [[0.0; 10]; 10];
+        for (i, ti) in QUADRIC_TERMS.iter().enumerate() {
+            for (j, tj) in QUADRIC_TERMS.iter().enumerate() {
+                scatter[i][j] = m[idx(ti[0] + tj[0], ti[1] + tj[1], ti[2] + tj[2])];
+            }
+        }
+        // The kind's coefficients u map onto the 10 quadric coefficients by v = T u.
+        let basis = Basis::of(kind);
+        let reduced = basis.reduce(&scatter);
+        let u = smallest(&reduced)?;
+        let v = basis.expand(&u);
+        quadric_to_ellipsoid(&v, &norm)
+    }
+}
+
+/// The columns of T (v = T u) for a fit kind, as lists of (row, weight).
+struct Basis {
+    columns: &'static [&'static [usize]],
+}
+
+impl Basis {
+    fn of(kind: FitKind) -> Self {
+        const FULL: [&[usize]; 10] = [&[0], &[1], &[2], &[3], &[4], &[5], &[6], &[7], &[8], &[9]];
+        const DIAGONAL: [&[usize]; 7] = [&[0], &[1], &[2], &[6], &[7], &[8], &[9]];
+        const SPHERE: [&[usize]; 5] = [&[0, 1, 2], &[6], &[7], &[8], &[9]];
+        let columns: &'static [&'static [usize]] = match kind {
+            FitKind::Full => &FULL,
+            FitKind::Diagonal => &DIAGONAL,
+            FitKind::Offset => &SPHERE,
+        };
+        Self { columns }
+    }
+
+    /// Tᵀ S T, padded to 10×10 with a diagonal larger than any of its eigenvalues, so that the
+    /// smallest eigenvector of the padded matrix is the reduced problem's, extended by zeros.
+    fn reduce(&self, s: &[[f64; 10]; 10]) -> [[f64; 10]; 10] {
+        let k = self.columns.len();
+        let mut r = [[0.0; 10]; 10];
+        for a in 0..k {
+            for b in 0..k {
+                r[a][b] = self.columns[a].iter().flat_map(|&i| self.columns[b].iter().map(move |&j| s[i][j])).sum();
+            }
+        }
+        let trace: f64 = (0..k).map(|a| r[a][a]).sum();
+        for (a, row) in r.iter_mut().enumerate().skip(k) {
+            row[a] = 2.0 * trace + 1.0;
+        }
+        r
+    }
+
+    fn expand(&self, u: &[f64; 10]) -> [f64; 10] {
+        let mut v = [0.0; 10];
+        for (a, col) in self.columns.iter().enumerate() {
+            for &i in col.iter() {
+                v[i] = u[a];
+            }
+        }
+        v
+    }
+}
+
+fn mat3(a: [[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| a[i][j])
+}
+
+/// Centre and shape of the quadric v (in normalised coordinates), back in sample units.
+fn quadric_to_ellipsoid(v: &[f64; 10], norm: &Normalised) -> Result<Ellipsoid, Error> {
+    let mut q = Matrix3::new(
+        v[0], v[3] / 2.0, v[4] / 2.0,
+        v[3] / 2.0, v[1], v[5] / 2.0,
+        v[4] / 2.0, v[5] / 2.0, v[2],
+    );
+    let mut p = Vector3::new(v[6], v[7], v[8]) / 2.0;
+    let mut r = v[9];
+    // The eigenvector's sign is arbitrary: make Q's trace positive.
+    if q.trace() < 0.0 {
+        q = -q;
+        p = -p;
+        r = -r;
+    }
+    let eig = SymmetricEigen::new(q).eigenvalues;
+    let top = eig.amax();
+    let bad = eig.iter().filter(|&&l| !(l > 1e-12 * top)).count() as u8;
+    if bad > 0 {
+        return Err(Error::NotAnEllipsoid { bad_axes: bad });
+    }
+    let chol = q.cholesky().ok_or(Error::NotAnEllipsoid { bad_axes: 1 })?;
+    let zc = -chol.solve(&p);
+    // (z − zc)ᵀ Q (z − zc) = pᵀ Q⁻¹ p − r = k
+    let k = -p.dot(&zc) - r;
+    if !(k > 0.0) {
+        // Every axis has the wrong sign against the constant term: an empty (imaginary) ellipsoid.
+        return Err(Error::NotAnEllipsoid { bad_axes: 3 });
+    }
+    let s = norm.scale;
+    let a = q / (k * s * s);
+    let center = core::array::from_fn(|i| norm.mean[i] + s * zc[i]);
+    let shape = core::array::from_fn(|i| core::array::from_fn(|j| a[(i, j)]));
+    Ok(Ellipsoid { center, shape })
+}
+
+/// Smallest eigenvector of a symmetric 10×10 matrix, on each backend.
+mod eigen {
+    use super::*;
+
+    #[cfg_attr(feature = "alloc", allow(dead_code))] // the no-alloc path; kept in tests for the agreement check
+    pub(super) fn smallest_nalgebra(s: &[[f64; 10]; 10]) -> Result<[f64; 10], Error> {
+        let m = SMatrix::<f64, 10, 10>::from_fn(|i, j| s[i][j]);
+        let eig = SymmetricEigen::try_new(m, f64::EPSILON, 0)
+            .ok_or(Error::SolverFailed { step: "the 10x10 eigen-decomposition" })?;
+        // nalgebra does not sort its eigenvalues.
+        let (k, _) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .ok_or(Error::SolverFailed { step: "the 10x10 eigen-decomposition" })?;
+        Ok(core::array::from_fn(|i| eig.eigenvectors[(i, k)]))
+    }
+
+    #[cfg(feature = "alloc")]
+    pub(super) fn smallest_faer(s: &[[f64; 10]; 10]) -> Result<[f64; 10], Error> {
+        let m = faer::Mat::<f64>::from_fn(10, 10, |i, j| s[i][j]);
+        let evd = m
+            .self_adjoint_eigen(faer::Side::Lower)
+            .map_err(|_| Error::SolverFailed { step: "the 10x10 eigen-decomposition" })?;
+        // faer sorts eigenvalues ascending.
+        let u = evd.U();
+        Ok(core::array::from_fn(|i| u[(i, 0)]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on an ellipsoid by a deterministic spiral (no rand in unit tests).
+    fn shell(center: [f64; 3], m_inv: [[f64; 3]; 3], n: usize) -> impl Iterator<Item = [f64; 3]> {
+        let golden = core::f64::consts::PI * (3.0 - libm::sqrt(5.0));
+        (0..n).map(move |i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = libm::sqrt(1.0 - z * z);
+            let u = [r * libm::cos(golden * i as f64), r * libm::sin(golden * i as f64), z];
+            core::array::from_fn(|a| center[a] + (0..3).map(|b| m_inv[a][b] * u[b]).sum::<f64>())
+        })
+    }
+
+    const SKEW: [[f64; 3]; 3] = [[1.3, 0.1, -0.05], [0.0, 0.8, 0.2], [0.0, 0.0, 1.1]];
+
+    #[test]
+    fn index_tables_are_consistent() {
+        assert_eq!(EXPONENTS.len(), 35);
+        for (k, e) in EXPONENTS.iter().enumerate() {
+            assert_eq!(idx(e[0], e[1], e[2]), k);
+        }
+    }
+
+    #[test]
+    fn recovers_the_centre_of_an_exact_ellipsoid() {
+        let c = [310.0, -120.0, 45.0];
+        let mut acc = EllipsoidAccumulator::new();
+        shell(c, SKEW, 500).for_each(|x| acc.push(x).unwrap());
+        let e = acc.fit(FitKind::Full).unwrap();
+        for i in 0..3 {
+            assert!((e.center[i] - c[i]).abs() < 1e-9, "{:?}", e.center);
+        }
+        // Every point satisfies the fitted equation.
+        for x in shell(c, SKEW, 97) {
+            let y = Vector3::from_fn(|i, _| x[i] - e.center[i]);
+            let q = (y.transpose() * mat3(e.shape) * y)[0];
+            assert!((q - 1.0).abs() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn holds_when_the_origin_is_inside_the_shell() {
+        // Centred at the origin: the 9-parameter Dv = 1 form is singular here.
+        let mut acc = EllipsoidAccumulator::new();
+        shell([0.0; 3], SKEW, 400).for_each(|x| acc.push(x).unwrap());
+        let e = acc.fit(FitKind::Full).unwrap();
+        assert!(e.center.iter().all(|c| c.abs() < 1e-9));
+    }
+
+    #[test]
+    fn faer_and_nalgebra_agree() {
+        let mut acc = EllipsoidAccumulator::new();
+        shell([3e4, -2e4, 1e4], SKEW, 300).for_each(|x| acc.push([x[0] * 1e3, x[1] * 1e3, x[2] * 1e3]).unwrap());
+        let mut acc = acc;
+        // Noise from a deterministic wobble, so the smallest eigenvalue is not zero.
+        for i in 0..300 {
+            let w = libm::sin(i as f64 * 0.7) * 0.5;
+            acc.push([3e7 + 1300.0 + w, -2e7 + w, 1e7 - w]).unwrap();
+        }
+        for kind in FitKind::ALL {
+            let a = acc.fit_with(kind, eigen::smallest_nalgebra).unwrap();
+            #[cfg(feature = "alloc")]
+            {
+                let b = acc.fit_with(kind, eigen::smallest_faer).unwrap();
+                for i in 0..3 {
+                    assert!((a.center[i] - b.center[i]).abs() <= 1e-9 * 3e7, "{kind}: {:?} {:?}", a.center, b.center);
+                    for j in 0..3 {
+                        assert!((a.shape[i][j] - b.shape[i][j]).abs() <= 1e-9 * a.shape[i][i].abs());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn refuses_planar_and_stationary_samples() {
+        let mut plane = EllipsoidAccumulator::new();
+        for i in 0..100 {
+            let t = i as f64 * 0.1;
+            plane.push([libm::cos(t), libm::sin(t), 0.5]).unwrap();
+        }
+        assert!(matches!(plane.fit(FitKind::Offset), Err(Error::Degenerate { shape: Degeneracy::Plane, .. })));
+        let mut still = EllipsoidAccumulator::new();
+        (0..50).for_each(|_| still.push([2.0, 3.0, 4.0]).unwrap());
+        assert!(matches!(still.fit(FitKind::Full), Err(Error::Degenerate { shape: Degeneracy::Stationary, .. })));
+    }
+
+    #[test]
+    fn refuses_too_few_and_non_finite() {
+        let mut acc = EllipsoidAccumulator::new();
+        shell([0.0; 3], SKEW, 8).for_each(|x| acc.push(x).unwrap());
+        assert_eq!(acc.fit(FitKind::Full), Err(Error::TooFewSamples { got: 8, need: 9, fit: FitKind::Full }));
+        assert_eq!(acc.push([f64::NAN, 0.0, 0.0]), Err(Error::NonFinite { index: 8 }));
+        assert_eq!(acc.count(), 8);
+    }
+
+    #[test]
+    fn a_hyperboloid_is_not_an_ellipsoid() {
+        // x² + y² − z² = 1
+        let mut acc = EllipsoidAccumulator::new();
+        for i in 0..40 {
+            for j in 0..10 {
+                let t = i as f64 * 0.157;
+                let z = -1.0 + j as f64 * 0.2;
+                let r = libm::sqrt(1.0 + z * z);
+                acc.push([r * libm::cos(t), r * libm::sin(t), z]).unwrap();
+            }
+        }
+        assert!(matches!(acc.fit(FitKind::Full), Err(Error::NotAnEllipsoid { .. })));
+    }
+}

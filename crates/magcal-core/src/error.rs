@@ -1,0 +1,101 @@
+//! The one error type of the core. Every variant carries the numbers a user needs to act on it.
+
+use core::fmt;
+
+use crate::ellipsoid::FitKind;
+
+/// Why a calibration could not be computed.
+///
+/// Messages are written for the person holding the sensor: what was given, what was needed,
+/// and which check failed by how much.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Error {
+    /// Fewer (distinct) samples than the fit kind has unknowns.
+    TooFewSamples {
+        /// Samples given.
+        got: usize,
+        /// Samples the fit needs at least.
+        need: usize,
+        /// The fit kind asked for.
+        fit: FitKind,
+    },
+    /// A sample holds NaN or an infinity.
+    NonFinite {
+        /// 0-based position of the sample in the input.
+        index: usize,
+    },
+    /// The samples do not span the three dimensions the fit needs.
+    Degenerate {
+        /// What shape the samples have.
+        shape: Degeneracy,
+        /// The measured ratio that failed: thickness / extent of the point cloud
+        /// (square root of the smallest to largest covariance eigenvalue).
+        ratio: f64,
+        /// The limit it had to exceed.
+        limit: f64,
+    },
+    /// The best-fitting quadric is not an ellipsoid (a hyperboloid, a cylinder, or empty).
+    NotAnEllipsoid {
+        /// How many of the three principal axes have the wrong sign or are zero.
+        bad_axes: u8,
+    },
+    /// The numeric solver failed (should not happen on finite input; reported, never hidden).
+    SolverFailed {
+        /// Which step failed.
+        step: &'static str,
+    },
+    /// An option is out of its range or not available in this build.
+    InvalidOption {
+        /// The option's name as the front ends spell it.
+        name: &'static str,
+        /// What is expected.
+        expected: &'static str,
+    },
+}
+
+/// The shape of a point cloud too flat or too small to calibrate from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Degeneracy {
+    /// All samples (nearly) equal: the sensor did not move.
+    Stationary,
+    /// The samples lie on a line.
+    Line,
+    /// The samples lie in a plane (for example a rotation about one axis only).
+    Plane,
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Error::TooFewSamples { got, need, fit } => write!(
+                f,
+                "too few samples: {got} distinct samples given, the {fit} fit needs at least {need}"
+            ),
+            Error::NonFinite { index } => {
+                write!(f, "sample {index} is not finite (NaN or infinity)")
+            }
+            Error::Degenerate { shape, ratio, limit } => {
+                let what = match shape {
+                    Degeneracy::Stationary => "the sensor did not move: all samples are equal",
+                    Degeneracy::Line => "the samples lie on a line",
+                    Degeneracy::Plane => {
+                        "the samples lie in a plane (rotate the sensor about more than one axis)"
+                    }
+                };
+                write!(f, "degenerate geometry: {what} (thickness/extent {ratio:.3e}, needs > {limit:.0e})")
+            }
+            Error::NotAnEllipsoid { bad_axes } => write!(
+                f,
+                "the best-fitting quadric is not an ellipsoid ({bad_axes} of 3 axes have the wrong sign); \
+                 the samples cover too little of the sphere or hold outliers"
+            ),
+            Error::SolverFailed { step } => write!(f, "numerical failure in {step}"),
+            Error::InvalidOption { name, expected } => {
+                write!(f, "invalid option {name}: expected {expected}")
+            }
+        }
+    }
+}
+
+impl core::error::Error for Error {}

@@ -1,0 +1,61 @@
+//! # magcal-core
+//!
+//! In-situ calibration of three-axis magnetometers. A sensor rotated in a constant field reads
+//! points on an ellipsoid (offsets, unequal gains, non-orthogonal axes); the calibration
+//!
+//! ```text
+//! h_c = M (h_r − b)        column vectors, M row-major, b subtracted first
+//! ```
+//!
+//! maps them onto a sphere of radius B, so |h_c| = B whatever the orientation.
+//!
+//! ```
+//! use magcal_core::{calibrate, Options};
+//! # let samples: Vec<[f64; 3]> = (0..500).map(|i| {
+//! #     let (z, t) = (1.0 - (2.0 * i as f64 + 1.0) / 500.0, i as f64 * 2.39996);
+//! #     let r = (1.0 - z * z).sqrt();
+//! #     [30.0 + 50.0 * r * t.cos(), -12.0 + 48.0 * r * t.sin(), 7.0 + 52.0 * z]
+//! # }).collect();
+//! let cal = calibrate(&samples, &Options::default())?;
+//! let h = cal.apply(samples[0]);
+//! assert!(((h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt() - cal.field).abs() < 1e-9);
+//! # Ok::<(), magcal_core::Error>(())
+//! ```
+//!
+//! ## Modules
+//! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
+//! - [`calibration`]: the model, its options (matrix form, reference field), apply, assess.
+//! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
+//! - [`filter`]: the streaming moving average.
+//! - [`document`]: the calibration JSON (features `serde` + `alloc`).
+//!
+//! ## Features
+//! - `std` (default): implies `alloc`, native float math.
+//! - `alloc`: the 10×10 eigen-solve runs on faer; moving averages of any length; the median field.
+//! - `serde`: serialisation of the figures, and with `alloc` the JSON document.
+//!
+//! Without `alloc` everything but the median field and heap buffers works, on nalgebra's
+//! fixed-size matrices: accumulate, fit, apply, assess, average.
+
+#![cfg_attr(not(feature = "std"), no_std)]
+#![cfg_attr(docsrs, feature(doc_cfg))]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+pub mod calibration;
+#[cfg(all(feature = "serde", feature = "alloc"))]
+pub mod document;
+pub mod ellipsoid;
+mod error;
+pub mod filter;
+mod math;
+pub mod metrics;
+
+pub use calibration::{
+    Calibration, FieldReference, MatrixForm, Method, Options, Quality, Warning, Warnings, calibrate, calibrate_iter,
+};
+pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
+pub use error::{Degeneracy, Error};
+pub use filter::MovingAverage;
+pub use metrics::{CoverageMap, MagnitudeStats, Metrics};
