@@ -1,1 +1,187 @@
-fn main() {}
+//! `magcal-cli`: calibrate three-axis magnetometer logs.
+//!
+//! Every error ends the program with one line on stderr and exit status 1 (2 for usage errors).
+
+mod csv_log;
+mod output;
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use magcal_core::document::CalibrationDocument;
+use magcal_core::{Calibration, FieldReference, FitKind, MatrixForm, Options, filter};
+
+#[derive(Parser)]
+#[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fit a calibration to a log of a sensor rotated in a constant field.
+    ///
+    /// Writes the calibration JSON (h_c = M (h_r - b), column vectors, M row-major) to stdout
+    /// or to -o, and a short summary to stderr.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(clap::Args)]
+struct CalibrateArgs {
+    /// The log: CSV, semicolon-, tab- or whitespace-separated text.
+    log: PathBuf,
+    /// Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full.
+    #[arg(long, value_enum, default_value_t = Fit::Full)]
+    fit: Fit,
+    /// Reference field B, in the log's units (a scalar magnetometer or geomagnetic model value).
+    #[arg(long, conflicts_with = "field_from")]
+    field: Option<f64>,
+    /// Where B comes from when --field is not given: the fitted ellipsoid's mean radius, or the
+    /// median of the raw norms (the paper's choice; right only for small offsets).
+    #[arg(long, value_enum, default_value_t = FieldFrom::MeanRadius)]
+    field_from: FieldFrom,
+    /// Form of M: upper-triangular (Cholesky) or symmetric (minimal rotation).
+    #[arg(long, value_enum, default_value_t = Form::Cholesky)]
+    matrix: Form,
+    /// Sample rate in Hz (default: from the log's time column or metadata).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Moving-average window in seconds applied before fitting (the paper: 0.1). Needs a rate.
+    #[arg(long)]
+    window: Option<f64>,
+    /// The three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5".
+    #[arg(long)]
+    columns: Option<String>,
+    /// Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON).
+    #[arg(long)]
+    force: bool,
+    /// Coverage (0..1) below which the calibration is refused; default per fit kind
+    /// (full 0.5, diagonal 0.35, offset 0.2).
+    #[arg(long)]
+    min_coverage: Option<f64>,
+    /// Write the calibration JSON here instead of stdout.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// No summary on stderr.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Fit {
+    Offset,
+    Diagonal,
+    Full,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FieldFrom {
+    MeanRadius,
+    Median,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Form {
+    Cholesky,
+    Symmetric,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Calibrate(args) => calibrate(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the context chain, outermost first.
+            let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            let _ = writeln!(std::io::stderr(), "magcal-cli: error: {}", msg.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn calibrate(args: &CalibrateArgs) -> Result<()> {
+    let log = csv_log::read(&args.log, args.columns.as_deref())?;
+    let name = args.log.display().to_string();
+    let window = match args.window {
+        None => 0,
+        Some(seconds) => {
+            let rate = args.rate.or_else(|| log.rate()).with_context(|| {
+                format!("{name}: --window needs a sample rate: the log has no time column, give --rate HZ")
+            })?;
+            filter::window_samples(seconds, rate)?
+        }
+    };
+    let options = Options {
+        fit: match args.fit {
+            Fit::Offset => FitKind::Offset,
+            Fit::Diagonal => FitKind::Diagonal,
+            Fit::Full => FitKind::Full,
+        },
+        matrix: match args.matrix {
+            Form::Cholesky => MatrixForm::Cholesky,
+            Form::Symmetric => MatrixForm::Symmetric,
+        },
+        field: match (args.field, args.field_from) {
+            (Some(b), _) => FieldReference::Value(b),
+            (None, FieldFrom::MeanRadius) => FieldReference::MeanRadius,
+            (None, FieldFrom::Median) => FieldReference::Median,
+        },
+        window,
+        min_coverage: args.min_coverage,
+        ..Options::default()
+    };
+    let cal = magcal_core::calibrate(&log.samples, &options).with_context(|| format!("{name}: cannot calibrate"))?;
+    let quality = cal.quality.expect("calibrate() always measures quality");
+    if !args.quiet {
+        summary(&name, &log, &cal, window);
+    }
+    if quality.warnings.low_coverage() && !args.force {
+        let w = quality.warnings.iter().find(|w| matches!(w, magcal_core::Warning::LowCoverage { .. })).unwrap();
+        bail!("{name}: refused: {w} (--force calibrates anyway)");
+    }
+    let doc = CalibrationDocument::new(&cal, log.units.clone());
+    let json = serde_json::to_string_pretty(&doc)? + "\n";
+    match &args.output {
+        Some(path) => output::write_atomically(path, json.as_bytes())?,
+        None => std::io::stdout().write_all(json.as_bytes())?,
+    }
+    Ok(())
+}
+
+fn summary(name: &str, log: &csv_log::Log, cal: &Calibration, window: usize) {
+    let q = cal.quality.as_ref().unwrap();
+    let units = log.units.as_deref().unwrap_or("units");
+    let mut err = std::io::stderr().lock();
+    let _ = writeln!(
+        err,
+        "{name}: {} samples, columns {}{}; {} fit, {} repeated samples left out of the fit",
+        log.samples.len(),
+        log.columns.join(","),
+        if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
+        cal.fit,
+        q.repeats
+    );
+    for (label, m) in [("before", &q.before), ("after ", &q.after)] {
+        let _ = writeln!(
+            err,
+            "  |h| {label}: mean {:.6} {units}, PTP {:.6}, variance {:.6e}, std {:.6} (cv {:.3}%)",
+            m.mean,
+            m.ptp,
+            m.variance,
+            m.std,
+            100.0 * m.cv()
+        );
+    }
+    let _ = writeln!(err, "  field B = {:.6} {units}; coverage {:.0}% of the sphere", cal.field, 100.0 * q.coverage);
+    for w in q.warnings.iter() {
+        let _ = writeln!(err, "  warning: {w}");
+    }
+}
+

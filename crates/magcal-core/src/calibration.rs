@@ -422,7 +422,18 @@ fn fit_series<I: Iterator<Item = [f64; 3]> + Clone>(samples: I, options: &Option
         previous = Some(x);
         acc.push(x)?;
     }
-    let ellipsoid = acc.fit(options.fit)?;
+    let ellipsoid = match acc.fit(options.fit) {
+        // Say why: a sphere holds on far less coverage, so measure the coverage about one.
+        Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
+            let coverage = acc
+                .fit(FitKind::Offset)
+                .and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0))
+                .ok()
+                .map(|s| s.assess(samples.clone(), None).coverage);
+            return Err(Error::NotAnEllipsoid { bad_axes, coverage });
+        }
+        other => other?,
+    };
     let mean_radius = ellipsoid.mean_radius();
     let field = match options.field {
         FieldReference::MeanRadius => mean_radius,

@@ -429,15 +429,15 @@ fn quadric_to_ellipsoid(v: &[f64; 10], norm: &Normalised) -> Result<Ellipsoid, E
     let top = eig.amax();
     let bad = eig.iter().filter(|&&l| !(l > 1e-12 * top)).count() as u8;
     if bad > 0 {
-        return Err(Error::NotAnEllipsoid { bad_axes: bad });
+        return Err(Error::NotAnEllipsoid { bad_axes: bad, coverage: None });
     }
-    let chol = q.cholesky().ok_or(Error::NotAnEllipsoid { bad_axes: 1 })?;
+    let chol = q.cholesky().ok_or(Error::NotAnEllipsoid { bad_axes: 1, coverage: None })?;
     let zc = -chol.solve(&p);
     // (z − zc)ᵀ Q (z − zc) = pᵀ Q⁻¹ p − r = k
     let k = -p.dot(&zc) - r;
     if !(k > 0.0) {
         // Every axis has the wrong sign against the constant term: an empty (imaginary) ellipsoid.
-        return Err(Error::NotAnEllipsoid { bad_axes: 3 });
+        return Err(Error::NotAnEllipsoid { bad_axes: 3, coverage: None });
     }
     let s = norm.scale;
     let a = q / (k * s * s);

@@ -39,6 +39,9 @@ pub enum Error {
     NotAnEllipsoid {
         /// How many of the three principal axes have the wrong sign or are zero.
         bad_axes: u8,
+        /// Coverage (0..=1) of the directions about the centre of a sphere fit to the same
+        /// samples, when one could be made: the usual reason for a failed ellipsoid.
+        coverage: Option<f64>,
     },
     /// The numeric solver failed (should not happen on finite input; reported, never hidden).
     SolverFailed {
@@ -85,11 +88,18 @@ impl fmt::Display for Error {
                 };
                 write!(f, "degenerate geometry: {what} (thickness/extent {ratio:.3e}, needs > {limit:.0e})")
             }
-            Error::NotAnEllipsoid { bad_axes } => write!(
-                f,
-                "the best-fitting quadric is not an ellipsoid ({bad_axes} of 3 axes have the wrong sign); \
-                 the samples cover too little of the sphere or hold outliers"
-            ),
+            Error::NotAnEllipsoid { bad_axes, coverage } => {
+                write!(f, "the best-fitting quadric is not an ellipsoid ({bad_axes} of 3 axes have the wrong sign)")?;
+                match coverage {
+                    Some(c) => write!(
+                        f,
+                        ": about a sphere fit the samples cover only {:.0}% of the sphere of directions; \
+                         rotate the sensor through more orientations",
+                        c * 100.0
+                    ),
+                    None => f.write_str(": the samples cover too little of the sphere or hold outliers"),
+                }
+            }
             Error::SolverFailed { step } => write!(f, "numerical failure in {step}"),
             Error::InvalidOption { name, expected } => {
                 write!(f, "invalid option {name}: expected {expected}")

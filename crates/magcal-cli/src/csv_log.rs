@@ -1,0 +1,303 @@
+//! Reading magnetometer logs from delimited text: CSV, semicolon, tab or whitespace separated,
+//! with or without a header, with metadata lines before the table.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+/// A magnetometer log read from a file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Log {
+    /// Raw readings, one [x, y, z] per row, in the file's units.
+    pub samples: Vec<[f64; 3]>,
+    /// Time of each row in seconds, when the file has a time column.
+    pub time: Option<Vec<f64>>,
+    /// Sample rate (Hz) from a metadata line such as `Fs,50.00`.
+    pub declared_rate: Option<f64>,
+    /// Units of the readings, when the header says (e.g. "uT").
+    pub units: Option<String>,
+    /// The names (or 0-based numbers) of the three columns read.
+    pub columns: [String; 3],
+}
+
+impl Log {
+    /// Sample rate in Hz: from the time column (rows − 1 over the time span), else from the
+    /// metadata.
+    pub fn rate(&self) -> Option<f64> {
+        if let Some(t) = &self.time {
+            let span = t.last()? - t.first()?;
+            if t.len() > 1 && span > 0.0 && t.windows(2).all(|w| w[1] >= w[0]) {
+                return Some((t.len() - 1) as f64 / span);
+            }
+        }
+        self.declared_rate
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Separator {
+    Byte(u8),
+    Whitespace,
+}
+
+/// One line of the file split into fields, with its 1-based line number.
+struct Row<'a> {
+    line: usize,
+    fields: Vec<&'a str>,
+}
+
+fn split_rows(text: &str, sep: Separator) -> Vec<Row<'_>> {
+    let mut rows = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+            continue;
+        }
+        let fields = match sep {
+            Separator::Whitespace => line.split_whitespace().collect(),
+            Separator::Byte(b) => line.split(b as char).map(|f| f.trim().trim_matches('"').trim()).collect(),
+        };
+        rows.push(Row { line: i + 1, fields });
+    }
+    rows
+}
+
+/// The separator used by the table: the one present on every one of the last sampled lines.
+/// A semicolon wins over a comma (then the comma is a decimal mark).
+fn detect_separator(text: &str) -> Separator {
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).take(200).collect();
+    let tail = &lines[lines.len().saturating_sub(20)..];
+    for b in [b';', b',', b'\t'] {
+        if !tail.is_empty() && tail.iter().all(|l| l.as_bytes().contains(&b)) {
+            return Separator::Byte(b);
+        }
+    }
+    Separator::Whitespace
+}
+
+fn parse_number(field: &str, decimal_comma: bool) -> Option<f64> {
+    let v = if decimal_comma && field.contains(',') {
+        field.replace(',', ".").parse::<f64>().ok()?
+    } else {
+        field.parse::<f64>().ok()?
+    };
+    Some(v)
+}
+
+/// Lower-case words of a column name, units and punctuation split off.
+fn words(name: &str) -> Vec<String> {
+    name.to_lowercase()
+        .split(|c: char| !(c.is_alphanumeric() || c == 'µ' || c == 'μ'))
+        .filter(|w| !w.is_empty())
+        .map(str::to_owned)
+        .collect()
+}
+
+const FIELD_UNITS: [(&str, &str); 12] = [
+    ("ut", "uT"), ("µt", "uT"), ("μt", "uT"), ("microtesla", "uT"), ("nt", "nT"), ("mt", "mT"),
+    ("t", "T"), ("tesla", "T"), ("gauss", "G"), ("mg", "mG"), ("counts", "counts"), ("lsb", "counts"),
+];
+const TIME_UNITS: [(&str, f64); 7] = [("s", 1.0), ("sec", 1.0), ("seconds", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6), ("ns", 1e-9)];
+
+/// How strongly a column name says "magnetometer axis `axis`": 3 = a magnetometer name,
+/// 2 = a name ending in one, 1 = the bare axis letter, 0 = no.
+fn axis_score(name: &str, axis: char) -> u8 {
+    let w: Vec<String> = words(name).into_iter().filter(|w| !FIELD_UNITS.iter().any(|(u, _)| u == w)).collect();
+    let key: String = w.concat();
+    let a = axis.to_string();
+    let prefixes = ["m", "mag", "magnetometer", "magnetic", "magneticfield", "magfield", "compass", "b", "h"];
+    if prefixes.iter().any(|p| key == format!("{p}{a}")) || key == format!("{a}mag") {
+        3
+    } else if ["magneticfield", "magnetometer", "mag"].iter().any(|p| key.ends_with(&format!("{p}{a}"))) {
+        2
+    } else if key == a {
+        1
+    } else {
+        0
+    }
+}
+
+fn units_of(name: &str) -> Option<String> {
+    words(name).iter().find_map(|w| FIELD_UNITS.iter().find(|(u, _)| u == w).map(|(_, c)| (*c).to_owned()))
+}
+
+/// Seconds per unit of a time column, or None when the name is not a time.
+fn time_scale(name: &str) -> Option<f64> {
+    let w = words(name);
+    let scale = w.iter().find_map(|x| TIME_UNITS.iter().find(|(u, _)| u == x).map(|(_, s)| *s)).unwrap_or(1.0);
+    let key: String = w.iter().filter(|x| !TIME_UNITS.iter().any(|(u, _)| u == *x)).map(String::as_str).collect();
+    ["t", "time", "timestamp", "ts", "logtime", "elapsed"].contains(&key.as_str()).then_some(scale)
+}
+
+/// Picks the three magnetometer columns of a header: the best-scoring name for each axis.
+fn find_columns(header: &[&str]) -> Option<[usize; 3]> {
+    let mut best = None;
+    for score in [3u8, 2, 1] {
+        let pick: Vec<Option<usize>> = ['x', 'y', 'z']
+            .iter()
+            .map(|&a| header.iter().position(|h| axis_score(h, a) == score))
+            .collect();
+        if let [Some(x), Some(y), Some(z)] = pick[..] {
+            best = Some([x, y, z]);
+            break;
+        }
+    }
+    best
+}
+
+/// Reads a log. `columns`, when given, names the three magnetometer columns by header name or
+/// 0-based number, comma-separated ("mx,my,mz" or "3,4,5").
+pub fn read(path: &Path, columns: Option<&str>) -> Result<Log> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!("{}: not a text file (invalid UTF-8 at byte {})", path.display(), e.utf8_error().valid_up_to())
+    })?;
+    parse(&text, columns).with_context(|| path.display().to_string())
+}
+
+/// Parses the text of a log (see [`read`]).
+pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
+    let sep = detect_separator(text);
+    let decimal_comma = sep == Separator::Byte(b';');
+    let rows = split_rows(text, sep);
+    if rows.is_empty() {
+        bail!("the file is empty: expected rows of magnetometer readings x, y, z");
+    }
+    let numeric = |r: &Row| r.fields.iter().filter(|f| parse_number(f, decimal_comma).is_some()).count();
+
+    // The table starts at the first row of at least three numbers that the next rows (up to
+    // three) match in width.
+    let start = (0..rows.len())
+        .find(|&i| {
+            let w = rows[i].fields.len();
+            numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w && numeric(r) >= 3)
+        })
+        .ok_or_else(|| anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)"))?;
+    let width = rows[start].fields.len();
+    let header = (start > 0)
+        .then(|| &rows[start - 1])
+        .filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
+    let declared_rate = rows[..start].iter().find_map(|r| match r.fields[..] {
+        [key, value] if ["fs", "rate", "samplerate", "samplingrate", "frequency", "hz"].contains(&words(key).concat().as_str()) => {
+            parse_number(value, decimal_comma)
+        }
+        _ => None,
+    });
+
+    let names: Vec<String> = match header {
+        Some(h) => h.fields.iter().map(|s| s.to_string()).collect(),
+        None => (0..width).map(|i| i.to_string()).collect(),
+    };
+    let chosen: [usize; 3] = match columns {
+        Some(spec) => {
+            let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
+            if parts.len() != 3 {
+                bail!("--columns {spec:?}: expected three column names or numbers separated by commas");
+            }
+            let mut out = [0; 3];
+            for (o, p) in out.iter_mut().zip(&parts) {
+                *o = match p.parse::<usize>() {
+                    Ok(i) if i < width => i,
+                    Ok(i) => bail!("--columns: column {i} does not exist (the table has {width} columns, numbered from 0)"),
+                    Err(_) => names.iter().position(|n| n.eq_ignore_ascii_case(p)).ok_or_else(|| {
+                        anyhow::anyhow!("--columns: no column named {p:?} (columns: {})", names.join(", "))
+                    })?,
+                };
+            }
+            out
+        }
+        None => match header {
+            Some(h) => find_columns(&h.fields).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with --columns",
+                    names.join(", ")
+                )
+            })?,
+            None if width == 3 => [0, 1, 2],
+            None => bail!(
+                "{width} columns and no header: choose the magnetometer columns with --columns (0-based numbers, e.g. --columns 1,2,3)"
+            ),
+        },
+    };
+    let time_col = header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_scale(n).map(|s| (i, s))));
+    let units = header.and_then(|h| units_of(h.fields[chosen[0]]));
+
+    let mut samples = Vec::with_capacity(rows.len() - start);
+    let mut time = time_col.map(|_| Vec::with_capacity(rows.len() - start));
+    for r in &rows[start..] {
+        if r.fields.len() != width {
+            bail!("line {}: expected {width} fields like the rows before, found {}", r.line, r.fields.len());
+        }
+        let mut v = [0.0; 3];
+        for (k, &c) in chosen.iter().enumerate() {
+            let cell = r.fields[c];
+            let x = parse_number(cell, decimal_comma)
+                .ok_or_else(|| anyhow::anyhow!("line {}, column {}: {cell:?} is not a number", r.line, names[c]))?;
+            if !x.is_finite() {
+                bail!("line {}, column {}: {cell:?} is not a finite reading", r.line, names[c]);
+            }
+            v[k] = x;
+        }
+        samples.push(v);
+        if let (Some(t), Some((i, scale))) = (time.as_mut(), time_col) {
+            let cell = r.fields[i];
+            let x = parse_number(cell, decimal_comma)
+                .ok_or_else(|| anyhow::anyhow!("line {}, column {}: time {cell:?} is not a number", r.line, names[i]))?;
+            t.push(x * scale);
+        }
+    }
+    Ok(Log { samples, time, declared_rate, units, columns: chosen.map(|c| names[c].clone()) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metadata_lines_then_header() {
+        let log = parse("Fs,50.00\nInitialization time,60\nmx,my,mz\n1,2,3\n4,5,6\n7,8,9\n", None).unwrap();
+        assert_eq!(log.samples, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]);
+        assert_eq!(log.declared_rate, Some(50.0));
+        assert_eq!(log.columns, ["mx", "my", "mz"]);
+    }
+
+    #[test]
+    fn picks_magnetometer_over_accelerometer_and_reads_units_and_time() {
+        let text = "Time (s),Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)\n\
+                    0,0,0,1,10,20,30\n0.01,0,0,1,11,21,31\n0.02,0,0,1,12,22,32\n";
+        let log = parse(text, None).unwrap();
+        assert_eq!(log.samples[1], [11.0, 21.0, 31.0]);
+        assert_eq!(log.units.as_deref(), Some("uT"));
+        assert!((log.rate().unwrap() - 100.0).abs() < 1e-9);
+        let log = parse("ax,ay,az,mx,my,mz\n1,2,3,4,5,6\n", None).unwrap();
+        assert_eq!(log.samples, vec![[4.0, 5.0, 6.0]]);
+        let log = parse("t_s,x_gauss,y_gauss,z_gauss\n0,0.4,0.1,0.2\n", None).unwrap();
+        assert_eq!(log.units.as_deref(), Some("G"));
+    }
+
+    #[test]
+    fn headerless_whitespace_semicolon_and_tab() {
+        assert_eq!(parse("-163 64 1\n-168  64\t6\n", None).unwrap().samples[1], [-168.0, 64.0, 6.0]);
+        assert_eq!(parse("x;y;z\n1,5;2;3\n", None).unwrap().samples[0], [1.5, 2.0, 3.0]);
+        assert_eq!(parse("x\ty\tz\n1\t2\t3\n", None).unwrap().samples[0], [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn columns_by_name_or_number() {
+        let text = "a,b,c,d\n1,2,3,4\n5,6,7,8\n";
+        assert_eq!(parse(text, Some("1,2,3")).unwrap().samples[0], [2.0, 3.0, 4.0]);
+        assert_eq!(parse(text, Some("d,c,b")).unwrap().samples[1], [8.0, 7.0, 6.0]);
+        assert!(parse(text, None).unwrap_err().to_string().contains("--columns"));
+        assert!(parse(text, Some("a,b,q")).unwrap_err().to_string().contains("no column named \"q\""));
+    }
+
+    #[test]
+    fn bad_cells_name_the_line() {
+        let e = parse("x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,oops,3\n", None).unwrap_err().to_string();
+        assert_eq!(e, "line 5, column y: \"oops\" is not a number");
+        let e = parse("x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,NaN,3\n", None).unwrap_err().to_string();
+        assert!(e.starts_with("line 5, column y"), "{e}");
+        assert!(parse("", None).unwrap_err().to_string().contains("empty"));
+        assert!(parse("hello\nworld\n", None).unwrap_err().to_string().contains("no numeric rows"));
+    }
+}
