@@ -1,1 +1,109 @@
+//! Synthetic truth: a paper-typical fluxgate (44,000 nT field, < 1° non-orthogonality, < 0.5 %
+//! gain errors, offsets of tens of nT, σ = 0.1 nT, 20,000 samples) at full coverage.
 
+use magcal_core::{FieldReference, FitKind, MatrixForm, Options, calibrate};
+use magcal_testsuite::{Sensor, full_sphere_ptp, uniform_directions};
+
+const FIELD: f64 = 44_000.0;
+const SIGMA: f64 = 0.1;
+
+#[test]
+fn full_fit_reaches_the_noise_at_full_coverage() {
+    for seed in 1..=5 {
+        let sensor = Sensor::fluxgate(seed, SIGMA);
+        let samples = sensor.read_all(FIELD, &uniform_directions(20_000, seed), seed);
+        let cal = calibrate(&samples, &Options::default()).unwrap();
+        let q = cal.quality.unwrap();
+        let full = full_sphere_ptp(&cal, &sensor, cal.field);
+        eprintln!("seed {seed}: full-sphere PTP {full:.4} nT, in-sample std {:.4} nT, PTP {:.3} nT", q.after.std, q.after.ptp);
+        assert!(full < 0.05, "seed {seed}: full-sphere PTP {full} nT");
+        // In-sample: the spread of |h_c| is the radial noise, σ.
+        assert!((q.after.std / SIGMA - 1.0).abs() < 0.02, "seed {seed}: std {} nT", q.after.std);
+        assert!(q.coverage > 0.99, "coverage {}", q.coverage);
+        assert!(q.warnings.is_empty());
+        // Before calibration the offsets and gains spread |h| by hundreds of nT.
+        assert!(q.before.ptp > 100.0 * q.after.ptp);
+    }
+}
+
+#[test]
+fn cholesky_and_symmetric_give_the_same_magnitudes() {
+    let sensor = Sensor::fluxgate(7, SIGMA);
+    let samples = sensor.read_all(FIELD, &uniform_directions(5_000, 7), 7);
+    let a = calibrate(&samples, &Options::default()).unwrap();
+    let b = calibrate(&samples, &Options { matrix: MatrixForm::Symmetric, ..Options::default() }).unwrap();
+    for x in samples.iter().step_by(97) {
+        let (ha, hb) = (a.apply(*x), b.apply(*x));
+        let (na, nb) = (ha.iter().map(|v| v * v).sum::<f64>().sqrt(), hb.iter().map(|v| v * v).sum::<f64>().sqrt());
+        assert!((na - nb).abs() < 1e-9 * FIELD);
+    }
+    // Cholesky's M is upper triangular, the symmetric one symmetric.
+    assert!(a.matrix[1][0] == 0.0 && a.matrix[2][0] == 0.0 && a.matrix[2][1] == 0.0);
+    assert!((b.matrix[0][1] - b.matrix[1][0]).abs() < 1e-12 && (b.matrix[0][2] - b.matrix[2][0]).abs() < 1e-12);
+}
+
+#[test]
+fn reference_field_choices() {
+    let sensor = Sensor::fluxgate(3, SIGMA);
+    let samples = sensor.read_all(FIELD, &uniform_directions(5_000, 3), 3);
+    let given = calibrate(&samples, &Options { field: FieldReference::Value(FIELD), ..Options::default() }).unwrap();
+    assert_eq!(given.field, FIELD);
+    assert!((given.quality.unwrap().after.mean - FIELD).abs() < 0.05);
+    // Small offset: the median of raw norms is close to the mean radius, no warning.
+    let median = calibrate(&samples, &Options { field: FieldReference::Median, ..Options::default() }).unwrap();
+    assert!((median.field / FIELD - 1.0).abs() < 0.01);
+    assert!(median.quality.unwrap().warnings.is_empty());
+    // An offset of 3 field radii (a MEMS part): the median is far off, and the warning says so.
+    let shifted: Vec<[f64; 3]> = samples.iter().map(|x| [x[0] + 3.0 * FIELD, x[1], x[2]]).collect();
+    let biased = calibrate(&shifted, &Options { field: FieldReference::Median, ..Options::default() }).unwrap();
+    let w = biased.quality.unwrap().warnings;
+    assert!(w.iter().any(|w| w.to_string().starts_with("median field biased")), "{w:?}");
+}
+
+#[test]
+fn simpler_kinds_fit_simpler_sensors() {
+    // A sphere-shaped sensor (offset only): the offset fit recovers it to the noise.
+    let mut sensor = Sensor::fluxgate(11, SIGMA);
+    sensor.gain = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let samples = sensor.read_all(FIELD, &uniform_directions(10_000, 11), 11);
+    for fit in FitKind::ALL {
+        let cal = calibrate(&samples, &Options { fit, ..Options::default() }).unwrap();
+        for i in 0..3 {
+            assert!((cal.offset[i] - sensor.offset[i]).abs() < 0.05, "{fit}: {:?} vs {:?}", cal.offset, sensor.offset);
+        }
+    }
+    // A full sensor is beyond the offset fit: its residual stays at the gain errors.
+    let full = Sensor::fluxgate(12, SIGMA);
+    let samples = full.read_all(FIELD, &uniform_directions(10_000, 12), 12);
+    let off = calibrate(&samples, &Options { fit: FitKind::Offset, ..Options::default() }).unwrap();
+    let all = calibrate(&samples, &Options::default()).unwrap();
+    assert!(off.quality.unwrap().after.ptp > 20.0 * all.quality.unwrap().after.ptp);
+}
+
+#[test]
+fn partial_coverage_is_flagged() {
+    // Directions within 40° of +z: about 12 % of the sphere.
+    let sensor = Sensor::fluxgate(5, SIGMA);
+    let dirs: Vec<[f64; 3]> = uniform_directions(40_000, 5).into_iter().filter(|d| d[2] > 40f64.to_radians().cos()).collect();
+    let samples = sensor.read_all(FIELD, &dirs, 5);
+    match calibrate(&samples, &Options::default()) {
+        Ok(cal) => {
+            let q = cal.quality.unwrap();
+            assert!(q.coverage < 0.2 && q.warnings.low_coverage(), "{q:?}");
+        }
+        Err(e) => assert!(e.to_string().contains("cover"), "{e}"),
+    }
+}
+
+#[test]
+fn moving_average_window_reduces_noise() {
+    // A slow spiral through all directions, sampled densely: averaging 9 samples cuts σ by ~3.
+    let sensor = Sensor::fluxgate(9, 0.3);
+    let dirs = magcal_testsuite::spiral_directions(200_000);
+    let samples = sensor.read_all(FIELD, &dirs, 9);
+    let raw = calibrate(&samples, &Options::default()).unwrap().quality.unwrap().after.std;
+    let avg = calibrate(&samples, &Options { window: 9, ..Options::default() }).unwrap();
+    let q = avg.quality.unwrap();
+    assert_eq!(q.samples, 200_000 - 8);
+    assert!(q.after.std < raw / 2.0, "{} vs {raw}", q.after.std);
+}
