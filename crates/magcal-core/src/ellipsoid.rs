@@ -91,7 +91,7 @@ impl Ellipsoid {
     pub fn radii(&self) -> [f64; 3] {
         let eig = SymmetricEigen::new(mat3(self.shape)).eigenvalues;
         let mut r = [1.0 / math::sqrt(eig[0]), 1.0 / math::sqrt(eig[1]), 1.0 / math::sqrt(eig[2])];
-        r.sort_by(f64::total_cmp);
+        r.sort_unstable_by(f64::total_cmp);
         r
     }
 
@@ -305,7 +305,7 @@ impl EllipsoidAccumulator {
             m[idx(1, 0, 1)], m[idx(0, 1, 1)], m[idx(0, 0, 2)],
         ) / n;
         let mut spread = SymmetricEigen::new(cov).eigenvalues;
-        spread.as_mut_slice().sort_by(f64::total_cmp);
+        spread.as_mut_slice().sort_unstable_by(f64::total_cmp);
         let largest = spread[2].max(0.0);
         let size = math::norm(mean).max(math::sqrt(largest));
         // Nothing but rounding noise around the mean: the sensor did not move.
