@@ -165,12 +165,12 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     }
     let numeric = |r: &Row| r.fields.iter().filter(|f| parse_number(f, decimal_comma).is_some()).count();
 
-    // The table starts at the first row of at least three numbers that the next rows (up to
-    // three) match in width.
+    // The table starts at the first row of at least three numbers whose width the next rows
+    // (up to three) share; metadata lines before it have other widths.
     let start = (0..rows.len())
         .find(|&i| {
             let w = rows[i].fields.len();
-            numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w && numeric(r) >= 3)
+            numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w)
         })
         .ok_or_else(|| anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)"))?;
     let width = rows[start].fields.len();

@@ -147,7 +147,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }
     let doc = CalibrationDocument::new(&cal, log.units.clone());
-    let json = serde_json::to_string_pretty(&doc)? + "\n";
+    let json = output::to_json(&serde_json::to_value(&doc)?);
     match &args.output {
         Some(path) => output::write_atomically(path, json.as_bytes())?,
         None => std::io::stdout().write_all(json.as_bytes())?,

@@ -1,0 +1,158 @@
+//! End-to-end runs of the `magcal-cli` binary: what users see on stdout, stderr and disk.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_magcal-cli")).args(args).output().unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("magcal-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Fails unless the run ended with exit 1 and exactly one line on stderr, starting as an error
+/// and mentioning `needle`.
+fn assert_one_line_error(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
+    assert_eq!(err.lines().count(), 1, "stderr: {err}");
+    assert!(err.starts_with("magcal-cli: error: "), "{err}");
+    assert!(err.contains(needle), "expected {needle:?} in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.stdout.is_empty());
+}
+
+/// A unit sphere sampled on a spiral (no offset), written as CSV text.
+fn sphere_csv(n: usize, keep: impl Fn([f64; 3]) -> bool) -> String {
+    let mut s = String::from("x,y,z\n");
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    for i in 0..n {
+        let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let v = [40.0 + 48.0 * r * (golden * i as f64).cos(), -7.0 + 50.0 * r * (golden * i as f64).sin(), 3.0 + 52.0 * z];
+        if keep([r * (golden * i as f64).cos(), r * (golden * i as f64).sin(), z]) {
+            s += &format!("{},{},{}\n", v[0], v[1], v[2]);
+        }
+    }
+    s
+}
+
+#[test]
+fn calibrates_the_sample_log_to_the_json_contract() {
+    let sample = repo().join("data/sample.csv");
+    let out = run(&["calibrate", sample.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["format"], "magcal/1");
+    assert_eq!(doc["model"], "h_c = M (h_r - b)");
+    assert_eq!(doc["method"], "ellipsoid");
+    assert_eq!(doc["fit"], "full");
+    assert_eq!(doc["samples"], 22745);
+    assert!(doc["units"].is_null());
+    let m = doc["matrix"].as_array().unwrap();
+    assert!(m.len() == 3 && m.iter().all(|r| r.as_array().unwrap().len() == 3));
+    assert_eq!(doc["offset"].as_array().unwrap().len(), 3);
+    for side in ["before", "after"] {
+        for k in ["ptp", "variance", "std", "mean"] {
+            assert!(doc[side][k].as_f64().unwrap() > 0.0, "{side}.{k}");
+        }
+    }
+    let after_cv = doc["after"]["std"].as_f64().unwrap() / doc["after"]["mean"].as_f64().unwrap();
+    assert!(after_cv < 0.03, "{after_cv}");
+    assert!(doc["coverage"].as_f64().unwrap() > 0.9);
+    assert!(doc["warnings"].as_array().unwrap().is_empty());
+    // The summary goes to stderr.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("|h| after") && err.contains("coverage"), "{err}");
+}
+
+#[test]
+fn writes_the_file_given_by_o_and_nothing_to_stdout() {
+    let sample = repo().join("data/sample.csv");
+    let path = scratch("cal.json");
+    let out = run(&["calibrate", sample.to_str().unwrap(), "-o", path.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success());
+    assert!(out.stdout.is_empty() && out.stderr.is_empty());
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(doc["format"], "magcal/1");
+}
+
+#[test]
+fn bad_input_ends_with_one_clear_line_and_no_output_file() {
+    let cases: [(&str, String, &str); 6] = [
+        ("empty.csv", String::new(), "the file is empty"),
+        ("words.csv", "time,label\nnoon,north\n".into(), "no numeric rows"),
+        ("nan.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,nan,2\n".into(), "line 5, column y"),
+        ("cell.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2,north\n".into(), "line 5, column z: \"north\" is not a number"),
+        ("few.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n3,1,2\n0,0,1\n".into(), "too few samples: 5 distinct samples given, the full fit needs at least 9"),
+        (
+            "planar.csv",
+            (0..200).fold(String::from("x,y,z\n"), |s, i| {
+                let t = i as f64 * 0.05;
+                s + &format!("{},{},{}\n", 30.0 * t.cos(), 30.0 * t.sin(), 5.0)
+            }),
+            "the samples lie in a plane",
+        ),
+    ];
+    for (name, text, needle) in cases {
+        let input = scratch(name);
+        std::fs::write(&input, text).unwrap();
+        let output = scratch(&format!("{name}.json"));
+        let out = run(&["calibrate", input.to_str().unwrap(), "-o", output.to_str().unwrap()]);
+        assert_one_line_error(&out, needle);
+        assert!(out.stderr.starts_with(format!("magcal-cli: error: {}", input.display()).as_bytes()), "names the file");
+        assert!(!output.exists(), "{name}: partial output left behind");
+    }
+    let missing = run(&["calibrate", "no/such/log.csv"]);
+    assert_one_line_error(&missing, "cannot read no/such/log.csv");
+}
+
+#[test]
+fn low_coverage_is_refused_unless_forced() {
+    let input = scratch("cap.csv");
+    // Directions within about 45° of +z: 15 % of the sphere.
+    std::fs::write(&input, sphere_csv(4000, |u| u[2] > 0.7)).unwrap();
+    let output = scratch("cap.json");
+    let out = run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "-o", output.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    let last = err.lines().last().unwrap();
+    assert!(last.contains("refused: low coverage") && last.contains("needs 20%"), "{err}");
+    assert!(!output.exists());
+    let forced = run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "--force", "-o", output.to_str().unwrap()]);
+    assert!(forced.status.success());
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
+    assert!(doc["warnings"][0].as_str().unwrap().starts_with("low coverage"));
+}
+
+#[test]
+fn refuses_the_real_refuse_logs() {
+    for file in ["xio-fusion/sensor_data.csv", "px4-stationary/vehicle_magnetometer_0.csv"] {
+        let path = repo().join("tests/data/real").join(file);
+        let out = run(&["calibrate", path.to_str().unwrap(), "-q"]);
+        assert_one_line_error(&out, "% of the sphere");
+    }
+}
+
+#[test]
+fn options_field_window_and_columns() {
+    let input = scratch("full.csv");
+    std::fs::write(&input, sphere_csv(2000, |_| true)).unwrap();
+    let p = input.to_str().unwrap();
+    let given: serde_json::Value = serde_json::from_slice(&run(&["calibrate", p, "--field", "50", "-q"]).stdout).unwrap();
+    assert_eq!(given["field"], 50.0);
+    let no_rate = run(&["calibrate", p, "--window", "0.1"]);
+    assert_one_line_error(&no_rate, "--window needs a sample rate");
+    let windowed: serde_json::Value =
+        serde_json::from_slice(&run(&["calibrate", p, "--window", "0.1", "--rate", "10", "-q"]).stdout).unwrap();
+    assert_eq!(windowed["samples"], 2000);
+    let swapped: serde_json::Value = serde_json::from_slice(&run(&["calibrate", p, "--columns", "z,y,x", "-q"]).stdout).unwrap();
+    assert!((swapped["offset"][0].as_f64().unwrap() - 3.0).abs() < 1e-6, "{}", swapped["offset"]);
+}
