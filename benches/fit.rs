@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use magcal_core::{EllipsoidAccumulator, FitKind, Options, calibrate};
-use magcal_testsuite::{Sensor, uniform_directions};
+use magcal_testsuite::fluxgate_run;
 use nalgebra::DMatrix;
 
 const N: usize = 2_000_000;
@@ -39,8 +39,7 @@ fn design_matrix_svd(samples: &[[f64; 3]]) -> f64 {
 }
 
 fn main() {
-    let sensor = Sensor::fluxgate(1, 0.1);
-    let samples = sensor.read_all(44_000.0, &uniform_directions(N, 1), 1);
+    let samples = fluxgate_run(1, 0.1, 1.0, N).1.samples;
     let mbytes = (N * 24) as f64 / 1e6;
     println!("fit {N} samples ({mbytes:.0} MB of f64 triples), median of 5 runs");
 

@@ -2,22 +2,30 @@
 //! units, shifts, sample order, streaming against batch, merged halves.
 
 use magcal_core::{Calibration, Ellipsoid, EllipsoidAccumulator, FitKind, Options, calibrate};
-use magcal_testsuite::{Sensor, uniform_directions};
+use magcal_core::simulation::cap_directions;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use proptest::prelude::*;
 
-/// Random sensor and samples: gains 0.5–2, cross terms up to 0.2, offset up to 3 radii.
+/// A general linear sensor from `seed`: gains 0.5–2, cross terms up to ±0.1 (a rotated soft
+/// iron), offsets up to 1.5 radii, a deterministic wobble of 0.1 % of the radius as noise;
+/// read in `n` directions over the whole sphere.
 fn case(seed: u64, n: usize, radius: f64) -> (Vec<[f64; 3]>, f64) {
-    let mut sensor = Sensor::fluxgate(seed, 0.0);
-    let s = |k: u64| ((seed.wrapping_mul(6364136223846793005).wrapping_add(k) >> 33) % 1000) as f64 / 1000.0;
-    sensor.gain = [
+    let s = |k: u64| ((seed.wrapping_mul(6364136223846793005).wrapping_add(k.wrapping_mul(1442695040888963407)) >> 33) % 1000) as f64 / 1000.0;
+    let g = [
         [0.5 + 1.5 * s(1), 0.2 * (s(2) - 0.5), 0.2 * (s(3) - 0.5)],
         [0.0, 0.5 + 1.5 * s(4), 0.2 * (s(5) - 0.5)],
         [0.2 * (s(6) - 0.5), 0.0, 0.5 + 1.5 * s(7)],
     ];
-    sensor.offset = [radius * 3.0 * (s(8) - 0.5), radius * 3.0 * (s(9) - 0.5), radius * 3.0 * (s(10) - 0.5)];
-    sensor.noise = radius * 1e-3;
-    (sensor.read_all(radius, &uniform_directions(n, seed), seed), radius)
+    let b = [radius * 3.0 * (s(8) - 0.5), radius * 3.0 * (s(9) - 0.5), radius * 3.0 * (s(10) - 0.5)];
+    let samples = cap_directions(1.0, n, seed)
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let wobble = 1.0 + 1e-3 * (i as f64 * 0.7).sin();
+            core::array::from_fn(|r| b[r] + radius * wobble * (0..3).map(|c| g[r][c] * d[c]).sum::<f64>())
+        })
+        .collect();
+    (samples, radius)
 }
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -129,8 +137,11 @@ proptest! {
         prop_assert_eq!(left.count(), whole.count());
         for kind in FitKind::ALL {
             let (a, b) = (left.fit(kind).unwrap(), whole.fit(kind).unwrap());
+            // A sphere fitted to a 4:1 ellipsoid may put its centre thousands of radii away:
+            // agreement is judged relative to the size of what is compared.
+            let size = r.max(b.center.iter().fold(0.0f64, |m, c| m.max(c.abs())));
             for i in 0..3 {
-                prop_assert!(close(a.center[i], b.center[i], 1e-9 * r));
+                prop_assert!(close(a.center[i], b.center[i], 1e-9 * size), "{kind}: {:?} vs {:?}", a.center, b.center);
                 for j in 0..3 {
                     prop_assert!(close(a.shape[i][j] * r * r, b.shape[i][j] * r * r, 1e-9));
                 }

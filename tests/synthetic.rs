@@ -1,20 +1,19 @@
 //! Synthetic truth: a paper-typical fluxgate (44,000 nT field, < 1° non-orthogonality, < 0.5 %
 //! gain errors, offsets of tens of nT, σ = 0.1 nT, 20,000 samples) at full coverage.
 
+use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, full_sphere, simulate};
 use magcal_core::{FieldReference, FitKind, MatrixForm, Options, calibrate};
-use magcal_testsuite::{Sensor, full_sphere_ptp, uniform_directions};
+use magcal_testsuite::{FIELD, fluxgate_run};
 
-const FIELD: f64 = 44_000.0;
 const SIGMA: f64 = 0.1;
 
 #[test]
 fn full_fit_reaches_the_noise_at_full_coverage() {
     for seed in 1..=5 {
-        let sensor = Sensor::fluxgate(seed, SIGMA);
-        let samples = sensor.read_all(FIELD, &uniform_directions(20_000, seed), seed);
-        let cal = calibrate(&samples, &Options::default()).unwrap();
+        let (sensor, sim) = fluxgate_run(seed, SIGMA, 1.0, 20_000);
+        let cal = calibrate(&sim.samples, &Options::default()).unwrap();
         let q = cal.quality.unwrap();
-        let full = full_sphere_ptp(&cal, &sensor, cal.field);
+        let full = full_sphere(&cal, &sensor, FIELD).ptp;
         eprintln!("seed {seed}: full-sphere PTP {full:.4} nT, in-sample std {:.4} nT, PTP {:.3} nT", q.after.std, q.after.ptp);
         assert!(full < 0.05, "seed {seed}: full-sphere PTP {full} nT");
         // In-sample: the spread of |h_c| is the radial noise, σ.
@@ -28,8 +27,7 @@ fn full_fit_reaches_the_noise_at_full_coverage() {
 
 #[test]
 fn cholesky_and_symmetric_give_the_same_magnitudes() {
-    let sensor = Sensor::fluxgate(7, SIGMA);
-    let samples = sensor.read_all(FIELD, &uniform_directions(5_000, 7), 7);
+    let samples = fluxgate_run(7, SIGMA, 1.0, 5_000).1.samples;
     let a = calibrate(&samples, &Options::default()).unwrap();
     let b = calibrate(&samples, &Options { matrix: MatrixForm::Symmetric, ..Options::default() }).unwrap();
     for x in samples.iter().step_by(97) {
@@ -44,8 +42,7 @@ fn cholesky_and_symmetric_give_the_same_magnitudes() {
 
 #[test]
 fn reference_field_choices() {
-    let sensor = Sensor::fluxgate(3, SIGMA);
-    let samples = sensor.read_all(FIELD, &uniform_directions(5_000, 3), 3);
+    let samples = fluxgate_run(3, SIGMA, 1.0, 5_000).1.samples;
     let given = calibrate(&samples, &Options { field: FieldReference::Value(FIELD), ..Options::default() }).unwrap();
     assert_eq!(given.field, FIELD);
     assert!((given.quality.unwrap().after.mean - FIELD).abs() < 0.05);
@@ -63,9 +60,9 @@ fn reference_field_choices() {
 #[test]
 fn simpler_kinds_fit_simpler_sensors() {
     // A sphere-shaped sensor (offset only): the offset fit recovers it to the noise.
-    let mut sensor = Sensor::fluxgate(11, SIGMA);
-    sensor.gain = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    let samples = sensor.read_all(FIELD, &uniform_directions(10_000, 11), 11);
+    let sensor = Sensor { gains: [1.0; 3], angles: [0.0; 3], ..Sensor::fluxgate(11, SIGMA) };
+    let settings = Settings { sensor, trajectory: Trajectory::Coverage { coverage: 1.0, samples: 10_000 }, ..Settings::default() };
+    let samples = simulate(&settings).unwrap().samples;
     for fit in FitKind::ALL {
         let cal = calibrate(&samples, &Options { fit, ..Options::default() }).unwrap();
         for i in 0..3 {
@@ -73,8 +70,7 @@ fn simpler_kinds_fit_simpler_sensors() {
         }
     }
     // A full sensor is beyond the offset fit: its residual stays at the gain errors.
-    let full = Sensor::fluxgate(12, SIGMA);
-    let samples = full.read_all(FIELD, &uniform_directions(10_000, 12), 12);
+    let samples = fluxgate_run(12, SIGMA, 1.0, 10_000).1.samples;
     let off = calibrate(&samples, &Options { fit: FitKind::Offset, ..Options::default() }).unwrap();
     let all = calibrate(&samples, &Options::default()).unwrap();
     assert!(off.quality.unwrap().after.ptp > 20.0 * all.quality.unwrap().after.ptp);
@@ -82,10 +78,8 @@ fn simpler_kinds_fit_simpler_sensors() {
 
 #[test]
 fn partial_coverage_is_flagged() {
-    // Directions within 40° of +z: about 12 % of the sphere.
-    let sensor = Sensor::fluxgate(5, SIGMA);
-    let dirs: Vec<[f64; 3]> = uniform_directions(40_000, 5).into_iter().filter(|d| d[2] > 40f64.to_radians().cos()).collect();
-    let samples = sensor.read_all(FIELD, &dirs, 5);
+    // Directions on 12 % of the sphere.
+    let samples = fluxgate_run(5, SIGMA, 0.12, 5_000).1.samples;
     match calibrate(&samples, &Options::default()) {
         Ok(cal) => {
             let q = cal.quality.unwrap();
@@ -97,10 +91,15 @@ fn partial_coverage_is_flagged() {
 
 #[test]
 fn moving_average_window_reduces_noise() {
-    // A slow spiral through all directions, sampled densely: averaging 9 samples cuts σ by ~3.
-    let sensor = Sensor::fluxgate(9, 0.3);
-    let dirs = magcal_testsuite::spiral_directions(200_000);
-    let samples = sensor.read_all(FIELD, &dirs, 9);
+    // A slow tumble sampled fast: averaging 9 samples cuts σ by about 3.
+    let settings = Settings {
+        sensor: Sensor::fluxgate(9, 0.3),
+        field: earth_field(FIELD),
+        trajectory: Trajectory::Tumble { rev_per_s: 0.2, duration: 200.0 },
+        rate: 1000.0,
+        seed: 9,
+    };
+    let samples = simulate(&settings).unwrap().samples;
     let raw = calibrate(&samples, &Options::default()).unwrap().quality.unwrap().after.std;
     let avg = calibrate(&samples, &Options { window: 9, ..Options::default() }).unwrap();
     let q = avg.quality.unwrap();

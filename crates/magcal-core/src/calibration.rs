@@ -20,6 +20,8 @@ pub enum Method {
     /// The geometric approach: algebraic ellipsoid fit, M and b from the ellipsoid.
     #[default]
     Ellipsoid,
+    /// The true calibration of a simulated sensor.
+    Truth,
 }
 
 impl Method {
@@ -27,6 +29,7 @@ impl Method {
     pub const fn name(self) -> &'static str {
         match self {
             Method::Ellipsoid => "ellipsoid",
+            Method::Truth => "truth",
         }
     }
 }
@@ -36,7 +39,8 @@ impl FromStr for Method {
     fn from_str(s: &str) -> Result<Self, Error> {
         match s {
             "ellipsoid" => Ok(Method::Ellipsoid),
-            _ => Err(Error::InvalidOption { name: "method", expected: "ellipsoid" }),
+            "truth" => Ok(Method::Truth),
+            _ => Err(Error::InvalidOption { name: "method", expected: "ellipsoid or truth" }),
         }
     }
 }

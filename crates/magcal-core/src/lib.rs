@@ -28,11 +28,14 @@
 //! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
 //! - [`filter`]: the streaming moving average.
 //! - [`document`]: the calibration JSON (features `serde` + `alloc`).
+//! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
+//!   `simulation`).
 //!
 //! ## Features
 //! - `std` (default): implies `alloc`, native float math.
 //! - `alloc`: the 10×10 eigen-solve runs on faer; moving averages of any length; the median field.
 //! - `serde`: serialisation of the figures, and with `alloc` the JSON document.
+//! - `simulation`: the ground-truth simulator (needs `alloc`; no std).
 //!
 //! Without `alloc` everything but the median field and heap buffers works, on nalgebra's
 //! fixed-size matrices: accumulate, fit, apply, assess, average.
@@ -51,6 +54,8 @@ mod error;
 pub mod filter;
 mod math;
 pub mod metrics;
+#[cfg(feature = "simulation")]
+pub mod simulation;
 
 pub use calibration::{
     Calibration, FieldReference, MatrixForm, Method, Options, Quality, Warning, Warnings, calibrate, calibrate_iter,

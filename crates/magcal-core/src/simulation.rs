@@ -1,0 +1,335 @@
+//! Ground truth: a three-axis sensor model, the orientations it is turned through, and a judge
+//! that measures a calibration against the truth over the whole sphere.
+//!
+//! The sensor reads h_r = G h + b + n, with G = diag(g) T: three gains g and the three
+//! non-orthogonality angles of the paper's Fig. 1 (axis 1 along x; axis 2 tilted from y by v12
+//! towards x; axis 3 tilted from z by v13 towards x and v23 towards y), an offset b and white
+//! noise n of σ per axis; optionally a first-order low-pass (the sensor bandwidth) and a
+//! quantisation step. The true calibration is M = G⁻¹ with the same b, so that
+//! M (h_r − b) = h.
+//!
+//! Everything is seeded and deterministic: the same settings give the same samples, bit for bit.
+
+use alloc::vec::Vec;
+
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+use crate::calibration::{Calibration, Method};
+use crate::ellipsoid::FitKind;
+use crate::metrics::{MagnitudeStats, Metrics};
+use crate::{Error, math};
+
+/// A linear three-axis magnetometer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensor {
+    /// Gain of each axis (dimensionless, 1 = ideal).
+    pub gains: [f64; 3],
+    /// Non-orthogonality angles v12, v13, v23 in radians (Fig. 1 of the paper).
+    pub angles: [f64; 3],
+    /// Offset b, in field units.
+    pub offset: [f64; 3],
+    /// White noise σ per axis, in field units (0 = none).
+    pub noise: f64,
+    /// Quantisation step (one ADC count) in field units; 0 = none.
+    pub lsb: f64,
+    /// First-order −3 dB bandwidth in Hz; `f64::INFINITY` = none. Acts on moving trajectories.
+    pub bandwidth: f64,
+}
+
+impl Default for Sensor {
+    fn default() -> Self {
+        Self::ideal()
+    }
+}
+
+impl Sensor {
+    /// An ideal sensor: unit gains, orthogonal axes, no offset, no noise, no filter.
+    pub const fn ideal() -> Self {
+        Self { gains: [1.0; 3], angles: [0.0; 3], offset: [0.0; 3], noise: 0.0, lsb: 0.0, bandwidth: f64::INFINITY }
+    }
+
+    /// A paper-typical fluxgate drawn from `seed`: gains within ±0.5 %, non-orthogonality below
+    /// 1°, offsets within ±10 nT (field units taken as nT), noise σ, no filter.
+    pub fn fluxgate(seed: u64, noise: f64) -> Self {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut u = |a: f64| (rng.random::<f64>() * 2.0 - 1.0) * a;
+        let deg = core::f64::consts::PI / 180.0;
+        Self {
+            gains: [1.0 + u(0.005), 1.0 + u(0.005), 1.0 + u(0.005)],
+            angles: [u(deg), u(deg), u(deg)],
+            offset: [u(10.0), u(10.0), u(10.0)],
+            noise,
+            lsb: 0.0,
+            bandwidth: f64::INFINITY,
+        }
+    }
+
+    /// G = diag(gains) T(angles), row-major: the reading is G h + b.
+    pub fn matrix(&self) -> [[f64; 3]; 3] {
+        let [v12, v13, v23] = self.angles;
+        let (s13, s23) = (libm::sin(v13), libm::sin(v23));
+        let t = [
+            [1.0, 0.0, 0.0],
+            [libm::sin(v12), libm::cos(v12), 0.0],
+            [s13, s23, math::sqrt(1.0 - s13 * s13 - s23 * s23)],
+        ];
+        core::array::from_fn(|i| core::array::from_fn(|j| self.gains[i] * t[i][j]))
+    }
+
+    /// The noise-free static reading of field vector `h`: G h + b.
+    pub fn read(&self, h: [f64; 3]) -> [f64; 3] {
+        let g = self.matrix();
+        core::array::from_fn(|i| g[i][0] * h[0] + g[i][1] * h[1] + g[i][2] * h[2] + self.offset[i])
+    }
+
+    /// The true calibration for a field of magnitude `field`: M = G⁻¹, b = the offset.
+    pub fn truth(&self, field: f64) -> Result<Calibration, Error> {
+        let g = self.matrix();
+        let inv = Matrix3::from_fn(|i, j| g[i][j])
+            .try_inverse()
+            .ok_or(Error::InvalidOption { name: "sensor", expected: "gains and angles giving an invertible sensor matrix" })?;
+        Ok(Calibration {
+            matrix: core::array::from_fn(|i| core::array::from_fn(|j| inv[(i, j)])),
+            offset: self.offset,
+            field,
+            method: Method::Truth,
+            fit: FitKind::Full,
+            quality: None,
+        })
+    }
+}
+
+/// How the sensor is turned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Trajectory {
+    /// Static orientations whose field directions (in the sensor frame) fill a spherical cap of
+    /// `coverage` (0..=1) of the sphere's area uniformly, in a low-discrepancy (scrambled Sobol)
+    /// order: the paper's simulated coverage. The cap is centred on the sensor's +z axis.
+    Coverage {
+        /// Fraction of the sphere's area covered.
+        coverage: f64,
+        /// Number of samples.
+        samples: usize,
+    },
+    /// Random hand-like tumbling: constant angular speed about an axis that wanders (correlation
+    /// time 1 s) from a random start orientation.
+    Tumble {
+        /// Angular speed in revolutions per second (the paper's hand rotation: about 1).
+        rev_per_s: f64,
+        /// Duration in seconds (the paper: about 120).
+        duration: f64,
+    },
+}
+
+/// Everything a simulation depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// The sensor.
+    pub sensor: Sensor,
+    /// Field vector in the world frame (its norm is |B|).
+    pub field: [f64; 3],
+    /// How the sensor is turned.
+    pub trajectory: Trajectory,
+    /// ADC sample rate in Hz.
+    pub rate: f64,
+    /// Seed of every random draw.
+    pub seed: u64,
+}
+
+impl Default for Settings {
+    /// The paper's Earth field (44,000 nT, inclined 60° down), a seeded fluxgate with σ = 0.1 nT,
+    /// full coverage with 20,000 samples at 250 Hz.
+    fn default() -> Self {
+        Self {
+            sensor: Sensor::fluxgate(1, 0.1),
+            field: earth_field(44_000.0),
+            trajectory: Trajectory::Coverage { coverage: 1.0, samples: 20_000 },
+            rate: 250.0,
+            seed: 1,
+        }
+    }
+}
+
+/// A field of magnitude `magnitude` inclined 60° below the horizontal, pointing north (x).
+pub fn earth_field(magnitude: f64) -> [f64; 3] {
+    let inc = 60f64.to_radians();
+    [magnitude * libm::cos(inc), 0.0, -magnitude * libm::sin(inc)]
+}
+
+/// Simulated samples with their truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// Sample times in seconds (i / rate).
+    pub time: Vec<f64>,
+    /// Raw readings h_r.
+    pub samples: Vec<[f64; 3]>,
+    /// The true field direction in the sensor frame at each sample (unit vectors).
+    pub directions: Vec<[f64; 3]>,
+    /// The true calibration.
+    pub truth: Calibration,
+}
+
+impl Settings {
+    /// Checks every setting.
+    pub fn validate(&self) -> Result<(), Error> {
+        let s = &self.sensor;
+        let ok = |c: bool, name, expected| if c { Ok(()) } else { Err(Error::InvalidOption { name, expected }) };
+        ok(s.gains.iter().all(|g| g.is_finite() && *g > 0.0), "gains", "finite gains > 0")?;
+        ok(s.angles.iter().all(|a| a.is_finite() && a.abs() < 0.5), "angles", "non-orthogonality angles below 0.5 rad")?;
+        ok(s.offset.iter().all(|b| b.is_finite()), "offset", "a finite offset")?;
+        ok(s.noise.is_finite() && s.noise >= 0.0, "noise", "a noise sigma >= 0")?;
+        ok(s.lsb.is_finite() && s.lsb >= 0.0, "lsb", "a quantisation step >= 0")?;
+        ok(s.bandwidth > 0.0, "bandwidth", "a bandwidth > 0 Hz (infinity for none)")?;
+        ok(math::norm(self.field) > 0.0 && math::is_finite3(self.field), "field", "a finite non-zero field")?;
+        ok(self.rate.is_finite() && self.rate > 0.0, "rate", "a sample rate > 0 Hz")?;
+        match self.trajectory {
+            Trajectory::Coverage { coverage, samples } => {
+                ok(coverage > 0.0 && coverage <= 1.0, "coverage", "a fraction in (0, 1]")?;
+                ok(samples > 0, "samples", "at least 1 sample")
+            }
+            Trajectory::Tumble { rev_per_s, duration } => {
+                ok(rev_per_s.is_finite() && rev_per_s > 0.0, "rotation rate", "a rate > 0 rev/s")?;
+                ok(duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0, "duration", "a duration of at least one sample")
+            }
+        }
+    }
+}
+
+/// Runs a simulation.
+pub fn simulate(settings: &Settings) -> Result<Simulation, Error> {
+    settings.validate()?;
+    let magnitude = math::norm(settings.field);
+    let sensor = &settings.sensor;
+    let (time, directions, clean) = match settings.trajectory {
+        Trajectory::Coverage { coverage, samples } => {
+            let dirs = cap_directions(coverage, samples, settings.seed);
+            let clean = dirs.iter().map(|d| sensor.read(d.map(|c| c * magnitude))).collect();
+            ((0..samples).map(|i| i as f64 / settings.rate).collect(), dirs, clean)
+        }
+        Trajectory::Tumble { rev_per_s, duration } => tumble(settings, rev_per_s, duration),
+    };
+    // Noise from its own stream, so that the same seed gives the same trajectory with or
+    // without noise.
+    let mut rng = StdRng::seed_from_u64(settings.seed ^ 0x6e6f_6973_655f_7374);
+    let normal = Normal::new(0.0, 1.0).map_err(|_| Error::SolverFailed { step: "the noise distribution" })?;
+    let samples = clean
+        .into_iter()
+        .map(|r: [f64; 3]| {
+            r.map(|v| {
+                let v = if sensor.noise > 0.0 { v + sensor.noise * normal.sample(&mut rng) } else { v };
+                if sensor.lsb > 0.0 { libm::round(v / sensor.lsb) * sensor.lsb } else { v }
+            })
+        })
+        .collect();
+    Ok(Simulation { time, samples, directions, truth: sensor.truth(magnitude)? })
+}
+
+/// `n` directions uniform over the cap z ≥ 1 − 2 `coverage`, from scrambled Sobol points mapped
+/// by the equal-area (Archimedes) projection. Blocks of 2¹⁶ use successive seeds.
+pub fn cap_directions(coverage: f64, n: usize, seed: u64) -> Vec<[f64; 3]> {
+    (0..n)
+        .map(|i| {
+            let (index, block) = ((i % 65_536) as u32, (i / 65_536) as u32);
+            let s = (seed as u32) ^ ((seed >> 32) as u32) ^ block.wrapping_mul(0x9e37_79b9);
+            let u = sobol_burley::sample(index, 0, s) as f64;
+            let v = sobol_burley::sample(index, 1, s) as f64;
+            let z = 1.0 - 2.0 * coverage * u;
+            let r = math::sqrt((1.0 - z * z).max(0.0));
+            let phi = 2.0 * core::f64::consts::PI * v;
+            [r * libm::cos(phi), r * libm::sin(phi), z]
+        })
+        .collect()
+}
+
+/// Hand-like tumbling: returns times, true directions and filtered noise-free readings.
+fn tumble(settings: &Settings, rev_per_s: f64, duration: f64) -> (Vec<f64>, Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let sensor = &settings.sensor;
+    let mut rng = StdRng::seed_from_u64(settings.seed);
+    let normal = Normal::new(0.0, 1.0).expect("unit normal");
+    let n = (duration * settings.rate) as usize;
+    let dt_sample = 1.0 / settings.rate;
+    let omega = 2.0 * core::f64::consts::PI * rev_per_s;
+    // Substeps keep the rotation between two field evaluations below 0.1°, so the
+    // piecewise-linear filter input is exact to ~1e-7 of the field.
+    let substeps = libm::ceil(omega * dt_sample / 0.1f64.to_radians()).max(1.0) as usize;
+    let dt = dt_sample / substeps as f64;
+    let tau = if sensor.bandwidth.is_finite() { 1.0 / (2.0 * core::f64::consts::PI * sensor.bandwidth) } else { 0.0 };
+    let decay = if tau > 0.0 { libm::exp(-dt / tau) } else { 0.0 };
+    let field = Vector3::from(settings.field);
+
+    // Shoemake's uniform random orientation.
+    let (u1, u2, u3) = (rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>());
+    let two_pi = 2.0 * core::f64::consts::PI;
+    let mut q = UnitQuaternion::from_quaternion(Quaternion::new(
+        math::sqrt(u1) * libm::cos(two_pi * u3),
+        math::sqrt(1.0 - u1) * libm::sin(two_pi * u2),
+        math::sqrt(1.0 - u1) * libm::cos(two_pi * u2),
+        math::sqrt(u1) * libm::sin(two_pi * u3),
+    ));
+    let mut axis = Vector3::new(normal.sample(&mut rng), normal.sample(&mut rng), normal.sample(&mut rng)).normalize();
+    let read_at = |q: &UnitQuaternion<f64>| -> ([f64; 3], [f64; 3]) {
+        let h = q.inverse_transform_vector(&field);
+        let d = h / h.norm();
+        ((d.into()), sensor.read(h.into()))
+    };
+    let (_, mut x_prev) = read_at(&q);
+    let mut y = x_prev; // the filter starts settled
+    let (mut time, mut dirs, mut out) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    for i in 0..n {
+        if i > 0 {
+            for _ in 0..substeps {
+                // The axis wanders: an Ornstein-Uhlenbeck step with a 1 s correlation time.
+                let kick = Vector3::new(normal.sample(&mut rng), normal.sample(&mut rng), normal.sample(&mut rng));
+                axis = (axis + kick * math::sqrt(2.0 * dt)).normalize();
+                q *= UnitQuaternion::from_scaled_axis(axis * (omega * dt));
+                let (_, x) = read_at(&q);
+                // Exact first-order response to an input linear over the step.
+                y = core::array::from_fn(|k| {
+                    if tau == 0.0 {
+                        x[k]
+                    } else {
+                        let slope = (x[k] - x_prev[k]) / dt;
+                        x[k] - slope * tau + (y[k] - x_prev[k] + slope * tau) * decay
+                    }
+                });
+                x_prev = x;
+            }
+        }
+        let (d, _) = read_at(&q);
+        time.push(i as f64 * dt_sample);
+        dirs.push(d);
+        out.push(y);
+    }
+    (time, dirs, out)
+}
+
+/// `n` directions of a Fibonacci lattice, evenly spread over the whole sphere.
+pub fn fibonacci_directions(n: usize) -> Vec<[f64; 3]> {
+    let golden = core::f64::consts::PI * (3.0 - math::sqrt(5.0));
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = math::sqrt(1.0 - z * z);
+            let p = golden * i as f64;
+            [r * libm::cos(p), r * libm::sin(p), z]
+        })
+        .collect()
+}
+
+/// Number of directions over which [`full_sphere`] judges.
+pub const JUDGE_DIRECTIONS: usize = 20_000;
+
+/// Statistics of |h_c| when `cal` is applied to the noise-free static readings of `sensor` in a
+/// field of magnitude `field`, over 20,000 directions covering the whole sphere: the error a
+/// survey suffers, whatever orientations the calibration data covered. `rms_error` is against
+/// `field`, so a wrong scale shows there.
+pub fn full_sphere(cal: &Calibration, sensor: &Sensor, field: f64) -> Metrics {
+    let mut stats = MagnitudeStats::new();
+    for d in fibonacci_directions(JUDGE_DIRECTIONS) {
+        stats.push_vector(cal.apply(sensor.read(d.map(|c| c * field))));
+    }
+    stats.finish(field)
+}
