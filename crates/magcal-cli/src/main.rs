@@ -4,6 +4,7 @@
 
 mod csv_log;
 mod output;
+mod simulate;
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -28,6 +29,8 @@ enum Command {
     /// Writes the calibration JSON (h_c = M (h_r - b), column vectors, M row-major) to stdout
     /// or to -o, and a short summary to stderr.
     Calibrate(CalibrateArgs),
+    /// Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it.
+    Simulate(simulate::SimulateArgs),
 }
 
 #[derive(clap::Args)]
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate(&args),
+        Command::Simulate(args) => simulate::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

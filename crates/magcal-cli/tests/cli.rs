@@ -156,3 +156,28 @@ fn options_field_window_and_columns() {
     let swapped: serde_json::Value = serde_json::from_slice(&run(&["calibrate", p, "--columns", "z,y,x", "-q"]).stdout).unwrap();
     assert!((swapped["offset"][0].as_f64().unwrap() - 3.0).abs() < 1e-6, "{}", swapped["offset"]);
 }
+
+#[test]
+fn simulate_writes_a_log_and_its_truth_that_calibrate_recovers() {
+    let log = scratch("sim.csv");
+    let out = run(&["simulate", "--coverage", "1", "--samples", "5000", "--noise", "0.1", "--seed", "3", "-o", log.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch("sim.truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["method"], "truth");
+    assert_eq!(truth["simulation"]["trajectory"]["coverage"], 1.0);
+    assert_eq!(truth["simulation"]["sensor"]["noise_sigma_nT"], 0.1);
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.starts_with("t,x,y,z\n"));
+    assert_eq!(text.lines().count(), 5001);
+    let cal: serde_json::Value =
+        serde_json::from_slice(&run(&["calibrate", log.to_str().unwrap(), "--field", "44000", "--matrix", "symmetric", "-q"]).stdout).unwrap();
+    // The fitted offset is the true one to well under a nT.
+    for i in 0..3 {
+        let (fit, t) = (cal["offset"][i].as_f64().unwrap(), truth["offset"][i].as_f64().unwrap());
+        assert!((fit - t).abs() < 0.05, "offset {i}: {fit} vs {t}");
+    }
+    let bad = run(&["simulate", "-o", scratch("sim.mcap").to_str().unwrap()]);
+    assert_one_line_error(&bad, "expected a .csv file");
+    let bad = run(&["simulate", "--coverage", "2", "-o", log.to_str().unwrap()]);
+    assert_one_line_error(&bad, "coverage");
+}

@@ -1,0 +1,114 @@
+//! `magcal-cli simulate`: a seeded simulated rotation written as a log, with its truth beside it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use magcal_core::document::CalibrationDocument;
+use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, simulate};
+
+use crate::output::{self, AtomicFile};
+
+/// Options of `magcal-cli simulate`.
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    /// Fraction of the sphere's area covered uniformly (static orientations, low-discrepancy).
+    #[arg(long, conflicts_with = "duration")]
+    coverage: Option<f64>,
+    /// Number of samples of a coverage run.
+    #[arg(long, default_value_t = 20_000, conflicts_with = "duration")]
+    samples: usize,
+    /// Duration in seconds of a hand-like tumbling run (instead of a coverage run).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Angular speed of the tumbling, revolutions per second.
+    #[arg(long, default_value_t = 1.0, requires = "duration")]
+    rotation: f64,
+    /// White noise σ per axis, nT.
+    #[arg(long, default_value_t = 0.1)]
+    noise: f64,
+    /// ADC sample rate, Hz.
+    #[arg(long, default_value_t = 250.0)]
+    rate: f64,
+    /// Sensor bandwidth (first-order), Hz; none by default.
+    #[arg(long)]
+    bandwidth: Option<f64>,
+    /// Quantisation step, nT; none by default.
+    #[arg(long)]
+    lsb: Option<f64>,
+    /// Field magnitude |B|, nT (inclined 60° down).
+    #[arg(long, default_value_t = 44_000.0)]
+    field: f64,
+    /// Seed of the sensor's errors, the trajectory and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output log: FILE.csv (columns t,x,y,z). The truth goes to FILE's stem + .truth.json.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// Runs the simulation and writes the log and its truth.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if ext != "csv" {
+        bail!("{}: unsupported output format {ext:?}: expected a .csv file", args.output.display());
+    }
+    let sensor = Sensor {
+        bandwidth: args.bandwidth.unwrap_or(f64::INFINITY),
+        lsb: args.lsb.unwrap_or(0.0),
+        ..Sensor::fluxgate(args.seed, args.noise)
+    };
+    let trajectory = match args.duration {
+        Some(duration) => Trajectory::Tumble { rev_per_s: args.rotation, duration },
+        None => Trajectory::Coverage { coverage: args.coverage.unwrap_or(1.0), samples: args.samples },
+    };
+    let settings = Settings { sensor, field: earth_field(args.field), trajectory, rate: args.rate, seed: args.seed };
+    let sim = simulate(&settings).context("cannot simulate")?;
+
+    let truth_path = truth_path(&args.output);
+    let mut truth = serde_json::to_value(CalibrationDocument::new(&sim.truth, Some("nT".into())))?;
+    truth["simulation"] = settings_json(&settings);
+    let mut log = AtomicFile::create(&args.output)?;
+    {
+        let mut w = csv::Writer::from_writer(&mut log);
+        w.write_record(["t", "x", "y", "z"])?;
+        for (t, x) in sim.time.iter().zip(&sim.samples) {
+            w.serialize((t, x[0], x[1], x[2]))?;
+        }
+        w.flush()?;
+    }
+    log.flush()?;
+    output::write_atomically(&truth_path, output::to_json(&truth).as_bytes())?;
+    log.commit()?;
+    let mut err = std::io::stderr().lock();
+    let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), args.rate, truth_path.display());
+    Ok(())
+}
+
+/// FILE.csv → FILE.truth.json
+fn truth_path(log: &Path) -> PathBuf {
+    let stem = log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    log.with_file_name(format!("{stem}.truth.json"))
+}
+
+fn settings_json(s: &Settings) -> serde_json::Value {
+    let sensor = &s.sensor;
+    let trajectory = match s.trajectory {
+        Trajectory::Coverage { coverage, samples } => serde_json::json!({"kind": "coverage", "coverage": coverage, "samples": samples}),
+        Trajectory::Tumble { rev_per_s, duration } => serde_json::json!({"kind": "tumble", "rev_per_s": rev_per_s, "duration_s": duration}),
+    };
+    serde_json::json!({
+        "field_vector_nT": s.field,
+        "rate_hz": s.rate,
+        "seed": s.seed,
+        "trajectory": trajectory,
+        "sensor": {
+            "gains": sensor.gains,
+            "nonorthogonality_rad": {"v12": sensor.angles[0], "v13": sensor.angles[1], "v23": sensor.angles[2]},
+            "offset_nT": sensor.offset,
+            "noise_sigma_nT": sensor.noise,
+            "lsb_nT": if sensor.lsb > 0.0 { serde_json::json!(sensor.lsb) } else { serde_json::Value::Null },
+            "bandwidth_hz": if sensor.bandwidth.is_finite() { serde_json::json!(sensor.bandwidth) } else { serde_json::Value::Null },
+        },
+    })
+}
