@@ -20,6 +20,9 @@ pub enum Method {
     /// The geometric approach: algebraic ellipsoid fit, M and b from the ellipsoid.
     #[default]
     Ellipsoid,
+    /// The paper's "AI" approach: a 3 → 3 → 3 → 3 linear network trained by gradient descent
+    /// (see [`crate::network`]).
+    Network,
     /// The true calibration of a simulated sensor.
     Truth,
 }
@@ -29,6 +32,7 @@ impl Method {
     pub const fn name(self) -> &'static str {
         match self {
             Method::Ellipsoid => "ellipsoid",
+            Method::Network => "network",
             Method::Truth => "truth",
         }
     }
@@ -39,8 +43,9 @@ impl FromStr for Method {
     fn from_str(s: &str) -> Result<Self, Error> {
         match s {
             "ellipsoid" => Ok(Method::Ellipsoid),
+            "network" => Ok(Method::Network),
             "truth" => Ok(Method::Truth),
-            _ => Err(Error::InvalidOption { name: "method", expected: "ellipsoid or truth" }),
+            _ => Err(Error::InvalidOption { name: "method", expected: "ellipsoid, network or truth" }),
         }
     }
 }

@@ -27,13 +27,15 @@
 //! - [`calibration`]: the model, its options (matrix form, reference field), apply, assess.
 //! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
 //! - [`filter`]: the streaming moving average.
+//! - [`network`]: the paper's linear-network calibration (feature `alloc`).
 //! - [`document`]: the calibration JSON (features `serde` + `alloc`).
 //! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
 //!   `simulation`).
 //!
 //! ## Features
 //! - `std` (default): implies `alloc`, native float math.
-//! - `alloc`: the 10×10 eigen-solve runs on faer; moving averages of any length; the median field.
+//! - `alloc`: the 10×10 eigen-solve runs on faer; moving averages of any length; the median field;
+//!   the network trainer.
 //! - `serde`: serialisation of the figures, and with `alloc` the JSON document.
 //! - `simulation`: the ground-truth simulator (needs `alloc`; no std).
 //!
@@ -54,6 +56,8 @@ mod error;
 pub mod filter;
 mod math;
 pub mod metrics;
+#[cfg(feature = "alloc")]
+pub mod network;
 #[cfg(feature = "simulation")]
 pub mod simulation;
 

@@ -1,0 +1,514 @@
+//! The paper's "AI" calibration: a 3 → 3 → 3 → 3 network with linear activations and biases,
+//! trained by mini-batch gradient descent with dropout.
+//!
+//! With linear activations the trained network is an affine map, y = M_net x + b_net (the
+//! paper's eq. 5), so it becomes an ordinary [`Calibration`] with M = M_net and
+//! b = −M_net⁻¹ b_net: apply, JSON, Python and firmware need nothing new.
+//!
+//! # What the network is trained on ([`Targets`])
+//! - [`Targets::Paper`]: the paper's eq. 3, each raw sample's closest point on the sphere of
+//!   radius B (the median of the raw norms) centred at the origin. Each target keeps its raw
+//!   sample's direction error, so no linear map can do much better than the raw data's shape
+//!   allows; kept by name for faithfulness.
+//! - [`Targets::Reprojected`]: start as `Paper`, then re-project the network's own outputs onto
+//!   the sphere and retrain, round after round. Converges to the geometric optimum, slowly.
+//! - [`Targets::Magnitude`] (the default): no per-sample targets; the loss is the scalar
+//!   calibration objective itself, mean (|y| − B)², starting from a sphere fit. It reaches the
+//!   geometric fit's spread because it minimises exactly the figure the survey needs.
+//!
+//! # Dropout, as implemented
+//! The paper says "dropout on two neurons every 30 epochs". Our reading: on every epoch whose
+//! number (from 1) is a multiple of `dropout_period` (30), `dropout_count` (2) of the six hidden
+//! neurons, drawn at random, output zero for that whole epoch; the kept neurons of a layer are
+//! scaled by 3 / (neurons kept in that layer), so the expected activation is unchanged
+//! (inverted dropout). Validation, early stopping and the final map use the whole network.
+//!
+//! # Numerics
+//! Inputs are normalised (mean removed, divided by the RMS spread), outputs by B (and, for
+//! targets, their own mean and spread); the normalisation is folded back into M and b. The step
+//! size decays geometrically from `learning_rate` to `learning_rate × final_rate_ratio` over the
+//! run: a fluxgate's optimum is sharp to ~1e-7 of the field, which a constant step cannot reach.
+//! Training is deterministic: the same samples, options and seed give the same bits.
+
+use alloc::vec::Vec;
+
+use nalgebra::Matrix3;
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
+
+use crate::calibration::{Calibration, FieldReference, Method, median_norm};
+use crate::ellipsoid::{EllipsoidAccumulator, FitKind};
+use crate::{Error, math};
+
+/// What the network learns to produce.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Targets {
+    /// The paper's eq. 3: each sample's closest point on the origin-centred sphere.
+    Paper,
+    /// Paper targets, then the network's own outputs re-projected onto the sphere, each round.
+    Reprojected,
+    /// The loss mean (|y| − B)², from a sphere-fit start. The default.
+    #[default]
+    Magnitude,
+}
+
+impl Targets {
+    /// The name used on the command line and in Python.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Targets::Paper => "paper",
+            Targets::Reprojected => "reprojected",
+            Targets::Magnitude => "magnitude",
+        }
+    }
+}
+
+impl core::str::FromStr for Targets {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "paper" => Ok(Targets::Paper),
+            "reprojected" => Ok(Targets::Reprojected),
+            "magnitude" => Ok(Targets::Magnitude),
+            _ => Err(Error::InvalidOption { name: "targets", expected: "paper, reprojected or magnitude" }),
+        }
+    }
+}
+
+/// The gradient step rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Optimizer {
+    /// Adam (β₁ = 0.9, β₂ = 0.999, ε = 1e-12 in normalised units). The default.
+    #[default]
+    Adam,
+    /// Plain stochastic gradient descent with momentum 0.9.
+    Sgd,
+}
+
+/// Settings of the network calibration. Defaults in brackets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NetworkOptions {
+    /// What the network is trained on [`Targets::Magnitude`].
+    pub targets: Targets,
+    /// Step rule [`Optimizer::Adam`].
+    pub optimizer: Optimizer,
+    /// Epochs (passes over the training split) per round [300].
+    pub epochs: usize,
+    /// Samples per gradient step [1024].
+    pub batch_size: usize,
+    /// Initial step size in normalised units [`None`: for Adam 1e-3 from the magnitude mode's
+    /// sphere-fit start and 1e-2 from the random start of the other modes; for SGD 0.05, near
+    /// the stable limit of momentum 0.9 on these normalised losses].
+    pub learning_rate: Option<f64>,
+    /// The step size at the end of a round, as a fraction of the initial one [1e-3].
+    pub final_rate_ratio: f64,
+    /// Hidden neurons dropped on dropout epochs [2]; 0 = no dropout.
+    pub dropout_count: usize,
+    /// Dropout on every epoch that is a multiple of this [30].
+    pub dropout_period: usize,
+    /// Fraction of the samples held out for validation and early stopping [0.1].
+    pub validation: f64,
+    /// Stop a round after this many epochs without a better validation loss [100]; 0 = never.
+    pub patience: usize,
+    /// Re-projection rounds of [`Targets::Reprojected`] [20].
+    pub rounds: usize,
+    /// Reference field B [`FieldReference::MeanRadius`]: for `Magnitude` the radius of the
+    /// starting sphere fit; for `Paper` and `Reprojected` the median of the raw norms (the
+    /// paper's choice). `Value(B)` overrides both; `Median` forces the median.
+    pub field: FieldReference,
+    /// Moving-average window in samples applied before training; 0 or 1 = off [0].
+    pub window: usize,
+    /// Seed of the split, the initial weights, the batch order and the dropout [0].
+    pub seed: u64,
+}
+
+impl Default for NetworkOptions {
+    fn default() -> Self {
+        Self {
+            targets: Targets::Magnitude,
+            optimizer: Optimizer::Adam,
+            epochs: 300,
+            batch_size: 1024,
+            learning_rate: None,
+            final_rate_ratio: 1e-3,
+            dropout_count: 2,
+            dropout_period: 30,
+            validation: 0.1,
+            patience: 100,
+            rounds: 20,
+            field: FieldReference::MeanRadius,
+            window: 0,
+            seed: 0,
+        }
+    }
+}
+
+impl NetworkOptions {
+    /// Checks every setting; [`calibrate`] calls it first.
+    pub fn validate(&self) -> Result<(), Error> {
+        let ok = |c: bool, name, expected| if c { Ok(()) } else { Err(Error::InvalidOption { name, expected }) };
+        ok(self.epochs >= 1, "epochs", "at least 1")?;
+        ok(self.batch_size >= 1, "batch_size", "at least 1")?;
+        ok(self.learning_rate.is_none_or(|r| r.is_finite() && r > 0.0), "learning_rate", "a step size > 0")?;
+        ok(self.final_rate_ratio.is_finite() && self.final_rate_ratio > 0.0 && self.final_rate_ratio <= 1.0, "final_rate_ratio", "a fraction in (0, 1]")?;
+        ok(self.dropout_count <= 4, "dropout_count", "at most 4 of the 6 hidden neurons")?;
+        ok(self.dropout_count == 0 || self.dropout_period >= 1, "dropout_period", "at least 1 epoch")?;
+        ok((0.0..0.9).contains(&self.validation), "validation", "a fraction in [0, 0.9)")?;
+        ok(self.rounds >= 1, "rounds", "at least 1")?;
+        if let FieldReference::Value(b) = self.field {
+            ok(b.is_finite() && b > 0.0, "field", "a finite field magnitude > 0")?;
+        }
+        Ok(())
+    }
+}
+
+/// Progress of training, reported once per epoch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Round (from 1; always 1 but for `Reprojected`).
+    pub round: usize,
+    /// Rounds in all.
+    pub rounds: usize,
+    /// Epoch within the round (from 1).
+    pub epoch: usize,
+    /// Epochs per round.
+    pub epochs: usize,
+    /// Mean training loss of the epoch (normalised units).
+    pub loss: f64,
+    /// Validation loss after the epoch (normalised units; the training loss without a split).
+    pub validation_loss: f64,
+}
+
+/// The three layers' weights (row-major 3×3) and biases, flattened: layer l holds
+/// `[12 l .. 12 l + 9]` weights and `[12 l + 9 .. 12 l + 12]` biases.
+type Params = [f64; 36];
+
+#[inline]
+fn layer(p: &Params, l: usize, x: [f64; 3]) -> [f64; 3] {
+    let w = &p[12 * l..12 * l + 12];
+    [
+        w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[9],
+        w[3] * x[0] + w[4] * x[1] + w[5] * x[2] + w[10],
+        w[6] * x[0] + w[7] * x[1] + w[8] * x[2] + w[11],
+    ]
+}
+
+#[inline]
+fn mask(x: [f64; 3], m: [f64; 3]) -> [f64; 3] {
+    [x[0] * m[0], x[1] * m[1], x[2] * m[2]]
+}
+
+/// The whole network as an affine map A x + c.
+fn affine(p: &Params) -> (Matrix3<f64>, [f64; 3]) {
+    let w = |l: usize| Matrix3::from_fn(|i, j| p[12 * l + 3 * i + j]);
+    let a = w(2) * w(1) * w(0);
+    let c = layer(p, 2, layer(p, 1, [p[9], p[10], p[11]]));
+    (a, c)
+}
+
+/// Training data in normalised units.
+struct Problem {
+    x: Vec<[f64; 3]>,
+    /// Per-sample targets (normalised), or empty for the magnitude loss.
+    t: Vec<[f64; 3]>,
+}
+
+impl Problem {
+    /// Loss of one output and its gradient with respect to the output.
+    #[inline]
+    fn loss(&self, i: usize, y: [f64; 3]) -> (f64, [f64; 3]) {
+        if self.t.is_empty() {
+            let r = math::norm(y);
+            let e = r - 1.0;
+            let k = if r > 0.0 { 2.0 * e / r } else { 0.0 };
+            (e * e, [k * y[0], k * y[1], k * y[2]])
+        } else {
+            let t = self.t[i];
+            let d = [y[0] - t[0], y[1] - t[1], y[2] - t[2]];
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2], [2.0 * d[0], 2.0 * d[1], 2.0 * d[2]])
+        }
+    }
+
+    fn mean_loss(&self, p: &Params, idx: &[usize]) -> f64 {
+        if idx.is_empty() {
+            return f64::NAN;
+        }
+        let s: f64 = idx.iter().map(|&i| self.loss(i, layer(p, 2, layer(p, 1, layer(p, 0, self.x[i])))).0).sum();
+        s / idx.len() as f64
+    }
+}
+
+/// One gradient of the mean loss over `batch`, with the hidden-layer masks.
+fn gradient(p: &Params, prob: &Problem, batch: &[usize], m1: [f64; 3], m2: [f64; 3], g: &mut Params) -> f64 {
+    *g = [0.0; 36];
+    let mut total = 0.0;
+    for &i in batch {
+        let x = prob.x[i];
+        let h1 = mask(layer(p, 0, x), m1);
+        let h2 = mask(layer(p, 1, h1), m2);
+        let y = layer(p, 2, h2);
+        let (l, gy) = prob.loss(i, y);
+        total += l;
+        // Back through layer 3, then 2, then 1: gW += g inᵀ, gb += g, g_in = Wᵀ g (masked).
+        let back = |l: usize, gout: [f64; 3], input: [f64; 3], g: &mut Params| -> [f64; 3] {
+            let o = 12 * l;
+            for r in 0..3 {
+                for c in 0..3 {
+                    g[o + 3 * r + c] += gout[r] * input[c];
+                }
+                g[o + 9 + r] += gout[r];
+            }
+            core::array::from_fn(|c| p[o + c] * gout[0] + p[o + 3 + c] * gout[1] + p[o + 6 + c] * gout[2])
+        };
+        let g2 = mask(back(2, gy, h2, g), m2);
+        let g1 = mask(back(1, g2, h1, g), m1);
+        back(0, g1, x, g);
+    }
+    let inv = 1.0 / batch.len() as f64;
+    g.iter_mut().for_each(|v| *v *= inv);
+    total * inv
+}
+
+/// The optimiser's state.
+struct Stepper {
+    kind: Optimizer,
+    m: Params,
+    v: Params,
+    t: i32,
+}
+
+impl Stepper {
+    fn new(kind: Optimizer) -> Self {
+        Self { kind, m: [0.0; 36], v: [0.0; 36], t: 0 }
+    }
+
+    fn step(&mut self, p: &mut Params, g: &Params, rate: f64) {
+        self.t += 1;
+        match self.kind {
+            Optimizer::Adam => {
+                let (b1, b2) = (0.9, 0.999);
+                let (c1, c2) = (1.0 - libm::pow(b1, self.t as f64), 1.0 - libm::pow(b2, self.t as f64));
+                for k in 0..36 {
+                    self.m[k] = b1 * self.m[k] + (1.0 - b1) * g[k];
+                    self.v[k] = b2 * self.v[k] + (1.0 - b2) * g[k] * g[k];
+                    p[k] -= rate * (self.m[k] / c1) / (math::sqrt(self.v[k] / c2) + 1e-12);
+                }
+            }
+            Optimizer::Sgd => {
+                for k in 0..36 {
+                    self.m[k] = 0.9 * self.m[k] + g[k];
+                    p[k] -= rate * self.m[k];
+                }
+            }
+        }
+    }
+}
+
+/// Trains one round; returns the parameters with the best validation loss.
+#[allow(clippy::too_many_arguments)]
+fn train_round(
+    mut p: Params,
+    prob: &Problem,
+    train: &mut [usize],
+    valid: &[usize],
+    o: &NetworkOptions,
+    rng: &mut StdRng,
+    round: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> Params {
+    // Adam's steps are about the rate itself: small from a warm start (the sphere fit), larger
+    // from a random one. SGD's are the rate times the gradient, which is small here.
+    let rate0 = o.learning_rate.unwrap_or(match (o.optimizer, o.targets) {
+        (Optimizer::Adam, Targets::Magnitude) => 1e-3,
+        (Optimizer::Adam, _) => 1e-2,
+        (Optimizer::Sgd, _) => 0.05,
+    });
+    let steps_per_epoch = train.len().div_ceil(o.batch_size).max(1);
+    let total = (o.epochs * steps_per_epoch) as f64;
+    let decay = libm::pow(o.final_rate_ratio, 1.0 / total.max(1.0));
+    let mut rate = rate0;
+    let mut stepper = Stepper::new(o.optimizer);
+    let mut g = [0.0; 36];
+    let judge = if valid.is_empty() { &*train } else { valid };
+    let mut best = (prob.mean_loss(&p, judge), p);
+    let mut stale = 0;
+    for epoch in 1..=o.epochs {
+        let (m1, m2) = if o.dropout_count > 0 && epoch % o.dropout_period == 0 { dropout_masks(o.dropout_count, rng) } else { ([1.0; 3], [1.0; 3]) };
+        train.shuffle(rng);
+        let mut sum = 0.0;
+        for batch in train.chunks(o.batch_size) {
+            sum += gradient(&p, prob, batch, m1, m2, &mut g) * batch.len() as f64;
+            stepper.step(&mut p, &g, rate);
+            rate *= decay;
+        }
+        let loss = sum / train.len() as f64;
+        let judge = if valid.is_empty() { &*train } else { valid };
+        let validation_loss = prob.mean_loss(&p, judge);
+        progress(Progress { round, rounds: if o.targets == Targets::Reprojected { o.rounds } else { 1 }, epoch, epochs: o.epochs, loss, validation_loss });
+        if validation_loss < best.0 {
+            best = (validation_loss, p);
+            stale = 0;
+        } else {
+            stale += 1;
+            if o.patience > 0 && stale >= o.patience {
+                break;
+            }
+        }
+    }
+    best.1
+}
+
+/// Masks of the two hidden layers with `count` of the six neurons dropped, kept ones rescaled.
+fn dropout_masks(count: usize, rng: &mut StdRng) -> ([f64; 3], [f64; 3]) {
+    let mut order = [0usize, 1, 2, 3, 4, 5];
+    order.shuffle(rng);
+    let mut keep = [1.0; 6];
+    for &k in &order[..count] {
+        keep[k] = 0.0;
+    }
+    let scale = |m: &[f64]| {
+        let kept = m.iter().sum::<f64>();
+        let s = if kept > 0.0 { 3.0 / kept } else { 0.0 };
+        [m[0] * s, m[1] * s, m[2] * s]
+    };
+    (scale(&keep[..3]), scale(&keep[3..]))
+}
+
+/// Calibrates raw samples with the linear network.
+///
+/// `progress` is called once per epoch (a no-op closure is fine). The result's quality figures
+/// are measured over every sample, as for the geometric method.
+pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut dyn FnMut(Progress)) -> Result<Calibration, Error> {
+    options.validate()?;
+    if let Some(i) = samples.iter().position(|x| !math::is_finite3(*x)) {
+        return Err(Error::NonFinite { index: i });
+    }
+    let smoothed;
+    let samples = if options.window > 1 {
+        smoothed = crate::filter::smooth(samples, options.window)?;
+        &smoothed[..]
+    } else {
+        samples
+    };
+    // The network has 36 weights but its map only 12 unknowns; a general ellipsoid needs 9.
+    let need = FitKind::Full.unknowns();
+    if samples.len() < need + 1 {
+        return Err(Error::TooFewSamples { got: samples.len(), need: need + 1, fit: FitKind::Full });
+    }
+    // The sphere fit gives the start of the magnitude loss, B by default, and the geometry checks.
+    let mut acc = EllipsoidAccumulator::new();
+    acc.extend(samples)?;
+    let sphere = acc.fit(FitKind::Offset)?;
+    let sphere_radius = 1.0 / math::sqrt(sphere.shape[0][0]);
+    let field = match (options.field, options.targets) {
+        (FieldReference::Value(b), _) => b,
+        (FieldReference::MeanRadius, Targets::Magnitude) => sphere_radius,
+        _ => median_norm(samples.iter().copied()),
+    };
+
+    let n = samples.len();
+    let mean: [f64; 3] = core::array::from_fn(|k| samples.iter().map(|x| x[k]).sum::<f64>() / n as f64);
+    let spread = math::sqrt(samples.iter().map(|x| (0..3).map(|k| (x[k] - mean[k]) * (x[k] - mean[k])).sum::<f64>()).sum::<f64>() / n as f64);
+    let x: Vec<[f64; 3]> = samples.iter().map(|s| core::array::from_fn(|k| (s[k] - mean[k]) / spread)).collect();
+
+    let mut rng = StdRng::seed_from_u64(options.seed);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut rng);
+    let held = ((n as f64 * options.validation) as usize).min(n - need);
+    let (valid, train) = order.split_at(held);
+    let (valid, mut train) = (valid.to_vec(), train.to_vec());
+
+    // Output units: y_phys = B ỹ (+ target mean for per-sample targets).
+    let (mut p, mut out_mean, mut out_scale) = match options.targets {
+        Targets::Magnitude => {
+            // ỹ = y / B starts as the sphere fit: y = (B / r)(x − c), i.e. ỹ = (s/r) x̃ + (mean − c)/r.
+            let mut p = identity_params();
+            let k = spread / sphere_radius;
+            for i in 0..3 {
+                p[24 + 4 * i] = k;
+                p[33 + i] = (mean[i] - sphere.center[i]) / sphere_radius;
+            }
+            (p, [0.0; 3], field)
+        }
+        _ => (random_params(&mut rng), [0.0; 3], 1.0),
+    };
+    let mut prob = Problem { x, t: Vec::new() };
+    let rounds = if options.targets == Targets::Reprojected { options.rounds } else { 1 };
+    for round in 1..=rounds {
+        if options.targets != Targets::Magnitude {
+            // Targets on the origin-centred sphere of radius B: the raw samples' directions in
+            // round 1, the network's own outputs' directions after.
+            let directions: Vec<[f64; 3]> = if round == 1 {
+                samples.to_vec()
+            } else {
+                let (a, c) = affine(&p);
+                prob.x.iter().map(|&xn| core::array::from_fn(|k| out_mean[k] + out_scale * ((a * nalgebra::Vector3::from(xn))[k] + c[k]))).collect()
+            };
+            let t: Vec<[f64; 3]> = directions.iter().map(|d| {
+                let r = math::norm(*d);
+                d.map(|v| field * v / r)
+            }).collect();
+            let tm: [f64; 3] = core::array::from_fn(|k| t.iter().map(|v| v[k]).sum::<f64>() / n as f64);
+            let ts = math::sqrt(t.iter().map(|v| (0..3).map(|k| (v[k] - tm[k]) * (v[k] - tm[k])).sum::<f64>()).sum::<f64>() / n as f64);
+            if round > 1 {
+                // Keep the map while the output normalisation changes: ỹ' = (s ỹ + μ − μ') / s'.
+                rescale_output(&mut p, out_scale, out_mean, ts, tm);
+            }
+            prob.t = t.iter().map(|v| core::array::from_fn(|k| (v[k] - tm[k]) / ts)).collect();
+            out_mean = tm;
+            out_scale = ts;
+        }
+        p = train_round(p, &prob, &mut train, &valid, options, &mut rng, round, progress);
+    }
+
+    // Fold the normalisations back: y = out_scale (A (x − mean)/spread + c) + out_mean.
+    let (a, c) = affine(&p);
+    let m_net = a * (out_scale / spread);
+    let b_net: [f64; 3] = core::array::from_fn(|k| out_scale * c[k] + out_mean[k] - (m_net * nalgebra::Vector3::from(mean))[k]);
+    let inv = m_net.try_inverse().ok_or(Error::SolverFailed { step: "inverting the trained network's matrix" })?;
+    let offset = core::array::from_fn(|k| -(inv * nalgebra::Vector3::from(b_net))[k]);
+    let mut cal = Calibration {
+        matrix: core::array::from_fn(|i| core::array::from_fn(|j| m_net[(i, j)])),
+        offset,
+        field,
+        method: Method::Network,
+        fit: FitKind::Full,
+        quality: None,
+    };
+    cal.quality = Some(cal.assess(samples.iter().copied(), None));
+    Ok(cal)
+}
+
+fn identity_params() -> Params {
+    let mut p = [0.0; 36];
+    for l in 0..3 {
+        for i in 0..3 {
+            p[12 * l + 4 * i] = 1.0;
+        }
+    }
+    p
+}
+
+/// Glorot-uniform weights (limit 1 for 3 → 3), zero biases.
+fn random_params(rng: &mut StdRng) -> Params {
+    let mut p = [0.0; 36];
+    for l in 0..3 {
+        for k in 0..9 {
+            p[12 * l + k] = rng.random::<f64>() * 2.0 - 1.0;
+        }
+    }
+    p
+}
+
+/// Changes the last layer so that the physical output is unchanged when the output
+/// normalisation goes from (scale s, mean μ) to (s', μ').
+fn rescale_output(p: &mut Params, s: f64, mu: [f64; 3], s2: f64, mu2: [f64; 3]) {
+    let k = s / s2;
+    for i in 0..9 {
+        p[24 + i] *= k;
+    }
+    for i in 0..3 {
+        p[33 + i] = p[33 + i] * k + (mu[i] - mu2[i]) / s2;
+    }
+}
