@@ -63,13 +63,24 @@ fn paper_targets_keep_the_raw_direction_error_and_reprojection_removes_it() {
 fn progress_is_reported_every_epoch_and_sgd_also_trains() {
     let (_, sim) = fluxgate_run(6, 0.3, 1.0, 4_000);
     let mut seen = Vec::new();
+    // 4,000 samples, 10 % held out: 4 steps per epoch, so 3,000 steps take 750 epochs.
     let o = NetworkOptions { epochs: 40, patience: 0, ..NetworkOptions::default() };
     let cal = network::calibrate(&sim.samples, &o, &mut |p| seen.push(p)).unwrap();
-    assert_eq!(seen.len(), 40);
-    assert!(seen.iter().enumerate().all(|(i, p)| p.epoch == i + 1 && p.epochs == 40 && p.loss.is_finite()));
+    assert_eq!(seen.len(), 750);
+    assert!(seen.iter().enumerate().all(|(i, p)| p.epoch == i + 1 && p.epochs == 750 && p.loss.is_finite()));
     let raw = cal.quality.unwrap().before.std;
     let sgd = train(&sim.samples, &NetworkOptions { optimizer: Optimizer::Sgd, ..o });
     assert!(sgd.quality.unwrap().after.std < raw / 10.0, "SGD did not train: {:?}", sgd.quality.unwrap().after);
+}
+
+#[test]
+fn the_papers_dropout_is_available_and_measured() {
+    // Dropout on two neurons every 30 epochs trains, but costs accuracy (see network.rs).
+    let (_, sim) = fluxgate_run(8, 0.3, 1.0, 10_000);
+    let plain = train(&sim.samples, &NetworkOptions::default()).quality.unwrap().after.std;
+    let paper = train(&sim.samples, &NetworkOptions { dropout_count: 2, ..NetworkOptions::default() }).quality.unwrap().after.std;
+    eprintln!("full coverage: std without dropout {plain:.4}, with the paper's dropout {paper:.4}");
+    assert!(paper < 10.0 * plain && paper >= plain * 0.999, "{paper} vs {plain}");
 }
 
 #[test]

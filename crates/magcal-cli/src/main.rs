@@ -13,6 +13,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use magcal_core::document::CalibrationDocument;
+use indicatif::{ProgressBar, ProgressStyle};
+use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
 use magcal_core::{Calibration, FieldReference, FitKind, MatrixForm, Options, filter};
 
 #[derive(Parser)]
@@ -37,6 +39,9 @@ enum Command {
 struct CalibrateArgs {
     /// The log: CSV, semicolon-, tab- or whitespace-separated text.
     log: PathBuf,
+    /// Calibration method: the geometric ellipsoid fit, or the paper's linear network.
+    #[arg(long, value_enum, default_value_t = MethodArg::Ellipsoid)]
+    method: MethodArg,
     /// Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full.
     #[arg(long, value_enum, default_value_t = Fit::Full)]
     fit: Fit,
@@ -66,12 +71,47 @@ struct CalibrateArgs {
     /// (full 0.5, diagonal 0.35, offset 0.2).
     #[arg(long)]
     min_coverage: Option<f64>,
+    /// Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the
+    /// paper's eq. 3 targets; reprojected: paper targets re-projected round after round).
+    #[arg(long, value_enum, default_value_t = TargetsArg::Magnitude)]
+    targets: TargetsArg,
+    /// Network: epochs per round (extended to make at least 3000 gradient steps).
+    #[arg(long, default_value_t = 300)]
+    epochs: usize,
+    /// Network: hidden neurons dropped every 30th epoch (the paper: 2); 0 = no dropout.
+    #[arg(long, default_value_t = 0)]
+    dropout: usize,
+    /// Network: gradient step rule.
+    #[arg(long, value_enum, default_value_t = OptimizerArg::Adam)]
+    optimizer: OptimizerArg,
+    /// Network: seed of the split, initial weights, batch order and dropout.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Write the calibration JSON here instead of stdout.
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// No summary on stderr.
     #[arg(short, long)]
     quiet: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum MethodArg {
+    Ellipsoid,
+    Network,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TargetsArg {
+    Magnitude,
+    Paper,
+    Reprojected,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OptimizerArg {
+    Adam,
+    Sgd,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -141,7 +181,28 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         min_coverage: args.min_coverage,
         ..Options::default()
     };
-    let cal = magcal_core::calibrate(&log.samples, &options).with_context(|| format!("{name}: cannot calibrate"))?;
+    let network_options = NetworkOptions {
+        targets: match args.targets {
+            TargetsArg::Magnitude => Targets::Magnitude,
+            TargetsArg::Paper => Targets::Paper,
+            TargetsArg::Reprojected => Targets::Reprojected,
+        },
+        optimizer: match args.optimizer {
+            OptimizerArg::Adam => Optimizer::Adam,
+            OptimizerArg::Sgd => Optimizer::Sgd,
+        },
+        epochs: args.epochs,
+        dropout_count: args.dropout,
+        field: options.field,
+        window,
+        seed: args.seed,
+        ..NetworkOptions::default()
+    };
+    let cal = match args.method {
+        MethodArg::Ellipsoid => magcal_core::calibrate(&log.samples, &options),
+        MethodArg::Network => train_with_progress(&log.samples, &network_options, args.quiet),
+    }
+    .with_context(|| format!("{name}: cannot calibrate"))?;
     let quality = cal.quality.expect("calibrate() always measures quality");
     if !args.quiet {
         summary(&name, &log, &cal, window);
@@ -151,12 +212,46 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }
     let doc = CalibrationDocument::new(&cal, log.units.clone());
-    let json = output::to_json(&serde_json::to_value(&doc)?);
+    let mut value = serde_json::to_value(&doc)?;
+    if args.method == MethodArg::Network {
+        let o = &network_options;
+        value["network"] = serde_json::json!({
+            "layers": "3-3-3-3, linear activations, biases",
+            "targets": o.targets.name(),
+            "optimizer": match o.optimizer { Optimizer::Adam => "adam", Optimizer::Sgd => "sgd" },
+            "epochs": o.epochs, "batch_size": o.batch_size, "dropout": o.dropout_count,
+            "dropout_period": o.dropout_period, "validation": o.validation, "seed": o.seed,
+        });
+    }
+    let json = output::to_json(&value);
     match &args.output {
         Some(path) => output::write_atomically(path, json.as_bytes())?,
         None => std::io::stdout().write_all(json.as_bytes())?,
     }
     Ok(())
+}
+
+/// Trains the network with a progress bar on stderr when it is a terminal (indicatif draws
+/// nothing otherwise).
+fn train_with_progress(samples: &[[f64; 3]], o: &NetworkOptions, quiet: bool) -> Result<Calibration, magcal_core::Error> {
+    let rounds = if o.targets == Targets::Reprojected { o.rounds } else { 1 };
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((rounds * o.epochs) as u64) };
+    let mut length = 0;
+    bar.set_style(
+        ProgressStyle::with_template("training {bar:30} {pos}/{len} epochs, loss {msg} [{elapsed}]")
+            .expect("valid template"),
+    );
+    let result = network::calibrate(samples, o, &mut |p| {
+        if length != rounds * p.epochs {
+            // min_steps may lengthen the rounds
+            length = rounds * p.epochs;
+            bar.set_length(length as u64);
+        }
+        bar.set_position(((p.round - 1) * p.epochs + p.epoch) as u64);
+        bar.set_message(format!("{:.3e}", p.validation_loss));
+    });
+    bar.finish_and_clear();
+    result
 }
 
 fn summary(name: &str, log: &csv_log::Log, cal: &Calibration, window: usize) {
@@ -165,12 +260,14 @@ fn summary(name: &str, log: &csv_log::Log, cal: &Calibration, window: usize) {
     let mut err = std::io::stderr().lock();
     let _ = writeln!(
         err,
-        "{name}: {} samples, columns {}{}; {} fit, {} repeated samples left out of the fit",
+        "{name}: {} samples, columns {}{}; {}",
         log.samples.len(),
         log.columns.join(","),
         if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
-        cal.fit,
-        q.repeats
+        match cal.method {
+            magcal_core::Method::Network => "linear network".to_string(),
+            _ => format!("{} ellipsoid fit, {} repeated samples left out of the fit", cal.fit, q.repeats),
+        }
     );
     for (label, m) in [("before", &q.before), ("after ", &q.after)] {
         let _ = writeln!(

@@ -181,3 +181,22 @@ fn simulate_writes_a_log_and_its_truth_that_calibrate_recovers() {
     let bad = run(&["simulate", "--coverage", "2", "-o", log.to_str().unwrap()]);
     assert_one_line_error(&bad, "coverage");
 }
+
+#[test]
+fn network_method_writes_the_same_contract() {
+    let sample = repo().join("data/sample.csv");
+    let out = run(&["calibrate", sample.to_str().unwrap(), "--method", "network", "--seed", "3", "-q"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["method"], "network");
+    assert_eq!(doc["model"], "h_c = M (h_r - b)");
+    assert_eq!(doc["network"]["targets"], "magnitude");
+    assert_eq!(doc["network"]["seed"], 3);
+    let cv = doc["after"]["std"].as_f64().unwrap() / doc["after"]["mean"].as_f64().unwrap();
+    assert!(cv < 0.03, "{cv}");
+    // Same seed, same calibration, to the last bit of the JSON.
+    let again = run(&["calibrate", sample.to_str().unwrap(), "--method", "network", "--seed", "3", "-q"]);
+    assert_eq!(out.stdout, again.stdout);
+    let bad = run(&["calibrate", sample.to_str().unwrap(), "--method", "network", "--epochs", "0"]);
+    assert_one_line_error(&bad, "invalid option epochs");
+}

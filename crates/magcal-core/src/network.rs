@@ -18,10 +18,16 @@
 //!
 //! # Dropout, as implemented
 //! The paper says "dropout on two neurons every 30 epochs". Our reading: on every epoch whose
-//! number (from 1) is a multiple of `dropout_period` (30), `dropout_count` (2) of the six hidden
+//! number (from 1) is a multiple of `dropout_period` (30), `dropout_count` of the six hidden
 //! neurons, drawn at random, output zero for that whole epoch; the kept neurons of a layer are
 //! scaled by 3 / (neurons kept in that layer), so the expected activation is unchanged
 //! (inverted dropout). Validation, early stopping and the final map use the whole network.
+//!
+//! The paper's setting is `dropout_count = 2`; the default is 0. A 12-parameter linear map
+//! fitted to thousands of samples has nothing to regularise, and each dropout epoch kicks the
+//! weights along the directions the data constrain least: measured on the simulated fluxgate at
+//! 26 % coverage (σ = 0.3 nT), 2 per 30 epochs leaves a std of |h_c| of 0.90 nT and a full-sphere
+//! PTP of 123 nT where no dropout reaches 0.306 nT and 0.65 nT (the geometric fit: 0.305, 0.77).
 //!
 //! # Numerics
 //! Inputs are normalised (mean removed, divided by the RMS spread), outputs by B (and, for
@@ -95,6 +101,9 @@ pub struct NetworkOptions {
     pub optimizer: Optimizer,
     /// Epochs (passes over the training split) per round [300].
     pub epochs: usize,
+    /// Gradient steps per round at least [3000]: small logs get more epochs, since the
+    /// optimiser needs steps, not passes.
+    pub min_steps: usize,
     /// Samples per gradient step [1024].
     pub batch_size: usize,
     /// Initial step size in normalised units [`None`: for Adam 1e-3 from the magnitude mode's
@@ -103,7 +112,7 @@ pub struct NetworkOptions {
     pub learning_rate: Option<f64>,
     /// The step size at the end of a round, as a fraction of the initial one [1e-3].
     pub final_rate_ratio: f64,
-    /// Hidden neurons dropped on dropout epochs [2]; 0 = no dropout.
+    /// Hidden neurons dropped on dropout epochs [0 = no dropout; the paper: 2].
     pub dropout_count: usize,
     /// Dropout on every epoch that is a multiple of this [30].
     pub dropout_period: usize,
@@ -113,9 +122,10 @@ pub struct NetworkOptions {
     pub patience: usize,
     /// Re-projection rounds of [`Targets::Reprojected`] [20].
     pub rounds: usize,
-    /// Reference field B [`FieldReference::MeanRadius`]: for `Magnitude` the radius of the
-    /// starting sphere fit; for `Paper` and `Reprojected` the median of the raw norms (the
-    /// paper's choice). `Value(B)` overrides both; `Median` forces the median.
+    /// Reference field B [`FieldReference::MeanRadius`]: for `Magnitude` the geometric-mean
+    /// radius of the full ellipsoid fit, as the geometric method uses (the starting sphere's
+    /// radius when that fit fails); for `Paper` and `Reprojected` the median of the raw norms
+    /// (the paper's choice). `Value(B)` overrides both; `Median` forces the median.
     pub field: FieldReference,
     /// Moving-average window in samples applied before training; 0 or 1 = off [0].
     pub window: usize,
@@ -129,10 +139,11 @@ impl Default for NetworkOptions {
             targets: Targets::Magnitude,
             optimizer: Optimizer::Adam,
             epochs: 300,
+            min_steps: 3000,
             batch_size: 1024,
             learning_rate: None,
             final_rate_ratio: 1e-3,
-            dropout_count: 2,
+            dropout_count: 0,
             dropout_period: 30,
             validation: 0.1,
             patience: 100,
@@ -172,11 +183,12 @@ pub struct Progress {
     pub rounds: usize,
     /// Epoch within the round (from 1).
     pub epoch: usize,
-    /// Epochs per round.
+    /// Epochs of this round (`epochs`, or more to make `min_steps`).
     pub epochs: usize,
     /// Mean training loss of the epoch (normalised units).
     pub loss: f64,
-    /// Validation loss after the epoch (normalised units; the training loss without a split).
+    /// Validation loss after the epoch (normalised units); without a split, the epoch's mean
+    /// training loss.
     pub validation_loss: f64,
 }
 
@@ -325,7 +337,8 @@ fn train_round(
         (Optimizer::Sgd, _) => 0.05,
     });
     let steps_per_epoch = train.len().div_ceil(o.batch_size).max(1);
-    let total = (o.epochs * steps_per_epoch) as f64;
+    let epochs = o.epochs.max(o.min_steps.div_ceil(steps_per_epoch));
+    let total = (epochs * steps_per_epoch) as f64;
     let decay = libm::pow(o.final_rate_ratio, 1.0 / total.max(1.0));
     let mut rate = rate0;
     let mut stepper = Stepper::new(o.optimizer);
@@ -333,7 +346,7 @@ fn train_round(
     let judge = if valid.is_empty() { &*train } else { valid };
     let mut best = (prob.mean_loss(&p, judge), p);
     let mut stale = 0;
-    for epoch in 1..=o.epochs {
+    for epoch in 1..=epochs {
         let (m1, m2) = if o.dropout_count > 0 && epoch % o.dropout_period == 0 { dropout_masks(o.dropout_count, rng) } else { ([1.0; 3], [1.0; 3]) };
         train.shuffle(rng);
         let mut sum = 0.0;
@@ -343,9 +356,9 @@ fn train_round(
             rate *= decay;
         }
         let loss = sum / train.len() as f64;
-        let judge = if valid.is_empty() { &*train } else { valid };
-        let validation_loss = prob.mean_loss(&p, judge);
-        progress(Progress { round, rounds: if o.targets == Targets::Reprojected { o.rounds } else { 1 }, epoch, epochs: o.epochs, loss, validation_loss });
+        // Without a split the epoch's own training loss judges (no second pass over the data).
+        let validation_loss = if valid.is_empty() { loss } else { prob.mean_loss(&p, valid) };
+        progress(Progress { round, rounds: if o.targets == Targets::Reprojected { o.rounds } else { 1 }, epoch, epochs, loss, validation_loss });
         if validation_loss < best.0 {
             best = (validation_loss, p);
             stale = 0;
@@ -403,7 +416,7 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
     let sphere_radius = 1.0 / math::sqrt(sphere.shape[0][0]);
     let field = match (options.field, options.targets) {
         (FieldReference::Value(b), _) => b,
-        (FieldReference::MeanRadius, Targets::Magnitude) => sphere_radius,
+        (FieldReference::MeanRadius, Targets::Magnitude) => acc.fit(FitKind::Full).map_or(sphere_radius, |e| e.mean_radius()),
         _ => median_norm(samples.iter().copied()),
     };
 
