@@ -216,7 +216,8 @@ fn plot(path: &str, grid: &[(&str, f64, Vec<(f64, Figures)>)]) -> Result<(), Box
     ]) {
         let values: Vec<f64> = grid.iter().flat_map(|(_, _, r)| r.iter().filter(|(_, f)| f.ok > 0).flat_map(|(_, f)| [pick(f).0, pick(f).1])).collect();
         let lo = values.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6) / 2.0;
-        let hi = values.iter().copied().fold(0.0, f64::max) * 2.0;
+        // Headroom above the data for the legend.
+        let hi = values.iter().copied().fold(0.0, f64::max) * 50.0;
         let mut chart = ChartBuilder::on(panel)
             .caption(format!("{title}, σ = 0.3 nT"), ("sans-serif", 18))
             .margin(12)

@@ -75,12 +75,20 @@ fn progress_is_reported_every_epoch_and_sgd_also_trains() {
 
 #[test]
 fn the_papers_dropout_is_available_and_measured() {
-    // Dropout on two neurons every 30 epochs trains, but costs accuracy (see network.rs).
-    let (_, sim) = fluxgate_run(8, 0.3, 1.0, 10_000);
-    let plain = train(&sim.samples, &NetworkOptions::default()).quality.unwrap().after.std;
-    let paper = train(&sim.samples, &NetworkOptions { dropout_count: 2, ..NetworkOptions::default() }).quality.unwrap().after.std;
-    eprintln!("full coverage: std without dropout {plain:.4}, with the paper's dropout {paper:.4}");
-    assert!(paper < 10.0 * plain && paper >= plain * 0.999, "{paper} vs {plain}");
+    // Dropout on two neurons every 30 epochs trains, but costs accuracy at partial coverage
+    // (the paper's hand rotation, 26 %).
+    let (sensor, sim) = fluxgate_run(1, 0.3, 0.26, 5_200);
+    let geo = calibrate(&sim.samples, &Options::default()).unwrap();
+    let plain = train(&sim.samples, &NetworkOptions::default());
+    let paper = train(&sim.samples, &NetworkOptions { dropout_count: 2, ..NetworkOptions::default() });
+    let figures = |c: &Calibration| (c.quality.unwrap().after.std, full_sphere(c, &sensor, FIELD).ptp);
+    let ((gs, gf), (ps, pf), (ds, df)) = (figures(&geo), figures(&plain), figures(&paper));
+    eprintln!(
+        "26 % coverage: std / full-sphere PTP: geometric {gs:.3} / {gf:.2} nT, network {ps:.3} / {pf:.2} nT, \
+         network with the paper's dropout {ds:.3} / {df:.2} nT"
+    );
+    assert!(ps < 1.1 * gs, "without dropout the network matches the geometric spread: {ps} vs {gs}");
+    assert!(ds >= ps * 0.999, "dropout did not cost accuracy here: {ds} vs {ps}");
 }
 
 #[test]

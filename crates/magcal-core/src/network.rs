@@ -26,8 +26,9 @@
 //! The paper's setting is `dropout_count = 2`; the default is 0. A 12-parameter linear map
 //! fitted to thousands of samples has nothing to regularise, and each dropout epoch kicks the
 //! weights along the directions the data constrain least: measured on the simulated fluxgate at
-//! 26 % coverage (σ = 0.3 nT), 2 per 30 epochs leaves a std of |h_c| of 0.90 nT and a full-sphere
-//! PTP of 123 nT where no dropout reaches 0.306 nT and 0.65 nT (the geometric fit: 0.305, 0.77).
+//! 26 % coverage (σ = 0.3 nT; tests/network.rs), 2 per 30 epochs leaves a std of |h_c| of 1.05 nT
+//! and a full-sphere PTP of 149 nT where no dropout reaches 0.305 nT and 0.26 nT (the geometric
+//! fit: 0.305 nT, 0.77 nT).
 //!
 //! # Numerics
 //! Inputs are normalised (mean removed, divided by the RMS spread), outputs by B (and, for
