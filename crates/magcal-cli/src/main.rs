@@ -2,7 +2,7 @@
 //!
 //! Every error ends the program with one line on stderr and exit status 1 (2 for usage errors).
 
-mod csv_log;
+mod log;
 mod output;
 mod simulate;
 
@@ -37,7 +37,8 @@ enum Command {
 
 #[derive(clap::Args)]
 struct CalibrateArgs {
-    /// The log: CSV, semicolon-, tab- or whitespace-separated text.
+    /// The log: MCAP (ROS 2 MagneticField or JSON channels), or CSV, semicolon-, tab- or
+    /// whitespace-separated text.
     log: PathBuf,
     /// Calibration method: the geometric ellipsoid fit, or the paper's linear network.
     #[arg(long, value_enum, default_value_t = MethodArg::Ellipsoid)]
@@ -61,9 +62,8 @@ struct CalibrateArgs {
     /// Moving-average window in seconds applied before fitting (the paper: 0.1). Needs a rate.
     #[arg(long)]
     window: Option<f64>,
-    /// The three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5".
-    #[arg(long)]
-    columns: Option<String>,
+    #[command(flatten)]
+    select: SelectArgs,
     /// Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON).
     #[arg(long)]
     force: bool,
@@ -93,6 +93,31 @@ struct CalibrateArgs {
     /// No summary on stderr.
     #[arg(short, long)]
     quiet: bool,
+}
+
+/// How to find the magnetometer in a log.
+#[derive(clap::Args, Clone)]
+struct SelectArgs {
+    /// Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5".
+    #[arg(long)]
+    columns: Option<String>,
+    /// MCAP logs: the topic to read (needed when several carry magnetometer messages).
+    #[arg(long)]
+    topic: Option<String>,
+    /// MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…).
+    #[arg(long)]
+    json_pointers: Option<String>,
+}
+
+impl SelectArgs {
+    fn selection(&self, quiet: bool) -> log::Selection {
+        log::Selection {
+            columns: self.columns.clone(),
+            topic: self.topic.clone(),
+            json_pointers: self.json_pointers.clone(),
+            progress: !quiet,
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
@@ -151,7 +176,7 @@ fn main() -> ExitCode {
 }
 
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let log = csv_log::read(&args.log, args.columns.as_deref())?;
+    let log = log::read(&args.log, &args.select.selection(args.quiet))?;
     let name = args.log.display().to_string();
     let window = match args.window {
         None => 0,
@@ -254,7 +279,7 @@ fn train_with_progress(samples: &[[f64; 3]], o: &NetworkOptions, quiet: bool) ->
     result
 }
 
-fn summary(name: &str, log: &csv_log::Log, cal: &Calibration, window: usize) {
+fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     let q = cal.quality.as_ref().unwrap();
     let units = log.units.as_deref().unwrap_or("units");
     let mut err = std::io::stderr().lock();

@@ -43,6 +43,7 @@
 //! fixed-size matrices: accumulate, fit, apply, assess, average.
 
 #![cfg_attr(not(feature = "std"), no_std)]
+#![forbid(unsafe_code)]
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 #[cfg(feature = "alloc")]

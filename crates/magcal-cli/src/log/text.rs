@@ -5,34 +5,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
-/// A magnetometer log read from a file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Log {
-    /// Raw readings, one [x, y, z] per row, in the file's units.
-    pub samples: Vec<[f64; 3]>,
-    /// Time of each row in seconds, when the file has a time column.
-    pub time: Option<Vec<f64>>,
-    /// Sample rate (Hz) from a metadata line such as `Fs,50.00`.
-    pub declared_rate: Option<f64>,
-    /// Units of the readings, when the header says (e.g. "uT").
-    pub units: Option<String>,
-    /// The names (or 0-based numbers) of the three columns read.
-    pub columns: [String; 3],
-}
-
-impl Log {
-    /// Sample rate in Hz: from the time column (rows − 1 over the time span), else from the
-    /// metadata.
-    pub fn rate(&self) -> Option<f64> {
-        if let Some(t) = &self.time {
-            let span = t.last()? - t.first()?;
-            if t.len() > 1 && span > 0.0 && t.windows(2).all(|w| w[1] >= w[0]) {
-                return Some((t.len() - 1) as f64 / span);
-            }
-        }
-        self.declared_rate
-    }
-}
+use super::Log;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Separator {
@@ -223,7 +196,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let units = header.and_then(|h| units_of(h.fields[chosen[0]]));
 
     let mut samples = Vec::with_capacity(rows.len() - start);
-    let mut time = time_col.map(|_| Vec::with_capacity(rows.len() - start));
+    let mut time_ns = time_col.map(|_| Vec::with_capacity(rows.len() - start));
     for r in &rows[start..] {
         if r.fields.len() != width {
             bail!("line {}: expected {width} fields like the rows before, found {}", r.line, r.fields.len());
@@ -239,14 +212,15 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
             v[k] = x;
         }
         samples.push(v);
-        if let (Some(t), Some((i, scale))) = (time.as_mut(), time_col) {
+        if let (Some(t), Some((i, scale))) = (time_ns.as_mut(), time_col) {
             let cell = r.fields[i];
             let x = parse_number(cell, decimal_comma)
+                .filter(|x| x.is_finite())
                 .ok_or_else(|| anyhow::anyhow!("line {}, column {}: time {cell:?} is not a number", r.line, names[i]))?;
-            t.push(x * scale);
+            t.push((x * scale * 1e9).round() as i64);
         }
     }
-    Ok(Log { samples, time, declared_rate, units, columns: chosen.map(|c| names[c].clone()) })
+    Ok(Log { samples, time_ns, declared_rate, units, columns: chosen.map(|c| names[c].clone()), frame_id: None })
 }
 
 #[cfg(test)]

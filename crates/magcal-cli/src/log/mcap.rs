@@ -1,0 +1,306 @@
+//! MCAP logs: ROS 2 `sensor_msgs/msg/MagneticField` in CDR (either endianness) and JSON
+//! channels, in zstd, lz4 or uncompressed chunks, read linearly from a memory map, so files
+//! without a summary (a crashed recording) read like any other.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use mcap::McapError;
+use mcap::read::{Options, RawMessageStream};
+
+use super::{Log, Selection};
+
+/// Schema names of ROS 2 (and ROS 1 style) magnetic field messages.
+const MAGNETIC_FIELD: [&str; 2] = ["sensor_msgs/msg/MagneticField", "sensor_msgs/MagneticField"];
+
+/// True when the file starts with the MCAP magic bytes.
+pub fn is_mcap(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok() && head == *mcap::MAGIC
+}
+
+/// How one channel's messages become vectors.
+#[derive(Debug, Clone)]
+enum Decoder {
+    Cdr,
+    Json([String; 3]),
+}
+
+/// What we know of one channel.
+struct ChannelData {
+    topic: String,
+    describe: String,
+    decoder: Option<Decoder>,
+    samples: Vec<[f64; 3]>,
+    time_ns: Vec<i64>,
+    frame_id: Option<String>,
+}
+
+/// Reads the magnetometer channel of an MCAP file.
+pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
+    let name = path.display().to_string();
+    let file = File::open(path).with_context(|| format!("cannot read {name}"))?;
+    // The file is mapped read-only and not expected to change while it is read.
+    #[allow(unsafe_code)]
+    // SAFETY: a read-only private mapping; another process truncating the file meanwhile would be
+    // the only hazard, as with any mmap-based reader.
+    let map = unsafe { memmap2::Mmap::map(&file) }.with_context(|| format!("cannot map {name}"))?;
+    read_bytes(&map, &name, selection)
+}
+
+fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
+    let pointers = match &selection.json_pointers {
+        None => None,
+        Some(spec) => {
+            let p: Vec<String> = spec.split(',').map(|s| s.trim().to_owned()).collect();
+            match <[String; 3]>::try_from(p) {
+                Ok(p) if p.iter().all(|s| s.starts_with('/')) => Some(p),
+                _ => bail!("--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"),
+            }
+        }
+    };
+    // Ending at the data end record keeps a file without summary or footer readable.
+    // Chunk CRCs (when the writer stored them) catch corruption that still decompresses.
+    let mut stream = RawMessageStream::new_with_options(map, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
+        .map_err(|e| anyhow::anyhow!("{name}: not a readable MCAP file: {e}"))?;
+    let spinner = if selection.progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
+    spinner.set_style(ProgressStyle::with_template("reading {msg} [{elapsed}]").expect("valid template"));
+    let mut channels: HashMap<u16, ChannelData> = HashMap::new();
+    let mut count: u64 = 0;
+    let mut last: Option<u16> = None;
+    // A message that does not decode may sit in a corrupt chunk whose CRC is only checked at the
+    // chunk's end: hold the first such error and read on, so corruption is named as such.
+    let mut undecodable: Option<String> = None;
+    loop {
+        let msg = match stream.next() {
+            None => break,
+            Some(Ok(m)) => m,
+            Some(Err(e)) => {
+                let what = match e {
+                    McapError::UnexpectedEof | McapError::UnexpectedEoc => "the file is truncated (it ends inside a record)".to_string(),
+                    McapError::BadChunkCrc { .. } | McapError::DecompressionError(_) => format!("a chunk is corrupt ({e})"),
+                    McapError::UnsupportedCompression(c) => format!("chunks use compression {c:?}; expected zstd, lz4 or none"),
+                    other => format!("corrupt MCAP ({other})"),
+                };
+                bail!("{name}: {what}, after {count} messages; expected a complete MCAP recording");
+            }
+        };
+        count += 1;
+        if count % 65_536 == 0 {
+            spinner.set_message(format!("{count} messages"));
+        }
+        let id = msg.header.channel_id;
+        if last != Some(id) && !channels.contains_key(&id) {
+            let channel = stream.get_channel(id).with_context(|| format!("{name}: message {count} refers to unknown channel {id}"))?;
+            let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+            let describe = format!("{} ({}, {})", channel.topic, if schema.is_empty() { "no schema" } else { &schema }, channel.message_encoding);
+            let wanted = selection.topic.as_ref().is_none_or(|t| *t == channel.topic);
+            let decoder = match channel.message_encoding.as_str() {
+                "cdr" if wanted && MAGNETIC_FIELD.contains(&schema.as_str()) => Some(Decoder::Cdr),
+                "json" if wanted => json_decoder(&msg.data, pointers.as_ref()),
+                _ => None,
+            };
+            if wanted && selection.topic.is_some() && decoder.is_none() {
+                bail!(
+                    "{name}: topic {} holds {describe} messages; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
+                    channel.topic
+                );
+            }
+            channels.insert(id, ChannelData { topic: channel.topic.clone(), describe, decoder, samples: Vec::new(), time_ns: Vec::new(), frame_id: None });
+        }
+        last = Some(id);
+        let ch = channels.get_mut(&id).expect("inserted above");
+        let Some(decoder) = &ch.decoder else { continue };
+        if undecodable.is_some() {
+            continue;
+        }
+        let decoded = match decoder {
+            Decoder::Cdr => decode_magnetic_field(&msg.data, ch.frame_id.is_none()).map(|(v, frame)| {
+                if frame.is_some() {
+                    ch.frame_id = frame;
+                }
+                v
+            }),
+            Decoder::Json(p) => decode_json(&msg.data, p),
+        };
+        let v = match decoded {
+            Ok(v) if v.iter().all(|c| c.is_finite()) => v,
+            Ok(v) => {
+                undecodable = Some(format!("{name}: message {} on {}: field {v:?} is not finite", ch.samples.len() + 1, ch.topic));
+                continue;
+            }
+            Err(e) => {
+                undecodable = Some(format!("{name}: message {} on {}: {e}", ch.samples.len() + 1, ch.topic));
+                continue;
+            }
+        };
+        ch.samples.push(v);
+        ch.time_ns.push(msg.header.log_time as i64);
+    }
+    spinner.finish_and_clear();
+    if let Some(e) = undecodable {
+        bail!(e);
+    }
+
+    let mut all: Vec<&ChannelData> = channels.values().collect();
+    all.sort_by(|a, b| a.topic.cmp(&b.topic));
+    let list = || all.iter().map(|c| c.describe.as_str()).collect::<Vec<_>>().join(", ");
+    if let Some(t) = &selection.topic {
+        if !all.iter().any(|c| &c.topic == t) {
+            bail!("{name}: no topic {t}; the file has: {}", if all.is_empty() { "no messages".into() } else { list() });
+        }
+    }
+    let found: Vec<&&ChannelData> = all.iter().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
+    let chosen = match found.as_slice() {
+        [one] => *one,
+        [] => bail!(
+            "{name}: no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
+            if all.is_empty() { "no messages".into() } else { list() }
+        ),
+        many => bail!(
+            "{name}: several magnetometer channels: {}; choose one with --topic",
+            many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ")
+        ),
+    };
+    let fields = match &chosen.decoder {
+        Some(Decoder::Json(p)) => p.clone(),
+        _ => ["magnetic_field.x", "magnetic_field.y", "magnetic_field.z"].map(String::from),
+    };
+    Ok(Log {
+        samples: chosen.samples.clone(),
+        time_ns: Some(chosen.time_ns.clone()),
+        declared_rate: None,
+        // ROS messages carry tesla by convention; JSON channels say nothing.
+        units: matches!(chosen.decoder, Some(Decoder::Cdr)).then(|| "T".to_string()),
+        columns: fields.map(|f| format!("{} {f}", chosen.topic)),
+        frame_id: chosen.frame_id.clone(),
+    })
+}
+
+/// The JSON pointers of a channel's first message: given ones, else the first of
+/// `/magnetic_field/{x,y,z}` and `/{x,y,z}` that holds numbers.
+fn json_decoder(first: &[u8], given: Option<&[String; 3]>) -> Option<Decoder> {
+    if let Some(p) = given {
+        return Some(Decoder::Json(p.clone()));
+    }
+    let value: serde_json::Value = serde_json::from_slice(first).ok()?;
+    ["/magnetic_field", ""].iter().find_map(|prefix| {
+        let p = ["x", "y", "z"].map(|a| format!("{prefix}/{a}"));
+        p.iter().all(|q| value.pointer(q).is_some_and(|v| v.is_number())).then(|| Decoder::Json(p))
+    })
+}
+
+fn decode_json(data: &[u8], pointers: &[String; 3]) -> Result<[f64; 3], String> {
+    let value: serde_json::Value = serde_json::from_slice(data).map_err(|e| format!("invalid JSON ({e})"))?;
+    let mut v = [0.0; 3];
+    for (o, p) in v.iter_mut().zip(pointers) {
+        *o = value.pointer(p).and_then(|x| x.as_f64()).ok_or_else(|| format!("no number at JSON pointer {p}"))?;
+    }
+    Ok(v)
+}
+
+/// Decodes `sensor_msgs/msg/MagneticField` from XCDR1 (plain CDR): a 4-byte encapsulation
+/// header (00 01 little-endian, 00 00 big-endian), then header.stamp (8 bytes), frame_id
+/// (u32 length with its NUL, the bytes), padding to 8, magnetic_field x, y, z (f64),
+/// covariance (9 f64). Returns the field and, when asked, the frame id.
+pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3], Option<String>), String> {
+    if data.len() < 4 {
+        return Err(format!("{} bytes, shorter than the 4-byte CDR header", data.len()));
+    }
+    let little = match (data[0], data[1]) {
+        (0, 1) => true,
+        (0, 0) => false,
+        (a, b) => return Err(format!("CDR encapsulation {a:02x} {b:02x} is not supported; expected plain CDR (00 00 or 00 01)")),
+    };
+    let p = &data[4..];
+    let u32_at = |o: usize| -> u32 {
+        let b = [p[o], p[o + 1], p[o + 2], p[o + 3]];
+        if little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) }
+    };
+    if p.len() < 12 {
+        return Err(format!("{} bytes, too short for a MagneticField", data.len()));
+    }
+    let len = u32_at(8) as usize;
+    let start = (12 + len).div_ceil(8) * 8;
+    let need = start + 24;
+    if len == 0 || p.len() < need {
+        return Err(format!("{} bytes, too short for a MagneticField with a {len}-byte frame id (needs {})", data.len(), need + 4));
+    }
+    let f64_at = |o: usize| -> f64 {
+        let b: [u8; 8] = p[o..o + 8].try_into().expect("8 bytes");
+        if little { f64::from_le_bytes(b) } else { f64::from_be_bytes(b) }
+    };
+    let frame = want_frame.then(|| String::from_utf8_lossy(&p[12..12 + len - 1]).into_owned());
+    Ok(([f64_at(start), f64_at(start + 8), f64_at(start + 16)], frame))
+}
+
+/// Encodes `sensor_msgs/msg/MagneticField` as little-endian CDR (covariance zero: unknown).
+pub fn encode_magnetic_field(stamp_ns: i64, frame_id: &str, v: [f64; 3], out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(&[0, 1, 0, 0]);
+    let sec = stamp_ns.div_euclid(1_000_000_000) as i32;
+    let nanosec = stamp_ns.rem_euclid(1_000_000_000) as u32;
+    out.extend_from_slice(&sec.to_le_bytes());
+    out.extend_from_slice(&nanosec.to_le_bytes());
+    out.extend_from_slice(&((frame_id.len() + 1) as u32).to_le_bytes());
+    out.extend_from_slice(frame_id.as_bytes());
+    out.push(0);
+    while (out.len() - 4) % 8 != 0 {
+        out.push(0);
+    }
+    for c in v {
+        out.extend_from_slice(&c.to_le_bytes());
+    }
+    out.extend_from_slice(&[0u8; 72]);
+}
+
+/// The ROS 2 message definition of `sensor_msgs/msg/MagneticField` with its dependencies, as
+/// MCAP `ros2msg` schemas carry it.
+pub const MAGNETIC_FIELD_MSGDEF: &str = "std_msgs/Header header
+geometry_msgs/Vector3 magnetic_field
+float64[9] magnetic_field_covariance
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cdr_round_trip_and_layout() {
+        let mut buf = Vec::new();
+        encode_magnetic_field(1_500_000_123, "imu_link", [1e-5, -2e-5, 3.5e-5], &mut buf);
+        assert_eq!(buf.len(), 124); // 4 + 8 + 4 + 9 + 3 padding + 24 + 72
+        let (v, frame) = decode_magnetic_field(&buf, true).unwrap();
+        assert_eq!(v, [1e-5, -2e-5, 3.5e-5]);
+        assert_eq!(frame.as_deref(), Some("imu_link"));
+        encode_magnetic_field(0, "", [1.0, 2.0, 3.0], &mut buf);
+        assert_eq!(buf.len(), 116);
+        assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn bad_cdr_says_why() {
+        assert!(decode_magnetic_field(&[0, 1], false).unwrap_err().contains("shorter than the 4-byte"));
+        assert!(decode_magnetic_field(&[0, 7, 0, 0, 0, 0, 0, 0], false).unwrap_err().contains("00 07 is not supported"));
+        let mut buf = Vec::new();
+        encode_magnetic_field(0, "imu", [1.0, 2.0, 3.0], &mut buf);
+        assert!(decode_magnetic_field(&buf[..30], false).unwrap_err().contains("too short"));
+    }
+}
