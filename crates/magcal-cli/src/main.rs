@@ -2,8 +2,11 @@
 //!
 //! Every error ends the program with one line on stderr and exit status 1 (2 for usage errors).
 
+mod apply;
+mod export;
 mod log;
 mod output;
+mod report;
 mod simulate;
 
 use std::io::Write;
@@ -31,6 +34,12 @@ enum Command {
     /// Writes the calibration JSON (h_c = M (h_r - b), column vectors, M row-major) to stdout
     /// or to -o, and a short summary to stderr.
     Calibrate(CalibrateArgs),
+    /// Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP.
+    Apply(apply::ApplyArgs),
+    /// Draw a self-contained HTML report of a calibration on its log.
+    Report(report::ReportArgs),
+    /// Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB).
+    Export(export::ExportArgs),
     /// Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it.
     Simulate(simulate::SimulateArgs),
 }
@@ -97,7 +106,7 @@ struct CalibrateArgs {
 
 /// How to find the magnetometer in a log.
 #[derive(clap::Args, Clone)]
-struct SelectArgs {
+pub struct SelectArgs {
     /// Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5".
     #[arg(long)]
     columns: Option<String>,
@@ -110,7 +119,8 @@ struct SelectArgs {
 }
 
 impl SelectArgs {
-    fn selection(&self, quiet: bool) -> log::Selection {
+    /// The reader's selection, with a progress spinner unless quiet.
+    pub fn selection(&self, quiet: bool) -> log::Selection {
         log::Selection {
             columns: self.columns.clone(),
             topic: self.topic.clone(),
@@ -162,6 +172,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate(&args),
+        Command::Apply(args) => apply::run(&args),
+        Command::Export(args) => export::run(&args),
+        Command::Report(args) => report::run(&args),
         Command::Simulate(args) => simulate::run(&args),
     };
     match result {

@@ -42,7 +42,8 @@ pub struct SimulateArgs {
     /// Seed of the sensor's errors, the trajectory and the noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Output log: FILE.csv (columns t,x,y,z). The truth goes to FILE's stem + .truth.json.
+    /// Output log: FILE.csv (columns t,x,y,z, nT) or FILE.mcap (sensor_msgs/msg/MagneticField on
+    /// /imu/mag, in tesla). The truth goes to FILE's stem + .truth.json.
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -50,8 +51,8 @@ pub struct SimulateArgs {
 /// Runs the simulation and writes the log and its truth.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    if ext != "csv" {
-        bail!("{}: unsupported output format {ext:?}: expected a .csv file", args.output.display());
+    if ext != "csv" && ext != "mcap" {
+        bail!("{}: unsupported output format {ext:?}: expected a .csv or .mcap file", args.output.display());
     }
     let sensor = Sensor {
         bandwidth: args.bandwidth.unwrap_or(f64::INFINITY),
@@ -66,20 +67,35 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let sim = simulate(&settings).context("cannot simulate")?;
 
     let truth_path = truth_path(&args.output);
-    let mut truth = serde_json::to_value(CalibrationDocument::new(&sim.truth, Some("nT".into())))?;
+    // The truth is in the log's units: nT in CSV, tesla in MCAP (ROS MagneticField).
+    let mut truth_cal = sim.truth;
+    let units = if ext == "mcap" {
+        truth_cal.offset = truth_cal.offset.map(|b| b * 1e-9);
+        truth_cal.field *= 1e-9;
+        "T"
+    } else {
+        "nT"
+    };
+    let mut truth = serde_json::to_value(CalibrationDocument::new(&truth_cal, Some(units.into())))?;
     truth["simulation"] = settings_json(&settings);
-    let mut log = AtomicFile::create(&args.output)?;
-    {
-        let mut w = csv::Writer::from_writer(&mut log);
-        w.write_record(["t", "x", "y", "z"])?;
-        for (t, x) in sim.time.iter().zip(&sim.samples) {
-            w.serialize((t, x[0], x[1], x[2]))?;
+    if ext == "mcap" {
+        let stamps: Vec<i64> = sim.time.iter().map(|t| (t * 1e9).round() as i64).collect();
+        let tesla: Vec<[f64; 3]> = sim.samples.iter().map(|v| v.map(|c| c * 1e-9)).collect();
+        crate::log::mcap::write(&args.output, &stamps, "magcal_sim", &tesla, "/imu/mag", None)?;
+    } else {
+        let mut log = AtomicFile::create(&args.output)?;
+        {
+            let mut w = csv::Writer::from_writer(&mut log);
+            w.write_record(["t", "x", "y", "z"])?;
+            for (t, x) in sim.time.iter().zip(&sim.samples) {
+                w.serialize((t, x[0], x[1], x[2]))?;
+            }
+            w.flush()?;
         }
-        w.flush()?;
+        log.flush()?;
+        log.commit()?;
     }
-    log.flush()?;
     output::write_atomically(&truth_path, output::to_json(&truth).as_bytes())?;
-    log.commit()?;
     let mut err = std::io::stderr().lock();
     let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), args.rate, truth_path.display());
     Ok(())

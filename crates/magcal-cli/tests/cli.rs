@@ -176,8 +176,8 @@ fn simulate_writes_a_log_and_its_truth_that_calibrate_recovers() {
         let (fit, t) = (cal["offset"][i].as_f64().unwrap(), truth["offset"][i].as_f64().unwrap());
         assert!((fit - t).abs() < 0.05, "offset {i}: {fit} vs {t}");
     }
-    let bad = run(&["simulate", "-o", scratch("sim.mcap").to_str().unwrap()]);
-    assert_one_line_error(&bad, "expected a .csv file");
+    let bad = run(&["simulate", "-o", scratch("sim.txt").to_str().unwrap()]);
+    assert_one_line_error(&bad, "expected a .csv or .mcap file");
     let bad = run(&["simulate", "--coverage", "2", "-o", log.to_str().unwrap()]);
     assert_one_line_error(&bad, "coverage");
 }

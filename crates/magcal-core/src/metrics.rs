@@ -136,6 +136,30 @@ impl SphereGrid {
         Self { edges, cells }
     }
 
+    /// The bounds of cell `index` in (z, azimuth): `[z_low, z_high, azimuth_low, azimuth_high]`,
+    /// z the direction's z-component, azimuth atan2(y, x) in radians (−π..π). In the
+    /// cylindrical equal-area projection (azimuth, z) every cell is a rectangle of equal area.
+    pub fn bounds(&self, index: usize) -> [f64; 4] {
+        let pi = core::f64::consts::PI;
+        if index == 0 {
+            return [self.edges[0], 1.0, -pi, pi];
+        }
+        if index >= COVERAGE_CELLS - 1 {
+            return [-1.0, self.edges[COLLARS], -pi, pi];
+        }
+        let mut first = 1;
+        for i in 0..COLLARS {
+            let k = self.cells[i] as usize;
+            if index < first + k {
+                let j = (index - first) as f64;
+                let w = 2.0 * pi / k as f64;
+                return [self.edges[i + 1], self.edges[i], -pi + j * w, -pi + (j + 1.0) * w];
+            }
+            first += k;
+        }
+        unreachable!("index below COVERAGE_CELLS")
+    }
+
     /// The cell of a direction (any non-zero vector; it need not be a unit vector).
     pub fn cell(&self, v: [f64; 3]) -> usize {
         let r = math::norm(v);
@@ -192,6 +216,11 @@ impl CoverageMap {
     pub fn hits(&self) -> &[u32; COVERAGE_CELLS] {
         &self.hits
     }
+
+    /// The grid the cells belong to (for their bounds).
+    pub fn grid(&self) -> &SphereGrid {
+        &self.grid
+    }
 }
 
 #[cfg(test)]
@@ -207,6 +236,17 @@ mod tests {
         assert!((g.edges[COLLARS] - (-1.0 + 2.0 / COVERAGE_CELLS as f64)).abs() < 1e-12);
         // Collar edges descend.
         assert!(g.edges.windows(2).all(|w| w[0] > w[1]));
+    }
+
+    #[test]
+    fn bounds_contain_their_cells() {
+        let g = SphereGrid::new();
+        for index in 0..COVERAGE_CELLS {
+            let [z0, z1, a0, a1] = g.bounds(index);
+            let (z, a) = (0.5 * (z0 + z1), 0.5 * (a0 + a1));
+            let r = libm::sqrt(1.0 - z * z);
+            assert_eq!(g.cell([r * libm::cos(a), r * libm::sin(a), z]), index);
+        }
     }
 
     #[test]

@@ -258,6 +258,40 @@ pub fn encode_magnetic_field(stamp_ns: i64, frame_id: &str, v: [f64; 3], out: &m
     out.extend_from_slice(&[0u8; 72]);
 }
 
+/// Writes vectors (tesla) as `sensor_msgs/msg/MagneticField` on `topic`, and, when asked, their
+/// magnitudes as `std_msgs/msg/Float64` on `magnitude_topic`; zstd chunks, ROS 2 profile,
+/// log and publish times = `stamps_ns`. The file appears only when complete.
+pub fn write(path: &Path, stamps_ns: &[i64], frame_id: &str, vectors: &[[f64; 3]], topic: &str, magnitude_topic: Option<&str>) -> Result<()> {
+    use std::collections::BTreeMap;
+    let file = crate::output::AtomicFile::create(path)?;
+    let context = || format!("cannot write {}", path.display());
+    let mut w = mcap::Writer::with_options(file, mcap::WriteOptions::new().profile("ros2").compression(Some(mcap::Compression::Zstd)))
+        .with_context(context)?;
+    let field_schema = w.add_schema("sensor_msgs/msg/MagneticField", "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).with_context(context)?;
+    let field_ch = w.add_channel(field_schema, topic, "cdr", &BTreeMap::new()).with_context(context)?;
+    let magnitude_ch = match magnitude_topic {
+        Some(t) => {
+            let schema = w.add_schema("std_msgs/msg/Float64", "ros2msg", b"float64 data\n").with_context(context)?;
+            Some(w.add_channel(schema, t, "cdr", &BTreeMap::new()).with_context(context)?)
+        }
+        None => None,
+    };
+    let mut buf = Vec::with_capacity(128);
+    for (i, (v, &t)) in vectors.iter().zip(stamps_ns).enumerate() {
+        encode_magnetic_field(t, frame_id, *v, &mut buf);
+        let header = |channel_id| mcap::records::MessageHeader { channel_id, sequence: i as u32, log_time: t as u64, publish_time: t as u64 };
+        w.write_to_known_channel(&header(field_ch), &buf).with_context(context)?;
+        if let Some(ch) = magnitude_ch {
+            let mut m = [0u8; 12];
+            m[1] = 1; // CDR little-endian
+            m[4..].copy_from_slice(&(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().to_le_bytes());
+            w.write_to_known_channel(&header(ch), &m).with_context(context)?;
+        }
+    }
+    w.finish().with_context(context)?;
+    w.into_inner().commit()
+}
+
 /// The ROS 2 message definition of `sensor_msgs/msg/MagneticField` with its dependencies, as
 /// MCAP `ros2msg` schemas carry it.
 pub const MAGNETIC_FIELD_MSGDEF: &str = "std_msgs/Header header

@@ -1,0 +1,132 @@
+//! `magcal-cli apply`: a calibration applied to a log, written as CSV or MCAP.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use magcal_core::Calibration;
+use magcal_core::document::CalibrationDocument;
+
+use crate::log::{self, Log, mcap};
+use crate::output::AtomicFile;
+
+/// Options of `magcal-cli apply`.
+#[derive(clap::Args)]
+pub struct ApplyArgs {
+    /// The calibration JSON (as `calibrate` writes it).
+    calibration: PathBuf,
+    /// The log to calibrate (MCAP or text).
+    log: PathBuf,
+    #[command(flatten)]
+    select: crate::SelectArgs,
+    /// Sample rate in Hz, for MCAP time stamps when the log has no times.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on
+    /// /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// No messages on stderr.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+/// Reads and checks a calibration JSON file: the model and its units.
+pub fn read_calibration(path: &Path) -> Result<(Calibration, Option<String>)> {
+    let name = path.display();
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
+    let doc: CalibrationDocument =
+        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;
+    let cal = doc.calibration().with_context(|| format!("{name}: unusable calibration"))?;
+    Ok((cal, doc.units))
+}
+
+/// Tesla per unit, for the units a log may declare.
+fn tesla_per(units: &str) -> Option<f64> {
+    Some(match units {
+        "T" => 1.0,
+        "mT" => 1e-3,
+        "uT" => 1e-6,
+        "nT" => 1e-9,
+        "G" => 1e-4,
+        "mG" => 1e-7,
+        _ => return None,
+    })
+}
+
+/// Runs `apply`.
+pub fn run(args: &ApplyArgs) -> Result<()> {
+    let (cal, cal_units) = read_calibration(&args.calibration)?;
+    let log = log::read(&args.log, &args.select.selection(args.quiet))?;
+    if let (Some(a), Some(b)) = (&cal_units, &log.units) {
+        if a != b {
+            bail!("{}: the calibration is in {a} but {} is in {b}; calibrate this log's units", args.calibration.display(), args.log.display());
+        }
+    }
+    let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
+    let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    match ext.as_str() {
+        "csv" => write_csv(&args.output, &log, &calibrated)?,
+        "mcap" => write_mcap(&args.output, &args.log, &log, &calibrated, args.rate, args.quiet)?,
+        _ => bail!("{}: unsupported output format {ext:?}: expected .csv or .mcap", args.output.display()),
+    }
+    if !args.quiet {
+        let _ = writeln!(std::io::stderr(), "{}: {} calibrated samples", args.output.display(), calibrated.len());
+    }
+    Ok(())
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Seconds with nanosecond digits, exact.
+fn seconds(ns: i64) -> String {
+    let sign = if ns < 0 { "-" } else { "" };
+    let a = ns.unsigned_abs();
+    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
+}
+
+fn write_csv(path: &Path, log: &Log, calibrated: &[[f64; 3]]) -> Result<()> {
+    let mut file = AtomicFile::create(path)?;
+    {
+        let mut w = csv::Writer::from_writer(&mut file);
+        match &log.time_ns {
+            Some(t) => {
+                w.write_record(["t", "x", "y", "z", "magnitude"])?;
+                for (t, v) in t.iter().zip(calibrated) {
+                    w.write_record([seconds(*t), v[0].to_string(), v[1].to_string(), v[2].to_string(), norm(*v).to_string()])?;
+                }
+            }
+            None => {
+                w.write_record(["x", "y", "z", "magnitude"])?;
+                for v in calibrated {
+                    w.serialize((v[0], v[1], v[2], norm(*v)))?;
+                }
+            }
+        }
+        w.flush().with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    file.commit()
+}
+
+fn write_mcap(path: &Path, source: &Path, log: &Log, calibrated: &[[f64; 3]], rate: Option<f64>, quiet: bool) -> Result<()> {
+    let stamps: Vec<i64> = match (&log.time_ns, rate.or(log.declared_rate)) {
+        (Some(t), _) => t.clone(),
+        (None, Some(r)) if r > 0.0 => (0..calibrated.len()).map(|i| (i as f64 * 1e9 / r).round() as i64).collect(),
+        _ => bail!("{}: MCAP output needs time stamps: the log has no time column, give --rate HZ", source.display()),
+    };
+    // ROS MagneticField is in tesla.
+    let scale = match log.units.as_deref().and_then(tesla_per) {
+        Some(s) => s,
+        None => {
+            if !quiet {
+                let _ = writeln!(std::io::stderr(), "warning: the log's units are unknown; MagneticField values are written as they are, not in tesla");
+            }
+            1.0
+        }
+    };
+    let frame = log.frame_id.clone().unwrap_or_else(|| "magcal".into());
+    let tesla: Vec<[f64; 3]> = calibrated.iter().map(|v| v.map(|c| c * scale)).collect();
+    mcap::write(path, &stamps, &frame, &tesla, "/magcal/magnetic_field", Some("/magcal/field_magnitude"))
+}

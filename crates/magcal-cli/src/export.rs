@@ -1,0 +1,186 @@
+//! `magcal-cli export`: a calibration in the forms firmware and other tools read, each stating
+//! its convention, since that is where integrations go wrong (offsets added or subtracted, S or
+//! S⁻¹, row or column vectors).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use clap::ValueEnum;
+use magcal_core::Calibration;
+use nalgebra::{Matrix3, SymmetricEigen};
+
+/// Options of `magcal-cli export`.
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// The calibration JSON.
+    calibration: PathBuf,
+    /// The form to write.
+    #[arg(long = "as", value_enum)]
+    form: Form,
+    /// Write here instead of stdout.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Form {
+    /// C header: MAGCAL_MATRIX, MAGCAL_OFFSET, MAGCAL_FIELD and an inline apply function.
+    CHeader,
+    /// Rust constants and an apply function.
+    Rust,
+    /// The calibration JSON, checked and normalised.
+    Json,
+    /// ArduPilot parameters (COMPASS_OFS_*, COMPASS_DIA_*, COMPASS_ODI_*, COMPASS_SCALE), milligauss.
+    Ardupilot,
+    /// PX4 parameters (CAL_MAG0_*OFF, *SCALE, *ODIAG), gauss.
+    Px4,
+    /// MATLAB: A and b in MATLAB magcal's row-vector convention, C = (D - b) * A.
+    Matlab,
+}
+
+fn fmt(v: f64) -> String {
+    format!("{v:.17e}")
+}
+
+fn rows(m: &[[f64; 3]; 3], open: &str, close: &str, sep: &str) -> String {
+    m.iter().map(|r| format!("{open}{}{close}", r.map(fmt).join(", "))).collect::<Vec<_>>().join(sep)
+}
+
+/// The symmetric S with |S y| = |M y| for every y (the polar factor, S = (MᵀM)^½): the form
+/// ArduPilot and PX4 take, which equals M up to a rotation of the output frame.
+fn symmetric(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let a = Matrix3::from_fn(|i, j| m[i][j]);
+    let eig = SymmetricEigen::new(a.transpose() * a);
+    let root = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
+    let s = eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose();
+    core::array::from_fn(|i| core::array::from_fn(|j| s[(i, j)]))
+}
+
+/// Factor to convert the calibration's units into `target` (gauss = 1 or milligauss = 1000).
+fn to_gauss(units: Option<&str>) -> Option<f64> {
+    Some(match units? {
+        "G" => 1.0,
+        "mG" => 1e-3,
+        "T" => 1e4,
+        "mT" => 10.0,
+        "uT" => 1e-2,
+        "nT" => 1e-5,
+        _ => return None,
+    })
+}
+
+/// Runs `export`.
+pub fn run(args: &ExportArgs) -> Result<()> {
+    let (cal, units) = crate::apply::read_calibration(&args.calibration)?;
+    let text = render(&cal, units.as_deref(), args.form, &args.calibration.display().to_string())?;
+    match &args.output {
+        Some(p) => crate::output::write_atomically(p, text.as_bytes()),
+        None => Ok(std::io::stdout().write_all(text.as_bytes())?),
+    }
+}
+
+fn render(cal: &Calibration, units: Option<&str>, form: Form, source: &str) -> Result<String> {
+    let (m, b, field) = (&cal.matrix, cal.offset, cal.field);
+    let u = units.unwrap_or("the log's units");
+    let convention = "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
+    Ok(match form {
+        Form::CHeader => format!(
+            "/* magcal calibration from {source}.\n * {convention}.\n * Offset and field in {u}; |h_c| = MAGCAL_FIELD in every orientation. */\n\
+             #ifndef MAGCAL_CALIBRATION_H\n#define MAGCAL_CALIBRATION_H\n\n\
+             static const double MAGCAL_MATRIX[3][3] = {{\n    {}\n}};\n\
+             static const double MAGCAL_OFFSET[3] = {{{}}};\n\
+             static const double MAGCAL_FIELD = {};\n\n\
+             /* out = M (raw - b) */\n\
+             static inline void magcal_apply(const double raw[3], double out[3]) {{\n\
+             \x20   const double y[3] = {{raw[0] - MAGCAL_OFFSET[0], raw[1] - MAGCAL_OFFSET[1], raw[2] - MAGCAL_OFFSET[2]}};\n\
+             \x20   for (int i = 0; i < 3; i++) {{\n\
+             \x20       out[i] = MAGCAL_MATRIX[i][0] * y[0] + MAGCAL_MATRIX[i][1] * y[1] + MAGCAL_MATRIX[i][2] * y[2];\n\
+             \x20   }}\n}}\n\n#endif\n",
+            rows(m, "{", "}", ",\n    "),
+            b.map(fmt).join(", "),
+            fmt(field)
+        ),
+        Form::Rust => format!(
+            "// magcal calibration from {source}.\n// {convention}.\n// Offset and field in {u}.\n\n\
+             /// M, row-major: h_c[i] = sum_j MATRIX[i][j] * (h_r[j] - OFFSET[j]).\n\
+             pub const MATRIX: [[f64; 3]; 3] = [\n    {},\n];\n\
+             /// b, subtracted before M.\npub const OFFSET: [f64; 3] = [{}];\n\
+             /// |h_c| in every orientation.\npub const FIELD: f64 = {};\n\n\
+             /// h_c = M (h_r - b)\npub fn apply(raw: [f64; 3]) -> [f64; 3] {{\n\
+             \x20   let y = [raw[0] - OFFSET[0], raw[1] - OFFSET[1], raw[2] - OFFSET[2]];\n\
+             \x20   core::array::from_fn(|i| MATRIX[i][0] * y[0] + MATRIX[i][1] * y[1] + MATRIX[i][2] * y[2])\n}}\n",
+            rows(m, "[", "]", ",\n    "),
+            b.map(fmt).join(", "),
+            fmt(field)
+        ),
+        Form::Json => {
+            let doc = magcal_core::document::CalibrationDocument::new(cal, units.map(str::to_owned));
+            crate::output::to_json(&serde_json::to_value(doc)?)
+        }
+        Form::Ardupilot | Form::Px4 => {
+            let Some(k) = to_gauss(units) else {
+                bail!("{source}: units {u:?} cannot be converted to gauss; calibrate a log in T, uT, nT, G or mG");
+            };
+            let s = symmetric(m);
+            // The parameters take a matrix near identity: move its scale into COMPASS_SCALE (ArduPilot)
+            // or leave the sensor's average gain (PX4 has no scale), |det| = 1.
+            let det = Matrix3::from_fn(|i, j| s[i][j]).determinant().cbrt();
+            let n: [[f64; 3]; 3] = s.map(|r| r.map(|v| v / det));
+            if let Form::Ardupilot = form {
+                let ofs = b.map(|v| -v * k * 1000.0);
+                format!(
+                    "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
+                     # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\
+                     # so OFS = -b (in milligauss), S = the symmetric form of M with det 1, SCALE = det(M)^(1/3).\n\
+                     # Same magnitudes as {convention}.\n\
+                     COMPASS_OFS_X {}\nCOMPASS_OFS_Y {}\nCOMPASS_OFS_Z {}\n\
+                     COMPASS_DIA_X {}\nCOMPASS_DIA_Y {}\nCOMPASS_DIA_Z {}\n\
+                     COMPASS_ODI_X {}\nCOMPASS_ODI_Y {}\nCOMPASS_ODI_Z {}\nCOMPASS_SCALE {}\n",
+                    ofs[0], ofs[1], ofs[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2], det
+                )
+            } else {
+                let off = b.map(|v| v * k);
+                format!(
+                    "# magcal calibration from {source}, for PX4 (QGroundControl parameter file: vehicle, component, name, value, type).\n\
+                     # PX4 SUBTRACTS its offsets and applies a symmetric matrix: corrected = S (raw - OFF),\n\
+                     # so OFF = b (in gauss) and S = the symmetric form of M scaled to det 1: PX4 keeps the\n\
+                     # sensor's average gain, so its |h_c| is magcal's divided by det(M)^(1/3) = {}.\n\
+                     # Same directions as {convention}.\n\
+                     1\t1\tCAL_MAG0_XOFF\t{}\t9\n1\t1\tCAL_MAG0_YOFF\t{}\t9\n1\t1\tCAL_MAG0_ZOFF\t{}\t9\n\
+                     1\t1\tCAL_MAG0_XSCALE\t{}\t9\n1\t1\tCAL_MAG0_YSCALE\t{}\t9\n1\t1\tCAL_MAG0_ZSCALE\t{}\t9\n\
+                     1\t1\tCAL_MAG0_XODIAG\t{}\t9\n1\t1\tCAL_MAG0_YODIAG\t{}\t9\n1\t1\tCAL_MAG0_ZODIAG\t{}\t9\n",
+                    det, off[0], off[1], off[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2]
+                )
+            }
+        }
+        Form::Matlab => {
+            let a: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]));
+            format!(
+                "% magcal calibration from {source}, in MATLAB magcal's row-vector convention:\n\
+                 % C = (D - b) * A, with D an N-by-3 matrix of raw samples (one per row).\n\
+                 % A = M' (the transpose of magcal's M), b = magcal's offset as a row. Units: {u}.\n\
+                 A = [{}];\nb = [{}];\nexpmfs = {};\n",
+                rows(&a, "", "", "; "),
+                b.map(fmt).join(" "),
+                fmt(field)
+            )
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_form_keeps_magnitudes() {
+        let m = [[1.2, 0.1, -0.05], [0.0, 0.9, 0.2], [0.0, 0.0, 1.05]];
+        let s = symmetric(&m);
+        assert!((s[0][1] - s[1][0]).abs() < 1e-12 && (s[1][2] - s[2][1]).abs() < 1e-12);
+        for y in [[1.0, 0.0, 0.0], [0.3, -0.7, 0.2], [0.0, 0.5, 0.5]] {
+            let n = |a: &[[f64; 3]; 3]| (0..3).map(|i| (0..3).map(|j| a[i][j] * y[j]).sum::<f64>().powi(2)).sum::<f64>().sqrt();
+            assert!((n(&m) - n(&s)).abs() < 1e-12);
+        }
+    }
+}
