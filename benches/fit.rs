@@ -49,10 +49,13 @@ fn main() {
         a.fit(FitKind::Full).unwrap()
     });
     let full = time(5, || calibrate(&samples, &Options::default()).unwrap());
+    let cal = calibrate(&samples, &Options::default()).unwrap();
+    let quality = time(5, || cal.assess_samples(&samples[..], None));
     let reference = time(3, || design_matrix_svd(&samples));
     for (name, t) in [
         ("accumulate + fit", acc),
         ("calibrate (fit + metrics + coverage)", full),
+        ("  of which the quality pass (all cores)", quality),
         ("reference: N x 10 design matrix + SVD", reference),
     ] {
         println!("  {name:<40} {:>8.1} ms   {:>7.1} M samples/s", t * 1e3, N as f64 / t / 1e6);

@@ -106,3 +106,20 @@ fn moving_average_window_reduces_noise() {
     assert_eq!(q.samples, 200_000 - 8);
     assert!(q.after.std < raw / 2.0, "{} vs {raw}", q.after.std);
 }
+
+#[test]
+fn threaded_slices_and_serial_iterators_give_the_same_bits() {
+    // 200,000 samples (four chunks) with repeats, so chunk edges meet repeated samples.
+    let mut samples = fluxgate_run(13, SIGMA, 1.0, 200_000).1.samples;
+    for i in (0..samples.len()).step_by(7) {
+        samples[i] = samples[i.saturating_sub(1)];
+    }
+    samples[65_536] = samples[65_535];
+    for options in [Options::default(), Options { field: FieldReference::Median, ..Options::default() }] {
+        let a = calibrate(&samples, &options).unwrap();
+        let b = magcal_core::calibrate_iter(samples.iter().copied(), &options).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.quality.unwrap().repeats, b.quality.unwrap().repeats);
+        assert!(a.quality.unwrap().repeats > 28_000);
+    }
+}

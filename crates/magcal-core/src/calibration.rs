@@ -357,43 +357,216 @@ impl Calibration {
     /// Measures this calibration on `samples`: |h| before and after, coverage, and the
     /// coverage warning for the fit kind (threshold `min_coverage`, or the kind's default).
     pub fn assess<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, min_coverage: Option<f64>) -> Quality {
-        let mut before = MagnitudeStats::new();
-        let mut after = MagnitudeStats::new();
-        let mut map = CoverageMap::new();
-        let mut n = 0;
-        for raw in samples {
-            let c = self.apply(raw);
-            before.push_vector(raw);
-            after.push_vector(c);
-            map.push(c);
-            n += 1;
+        let mut total = Assessment::new();
+        let mut samples = samples.into_iter().peekable();
+        // In chunks, merged in order, exactly as `assess_samples` does on threads.
+        while samples.peek().is_some() {
+            total.merge(&self.assess_chunk(samples.by_ref().take(CHUNK)));
         }
-        let coverage = map.fraction();
+        self.quality(&total, min_coverage)
+    }
+
+    /// [`assess`](Self::assess) on random-access samples, chunks on all cores with `std`; the
+    /// same result to the bit.
+    pub fn assess_samples<S: Samples + ?Sized>(&self, samples: &S, min_coverage: Option<f64>) -> Quality {
+        #[allow(unused_mut)] // mutable only without an allocator
+        let mut parts = for_chunks(samples.len(), |start, end| self.assess_chunk((start..end).map(|i| samples.get(i))));
+        let mut total = Assessment::new();
+        #[cfg(feature = "alloc")]
+        parts.iter().for_each(|p| total.merge(p));
+        #[cfg(not(feature = "alloc"))]
+        parts.iter().for_each(|p| total.merge(&p));
+        self.quality(&total, min_coverage)
+    }
+
+    fn assess_chunk<I: Iterator<Item = [f64; 3]>>(&self, mut samples: I) -> Assessment {
+        // Blocks of 256: calibrate, take norms (vector code), then the statistics and the cells.
+        const BLOCK: usize = 256;
+        let mut a = Assessment::new();
+        let (mut raw, mut cal) = ([[0.0; 3]; BLOCK], [[0.0; 3]; BLOCK]);
+        let (mut raw_norm, mut cal_norm) = ([0.0; BLOCK], [0.0; BLOCK]);
+        loop {
+            let mut n = 0;
+            for (slot, x) in raw.iter_mut().zip(samples.by_ref()) {
+                *slot = x;
+                n += 1;
+            }
+            if n == 0 {
+                return a;
+            }
+            for i in 0..n {
+                cal[i] = self.apply(raw[i]);
+            }
+            for i in 0..n {
+                raw_norm[i] = math::norm(raw[i]);
+                cal_norm[i] = math::norm(cal[i]);
+            }
+            a.before.push_slice(&raw_norm[..n]);
+            a.after.push_slice(&cal_norm[..n]);
+            for i in 0..n {
+                a.map.push_with_norm(cal[i], cal_norm[i]);
+            }
+            if n < BLOCK {
+                return a;
+            }
+        }
+    }
+
+    fn quality(&self, a: &Assessment, min_coverage: Option<f64>) -> Quality {
+        let coverage = a.map.fraction();
         let threshold = min_coverage.unwrap_or(self::min_coverage(self.fit));
         let mut warnings = Warnings::default();
         if coverage < threshold {
             warnings.push(Warning::LowCoverage { coverage, threshold, fit: self.fit });
         }
         Quality {
-            samples: n,
+            samples: a.before.finish(self.field).count,
             repeats: 0,
             coverage,
-            before: before.finish(self.field),
-            after: after.finish(self.field),
+            before: a.before.finish(self.field),
+            after: a.after.finish(self.field),
             warnings,
         }
     }
 }
 
-/// Calibrates a slice of raw samples (sample units, any). See [`calibrate_iter`].
-pub fn calibrate(samples: &[[f64; 3]], options: &Options) -> Result<Calibration, Error> {
-    calibrate_iter(samples.iter().copied(), options)
+/// Samples read by index: slices, and in the Python bindings strided numpy arrays without a copy.
+pub trait Samples: Sync {
+    /// Number of samples.
+    fn len(&self) -> usize;
+    /// Sample `i` (`i < len()`).
+    fn get(&self, i: usize) -> [f64; 3];
+    /// True when there is none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
-/// Calibrates raw samples by the geometric method: optional moving average, algebraic ellipsoid
-/// fit (repeats skipped), M and b from the ellipsoid, B from `options.field`, then the quality
-/// figures and warnings over every sample. The iterator is walked twice (three times for the
-/// median field), so it must be cheap to clone.
+impl Samples for [[f64; 3]] {
+    fn len(&self) -> usize {
+        <[[f64; 3]]>::len(self)
+    }
+    fn get(&self, i: usize) -> [f64; 3] {
+        self[i]
+    }
+}
+
+/// Samples per chunk. Every pass over the samples works chunk by chunk and merges the chunks
+/// in order, so serial (iterator, no_std) and threaded (`std`) runs give the same bits.
+const CHUNK: usize = 1 << 16;
+
+/// Runs `work(start, end)` on every chunk of `0..n`, on all cores with `std`, results in chunk order.
+#[cfg(feature = "std")]
+fn for_chunks<T: Send>(n: usize, work: impl Fn(usize, usize) -> T + Sync) -> alloc::vec::Vec<T> {
+    let chunks = n.div_ceil(CHUNK);
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(chunks).max(1);
+    let bounds = |c: usize| (c * CHUNK, ((c + 1) * CHUNK).min(n));
+    if threads == 1 {
+        return (0..chunks).map(|c| { let (a, b) = bounds(c); work(a, b) }).collect();
+    }
+    let mut out: alloc::vec::Vec<Option<T>> = (0..chunks).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let work = &work;
+        let handles: alloc::vec::Vec<_> = (0..threads)
+            .map(|t| scope.spawn(move || (t..chunks).step_by(threads).map(|c| { let (a, b) = bounds(c); (c, work(a, b)) }).collect::<alloc::vec::Vec<_>>()))
+            .collect();
+        for h in handles {
+            for (c, r) in h.join().expect("a calibration worker panicked") {
+                out[c] = Some(r);
+            }
+        }
+    });
+    out.into_iter().map(|r| r.expect("every chunk ran")).collect()
+}
+
+#[cfg(all(feature = "alloc", not(feature = "std")))]
+fn for_chunks<T>(n: usize, work: impl Fn(usize, usize) -> T) -> alloc::vec::Vec<T> {
+    (0..n.div_ceil(CHUNK)).map(|c| work(c * CHUNK, ((c + 1) * CHUNK).min(n))).collect()
+}
+
+#[cfg(not(feature = "alloc"))]
+fn for_chunks<T>(n: usize, work: impl Fn(usize, usize) -> T) -> ChunkResults<T, impl Fn(usize, usize) -> T> {
+    ChunkResults { n, next: 0, work }
+}
+
+/// Without an allocator, chunk results are produced one by one as they are merged.
+#[cfg(not(feature = "alloc"))]
+struct ChunkResults<T, F: Fn(usize, usize) -> T> {
+    n: usize,
+    next: usize,
+    work: F,
+}
+
+#[cfg(not(feature = "alloc"))]
+impl<T, F: Fn(usize, usize) -> T> ChunkResults<T, F> {
+    fn iter(&mut self) -> impl Iterator<Item = T> + '_ {
+        core::iter::from_fn(move || {
+            (self.next < self.n).then(|| {
+                let start = self.next;
+                self.next = (start + CHUNK).min(self.n);
+                (self.work)(start, self.next)
+            })
+        })
+    }
+}
+
+/// Running figures of one pass: |h| before and after, coverage.
+#[derive(Clone)]
+struct Assessment {
+    before: MagnitudeStats,
+    after: MagnitudeStats,
+    map: CoverageMap,
+}
+
+impl Assessment {
+    fn new() -> Self {
+        Self { before: MagnitudeStats::new(), after: MagnitudeStats::new(), map: CoverageMap::new() }
+    }
+    fn merge(&mut self, other: &Self) {
+        self.before.merge(&other.before);
+        self.after.merge(&other.after);
+        self.map.merge(&other.map);
+    }
+}
+
+/// Calibrates a slice of raw samples (sample units, any). See [`calibrate_samples`].
+pub fn calibrate(samples: &[[f64; 3]], options: &Options) -> Result<Calibration, Error> {
+    calibrate_samples(samples, options)
+}
+
+/// Calibrates random-access samples by the geometric method: optional moving average,
+/// algebraic ellipsoid fit (repeats skipped), M and b from the ellipsoid, B from
+/// `options.field`, then the quality figures and warnings over every sample. With `std` the
+/// passes run on all cores; the result is the same to the bit as [`calibrate_iter`]'s.
+pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<Calibration, Error> {
+    options.validate()?;
+    #[cfg(feature = "alloc")]
+    if options.window > 1 {
+        return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options);
+    }
+    let n = samples.len();
+    let parts = for_chunks(n, |start, end| {
+        let previous = (start > 0).then(|| samples.get(start - 1));
+        accumulate_chunk((start..end).map(|i| samples.get(i)), start, previous, options.skip_repeats)
+    });
+    let mut acc = EllipsoidAccumulator::new();
+    let mut repeats = 0;
+    #[cfg(feature = "alloc")]
+    let parts = parts.into_iter();
+    #[cfg(not(feature = "alloc"))]
+    let mut parts = parts;
+    #[cfg(not(feature = "alloc"))]
+    let parts = parts.iter();
+    for part in parts {
+        let (a, r) = part?;
+        acc.merge(&a);
+        repeats += r;
+    }
+    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), |cal| cal.assess_samples(samples, options.min_coverage))
+}
+
+/// Calibrates raw samples from an iterator (walked two or three times, so it must be cheap
+/// to clone); the same result to the bit as [`calibrate_samples`] on the same samples.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -403,34 +576,85 @@ where
     let samples = samples.into_iter();
     #[cfg(feature = "alloc")]
     if options.window > 1 {
-        let mut avg = crate::filter::MovingAverage::new(options.window)?;
-        let mut smoothed = alloc::vec::Vec::new();
-        for (i, x) in samples.enumerate() {
-            if !math::is_finite3(x) {
-                return Err(Error::NonFinite { index: i });
-            }
-            smoothed.extend(avg.push(x));
-        }
-        return fit_series(smoothed.iter().copied(), options);
+        return fit_smoothed(samples, options);
     }
-    fit_series(samples, options)
+    let mut acc = EllipsoidAccumulator::new();
+    let mut repeats = 0;
+    let mut rest = samples.clone().peekable();
+    let (mut start, mut previous) = (0, None);
+    while rest.peek().is_some() {
+        let chunk: ChunkIter<'_, _> = rest.by_ref().take(CHUNK);
+        let (a, r, last) = accumulate_chunk_tracking(chunk, start, previous, options.skip_repeats)?;
+        acc.merge(&a);
+        repeats += r;
+        start += CHUNK;
+        previous = last;
+    }
+    finish(acc, repeats, options, || samples.clone(), |cal| cal.assess(samples.clone(), options.min_coverage))
 }
 
-fn fit_series<I: Iterator<Item = [f64; 3]> + Clone>(samples: I, options: &Options) -> Result<Calibration, Error> {
-    let mut acc = EllipsoidAccumulator::new();
-    let mut previous = None;
-    let mut repeats = 0;
-    for (i, x) in samples.clone().enumerate() {
+type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;
+
+/// Smooths, then calibrates the smoothed series.
+#[cfg(feature = "alloc")]
+fn fit_smoothed<I: Iterator<Item = [f64; 3]>>(samples: I, options: &Options) -> Result<Calibration, Error> {
+    let mut avg = crate::filter::MovingAverage::new(options.window)?;
+    let mut smoothed = alloc::vec::Vec::new();
+    for (i, x) in samples.enumerate() {
         if !math::is_finite3(x) {
             return Err(Error::NonFinite { index: i });
         }
-        if options.skip_repeats && previous == Some(x) {
+        smoothed.extend(avg.push(x));
+    }
+    calibrate_samples(&smoothed[..], &Options { window: 0, ..*options })
+}
+
+/// The accumulator of one chunk starting at sample `start` (for error positions), the sample
+/// before it (for repeats), and how many repeats were left out.
+fn accumulate_chunk<I: Iterator<Item = [f64; 3]>>(samples: I, start: usize, previous: Option<[f64; 3]>, skip_repeats: bool) -> Result<(EllipsoidAccumulator, usize), Error> {
+    accumulate_chunk_tracking(samples, start, previous, skip_repeats).map(|(a, r, _)| (a, r))
+}
+
+fn accumulate_chunk_tracking<I: Iterator<Item = [f64; 3]>>(
+    samples: I,
+    start: usize,
+    mut previous: Option<[f64; 3]>,
+    skip_repeats: bool,
+) -> Result<(EllipsoidAccumulator, usize, Option<[f64; 3]>), Error> {
+    let mut acc = EllipsoidAccumulator::new();
+    let mut repeats = 0;
+    // Kept samples go through a small buffer, so that the accumulator works four at a time.
+    let mut buf = [[0.0; 3]; 256];
+    let mut len = 0;
+    for (i, x) in samples.enumerate() {
+        if !math::is_finite3(x) {
+            return Err(Error::NonFinite { index: start + i });
+        }
+        let repeat = previous == Some(x);
+        previous = Some(x);
+        if skip_repeats && repeat {
             repeats += 1;
             continue;
         }
-        previous = Some(x);
-        acc.push(x)?;
+        buf[len] = x;
+        len += 1;
+        if len == buf.len() {
+            acc.extend(&buf)?;
+            len = 0;
+        }
     }
+    acc.extend(&buf[..len])?;
+    Ok((acc, repeats, previous))
+}
+
+/// Fit, M, B, quality: the steps after the accumulation.
+fn finish<I: Iterator<Item = [f64; 3]>>(
+    acc: EllipsoidAccumulator,
+    repeats: usize,
+    options: &Options,
+    samples: impl Fn() -> I,
+    assess: impl Fn(&Calibration) -> Quality,
+) -> Result<Calibration, Error> {
     let ellipsoid = match acc.fit(options.fit) {
         // Say why: a sphere holds on far less coverage, so measure the coverage about one.
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
@@ -438,7 +662,7 @@ fn fit_series<I: Iterator<Item = [f64; 3]> + Clone>(samples: I, options: &Option
                 .fit(FitKind::Offset)
                 .and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0))
                 .ok()
-                .map(|s| s.assess(samples.clone(), None).coverage);
+                .map(|s| assess(&s).coverage);
             return Err(Error::NotAnEllipsoid { bad_axes, coverage });
         }
         other => other?,
@@ -448,12 +672,15 @@ fn fit_series<I: Iterator<Item = [f64; 3]> + Clone>(samples: I, options: &Option
         FieldReference::MeanRadius => mean_radius,
         FieldReference::Value(b) => b,
         #[cfg(feature = "alloc")]
-        FieldReference::Median => median_norm(samples.clone()),
+        FieldReference::Median => median_norm(samples()),
         #[cfg(not(feature = "alloc"))]
-        FieldReference::Median => unreachable!("validate() refuses the median without alloc"),
+        FieldReference::Median => {
+            let _ = samples;
+            unreachable!("validate() refuses the median without alloc")
+        }
     };
     let mut cal = Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?;
-    let mut quality = cal.assess(samples, options.min_coverage);
+    let mut quality = assess(&cal);
     quality.repeats = repeats;
     if options.field == FieldReference::Median && (field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: field, mean_radius });

@@ -253,12 +253,90 @@ impl EllipsoidAccumulator {
     }
 
     /// Adds every sample of a slice; stops at the first non-finite one and reports its index
-    /// in the slice.
+    /// in the slice (the samples before it are kept). Four samples at a time, which the
+    /// compiler vectorises; the sums equal pushing one by one up to rounding.
     pub fn extend(&mut self, samples: &[[f64; 3]]) -> Result<(), Error> {
-        for (i, &x) in samples.iter().enumerate() {
-            self.push(x).map_err(|_| Error::NonFinite { index: i })?;
+        if let Some(i) = samples.iter().position(|x| !math::is_finite3(*x)) {
+            self.extend_finite(&samples[..i]);
+            return Err(Error::NonFinite { index: i });
         }
+        self.extend_finite(samples);
         Ok(())
+    }
+
+    /// [`extend`](Self::extend) for samples known to be finite.
+    fn extend_finite(&mut self, samples: &[[f64; 3]]) {
+        let Some(&first) = samples.first() else { return };
+        if self.count == 0 {
+            self.origin = first;
+        }
+        let o = self.origin;
+        let mut lanes = [[0.0f64; 4]; MOMENTS];
+        let groups = samples.chunks_exact(4);
+        let rest = groups.remainder();
+        for g in groups {
+            let pow = |k: usize| -> [[f64; 4]; 5] {
+                let v: [f64; 4] = core::array::from_fn(|l| g[l][k] - o[k]);
+                let v2: [f64; 4] = core::array::from_fn(|l| v[l] * v[l]);
+                [[1.0; 4], v, v2, core::array::from_fn(|l| v2[l] * v[l]), core::array::from_fn(|l| v2[l] * v2[l])]
+            };
+            let (p0, p1, p2) = (pow(0), pow(1), pow(2));
+            // Every (k, a, b, c) of EXPONENTS spelt out, so that all indices are constants and
+            // the four lanes become vector instructions.
+            macro_rules! terms {
+                ($(($k:literal, $a:literal, $b:literal, $c:literal)),* $(,)?) => {
+                    $(
+                        for l in 0..4 {
+                            lanes[$k][l] += p0[$a][l] * p1[$b][l] * p2[$c][l];
+                        }
+                    )*
+                };
+            }
+            terms!(
+                (0, 0, 0, 0),
+                (1, 0, 0, 1),
+                (2, 0, 0, 2),
+                (3, 0, 0, 3),
+                (4, 0, 0, 4),
+                (5, 0, 1, 0),
+                (6, 0, 1, 1),
+                (7, 0, 1, 2),
+                (8, 0, 1, 3),
+                (9, 0, 2, 0),
+                (10, 0, 2, 1),
+                (11, 0, 2, 2),
+                (12, 0, 3, 0),
+                (13, 0, 3, 1),
+                (14, 0, 4, 0),
+                (15, 1, 0, 0),
+                (16, 1, 0, 1),
+                (17, 1, 0, 2),
+                (18, 1, 0, 3),
+                (19, 1, 1, 0),
+                (20, 1, 1, 1),
+                (21, 1, 1, 2),
+                (22, 1, 2, 0),
+                (23, 1, 2, 1),
+                (24, 1, 3, 0),
+                (25, 2, 0, 0),
+                (26, 2, 0, 1),
+                (27, 2, 0, 2),
+                (28, 2, 1, 0),
+                (29, 2, 1, 1),
+                (30, 2, 2, 0),
+                (31, 3, 0, 0),
+                (32, 3, 0, 1),
+                (33, 3, 1, 0),
+                (34, 4, 0, 0)
+            );
+        }
+        for (s, l) in self.sums.iter_mut().zip(lanes.iter()) {
+            *s += (l[0] + l[1]) + (l[2] + l[3]);
+        }
+        self.count += samples.len() - rest.len();
+        for &x in rest {
+            let _ = self.push(x);
+        }
     }
 
     /// Adds the samples of `other`, as if they had been pushed here.
@@ -493,6 +571,19 @@ mod tests {
     }
 
     const SKEW: [[f64; 3]; 3] = [[1.3, 0.1, -0.05], [0.0, 0.8, 0.2], [0.0, 0.0, 1.1]];
+
+    #[test]
+    fn four_at_a_time_equals_one_by_one() {
+        let pts: alloc::vec::Vec<[f64; 3]> = shell([3.0, -1.0, 2.0], SKEW, 103).collect();
+        let mut fast = EllipsoidAccumulator::new();
+        fast.extend(&pts).unwrap();
+        let mut slow = EllipsoidAccumulator::new();
+        pts.iter().for_each(|&x| slow.push(x).unwrap());
+        assert_eq!(fast.count, slow.count);
+        for (a, b) in fast.sums.iter().zip(slow.sums.iter()) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+        }
+    }
 
     #[test]
     fn index_tables_are_consistent() {

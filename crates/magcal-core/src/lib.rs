@@ -63,7 +63,8 @@ pub mod network;
 pub mod simulation;
 
 pub use calibration::{
-    Calibration, FieldReference, MatrixForm, Method, Options, Quality, Warning, Warnings, calibrate, calibrate_iter,
+    Calibration, FieldReference, MatrixForm, Method, Options, Quality, Samples, Warning, Warnings, calibrate, calibrate_iter,
+    calibrate_samples,
 };
 pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
 pub use error::{Degeneracy, Error};

@@ -6,9 +6,6 @@ mod imp {
     pub fn sqrt(x: f64) -> f64 {
         x.sqrt()
     }
-    pub fn atan2(y: f64, x: f64) -> f64 {
-        y.atan2(x)
-    }
     pub fn cbrt(x: f64) -> f64 {
         x.cbrt()
     }
@@ -18,9 +15,6 @@ mod imp {
 mod imp {
     pub fn sqrt(x: f64) -> f64 {
         libm::sqrt(x)
-    }
-    pub fn atan2(y: f64, x: f64) -> f64 {
-        libm::atan2(y, x)
     }
     pub fn cbrt(x: f64) -> f64 {
         libm::cbrt(x)

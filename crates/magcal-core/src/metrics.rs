@@ -3,13 +3,15 @@
 
 use crate::math;
 
-/// Running statistics of the field magnitude |h|, fixed memory (Welford's update, so no
-/// cancellation even at 50,000 nT with 0.1 nT noise).
+/// Running statistics of the field magnitude |h|, fixed memory. Sums of deviations from a
+/// shift (the first value), so 50,000 nT fields with 0.1 nT noise lose no digits, with no
+/// division per sample; two sets [`merge`](Self::merge) exactly as if pushed in order.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MagnitudeStats {
     count: usize,
-    mean: f64,
-    m2: f64,
+    shift: f64,
+    sum: f64,
+    sum_sq: f64,
     min: f64,
     max: f64,
 }
@@ -23,22 +25,81 @@ impl Default for MagnitudeStats {
 impl MagnitudeStats {
     /// No samples yet.
     pub const fn new() -> Self {
-        Self { count: 0, mean: 0.0, m2: 0.0, min: f64::INFINITY, max: f64::NEG_INFINITY }
+        Self { count: 0, shift: 0.0, sum: 0.0, sum_sq: 0.0, min: f64::INFINITY, max: f64::NEG_INFINITY }
     }
 
     /// Adds the magnitude of one vector.
+    #[inline]
     pub fn push_vector(&mut self, h: [f64; 3]) {
         self.push(math::norm(h));
     }
 
     /// Adds one magnitude.
+    #[inline]
     pub fn push(&mut self, magnitude: f64) {
+        if self.count == 0 {
+            self.shift = magnitude;
+        }
+        let d = magnitude - self.shift;
         self.count += 1;
-        let delta = magnitude - self.mean;
-        self.mean += delta / self.count as f64;
-        self.m2 += delta * (magnitude - self.mean);
+        self.sum += d;
+        self.sum_sq += d * d;
         self.min = self.min.min(magnitude);
         self.max = self.max.max(magnitude);
+    }
+
+    /// Adds a block of magnitudes: the same figures as pushing them one by one up to rounding,
+    /// with sums in four independent lanes (in a fixed order, so the bits are reproducible).
+    pub fn push_slice(&mut self, magnitudes: &[f64]) {
+        let Some(&first) = magnitudes.first() else { return };
+        if self.count == 0 {
+            self.shift = first;
+        }
+        let shift = self.shift;
+        let (mut s, mut s2) = ([0.0f64; 4], [0.0f64; 4]);
+        let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+        let quads = magnitudes.chunks_exact(4);
+        let rest = quads.remainder();
+        for q in quads {
+            for l in 0..4 {
+                let d = q[l] - shift;
+                s[l] += d;
+                s2[l] += d * d;
+                lo[l] = lo[l].min(q[l]);
+                hi[l] = hi[l].max(q[l]);
+            }
+        }
+        for (l, &m) in rest.iter().enumerate() {
+            let d = m - shift;
+            s[l] += d;
+            s2[l] += d * d;
+            lo[l] = lo[l].min(m);
+            hi[l] = hi[l].max(m);
+        }
+        self.count += magnitudes.len();
+        self.sum += (s[0] + s[1]) + (s[2] + s[3]);
+        self.sum_sq += (s2[0] + s2[1]) + (s2[2] + s2[3]);
+        self.min = self.min.min(lo[0].min(lo[1]).min(lo[2].min(lo[3])));
+        self.max = self.max.max(hi[0].max(hi[1]).max(hi[2].max(hi[3])));
+    }
+
+    /// Adds the values of `other`.
+    pub fn merge(&mut self, other: &Self) {
+        if other.count == 0 {
+            return;
+        }
+        if self.count == 0 {
+            *self = *other;
+            return;
+        }
+        // Re-express other's sums about this shift: Σ(m − s) = Σ(m − s') + n (s' − s).
+        let k = other.shift - self.shift;
+        let n = other.count as f64;
+        self.sum += other.sum + n * k;
+        self.sum_sq += other.sum_sq + 2.0 * k * other.sum + n * k * k;
+        self.count += other.count;
+        self.min = self.min.min(other.min);
+        self.max = self.max.max(other.max);
     }
 
     /// The figures, with the RMS error measured against `field` (same units as the samples).
@@ -46,11 +107,14 @@ impl MagnitudeStats {
         if self.count == 0 {
             return Metrics { count: 0, mean: f64::NAN, std: f64::NAN, variance: f64::NAN, ptp: f64::NAN, rms_error: f64::NAN };
         }
-        let variance = self.m2 / self.count as f64;
-        let bias = self.mean - field;
+        let n = self.count as f64;
+        let mean_d = self.sum / n;
+        let variance = (self.sum_sq / n - mean_d * mean_d).max(0.0);
+        let mean = self.shift + mean_d;
+        let bias = mean - field;
         Metrics {
             count: self.count,
-            mean: self.mean,
+            mean,
             std: math::sqrt(variance),
             variance,
             ptp: self.max - self.min,
@@ -99,6 +163,8 @@ pub struct SphereGrid {
     edges: [f64; COLLARS + 1],
     /// Cells in each collar.
     cells: [u16; COLLARS],
+    /// Index of the first cell of each collar.
+    first: [u16; COLLARS],
 }
 
 impl Default for SphereGrid {
@@ -133,7 +199,13 @@ impl SphereGrid {
             above += cells[i] as f64;
             edges[i + 1] = 1.0 - 2.0 * above / n;
         }
-        Self { edges, cells }
+        let mut first = [0u16; COLLARS];
+        let mut next = 1;
+        for i in 0..COLLARS {
+            first[i] = next;
+            next += cells[i];
+        }
+        Self { edges, cells, first }
     }
 
     /// The bounds of cell `index` in (z, azimuth): `[z_low, z_high, azimuth_low, azimuth_high]`,
@@ -162,23 +234,45 @@ impl SphereGrid {
 
     /// The cell of a direction (any non-zero vector; it need not be a unit vector).
     pub fn cell(&self, v: [f64; 3]) -> usize {
-        let r = math::norm(v);
-        let z = if r > 0.0 { v[2] / r } else { 1.0 };
-        if z >= self.edges[0] {
+        self.cell_of(v, math::norm(v))
+    }
+
+    /// The cell of `v`, whose norm `r` is known. Branch-free in the collar search: random
+    /// directions would defeat a branch predictor.
+    #[inline]
+    pub fn cell_of(&self, v: [f64; 3], r: f64) -> usize {
+        // Edges above the direction's z = v[2] / r, compared as v[2] < e r (no division):
+        // 0 = north cap, COLLARS + 1 = south cap, k = collar k − 1.
+        let above = self.edges.iter().map(|&e| (v[2] < e * r) as usize).sum::<usize>();
+        if above == 0 {
             return 0;
         }
-        let mut first = 1;
-        for i in 0..COLLARS {
-            if z >= self.edges[i + 1] {
-                let phi = math::atan2(v[1], v[0]) + core::f64::consts::PI; // 0..2π
-                let k = self.cells[i] as f64;
-                let j = ((phi / (2.0 * core::f64::consts::PI) * k) as usize).min(self.cells[i] as usize - 1);
-                return first + j;
-            }
-            first += self.cells[i] as usize;
+        if above > COLLARS {
+            return COVERAGE_CELLS - 1;
         }
-        COVERAGE_CELLS - 1
+        let collar = above - 1;
+        let k = self.cells[collar] as usize;
+        let j = ((azimuth_turns(v[0], v[1]) * k as f64) as usize).min(k - 1);
+        self.first[collar] as usize + j
     }
+}
+
+/// (atan2(y, x) + π) / 2π in [0, 1), to about 1e-6 turn: a cell index needs no more, and it
+/// costs a fraction of `atan2`.
+#[inline]
+fn azimuth_turns(x: f64, y: f64) -> f64 {
+    use core::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = (ax.min(ay), ax.max(ay));
+    let t = lo / hi.max(f64::MIN_POSITIVE); // 0..=1; 0 at the origin
+    // atan(t) on [0, 1] (Abramowitz & Stegun 4.4.49, error below 1e-5 rad), then the octant
+    // folded back by arithmetic rather than branches, which random directions would mispredict.
+    let t2 = t * t;
+    let mut a = t * (0.999_866_0 + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    a += ((ax < ay) as u8 as f64) * (FRAC_PI_2 - 2.0 * a);
+    a += ((x < 0.0) as u8 as f64) * (PI - 2.0 * a);
+    a *= 1.0 - 2.0 * ((y < 0.0) as u8 as f64);
+    (a + PI) * (0.5 / PI)
 }
 
 /// Which cells of the [`SphereGrid`] the directions of a set of vectors hit, with counts.
@@ -203,8 +297,21 @@ impl CoverageMap {
 
     /// Records the direction of `v` (a calibrated vector, centred on the fitted offset).
     pub fn push(&mut self, v: [f64; 3]) {
-        let c = self.grid.cell(v);
+        self.push_with_norm(v, math::norm(v));
+    }
+
+    /// [`push`](Self::push) for a vector whose norm is known.
+    #[inline]
+    pub fn push_with_norm(&mut self, v: [f64; 3], norm: f64) {
+        let c = self.grid.cell_of(v, norm);
         self.hits[c] = self.hits[c].saturating_add(1);
+    }
+
+    /// Adds the hits of `other`.
+    pub fn merge(&mut self, other: &Self) {
+        for (a, b) in self.hits.iter_mut().zip(other.hits.iter()) {
+            *a = a.saturating_add(*b);
+        }
     }
 
     /// Fraction of the sphere's area (0..=1) holding at least one direction.
@@ -265,6 +372,31 @@ mod tests {
         for (c, &h) in hits.iter().enumerate() {
             assert!((h as f64 - 1000.0).abs() < 30.0, "cell {c} holds {h} of 100000");
         }
+    }
+
+    #[test]
+    fn fast_azimuth_matches_atan2() {
+        for i in 0..10_000 {
+            let a = -3.14159 + i as f64 * 6.28318 / 10_000.0;
+            let (x, y) = (libm::cos(a) * 3.0, libm::sin(a) * 3.0);
+            let exact = (libm::atan2(y, x) + core::f64::consts::PI) / (2.0 * core::f64::consts::PI);
+            assert!((azimuth_turns(x, y) - exact).abs() < 3e-6, "{a}: {} vs {exact}", azimuth_turns(x, y));
+        }
+        assert_eq!(azimuth_turns(0.0, 0.0), 0.5);
+    }
+
+    #[test]
+    fn merged_stats_equal_the_whole() {
+        let xs: [f64; 7] = [44_000.1, 43_999.9, 44_000.3, 43_999.7, 44_000.0, 51_000.0, 12.5];
+        let mut whole = MagnitudeStats::new();
+        xs.iter().for_each(|&x| whole.push(x));
+        let (mut a, mut b) = (MagnitudeStats::new(), MagnitudeStats::new());
+        xs[..3].iter().for_each(|&x| a.push(x));
+        xs[3..].iter().for_each(|&x| b.push(x));
+        a.merge(&b);
+        let (w, m) = (whole.finish(44_000.0), a.finish(44_000.0));
+        assert_eq!(w.count, m.count);
+        assert!((w.mean - m.mean).abs() < 1e-9 && (w.variance - m.variance).abs() < 1e-6 && w.ptp == m.ptp);
     }
 
     #[test]
