@@ -385,6 +385,7 @@ impl Calibration {
         let mut a = Assessment::new();
         let (mut raw, mut cal) = ([[0.0; 3]; BLOCK], [[0.0; 3]; BLOCK]);
         let (mut raw_norm, mut cal_norm) = ([0.0; BLOCK], [0.0; BLOCK]);
+        let mut full = false;
         loop {
             let mut n = 0;
             for (slot, x) in raw.iter_mut().zip(samples.by_ref()) {
@@ -403,8 +404,13 @@ impl Calibration {
             }
             a.before.push_slice(&raw_norm[..n]);
             a.after.push_slice(&cal_norm[..n]);
-            for i in 0..n {
-                a.map.push_with_norm(cal[i], cal_norm[i]);
+            // Once every cell is hit the coverage is 1 whatever follows: stop binning (the
+            // counts per cell are not part of the result).
+            if !full {
+                for i in 0..n {
+                    a.map.push_with_norm(cal[i], cal_norm[i]);
+                }
+                full = a.map.is_full();
             }
             if n < BLOCK {
                 return a;
@@ -639,11 +645,11 @@ fn accumulate_chunk_tracking<I: Iterator<Item = [f64; 3]>>(
         buf[len] = x;
         len += 1;
         if len == buf.len() {
-            acc.extend(&buf)?;
+            acc.extend_finite(&buf);
             len = 0;
         }
     }
-    acc.extend(&buf[..len])?;
+    acc.extend_finite(&buf[..len]);
     Ok((acc, repeats, previous))
 }
 

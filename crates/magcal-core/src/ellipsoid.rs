@@ -265,7 +265,7 @@ impl EllipsoidAccumulator {
     }
 
     /// [`extend`](Self::extend) for samples known to be finite.
-    fn extend_finite(&mut self, samples: &[[f64; 3]]) {
+    pub(crate) fn extend_finite(&mut self, samples: &[[f64; 3]]) {
         let Some(&first) = samples.first() else { return };
         if self.count == 0 {
             self.origin = first;

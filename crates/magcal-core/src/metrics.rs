@@ -314,6 +314,11 @@ impl CoverageMap {
         }
     }
 
+    /// True when every cell holds a direction: more samples cannot change [`fraction`](Self::fraction).
+    pub fn is_full(&self) -> bool {
+        self.hits.iter().all(|&h| h > 0)
+    }
+
     /// Fraction of the sphere's area (0..=1) holding at least one direction.
     pub fn fraction(&self) -> f64 {
         self.hits.iter().filter(|&&h| h > 0).count() as f64 / COVERAGE_CELLS as f64
