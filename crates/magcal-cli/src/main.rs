@@ -269,6 +269,18 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
+/// Seven significant digits, in plain notation for ordinary sizes and exponent notation for
+/// very small or large ones (tesla, counts and nT all read well).
+fn sig(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e7).contains(&a) {
+        format!("{v:.6e}")
+    } else {
+        let digits = if a == 0.0 { 0 } else { (6 - a.log10().floor() as i32).max(0) as usize };
+        format!("{v:.digits$}")
+    }
+}
+
 /// Trains the network with a progress bar on stderr when it is a terminal (indicatif draws
 /// nothing otherwise).
 fn train_with_progress(samples: &[[f64; 3]], o: &NetworkOptions, quiet: bool) -> Result<Calibration, magcal_core::Error> {
@@ -296,11 +308,14 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     let q = cal.quality.as_ref().unwrap();
     let units = log.units.as_deref().unwrap_or("units");
     let mut err = std::io::stderr().lock();
+    let source = match &log.topic {
+        Some(t) => format!("topic {t}, fields {}", log.columns.join(",")),
+        None => format!("columns {}", log.columns.join(",")),
+    };
     let _ = writeln!(
         err,
-        "{name}: {} samples, columns {}{}; {}",
+        "{name}: {} samples, {source}{}; {}",
         log.samples.len(),
-        log.columns.join(","),
         if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
         match cal.method {
             magcal_core::Method::Network => "linear network".to_string(),
@@ -310,15 +325,15 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     for (label, m) in [("before", &q.before), ("after ", &q.after)] {
         let _ = writeln!(
             err,
-            "  |h| {label}: mean {:.6} {units}, PTP {:.6}, variance {:.6e}, std {:.6} (cv {:.3}%)",
-            m.mean,
-            m.ptp,
+            "  |h| {label}: mean {} {units}, PTP {}, variance {:.4e}, std {} (cv {:.3}%)",
+            sig(m.mean),
+            sig(m.ptp),
             m.variance,
-            m.std,
+            sig(m.std),
             100.0 * m.cv()
         );
     }
-    let _ = writeln!(err, "  field B = {:.6} {units}; coverage {:.0}% of the sphere", cal.field, 100.0 * q.coverage);
+    let _ = writeln!(err, "  field B = {} {units}; coverage {:.0}% of the sphere", sig(cal.field), 100.0 * q.coverage);
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {w}");
     }

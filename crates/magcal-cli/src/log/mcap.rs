@@ -176,7 +176,8 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         declared_rate: None,
         // ROS messages carry tesla by convention; JSON channels say nothing.
         units: matches!(chosen.decoder, Some(Decoder::Cdr)).then(|| "T".to_string()),
-        columns: fields.map(|f| format!("{} {f}", chosen.topic)),
+        columns: fields,
+        topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),
     })
 }

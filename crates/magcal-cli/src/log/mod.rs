@@ -18,8 +18,10 @@ pub struct Log {
     pub declared_rate: Option<f64>,
     /// Units of the readings when the file says (e.g. "uT"; "T" for ROS MagneticField).
     pub units: Option<String>,
-    /// Where the three components came from: column names or numbers, or topic and fields.
+    /// Where the three components came from: column names or numbers, or message fields.
     pub columns: [String; 3],
+    /// The MCAP topic read.
+    pub topic: Option<String>,
     /// The frame id of ROS messages, kept for the calibrated output.
     pub frame_id: Option<String>,
 }

@@ -220,7 +220,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
             t.push((x * scale * 1e9).round() as i64);
         }
     }
-    Ok(Log { samples, time_ns, declared_rate, units, columns: chosen.map(|c| names[c].clone()), frame_id: None })
+    Ok(Log { samples, time_ns, declared_rate, units, columns: chosen.map(|c| names[c].clone()), topic: None, frame_id: None })
 }
 
 #[cfg(test)]

@@ -1,0 +1,68 @@
+"""Type stubs of the compiled core (magcal._magcal). The public API is re-exported by magcal."""
+
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class CalibrationError(ValueError):
+    """Unfit or bad data, or an unusable calibration: the core's message."""
+
+class Calibration:
+    """A magnetometer calibration: h_c = M (h_r - b), column vectors, M row-major."""
+
+    @property
+    def matrix(self) -> npt.NDArray[np.float64]:
+        """M, shape (3, 3)."""
+    @property
+    def offset(self) -> npt.NDArray[np.float64]:
+        """b, shape (3,), in the samples' units; subtracted before M."""
+    @property
+    def field(self) -> float:
+        """B, the magnitude |h_c| has in every orientation (samples' units)."""
+    @property
+    def method(self) -> str:
+        """"ellipsoid", "network" or "truth"."""
+    @property
+    def fit(self) -> str:
+        """"offset", "diagonal" or "full"."""
+    @property
+    def units(self) -> Optional[str]: ...
+    @property
+    def coverage(self) -> Optional[float]:
+        """Fraction (0..1) of the sphere of directions covered by the calibrated samples."""
+    @property
+    def samples(self) -> int: ...
+    @property
+    def before(self) -> Optional[Dict[str, float]]:
+        """|h_r| statistics of the calibration data: ptp, variance, std, mean, count, rms_error."""
+    @property
+    def after(self) -> Optional[Dict[str, float]]:
+        """|h_c| statistics of the calibration data."""
+    @property
+    def warnings(self) -> List[str]: ...
+    def apply(self, samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """h_c = M (h_r - b) for shape (3,) or (N, 3)."""
+    def _apply(self, samples: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def to_json(self) -> str:
+        """The CLI's calibration JSON ("magcal/1")."""
+    @staticmethod
+    def from_json(text: str) -> "Calibration": ...
+    def __reduce__(self) -> Tuple[object, Tuple[str]]: ...
+    def __eq__(self, other: object) -> bool: ...
+
+def _calibrate(
+    samples: npt.NDArray[np.float64], method: str, fit: str, field: Optional[float], field_from: str, window: int,
+    matrix: str, min_coverage: Optional[float], skip_repeats: bool, epochs: int, seed: int, targets: str, dropout: int,
+    optimizer: str, batch_size: int, learning_rate: Optional[float], validation: float, patience: int, rounds: int,
+    units: Optional[str],
+) -> Calibration: ...
+def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
+def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...
+def _moving_average(samples: npt.NDArray[np.float64], window: int) -> npt.NDArray[np.float64]: ...
+def _simulate(
+    coverage: float, samples: int, duration: Optional[float], rotation: float, noise: float, rate: float,
+    bandwidth: Optional[float], lsb: Optional[float], field: float, seed: int,
+) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], Calibration]: ...
