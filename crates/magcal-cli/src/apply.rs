@@ -41,8 +41,8 @@ pub fn read_calibration(path: &Path) -> Result<(Calibration, Option<String>)> {
     Ok((cal, doc.units))
 }
 
-/// Tesla per unit, for the units a log may declare.
-fn tesla_per(units: &str) -> Option<f64> {
+/// Tesla per unit, for the units a log may declare (as the readers spell them).
+pub fn tesla_per(units: &str) -> Option<f64> {
     Some(match units {
         "T" => 1.0,
         "mT" => 1e-3,

@@ -57,17 +57,9 @@ fn symmetric(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     core::array::from_fn(|i| core::array::from_fn(|j| s[(i, j)]))
 }
 
-/// Factor to convert the calibration's units into `target` (gauss = 1 or milligauss = 1000).
+/// Gauss per unit of the calibration (1 G = 1e-4 T).
 fn to_gauss(units: Option<&str>) -> Option<f64> {
-    Some(match units? {
-        "G" => 1.0,
-        "mG" => 1e-3,
-        "T" => 1e4,
-        "mT" => 10.0,
-        "uT" => 1e-2,
-        "nT" => 1e-5,
-        _ => return None,
-    })
+    crate::apply::tesla_per(units?).map(|t| t * 1e4)
 }
 
 /// Runs `export`.

@@ -1,33 +1,8 @@
 //! End-to-end runs of the `magcal-cli` binary: what users see on stdout, stderr and disk.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_magcal-cli")).args(args).output().unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("magcal-cli-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-/// Fails unless the run ended with exit 1 and exactly one line on stderr, starting as an error
-/// and mentioning `needle`.
-fn assert_one_line_error(out: &Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
-    assert_eq!(err.lines().count(), 1, "stderr: {err}");
-    assert!(err.starts_with("magcal-cli: error: "), "{err}");
-    assert!(err.contains(needle), "expected {needle:?} in: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(out.stdout.is_empty());
-}
+use common::{assert_one_line_error, repo, run, scratch};
 
 /// A unit sphere sampled on a spiral (no offset), written as CSV text.
 fn sphere_csv(n: usize, keep: impl Fn([f64; 3]) -> bool) -> String {

@@ -1,38 +1,19 @@
 //! End-to-end runs on MCAP fixtures written by the official Python writers
 //! (tests/data/mcap/make_fixtures.py), and of `apply`, `export` and `report`.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use std::process::Output;
+
+use common::{assert_one_line_error, repo, run, scratch};
 
 fn fixture(name: &str) -> String {
     repo().join("tests/data/mcap").join(name).to_str().unwrap().to_owned()
 }
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_magcal-cli")).args(args).output().unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("magcal-mcap-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
 fn json(out: &Output) -> serde_json::Value {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn assert_one_line_error(out: &Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
-    assert_eq!(err.lines().count(), 1, "stderr: {err}");
-    assert!(err.starts_with("magcal-cli: error: ") && err.contains(needle), "expected {needle:?} in: {err}");
-    assert!(!err.contains("panicked"));
 }
 
 fn close(a: &serde_json::Value, b: &serde_json::Value, scale: f64, tol: f64) -> bool {
