@@ -623,7 +623,6 @@ mod tests {
     fn faer_and_nalgebra_agree() {
         let mut acc = EllipsoidAccumulator::new();
         shell([3e4, -2e4, 1e4], SKEW, 300).for_each(|x| acc.push([x[0] * 1e3, x[1] * 1e3, x[2] * 1e3]).unwrap());
-        let mut acc = acc;
         // Noise from a deterministic wobble, so the smallest eigenvalue is not zero.
         for i in 0..300 {
             let w = libm::sin(i as f64 * 0.7) * 0.5;

@@ -382,7 +382,7 @@ mod tests {
     #[test]
     fn fast_azimuth_matches_atan2() {
         for i in 0..10_000 {
-            let a = -3.14159 + i as f64 * 6.28318 / 10_000.0;
+            let a = -core::f64::consts::PI + i as f64 * core::f64::consts::TAU / 10_000.0;
             let (x, y) = (libm::cos(a) * 3.0, libm::sin(a) * 3.0);
             let exact = (libm::atan2(y, x) + core::f64::consts::PI) / (2.0 * core::f64::consts::PI);
             assert!((azimuth_turns(x, y) - exact).abs() < 3e-6, "{a}: {} vs {exact}", azimuth_turns(x, y));
