@@ -123,3 +123,25 @@ fn threaded_slices_and_serial_iterators_give_the_same_bits() {
         assert!(a.quality.unwrap().repeats > 28_000);
     }
 }
+
+#[test]
+fn a_non_finite_sample_is_named_by_its_index_on_every_path() {
+    let clean = fluxgate_run(14, SIGMA, 1.0, 140_000).1.samples;
+    for (at, bad) in [(0, f64::NAN), (3, f64::INFINITY), (255, f64::NEG_INFINITY), (256, f64::NAN), (65_537, f64::NAN), (139_999, f64::INFINITY)] {
+        for axis in 0..3 {
+            let mut samples = clean.clone();
+            samples[at][axis] = bad;
+            // A repeat just before it, so the repeat-skipping path meets it too.
+            samples[at.saturating_sub(2)] = samples[at.saturating_sub(3)];
+            for skip_repeats in [true, false] {
+                let options = Options { skip_repeats, ..Options::default() };
+                let want = Err(magcal_core::Error::NonFinite { index: at });
+                assert_eq!(calibrate(&samples, &options).map(|_| ()), want, "at {at}, axis {axis}");
+                assert_eq!(magcal_core::calibrate_iter(samples.iter().copied(), &options).map(|_| ()), want);
+            }
+            let mut acc = magcal_core::EllipsoidAccumulator::new();
+            assert_eq!(acc.extend(&samples), Err(magcal_core::Error::NonFinite { index: at }));
+            assert_eq!(acc.count(), at, "the samples before the bad one are kept");
+        }
+    }
+}

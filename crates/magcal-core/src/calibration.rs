@@ -9,6 +9,7 @@ use core::str::FromStr;
 
 use nalgebra::{Matrix3, SymmetricEigen};
 
+use crate::block::{self, Block};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
 use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
 use crate::{Error, math};
@@ -380,42 +381,12 @@ impl Calibration {
     }
 
     fn assess_chunk<I: Iterator<Item = [f64; 3]>>(&self, mut samples: I) -> Assessment {
-        // Blocks of 256: calibrate, take norms (vector code), then the statistics and the cells.
-        const BLOCK: usize = 256;
         let mut a = Assessment::new();
-        let (mut raw, mut cal) = ([[0.0; 3]; BLOCK], [[0.0; 3]; BLOCK]);
-        let (mut raw_norm, mut cal_norm) = ([0.0; BLOCK], [0.0; BLOCK]);
-        let mut full = false;
-        loop {
-            let mut n = 0;
-            for (slot, x) in raw.iter_mut().zip(samples.by_ref()) {
-                *slot = x;
-                n += 1;
-            }
-            if n == 0 {
-                return a;
-            }
-            for i in 0..n {
-                cal[i] = self.apply(raw[i]);
-            }
-            for i in 0..n {
-                raw_norm[i] = math::norm(raw[i]);
-                cal_norm[i] = math::norm(cal[i]);
-            }
-            a.before.push_slice(&raw_norm[..n]);
-            a.after.push_slice(&cal_norm[..n]);
-            // Once every cell is hit the coverage is 1 whatever follows: stop binning (the
-            // counts per cell are not part of the result).
-            if !full {
-                for i in 0..n {
-                    a.map.push_with_norm(cal[i], cal_norm[i]);
-                }
-                full = a.map.is_full();
-            }
-            if n < BLOCK {
-                return a;
-            }
+        let (mut block, mut scratch) = (Block::new(), Block::new());
+        while block.fill(&mut samples) > 0 {
+            assess_block(self.matrix, self.offset, &block, &mut scratch, &mut a);
         }
+        a
     }
 
     fn quality(&self, a: &Assessment, min_coverage: Option<f64>) -> Quality {
@@ -461,25 +432,28 @@ impl Samples for [[f64; 3]] {
 /// in order, so serial (iterator, no_std) and threaded (`std`) runs give the same bits.
 const CHUNK: usize = 1 << 16;
 
-/// Runs `work(start, end)` on every chunk of `0..n`, on all cores with `std`, results in chunk order.
+/// Runs `work(start, end)` on every chunk of `0..n`, on all cores with `std`, results in chunk
+/// order. Each thread takes the next chunk not yet taken, so a core slowed by other work does
+/// fewer chunks instead of holding up the rest.
 #[cfg(feature = "std")]
 fn for_chunks<T: Send>(n: usize, work: impl Fn(usize, usize) -> T + Sync) -> alloc::vec::Vec<T> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
     let chunks = n.div_ceil(CHUNK);
     let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(chunks).max(1);
-    let bounds = |c: usize| (c * CHUNK, ((c + 1) * CHUNK).min(n));
+    let run = |c: usize| work(c * CHUNK, ((c + 1) * CHUNK).min(n));
     if threads == 1 {
-        return (0..chunks).map(|c| { let (a, b) = bounds(c); work(a, b) }).collect();
+        return (0..chunks).map(run).collect();
     }
+    let next = AtomicUsize::new(0);
+    let take = || core::iter::from_fn(|| Some(next.fetch_add(1, Ordering::Relaxed)).filter(|&c| c < chunks));
     let mut out: alloc::vec::Vec<Option<T>> = (0..chunks).map(|_| None).collect();
     std::thread::scope(|scope| {
-        let work = &work;
-        let handles: alloc::vec::Vec<_> = (0..threads)
-            .map(|t| scope.spawn(move || (t..chunks).step_by(threads).map(|c| { let (a, b) = bounds(c); (c, work(a, b)) }).collect::<alloc::vec::Vec<_>>()))
-            .collect();
-        for h in handles {
-            for (c, r) in h.join().expect("a calibration worker panicked") {
-                out[c] = Some(r);
-            }
+        let (run, take) = (&run, &take);
+        let helpers: alloc::vec::Vec<_> =
+            (1..threads).map(|_| scope.spawn(move || take().map(|c| (c, run(c))).collect::<alloc::vec::Vec<_>>())).collect();
+        let mine: alloc::vec::Vec<_> = take().map(|c| (c, run(c))).collect();
+        for (c, r) in helpers.into_iter().flat_map(|h| h.join().expect("a calibration worker panicked")).chain(mine) {
+            out[c] = Some(r);
         }
     });
     out.into_iter().map(|r| r.expect("every chunk ran")).collect()
@@ -516,22 +490,57 @@ impl<T, F: Fn(usize, usize) -> T> ChunkResults<T, F> {
     }
 }
 
+/// Adds a block to the figures: |h| before and after h_c = M (h_r − b) (the arithmetic of
+/// [`Calibration::apply`]), and the cells of the calibrated directions until every cell is
+/// hit (from then on the coverage is 1 whatever follows, and the counts per cell are not part
+/// of the result). `cal` is scratch space for the calibrated block.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a: &mut Assessment) {
+    let n = block.len();
+    let (x, y, z) = (&block.x[..n], &block.y[..n], &block.z[..n]);
+    let (cx, cy, cz) = (&mut cal.x[..n], &mut cal.y[..n], &mut cal.z[..n]);
+    let mut norms = [0.0; block::LEN];
+    for i in 0..n {
+        norms[i] = math::sqrt(x[i] * x[i] + y[i] * y[i] + z[i] * z[i]);
+    }
+    a.before.push_slice(&norms[..n]);
+    for i in 0..n {
+        let d = [x[i] - b[0], y[i] - b[1], z[i] - b[2]];
+        cx[i] = m[0][0] * d[0] + m[0][1] * d[1] + m[0][2] * d[2];
+        cy[i] = m[1][0] * d[0] + m[1][1] * d[1] + m[1][2] * d[2];
+        cz[i] = m[2][0] * d[0] + m[2][1] * d[1] + m[2][2] * d[2];
+        norms[i] = math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
+    }
+    a.after.push_slice(&norms[..n]);
+    let cal_norm = &norms;
+    if !a.full {
+        for i in 0..n {
+            a.map.push_with_norm([cx[i], cy[i], cz[i]], cal_norm[i]);
+        }
+        a.full = a.map.is_full();
+    }
+}
+
 /// Running figures of one pass: |h| before and after, coverage.
 #[derive(Clone)]
 struct Assessment {
     before: MagnitudeStats,
     after: MagnitudeStats,
     map: CoverageMap,
+    /// Every cell hit: binning stops.
+    full: bool,
 }
 
 impl Assessment {
     fn new() -> Self {
-        Self { before: MagnitudeStats::new(), after: MagnitudeStats::new(), map: CoverageMap::new() }
+        Self { before: MagnitudeStats::new(), after: MagnitudeStats::new(), map: CoverageMap::new(), full: false }
     }
     fn merge(&mut self, other: &Self) {
         self.before.merge(&other.before);
         self.after.merge(&other.after);
         self.map.merge(&other.map);
+        self.full = self.map.is_full();
     }
 }
 
@@ -622,34 +631,30 @@ fn accumulate_chunk<I: Iterator<Item = [f64; 3]>>(samples: I, start: usize, prev
 }
 
 fn accumulate_chunk_tracking<I: Iterator<Item = [f64; 3]>>(
-    samples: I,
+    mut samples: I,
     start: usize,
     mut previous: Option<[f64; 3]>,
     skip_repeats: bool,
 ) -> Result<(EllipsoidAccumulator, usize, Option<[f64; 3]>), Error> {
     let mut acc = EllipsoidAccumulator::new();
     let mut repeats = 0;
-    // Kept samples go through a small buffer, so that the accumulator works four at a time.
-    let mut buf = [[0.0; 3]; 256];
-    let mut len = 0;
-    for (i, x) in samples.enumerate() {
-        if !math::is_finite3(x) {
-            return Err(Error::NonFinite { index: start + i });
+    let mut block = Block::new();
+    let mut index = start;
+    while block.fill(&mut samples) > 0 {
+        let (read, last) = (block.len(), block.get(block.len() - 1));
+        let r = block.repeats(previous);
+        if skip_repeats && r > 0 {
+            // Non-finite samples first: an error must name the sample's index in the input.
+            if let Some(i) = block.first_non_finite() {
+                return Err(Error::NonFinite { index: index + i });
+            }
+            block.remove_repeats(previous);
+            repeats += r;
         }
-        let repeat = previous == Some(x);
-        previous = Some(x);
-        if skip_repeats && repeat {
-            repeats += 1;
-            continue;
-        }
-        buf[len] = x;
-        len += 1;
-        if len == buf.len() {
-            acc.extend_finite(&buf);
-            len = 0;
-        }
+        acc.add_block(&block).map_err(|i| Error::NonFinite { index: index + i })?;
+        index += read;
+        previous = Some(last);
     }
-    acc.extend_finite(&buf[..len]);
     Ok((acc, repeats, previous))
 }
 

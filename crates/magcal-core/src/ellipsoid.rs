@@ -23,6 +23,7 @@ use core::str::FromStr;
 
 use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
 
+use crate::block::{self, Block};
 use crate::{Degeneracy, Error, math};
 
 /// Which ellipsoids the fit may return.
@@ -217,6 +218,50 @@ const QUADRIC_TERMS: [[u8; 3]; 10] = [
     [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0],
 ];
 
+/// 1, v, v², v³, v⁴ of four lanes (v³ = v²·v, v⁴ = v²·v², as `push` computes them).
+#[inline(always)]
+fn powers(v: [f64; 4]) -> [[f64; 4]; 5] {
+    let v2: [f64; 4] = core::array::from_fn(|l| v[l] * v[l]);
+    [[1.0; 4], v, v2, core::array::from_fn(|l| v2[l] * v[l]), core::array::from_fn(|l| v2[l] * v2[l])]
+}
+
+/// Adds the power sums of the first `quads` groups of four samples of `b`, relative to `o`, to
+/// `lanes`. In groups of at most nine sums, so that each group's accumulators stay in
+/// registers through the block (all 35 at once would spill to memory); not inlined, so that
+/// the groups do not compete for registers either. Every (k, a, b, c) of `EXPONENTS` is spelt
+/// out, so all indices are constants.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn add_power_sums(lanes: &mut [[f64; 4]; MOMENTS], b: &Block, quads: usize, o: [f64; 3]) {
+    let quad = |axis: &[f64; block::LEN], k: usize, q: usize| -> [f64; 4] {
+        let v = Block::quad(axis, q);
+        core::array::from_fn(|l| v[l] - o[k])
+    };
+    macro_rules! group {
+        ($(($k:literal, $a:literal, $b:literal, $c:literal)),* $(,)?) => {{
+            let ks = [$($k),*];
+            let mut acc = ks.map(|k: usize| lanes[k]);
+            for q in 0..quads.min(block::LEN / 4) {
+                let (p0, p1, p2) = (powers(quad(&b.x, 0, q)), powers(quad(&b.y, 1, q)), powers(quad(&b.z, 2, q)));
+                let terms = [$(core::array::from_fn::<f64, 4, _>(|l| p0[$a][l] * p1[$b][l] * p2[$c][l])),*];
+                for (a, t) in acc.iter_mut().zip(terms.iter()) {
+                    for l in 0..4 {
+                        a[l] += t[l];
+                    }
+                }
+            }
+            for (&k, a) in ks.iter().zip(acc.iter()) {
+                lanes[k] = *a;
+            }
+        }};
+    }
+    group!((0, 0, 0, 0), (1, 0, 0, 1), (2, 0, 0, 2), (5, 0, 1, 0), (6, 0, 1, 1), (9, 0, 2, 0), (15, 1, 0, 0), (16, 1, 0, 1), (19, 1, 1, 0));
+    group!((25, 2, 0, 0), (3, 0, 0, 3), (7, 0, 1, 2), (10, 0, 2, 1), (12, 0, 3, 0));
+    group!((17, 1, 0, 2), (20, 1, 1, 1), (22, 1, 2, 0), (26, 2, 0, 1), (28, 2, 1, 0), (31, 3, 0, 0));
+    group!((4, 0, 0, 4), (8, 0, 1, 3), (11, 0, 2, 2), (13, 0, 3, 1), (14, 0, 4, 0), (18, 1, 0, 3), (21, 1, 1, 2));
+    group!((23, 1, 2, 1), (24, 1, 3, 0), (27, 2, 0, 2), (29, 2, 1, 1), (30, 2, 2, 0), (32, 3, 0, 1), (33, 3, 1, 0), (34, 4, 0, 0));
+}
+
 /// A point cloud thinner than this fraction of its extent (in any direction) is planar.
 pub const FLATNESS_LIMIT: f64 = 1e-2;
 
@@ -253,90 +298,54 @@ impl EllipsoidAccumulator {
     }
 
     /// Adds every sample of a slice; stops at the first non-finite one and reports its index
-    /// in the slice (the samples before it are kept). Four samples at a time, which the
-    /// compiler vectorises; the sums equal pushing one by one up to rounding.
+    /// in the slice (the samples before it are kept). Vector code, in blocks of 256; the sums
+    /// equal pushing one by one up to rounding.
     pub fn extend(&mut self, samples: &[[f64; 3]]) -> Result<(), Error> {
-        if let Some(i) = samples.iter().position(|x| !math::is_finite3(*x)) {
-            self.extend_finite(&samples[..i]);
-            return Err(Error::NonFinite { index: i });
+        let mut block = Block::new();
+        let mut rest = samples.iter().copied();
+        let mut start = 0;
+        while block.fill(&mut rest) > 0 {
+            if let Err(i) = self.add_block(&block) {
+                block.truncate(i);
+                let _ = self.add_block(&block);
+                return Err(Error::NonFinite { index: start + i });
+            }
+            start += block.len();
         }
-        self.extend_finite(samples);
         Ok(())
     }
 
-    /// [`extend`](Self::extend) for samples known to be finite.
-    pub(crate) fn extend_finite(&mut self, samples: &[[f64; 3]]) {
-        let Some(&first) = samples.first() else { return };
-        if self.count == 0 {
-            self.origin = first;
+    /// Adds the samples of a block; if one is not finite, adds none and returns its index.
+    ///
+    /// Four lanes: lane l sums samples 4j + l of the block, and the lanes are added pairwise at
+    /// the end; samples past the last group of four are pushed one by one. Every path (serial,
+    /// threaded, any instruction set) keeps this order, so their bits agree.
+    pub(crate) fn add_block(&mut self, block: &Block) -> Result<(), usize> {
+        let n = block.len();
+        if n == 0 {
+            return Ok(());
         }
-        let o = self.origin;
+        let origin = if self.count == 0 { block.get(0) } else { self.origin };
+        let quads = n / 4;
         let mut lanes = [[0.0f64; 4]; MOMENTS];
-        let groups = samples.chunks_exact(4);
-        let rest = groups.remainder();
-        for g in groups {
-            let pow = |k: usize| -> [[f64; 4]; 5] {
-                let v: [f64; 4] = core::array::from_fn(|l| g[l][k] - o[k]);
-                let v2: [f64; 4] = core::array::from_fn(|l| v[l] * v[l]);
-                [[1.0; 4], v, v2, core::array::from_fn(|l| v2[l] * v[l]), core::array::from_fn(|l| v2[l] * v2[l])]
-            };
-            let (p0, p1, p2) = (pow(0), pow(1), pow(2));
-            // Every (k, a, b, c) of EXPONENTS spelt out, so that all indices are constants and
-            // the four lanes become vector instructions.
-            macro_rules! terms {
-                ($(($k:literal, $a:literal, $b:literal, $c:literal)),* $(,)?) => {
-                    $(
-                        for l in 0..4 {
-                            lanes[$k][l] += p0[$a][l] * p1[$b][l] * p2[$c][l];
-                        }
-                    )*
-                };
+        add_power_sums(&mut lanes, block, quads, origin);
+        // A NaN or infinity in a sample reaches the sums; only then are the samples searched.
+        // (Finite samples whose fourth powers overflow are not refused here, as before.)
+        let tail_finite = (4 * quads..n).all(|i| math::is_finite3(block.get(i)));
+        if !(tail_finite && lanes.iter().flatten().all(|s| s.is_finite())) {
+            if let Some(i) = block.first_non_finite() {
+                return Err(i);
             }
-            terms!(
-                (0, 0, 0, 0),
-                (1, 0, 0, 1),
-                (2, 0, 0, 2),
-                (3, 0, 0, 3),
-                (4, 0, 0, 4),
-                (5, 0, 1, 0),
-                (6, 0, 1, 1),
-                (7, 0, 1, 2),
-                (8, 0, 1, 3),
-                (9, 0, 2, 0),
-                (10, 0, 2, 1),
-                (11, 0, 2, 2),
-                (12, 0, 3, 0),
-                (13, 0, 3, 1),
-                (14, 0, 4, 0),
-                (15, 1, 0, 0),
-                (16, 1, 0, 1),
-                (17, 1, 0, 2),
-                (18, 1, 0, 3),
-                (19, 1, 1, 0),
-                (20, 1, 1, 1),
-                (21, 1, 1, 2),
-                (22, 1, 2, 0),
-                (23, 1, 2, 1),
-                (24, 1, 3, 0),
-                (25, 2, 0, 0),
-                (26, 2, 0, 1),
-                (27, 2, 0, 2),
-                (28, 2, 1, 0),
-                (29, 2, 1, 1),
-                (30, 2, 2, 0),
-                (31, 3, 0, 0),
-                (32, 3, 0, 1),
-                (33, 3, 1, 0),
-                (34, 4, 0, 0)
-            );
         }
+        self.origin = origin;
         for (s, l) in self.sums.iter_mut().zip(lanes.iter()) {
             *s += (l[0] + l[1]) + (l[2] + l[3]);
         }
-        self.count += samples.len() - rest.len();
-        for &x in rest {
-            let _ = self.push(x);
+        self.count += 4 * quads;
+        for i in 4 * quads..n {
+            let _ = self.push(block.get(i));
         }
+        Ok(())
     }
 
     /// Adds the samples of `other`, as if they had been pushed here.

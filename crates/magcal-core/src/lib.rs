@@ -49,6 +49,7 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+mod block;
 pub mod calibration;
 #[cfg(all(feature = "serde", feature = "alloc"))]
 pub mod document;

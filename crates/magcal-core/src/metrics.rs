@@ -50,6 +50,7 @@ impl MagnitudeStats {
 
     /// Adds a block of magnitudes: the same figures as pushing them one by one up to rounding,
     /// with sums in four independent lanes (in a fixed order, so the bits are reproducible).
+    #[inline(always)] // into the vector kernels, compiled with their instruction sets
     pub fn push_slice(&mut self, magnitudes: &[f64]) {
         let Some(&first) = magnitudes.first() else { return };
         if self.count == 0 {
