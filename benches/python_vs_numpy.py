@@ -1,6 +1,9 @@
 """magcal.calibrate on a (2,000,000, 3) float64 array beside the common numpy ellipsoid fit
 (the 9-column design matrix of Petrov's "ellipsoid fit", solved with np.linalg.lstsq), in one
-process, on the same array. Median of 5 runs each; the ratio is the figure to compare.
+process, on the same array. Three sets; in each, one untimed call then five timed calls of each
+side (the untimed call lets the other side's aftermath pass: numpy's BLAS threads keep spinning
+on the cores for tens of milliseconds after a call, and its temporaries evict the array from
+cache). The ratio of the medians is the figure to compare; the per-set ratios show the spread.
 
     pip install .        # magcal itself
     python benches/python_vs_numpy.py [N]
@@ -23,26 +26,38 @@ def numpy_ellipsoid_fit(x):
     return -np.linalg.solve(q, v[6:9])
 
 
-def median_time(f, runs=5):
+def timed_runs(f, runs):
+    """Wall times of `runs` calls of f, after one untimed call."""
+    f()
     times = []
     for _ in range(runs):
         start = time.perf_counter()
         f()
         times.append(time.perf_counter() - start)
-    return sorted(times)[runs // 2]
+    return times
+
+
+def median(times):
+    return sorted(times)[len(times) // 2]
 
 
 def main():
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 2_000_000
     x = magcal.simulate(samples=n, noise=0.1, seed=1).samples
     assert x.dtype == np.float64 and x.flags.c_contiguous and x.shape == (n, 3)
-    ours = median_time(lambda: magcal.calibrate(x))
-    theirs = median_time(lambda: numpy_ellipsoid_fit(x))
+    sets, runs = 3, 5
+    ours, theirs, per_set = [], [], []
+    for _ in range(sets):
+        a, b = timed_runs(lambda: magcal.calibrate(x), runs), timed_runs(lambda: numpy_ellipsoid_fit(x), runs)
+        ours += a
+        theirs += b
+        per_set.append(median(b) / median(a))
     cal = magcal.calibrate(x)
-    print(f"({n}, 3) float64, median of 5 runs, numpy {np.__version__}")
-    print(f"  magcal.calibrate (fit, M, metrics, coverage)   {ours * 1e3:8.1f} ms")
-    print(f"  numpy 9-column lstsq (centre only)             {theirs * 1e3:8.1f} ms")
-    print(f"  ratio: magcal is {theirs / ours:.1f}x faster; offsets {cal.offset} vs {numpy_ellipsoid_fit(x)}")
+    print(f"({n}, 3) float64, median of {sets} sets x {runs} runs, numpy {np.__version__}")
+    print(f"  magcal.calibrate (fit, M, metrics, coverage)   {1e3 * median(ours):8.1f} ms")
+    print(f"  numpy 9-column lstsq (centre only)             {1e3 * median(theirs):8.1f} ms")
+    print(f"  ratio: magcal is {median(theirs) / median(ours):.1f}x faster (sets: {', '.join(f'{r:.1f}x' for r in per_set)})")
+    print(f"  offsets {cal.offset} vs {numpy_ellipsoid_fit(x)}")
 
 
 if __name__ == "__main__":
