@@ -58,10 +58,10 @@ pub fn tesla_per(units: &str) -> Option<f64> {
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, cal_units) = read_calibration(&args.calibration)?;
     let log = log::read(&args.log, &args.select.selection(args.quiet))?;
-    if let (Some(a), Some(b)) = (&cal_units, &log.units) {
-        if a != b {
-            bail!("{}: the calibration is in {a} but {} is in {b}; calibrate this log's units", args.calibration.display(), args.log.display());
-        }
+    if let (Some(a), Some(b)) = (&cal_units, &log.units)
+        && a != b
+    {
+        bail!("{}: the calibration is in {a} but {} is in {b}; calibrate this log's units", args.calibration.display(), args.log.display());
     }
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();

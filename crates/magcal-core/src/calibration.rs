@@ -146,15 +146,15 @@ impl Default for Options {
 impl Options {
     /// Checks every setting; [`calibrate`] calls it first.
     pub fn validate(&self) -> Result<(), Error> {
-        if let FieldReference::Value(b) = self.field {
-            if !(b.is_finite() && b > 0.0) {
-                return Err(Error::InvalidOption { name: "field", expected: "a finite field magnitude > 0" });
-            }
+        if let FieldReference::Value(b) = self.field
+            && !(b.is_finite() && b > 0.0)
+        {
+            return Err(Error::InvalidOption { name: "field", expected: "a finite field magnitude > 0" });
         }
-        if let Some(c) = self.min_coverage {
-            if !(0.0..=1.0).contains(&c) {
-                return Err(Error::InvalidOption { name: "min_coverage", expected: "a fraction in 0..=1" });
-            }
+        if let Some(c) = self.min_coverage
+            && !(0.0..=1.0).contains(&c)
+        {
+            return Err(Error::InvalidOption { name: "min_coverage", expected: "a fraction in 0..=1" });
         }
         #[cfg(not(feature = "alloc"))]
         {

@@ -227,9 +227,10 @@ fn powers(v: [f64; 4]) -> [[f64; 4]; 5] {
 
 /// Adds the power sums of the first `quads` groups of four samples of `b`, relative to `o`, to
 /// `lanes`. In groups of at most nine sums, so that each group's accumulators stay in
-/// registers through the block (all 35 at once would spill to memory); not inlined, so that
-/// the groups do not compete for registers either. Every (k, a, b, c) of `EXPONENTS` is spelt
-/// out, so all indices are constants.
+/// registers through the block (all 35 at once would spill to memory). Not inlined: inlined,
+/// the compiler kept all groups' accumulators live through the caller and spilled them. Every
+/// (k, a, b, c) of `EXPONENTS` is spelt out, so all indices are constants; `quads` is capped at
+/// the block's length so that the loops carry no bounds checks.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn add_power_sums(lanes: &mut [[f64; 4]; MOMENTS], b: &Block, quads: usize, o: [f64; 3]) {
@@ -330,12 +331,12 @@ impl EllipsoidAccumulator {
         let mut lanes = [[0.0f64; 4]; MOMENTS];
         add_power_sums(&mut lanes, block, quads, origin);
         // A NaN or infinity in a sample reaches the sums; only then are the samples searched.
-        // (Finite samples whose fourth powers overflow are not refused here, as before.)
+        // Finite samples whose fourth powers overflow are taken (the fit then refuses the sums).
         let tail_finite = (4 * quads..n).all(|i| math::is_finite3(block.get(i)));
-        if !(tail_finite && lanes.iter().flatten().all(|s| s.is_finite())) {
-            if let Some(i) = block.first_non_finite() {
-                return Err(i);
-            }
+        if !(tail_finite && lanes.iter().flatten().all(|s| s.is_finite()))
+            && let Some(i) = block.first_non_finite()
+        {
+            return Err(i);
         }
         self.origin = origin;
         for (s, l) in self.sums.iter_mut().zip(lanes.iter()) {
@@ -592,6 +593,40 @@ mod tests {
         for (a, b) in fast.sums.iter().zip(slow.sums.iter()) {
             assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
         }
+    }
+
+    #[test]
+    fn vector_kernel_keeps_the_documented_order_to_the_bit() {
+        // The order `add_block` documents, written as plain scalar loops: whichever instruction
+        // set the kernel was dispatched to on this machine must give exactly these bits.
+        let pts: alloc::vec::Vec<[f64; 3]> = shell([310.0, -120.0, 45.0], SKEW, 1003).collect();
+        let o = pts[0];
+        let mut sums = [0.0; MOMENTS];
+        for block in pts.chunks(block::LEN) {
+            let quads = block.len() / 4;
+            let mut lanes = [[0.0f64; 4]; MOMENTS];
+            for (i, x) in block.iter().enumerate() {
+                let pow = |v: f64| [1.0, v, v * v, v * v * v, (v * v) * (v * v)];
+                let (p0, p1, p2) = (pow(x[0] - o[0]), pow(x[1] - o[1]), pow(x[2] - o[2]));
+                for (k, &[a, b, c]) in EXPONENTS.iter().enumerate() {
+                    let term = p0[a as usize] * p1[b as usize] * p2[c as usize];
+                    if i < 4 * quads {
+                        lanes[k][i % 4] += term;
+                    } else {
+                        sums[k] += term; // pushed one by one, after the lanes
+                    }
+                }
+                if i + 1 == 4 * quads || (quads == 0 && i == 0) {
+                    for (s, l) in sums.iter_mut().zip(lanes.iter()) {
+                        *s += (l[0] + l[1]) + (l[2] + l[3]);
+                    }
+                }
+            }
+        }
+        let mut fast = EllipsoidAccumulator::new();
+        fast.extend(&pts).unwrap();
+        assert_eq!(fast.count, pts.len());
+        assert_eq!(fast.sums, sums);
     }
 
     #[test]

@@ -149,10 +149,10 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     let mut all: Vec<&ChannelData> = channels.values().collect();
     all.sort_by(|a, b| a.topic.cmp(&b.topic));
     let list = || all.iter().map(|c| c.describe.as_str()).collect::<Vec<_>>().join(", ");
-    if let Some(t) = &selection.topic {
-        if !all.iter().any(|c| &c.topic == t) {
-            bail!("{name}: no topic {t}; the file has: {}", if all.is_empty() { "no messages".into() } else { list() });
-        }
+    if let Some(t) = &selection.topic
+        && !all.iter().any(|c| &c.topic == t)
+    {
+        bail!("{name}: no topic {t}; the file has: {}", if all.is_empty() { "no messages".into() } else { list() });
     }
     let found: Vec<&&ChannelData> = all.iter().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
     let chosen = match found.as_slice() {
