@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 # Options of `calibrate`, named as the CLI's flags, with their defaults.
-_ELLIPSOID_OPTIONS = {"matrix": "cholesky", "min_coverage": None, "skip_repeats": True, "units": None}
+_ELLIPSOID_OPTIONS = {"matrix": "cholesky", "min_coverage": None, "skip_repeats": True, "reject_outliers": True, "units": None}
 _NETWORK_OPTIONS = {
     "epochs": 300,
     "seed": 0,
@@ -92,7 +92,9 @@ def calibrate(
     field: the radius B: None = the fitted ellipsoid's mean radius, "median" = the median of the
         raw norms (the paper's choice), or a number in the samples' units.
     rate, window: a moving average of `window` seconds at `rate` Hz before fitting.
-    options: matrix ("cholesky" | "symmetric"), min_coverage, skip_repeats, units; for the
+    options: matrix ("cholesky" | "symmetric"), min_coverage, skip_repeats, reject_outliers (leave
+        out, with a warning, samples whose |h_c| lies farther from the others' than Gaussian
+        noise goes: spikes, dropouts), units; for the
         network: epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout,
         optimizer ("adam" | "sgd"), batch_size, learning_rate, validation, patience, rounds.
 
@@ -111,7 +113,7 @@ def calibrate(
         value, field_from = (None if field is None else float(field)), "mean-radius"
     return _magcal._calibrate(
         _samples(samples), method, fit, value, field_from, _window(window, rate), o["matrix"], o["min_coverage"],
-        bool(o["skip_repeats"]), int(o["epochs"]), int(o["seed"]), o["targets"], int(o["dropout"]), o["optimizer"],
+        bool(o["skip_repeats"]), bool(o["reject_outliers"]), int(o["epochs"]), int(o["seed"]), o["targets"], int(o["dropout"]), o["optimizer"],
         int(o["batch_size"]), o["learning_rate"], float(o["validation"]), int(o["patience"]), int(o["rounds"]), o["units"],
     )
 

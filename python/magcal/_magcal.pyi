@@ -36,6 +36,12 @@ class Calibration:
     @property
     def samples(self) -> int: ...
     @property
+    def repeats(self) -> int:
+        """Samples left out of the fit as repeats of the one before."""
+    @property
+    def outliers(self) -> int:
+        """Samples left out of the fit and of the figures as outliers (spikes, dropouts)."""
+    @property
     def before(self) -> Optional[Dict[str, float]]:
         """|h_r| statistics of the calibration data: ptp, variance, std, mean, count, rms_error."""
     @property
@@ -55,7 +61,7 @@ class Calibration:
 
 def _calibrate(
     samples: npt.NDArray[np.float64], method: str, fit: str, field: Optional[float], field_from: str, window: int,
-    matrix: str, min_coverage: Optional[float], skip_repeats: bool, epochs: int, seed: int, targets: str, dropout: int,
+    matrix: str, min_coverage: Optional[float], skip_repeats: bool, reject_outliers: bool, epochs: int, seed: int, targets: str, dropout: int,
     optimizer: str, batch_size: int, learning_rate: Optional[float], validation: float, patience: int, rounds: int,
     units: Optional[str],
 ) -> Calibration: ...

@@ -76,6 +76,11 @@ struct CalibrateArgs {
     /// Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON).
     #[arg(long)]
     force: bool,
+    /// Keep every sample in the fit: no outlier rejection (by default samples whose calibrated
+    /// |h| lies farther from the others' than Gaussian noise goes, about 5-7 standard
+    /// deviations by the log's length, are left out, with a warning).
+    #[arg(long)]
+    keep_outliers: bool,
     /// Coverage (0..1) below which the calibration is refused; default per fit kind
     /// (full 0.5, diagonal 0.35, offset 0.2).
     #[arg(long)]
@@ -217,6 +222,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         },
         window,
         min_coverage: args.min_coverage,
+        reject_outliers: !args.keep_outliers,
         ..Options::default()
     };
     let network_options = NetworkOptions {
@@ -319,6 +325,10 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
         match cal.method {
             magcal_core::Method::Network => "linear network".to_string(),
+            _ if q.outliers > 0 => format!(
+                "{} ellipsoid fit, {} repeated samples and {} outliers left out of the fit",
+                cal.fit, q.repeats, q.outliers
+            ),
             _ => format!("{} ellipsoid fit, {} repeated samples left out of the fit", cal.fit, q.repeats),
         }
     );

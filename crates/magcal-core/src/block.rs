@@ -59,6 +59,14 @@ impl Block {
         (0..n).find(|&i| !crate::math::is_finite3(self.get(i)))
     }
 
+    /// Appends a sample (the block must not be full); true when the block is now full.
+    #[inline]
+    pub fn push(&mut self, s: [f64; 3]) -> bool {
+        (self.x[self.len], self.y[self.len], self.z[self.len]) = (s[0], s[1], s[2]);
+        self.len += 1;
+        self.len == LEN
+    }
+
     /// Keeps the first `n` samples.
     pub fn truncate(&mut self, n: usize) {
         self.len = self.len.min(n);

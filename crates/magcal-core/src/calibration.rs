@@ -10,6 +10,7 @@ use core::str::FromStr;
 use nalgebra::{Matrix3, SymmetricEigen};
 
 use crate::block::{self, Block};
+use crate::outliers::{self, Rule};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
 use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
 use crate::{Error, math};
@@ -128,6 +129,10 @@ pub struct Options {
     /// Coverage (0..=1) below which a warning is raised; `None` = the fit kind's default
     /// ([`min_coverage`]).
     pub min_coverage: Option<f64>,
+    /// Leave out of the fit and of the figures samples whose calibrated magnitude lies farther
+    /// from the others' than Gaussian noise goes ([`outliers::sigmas`] standard deviations),
+    /// refitting until the kept set settles (see [`crate::outliers`]); warned about. Default true.
+    pub reject_outliers: bool,
 }
 
 impl Default for Options {
@@ -139,6 +144,7 @@ impl Default for Options {
             window: 0,
             skip_repeats: true,
             min_coverage: None,
+            reject_outliers: true,
         }
     }
 }
@@ -202,6 +208,17 @@ pub enum Warning {
         /// Geometric-mean radius of the fitted ellipsoid.
         mean_radius: f64,
     },
+    /// Samples were left out as outliers (spikes, dropouts, a magnetic disturbance).
+    Outliers {
+        /// How many.
+        count: usize,
+        /// Out of how many samples.
+        samples: usize,
+        /// Index of the first (0-based, in the input).
+        first: usize,
+        /// Half-width of the band kept, in standard deviations ([`outliers::sigmas`]).
+        sigmas: f64,
+    },
 }
 
 impl fmt::Display for Warning {
@@ -219,6 +236,12 @@ impl fmt::Display for Warning {
                 "median field biased: the median of the raw norms ({median:.6}) differs from the fitted mean radius \
                  ({mean_radius:.6}) by {:.2}%; the offset is not small next to the field",
                 (median / mean_radius - 1.0) * 100.0
+            ),
+            Warning::Outliers { count, samples, first, sigmas } => write!(
+                f,
+                "outliers: {count} of {samples} samples ({:.2}%) left out, their calibrated magnitude more than {sigmas:.1} \
+                 standard deviations from the others' (spikes, dropouts or a magnetic disturbance); the first is sample {first}",
+                count as f64 / samples.max(1) as f64 * 100.0
             ),
         }
     }
@@ -254,15 +277,17 @@ impl Warnings {
 /// How well a calibration does on a set of samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quality {
-    /// Samples assessed.
+    /// Samples assessed, outliers included.
     pub samples: usize,
     /// Samples left out of the fit as repeats of the one before.
     pub repeats: usize,
+    /// Samples left out of the fit and of the figures as outliers (see [`crate::outliers`]).
+    pub outliers: usize,
     /// Fraction of the sphere's area (0..=1) covered by the calibrated directions.
     pub coverage: f64,
-    /// |h_r| of the raw samples.
+    /// |h_r| of the raw samples (outliers left out).
     pub before: Metrics,
-    /// |h_c| of the calibrated samples.
+    /// |h_c| of the calibrated samples (outliers left out).
     pub after: Metrics,
     /// Reasons to distrust the calibration.
     pub warnings: Warnings,
@@ -358,33 +383,64 @@ impl Calibration {
     /// Measures this calibration on `samples`: |h| before and after, coverage, and the
     /// coverage warning for the fit kind (threshold `min_coverage`, or the kind's default).
     pub fn assess<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, min_coverage: Option<f64>) -> Quality {
-        let mut total = Assessment::new();
-        let mut samples = samples.into_iter().peekable();
-        // In chunks, merged in order, exactly as `assess_samples` does on threads.
-        while samples.peek().is_some() {
-            total.merge(&self.assess_chunk(samples.by_ref().take(CHUNK)));
-        }
-        self.quality(&total, min_coverage)
+        self.quality(&self.assessment(samples, None), min_coverage)
     }
 
     /// [`assess`](Self::assess) on random-access samples, chunks on all cores with `std`; the
     /// same result to the bit.
     pub fn assess_samples<S: Samples + ?Sized>(&self, samples: &S, min_coverage: Option<f64>) -> Quality {
+        self.quality(&self.assessment_samples(samples, None), min_coverage)
+    }
+
+    /// The running figures of every sample, or of those `rule` keeps (the others counted as
+    /// outliers). In chunks, merged in order, exactly as `assessment_samples` does on threads.
+    fn assessment<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, rule: Option<Rule>) -> Assessment {
+        let mut total = Assessment::new();
+        let mut samples = samples.into_iter().peekable();
+        let mut start = 0;
+        while samples.peek().is_some() {
+            total.merge(&self.assess_chunk(samples.by_ref().take(CHUNK), start, rule));
+            start += CHUNK;
+        }
+        total
+    }
+
+    fn assessment_samples<S: Samples + ?Sized>(&self, samples: &S, rule: Option<Rule>) -> Assessment {
         #[allow(unused_mut)] // mutable only without an allocator
-        let mut parts = for_chunks(samples.len(), |start, end| self.assess_chunk((start..end).map(|i| samples.get(i))));
+        let mut parts = for_chunks(samples.len(), |start, end| self.assess_chunk((start..end).map(|i| samples.get(i)), start, rule));
         let mut total = Assessment::new();
         #[cfg(feature = "alloc")]
         parts.iter().for_each(|p| total.merge(p));
         #[cfg(not(feature = "alloc"))]
         parts.iter().for_each(|p| total.merge(&p));
-        self.quality(&total, min_coverage)
+        total
     }
 
-    fn assess_chunk<I: Iterator<Item = [f64; 3]>>(&self, mut samples: I) -> Assessment {
+    /// One chunk whose first sample is sample `start` of the input.
+    fn assess_chunk<I: Iterator<Item = [f64; 3]>>(&self, mut samples: I, start: usize, rule: Option<Rule>) -> Assessment {
         let mut a = Assessment::new();
         let (mut block, mut scratch) = (Block::new(), Block::new());
+        let mut index = start;
         while block.fill(&mut samples) > 0 {
+            let read = block.len();
+            if let Some(rule) = rule {
+                // Outliers leave the block; the rest are assessed as usual.
+                let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
+                rule.mark(self, &block, &mut r, &mut out);
+                let mut kept = 0;
+                for (i, &outlier) in out.iter().enumerate().take(read) {
+                    if outlier {
+                        a.outliers += 1;
+                        a.first_outlier = a.first_outlier.or(Some(index + i));
+                    } else {
+                        (block.x[kept], block.y[kept], block.z[kept]) = (block.x[i], block.y[i], block.z[i]);
+                        kept += 1;
+                    }
+                }
+                block.truncate(kept);
+            }
             assess_block(self.matrix, self.offset, &block, &mut scratch, &mut a);
+            index += read;
         }
         a
     }
@@ -396,9 +452,15 @@ impl Calibration {
         if coverage < threshold {
             warnings.push(Warning::LowCoverage { coverage, threshold, fit: self.fit });
         }
+        if let Some(first) = a.first_outlier {
+            let kept = a.before.finish(self.field).count;
+            let sigmas = outliers::sigmas(kept + a.outliers);
+            warnings.push(Warning::Outliers { count: a.outliers, samples: kept + a.outliers, first, sigmas });
+        }
         Quality {
-            samples: a.before.finish(self.field).count,
+            samples: a.before.finish(self.field).count + a.outliers,
             repeats: 0,
+            outliers: a.outliers,
             coverage,
             before: a.before.finish(self.field),
             after: a.after.finish(self.field),
@@ -530,17 +592,29 @@ struct Assessment {
     map: CoverageMap,
     /// Every cell hit: binning stops.
     full: bool,
+    /// Samples outside the band, and the index of the first.
+    outliers: usize,
+    first_outlier: Option<usize>,
 }
 
 impl Assessment {
     fn new() -> Self {
-        Self { before: MagnitudeStats::new(), after: MagnitudeStats::new(), map: CoverageMap::new(), full: false }
+        Self {
+            before: MagnitudeStats::new(),
+            after: MagnitudeStats::new(),
+            map: CoverageMap::new(),
+            full: false,
+            outliers: 0,
+            first_outlier: None,
+        }
     }
     fn merge(&mut self, other: &Self) {
         self.before.merge(&other.before);
         self.after.merge(&other.after);
         self.map.merge(&other.map);
         self.full = self.map.is_full();
+        self.outliers += other.outliers;
+        self.first_outlier = self.first_outlier.or(other.first_outlier);
     }
 }
 
@@ -577,7 +651,7 @@ pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) ->
         acc.merge(&a);
         repeats += r;
     }
-    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), |cal| cal.assess_samples(samples, options.min_coverage))
+    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), |cal, band| cal.assessment_samples(samples, band))
 }
 
 /// Calibrates raw samples from an iterator (walked two or three times, so it must be cheap
@@ -605,7 +679,7 @@ where
         start += CHUNK;
         previous = last;
     }
-    finish(acc, repeats, options, || samples.clone(), |cal| cal.assess(samples.clone(), options.min_coverage))
+    finish(acc, repeats, options, || samples.clone(), |cal, band| cal.assessment(samples.clone(), band))
 }
 
 type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;
@@ -658,43 +732,69 @@ fn accumulate_chunk_tracking<I: Iterator<Item = [f64; 3]>>(
     Ok((acc, repeats, previous))
 }
 
-/// Fit, M, B, quality: the steps after the accumulation.
+/// Fit, M, B, outliers, quality: the steps after the accumulation.
 fn finish<I: Iterator<Item = [f64; 3]>>(
     acc: EllipsoidAccumulator,
     repeats: usize,
     options: &Options,
     samples: impl Fn() -> I,
-    assess: impl Fn(&Calibration) -> Quality,
+    assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
 ) -> Result<Calibration, Error> {
-    let ellipsoid = match acc.fit(options.fit) {
+    // The calibration of some power sums with B as asked (a median over the samples that
+    // `kept` selects: a rule and the calibration it was measured with), and the fitted
+    // ellipsoid's mean radius.
+    let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, f64), Error> {
+        let ellipsoid = acc.fit(options.fit)?;
+        let mean_radius = ellipsoid.mean_radius();
+        let field = match options.field {
+            FieldReference::MeanRadius => mean_radius,
+            FieldReference::Value(b) => b,
+            #[cfg(feature = "alloc")]
+            FieldReference::Median => match kept {
+                Some((rule, selector)) => median_norm(outliers::kept(samples(), selector, &rule).into_iter()),
+                None => median_norm(samples()),
+            },
+            #[cfg(not(feature = "alloc"))]
+            FieldReference::Median => {
+                let _ = kept;
+                unreachable!("validate() refuses the median without alloc")
+            }
+        };
+        Ok((Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?, mean_radius))
+    };
+    let first = match make(&acc, None) {
+        // A few samples far out can own the power sums: set them aside and try again.
+        Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. })) if options.reject_outliers => {
+            outliers::screen_gross(&samples, options.skip_repeats).and_then(|screened| make(&screened, None).ok()).ok_or(e)
+        }
+        other => other,
+    };
+    let (mut cal, mut mean_radius) = match first {
         // Say why: a sphere holds on far less coverage, so measure the coverage about one.
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
             let coverage = acc
                 .fit(FitKind::Offset)
                 .and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0))
                 .ok()
-                .map(|s| assess(&s).coverage);
+                .map(|s| assess(&s, None).map.fraction());
             return Err(Error::NotAnEllipsoid { bad_axes, coverage });
         }
         other => other?,
     };
-    let mean_radius = ellipsoid.mean_radius();
-    let field = match options.field {
-        FieldReference::MeanRadius => mean_radius,
-        FieldReference::Value(b) => b,
-        #[cfg(feature = "alloc")]
-        FieldReference::Median => median_norm(samples()),
-        #[cfg(not(feature = "alloc"))]
-        FieldReference::Median => {
-            let _ = samples;
-            unreachable!("validate() refuses the median without alloc")
+    let mut a = assess(&cal, None);
+    let mut repeats = repeats;
+    let after = a.after.finish(cal.field);
+    if options.reject_outliers && after.count > 0 && outliers::any_outside(after.count, after.mean, after.std, a.after.min(), a.after.max()) {
+        let refit = |acc: &EllipsoidAccumulator, rule: Rule, selector: &Calibration| make(acc, Some((rule, selector)));
+        if let Some((found, rule, r)) = outliers::reject((cal, mean_radius), after.count, repeats, &samples, options.skip_repeats, refit) {
+            ((cal, mean_radius), repeats) = (found, r);
+            a = assess(&cal, Some(rule));
         }
-    };
-    let mut cal = Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?;
-    let mut quality = assess(&cal);
+    }
+    let mut quality = cal.quality(&a, options.min_coverage);
     quality.repeats = repeats;
-    if options.field == FieldReference::Median && (field / mean_radius - 1.0).abs() > 0.01 {
-        quality.warnings.push(Warning::MedianFieldBiased { median: field, mean_radius });
+    if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
+        quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }
     cal.quality = Some(quality);
     Ok(cal)

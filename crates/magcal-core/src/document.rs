@@ -52,6 +52,9 @@ pub struct CalibrationDocument {
     /// Samples left out of the fit as repeats of the previous one.
     #[serde(default)]
     pub repeats: usize,
+    /// Samples left out of the fit and of the figures as outliers.
+    #[serde(default)]
+    pub outliers: usize,
     /// Coverage of the sphere of calibrated directions, 0..=1.
     #[serde(default)]
     pub coverage: Option<f64>,
@@ -82,6 +85,7 @@ impl CalibrationDocument {
             fit: cal.fit.name().into(),
             samples: q.map_or(0, |q| q.samples),
             repeats: q.map_or(0, |q| q.repeats),
+            outliers: q.map_or(0, |q| q.outliers),
             coverage: q.map(|q| q.coverage),
             before: q.map(|q| q.before),
             after: q.map(|q| q.after),

@@ -58,6 +58,7 @@ mod error;
 pub mod filter;
 mod math;
 pub mod metrics;
+pub mod outliers;
 #[cfg(feature = "alloc")]
 pub mod network;
 #[cfg(feature = "simulation")]

@@ -84,6 +84,16 @@ impl MagnitudeStats {
         self.max = self.max.max(hi[0].max(hi[1]).max(hi[2].max(hi[3])));
     }
 
+    /// Smallest value pushed (+∞ when none).
+    pub fn min(&self) -> f64 {
+        self.min
+    }
+
+    /// Largest value pushed (−∞ when none).
+    pub fn max(&self) -> f64 {
+        self.max
+    }
+
     /// Adds the values of `other`.
     pub fn merge(&mut self, other: &Self) {
         if other.count == 0 {

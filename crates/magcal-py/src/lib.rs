@@ -145,10 +145,20 @@ impl PyCalibration {
     fn coverage(&self) -> Option<f64> {
         self.doc.coverage
     }
-    /// Samples the calibration was computed from.
+    /// Samples the calibration was computed from (outliers included).
     #[getter]
     fn samples(&self) -> usize {
         self.doc.samples
+    }
+    /// Samples left out of the fit as repeats of the one before.
+    #[getter]
+    fn repeats(&self) -> usize {
+        self.doc.repeats
+    }
+    /// Samples left out of the fit and of the figures as outliers.
+    #[getter]
+    fn outliers(&self) -> usize {
+        self.doc.outliers
     }
     /// Statistics of |h_r| of the calibration data: ptp, variance, std, mean, count, rms_error.
     #[getter]
@@ -227,7 +237,7 @@ fn parse<T: std::str::FromStr<Err = magcal_core::Error>>(s: &str) -> PyResult<T>
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
-#[pyo3(signature = (samples, method, fit, field, field_from, window, matrix, min_coverage, skip_repeats,
+#[pyo3(signature = (samples, method, fit, field, field_from, window, matrix, min_coverage, skip_repeats, reject_outliers,
                     epochs, seed, targets, dropout, optimizer, batch_size, learning_rate, validation, patience, rounds, units))]
 #[allow(clippy::too_many_arguments)]
 fn _calibrate(
@@ -241,6 +251,7 @@ fn _calibrate(
     matrix: &str,
     min_coverage: Option<f64>,
     skip_repeats: bool,
+    reject_outliers: bool,
     epochs: usize,
     seed: u64,
     targets: &str,
@@ -269,6 +280,7 @@ fn _calibrate(
                 window,
                 skip_repeats,
                 min_coverage,
+                reject_outliers,
             };
             py.detach(|| with_samples(view, |s| s.calibrate(&o))).map_err(core_err)?
         }
