@@ -71,6 +71,22 @@ def test_partial_coverage_warns():
     assert cal.warnings and cal.warnings[0].startswith("low coverage")
 
 
+def test_spikes_and_dropouts_are_left_out_unless_kept(run):
+    x = run.samples.copy()
+    x[1234] = [1e7, -1e7, 1e7]
+    x[5000:20_000:2500] = 0.0
+    cal = magcal.calibrate(x)
+    assert cal.outliers == 7 and cal.samples == 20_000 and cal.after["count"] == 19_993
+    assert any(w.startswith("outliers: 7 of 20000 samples") and "sample 1234" in w for w in cal.warnings), cal.warnings
+    assert abs(cal.after["std"] / 0.3 - 1) < 0.03
+    assert json.loads(cal.to_json())["outliers"] == 7
+    clean = magcal.calibrate(run.samples)
+    assert clean.outliers == 0 and clean.repeats == 0
+    assert np.allclose(cal.offset, clean.offset, atol=0.05)
+    with pytest.raises(magcal.CalibrationError):
+        magcal.calibrate(x, reject_outliers=False)
+
+
 def test_json_round_trip_and_pickle(run):
     cal = magcal.calibrate(run.samples, matrix="symmetric", field="median")
     doc = json.loads(cal.to_json())

@@ -175,3 +175,22 @@ fn network_method_writes_the_same_contract() {
     let bad = run(&["calibrate", sample.to_str().unwrap(), "--method", "network", "--epochs", "0"]);
     assert_one_line_error(&bad, "invalid option epochs");
 }
+
+#[test]
+fn a_spike_is_left_out_with_a_warning_unless_kept() {
+    let mut csv = sphere_csv(2_000, |_| true);
+    csv.insert_str(csv.find('\n').unwrap() + 1, "32767,32767,32767\n");
+    let log = scratch("spike.csv");
+    std::fs::write(&log, csv).unwrap();
+    let out = run(&["calibrate", log.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("warning: outliers: 1 of 2001 samples") && err.contains("the first is sample 0"), "{err}");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["outliers"], 1);
+    assert_eq!(doc["samples"], 2001);
+    assert!(doc["after"]["std"].as_f64().unwrap() < 1e-9, "{}", doc["after"]);
+    // Kept, the spike owns the fit: refused.
+    let kept = run(&["calibrate", log.to_str().unwrap(), "--keep-outliers"]);
+    assert_one_line_error(&kept, "cannot calibrate");
+}
