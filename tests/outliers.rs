@@ -146,3 +146,18 @@ fn refusals_stay_refusals() {
     }
 }
 
+
+#[test]
+fn a_sensor_at_rest_is_refused_as_not_a_shell() {
+    // Noise about one reading points every way from a sphere fit's centre: the coverage looks
+    // complete, so the refusal must give the real reason.
+    let mut noise = gaussian(11, SIGMA);
+    let samples: Vec<[f64; 3]> = (0..5_000).map(|_| [21_000.0 + noise(), -3_000.0 + noise(), 38_000.0 + noise()]).collect();
+    match calibrate(&samples, &Options::default()) {
+        Err(e @ Error::NotAShell { coverage, spread }) => {
+            assert!(coverage >= 0.5 && spread > 0.3, "{e}");
+            assert!(e.to_string().contains("do not lie on an ellipsoid shell"), "{e}");
+        }
+        other => panic!("expected NotAShell, got {other:?}"),
+    }
+}

@@ -770,14 +770,17 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         other => other,
     };
     let (mut cal, mut mean_radius) = match first {
-        // Say why: a sphere holds on far less coverage, so measure the coverage about one.
+        // Say why: a sphere holds on far less coverage, so measure the coverage about one. If
+        // that coverage is enough, coverage is not the reason: the samples are not on a shell.
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
-            let coverage = acc
-                .fit(FitKind::Offset)
-                .and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0))
-                .ok()
-                .map(|s| assess(&s, None).map.fraction());
-            return Err(Error::NotAnEllipsoid { bad_axes, coverage });
+            let sphere = acc.fit(FitKind::Offset).and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0));
+            let Ok(sphere) = sphere else { return Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) };
+            let a = assess(&sphere, None);
+            let (coverage, about) = (a.map.fraction(), a.after.finish(1.0));
+            if coverage >= options.min_coverage.unwrap_or(min_coverage(options.fit)) {
+                return Err(Error::NotAShell { coverage, spread: about.std / about.mean });
+            }
+            return Err(Error::NotAnEllipsoid { bad_axes, coverage: Some(coverage) });
         }
         other => other?,
     };

@@ -43,6 +43,15 @@ pub enum Error {
         /// samples, when one could be made: the usual reason for a failed ellipsoid.
         coverage: Option<f64>,
     },
+    /// The samples fill a volume instead of lying on a shell, although their directions about
+    /// a sphere fit cover enough of the sphere: what a sensor at rest reads (its noise around
+    /// one point), which no ellipsoid explains.
+    NotAShell {
+        /// Coverage (0..=1) of the directions about the centre of a sphere fit.
+        coverage: f64,
+        /// RMS deviation of the distance from that centre, relative to the mean distance.
+        spread: f64,
+    },
     /// The numeric solver failed (should not happen on finite input; reported, never hidden).
     SolverFailed {
         /// Which step failed.
@@ -100,6 +109,14 @@ impl fmt::Display for Error {
                     None => f.write_str(": the samples cover too little of the sphere or hold outliers"),
                 }
             }
+            Error::NotAShell { coverage, spread } => write!(
+                f,
+                "the samples do not lie on an ellipsoid shell: about a sphere fit their directions cover {:.0}% of the \
+                 sphere, yet their distance from its centre varies by {:.0}% (RMS); a sensor at rest reads only its noise \
+                 around one point: rotate it through many orientations",
+                coverage * 100.0,
+                spread * 100.0
+            ),
             Error::SolverFailed { step } => write!(f, "numerical failure in {step}"),
             Error::InvalidOption { name, expected } => {
                 write!(f, "invalid option {name}: expected {expected}")
