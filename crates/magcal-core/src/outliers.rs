@@ -158,25 +158,38 @@ pub(crate) fn clip<I: Iterator<Item = [f64; 3]>>(cal: &Calibration, total: usize
 }
 
 /// Power sums of the samples `rule` keeps under `selector`, repeats of the previous sample
-/// skipped when asked (as in the first pass, a repeat is a sample equal to the one before it in
-/// the input). Returns the accumulator and the number of repeats left out.
+/// skipped when asked. Returns the accumulator and the number of repeats left out.
 pub(crate) fn accumulate_kept<I: Iterator<Item = [f64; 3]>>(
     samples: I,
     selector: &Calibration,
     rule: &Rule,
     skip_repeats: bool,
 ) -> (EllipsoidAccumulator, usize) {
+    let mut r = [0.0; block::LEN];
+    accumulate_unmarked(samples, skip_repeats, |b, out| {
+        rule.mark(selector, b, &mut r, out);
+    })
+}
+
+/// Power sums of the samples that `mark` leaves unmarked (it marks a block's samples to leave
+/// out), repeats skipped when asked (as in the first pass, a repeat is a sample equal to the
+/// one before it in the input). Returns the accumulator and the number of repeats left out.
+fn accumulate_unmarked<I: Iterator<Item = [f64; 3]>>(
+    samples: I,
+    skip_repeats: bool,
+    mut mark: impl FnMut(&Block, &mut [bool; block::LEN]),
+) -> (EllipsoidAccumulator, usize) {
     let mut acc = EllipsoidAccumulator::new();
     let mut kept = Block::new();
     let (mut previous, mut repeats) = (None, 0);
-    let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
+    let mut out = [false; block::LEN];
     for_blocks(samples, |b| {
-        rule.mark(selector, b, &mut r, &mut out);
-        for (i, &outlier) in out.iter().enumerate().take(b.len()) {
+        mark(b, &mut out);
+        for (i, &left_out) in out.iter().enumerate().take(b.len()) {
             let h = b.get(i);
             let repeat = previous == Some(h);
             previous = Some(h);
-            if outlier {
+            if left_out {
                 continue;
             }
             if skip_repeats && repeat {
@@ -280,21 +293,11 @@ pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(samples: &impl Fn() -> 
     if !set_aside {
         return None;
     }
-    let mut acc = EllipsoidAccumulator::new();
-    let mut kept = Block::new();
-    let mut previous = None;
-    for h in samples() {
-        let repeat = previous == Some(h);
-        previous = Some(h);
-        let d = [h[0] - centre[0], h[1] - centre[1], h[2] - centre[2]];
-        if !(math::norm(d) <= radius) || (skip_repeats && repeat) {
-            continue;
+    let far = |h: [f64; 3]| !(math::norm([h[0] - centre[0], h[1] - centre[1], h[2] - centre[2]]) <= radius);
+    let (acc, _) = accumulate_unmarked(samples(), skip_repeats, |b, out| {
+        for (i, o) in out.iter_mut().enumerate().take(b.len()) {
+            *o = far(b.get(i));
         }
-        if kept.push(h) {
-            let _ = acc.add_block(&kept);
-            kept.truncate(0);
-        }
-    }
-    let _ = acc.add_block(&kept);
+    });
     Some(acc)
 }
