@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 # Options of `calibrate`, named as the CLI's flags, with their defaults.
-_ELLIPSOID_OPTIONS = {"matrix": "cholesky", "min_coverage": None, "skip_repeats": True, "reject_outliers": True, "units": None}
+_ELLIPSOID_OPTIONS = {"matrix": "cholesky", "min_coverage": None, "skip_repeats": True, "reject_outliers": True, "refine": "auto", "units": None}
 _NETWORK_OPTIONS = {
     "epochs": 300,
     "seed": 0,
@@ -94,7 +94,9 @@ def calibrate(
     rate, window: a moving average of `window` seconds at `rate` Hz before fitting.
     options: matrix ("cholesky" | "symmetric"), min_coverage, skip_repeats, reject_outliers (leave
         out, with a warning, samples whose |h_c| lies farther from the others' than Gaussian
-        noise goes: spikes, dropouts), units; for the
+        noise goes: spikes, dropouts), refine ("auto" | "always" | "off", or a bool: the
+        maximum-likelihood refinement of the algebraic fit; "auto" when the cv of |h_c| exceeds
+        1/sqrt(N)), units; for the
         network: epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout,
         optimizer ("adam" | "sgd"), batch_size, learning_rate, validation, patience, rounds.
 
@@ -113,9 +115,15 @@ def calibrate(
         value, field_from = (None if field is None else float(field)), "mean-radius"
     return _magcal._calibrate(
         _samples(samples), method, fit, value, field_from, _window(window, rate), o["matrix"], o["min_coverage"],
-        bool(o["skip_repeats"]), bool(o["reject_outliers"]), int(o["epochs"]), int(o["seed"]), o["targets"], int(o["dropout"]), o["optimizer"],
+        bool(o["skip_repeats"]), bool(o["reject_outliers"]), _refine(o["refine"]), int(o["epochs"]), int(o["seed"]), o["targets"], int(o["dropout"]), o["optimizer"],
         int(o["batch_size"]), o["learning_rate"], float(o["validation"]), int(o["patience"]), int(o["rounds"]), o["units"],
     )
+
+
+def _refine(value: Any) -> str:
+    if value is True or value is False:
+        return "always" if value else "off"
+    return str(value)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

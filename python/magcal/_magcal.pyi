@@ -42,6 +42,9 @@ class Calibration:
     def outliers(self) -> int:
         """Samples left out of the fit and of the figures as outliers (spikes, dropouts)."""
     @property
+    def refined(self) -> bool:
+        """Whether the algebraic fit was refined to the maximum-likelihood one."""
+    @property
     def before(self) -> Optional[Dict[str, float]]:
         """|h_r| statistics of the calibration data: ptp, variance, std, mean, count, rms_error."""
     @property
@@ -61,7 +64,8 @@ class Calibration:
 
 def _calibrate(
     samples: npt.NDArray[np.float64], method: str, fit: str, field: Optional[float], field_from: str, window: int,
-    matrix: str, min_coverage: Optional[float], skip_repeats: bool, reject_outliers: bool, epochs: int, seed: int, targets: str, dropout: int,
+    matrix: str, min_coverage: Optional[float], skip_repeats: bool, reject_outliers: bool, refine: str,
+    epochs: int, seed: int, targets: str, dropout: int,
     optimizer: str, batch_size: int, learning_rate: Optional[float], validation: float, patience: int, rounds: int,
     units: Optional[str],
 ) -> Calibration: ...

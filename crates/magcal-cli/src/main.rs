@@ -18,7 +18,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use magcal_core::document::CalibrationDocument;
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{Calibration, FieldReference, FitKind, MatrixForm, Options, filter};
+use magcal_core::{Calibration, FieldReference, FitKind, MatrixForm, Options, Refinement, filter};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -81,6 +81,11 @@ struct CalibrateArgs {
     /// deviations by the log's length, are left out, with a warning).
     #[arg(long)]
     keep_outliers: bool,
+    /// Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the
+    /// cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit's bias can exceed its
+    /// statistical error), always, or off.
+    #[arg(long, value_enum, default_value_t = RefineArg::Auto)]
+    refine: RefineArg,
     /// Coverage (0..1) below which the calibration is refused; default per fit kind
     /// (full 0.5, diagonal 0.35, offset 0.2).
     #[arg(long)]
@@ -173,6 +178,13 @@ enum Form {
     Symmetric,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum RefineArg {
+    Auto,
+    Always,
+    Off,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -223,6 +235,11 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         window,
         min_coverage: args.min_coverage,
         reject_outliers: !args.keep_outliers,
+        refine: match args.refine {
+            RefineArg::Auto => Refinement::Auto,
+            RefineArg::Always => Refinement::Always,
+            RefineArg::Off => Refinement::Off,
+        },
         ..Options::default()
     };
     let network_options = NetworkOptions {
@@ -325,11 +342,13 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
         match cal.method {
             magcal_core::Method::Network => "linear network".to_string(),
-            _ if q.outliers > 0 => format!(
-                "{} ellipsoid fit, {} repeated samples and {} outliers left out of the fit",
-                cal.fit, q.repeats, q.outliers
+            _ => format!(
+                "{} ellipsoid fit{}, {} repeated samples{} left out of the fit",
+                cal.fit,
+                if q.refined { " (maximum-likelihood refined)" } else { "" },
+                q.repeats,
+                if q.outliers > 0 { format!(" and {} outliers", q.outliers) } else { String::new() }
             ),
-            _ => format!("{} ellipsoid fit, {} repeated samples left out of the fit", cal.fit, q.repeats),
         }
     );
     for (label, m) in [("before", &q.before), ("after ", &q.after)] {

@@ -11,6 +11,7 @@ use nalgebra::{Matrix3, SymmetricEigen};
 
 use crate::block::{self, Block};
 use crate::outliers::{self, Rule};
+use crate::refine::{self, Refinement};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
 use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
 use crate::{Error, math};
@@ -133,6 +134,10 @@ pub struct Options {
     /// from the others' than Gaussian noise goes ([`outliers::sigmas`] standard deviations),
     /// refitting until the kept set settles (see [`crate::outliers`]); warned about. Default true.
     pub reject_outliers: bool,
+    /// Refine the algebraic ellipsoid to the maximum-likelihood one under radial noise
+    /// ([`crate::refine`]): `Auto` (default) when the coverage is below 1 or the cv of |h_c|
+    /// exceeds 1/√n (see [`refine::worth_refining`]).
+    pub refine: Refinement,
 }
 
 impl Default for Options {
@@ -145,6 +150,7 @@ impl Default for Options {
             skip_repeats: true,
             min_coverage: None,
             reject_outliers: true,
+            refine: Refinement::Auto,
         }
     }
 }
@@ -283,6 +289,8 @@ pub struct Quality {
     pub repeats: usize,
     /// Samples left out of the fit and of the figures as outliers (see [`crate::outliers`]).
     pub outliers: usize,
+    /// Whether the algebraic fit was refined to the maximum-likelihood one ([`crate::refine`]).
+    pub refined: bool,
     /// Fraction of the sphere's area (0..=1) covered by the calibrated directions.
     pub coverage: f64,
     /// |h_r| of the raw samples (outliers left out).
@@ -461,6 +469,7 @@ impl Calibration {
             samples: a.before.finish(self.field).count + a.outliers,
             repeats: 0,
             outliers: a.outliers,
+            refined: false,
             coverage,
             before: a.before.finish(self.field),
             after: a.after.finish(self.field),
@@ -740,18 +749,15 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     samples: impl Fn() -> I,
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
 ) -> Result<Calibration, Error> {
-    // The calibration of some power sums with B as asked (a median over the samples that
-    // `kept` selects: a rule and the calibration it was measured with), and the fitted
-    // ellipsoid's mean radius.
-    let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, f64), Error> {
-        let ellipsoid = acc.fit(options.fit)?;
-        let mean_radius = ellipsoid.mean_radius();
+    // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
+    // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
+    let calibrate_from = |ellipsoid: Ellipsoid, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, Ellipsoid), Error> {
         let field = match options.field {
-            FieldReference::MeanRadius => mean_radius,
+            FieldReference::MeanRadius => ellipsoid.mean_radius(),
             FieldReference::Value(b) => b,
             #[cfg(feature = "alloc")]
             FieldReference::Median => match kept {
-                Some((rule, selector)) => median_norm(outliers::kept(samples(), selector, &rule).into_iter()),
+                Some((rule, selector)) => median_norm(outliers::kept_iter(samples(), selector, Some(&rule))),
                 None => median_norm(samples()),
             },
             #[cfg(not(feature = "alloc"))]
@@ -760,8 +766,9 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
                 unreachable!("validate() refuses the median without alloc")
             }
         };
-        Ok((Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?, mean_radius))
+        Ok((Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?, ellipsoid))
     };
+    let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(options.fit)?, kept);
     let first = match make(&acc, None) {
         // A few samples far out can own the power sums: set them aside and try again.
         Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. })) if options.reject_outliers => {
@@ -769,7 +776,7 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         }
         other => other,
     };
-    let (mut cal, mut mean_radius) = match first {
+    let (mut cal, mut ellipsoid) = match first {
         // Say why: a sphere holds on far less coverage, so measure the coverage about one. If
         // that coverage is enough, coverage is not the reason: the samples are not on a shell.
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
@@ -786,16 +793,35 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     };
     let mut a = assess(&cal, None);
     let mut repeats = repeats;
+    let mut rule = None;
     let after = a.after.finish(cal.field);
     if options.reject_outliers && after.count > 0 && outliers::any_outside(after.count, after.mean, after.std, a.after.min(), a.after.max()) {
         let refit = |acc: &EllipsoidAccumulator, rule: Rule, selector: &Calibration| make(acc, Some((rule, selector)));
-        if let Some((found, rule, r)) = outliers::reject((cal, mean_radius), after.count, repeats, &samples, options.skip_repeats, refit) {
-            ((cal, mean_radius), repeats) = (found, r);
-            a = assess(&cal, Some(rule));
+        if let Some((found, found_rule, r)) = outliers::reject((cal, ellipsoid), after.count, repeats, &samples, options.skip_repeats, refit) {
+            ((cal, ellipsoid), repeats, rule) = (found, r, Some(found_rule));
+            a = assess(&cal, rule);
         }
     }
+    let after = a.after.finish(cal.field);
+    let refine = match options.refine {
+        Refinement::Always => true,
+        Refinement::Auto => refine::worth_refining(a.map.fraction(), after.std / after.mean, after.count),
+        Refinement::Off => false,
+    };
+    if refine {
+        let selector = cal;
+        let refined = refine::refine(&ellipsoid, options.fit, || outliers::kept_iter(samples(), &selector, rule.as_ref()));
+        (cal, ellipsoid) = calibrate_from(refined, rule.map(|r| (r, &selector)))?;
+        // The band was measured in the old calibration's |h_c|: measure it again in the new one.
+        if rule.is_some() {
+            rule = Some(outliers::clip(&cal, after.count + a.outliers, &samples).0);
+        }
+        a = assess(&cal, rule);
+    }
+    let mean_radius = ellipsoid.mean_radius();
     let mut quality = cal.quality(&a, options.min_coverage);
     quality.repeats = repeats;
+    quality.refined = refine;
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }

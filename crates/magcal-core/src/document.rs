@@ -55,6 +55,9 @@ pub struct CalibrationDocument {
     /// Samples left out of the fit and of the figures as outliers.
     #[serde(default)]
     pub outliers: usize,
+    /// Whether the algebraic fit was refined to the maximum-likelihood one.
+    #[serde(default)]
+    pub refined: bool,
     /// Coverage of the sphere of calibrated directions, 0..=1.
     #[serde(default)]
     pub coverage: Option<f64>,
@@ -86,6 +89,7 @@ impl CalibrationDocument {
             samples: q.map_or(0, |q| q.samples),
             repeats: q.map_or(0, |q| q.repeats),
             outliers: q.map_or(0, |q| q.outliers),
+            refined: q.is_some_and(|q| q.refined),
             coverage: q.map(|q| q.coverage),
             before: q.map(|q| q.before),
             after: q.map(|q| q.after),

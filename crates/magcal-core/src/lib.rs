@@ -59,6 +59,7 @@ pub mod filter;
 mod math;
 pub mod metrics;
 pub mod outliers;
+pub mod refine;
 #[cfg(feature = "alloc")]
 pub mod network;
 #[cfg(feature = "simulation")]
@@ -69,6 +70,7 @@ pub use calibration::{
     calibrate_samples,
 };
 pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
+pub use refine::Refinement;
 pub use error::{Degeneracy, Error};
 pub use filter::MovingAverage;
 pub use metrics::{CoverageMap, MagnitudeStats, Metrics};

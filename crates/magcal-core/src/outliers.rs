@@ -207,32 +207,49 @@ fn accumulate_unmarked<I: Iterator<Item = [f64; 3]>>(
     (acc, repeats)
 }
 
-/// The samples `rule` keeps under `selector`, in order.
-#[cfg(feature = "alloc")]
-pub(crate) fn kept<I: Iterator<Item = [f64; 3]>>(samples: I, selector: &Calibration, rule: &Rule) -> alloc::vec::Vec<[f64; 3]> {
-    let mut all = alloc::vec::Vec::new();
+/// The samples `rule` keeps under `selector` (all of them without a rule), in order, as an
+/// iterator (no allocation).
+pub(crate) fn kept_iter<'a, I: Iterator<Item = [f64; 3]> + 'a>(
+    samples: I,
+    selector: &'a Calibration,
+    rule: Option<&'a Rule>,
+) -> impl Iterator<Item = [f64; 3]> + 'a {
+    let mut samples = samples;
+    let mut block = Block::new();
     let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
-    for_blocks(samples, |b| {
-        rule.mark(selector, b, &mut r, &mut out);
-        all.extend((0..b.len()).filter(|&i| !out[i]).map(|i| b.get(i)));
-    });
-    all
+    let mut next = 0;
+    core::iter::from_fn(move || loop {
+        if next == block.len() {
+            if block.fill(&mut samples) == 0 {
+                return None;
+            }
+            if let Some(rule) = rule {
+                rule.mark(selector, &block, &mut r, &mut out);
+            }
+            next = 0;
+        }
+        let i = next;
+        next += 1;
+        if !out[i] {
+            return Some(block.get(i));
+        }
+    })
 }
 
 /// Residual clipping from a first calibration of `total` samples (with `repeats` left out of
-/// its fit). Returns the final calibration (with its ellipsoid's mean radius), its rule and the
+/// its fit). Returns the final calibration (with what `refit` returned beside it), its rule and the
 /// repeats left out of its fit, or `None` when the clipping keeps every sample. `refit` turns
 /// the power sums of the kept samples into a calibration (fit kind, matrix form and field
 /// reference as asked); it is given the rule and the calibration that selected them. Should a
 /// refit fail (the kept samples no longer hold an ellipsoid), the last good one stands.
-pub(crate) fn reject<I: Iterator<Item = [f64; 3]>>(
-    first: (Calibration, f64),
+pub(crate) fn reject<I: Iterator<Item = [f64; 3]>, T: Copy>(
+    first: (Calibration, T),
     total: usize,
     repeats: usize,
     samples: &impl Fn() -> I,
     skip_repeats: bool,
-    refit: impl Fn(&EllipsoidAccumulator, Rule, &Calibration) -> Result<(Calibration, f64), Error>,
-) -> Option<((Calibration, f64), Rule, usize)> {
+    refit: impl Fn(&EllipsoidAccumulator, Rule, &Calibration) -> Result<(Calibration, T), Error>,
+) -> Option<((Calibration, T), Rule, usize)> {
     let mut cal = first;
     let (mut rule, mut kept) = clip(&cal.0, total, samples);
     if kept >= total {

@@ -7,7 +7,7 @@
 use magcal_core::document::CalibrationDocument;
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
 use magcal_core::simulation::{self, Sensor, Settings, Trajectory};
-use magcal_core::{Calibration, FieldReference, FitKind, MagnitudeStats, MatrixForm, Metrics, Options, Samples};
+use magcal_core::{Calibration, FieldReference, FitKind, MagnitudeStats, MatrixForm, Metrics, Options, Refinement, Samples};
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::create_exception;
@@ -160,6 +160,11 @@ impl PyCalibration {
     fn outliers(&self) -> usize {
         self.doc.outliers
     }
+    /// Whether the algebraic fit was refined to the maximum-likelihood one.
+    #[getter]
+    fn refined(&self) -> bool {
+        self.doc.refined
+    }
     /// Statistics of |h_r| of the calibration data: ptp, variance, std, mean, count, rms_error.
     #[getter]
     fn before<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
@@ -238,7 +243,7 @@ fn parse<T: std::str::FromStr<Err = magcal_core::Error>>(s: &str) -> PyResult<T>
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
 #[pyo3(signature = (samples, method, fit, field, field_from, window, matrix, min_coverage, skip_repeats, reject_outliers,
-                    epochs, seed, targets, dropout, optimizer, batch_size, learning_rate, validation, patience, rounds, units))]
+                    refine, epochs, seed, targets, dropout, optimizer, batch_size, learning_rate, validation, patience, rounds, units))]
 #[allow(clippy::too_many_arguments)]
 fn _calibrate(
     py: Python<'_>,
@@ -252,6 +257,7 @@ fn _calibrate(
     min_coverage: Option<f64>,
     skip_repeats: bool,
     reject_outliers: bool,
+    refine: &str,
     epochs: usize,
     seed: u64,
     targets: &str,
@@ -281,6 +287,7 @@ fn _calibrate(
                 skip_repeats,
                 min_coverage,
                 reject_outliers,
+                refine: parse::<Refinement>(refine)?,
             };
             py.detach(|| with_samples(view, |s| s.calibrate(&o))).map_err(core_err)?
         }
