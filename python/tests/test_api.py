@@ -87,6 +87,26 @@ def test_spikes_and_dropouts_are_left_out_unless_kept(run):
         magcal.calibrate(x, reject_outliers=False)
 
 
+def test_refinement_runs_on_partial_coverage_and_can_be_chosen(run):
+    assert not magcal.calibrate(run.samples).refined       # σ = 0.3 nT all round: not worth it
+    assert magcal.calibrate(run.samples, refine=True).refined
+    assert magcal.calibrate(run.samples, refine="always").refined
+    cap = magcal.simulate(coverage=0.4, samples=5_000, noise=400.0, seed=2)
+    refined = magcal.calibrate(cap.samples)
+    algebraic = magcal.calibrate(cap.samples, refine="off")
+    assert refined.refined and not algebraic.refined
+    assert json.loads(refined.to_json())["refined"] is True
+    # Judged against the truth over the whole sphere: the refined fit is closer.
+    directions = np.random.default_rng(0).normal(size=(20_000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    truth = cap.truth
+    raw = directions * truth.field @ np.linalg.inv(truth.matrix).T + truth.offset
+    errors = [np.abs(np.linalg.norm(c.apply(raw), axis=1) - truth.field).max() for c in (algebraic, refined)]
+    assert errors[1] < errors[0], errors
+    with pytest.raises(ValueError):
+        magcal.calibrate(run.samples, refine="sometimes")
+
+
 def test_json_round_trip_and_pickle(run):
     cal = magcal.calibrate(run.samples, matrix="symmetric", field="median")
     doc = json.loads(cal.to_json())
