@@ -584,10 +584,9 @@ fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a
         norms[i] = math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
     }
     a.after.push_slice(&norms[..n]);
-    let cal_norm = &norms;
     if !a.full {
         for i in 0..n {
-            a.map.push_with_norm([cx[i], cy[i], cz[i]], cal_norm[i]);
+            a.map.push_with_norm([cx[i], cy[i], cz[i]], norms[i]);
         }
         a.full = a.map.is_full();
     }
@@ -601,7 +600,7 @@ struct Assessment {
     map: CoverageMap,
     /// Every cell hit: binning stops.
     full: bool,
-    /// Samples outside the band, and the index of the first.
+    /// Samples the outlier rule left out, and the index of the first.
     outliers: usize,
     first_outlier: Option<usize>,
 }
@@ -660,7 +659,7 @@ pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) ->
         acc.merge(&a);
         repeats += r;
     }
-    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), |cal, band| cal.assessment_samples(samples, band))
+    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), |cal, rule| cal.assessment_samples(samples, rule))
 }
 
 /// Calibrates raw samples from an iterator (walked two or three times, so it must be cheap
@@ -688,7 +687,7 @@ where
         start += CHUNK;
         previous = last;
     }
-    finish(acc, repeats, options, || samples.clone(), |cal, band| cal.assessment(samples.clone(), band))
+    finish(acc, repeats, options, || samples.clone(), |cal, rule| cal.assessment(samples.clone(), rule))
 }
 
 type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;
@@ -777,17 +776,8 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         other => other,
     };
     let (mut cal, mut ellipsoid) = match first {
-        // Say why: a sphere holds on far less coverage, so measure the coverage about one. If
-        // that coverage is enough, coverage is not the reason: the samples are not on a shell.
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
-            let sphere = acc.fit(FitKind::Offset).and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0));
-            let Ok(sphere) = sphere else { return Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) };
-            let a = assess(&sphere, None);
-            let (coverage, about) = (a.map.fraction(), a.after.finish(1.0));
-            if coverage >= options.min_coverage.unwrap_or(min_coverage(options.fit)) {
-                return Err(Error::NotAShell { coverage, spread: about.std / about.mean });
-            }
-            return Err(Error::NotAnEllipsoid { bad_axes, coverage: Some(coverage) });
+            return Err(explain_not_an_ellipsoid(&acc, bad_axes, options, &assess));
         }
         other => other?,
     };
@@ -827,6 +817,25 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     }
     cal.quality = Some(quality);
     Ok(cal)
+}
+
+/// Why no ellipsoid fits: a sphere holds on far less coverage, so the coverage about a sphere
+/// fit is the usual reason. If that coverage is enough, it is not the reason: the samples do
+/// not lie on a shell (a sensor at rest).
+fn explain_not_an_ellipsoid(
+    acc: &EllipsoidAccumulator,
+    bad_axes: u8,
+    options: &Options,
+    assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
+) -> Error {
+    let sphere = acc.fit(FitKind::Offset).and_then(|s| Calibration::from_ellipsoid(&s, FitKind::Offset, MatrixForm::Cholesky, 1.0));
+    let Ok(sphere) = sphere else { return Error::NotAnEllipsoid { bad_axes, coverage: None } };
+    let a = assess(&sphere, None);
+    let (coverage, about) = (a.map.fraction(), a.after.finish(1.0));
+    if coverage >= options.min_coverage.unwrap_or(min_coverage(options.fit)) {
+        return Error::NotAShell { coverage, spread: about.std / about.mean };
+    }
+    Error::NotAnEllipsoid { bad_axes, coverage: Some(coverage) }
 }
 
 /// Median of |h| (the mean of the two middle values for an even count).

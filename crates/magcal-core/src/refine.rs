@@ -68,6 +68,11 @@ pub fn worth_refining(coverage: f64, cv: f64, samples: usize) -> bool {
 
 /// Levenberg–Marquardt steps at most (each is one pass over the samples).
 const MAX_STEPS: usize = 30;
+/// Rejected trial steps in a row (each a pass, the damping ten times larger) before stopping.
+const MAX_REJECTED: usize = 4;
+/// A step that lowers the cost by less than this fraction ends the refinement: what is left is
+/// far below the statistical error of any fit.
+const CONVERGED: f64 = 1e-10;
 
 /// Parameters: the six entries of U (u00, u01, u02, u11, u12, u22) then c.
 type Params = SVector<f64, 9>;
@@ -175,7 +180,7 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
         let b = basis.transpose() * jtr;
         let scale = SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
         let mut improved = false;
-        while lambda < 1e10 {
+        for _ in 0..MAX_REJECTED {
             let mut a = SMatrix::<f64, 9, 9>::identity();
             for i in 0..k {
                 for j in 0..k {
@@ -196,7 +201,7 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
             }
             let (trial_cost, trial_jtj, trial_jtr) = normal_equations(&trial, samples());
             if trial_cost < cost {
-                let converged = step.norm() <= 1e-12 * p.norm() || cost - trial_cost <= 1e-15 * cost;
+                let converged = cost - trial_cost <= CONVERGED * cost;
                 (p, cost, jtj, jtr) = (trial, trial_cost, trial_jtj, trial_jtr);
                 lambda = (lambda * 0.1).max(1e-12);
                 improved = !converged;
