@@ -25,6 +25,8 @@
 //! ## Modules
 //! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
 //! - [`calibration`]: the model, its options (matrix form, reference field), apply, assess.
+//! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
+//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid.
 //! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
 //! - [`filter`]: the streaming moving average.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
@@ -40,7 +42,11 @@
 //! - `simulation`: the ground-truth simulator (needs `alloc`; no std).
 //!
 //! Without `alloc` everything but the median field and heap buffers works, on nalgebra's
-//! fixed-size matrices: accumulate, fit, apply, assess, average.
+//! fixed-size matrices: accumulate, fit, reject outliers, refine, apply, assess, average.
+//!
+//! The passes over the samples work in blocks of 256, one array per axis, as vector code
+//! compiled for the baseline CPU and for AVX2 and AVX-512 (picked at run time with `std`, by
+//! the `multiversion` crate); every version gives the same bits.
 
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
