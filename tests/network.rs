@@ -102,3 +102,21 @@ fn bad_options_and_data_are_refused() {
     bad[17][1] = f64::NAN;
     assert_eq!(network::calibrate(&bad, &NetworkOptions::default(), &mut |_| {}).unwrap_err().to_string(), "sample 17 is not finite (NaN or infinity)");
 }
+
+#[test]
+fn the_network_trains_without_the_outliers_the_geometric_method_finds() {
+    let (sensor, sim) = fluxgate_run(6, 0.1, 1.0, 20_000);
+    let mut samples = sim.samples.clone();
+    samples[4_321] = [1e7, -1e7, 1e7];
+    for i in (100..20_000).step_by(2_000) {
+        samples[i] = [0.0; 3];
+    }
+    let kept = train(&samples, &NetworkOptions { reject_outliers: false, ..NetworkOptions::default() });
+    assert!(kept.quality.unwrap().after.std > 10.0 * 0.1 || full_sphere(&kept, &sensor, FIELD).ptp > 1.0);
+    let net = train(&samples, &NetworkOptions::default());
+    let q = net.quality.unwrap();
+    assert_eq!((q.outliers, q.samples), (11, 20_000));
+    assert!(q.warnings.iter().any(|w| matches!(w, magcal_core::Warning::Outliers { first: 100, .. })), "{:?}", q.warnings);
+    assert!((q.after.std / 0.1 - 1.0).abs() < 0.05, "std {}", q.after.std);
+    assert!(full_sphere(&net, &sensor, FIELD).ptp < 0.1);
+}

@@ -257,6 +257,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         field: options.field,
         window,
         seed: args.seed,
+        reject_outliers: !args.keep_outliers,
         ..NetworkOptions::default()
     };
     let cal = match args.method {

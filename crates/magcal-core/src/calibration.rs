@@ -402,7 +402,7 @@ impl Calibration {
 
     /// The running figures of every sample, or of those `rule` keeps (the others counted as
     /// outliers). In chunks, merged in order, exactly as `assessment_samples` does on threads.
-    fn assessment<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, rule: Option<Rule>) -> Assessment {
+    pub(crate) fn assessment<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, rule: Option<Rule>) -> Assessment {
         let mut total = Assessment::new();
         let mut samples = samples.into_iter().peekable();
         let mut start = 0;
@@ -453,7 +453,7 @@ impl Calibration {
         a
     }
 
-    fn quality(&self, a: &Assessment, min_coverage: Option<f64>) -> Quality {
+    pub(crate) fn quality(&self, a: &Assessment, min_coverage: Option<f64>) -> Quality {
         let coverage = a.map.fraction();
         let threshold = min_coverage.unwrap_or(self::min_coverage(self.fit));
         let mut warnings = Warnings::default();
@@ -594,7 +594,7 @@ fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a
 
 /// Running figures of one pass: |h| before and after, coverage.
 #[derive(Clone)]
-struct Assessment {
+pub(crate) struct Assessment {
     before: MagnitudeStats,
     after: MagnitudeStats,
     map: CoverageMap,
@@ -636,10 +636,15 @@ pub fn calibrate(samples: &[[f64; 3]], options: &Options) -> Result<Calibration,
 /// `options.field`, then the quality figures and warnings over every sample. With `std` the
 /// passes run on all cores; the result is the same to the bit as [`calibrate_iter`]'s.
 pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<Calibration, Error> {
+    calibrate_samples_with_rule(samples, options).map(|(cal, _)| cal)
+}
+
+/// [`calibrate_samples`], with the outlier rule it settled on (for the network method).
+pub(crate) fn calibrate_samples_with_rule<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<(Calibration, Option<Rule>), Error> {
     options.validate()?;
     #[cfg(feature = "alloc")]
     if options.window > 1 {
-        return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options);
+        return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
     let n = samples.len();
     let parts = for_chunks(n, |start, end| {
@@ -687,7 +692,7 @@ where
         start += CHUNK;
         previous = last;
     }
-    finish(acc, repeats, options, || samples.clone(), |cal, rule| cal.assessment(samples.clone(), rule))
+    finish(acc, repeats, options, || samples.clone(), |cal, rule| cal.assessment(samples.clone(), rule)).map(|(cal, _)| cal)
 }
 
 type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;
@@ -747,7 +752,7 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     options: &Options,
     samples: impl Fn() -> I,
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
-) -> Result<Calibration, Error> {
+) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
     let calibrate_from = |ellipsoid: Ellipsoid, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, Ellipsoid), Error> {
@@ -816,7 +821,7 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }
     cal.quality = Some(quality);
-    Ok(cal)
+    Ok((cal, rule))
 }
 
 /// Why no ellipsoid fits: a sphere holds on far less coverage, so the coverage about a sphere

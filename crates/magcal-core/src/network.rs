@@ -132,6 +132,9 @@ pub struct NetworkOptions {
     pub window: usize,
     /// Seed of the split, the initial weights, the batch order and the dropout [0].
     pub seed: u64,
+    /// Train on the samples the geometric method keeps, leaving out the outliers it finds
+    /// ([`crate::outliers`]), and measure the figures without them [true].
+    pub reject_outliers: bool,
 }
 
 impl Default for NetworkOptions {
@@ -152,6 +155,7 @@ impl Default for NetworkOptions {
             field: FieldReference::MeanRadius,
             window: 0,
             seed: 0,
+            reject_outliers: true,
         }
     }
 }
@@ -405,6 +409,20 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
     } else {
         samples
     };
+    // Outliers: the geometric method finds them (when it can calibrate at all); the network
+    // is trained on the rest, and its figures are measured without them.
+    let all = samples;
+    let kept: Vec<[f64; 3]>;
+    let samples = match options.reject_outliers {
+        true => match crate::calibration::calibrate_samples_with_rule(all, &crate::Options { refine: crate::Refinement::Off, ..crate::Options::default() }) {
+            Ok((geometric, Some(rule))) => {
+                kept = crate::outliers::kept_iter(all.iter().copied(), &geometric, Some(&rule)).collect();
+                &kept[..]
+            }
+            _ => all,
+        },
+        false => all,
+    };
     // The network has 36 weights but its map only 12 unknowns; a general ellipsoid needs 9.
     let need = FitKind::Full.unknowns();
     if samples.len() < need + 1 {
@@ -490,7 +508,13 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
         fit: FitKind::Full,
         quality: None,
     };
-    cal.quality = Some(cal.assess(samples.iter().copied(), None));
+    cal.quality = Some(if samples.len() < all.len() {
+        // The outliers again, in this calibration's |h_c|.
+        let (rule, _) = crate::outliers::clip(&cal, all.len(), &|| all.iter().copied());
+        cal.quality(&cal.assessment(all.iter().copied(), Some(rule)), None)
+    } else {
+        cal.assess(samples.iter().copied(), None)
+    });
     Ok(cal)
 }
 

@@ -309,6 +309,7 @@ fn _calibrate(
                 field: reference,
                 window,
                 seed,
+                reject_outliers,
                 ..NetworkOptions::default()
             };
             py.detach(|| {
