@@ -807,7 +807,7 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         let selector = cal;
         let refined = refine::refine(&ellipsoid, options.fit, || outliers::kept_iter(samples(), &selector, rule.as_ref()));
         (cal, ellipsoid) = calibrate_from(refined, rule.map(|r| (r, &selector)))?;
-        // The band was measured in the old calibration's |h_c|: measure it again in the new one.
+        // The outlier rule was measured in the old calibration's |h_c|: measure it again in the new one.
         if rule.is_some() {
             rule = Some(outliers::clip(&cal, after.count + a.outliers, &samples).0);
         }
