@@ -1,7 +1,7 @@
 //! Properties of the geometric calibration that hold for any sensor and any data:
 //! units, shifts, sample order, streaming against batch, merged halves.
 
-use magcal_core::{Calibration, Ellipsoid, EllipsoidAccumulator, FitKind, Options, calibrate};
+use magcal_core::{Calibration, Choice, Ellipsoid, EllipsoidAccumulator, FitKind, Options, calibrate};
 use magcal_core::simulation::cap_directions;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use proptest::prelude::*;
@@ -135,7 +135,7 @@ proptest! {
         right.extend(&samples[cut..]).unwrap();
         left.merge(&right);
         prop_assert_eq!(left.count(), whole.count());
-        for kind in FitKind::ALL {
+        for &kind in FitKind::ALL {
             let (a, b) = (left.fit(kind).unwrap(), whole.fit(kind).unwrap());
             // A sphere fitted to a 4:1 ellipsoid may put its centre thousands of radii away:
             // agreement is judged relative to the size of what is compared.

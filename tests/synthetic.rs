@@ -2,7 +2,7 @@
 //! gain errors, offsets of tens of nT, σ = 0.1 nT, 20,000 samples) at full coverage.
 
 use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, full_sphere, simulate};
-use magcal_core::{FieldReference, FitKind, MatrixForm, Options, calibrate};
+use magcal_core::{Choice, FieldReference, FitKind, MatrixForm, Options, calibrate};
 use magcal_testsuite::{FIELD, fluxgate_run};
 
 const SIGMA: f64 = 0.1;
@@ -63,7 +63,7 @@ fn simpler_kinds_fit_simpler_sensors() {
     let sensor = Sensor { gains: [1.0; 3], angles: [0.0; 3], ..Sensor::fluxgate(11, SIGMA) };
     let settings = Settings { sensor, trajectory: Trajectory::Coverage { coverage: 1.0, samples: 10_000 }, ..Settings::default() };
     let samples = simulate(&settings).unwrap().samples;
-    for fit in FitKind::ALL {
+    for &fit in FitKind::ALL {
         let cal = calibrate(&samples, &Options { fit, ..Options::default() }).unwrap();
         for i in 0..3 {
             assert!((cal.offset[i] - sensor.offset[i]).abs() < 0.05, "{fit}: {:?} vs {:?}", cal.offset, sensor.offset);

@@ -35,22 +35,6 @@ __all__ = [
     "__version__",
 ]
 
-# Options of `calibrate`, named as the CLI's flags, with their defaults.
-_ELLIPSOID_OPTIONS = {"matrix": "cholesky", "min_coverage": None, "skip_repeats": True, "reject_outliers": True, "refine": "auto", "units": None}
-_NETWORK_OPTIONS = {
-    "epochs": 300,
-    "seed": 0,
-    "targets": "magnitude",
-    "dropout": 0,
-    "optimizer": "adam",
-    "batch_size": 1024,
-    "learning_rate": None,
-    "validation": 0.1,
-    "patience": 100,
-    "rounds": 20,
-}
-
-
 def _samples(samples: Any, name: str = "samples") -> np.ndarray:
     """An (N, 3) float64 view of `samples` (no copy for float64 arrays, C or F order)."""
     a = np.asarray(samples)
@@ -63,67 +47,72 @@ def _samples(samples: Any, name: str = "samples") -> np.ndarray:
     return a
 
 
-def _window(window: Optional[float], rate: Optional[float]) -> int:
-    if window is None:
-        return 0
-    if rate is None:
-        raise ValueError("window (seconds) needs rate (Hz)")
-    if not (window > 0 and rate > 0):
-        raise ValueError(f"window={window}, rate={rate}: expected both > 0")
-    return max(1, round(window * rate))
-
-
 def calibrate(
     samples: Any,
     *,
-    method: str = "ellipsoid",
-    fit: str = "full",
+    method: Optional[str] = None,
+    fit: Optional[str] = None,
     field: Union[None, float, str] = None,
+    matrix: Optional[str] = None,
     rate: Optional[float] = None,
     window: Optional[float] = None,
-    **options: Any,
+    min_coverage: Optional[float] = None,
+    skip_repeats: Optional[bool] = None,
+    reject_outliers: Optional[bool] = None,
+    refine: Union[None, bool, str] = None,
+    epochs: Optional[int] = None,
+    seed: Optional[int] = None,
+    targets: Optional[str] = None,
+    dropout: Optional[int] = None,
+    optimizer: Optional[str] = None,
+    batch_size: Optional[int] = None,
+    learning_rate: Optional[float] = None,
+    validation: Optional[float] = None,
+    patience: Optional[int] = None,
+    rounds: Optional[int] = None,
+    units: Optional[str] = None,
 ) -> Calibration:
     """Calibrate raw magnetometer samples.
 
+    The options are the CLI's flags (``--min-coverage`` is ``min_coverage``); an option left at
+    None takes the core's default, the same as the CLI's (``magcal-cli calibrate --help`` shows
+    them). An option of the other method only is an error.
+
     samples: (N, 3) array of raw readings, any units (float64 is read without a copy; float32
         and integer arrays are converted).
-    method: "ellipsoid" (the geometric fit) or "network" (the paper's 3-3-3-3 linear network).
-    fit: "full", "diagonal" or "offset" (ellipsoid method).
-    field: the radius B: None = the fitted ellipsoid's mean radius, "median" = the median of the
-        raw norms (the paper's choice), or a number in the samples' units.
-    rate, window: a moving average of `window` seconds at `rate` Hz before fitting.
-    options: matrix ("cholesky" | "symmetric"), min_coverage, skip_repeats, reject_outliers (leave
-        out, with a warning, samples whose |h_c| lies farther from the others' than Gaussian
-        noise goes: spikes, dropouts), refine ("auto" | "always" | "off", or a bool: the
-        maximum-likelihood refinement of the algebraic fit; "auto" when the cv of |h_c| exceeds
-        1/sqrt(N)), units; for the
-        network: epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout,
-        optimizer ("adam" | "sgd"), batch_size, learning_rate, validation, patience, rounds.
+    method: "ellipsoid" (the geometric fit, the default) or "network" (the paper's 3-3-3-3
+        linear network).
+    fit: "full" (default), "diagonal" or "offset" (ellipsoid method).
+    field: the radius B: "mean-radius" (default: the fitted ellipsoid's mean radius), "median"
+        (the median of the raw norms, the paper's choice), or a number in the samples' units.
+    matrix: "cholesky" (default) or "symmetric" (ellipsoid method).
+    rate, window: a moving average of `window` seconds at `rate` Hz before fitting, rounded to
+        the nearest whole number of samples (at least 1).
+    min_coverage: coverage (0..1) below which the low-coverage warning is raised (default per
+        fit kind: full 0.5, diagonal 0.35, offset 0.2).
+    skip_repeats: leave out of the fit a sample equal to the one before (default True).
+    reject_outliers: leave out, with a warning, samples whose |h_c| lies farther from the
+        others' than Gaussian noise goes: spikes, dropouts (default True).
+    refine: the maximum-likelihood refinement of the algebraic fit: "auto" (default: when the
+        coverage is below 1 or the cv of |h_c| exceeds 1/sqrt(N)), "always", "off", or a bool.
+    epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout, optimizer ("adam" |
+        "sgd"), batch_size, learning_rate, validation, patience, rounds: the network's settings.
+    units: the samples' units, recorded in the calibration (e.g. "uT").
+
+    Unlike the CLI, a calibration whose coverage is too low is returned, with its low-coverage
+    warning in ``warnings``.
 
     Raises CalibrationError (a ValueError) for unfit data, with the reason.
     """
-    known = dict(_ELLIPSOID_OPTIONS, **_NETWORK_OPTIONS)
-    unknown = sorted(set(options) - set(known))
-    if unknown:
-        raise TypeError(f"calibrate() got unknown options {unknown}; known: {sorted(known)}")
-    o = dict(known, **options)
-    if isinstance(field, str):
-        if field not in ("median", "mean-radius"):
-            raise ValueError(f"field={field!r}: expected None, a number, 'median' or 'mean-radius'")
-        value, field_from = None, field
-    else:
-        value, field_from = (None if field is None else float(field)), "mean-radius"
-    return _magcal._calibrate(
-        _samples(samples), method, fit, value, field_from, _window(window, rate), o["matrix"], o["min_coverage"],
-        bool(o["skip_repeats"]), bool(o["reject_outliers"]), _refine(o["refine"]), int(o["epochs"]), int(o["seed"]), o["targets"], int(o["dropout"]), o["optimizer"],
-        int(o["batch_size"]), o["learning_rate"], float(o["validation"]), int(o["patience"]), int(o["rounds"]), o["units"],
-    )
-
-
-def _refine(value: Any) -> str:
-    if value is True or value is False:
-        return "always" if value else "off"
-    return str(value)
+    given = {
+        "fit": fit, "field": field, "matrix": matrix, "rate": rate, "window": window,
+        "min_coverage": min_coverage, "skip_repeats": skip_repeats, "reject_outliers": reject_outliers,
+        "refine": refine, "epochs": epochs, "seed": seed, "targets": targets, "dropout": dropout,
+        "optimizer": optimizer, "batch_size": batch_size, "learning_rate": learning_rate,
+        "validation": validation, "patience": patience, "rounds": rounds,
+    }
+    options = {k: v for k, v in given.items() if v is not None}
+    return _magcal._calibrate(_samples(samples), method, options, units)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Type stubs of the compiled core (magcal._magcal). The public API is re-exported by magcal."""
 
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import numpy.typing as npt
@@ -63,11 +63,8 @@ class Calibration:
     def __eq__(self, other: object) -> bool: ...
 
 def _calibrate(
-    samples: npt.NDArray[np.float64], method: str, fit: str, field: Optional[float], field_from: str, window: int,
-    matrix: str, min_coverage: Optional[float], skip_repeats: bool, reject_outliers: bool, refine: str,
-    epochs: int, seed: int, targets: str, dropout: int,
-    optimizer: str, batch_size: int, learning_rate: Optional[float], validation: float, patience: int, rounds: int,
-    units: Optional[str],
+    samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
+    units: Optional[str] = None,
 ) -> Calibration: ...
 def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...

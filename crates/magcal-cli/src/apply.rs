@@ -31,14 +31,14 @@ pub struct ApplyArgs {
     quiet: bool,
 }
 
-/// Reads and checks a calibration JSON file: the model and its units.
-pub fn read_calibration(path: &Path) -> Result<(Calibration, Option<String>)> {
+/// Reads and checks a calibration JSON file: the model, and the document it came from.
+pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
     let name = path.display();
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
-    let doc: CalibrationDocument =
-        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;
+    let doc = CalibrationDocument::from_json(&text)
+        .map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;
     let cal = doc.calibration().with_context(|| format!("{name}: unusable calibration"))?;
-    Ok((cal, doc.units))
+    Ok((cal, doc))
 }
 
 /// Tesla per unit, for the units a log may declare (as the readers spell them).
@@ -56,7 +56,8 @@ pub fn tesla_per(units: &str) -> Option<f64> {
 
 /// Runs `apply`.
 pub fn run(args: &ApplyArgs) -> Result<()> {
-    let (cal, cal_units) = read_calibration(&args.calibration)?;
+    let (cal, doc) = read_calibration(&args.calibration)?;
+    let cal_units = doc.units;
     let log = log::read(&args.log, &args.select.selection(args.quiet))?;
     if let (Some(a), Some(b)) = (&cal_units, &log.units)
         && a != b

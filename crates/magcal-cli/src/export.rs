@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use clap::ValueEnum;
 use magcal_core::Calibration;
+use magcal_core::document::CalibrationDocument;
 use nalgebra::{Matrix3, SymmetricEigen};
 
 /// Options of `magcal-cli export`.
@@ -29,7 +30,7 @@ enum Form {
     CHeader,
     /// Rust constants and an apply function.
     Rust,
-    /// The calibration JSON, checked and normalised.
+    /// The calibration JSON, checked, figures and warnings kept.
     Json,
     /// ArduPilot parameters (COMPASS_OFS_*, COMPASS_DIA_*, COMPASS_ODI_*, COMPASS_SCALE), milligauss.
     Ardupilot,
@@ -64,15 +65,16 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 
 /// Runs `export`.
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let (cal, units) = crate::apply::read_calibration(&args.calibration)?;
-    let text = render(&cal, units.as_deref(), args.form, &args.calibration.display().to_string())?;
+    let (cal, doc) = crate::apply::read_calibration(&args.calibration)?;
+    let text = render(&cal, &doc, args.form, &args.calibration.display().to_string())?;
     match &args.output {
         Some(p) => crate::output::write_atomically(p, text.as_bytes()),
         None => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }
 }
 
-fn render(cal: &Calibration, units: Option<&str>, form: Form, source: &str) -> Result<String> {
+fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str) -> Result<String> {
+    let units = doc.units.as_deref();
     let (m, b, field) = (&cal.matrix, cal.offset, cal.field);
     let u = units.unwrap_or("the log's units");
     let convention = "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
@@ -106,10 +108,8 @@ fn render(cal: &Calibration, units: Option<&str>, form: Form, source: &str) -> R
             b.map(fmt).join(", "),
             fmt(field)
         ),
-        Form::Json => {
-            let doc = magcal_core::document::CalibrationDocument::new(cal, units.map(str::to_owned));
-            crate::output::to_json(&serde_json::to_value(doc)?)
-        }
+        // The document as read (figures, warnings and settings kept), checked, in the one layout.
+        Form::Json => doc.to_json(),
         Form::Ardupilot | Form::Px4 => {
             let Some(k) = to_gauss(units) else {
                 bail!("{source}: units {u:?} cannot be converted to gauss; calibrate a log in T, uT, nT, G or mG");

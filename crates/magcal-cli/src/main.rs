@@ -14,11 +14,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand, ValueEnum};
-use magcal_core::document::CalibrationDocument;
+use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{Calibration, FieldReference, FitKind, MatrixForm, Options, Refinement, filter};
+use magcal_core::{Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, Warning, filter};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -44,31 +44,28 @@ enum Command {
     Simulate(simulate::SimulateArgs),
 }
 
+/// Options of `magcal-cli calibrate`. Every default is the core's (`Options::default()`,
+/// `NetworkOptions::default()`), shown in the help from there.
 #[derive(clap::Args)]
 struct CalibrateArgs {
     /// The log: MCAP (ROS 2 MagneticField or JSON channels), or CSV, semicolon-, tab- or
     /// whitespace-separated text.
     log: PathBuf,
-    /// Calibration method: the geometric ellipsoid fit, or the paper's linear network.
-    #[arg(long, value_enum, default_value_t = MethodArg::Ellipsoid)]
-    method: MethodArg,
-    /// Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full.
-    #[arg(long, value_enum, default_value_t = Fit::Full)]
-    fit: Fit,
-    /// Reference field B, in the log's units (a scalar magnetometer or geomagnetic model value).
-    #[arg(long, conflicts_with = "field_from")]
-    field: Option<f64>,
-    /// Where B comes from when --field is not given: the fitted ellipsoid's mean radius, or the
-    /// median of the raw norms (the paper's choice; right only for small offsets).
-    #[arg(long, value_enum, default_value_t = FieldFrom::MeanRadius)]
-    field_from: FieldFrom,
-    /// Form of M: upper-triangular (Cholesky) or symmetric (minimal rotation).
-    #[arg(long, value_enum, default_value_t = Form::Cholesky)]
-    matrix: Form,
+    #[arg(long, value_parser = choice_of(&[Method::Ellipsoid, Method::Network]), help = help("Calibration method: the geometric ellipsoid fit or the paper's linear network", Method::default()))]
+    method: Option<Method>,
+    #[arg(long, value_parser = choice::<FitKind>(), help = help("Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full", GEOMETRIC.fit))]
+    fit: Option<FitKind>,
+    #[arg(long, value_parser = |s: &str| s.parse::<FieldReference>(), help = help(
+        "Reference field B: the fitted ellipsoid's mean radius (mean-radius), the median of the raw norms (median, the paper's choice; right only for small offsets), or a value in the log's units (a scalar magnetometer or a geomagnetic model)",
+        GEOMETRIC.field.name()))]
+    field: Option<FieldReference>,
+    #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: upper-triangular (cholesky) or symmetric (minimal rotation)", GEOMETRIC.matrix))]
+    matrix: Option<MatrixForm>,
     /// Sample rate in Hz (default: from the log's time column or metadata).
     #[arg(long)]
     rate: Option<f64>,
-    /// Moving-average window in seconds applied before fitting (the paper: 0.1). Needs a rate.
+    /// Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to
+    /// the nearest whole number of samples (at least 1). Needs a rate. Default: none.
     #[arg(long)]
     window: Option<f64>,
     #[command(flatten)]
@@ -81,37 +78,67 @@ struct CalibrateArgs {
     /// deviations by the log's length, are left out, with a warning).
     #[arg(long)]
     keep_outliers: bool,
-    /// Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the
-    /// cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit's bias can exceed its
-    /// statistical error), always, or off.
-    #[arg(long, value_enum, default_value_t = RefineArg::Auto)]
-    refine: RefineArg,
+    /// Keep in the fit a sample equal to the one before it (by default such repeats, a log
+    /// written faster than the sensor updates, are left out of the fit and counted).
+    #[arg(long)]
+    keep_repeats: bool,
+    #[arg(long, value_parser = choice::<Refinement>(), help = help(
+        "Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit's bias can exceed its statistical error), always, or off",
+        GEOMETRIC.refine))]
+    refine: Option<Refinement>,
     /// Coverage (0..1) below which the calibration is refused; default per fit kind
     /// (full 0.5, diagonal 0.35, offset 0.2).
     #[arg(long)]
     min_coverage: Option<f64>,
-    /// Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the
-    /// paper's eq. 3 targets; reprojected: paper targets re-projected round after round).
-    #[arg(long, value_enum, default_value_t = TargetsArg::Magnitude)]
-    targets: TargetsArg,
-    /// Network: epochs per round (extended to make at least 3000 gradient steps).
-    #[arg(long, default_value_t = 300)]
-    epochs: usize,
-    /// Network: hidden neurons dropped every 30th epoch (the paper: 2); 0 = no dropout.
-    #[arg(long, default_value_t = 0)]
-    dropout: usize,
-    /// Network: gradient step rule.
-    #[arg(long, value_enum, default_value_t = OptimizerArg::Adam)]
-    optimizer: OptimizerArg,
-    /// Network: seed of the split, initial weights, batch order and dropout.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[arg(long, value_parser = choice::<Targets>(), help = help(
+        "Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper's eq. 3 targets; reprojected: paper targets re-projected round after round)",
+        NETWORK.targets))]
+    targets: Option<Targets>,
+    #[arg(long, help = help(&format!("Network: epochs per round (extended to make at least {} gradient steps)", NETWORK.min_steps), NETWORK.epochs))]
+    epochs: Option<usize>,
+    #[arg(long, help = help("Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = no dropout", NETWORK.dropout_count))]
+    dropout: Option<usize>,
+    #[arg(long, value_parser = choice::<Optimizer>(), help = help("Network: gradient step rule", NETWORK.optimizer))]
+    optimizer: Option<Optimizer>,
+    #[arg(long, help = help("Network: seed of the split, initial weights, batch order and dropout", NETWORK.seed))]
+    seed: Option<u64>,
+    #[arg(long, help = help("Network: samples per gradient step", NETWORK.batch_size))]
+    batch_size: Option<usize>,
+    /// Network: initial step size in normalised units (default: the optimiser's own).
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    #[arg(long, help = help("Network: fraction of the samples held out for validation and early stopping", NETWORK.validation))]
+    validation: Option<f64>,
+    #[arg(long, help = help("Network: epochs without a better validation loss before a round stops; 0 = never", NETWORK.patience))]
+    patience: Option<usize>,
+    #[arg(long, help = help("Network: re-projection rounds of --targets reprojected", NETWORK.rounds))]
+    rounds: Option<usize>,
     /// Write the calibration JSON here instead of stdout.
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// No summary on stderr.
     #[arg(short, long)]
     quiet: bool,
+}
+
+/// The core's defaults, for the help texts.
+const GEOMETRIC: Options = Options::DEFAULT;
+const NETWORK: NetworkOptions = NetworkOptions::DEFAULT;
+
+/// A help text with the core's default.
+fn help(text: &str, default: impl std::fmt::Display) -> String {
+    format!("{text} [default: {default}]")
+}
+
+/// Parses an option by the core's names, listing them in the help.
+fn choice<T: Choice + Send + Sync>() -> impl clap::builder::TypedValueParser<Value = T> {
+    choice_of(T::ALL)
+}
+
+/// [`choice`] restricted to some of the values.
+fn choice_of<T: Choice + Send + Sync>(values: &[T]) -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(values.iter().map(|v| v.name())).try_map(|s| s.parse::<T>())
 }
 
 /// How to find the magnetometer in a log.
@@ -140,51 +167,6 @@ impl SelectArgs {
     }
 }
 
-#[derive(Clone, Copy, PartialEq, ValueEnum)]
-enum MethodArg {
-    Ellipsoid,
-    Network,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum TargetsArg {
-    Magnitude,
-    Paper,
-    Reprojected,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum OptimizerArg {
-    Adam,
-    Sgd,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Fit {
-    Offset,
-    Diagonal,
-    Full,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum FieldFrom {
-    MeanRadius,
-    Median,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Form {
-    Cholesky,
-    Symmetric,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum RefineArg {
-    Auto,
-    Always,
-    Off,
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -205,6 +187,78 @@ fn main() -> ExitCode {
     }
 }
 
+/// The calibration a method finds, with the settings it was found with.
+enum Settings {
+    Geometric(Options),
+    Network(NetworkOptions),
+}
+
+impl CalibrateArgs {
+    /// The core's options for this method: its defaults, with what was given on the command
+    /// line; an option of the other method only is an error.
+    fn settings(&self, window: usize) -> Result<Settings> {
+        let method = self.method.unwrap_or_default();
+        let given = |name: &'static str, set: bool| set.then_some(name);
+        let geometric_only = [given("--fit", self.fit.is_some()), given("--matrix", self.matrix.is_some()), given("--refine", self.refine.is_some())];
+        let network_only = [
+            given("--targets", self.targets.is_some()),
+            given("--epochs", self.epochs.is_some()),
+            given("--dropout", self.dropout.is_some()),
+            given("--optimizer", self.optimizer.is_some()),
+            given("--seed", self.seed.is_some()),
+            given("--batch-size", self.batch_size.is_some()),
+            given("--learning-rate", self.learning_rate.is_some()),
+            given("--validation", self.validation.is_some()),
+            given("--patience", self.patience.is_some()),
+            given("--rounds", self.rounds.is_some()),
+        ];
+        let (foreign, which) = match method {
+            Method::Ellipsoid => (network_only.iter().flatten().next(), "network"),
+            Method::Network => (geometric_only.iter().flatten().next(), "ellipsoid"),
+            Method::Truth => bail!("--method truth is the true calibration of a simulated sensor, not a way to find one: expected ellipsoid or network"),
+        };
+        if let Some(flag) = foreign {
+            bail!("{flag} applies to --method {which} only, not to --method {method}");
+        }
+        Ok(match method {
+            Method::Network => {
+                let d = NETWORK;
+                Settings::Network(NetworkOptions {
+                    targets: self.targets.unwrap_or(d.targets),
+                    optimizer: self.optimizer.unwrap_or(d.optimizer),
+                    epochs: self.epochs.unwrap_or(d.epochs),
+                    batch_size: self.batch_size.unwrap_or(d.batch_size),
+                    learning_rate: self.learning_rate.or(d.learning_rate),
+                    dropout_count: self.dropout.unwrap_or(d.dropout_count),
+                    validation: self.validation.unwrap_or(d.validation),
+                    patience: self.patience.unwrap_or(d.patience),
+                    rounds: self.rounds.unwrap_or(d.rounds),
+                    field: self.field.unwrap_or(d.field),
+                    window,
+                    seed: self.seed.unwrap_or(d.seed),
+                    reject_outliers: d.reject_outliers && !self.keep_outliers,
+                    skip_repeats: d.skip_repeats && !self.keep_repeats,
+                    min_coverage: self.min_coverage.or(d.min_coverage),
+                    ..d
+                })
+            }
+            _ => {
+                let d = GEOMETRIC;
+                Settings::Geometric(Options {
+                    fit: self.fit.unwrap_or(d.fit),
+                    matrix: self.matrix.unwrap_or(d.matrix),
+                    field: self.field.unwrap_or(d.field),
+                    window,
+                    skip_repeats: d.skip_repeats && !self.keep_repeats,
+                    min_coverage: self.min_coverage.or(d.min_coverage),
+                    reject_outliers: d.reject_outliers && !self.keep_outliers,
+                    refine: self.refine.unwrap_or(d.refine),
+                })
+            }
+        })
+    }
+}
+
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let log = log::read(&args.log, &args.select.selection(args.quiet))?;
     let name = args.log.display().to_string();
@@ -217,75 +271,26 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
             filter::window_samples(seconds, rate)?
         }
     };
-    let options = Options {
-        fit: match args.fit {
-            Fit::Offset => FitKind::Offset,
-            Fit::Diagonal => FitKind::Diagonal,
-            Fit::Full => FitKind::Full,
-        },
-        matrix: match args.matrix {
-            Form::Cholesky => MatrixForm::Cholesky,
-            Form::Symmetric => MatrixForm::Symmetric,
-        },
-        field: match (args.field, args.field_from) {
-            (Some(b), _) => FieldReference::Value(b),
-            (None, FieldFrom::MeanRadius) => FieldReference::MeanRadius,
-            (None, FieldFrom::Median) => FieldReference::Median,
-        },
-        window,
-        min_coverage: args.min_coverage,
-        reject_outliers: !args.keep_outliers,
-        refine: match args.refine {
-            RefineArg::Auto => Refinement::Auto,
-            RefineArg::Always => Refinement::Always,
-            RefineArg::Off => Refinement::Off,
-        },
-        ..Options::default()
-    };
-    let network_options = NetworkOptions {
-        targets: match args.targets {
-            TargetsArg::Magnitude => Targets::Magnitude,
-            TargetsArg::Paper => Targets::Paper,
-            TargetsArg::Reprojected => Targets::Reprojected,
-        },
-        optimizer: match args.optimizer {
-            OptimizerArg::Adam => Optimizer::Adam,
-            OptimizerArg::Sgd => Optimizer::Sgd,
-        },
-        epochs: args.epochs,
-        dropout_count: args.dropout,
-        field: options.field,
-        window,
-        seed: args.seed,
-        reject_outliers: !args.keep_outliers,
-        ..NetworkOptions::default()
-    };
-    let cal = match args.method {
-        MethodArg::Ellipsoid => magcal_core::calibrate(&log.samples, &options),
-        MethodArg::Network => train_with_progress(&log.samples, &network_options, args.quiet),
+    let settings = args.settings(window)?;
+    let cal = match &settings {
+        Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
+        Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
     }
     .with_context(|| format!("{name}: cannot calibrate"))?;
     let quality = cal.quality.expect("calibrate() always measures quality");
     if !args.quiet {
         summary(&name, &log, &cal, window);
     }
-    if quality.warnings.low_coverage() && !args.force {
-        let w = quality.warnings.iter().find(|w| matches!(w, magcal_core::Warning::LowCoverage { .. })).unwrap();
+    if let Some(w) = quality.warnings.iter().find(|w| matches!(w, Warning::LowCoverage { .. }))
+        && !args.force
+    {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }
-    let doc = CalibrationDocument::new(&cal, log.units.clone());
-    let mut value = serde_json::to_value(&doc)?;
-    if args.method == MethodArg::Network {
-        let o = &network_options;
-        value["network"] = serde_json::json!({
-            "layers": "3-3-3-3, linear activations, biases",
-            "targets": o.targets.name(),
-            "optimizer": match o.optimizer { Optimizer::Adam => "adam", Optimizer::Sgd => "sgd" },
-            "epochs": o.epochs, "batch_size": o.batch_size, "dropout": o.dropout_count,
-            "dropout_period": o.dropout_period, "validation": o.validation, "seed": o.seed,
-        });
+    let mut doc = CalibrationDocument::new(&cal, log.units.clone());
+    if let Settings::Network(o) = &settings {
+        doc.network = Some(NetworkSettings::new(o));
     }
-    let json = output::to_json(&value);
+    let json = doc.to_json();
     match &args.output {
         Some(path) => output::write_atomically(path, json.as_bytes())?,
         None => std::io::stdout().write_all(json.as_bytes())?,
@@ -342,7 +347,7 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         log.samples.len(),
         if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
         match cal.method {
-            magcal_core::Method::Network => "linear network".to_string(),
+            Method::Network => "linear network".to_string(),
             _ => format!(
                 "{} ellipsoid fit{}, {} repeated samples{} left out of the fit",
                 cal.fit,

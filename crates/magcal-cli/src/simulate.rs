@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use magcal_core::document::CalibrationDocument;
+use magcal_core::document::{self, CalibrationDocument};
 use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, simulate};
 
 use crate::output::{self, AtomicFile};
@@ -76,8 +76,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     } else {
         "nT"
     };
-    let mut truth = serde_json::to_value(CalibrationDocument::new(&truth_cal, Some(units.into())))?;
-    truth["simulation"] = settings_json(&settings);
+    let mut truth = CalibrationDocument::new(&truth_cal, Some(units.into()));
+    truth.simulation = Some(document::simulation_settings(&settings));
     if ext == "mcap" {
         let stamps: Vec<i64> = sim.time.iter().map(|t| (t * 1e9).round() as i64).collect();
         let tesla: Vec<[f64; 3]> = sim.samples.iter().map(|v| v.map(|c| c * 1e-9)).collect();
@@ -95,7 +95,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         log.flush()?;
         log.commit()?;
     }
-    output::write_atomically(&truth_path, output::to_json(&truth).as_bytes())?;
+    output::write_atomically(&truth_path, truth.to_json().as_bytes())?;
     let mut err = std::io::stderr().lock();
     let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), args.rate, truth_path.display());
     Ok(())
@@ -105,26 +105,4 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
 fn truth_path(log: &Path) -> PathBuf {
     let stem = log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     log.with_file_name(format!("{stem}.truth.json"))
-}
-
-fn settings_json(s: &Settings) -> serde_json::Value {
-    let sensor = &s.sensor;
-    let trajectory = match s.trajectory {
-        Trajectory::Coverage { coverage, samples } => serde_json::json!({"kind": "coverage", "coverage": coverage, "samples": samples}),
-        Trajectory::Tumble { rev_per_s, duration } => serde_json::json!({"kind": "tumble", "rev_per_s": rev_per_s, "duration_s": duration}),
-    };
-    serde_json::json!({
-        "field_vector_nT": s.field,
-        "rate_hz": s.rate,
-        "seed": s.seed,
-        "trajectory": trajectory,
-        "sensor": {
-            "gains": sensor.gains,
-            "nonorthogonality_rad": {"v12": sensor.angles[0], "v13": sensor.angles[1], "v23": sensor.angles[2]},
-            "offset_nT": sensor.offset,
-            "noise_sigma_nT": sensor.noise,
-            "lsb_nT": if sensor.lsb > 0.0 { serde_json::json!(sensor.lsb) } else { serde_json::Value::Null },
-            "bandwidth_hz": if sensor.bandwidth.is_finite() { serde_json::json!(sensor.bandwidth) } else { serde_json::Value::Null },
-        },
-    })
 }

@@ -1,21 +1,23 @@
-//! The calibration JSON: the contract between the CLI, Python and firmware.
+//! The calibration JSON: the contract between the CLI, Python and firmware, and its one writer.
 //!
 //! ```json
 //! {"format": "magcal/1", "model": "h_c = M (h_r - b)", "matrix": [[..],[..],[..]],
-//!  "offset": [..], "field": B, "units": null, "method": "ellipsoid", "fit": "full", ...}
+//!  "offset": [..], "field": B, "units": "uT", "method": "ellipsoid", "fit": "full", ...}
 //! ```
 //! `matrix` is M row-major, applied to column vectors; `offset` is b, subtracted first.
-//! The core only defines the document (serde); the front ends read and write it with serde_json.
+//! [`CalibrationDocument::to_json`] writes it (the CLI and Python both call it, so both write
+//! the same bytes) and [`CalibrationDocument::from_json`] reads it.
 
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
 
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
-use crate::calibration::{Calibration, Method};
-use crate::ellipsoid::FitKind;
+use crate::choice::{FitKind, Method};
+use crate::error::Error;
 use crate::metrics::Metrics;
-use crate::Error;
+use crate::model::Calibration;
 
 /// Value of the `format` key.
 pub const FORMAT: &str = "magcal/1";
@@ -40,9 +42,10 @@ pub struct CalibrationDocument {
     pub offset: [f64; 3],
     /// B, in `units`.
     pub field: f64,
-    /// Units of the samples, offset and field, when known (e.g. "uT", "nT", "counts").
+    /// Units of the samples, offset and field, when known, as the log declares them ("T",
+    /// "uT", "nT", "G", "counts", …); `null` when the log does not say.
     pub units: Option<String>,
-    /// "ellipsoid".
+    /// "ellipsoid", "network" or "truth".
     pub method: String,
     /// "offset", "diagonal" or "full".
     pub fit: String,
@@ -70,10 +73,97 @@ pub struct CalibrationDocument {
     /// Why the calibration may not be trusted, in words.
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// The network's settings, for a calibration by the network.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network: Option<NetworkSettings>,
+    /// The simulation's settings, for the truth of a simulated log.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulation: Option<Value>,
+}
+
+/// The `network` block: what the network was and how it was trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NetworkSettings {
+    /// "3-3-3-3, linear activations, biases".
+    pub layers: String,
+    /// "magnitude", "paper" or "reprojected".
+    pub targets: String,
+    /// "adam" or "sgd".
+    pub optimizer: String,
+    /// Epochs per round.
+    pub epochs: usize,
+    /// Samples per gradient step.
+    pub batch_size: usize,
+    /// Hidden neurons dropped on dropout epochs.
+    pub dropout: usize,
+    /// Dropout on every epoch that is a multiple of this.
+    pub dropout_period: usize,
+    /// Fraction held out for validation.
+    pub validation: f64,
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// Initial step size in normalised units (`null`: the optimiser's default).
+    #[serde(default)]
+    pub learning_rate: Option<f64>,
+    /// Epochs without a better validation loss before a round stops (0 = never).
+    #[serde(default)]
+    pub patience: usize,
+    /// Re-projection rounds (targets "reprojected").
+    #[serde(default)]
+    pub rounds: usize,
+}
+
+impl NetworkSettings {
+    /// The block of a network trained with `o`.
+    pub fn new(o: &crate::network::NetworkOptions) -> Self {
+        Self {
+            layers: "3-3-3-3, linear activations, biases".into(),
+            targets: o.targets.name().into(),
+            optimizer: o.optimizer.name().into(),
+            epochs: o.epochs,
+            batch_size: o.batch_size,
+            dropout: o.dropout_count,
+            dropout_period: o.dropout_period,
+            validation: o.validation,
+            seed: o.seed,
+            learning_rate: o.learning_rate,
+            patience: o.patience,
+            rounds: o.rounds,
+        }
+    }
+}
+
+/// The `simulation` block: the settings of a simulated log, in the simulator's units (nT, Hz,
+/// radians).
+#[cfg(feature = "simulation")]
+pub fn simulation_settings(s: &crate::simulation::Settings) -> Value {
+    use crate::simulation::Trajectory;
+    use serde_json::json;
+    let sensor = &s.sensor;
+    let trajectory = match s.trajectory {
+        Trajectory::Coverage { coverage, samples } => json!({"kind": "coverage", "coverage": coverage, "samples": samples}),
+        Trajectory::Tumble { rev_per_s, duration } => {
+            json!({"kind": "tumble", "rev_per_s": rev_per_s, "duration_s": duration})
+        }
+    };
+    json!({
+        "field_vector_nT": s.field,
+        "rate_hz": s.rate,
+        "seed": s.seed,
+        "trajectory": trajectory,
+        "sensor": {
+            "gains": sensor.gains,
+            "nonorthogonality_rad": {"v12": sensor.angles[0], "v13": sensor.angles[1], "v23": sensor.angles[2]},
+            "offset_nT": sensor.offset,
+            "noise_sigma_nT": sensor.noise,
+            "lsb_nT": if sensor.lsb > 0.0 { json!(sensor.lsb) } else { Value::Null },
+            "bandwidth_hz": if sensor.bandwidth.is_finite() { json!(sensor.bandwidth) } else { Value::Null },
+        },
+    })
 }
 
 impl CalibrationDocument {
-    /// The document of a calibration.
+    /// The document of a calibration, its figures and warnings included.
     pub fn new(cal: &Calibration, units: Option<String>) -> Self {
         let q = cal.quality.as_ref();
         Self {
@@ -94,29 +184,131 @@ impl CalibrationDocument {
             before: q.map(|q| q.before),
             after: q.map(|q| q.after),
             warnings: q.map_or_else(Vec::new, |q| q.warnings.iter().map(|w| w.to_string()).collect()),
+            network: None,
+            simulation: None,
         }
+    }
+
+    /// Reads a document (the checks of [`calibration`](Self::calibration) are separate).
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    /// The document as JSON text: two-space indentation, keys in the order of the struct,
+    /// arrays of numbers on one line (so `matrix` prints one row per line), numbers in their
+    /// shortest round-trip form, non-finite numbers as `null`, a final newline.
+    pub fn to_json(&self) -> String {
+        let value = serde_json::to_value(self).expect("a calibration document is always representable in JSON");
+        to_json(&value)
     }
 
     /// The calibration model (M, b, B, method, fit) of this document, checked: the format is
     /// ours, every number finite, B > 0 and M invertible. Figures and warnings stay in the
     /// document.
     pub fn calibration(&self) -> Result<Calibration, Error> {
+        let invalid = |key, expected| Err(Error::InvalidDocument { key, expected });
         if self.format != FORMAT {
-            return Err(Error::InvalidOption { name: "format", expected: "\"magcal/1\"" });
+            return invalid("format", "\"magcal/1\"");
         }
-        let finite = self.matrix.iter().flatten().chain(self.offset.iter()).all(|v| v.is_finite());
-        if !finite {
-            return Err(Error::InvalidOption { name: "matrix/offset", expected: "finite numbers" });
+        if !self.matrix.iter().flatten().all(|v| v.is_finite()) {
+            return invalid("matrix", "finite numbers");
+        }
+        if !self.offset.iter().all(|v| v.is_finite()) {
+            return invalid("offset", "finite numbers");
         }
         if !(self.field.is_finite() && self.field > 0.0) {
-            return Err(Error::InvalidOption { name: "field", expected: "a finite field magnitude > 0" });
+            return invalid("field", "a finite field magnitude > 0");
         }
         let m = nalgebra::Matrix3::from_fn(|i, j| self.matrix[i][j]);
         if !(m.determinant().abs() > 0.0) {
-            return Err(Error::InvalidOption { name: "matrix", expected: "an invertible 3x3 matrix" });
+            return invalid("matrix", "an invertible 3x3 matrix");
         }
-        let method: Method = self.method.parse()?;
-        let fit: FitKind = self.fit.parse()?;
-        Ok(Calibration { matrix: self.matrix, offset: self.offset, field: self.field, method, fit, quality: None })
+        let Ok(method) = self.method.parse::<Method>() else { return invalid("method", "ellipsoid, network or truth") };
+        let Ok(fit) = self.fit.parse::<FitKind>() else { return invalid("fit", "offset, diagonal or full") };
+        Ok(Calibration { method, fit, ..Calibration::new(self.matrix, self.offset, self.field) })
+    }
+}
+
+/// Any JSON value in the layout of [`CalibrationDocument::to_json`].
+pub fn to_json(value: &Value) -> String {
+    let mut out = String::new();
+    write_value(value, 0, &mut out);
+    out.push('\n');
+    out
+}
+
+/// True for an array of scalars (printed on one line) or a scalar.
+fn is_flat(v: &Value) -> bool {
+    match v {
+        Value::Array(items) => items.iter().all(|i| !i.is_object() && !i.is_array()),
+        _ => !v.is_object(),
+    }
+}
+
+fn write_value(v: &Value, indent: usize, out: &mut String) {
+    let pad = |out: &mut String, n: usize| (0..n).for_each(|_| out.push_str("  "));
+    match v {
+        Value::Object(map) if !map.is_empty() => {
+            out.push_str("{\n");
+            for (i, (k, item)) in map.iter().enumerate() {
+                pad(out, indent + 1);
+                out.push_str(&Value::String(k.clone()).to_string());
+                out.push_str(": ");
+                write_value(item, indent + 1, out);
+                out.push_str(if i + 1 < map.len() { ",\n" } else { "\n" });
+            }
+            pad(out, indent);
+            out.push('}');
+        }
+        Value::Array(items) if !items.is_empty() && !is_flat(v) => {
+            out.push_str("[\n");
+            for (i, item) in items.iter().enumerate() {
+                pad(out, indent + 1);
+                write_value(item, indent + 1, out);
+                out.push_str(if i + 1 < items.len() { ",\n" } else { "\n" });
+            }
+            pad(out, indent);
+            out.push(']');
+        }
+        Value::Array(items) => {
+            out.push('[');
+            for (i, item) in items.iter().enumerate() {
+                if i > 0 {
+                    out.push_str(", ");
+                }
+                write_value(item, indent, out);
+            }
+            out.push(']');
+        }
+        other => out.push_str(&other.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_writer_keeps_rows_on_one_line_and_keys_in_order() {
+        let mut cal = Calibration::new([[2.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [1.0, -2.0, 0.25], 48.0);
+        cal.fit = FitKind::Diagonal;
+        let text = CalibrationDocument::new(&cal, Some("uT".into())).to_json();
+        assert!(text.starts_with("{\n  \"format\": \"magcal/1\",\n  \"model\": \"h_c = M (h_r - b)\",\n"), "{text}");
+        assert!(text.contains("  \"matrix\": [\n    [2.0, 0.5, 0.0],\n    [0.0, 1.0, 0.0],\n    [0.0, 0.0, 1.0]\n  ],\n"), "{text}");
+        assert!(text.contains("  \"offset\": [1.0, -2.0, 0.25],\n") && text.ends_with("\"warnings\": []\n}\n"), "{text}");
+        assert!(!text.contains("network") && !text.contains("simulation"), "{text}");
+        let back = CalibrationDocument::from_json(&text).unwrap();
+        assert_eq!(back.calibration().unwrap(), cal);
+    }
+
+    #[test]
+    fn unusable_documents_name_the_key() {
+        let cal = Calibration::identity(1.0);
+        let mut doc = CalibrationDocument::new(&cal, None);
+        doc.matrix[1] = [0.0; 3];
+        assert_eq!(doc.calibration(), Err(Error::InvalidDocument { key: "matrix", expected: "an invertible 3x3 matrix" }));
+        let mut doc = CalibrationDocument::new(&cal, None);
+        doc.fit = "ful".into();
+        assert!(matches!(doc.calibration(), Err(Error::InvalidDocument { key: "fit", .. })));
     }
 }

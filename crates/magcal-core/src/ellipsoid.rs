@@ -18,65 +18,12 @@
 //! With an allocator the eigen-solve runs on faer; without one on nalgebra's fixed-size types.
 //! Both are tested to agree.
 
-use core::fmt;
-use core::str::FromStr;
-
 use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
 
 use crate::block::{self, Block};
-use crate::{Degeneracy, Error, math};
-
-/// Which ellipsoids the fit may return.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
-pub enum FitKind {
-    /// A sphere: offset and one gain (hard iron only). 4 unknowns.
-    Offset,
-    /// An axis-aligned ellipsoid: offset and three gains. 6 unknowns.
-    Diagonal,
-    /// A general ellipsoid: offset, gains and non-orthogonality (hard and soft iron). 9 unknowns.
-    #[default]
-    Full,
-}
-
-impl FitKind {
-    /// Every kind, simplest first.
-    pub const ALL: [FitKind; 3] = [FitKind::Offset, FitKind::Diagonal, FitKind::Full];
-
-    /// Number of unknowns of the ellipsoid (its quadric up to scale).
-    pub const fn unknowns(self) -> usize {
-        match self {
-            FitKind::Offset => 4,
-            FitKind::Diagonal => 6,
-            FitKind::Full => 9,
-        }
-    }
-
-    /// The name used in the JSON and on the command line.
-    pub const fn name(self) -> &'static str {
-        match self {
-            FitKind::Offset => "offset",
-            FitKind::Diagonal => "diagonal",
-            FitKind::Full => "full",
-        }
-    }
-}
-
-impl fmt::Display for FitKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for FitKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        FitKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or(Error::InvalidOption { name: "fit", expected: "one of offset, diagonal, full" })
-    }
-}
+use crate::choice::FitKind;
+use crate::error::{Degeneracy, Error};
+use crate::math;
 
 /// The solid { x : (x − c)ᵀ A (x − c) = 1 }, A symmetric positive definite, in sample units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -672,7 +619,7 @@ mod tests {
             let w = libm::sin(i as f64 * 0.7) * 0.5;
             acc.push([3e7 + 1300.0 + w, -2e7 + w, 1e7 - w]).unwrap();
         }
-        for kind in FitKind::ALL {
+        for &kind in <FitKind as crate::choice::Choice>::ALL {
             let a = acc.fit_with(kind, eigen::smallest_nalgebra).unwrap();
             #[cfg(feature = "alloc")]
             {

@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use crate::ellipsoid::FitKind;
+use crate::choice::{FitKind, NameList, UnknownName};
 
 /// Why a calibration could not be computed.
 ///
@@ -64,6 +64,28 @@ pub enum Error {
         /// What is expected.
         expected: &'static str,
     },
+    /// A name that is none of an option's values (`fit=ful`).
+    UnknownName(UnknownName),
+    /// An output slice is not as long as the input slice.
+    LengthMismatch {
+        /// Samples in the input.
+        input: usize,
+        /// Room in the output.
+        output: usize,
+    },
+    /// A calibration document (the JSON) that is not a usable calibration.
+    InvalidDocument {
+        /// The key that failed the check.
+        key: &'static str,
+        /// What it must hold.
+        expected: &'static str,
+    },
+}
+
+impl From<UnknownName> for Error {
+    fn from(e: UnknownName) -> Self {
+        Error::UnknownName(e)
+    }
 }
 
 /// The shape of a point cloud too flat or too small to calibrate from.
@@ -121,8 +143,16 @@ impl fmt::Display for Error {
             Error::InvalidOption { name, expected } => {
                 write!(f, "invalid option {name}: expected {expected}")
             }
+            Error::UnknownName(e) => write!(f, "invalid option {}: expected one of {}", e.option, NameList(e.names)),
+            Error::LengthMismatch { input, output } => {
+                write!(f, "output has room for {output} samples, the input holds {input}: expected equal lengths")
+            }
+            Error::InvalidDocument { key, expected } => {
+                write!(f, "not a usable calibration: \"{key}\" must be {expected}")
+            }
         }
     }
 }
 
 impl core::error::Error for Error {}
+

@@ -6,7 +6,7 @@
 //! length, so rounding errors cannot build up over millions of samples; the cost stays O(1)
 //! per sample.
 
-use crate::Error;
+use crate::error::Error;
 
 /// Boxcar average of the last `window` vectors.
 #[derive(Debug, Clone)]

@@ -23,14 +23,21 @@
 //! ```
 //!
 //! ## Modules
-//! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
-//! - [`calibration`]: the model, its options (matrix form, reference field), apply, assess.
-//! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
-//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid.
+//! Each is one concept; they import each other from their home modules, never through the
+//! re-exports below, and without cycles (listed here from the bottom up).
+//! - [`choice`]: the option enums and their names (fit kind, matrix form, field reference, …).
+//! - [`error`]: the one error type.
 //! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
 //! - [`filter`]: the streaming moving average.
+//! - [`executor`]: random-access samples, chunks, the passes on all cores.
+//! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
+//! - [`quality`]: the figures and warnings of a calibration on its samples.
+//! - [`model`]: the calibration h_c = M (h_r − b): construction, apply, assess.
+//! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
+//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid.
+//! - [`fit`]: the geometric method: its options and the pipeline of `calibrate`.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
-//! - [`document`]: the calibration JSON (features `serde` + `alloc`).
+//! - [`document`]: the calibration JSON and its writer (features `serde` + `alloc`).
 //! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
 //!   `simulation`).
 //!
@@ -38,7 +45,8 @@
 //! - `std` (default): implies `alloc`, native float math.
 //! - `alloc`: the 10×10 eigen-solve runs on faer; moving averages of any length; the median field;
 //!   the network trainer.
-//! - `serde`: serialisation of the figures, and with `alloc` the JSON document.
+//! - `serde`: serialisation of the figures and the option enums.
+//! - `document`: the calibration JSON, its reader and its writer (implies `serde` and `alloc`).
 //! - `simulation`: the ground-truth simulator (needs `alloc`; no std).
 //!
 //! Without `alloc` everything but the median field and heap buffers works, on nalgebra's
@@ -56,27 +64,32 @@
 extern crate alloc;
 
 mod block;
-pub mod calibration;
-#[cfg(all(feature = "serde", feature = "alloc"))]
+pub mod choice;
+#[cfg(feature = "document")]
 pub mod document;
 pub mod ellipsoid;
-mod error;
+pub mod error;
+pub mod executor;
 pub mod filter;
+pub mod fit;
 mod math;
 pub mod metrics;
-pub mod outliers;
-pub mod refine;
+pub mod model;
 #[cfg(feature = "alloc")]
 pub mod network;
+pub mod outliers;
+pub mod quality;
+pub mod refine;
 #[cfg(feature = "simulation")]
 pub mod simulation;
 
-pub use calibration::{
-    Calibration, FieldReference, MatrixForm, Method, Options, Quality, Samples, Warning, Warnings, calibrate, calibrate_iter,
-    calibrate_samples,
-};
-pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, FitKind};
-pub use refine::Refinement;
+pub use choice::{Choice, FieldReference, FitKind, MatrixForm, Method, UnknownName};
+pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 pub use error::{Degeneracy, Error};
+pub use executor::Samples;
 pub use filter::MovingAverage;
+pub use fit::{Options, calibrate, calibrate_iter, calibrate_samples};
 pub use metrics::{CoverageMap, MagnitudeStats, Metrics};
+pub use model::Calibration;
+pub use quality::{Quality, Warning, Warnings};
+pub use refine::Refinement;

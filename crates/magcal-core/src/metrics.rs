@@ -430,3 +430,20 @@ mod tests {
         assert!((m.rms_error - rms).abs() < 1e-9);
     }
 }
+
+/// Median of |h| (the mean of the two middle values for an even count; NaN for none).
+#[cfg(feature = "alloc")]
+pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
+    let mut norms: alloc::vec::Vec<f64> = samples.map(math::norm).collect();
+    let n = norms.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let (_, &mut upper, _) = norms.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        upper
+    } else {
+        let lower = norms[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lower + upper)
+    }
+}

@@ -44,9 +44,15 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 
-use crate::calibration::{Calibration, FieldReference, Method, median_norm};
-use crate::ellipsoid::{EllipsoidAccumulator, FitKind};
-use crate::{Error, math};
+use crate::choice::{FieldReference, FitKind, Method};
+use crate::ellipsoid::EllipsoidAccumulator;
+use crate::error::Error;
+use crate::fit::{self, Options};
+use crate::math;
+use crate::metrics::median_norm;
+use crate::model::Calibration;
+use crate::outliers;
+use crate::refine::Refinement;
 
 /// What the network learns to produce.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -60,28 +66,7 @@ pub enum Targets {
     Magnitude,
 }
 
-impl Targets {
-    /// The name used on the command line and in Python.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Targets::Paper => "paper",
-            Targets::Reprojected => "reprojected",
-            Targets::Magnitude => "magnitude",
-        }
-    }
-}
-
-impl core::str::FromStr for Targets {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        match s {
-            "paper" => Ok(Targets::Paper),
-            "reprojected" => Ok(Targets::Reprojected),
-            "magnitude" => Ok(Targets::Magnitude),
-            _ => Err(Error::InvalidOption { name: "targets", expected: "paper, reprojected or magnitude" }),
-        }
-    }
-}
+crate::choice::choice!(Targets, "targets", { Magnitude => "magnitude", Paper => "paper", Reprojected => "reprojected" });
 
 /// The gradient step rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -92,6 +77,8 @@ pub enum Optimizer {
     /// Plain stochastic gradient descent with momentum 0.9.
     Sgd,
 }
+
+crate::choice::choice!(Optimizer, "optimizer", { Adam => "adam", Sgd => "sgd" });
 
 /// Settings of the network calibration. Defaults in brackets.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,32 +122,43 @@ pub struct NetworkOptions {
     /// Train on the samples the geometric method keeps, leaving out the outliers it finds
     /// ([`crate::outliers`]), and measure the figures without them [true].
     pub reject_outliers: bool,
+    /// Leave out of training a sample bit-identical to the one before it, as the geometric fit
+    /// does [true]. The figures still count every sample.
+    pub skip_repeats: bool,
+    /// Coverage (0..=1) below which the low-coverage warning is raised [`None`: the full fit's
+    /// default, 0.5, as for the geometric method].
+    pub min_coverage: Option<f64>,
 }
 
 impl Default for NetworkOptions {
     fn default() -> Self {
-        Self {
-            targets: Targets::Magnitude,
-            optimizer: Optimizer::Adam,
-            epochs: 300,
-            min_steps: 3000,
-            batch_size: 1024,
-            learning_rate: None,
-            final_rate_ratio: 1e-3,
-            dropout_count: 0,
-            dropout_period: 30,
-            validation: 0.1,
-            patience: 100,
-            rounds: 20,
-            field: FieldReference::MeanRadius,
-            window: 0,
-            seed: 0,
-            reject_outliers: true,
-        }
+        Self::DEFAULT
     }
 }
 
 impl NetworkOptions {
+    /// The defaults, as a constant (the front ends show them in their help).
+    pub const DEFAULT: Self = Self {
+        targets: Targets::Magnitude,
+        optimizer: Optimizer::Adam,
+        epochs: 300,
+        min_steps: 3000,
+        batch_size: 1024,
+        learning_rate: None,
+        final_rate_ratio: 1e-3,
+        dropout_count: 0,
+        dropout_period: 30,
+        validation: 0.1,
+        patience: 100,
+        rounds: 20,
+        field: FieldReference::MeanRadius,
+        window: 0,
+        seed: 0,
+        reject_outliers: true,
+        skip_repeats: true,
+        min_coverage: None,
+    };
+
     /// Checks every setting; [`calibrate`] calls it first.
     pub fn validate(&self) -> Result<(), Error> {
         let ok = |c: bool, name, expected| if c { Ok(()) } else { Err(Error::InvalidOption { name, expected }) };
@@ -172,10 +170,9 @@ impl NetworkOptions {
         ok(self.dropout_count == 0 || self.dropout_period >= 1, "dropout_period", "at least 1 epoch")?;
         ok((0.0..0.9).contains(&self.validation), "validation", "a fraction in [0, 0.9)")?;
         ok(self.rounds >= 1, "rounds", "at least 1")?;
-        if let FieldReference::Value(b) = self.field {
-            ok(b.is_finite() && b > 0.0, "field", "a finite field magnitude > 0")?;
-        }
-        Ok(())
+        fit::validate_field(self.field)?;
+        fit::validate_min_coverage(self.min_coverage)?;
+        fit::validate_window(self.window)
     }
 }
 
@@ -410,19 +407,23 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
         samples
     };
     // Outliers: the geometric method finds them (when it can calibrate at all); the network
-    // is trained on the rest, and its figures are measured without them.
+    // is trained on the rest, and its figures are measured without them. Repeats of the sample
+    // before are left out of training, as out of the geometric fit.
     let all = samples;
-    let kept: Vec<[f64; 3]>;
-    let samples = match options.reject_outliers {
-        true => match crate::calibration::calibrate_samples_with_rule(all, &crate::Options { refine: crate::Refinement::Off, ..crate::Options::default() }) {
-            Ok((geometric, Some(rule))) => {
-                kept = crate::outliers::kept_iter(all.iter().copied(), &geometric, Some(&rule)).collect();
-                &kept[..]
-            }
-            _ => all,
-        },
-        false => all,
+    let pre_pass = Options { skip_repeats: options.skip_repeats, refine: Refinement::Off, ..Options::default() };
+    let rule = match options.reject_outliers {
+        true => fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?))),
+        false => None,
     };
+    let repeat = |i: usize, h: [f64; 3]| options.skip_repeats && i > 0 && all[i - 1] == h;
+    let training: Vec<[f64; 3]> = match &rule {
+        Some((geometric, rule)) => outliers::kept_indexed(all.iter().copied(), geometric, Some(rule))
+            .filter(|&(i, h)| !repeat(i, h))
+            .map(|(_, h)| h)
+            .collect(),
+        None => all.iter().enumerate().filter(|&(i, &h)| !repeat(i, h)).map(|(_, &h)| h).collect(),
+    };
+    let samples = &training[..];
     // The network has 36 weights but its map only 12 unknowns; a general ellipsoid needs 9.
     let need = FitKind::Full.unknowns();
     if samples.len() < need + 1 {
@@ -508,12 +509,10 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
         fit: FitKind::Full,
         quality: None,
     };
-    cal.quality = Some(if samples.len() < all.len() {
+    cal.quality = Some(match rule {
         // The outliers again, in this calibration's |h_c|.
-        let (rule, _) = crate::outliers::clip(&cal, all.len(), &|| all.iter().copied());
-        cal.quality(&cal.assessment(all.iter().copied(), Some(rule)), None)
-    } else {
-        cal.assess(samples.iter().copied(), None)
+        Some(_) => outliers::assess_without_outliers(&cal, all, options.min_coverage).1,
+        None => cal.assess_samples(all, options.min_coverage),
     });
     Ok(cal)
 }

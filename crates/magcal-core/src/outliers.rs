@@ -29,9 +29,11 @@
 
 use crate::block::{self, Block};
 use crate::ellipsoid::EllipsoidAccumulator;
+use crate::error::Error;
 use crate::math;
 use crate::metrics::MagnitudeStats;
-use crate::{Calibration, Error};
+use crate::model::Calibration;
+use crate::quality::{self, Assessment, DropOutliers, Quality};
 
 /// Expected number of samples of pure Gaussian noise wrongly left out, per log: 0.001.
 pub const FALSE_ALARMS: f64 = 1e-3;
@@ -62,20 +64,22 @@ const MAX_CLIP_PASSES: usize = 30;
 /// Refits of the residual clipping.
 const MAX_REFITS: usize = 5;
 
-/// Which samples are outliers under the calibration it was measured with: see the module
-/// documentation. `centre` and `sigma` are μ and σ of the bulk's |h_c|, `k` the band's
-/// half-width in deviations.
+/// Which samples are outliers under the calibration it was measured with (see the module
+/// documentation): those whose |h_c| lies more than `k` times their block's σ from `centre`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Rule {
+pub struct Rule {
+    /// μ, the mean |h_c| of the bulk (sample units).
     pub centre: f64,
+    /// σ, the standard deviation of the bulk's |h_c| (sample units); a block may widen it.
     pub sigma: f64,
+    /// The band's half-width in deviations, [`sigmas`] of the log's length.
     pub k: f64,
 }
 
 impl Rule {
     /// The residuals of `block` under `cal` into `r`; marks its outliers in `out`, returns
     /// how many.
-    pub fn mark(&self, cal: &Calibration, block: &Block, r: &mut [f64; block::LEN], out: &mut [bool; block::LEN]) -> usize {
+    pub(crate) fn mark(&self, cal: &Calibration, block: &Block, r: &mut [f64; block::LEN], out: &mut [bool; block::LEN]) -> usize {
         let n = block.len();
         if n == 0 {
             return 0;
@@ -209,17 +213,27 @@ fn accumulate_unmarked<I: Iterator<Item = [f64; 3]>>(
 
 /// The samples `rule` keeps under `selector` (all of them without a rule), in order, as an
 /// iterator (no allocation).
-pub(crate) fn kept_iter<'a, I: Iterator<Item = [f64; 3]> + 'a>(
+pub fn kept<'a, I: Iterator<Item = [f64; 3]> + 'a>(
     samples: I,
     selector: &'a Calibration,
     rule: Option<&'a Rule>,
 ) -> impl Iterator<Item = [f64; 3]> + 'a {
+    kept_indexed(samples, selector, rule).map(|(_, h)| h)
+}
+
+/// [`kept`], each sample with its index in the input.
+pub fn kept_indexed<'a, I: Iterator<Item = [f64; 3]> + 'a>(
+    samples: I,
+    selector: &'a Calibration,
+    rule: Option<&'a Rule>,
+) -> impl Iterator<Item = (usize, [f64; 3])> + 'a {
     let mut samples = samples;
     let mut block = Block::new();
     let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
-    let mut next = 0;
+    let (mut next, mut start) = (0, 0);
     core::iter::from_fn(move || loop {
         if next == block.len() {
+            start += block.len();
             if block.fill(&mut samples) == 0 {
                 return None;
             }
@@ -231,9 +245,42 @@ pub(crate) fn kept_iter<'a, I: Iterator<Item = [f64; 3]> + 'a>(
         let i = next;
         next += 1;
         if !out[i] {
-            return Some(block.get(i));
+            return Some((start + i, block.get(i)));
         }
     })
+}
+
+/// What an assessment leaves out under `rule` measured with `cal`: the samples the rule marks
+/// (nothing without a rule).
+pub(crate) fn drop_marked(cal: &Calibration, rule: Option<Rule>) -> impl DropOutliers + '_ {
+    move |block: &mut Block, index: usize, a: &mut Assessment| {
+        let Some(rule) = rule else { return };
+        a.sigmas = rule.k;
+        let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
+        rule.mark(cal, block, &mut r, &mut out);
+        let mut kept = 0;
+        for (i, &outlier) in out.iter().enumerate().take(block.len()) {
+            if outlier {
+                a.outliers += 1;
+                a.first_outlier = a.first_outlier.or(Some(index + i));
+            } else {
+                (block.x[kept], block.y[kept], block.z[kept]) = (block.x[i], block.y[i], block.z[i]);
+                kept += 1;
+            }
+        }
+        block.truncate(kept);
+    }
+}
+
+/// The outlier rule of `samples` under `cal` (iterated sigma clipping of |h_c|, then the block
+/// rule), and the figures of `cal` on the samples it keeps, with the outliers counted and warned
+/// about (coverage threshold `min_coverage`, or the fit kind's default). The rule is `None` when
+/// it keeps every sample. Three passes over the samples, or more while the clipping settles.
+pub fn assess_without_outliers(cal: &Calibration, samples: &[[f64; 3]], min_coverage: Option<f64>) -> (Option<Rule>, Quality) {
+    let (rule, kept) = clip(cal, samples.len(), &|| samples.iter().copied());
+    let rule = (kept < samples.len()).then_some(rule);
+    let a = quality::assess_indexed(cal.matrix, cal.offset, samples, &drop_marked(cal, rule));
+    (rule, a.quality(cal.fit, cal.field, min_coverage))
 }
 
 /// Residual clipping from a first calibration of `total` samples (with `repeats` left out of

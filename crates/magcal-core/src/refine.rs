@@ -19,7 +19,8 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
-use crate::ellipsoid::{Ellipsoid, FitKind};
+use crate::choice::FitKind;
+use crate::ellipsoid::Ellipsoid;
 use crate::math;
 
 /// Whether to refine.
@@ -36,28 +37,7 @@ pub enum Refinement {
     Off,
 }
 
-impl Refinement {
-    /// The name used on the command line and in Python.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Refinement::Auto => "auto",
-            Refinement::Always => "always",
-            Refinement::Off => "off",
-        }
-    }
-}
-
-impl core::str::FromStr for Refinement {
-    type Err = crate::Error;
-    fn from_str(s: &str) -> Result<Self, crate::Error> {
-        match s {
-            "auto" => Ok(Refinement::Auto),
-            "always" => Ok(Refinement::Always),
-            "off" => Ok(Refinement::Off),
-            _ => Err(crate::Error::InvalidOption { name: "refine", expected: "auto, always or off" }),
-        }
-    }
-}
+crate::choice::choice!(Refinement, "refine", { Auto => "auto", Always => "always", Off => "off" });
 
 /// True when the refinement can matter: the directions do not cover the whole sphere
 /// (`coverage` < 1), or the algebraic fit's bias (∝ cv²) can exceed its statistical error

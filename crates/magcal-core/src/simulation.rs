@@ -17,10 +17,11 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::calibration::{Calibration, Method};
-use crate::ellipsoid::FitKind;
+use crate::choice::{FitKind, Method};
+use crate::error::Error;
+use crate::math;
 use crate::metrics::{MagnitudeStats, Metrics};
-use crate::{Error, math};
+use crate::model::Calibration;
 
 /// A linear three-axis magnetometer.
 #[derive(Debug, Clone, Copy, PartialEq)]

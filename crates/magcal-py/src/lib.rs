@@ -4,14 +4,14 @@
 //! shapes and converts dtypes; here arrays are read without copying (C or Fortran order), the
 //! GIL is released while the core works, and core errors become `magcal.CalibrationError`.
 
-use magcal_core::document::CalibrationDocument;
-use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
+use magcal_core::document::{CalibrationDocument, NetworkSettings};
+use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Sensor, Settings, Trajectory};
-use magcal_core::{Calibration, FieldReference, FitKind, MagnitudeStats, MatrixForm, Metrics, Options, Refinement, Samples};
+use magcal_core::{Calibration, Choice, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter};
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::create_exception;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -199,23 +199,22 @@ impl PyCalibration {
     }
 
     /// The calibration JSON (the CLI's format, "magcal/1").
-    fn to_json(&self) -> PyResult<String> {
-        serde_json::to_string_pretty(&self.doc).map_err(|e| PyValueError::new_err(e.to_string()))
+    fn to_json(&self) -> String {
+        self.doc.to_json()
     }
 
     /// A calibration from the CLI's JSON.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        let doc: CalibrationDocument =
-            serde_json::from_str(text).map_err(|e| CalibrationError::new_err(format!("not a magcal calibration JSON ({e})")))?;
-        let mut cal = doc.calibration().map_err(core_err)?;
-        cal.method = doc.method.parse().map_err(core_err)?;
+        let doc = CalibrationDocument::from_json(text)
+            .map_err(|e| CalibrationError::new_err(format!("not a magcal calibration JSON ({e})")))?;
+        let cal = doc.calibration().map_err(core_err)?;
         Ok(Self { cal, doc })
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
         let from_json = slf.get_type().getattr("from_json")?;
-        Ok((from_json, (slf.get().to_json()?,)))
+        Ok((from_json, (slf.get().to_json(),)))
     }
 
     fn __eq__(&self, other: &Self) -> bool {
@@ -236,83 +235,102 @@ impl PyCalibration {
     }
 }
 
-fn parse<T: std::str::FromStr<Err = magcal_core::Error>>(s: &str) -> PyResult<T> {
-    s.parse().map_err(|e: magcal_core::Error| PyValueError::new_err(e.to_string()))
+fn parse<T: Choice>(option: &str, value: &Bound<'_, PyAny>) -> PyResult<T> {
+    let name: String = value.extract().map_err(|_| PyTypeError::new_err(format!("{option}: expected a string, one of {}", T::NAMES.join(", "))))?;
+    name.parse().map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("{option}={name:?}: {e}")))
+}
+
+/// `field`: a number in the samples' units, "mean-radius" or "median".
+fn field_reference(value: &Bound<'_, PyAny>) -> PyResult<FieldReference> {
+    if let Ok(name) = value.extract::<String>() {
+        return name.parse().map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("field={name:?}: {e}")));
+    }
+    value.extract::<f64>().map(FieldReference::Value).map_err(|_| PyTypeError::new_err("field: expected a number, \"mean-radius\" or \"median\""))
+}
+
+/// `refine`: "auto", "always", "off", or a bool (True = always, False = off).
+fn refinement(value: &Bound<'_, PyAny>) -> PyResult<Refinement> {
+    match value.extract::<bool>() {
+        Ok(true) => Ok(Refinement::Always),
+        Ok(false) => Ok(Refinement::Off),
+        Err(_) => parse("refine", value),
+    }
+}
+
+/// The options of the geometric method only, and of the network only (the rest are shared).
+const GEOMETRIC_ONLY: &[&str] = &["fit", "matrix", "refine"];
+const NETWORK_ONLY: &[&str] =
+    &["epochs", "seed", "targets", "dropout", "optimizer", "batch_size", "learning_rate", "validation", "patience", "rounds"];
+const SHARED: &[&str] = &["field", "window", "rate", "min_coverage", "skip_repeats", "reject_outliers"];
+
+/// The core's options for `method`: its defaults, with the keyword arguments given (named as the
+/// CLI's flags); an option of the other method only is an error, as on the command line.
+fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Options, NetworkOptions)> {
+    let (mut geo, mut net) = (Options::DEFAULT, NetworkOptions::DEFAULT);
+    let (mut window, mut rate) = (None, None);
+    for (key, value) in options.into_iter().flat_map(|d| d.iter()) {
+        let key: String = key.extract()?;
+        let foreign = match method {
+            Method::Network => GEOMETRIC_ONLY.contains(&key.as_str()).then_some("ellipsoid"),
+            _ => NETWORK_ONLY.contains(&key.as_str()).then_some("network"),
+        };
+        if let Some(other) = foreign {
+            return Err(PyValueError::new_err(format!("{key} applies to method={other:?} only, not to method={:?}", method.name())));
+        }
+        match key.as_str() {
+            "fit" => geo.fit = parse("fit", &value)?,
+            "matrix" => geo.matrix = parse("matrix", &value)?,
+            "refine" => geo.refine = refinement(&value)?,
+            "field" => (geo.field, net.field) = (field_reference(&value)?, field_reference(&value)?),
+            "window" => window = Some(value.extract::<f64>()?),
+            "rate" => rate = Some(value.extract::<f64>()?),
+            "min_coverage" => (geo.min_coverage, net.min_coverage) = (Some(value.extract()?), Some(value.extract()?)),
+            "skip_repeats" => (geo.skip_repeats, net.skip_repeats) = (value.extract()?, value.extract()?),
+            "reject_outliers" => (geo.reject_outliers, net.reject_outliers) = (value.extract()?, value.extract()?),
+            "epochs" => net.epochs = value.extract()?,
+            "seed" => net.seed = value.extract()?,
+            "targets" => net.targets = parse("targets", &value)?,
+            "dropout" => net.dropout_count = value.extract()?,
+            "optimizer" => net.optimizer = parse("optimizer", &value)?,
+            "batch_size" => net.batch_size = value.extract()?,
+            "learning_rate" => net.learning_rate = Some(value.extract()?),
+            "validation" => net.validation = value.extract()?,
+            "patience" => net.patience = value.extract()?,
+            "rounds" => net.rounds = value.extract()?,
+            other => {
+                let known = [GEOMETRIC_ONLY, NETWORK_ONLY, SHARED].concat().join(", ");
+                return Err(PyTypeError::new_err(format!("calibrate() got an unknown option {other:?}; known: {known}")));
+            }
+        }
+    }
+    if let Some(seconds) = window {
+        let rate = rate.ok_or_else(|| PyValueError::new_err("window (seconds) needs rate (Hz)"))?;
+        let samples = filter::window_samples(seconds, rate).map_err(core_err)?;
+        (geo.window, net.window) = (samples, samples);
+    }
+    Ok((geo, net))
 }
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
-#[pyo3(signature = (samples, method, fit, field, field_from, window, matrix, min_coverage, skip_repeats, reject_outliers,
-                    refine, epochs, seed, targets, dropout, optimizer, batch_size, learning_rate, validation, patience, rounds, units))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (samples, method=None, options=None, units=None))]
 fn _calibrate(
     py: Python<'_>,
     samples: PyReadonlyArray2<'_, f64>,
-    method: &str,
-    fit: &str,
-    field: Option<f64>,
-    field_from: &str,
-    window: usize,
-    matrix: &str,
-    min_coverage: Option<f64>,
-    skip_repeats: bool,
-    reject_outliers: bool,
-    refine: &str,
-    epochs: usize,
-    seed: u64,
-    targets: &str,
-    dropout: usize,
-    optimizer: &str,
-    batch_size: usize,
-    learning_rate: Option<f64>,
-    validation: f64,
-    patience: usize,
-    rounds: usize,
+    method: Option<&Bound<'_, PyAny>>,
+    options: Option<&Bound<'_, PyDict>>,
     units: Option<String>,
 ) -> PyResult<PyCalibration> {
-    let reference = match (field, field_from) {
-        (Some(b), _) => FieldReference::Value(b),
-        (None, "mean-radius") => FieldReference::MeanRadius,
-        (None, "median") => FieldReference::Median,
-        (None, other) => return Err(PyValueError::new_err(format!("field={other:?}: expected a number, \"mean-radius\" or \"median\""))),
+    let method = match method {
+        Some(m) => parse::<Method>("method", m)?,
+        None => Method::default(),
     };
+    let (geo, net) = settings(method, options)?;
     let view = samples.as_array();
     let cal = match method {
-        "ellipsoid" => {
-            let o = Options {
-                fit: parse::<FitKind>(fit)?,
-                matrix: parse::<MatrixForm>(matrix)?,
-                field: reference,
-                window,
-                skip_repeats,
-                min_coverage,
-                reject_outliers,
-                refine: parse::<Refinement>(refine)?,
-            };
-            py.detach(|| with_samples(view, |s| s.calibrate(&o))).map_err(core_err)?
-        }
-        "network" => {
-            let o = NetworkOptions {
-                targets: parse::<Targets>(targets)?,
-                optimizer: match optimizer {
-                    "adam" => Optimizer::Adam,
-                    "sgd" => Optimizer::Sgd,
-                    other => return Err(PyValueError::new_err(format!("optimizer={other:?}: expected \"adam\" or \"sgd\""))),
-                },
-                epochs,
-                batch_size,
-                learning_rate,
-                dropout_count: dropout,
-                validation,
-                patience,
-                rounds,
-                field: reference,
-                window,
-                seed,
-                reject_outliers,
-                ..NetworkOptions::default()
-            };
-            py.detach(|| {
+        Method::Ellipsoid => py.detach(|| with_samples(view, |s| s.calibrate(&geo))).map_err(core_err)?,
+        Method::Network => py
+            .detach(|| {
                 let owned;
                 let slice: &[[f64; 3]] = match view.as_slice() {
                     Some(flat) => flat.as_chunks::<3>().0,
@@ -321,13 +339,16 @@ fn _calibrate(
                         &owned
                     }
                 };
-                network::calibrate(slice, &o, &mut |_| {})
+                network::calibrate(slice, &net, &mut |_| {})
             })
-            .map_err(core_err)?
-        }
-        other => return Err(PyValueError::new_err(format!("method={other:?}: expected \"ellipsoid\" or \"network\""))),
+            .map_err(core_err)?,
+        Method::Truth => return Err(PyValueError::new_err("method=\"truth\" is the true calibration of a simulated sensor: expected \"ellipsoid\" or \"network\"")),
     };
-    Ok(PyCalibration::new(cal, units))
+    let mut doc = CalibrationDocument::new(&cal, units);
+    if method == Method::Network {
+        doc.network = Some(NetworkSettings::new(&net));
+    }
+    Ok(PyCalibration { cal, doc })
 }
 
 /// Statistics of |h| of an (N, 3) array: count, mean, std, variance, ptp, rms_error (about the mean).

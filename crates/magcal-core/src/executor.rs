@@ -1,0 +1,80 @@
+//! How the passes over the samples run: samples read by index, cut into chunks of 65,536, the
+//! chunks run on every core (with `std`) and their results merged in chunk order.
+//!
+//! Because every pass merges the same chunks in the same order, serial runs (an iterator,
+//! no_std) and threaded runs give the same bits.
+
+/// Samples read by index: slices, and in the Python bindings strided numpy arrays without a copy.
+pub trait Samples: Sync {
+    /// Number of samples.
+    fn len(&self) -> usize;
+    /// Sample `i` (`i < len()`).
+    fn get(&self, i: usize) -> [f64; 3];
+    /// True when there is none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Samples for [[f64; 3]] {
+    fn len(&self) -> usize {
+        <[[f64; 3]]>::len(self)
+    }
+    fn get(&self, i: usize) -> [f64; 3] {
+        self[i]
+    }
+}
+
+/// Samples per chunk.
+pub(crate) const CHUNK: usize = 1 << 16;
+
+/// Runs `work(start, end)` on every chunk of `0..n` and hands the results to `merge` in chunk
+/// order. With `std` the chunks run on all cores, each thread taking the next chunk not yet
+/// taken (a core slowed by other work does fewer chunks instead of holding up the rest);
+/// without it they run one after the other, each merged as soon as it is done.
+pub(crate) fn in_chunks<T: Send>(n: usize, work: impl Fn(usize, usize) -> T + Sync, mut merge: impl FnMut(T)) {
+    let chunks = n.div_ceil(CHUNK);
+    let run = |c: usize| work(c * CHUNK, ((c + 1) * CHUNK).min(n));
+    #[cfg(feature = "std")]
+    {
+        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(chunks);
+        if threads > 1 {
+            return on_threads(chunks, threads, &run).into_iter().for_each(merge);
+        }
+    }
+    (0..chunks).map(run).for_each(&mut merge);
+}
+
+/// The results of `run(0..chunks)` on `threads` threads, in chunk order.
+#[cfg(feature = "std")]
+fn on_threads<T: Send>(chunks: usize, threads: usize, run: &(impl Fn(usize) -> T + Sync)) -> std::vec::Vec<T> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::vec::Vec;
+    let next = AtomicUsize::new(0);
+    let take = || core::iter::from_fn(|| Some(next.fetch_add(1, Ordering::Relaxed)).filter(|&c| c < chunks));
+    let mut out: Vec<Option<T>> = (0..chunks).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let take = &take;
+        let helpers: Vec<_> =
+            (1..threads).map(|_| scope.spawn(move || take().map(|c| (c, run(c))).collect::<Vec<_>>())).collect();
+        let mine: Vec<_> = take().map(|c| (c, run(c))).collect();
+        for (c, r) in helpers.into_iter().flat_map(|h| h.join().expect("a calibration worker panicked")).chain(mine) {
+            out[c] = Some(r);
+        }
+    });
+    out.into_iter().map(|r| r.expect("every chunk ran")).collect()
+}
+
+/// Cuts an iterator into chunks of [`CHUNK`] and hands each, with the index of its first
+/// sample, to `f`: the serial form of [`in_chunks`] for samples that cannot be read by index.
+pub(crate) fn each_chunk<I: Iterator<Item = [f64; 3]>>(samples: I, mut f: impl FnMut(ChunkIter<'_, I>, usize)) {
+    let mut rest = samples.peekable();
+    let mut start = 0;
+    while rest.peek().is_some() {
+        f(rest.by_ref().take(CHUNK), start);
+        start += CHUNK;
+    }
+}
+
+/// One chunk of an iterator (see [`each_chunk`]).
+pub(crate) type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;

@@ -1,0 +1,109 @@
+//! The calibration model h_c = M (h_r − b): the [`Calibration`], its construction from an
+//! ellipsoid or from constants, and applying it.
+//!
+//! Conventions, everywhere a number leaves this crate: column vectors; `matrix` is M stored
+//! row-major (`matrix[i][j]` multiplies component j of the input to give component i); the
+//! offset b is subtracted before M is applied; all quantities are in the units of the samples.
+
+use nalgebra::{Matrix3, SymmetricEigen};
+
+use crate::choice::{FitKind, MatrixForm, Method};
+use crate::ellipsoid::Ellipsoid;
+use crate::error::Error;
+use crate::executor::Samples;
+use crate::math;
+use crate::quality::{self, Quality};
+
+/// A magnetometer calibration: h_c = M (h_r − b), with |h_c| = B in every orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Calibration {
+    /// M, row-major, applied to column vectors.
+    pub matrix: [[f64; 3]; 3],
+    /// b, the hard-iron offset, subtracted before M (sample units).
+    pub offset: [f64; 3],
+    /// B, the field magnitude the calibrated vectors have (sample units).
+    pub field: f64,
+    /// How it was found.
+    pub method: Method,
+    /// The ellipsoid kind fitted.
+    pub fit: FitKind,
+    /// Figures on the calibration data; `None` when built from constants or an ellipsoid.
+    pub quality: Option<Quality>,
+}
+
+impl Calibration {
+    /// A calibration from its constants (say, stored in flash): M row-major, b and B in sample
+    /// units; method ellipsoid, full fit, no figures.
+    pub const fn new(matrix: [[f64; 3]; 3], offset: [f64; 3], field: f64) -> Self {
+        Self { matrix, offset, field, method: Method::Ellipsoid, fit: FitKind::Full, quality: None }
+    }
+
+    /// The identity calibration (M = I, b = 0) for a field of magnitude `field`.
+    pub const fn identity(field: f64) -> Self {
+        Self::new([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3], field)
+    }
+
+    /// The calibration that maps `ellipsoid` onto the sphere of radius `field`.
+    pub fn from_ellipsoid(ellipsoid: &Ellipsoid, fit: FitKind, form: MatrixForm, field: f64) -> Result<Self, Error> {
+        let a = Matrix3::from_fn(|i, j| ellipsoid.shape[i][j]);
+        let unit = match form {
+            // With A = L Lᵀ, U = Lᵀ is upper triangular and |U y|² = yᵀ A y.
+            MatrixForm::Cholesky => {
+                a.cholesky().ok_or(Error::SolverFailed { step: "the Cholesky factor of the ellipsoid" })?.l().transpose()
+            }
+            MatrixForm::Symmetric => {
+                let eig = SymmetricEigen::new(a);
+                let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));
+                eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose()
+            }
+        };
+        let m = unit * field;
+        let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)]));
+        Ok(Self { fit, ..Self::new(matrix, ellipsoid.center, field) })
+    }
+
+    /// h_c = M (h_r − b) for one sample.
+    #[inline]
+    pub fn apply(&self, raw: [f64; 3]) -> [f64; 3] {
+        let y = [raw[0] - self.offset[0], raw[1] - self.offset[1], raw[2] - self.offset[2]];
+        let m = &self.matrix;
+        [
+            m[0][0] * y[0] + m[0][1] * y[1] + m[0][2] * y[2],
+            m[1][0] * y[0] + m[1][1] * y[1] + m[1][2] * y[2],
+            m[2][0] * y[0] + m[2][1] * y[1] + m[2][2] * y[2],
+        ]
+    }
+
+    /// Calibrates `raw` into `out`, without allocating. Both slices must be as long: otherwise
+    /// [`Error::LengthMismatch`] and `out` is untouched.
+    pub fn apply_to(&self, raw: &[[f64; 3]], out: &mut [[f64; 3]]) -> Result<(), Error> {
+        if raw.len() != out.len() {
+            return Err(Error::LengthMismatch { input: raw.len(), output: out.len() });
+        }
+        for (o, &r) in out.iter_mut().zip(raw) {
+            *o = self.apply(r);
+        }
+        Ok(())
+    }
+
+    /// Calibrates every sample in place.
+    pub fn apply_in_place(&self, samples: &mut [[f64; 3]]) {
+        for s in samples {
+            *s = self.apply(*s);
+        }
+    }
+
+    /// Measures this calibration on `samples`: |h| before and after, coverage, and the
+    /// coverage warning for the fit kind (threshold `min_coverage`, or the kind's default).
+    pub fn assess<I: IntoIterator<Item = [f64; 3]>>(&self, samples: I, min_coverage: Option<f64>) -> Quality {
+        let a = quality::assess_iter(self.matrix, self.offset, samples.into_iter(), &quality::keep_all);
+        a.quality(self.fit, self.field, min_coverage)
+    }
+
+    /// [`assess`](Self::assess) on random-access samples, chunks on all cores with `std`; the
+    /// same result to the bit.
+    pub fn assess_samples<S: Samples + ?Sized>(&self, samples: &S, min_coverage: Option<f64>) -> Quality {
+        let a = quality::assess_indexed(self.matrix, self.offset, samples, &quality::keep_all);
+        a.quality(self.fit, self.field, min_coverage)
+    }
+}

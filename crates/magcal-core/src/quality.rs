@@ -1,0 +1,258 @@
+//! How well a calibration does on its samples: the figures of |h| before and after, the
+//! coverage of the sphere of directions, and the warnings (low coverage, a biased median field,
+//! outliers left out). The assessment kernel that measures them in one pass lives here too.
+
+use core::fmt;
+
+use crate::block::{self, Block};
+use crate::choice::FitKind;
+use crate::executor::{self, Samples};
+use crate::math;
+use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
+
+/// Coverage below which a fit kind is not trusted, as a fraction of the sphere's area.
+///
+/// A full fit has 9 unknowns and needs directions on every side; a sphere has 4 and is held by
+/// much less. These are the defaults, not laws: a calibration below them is usually right on the
+/// samples and wrong elsewhere (see the simulator's full-sphere judge).
+pub const fn min_coverage(fit: FitKind) -> f64 {
+    match fit {
+        FitKind::Full => 0.5,
+        FitKind::Diagonal => 0.35,
+        FitKind::Offset => 0.2,
+    }
+}
+
+/// A reason to distrust a calibration that was nevertheless computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Warning {
+    /// The calibrated directions cover less of the sphere than the fit kind needs.
+    LowCoverage {
+        /// Measured coverage, 0..=1.
+        coverage: f64,
+        /// The threshold it fell below.
+        threshold: f64,
+        /// The fit kind asked for.
+        fit: FitKind,
+    },
+    /// The median of the raw norms, used as B, differs from the ellipsoid's mean radius: the
+    /// offset is not small, and the calibrated magnitude is scaled by that much.
+    MedianFieldBiased {
+        /// Median of |h_r|.
+        median: f64,
+        /// Geometric-mean radius of the fitted ellipsoid.
+        mean_radius: f64,
+    },
+    /// Samples were left out as outliers (spikes, dropouts, a magnetic disturbance).
+    Outliers {
+        /// How many.
+        count: usize,
+        /// Out of how many samples.
+        samples: usize,
+        /// Index of the first (0-based, in the input).
+        first: usize,
+        /// Half-width of the band kept, in standard deviations (`outliers::sigmas`).
+        sigmas: f64,
+    },
+}
+
+impl fmt::Display for Warning {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Warning::LowCoverage { coverage, threshold, fit } => write!(
+                f,
+                "low coverage: the samples cover {:.0}% of the sphere of directions, the {fit} fit needs {:.0}%; \
+                 the calibration may be wrong in the orientations not visited (rotate the sensor through more of them)",
+                coverage * 100.0,
+                threshold * 100.0
+            ),
+            Warning::MedianFieldBiased { median, mean_radius } => write!(
+                f,
+                "median field biased: the median of the raw norms ({median:.6}) differs from the fitted mean radius \
+                 ({mean_radius:.6}) by {:.2}%; the offset is not small next to the field",
+                (median / mean_radius - 1.0) * 100.0
+            ),
+            Warning::Outliers { count, samples, first, sigmas } => write!(
+                f,
+                "outliers: {count} of {samples} samples ({:.2}%) left out, their calibrated magnitude more than {sigmas:.1} \
+                 standard deviations from the others' (spikes, dropouts or a magnetic disturbance); the first is sample {first}",
+                count as f64 / samples.max(1) as f64 * 100.0
+            ),
+        }
+    }
+}
+
+/// A short fixed-capacity list of warnings (no allocation).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Warnings {
+    items: [Option<Warning>; 4],
+}
+
+impl Warnings {
+    /// Adds a warning (the list holds every kind once; extra ones are dropped).
+    pub fn push(&mut self, w: Warning) {
+        if let Some(slot) = self.items.iter_mut().find(|s| s.is_none()) {
+            *slot = Some(w);
+        }
+    }
+    /// The warnings, in the order raised.
+    pub fn iter(&self) -> impl Iterator<Item = &Warning> {
+        self.items.iter().flatten()
+    }
+    /// True when there is none.
+    pub fn is_empty(&self) -> bool {
+        self.items[0].is_none()
+    }
+    /// True when the coverage was too low for the fit kind.
+    pub fn low_coverage(&self) -> bool {
+        self.iter().any(|w| matches!(w, Warning::LowCoverage { .. }))
+    }
+}
+
+/// How well a calibration does on a set of samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quality {
+    /// Samples assessed, outliers included.
+    pub samples: usize,
+    /// Samples left out of the fit as repeats of the one before.
+    pub repeats: usize,
+    /// Samples left out of the fit and of the figures as outliers (see `outliers`).
+    pub outliers: usize,
+    /// Whether the algebraic fit was refined to the maximum-likelihood one (see `refine`).
+    pub refined: bool,
+    /// Fraction of the sphere's area (0..=1) covered by the calibrated directions.
+    pub coverage: f64,
+    /// |h_r| of the raw samples (outliers left out).
+    pub before: Metrics,
+    /// |h_c| of the calibrated samples (outliers left out).
+    pub after: Metrics,
+    /// Reasons to distrust the calibration.
+    pub warnings: Warnings,
+}
+
+/// Running figures of one pass: |h| before and after, coverage, outliers left out.
+#[derive(Clone)]
+pub(crate) struct Assessment {
+    pub before: MagnitudeStats,
+    pub after: MagnitudeStats,
+    pub map: CoverageMap,
+    /// Every cell hit: binning stops.
+    full: bool,
+    /// Samples an outlier rule left out, the index of the first, and the rule's half-width in
+    /// standard deviations.
+    pub outliers: usize,
+    pub first_outlier: Option<usize>,
+    pub sigmas: f64,
+}
+
+impl Assessment {
+    pub fn new() -> Self {
+        Self {
+            before: MagnitudeStats::new(),
+            after: MagnitudeStats::new(),
+            map: CoverageMap::new(),
+            full: false,
+            outliers: 0,
+            first_outlier: None,
+            sigmas: 0.0,
+        }
+    }
+
+    /// Adds the assessment of the samples after these.
+    pub fn merge(&mut self, other: &Self) {
+        self.before.merge(&other.before);
+        self.after.merge(&other.after);
+        self.map.merge(&other.map);
+        self.full = self.map.is_full();
+        self.outliers += other.outliers;
+        self.first_outlier = self.first_outlier.or(other.first_outlier);
+        self.sigmas = self.sigmas.max(other.sigmas);
+    }
+
+    /// The figures and warnings of a calibration of kind `fit` onto `field` (the coverage
+    /// threshold `min_coverage`, or the kind's default).
+    pub fn quality(&self, fit: FitKind, field: f64, min_coverage: Option<f64>) -> Quality {
+        let coverage = self.map.fraction();
+        let threshold = min_coverage.unwrap_or(self::min_coverage(fit));
+        let (before, after) = (self.before.finish(field), self.after.finish(field));
+        let samples = before.count + self.outliers;
+        let mut warnings = Warnings::default();
+        if coverage < threshold {
+            warnings.push(Warning::LowCoverage { coverage, threshold, fit });
+        }
+        if let Some(first) = self.first_outlier {
+            warnings.push(Warning::Outliers { count: self.outliers, samples, first, sigmas: self.sigmas });
+        }
+        Quality { samples, repeats: 0, outliers: self.outliers, refined: false, coverage, before, after, warnings }
+    }
+}
+
+/// Leaves a block's outliers out of an assessment: called with each block before it is
+/// assessed and the index of its first sample in the input, it removes what it finds from the
+/// block and counts it in the assessment. [`keep_all`] removes nothing.
+pub(crate) trait DropOutliers: Fn(&mut Block, usize, &mut Assessment) + Sync {}
+impl<F: Fn(&mut Block, usize, &mut Assessment) + Sync> DropOutliers for F {}
+
+/// The [`DropOutliers`] that keeps every sample.
+pub(crate) fn keep_all(_: &mut Block, _: usize, _: &mut Assessment) {}
+
+/// The figures of `samples` under h_c = M (h_r − b), in chunks merged in order (the same bits
+/// as [`assess_indexed`]).
+pub(crate) fn assess_iter<I: Iterator<Item = [f64; 3]>>(m: [[f64; 3]; 3], b: [f64; 3], samples: I, drop: &impl DropOutliers) -> Assessment {
+    let mut total = Assessment::new();
+    executor::each_chunk(samples, |chunk, start| total.merge(&assess_chunk(m, b, chunk, start, drop)));
+    total
+}
+
+/// The figures of random-access `samples`, chunks on all cores with `std`.
+pub(crate) fn assess_indexed<S: Samples + ?Sized>(m: [[f64; 3]; 3], b: [f64; 3], samples: &S, drop: &impl DropOutliers) -> Assessment {
+    let mut total = Assessment::new();
+    let chunk = |start, end| assess_chunk(m, b, (start..end).map(|i| samples.get(i)), start, drop);
+    executor::in_chunks(samples.len(), chunk, |a| total.merge(&a));
+    total
+}
+
+/// One chunk whose first sample is sample `start` of the input.
+fn assess_chunk<I: Iterator<Item = [f64; 3]>>(m: [[f64; 3]; 3], b: [f64; 3], mut samples: I, start: usize, drop: &impl DropOutliers) -> Assessment {
+    let mut a = Assessment::new();
+    let (mut block, mut scratch) = (Block::new(), Block::new());
+    let mut index = start;
+    while block.fill(&mut samples) > 0 {
+        let read = block.len();
+        drop(&mut block, index, &mut a);
+        assess_block(m, b, &block, &mut scratch, &mut a);
+        index += read;
+    }
+    a
+}
+
+/// Adds a block to the figures: |h| before and after h_c = M (h_r − b) (the arithmetic of
+/// `Calibration::apply`), and the cells of the calibrated directions until every cell is
+/// hit (from then on the coverage is 1 whatever follows, and the counts per cell are not part
+/// of the result). `cal` is scratch space for the calibrated block.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a: &mut Assessment) {
+    let n = block.len();
+    let (x, y, z) = (&block.x[..n], &block.y[..n], &block.z[..n]);
+    let (cx, cy, cz) = (&mut cal.x[..n], &mut cal.y[..n], &mut cal.z[..n]);
+    let mut norms = [0.0; block::LEN];
+    for i in 0..n {
+        norms[i] = math::sqrt(x[i] * x[i] + y[i] * y[i] + z[i] * z[i]);
+    }
+    a.before.push_slice(&norms[..n]);
+    for i in 0..n {
+        let d = [x[i] - b[0], y[i] - b[1], z[i] - b[2]];
+        cx[i] = m[0][0] * d[0] + m[0][1] * d[1] + m[0][2] * d[2];
+        cy[i] = m[1][0] * d[0] + m[1][1] * d[1] + m[1][2] * d[2];
+        cz[i] = m[2][0] * d[0] + m[2][1] * d[1] + m[2][2] * d[2];
+        norms[i] = math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
+    }
+    a.after.push_slice(&norms[..n]);
+    if !a.full {
+        for i in 0..n {
+            a.map.push_with_norm([cx[i], cy[i], cz[i]], norms[i]);
+        }
+        a.full = a.map.is_full();
+    }
+}
