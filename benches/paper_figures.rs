@@ -199,8 +199,11 @@ fn main() {
 
 /// Two panels (PTP, variance); for each method at σ = 0.3 nT, in-sample (thick) and full-sphere
 /// (thin, triangles).
-fn plot(path: &str, grid: &[(&str, f64, Vec<(f64, Figures)>)]) -> Result<(), Box<dyn std::error::Error>> {
-    let grid: Vec<&(&str, f64, Vec<(f64, Figures)>)> = grid.iter().filter(|(_, s, _)| *s == 0.3).collect();
+/// One method at one noise level: its name, σ, and the figures per coverage.
+type Series = (&'static str, f64, Vec<(f64, Figures)>);
+
+fn plot(path: &str, grid: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
+    let grid: Vec<&Series> = grid.iter().filter(|(_, s, _)| *s == 0.3).collect();
     plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"))
         .map_err(|_| "cannot load the embedded font")?;
     if let Some(dir) = std::path::Path::new(path).parent() {

@@ -155,24 +155,29 @@ class Simulation(NamedTuple):
 
 def simulate(
     *,
-    coverage: float = 1.0,
-    samples: int = 20_000,
+    coverage: Optional[float] = None,
+    samples: Optional[int] = None,
     duration: Optional[float] = None,
-    rotation: float = 1.0,
-    noise: float = 0.1,
-    rate: float = 250.0,
+    rotation: Optional[float] = None,
+    noise: Optional[float] = None,
+    rate: Optional[float] = None,
     bandwidth: Optional[float] = None,
     lsb: Optional[float] = None,
-    field: float = 44_000.0,
-    seed: int = 1,
+    field: Optional[float] = None,
+    seed: Optional[int] = None,
 ) -> Simulation:
     """Simulate a paper-typical fluxgate (gains within 0.5 %, axes within 1 deg, offsets within
-    10 nT) in a field of `field` nT: a uniform low-discrepancy cap of `coverage` of the sphere
-    with `samples` samples, or, with `duration` (s), hand-like tumbling at `rotation` rev/s.
-    noise: sigma per axis (nT); rate: ADC Hz; bandwidth: first-order sensor cut-off (Hz);
-    lsb: quantisation step (nT). Same seed, same samples."""
-    t, x, d, truth = _magcal._simulate(float(coverage), int(samples), duration, float(rotation), float(noise),
-                                       float(rate), bandwidth, lsb, float(field), int(seed))
+    10 nT) in a field of `field` nT (default 44,000): a uniform low-discrepancy cap of `coverage`
+    of the sphere (default 1) with `samples` samples (default 20,000), or, with `duration` (s),
+    hand-like tumbling at `rotation` rev/s (default 1). noise: sigma per axis (nT, default 0.1);
+    rate: ADC Hz (default 250); bandwidth: first-order sensor cut-off (Hz, default none); lsb:
+    quantisation step (nT, default none); seed: default 1. The defaults are the core's, the
+    same as ``magcal-cli simulate``'s. Same seed, same samples."""
+    given = {
+        "coverage": coverage, "samples": samples, "duration": duration, "rotation": rotation, "noise": noise,
+        "rate": rate, "bandwidth": bandwidth, "lsb": lsb, "field": field, "seed": seed,
+    }
+    t, x, d, truth = _magcal._simulate({k: v for k, v in given.items() if v is not None})
     return Simulation(t, x, d, truth)
 
 

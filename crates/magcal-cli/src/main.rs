@@ -126,7 +126,7 @@ const GEOMETRIC: Options = Options::DEFAULT;
 const NETWORK: NetworkOptions = NetworkOptions::DEFAULT;
 
 /// A help text with the core's default.
-fn help(text: &str, default: impl std::fmt::Display) -> String {
+pub(crate) fn help(text: &str, default: impl std::fmt::Display) -> String {
     format!("{text} [default: {default}]")
 }
 

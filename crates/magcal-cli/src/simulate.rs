@@ -5,48 +5,44 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use magcal_core::document::{self, CalibrationDocument};
-use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, simulate};
+use magcal_core::simulation::{Scenario, simulate};
 
+use crate::help;
 use crate::output::{self, AtomicFile};
 
-/// Options of `magcal-cli simulate`.
+/// Options of `magcal-cli simulate`; every default is the core's (`Scenario::DEFAULT`).
 #[derive(clap::Args)]
 pub struct SimulateArgs {
-    /// Fraction of the sphere's area covered uniformly (static orientations, low-discrepancy).
-    #[arg(long, conflicts_with = "duration")]
+    #[arg(long, conflicts_with = "duration", help = help("Fraction of the sphere's area covered uniformly (static orientations, low-discrepancy)", D.coverage))]
     coverage: Option<f64>,
-    /// Number of samples of a coverage run.
-    #[arg(long, default_value_t = 20_000, conflicts_with = "duration")]
-    samples: usize,
+    #[arg(long, conflicts_with = "duration", help = help("Number of samples of a coverage run", D.samples))]
+    samples: Option<usize>,
     /// Duration in seconds of a hand-like tumbling run (instead of a coverage run).
     #[arg(long)]
     duration: Option<f64>,
-    /// Angular speed of the tumbling, revolutions per second.
-    #[arg(long, default_value_t = 1.0, requires = "duration")]
-    rotation: f64,
-    /// White noise σ per axis, nT.
-    #[arg(long, default_value_t = 0.1)]
-    noise: f64,
-    /// ADC sample rate, Hz.
-    #[arg(long, default_value_t = 250.0)]
-    rate: f64,
+    #[arg(long, requires = "duration", help = help("Angular speed of the tumbling, revolutions per second", D.rotation))]
+    rotation: Option<f64>,
+    #[arg(long, help = help("White noise sigma per axis, nT", D.noise))]
+    noise: Option<f64>,
+    #[arg(long, help = help("ADC sample rate, Hz", D.rate))]
+    rate: Option<f64>,
     /// Sensor bandwidth (first-order), Hz; none by default.
     #[arg(long)]
     bandwidth: Option<f64>,
     /// Quantisation step, nT; none by default.
     #[arg(long)]
     lsb: Option<f64>,
-    /// Field magnitude |B|, nT (inclined 60° down).
-    #[arg(long, default_value_t = 44_000.0)]
-    field: f64,
-    /// Seed of the sensor's errors, the trajectory and the noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[arg(long, help = help("Field magnitude |B|, nT (inclined 60 degrees down)", D.field))]
+    field: Option<f64>,
+    #[arg(long, help = help("Seed of the sensor's errors, the trajectory and the noise", D.seed))]
+    seed: Option<u64>,
     /// Output log: FILE.csv (columns t,x,y,z, nT) or FILE.mcap (sensor_msgs/msg/MagneticField on
     /// /imu/mag, in tesla). The truth goes to FILE's stem + .truth.json.
     #[arg(short, long)]
     output: PathBuf,
 }
+
+const D: Scenario = Scenario::DEFAULT;
 
 /// Runs the simulation and writes the log and its truth.
 pub fn run(args: &SimulateArgs) -> Result<()> {
@@ -54,16 +50,19 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if ext != "csv" && ext != "mcap" {
         bail!("{}: unsupported output format {ext:?}: expected a .csv or .mcap file", args.output.display());
     }
-    let sensor = Sensor {
-        bandwidth: args.bandwidth.unwrap_or(f64::INFINITY),
-        lsb: args.lsb.unwrap_or(0.0),
-        ..Sensor::fluxgate(args.seed, args.noise)
+    let scenario = Scenario {
+        coverage: args.coverage.unwrap_or(D.coverage),
+        samples: args.samples.unwrap_or(D.samples),
+        duration: args.duration.or(D.duration),
+        rotation: args.rotation.unwrap_or(D.rotation),
+        noise: args.noise.unwrap_or(D.noise),
+        rate: args.rate.unwrap_or(D.rate),
+        bandwidth: args.bandwidth.or(D.bandwidth),
+        lsb: args.lsb.or(D.lsb),
+        field: args.field.unwrap_or(D.field),
+        seed: args.seed.unwrap_or(D.seed),
     };
-    let trajectory = match args.duration {
-        Some(duration) => Trajectory::Tumble { rev_per_s: args.rotation, duration },
-        None => Trajectory::Coverage { coverage: args.coverage.unwrap_or(1.0), samples: args.samples },
-    };
-    let settings = Settings { sensor, field: earth_field(args.field), trajectory, rate: args.rate, seed: args.seed };
+    let settings = scenario.settings();
     let sim = simulate(&settings).context("cannot simulate")?;
 
     let truth_path = truth_path(&args.output);
@@ -97,7 +96,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     output::write_atomically(&truth_path, truth.to_json().as_bytes())?;
     let mut err = std::io::stderr().lock();
-    let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), args.rate, truth_path.display());
+    let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), settings.rate, truth_path.display());
     Ok(())
 }
 

@@ -25,6 +25,9 @@ use crate::choice::FitKind;
 use crate::error::{Degeneracy, Error};
 use crate::math;
 
+/// A solver for the eigenvector of a symmetric 10×10 matrix with the smallest eigenvalue.
+type SmallestEigenvector = fn(&[[f64; 10]; 10]) -> Result<[f64; 10], Error>;
+
 /// The solid { x : (x − c)ᵀ A (x − c) = 1 }, A symmetric positive definite, in sample units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ellipsoid {
@@ -373,7 +376,7 @@ impl EllipsoidAccumulator {
         self.fit_with(kind, solver)
     }
 
-    fn fit_with(&self, kind: FitKind, smallest: fn(&[[f64; 10]; 10]) -> Result<[f64; 10], Error>) -> Result<Ellipsoid, Error> {
+    fn fit_with(&self, kind: FitKind, smallest: SmallestEigenvector) -> Result<Ellipsoid, Error> {
         let need = kind.unknowns();
         if self.count < need {
             return Err(Error::TooFewSamples { got: self.count, need, fit: kind });
@@ -531,7 +534,7 @@ mod tests {
 
     #[test]
     fn four_at_a_time_equals_one_by_one() {
-        let pts: alloc::vec::Vec<[f64; 3]> = shell([3.0, -1.0, 2.0], SKEW, 103).collect();
+        let pts: Vec<[f64; 3]> = shell([3.0, -1.0, 2.0], SKEW, 103).collect();
         let mut fast = EllipsoidAccumulator::new();
         fast.extend(&pts).unwrap();
         let mut slow = EllipsoidAccumulator::new();
@@ -546,7 +549,7 @@ mod tests {
     fn vector_kernel_keeps_the_documented_order_to_the_bit() {
         // The order `add_block` documents, written as plain scalar loops: whichever instruction
         // set the kernel was dispatched to on this machine must give exactly these bits.
-        let pts: alloc::vec::Vec<[f64; 3]> = shell([310.0, -120.0, 45.0], SKEW, 1003).collect();
+        let pts: Vec<[f64; 3]> = shell([310.0, -120.0, 45.0], SKEW, 1003).collect();
         let o = pts[0];
         let mut sums = [0.0; MOMENTS];
         for block in pts.chunks(block::LEN) {

@@ -47,7 +47,7 @@ pub(crate) fn in_chunks<T: Send>(n: usize, work: impl Fn(usize, usize) -> T + Sy
 
 /// The results of `run(0..chunks)` on `threads` threads, in chunk order.
 #[cfg(feature = "std")]
-fn on_threads<T: Send>(chunks: usize, threads: usize, run: &(impl Fn(usize) -> T + Sync)) -> std::vec::Vec<T> {
+fn on_threads<T: Send>(chunks: usize, threads: usize, run: &(impl Fn(usize) -> T + Sync)) -> Vec<T> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::vec::Vec;
     let next = AtomicUsize::new(0);

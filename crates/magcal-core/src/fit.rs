@@ -15,7 +15,6 @@ use crate::choice::{FieldReference, FitKind, MatrixForm};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 use crate::error::Error;
 use crate::executor::{self, ChunkIter, Samples};
-use crate::math;
 use crate::model::Calibration;
 use crate::outliers::{self, Rule};
 use crate::quality::{self, Assessment, Warning};
@@ -198,9 +197,9 @@ where
 #[cfg(feature = "alloc")]
 fn fit_smoothed<I: Iterator<Item = [f64; 3]>>(samples: I, options: &Options) -> Result<Calibration, Error> {
     let mut avg = crate::filter::MovingAverage::new(options.window)?;
-    let mut smoothed = alloc::vec::Vec::new();
+    let mut smoothed = Vec::new();
     for (i, x) in samples.enumerate() {
-        if !math::is_finite3(x) {
+        if !crate::math::is_finite3(x) {
             return Err(Error::NonFinite { index: i });
         }
         smoothed.extend(avg.push(x));

@@ -346,6 +346,23 @@ impl CoverageMap {
     }
 }
 
+/// Median of |h| (the mean of the two middle values for an even count; NaN for none).
+#[cfg(feature = "alloc")]
+pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
+    let mut norms: Vec<f64> = samples.map(math::norm).collect();
+    let n = norms.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let (_, &mut upper, _) = norms.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        upper
+    } else {
+        let lower = norms[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lower + upper)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -428,22 +445,5 @@ mod tests {
         assert!((m.ptp - 0.6).abs() < 1e-9);
         let rms = libm::sqrt(xs.iter().map(|x| (x - 44_000.0) * (x - 44_000.0)).sum::<f64>() / 5.0);
         assert!((m.rms_error - rms).abs() < 1e-9);
-    }
-}
-
-/// Median of |h| (the mean of the two middle values for an even count; NaN for none).
-#[cfg(feature = "alloc")]
-pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
-    let mut norms: alloc::vec::Vec<f64> = samples.map(math::norm).collect();
-    let n = norms.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    let (_, &mut upper, _) = norms.select_nth_unstable_by(n / 2, f64::total_cmp);
-    if n % 2 == 1 {
-        upper
-    } else {
-        let lower = norms[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        0.5 * (lower + upper)
     }
 }

@@ -80,50 +80,50 @@ pub enum Optimizer {
 
 crate::choice::choice!(Optimizer, "optimizer", { Adam => "adam", Sgd => "sgd" });
 
-/// Settings of the network calibration. Defaults in brackets.
+/// Settings of the network calibration, each with its default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NetworkOptions {
     /// What the network is trained on [`Targets::Magnitude`].
     pub targets: Targets,
     /// Step rule [`Optimizer::Adam`].
     pub optimizer: Optimizer,
-    /// Epochs (passes over the training split) per round [300].
+    /// Epochs (passes over the training split) per round (default: 300).
     pub epochs: usize,
-    /// Gradient steps per round at least [3000]: small logs get more epochs, since the
+    /// Gradient steps per round at least (default: 3000): small logs get more epochs, since the
     /// optimiser needs steps, not passes.
     pub min_steps: usize,
-    /// Samples per gradient step [1024].
+    /// Samples per gradient step (default: 1024).
     pub batch_size: usize,
     /// Initial step size in normalised units [`None`: for Adam 1e-3 from the magnitude mode's
     /// sphere-fit start and 1e-2 from the random start of the other modes; for SGD 0.05, near
     /// the stable limit of momentum 0.9 on these normalised losses].
     pub learning_rate: Option<f64>,
-    /// The step size at the end of a round, as a fraction of the initial one [1e-3].
+    /// The step size at the end of a round, as a fraction of the initial one (default: 1e-3).
     pub final_rate_ratio: f64,
-    /// Hidden neurons dropped on dropout epochs [0 = no dropout; the paper: 2].
+    /// Hidden neurons dropped on dropout epochs (default: 0 = no dropout; the paper: 2).
     pub dropout_count: usize,
-    /// Dropout on every epoch that is a multiple of this [30].
+    /// Dropout on every epoch that is a multiple of this (default: 30).
     pub dropout_period: usize,
-    /// Fraction of the samples held out for validation and early stopping [0.1].
+    /// Fraction of the samples held out for validation and early stopping (default: 0.1).
     pub validation: f64,
-    /// Stop a round after this many epochs without a better validation loss [100]; 0 = never.
+    /// Stop a round after this many epochs without a better validation loss (default: 100); 0 = never.
     pub patience: usize,
-    /// Re-projection rounds of [`Targets::Reprojected`] [20].
+    /// Re-projection rounds of [`Targets::Reprojected`] (default: 20).
     pub rounds: usize,
     /// Reference field B [`FieldReference::MeanRadius`]: for `Magnitude` the geometric-mean
     /// radius of the full ellipsoid fit, as the geometric method uses (the starting sphere's
     /// radius when that fit fails); for `Paper` and `Reprojected` the median of the raw norms
     /// (the paper's choice). `Value(B)` overrides both; `Median` forces the median.
     pub field: FieldReference,
-    /// Moving-average window in samples applied before training; 0 or 1 = off [0].
+    /// Moving-average window in samples applied before training; 0 or 1 = off (default: 0).
     pub window: usize,
-    /// Seed of the split, the initial weights, the batch order and the dropout [0].
+    /// Seed of the split, the initial weights, the batch order and the dropout (default: 0).
     pub seed: u64,
     /// Train on the samples the geometric method keeps, leaving out the outliers it finds
-    /// ([`crate::outliers`]), and measure the figures without them [true].
+    /// ([`crate::outliers`]), and measure the figures without them (default: true).
     pub reject_outliers: bool,
     /// Leave out of training a sample bit-identical to the one before it, as the geometric fit
-    /// does [true]. The figures still count every sample.
+    /// does (default: true). The figures still count every sample.
     pub skip_repeats: bool,
     /// Coverage (0..=1) below which the low-coverage warning is raised [`None`: the full fit's
     /// default, 0.5, as for the geometric method].

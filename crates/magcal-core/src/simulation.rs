@@ -144,13 +144,74 @@ impl Default for Settings {
     /// The paper's Earth field (44,000 nT, inclined 60° down), a seeded fluxgate with σ = 0.1 nT,
     /// full coverage with 20,000 samples at 250 Hz.
     fn default() -> Self {
-        Self {
-            sensor: Sensor::fluxgate(1, 0.1),
-            field: earth_field(44_000.0),
-            trajectory: Trajectory::Coverage { coverage: 1.0, samples: 20_000 },
-            rate: 250.0,
-            seed: 1,
+        Scenario::DEFAULT.settings()
+    }
+}
+
+/// The run the front ends offer (`magcal-cli simulate`, `magcal.simulate`), in flat settings:
+/// a paper-typical fluxgate ([`Sensor::fluxgate`]) in the Earth field ([`earth_field`]), turned
+/// over a uniform cap or tumbled by hand. [`Scenario::DEFAULT`] holds the defaults of both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scenario {
+    /// Fraction of the sphere's area covered by a static coverage run (default: 1.0).
+    pub coverage: f64,
+    /// Samples of a coverage run (default: 20,000).
+    pub samples: usize,
+    /// Duration in seconds of a hand-like tumbling run instead (default: none, a coverage run).
+    pub duration: Option<f64>,
+    /// Angular speed of the tumbling, revolutions per second (default: 1.0).
+    pub rotation: f64,
+    /// White noise σ per axis, nT (default: 0.1).
+    pub noise: f64,
+    /// ADC sample rate, Hz (default: 250).
+    pub rate: f64,
+    /// First-order sensor bandwidth, Hz (default: unlimited).
+    pub bandwidth: Option<f64>,
+    /// Quantisation step, nT (default: none).
+    pub lsb: Option<f64>,
+    /// Field magnitude |B|, nT, inclined 60° down (default: 44,000).
+    pub field: f64,
+    /// Seed of the sensor's errors, the trajectory and the noise (default: 1).
+    pub seed: u64,
+}
+
+impl Scenario {
+    /// The defaults.
+    pub const DEFAULT: Self = Self {
+        coverage: 1.0,
+        samples: 20_000,
+        duration: None,
+        rotation: 1.0,
+        noise: 0.1,
+        rate: 250.0,
+        bandwidth: None,
+        lsb: None,
+        field: 44_000.0,
+        seed: 1,
+    };
+
+    /// The simulation's settings.
+    pub fn settings(&self) -> Settings {
+        Settings {
+            sensor: Sensor {
+                bandwidth: self.bandwidth.unwrap_or(f64::INFINITY),
+                lsb: self.lsb.unwrap_or(0.0),
+                ..Sensor::fluxgate(self.seed, self.noise)
+            },
+            field: earth_field(self.field),
+            trajectory: match self.duration {
+                Some(duration) => Trajectory::Tumble { rev_per_s: self.rotation, duration },
+                None => Trajectory::Coverage { coverage: self.coverage, samples: self.samples },
+            },
+            rate: self.rate,
+            seed: self.seed,
         }
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self::DEFAULT
     }
 }
 

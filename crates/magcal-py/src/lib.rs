@@ -6,7 +6,7 @@
 
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions};
-use magcal_core::simulation::{self, Sensor, Settings, Trajectory};
+use magcal_core::simulation::{self, Scenario};
 use magcal_core::{Calibration, Choice, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter};
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -400,32 +400,32 @@ fn _moving_average<'py>(py: Python<'py>, samples: PyReadonlyArray2<'py, f64>, wi
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).
+/// Settings left out (or None) take the core's defaults (`Scenario::DEFAULT`).
 #[pyfunction]
-#[pyo3(signature = (coverage, samples, duration, rotation, noise, rate, bandwidth, lsb, field, seed))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[pyo3(signature = (settings=None))]
+#[allow(clippy::type_complexity)]
 fn _simulate<'py>(
     py: Python<'py>,
-    coverage: f64,
-    samples: usize,
-    duration: Option<f64>,
-    rotation: f64,
-    noise: f64,
-    rate: f64,
-    bandwidth: Option<f64>,
-    lsb: Option<f64>,
-    field: f64,
-    seed: u64,
+    settings: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, PyCalibration)> {
-    let settings = Settings {
-        sensor: Sensor { bandwidth: bandwidth.unwrap_or(f64::INFINITY), lsb: lsb.unwrap_or(0.0), ..Sensor::fluxgate(seed, noise) },
-        field: simulation::earth_field(field),
-        trajectory: match duration {
-            Some(duration) => Trajectory::Tumble { rev_per_s: rotation, duration },
-            None => Trajectory::Coverage { coverage, samples },
-        },
-        rate,
-        seed,
-    };
+    let mut s = Scenario::DEFAULT;
+    for (key, value) in settings.into_iter().flat_map(|d| d.iter()) {
+        let key: String = key.extract()?;
+        match key.as_str() {
+            "coverage" => s.coverage = value.extract()?,
+            "samples" => s.samples = value.extract()?,
+            "duration" => s.duration = Some(value.extract()?),
+            "rotation" => s.rotation = value.extract()?,
+            "noise" => s.noise = value.extract()?,
+            "rate" => s.rate = value.extract()?,
+            "bandwidth" => s.bandwidth = Some(value.extract()?),
+            "lsb" => s.lsb = Some(value.extract()?),
+            "field" => s.field = value.extract()?,
+            "seed" => s.seed = value.extract()?,
+            other => return Err(PyTypeError::new_err(format!("simulate() got an unknown setting {other:?}"))),
+        }
+    }
+    let settings = s.settings();
     let sim = py.detach(|| simulation::simulate(&settings)).map_err(core_err)?;
     let rows = |v: &[[f64; 3]]| Array2::from_shape_vec((v.len(), 3), v.iter().flatten().copied().collect()).expect("rows of 3");
     Ok((

@@ -90,7 +90,7 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
             }
         };
         count += 1;
-        if count % 65_536 == 0 {
+        if count.is_multiple_of(65_536) {
             spinner.set_message(format!("{count} messages"));
         }
         let id = msg.header.channel_id;
@@ -191,7 +191,7 @@ fn json_decoder(first: &[u8], given: Option<&[String; 3]>) -> Option<Decoder> {
     let value: serde_json::Value = serde_json::from_slice(first).ok()?;
     ["/magnetic_field", ""].iter().find_map(|prefix| {
         let p = ["x", "y", "z"].map(|a| format!("{prefix}/{a}"));
-        p.iter().all(|q| value.pointer(q).is_some_and(|v| v.is_number())).then(|| Decoder::Json(p))
+        p.iter().all(|q| value.pointer(q).is_some_and(|v| v.is_number())).then_some(Decoder::Json(p))
     })
 }
 
@@ -250,7 +250,7 @@ pub fn encode_magnetic_field(stamp_ns: i64, frame_id: &str, v: [f64; 3], out: &m
     out.extend_from_slice(&((frame_id.len() + 1) as u32).to_le_bytes());
     out.extend_from_slice(frame_id.as_bytes());
     out.push(0);
-    while (out.len() - 4) % 8 != 0 {
+    while !(out.len() - 4).is_multiple_of(8) {
         out.push(0);
     }
     for c in v {
