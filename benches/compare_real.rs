@@ -10,7 +10,11 @@ use magcal_testsuite::real::LOGS;
 
 fn method(name: &str, samples: &[[f64; 3]]) -> Result<Calibration, Error> {
     let net = |targets, dropout_count| {
-        network::calibrate(samples, &NetworkOptions { targets, dropout_count, ..NetworkOptions::default() }, &mut |_| {})
+        network::calibrate(
+            samples,
+            &NetworkOptions { targets, dropout_count, ..NetworkOptions::default() },
+            &mut |_| {},
+        )
     };
     match name {
         "geometric" => calibrate(samples, &Options::default()),

@@ -15,8 +15,8 @@
 
 use std::time::Instant;
 
-use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, full_sphere, simulate};
 use magcal_core::network::{self, NetworkOptions, Targets};
+use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, full_sphere, simulate};
 use magcal_core::{Calibration, Error, Options, calibrate, filter};
 use plotters::prelude::*;
 
@@ -27,7 +27,8 @@ const SEEDS: u64 = 3;
 const METHODS: [&str; 4] = ["geometric", "network (magnitude)", "network (paper)", "network (reprojected)"];
 
 fn run_method(method: &str, samples: &[[f64; 3]]) -> Result<Calibration, Error> {
-    let net = |targets| network::calibrate(samples, &NetworkOptions { targets, ..NetworkOptions::default() }, &mut |_| {});
+    let net =
+        |targets| network::calibrate(samples, &NetworkOptions { targets, ..NetworkOptions::default() }, &mut |_| {});
     match method {
         "geometric" => calibrate(samples, &Options::default()),
         "network (magnitude)" => net(Targets::Magnitude),
@@ -114,7 +115,9 @@ fn main() {
     let sigmas = [0.1, 0.3];
     let mut grid = Vec::new();
     println!("### Figs. 7–8: every method against coverage (mean of {SEEDS} seeds)\n");
-    println!("| method | coverage | σ nT | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT | full-sphere variance nT² | failed |");
+    println!(
+        "| method | coverage | σ nT | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT | full-sphere variance nT² | failed |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for method in METHODS {
         for &sigma in &sigmas {
@@ -138,7 +141,9 @@ fn main() {
     }
 
     println!("\n### Table I trend: two minutes of tumbling at 1 rev/s, σ = 0.1 nT (seed 1)\n");
-    println!("| bandwidth | sampling | 0.1 s average | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT | samples |");
+    println!(
+        "| bandwidth | sampling | 0.1 s average | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT | samples |"
+    );
     println!("|---|---|---|---|---|---|---|");
     for bandwidth in [5.0, 1000.0] {
         for rate in [250.0, 3000.0] {
@@ -157,7 +162,13 @@ fn main() {
                     Ok(cal) => {
                         let q = cal.quality.unwrap();
                         let full = full_sphere(&cal, &settings.sensor, FIELD);
-                        format!("{} | {} | {} | {}", fmt(q.after.ptp, 1), fmt(q.after.variance, 1), fmt(full.ptp, 1), q.samples)
+                        format!(
+                            "{} | {} | {} | {}",
+                            fmt(q.after.ptp, 1),
+                            fmt(q.after.variance, 1),
+                            fmt(full.ptp, 1),
+                            q.samples
+                        )
                     }
                     Err(e) => format!("failed: {e} | | | "),
                 };
@@ -167,7 +178,9 @@ fn main() {
     }
 
     println!("\n### When the 0.1 s average pays off: 1 kHz sensor sampled at 3 kHz, two minutes (seed 1)\n");
-    println!("| rotation | σ per sample nT | 0.1 s average | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT |");
+    println!(
+        "| rotation | σ per sample nT | 0.1 s average | in-sample PTP nT | in-sample variance nT² | full-sphere PTP nT |"
+    );
     println!("|---|---|---|---|---|---|");
     for rev_per_s in [1.0, 0.1] {
         for sigma in [0.1, 3.0] {
@@ -217,7 +230,10 @@ fn plot(path: &str, grid: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
         ("PTP of |h_c| (nT)", (|f: &Figures| (f.ptp, f.full_ptp)) as fn(&Figures) -> (f64, f64)),
         ("variance of |h_c| (nT²)", |f: &Figures| (f.variance, f.full_variance)),
     ]) {
-        let values: Vec<f64> = grid.iter().flat_map(|(_, _, r)| r.iter().filter(|(_, f)| f.ok > 0).flat_map(|(_, f)| [pick(f).0, pick(f).1])).collect();
+        let values: Vec<f64> = grid
+            .iter()
+            .flat_map(|(_, _, r)| r.iter().filter(|(_, f)| f.ok > 0).flat_map(|(_, f)| [pick(f).0, pick(f).1]))
+            .collect();
         let lo = values.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6) / 2.0;
         // Headroom above the data for the legend.
         let hi = values.iter().copied().fold(0.0, f64::max) * 50.0;
@@ -227,7 +243,11 @@ fn plot(path: &str, grid: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(5.0..105.0, (lo..hi).log_scale())?;
-        chart.configure_mesh().x_desc("coverage of the sphere (%)").y_label_formatter(&|v| format!("{v:.2e}")).draw()?;
+        chart
+            .configure_mesh()
+            .x_desc("coverage of the sphere (%)")
+            .y_label_formatter(&|v| format!("{v:.2e}"))
+            .draw()?;
         for ((method, _, row), colour) in grid.iter().map(|g| (g.0, g.1, &g.2)).zip(colours) {
             let ok: Vec<&(f64, Figures)> = row.iter().filter(|(_, f)| f.ok > 0).collect();
             let sample: Vec<(f64, f64)> = ok.iter().map(|(c, f)| (c * 100.0, pick(f).0)).collect();

@@ -38,8 +38,18 @@ pub mod real {
 
     /// Every real log.
     pub const LOGS: [RealLog; 7] = [
-        RealLog { file: "qmc5883l-tomisuarez/filtered_raw_data.csv", skip: 3, columns: [0, 1, 2], cv_reference: Some(0.0280) },
-        RealLog { file: "qmc5883l-tomisuarez/noisy_raw_data.csv", skip: 3, columns: [0, 1, 2], cv_reference: Some(0.0619) },
+        RealLog {
+            file: "qmc5883l-tomisuarez/filtered_raw_data.csv",
+            skip: 3,
+            columns: [0, 1, 2],
+            cv_reference: Some(0.0280),
+        },
+        RealLog {
+            file: "qmc5883l-tomisuarez/noisy_raw_data.csv",
+            skip: 3,
+            columns: [0, 1, 2],
+            cv_reference: Some(0.0619),
+        },
         RealLog { file: "ck-explorer/acc_mag_log.csv", skip: 1, columns: [3, 4, 5], cv_reference: Some(0.0126) },
         RealLog { file: "broad-03/slow_rotation_C.csv", skip: 1, columns: [1, 2, 3], cv_reference: Some(0.0168) },
         RealLog { file: "bazhin/mag_out.txt", skip: 0, columns: [0, 1, 2], cv_reference: Some(0.0206) },
@@ -57,8 +67,11 @@ pub mod real {
                 .skip(self.skip)
                 .filter(|l| !l.trim().is_empty())
                 .map(|l| {
-                    let f: Vec<f64> =
-                        l.split(|c: char| c == ',' || c.is_whitespace()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+                    let f: Vec<f64> = l
+                        .split(|c: char| c == ',' || c.is_whitespace())
+                        .filter(|s| !s.is_empty())
+                        .map(|s| s.parse().unwrap())
+                        .collect();
                     self.columns.map(|c| f[c])
                 })
                 .collect()

@@ -54,7 +54,10 @@ fn paper_targets_keep_the_raw_direction_error_and_reprojection_removes_it() {
     let paper = train(&sim.samples, &NetworkOptions { targets: Targets::Paper, ..NetworkOptions::default() });
     let reproj = train(&sim.samples, &NetworkOptions { targets: Targets::Reprojected, ..NetworkOptions::default() });
     let (p, r) = (paper.quality.unwrap().after, reproj.quality.unwrap().after);
-    eprintln!("full coverage: paper PTP {:.1} nT std {:.2}; reprojected PTP {:.2} std {:.4}; geometric std {geo:.4}", p.ptp, p.std, r.ptp, r.std);
+    eprintln!(
+        "full coverage: paper PTP {:.1} nT std {:.2}; reprojected PTP {:.2} std {:.4}; geometric std {geo:.4}",
+        p.ptp, p.std, r.ptp, r.std
+    );
     assert!(p.std > 100.0 * geo, "paper targets should not reach the geometric fit: {} vs {geo}", p.std);
     assert!(r.std < 1.1 * geo, "reprojected {} vs geometric {geo}", r.std);
 }
@@ -94,13 +97,17 @@ fn the_papers_dropout_is_available_and_measured() {
 #[test]
 fn bad_options_and_data_are_refused() {
     let (_, sim) = fluxgate_run(7, 0.3, 1.0, 200);
-    let e = network::calibrate(&sim.samples, &NetworkOptions { epochs: 0, ..NetworkOptions::default() }, &mut |_| {}).unwrap_err();
+    let e = network::calibrate(&sim.samples, &NetworkOptions { epochs: 0, ..NetworkOptions::default() }, &mut |_| {})
+        .unwrap_err();
     assert!(e.to_string().contains("epochs"), "{e}");
     let e = network::calibrate(&sim.samples[..5], &NetworkOptions::default(), &mut |_| {}).unwrap_err();
     assert!(e.to_string().contains("too few samples"), "{e}");
     let mut bad = sim.samples.clone();
     bad[17][1] = f64::NAN;
-    assert_eq!(network::calibrate(&bad, &NetworkOptions::default(), &mut |_| {}).unwrap_err().to_string(), "sample 17 is not finite (NaN or infinity)");
+    assert_eq!(
+        network::calibrate(&bad, &NetworkOptions::default(), &mut |_| {}).unwrap_err().to_string(),
+        "sample 17 is not finite (NaN or infinity)"
+    );
 }
 
 #[test]
@@ -116,7 +123,11 @@ fn the_network_trains_without_the_outliers_the_geometric_method_finds() {
     let net = train(&samples, &NetworkOptions::default());
     let q = net.quality.unwrap();
     assert_eq!((q.outliers, q.samples), (11, 20_000));
-    assert!(q.warnings.iter().any(|w| matches!(w, magcal_core::Warning::Outliers { first: 100, .. })), "{:?}", q.warnings);
+    assert!(
+        q.warnings.iter().any(|w| matches!(w, magcal_core::Warning::Outliers { first: 100, .. })),
+        "{:?}",
+        q.warnings
+    );
     assert!((q.after.std / 0.1 - 1.0).abs() < 0.05, "std {}", q.after.std);
     assert!(full_sphere(&net, &sensor, FIELD).ptp < 0.1);
 }

@@ -102,7 +102,10 @@ fn a_short_rotation_after_a_long_rest_is_kept() {
     let rest = sim.samples[0];
     let log = |rest_sigma: f64| -> Vec<[f64; 3]> {
         let mut noise = gaussian(8, rest_sigma);
-        (0..90_000).map(|_| [rest[0] + noise(), rest[1] + noise(), rest[2] + noise()]).chain(sim.samples.iter().copied()).collect()
+        (0..90_000)
+            .map(|_| [rest[0] + noise(), rest[1] + noise(), rest[2] + noise()])
+            .chain(sim.samples.iter().copied())
+            .collect()
     };
     // The same sensor noise at rest and in motion: nothing is left out.
     let cal = calibrate(&log(SIGMA), &Options::default()).unwrap();
@@ -146,13 +149,13 @@ fn refusals_stay_refusals() {
     }
 }
 
-
 #[test]
 fn a_sensor_at_rest_is_refused_as_not_a_shell() {
     // Noise about one reading points every way from a sphere fit's centre: the coverage looks
     // complete, so the refusal must give the real reason.
     let mut noise = gaussian(11, SIGMA);
-    let samples: Vec<[f64; 3]> = (0..5_000).map(|_| [21_000.0 + noise(), -3_000.0 + noise(), 38_000.0 + noise()]).collect();
+    let samples: Vec<[f64; 3]> =
+        (0..5_000).map(|_| [21_000.0 + noise(), -3_000.0 + noise(), 38_000.0 + noise()]).collect();
     match calibrate(&samples, &Options::default()) {
         Err(e @ Error::NotAShell { coverage, spread }) => {
             assert!(coverage >= 0.5 && spread > 0.3, "{e}");

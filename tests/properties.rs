@@ -1,8 +1,8 @@
 //! Properties of the geometric calibration that hold for any sensor and any data:
 //! units, shifts, sample order, streaming against batch, merged halves.
 
-use magcal_core::{Calibration, Choice, Ellipsoid, EllipsoidAccumulator, FitKind, Options, calibrate};
 use magcal_core::simulation::cap_directions;
+use magcal_core::{Calibration, Choice, Ellipsoid, EllipsoidAccumulator, FitKind, Options, calibrate};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use proptest::prelude::*;
 
@@ -10,7 +10,10 @@ use proptest::prelude::*;
 /// iron), offsets up to 1.5 radii, a deterministic wobble of 0.1 % of the radius as noise;
 /// read in `n` directions over the whole sphere.
 fn case(seed: u64, n: usize, radius: f64) -> (Vec<[f64; 3]>, f64) {
-    let s = |k: u64| ((seed.wrapping_mul(6364136223846793005).wrapping_add(k.wrapping_mul(1442695040888963407)) >> 33) % 1000) as f64 / 1000.0;
+    let s = |k: u64| {
+        ((seed.wrapping_mul(6364136223846793005).wrapping_add(k.wrapping_mul(1442695040888963407)) >> 33) % 1000) as f64
+            / 1000.0
+    };
     let g = [
         [0.5 + 1.5 * s(1), 0.2 * (s(2) - 0.5), 0.2 * (s(3) - 0.5)],
         [0.0, 0.5 + 1.5 * s(4), 0.2 * (s(5) - 0.5)],

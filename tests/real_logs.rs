@@ -15,7 +15,13 @@ fn calibrate_files_reach_the_reference_cv() {
         let cal = calibrate(&log.read(), &Options::default()).unwrap_or_else(|e| panic!("{}: {e}", log.file));
         let q = cal.quality.unwrap();
         let cv = q.after.cv();
-        eprintln!("{}: cv {:.4}% (reference {:.2}%), coverage {:.0}%", log.file, 100.0 * cv, 100.0 * cv_ref, 100.0 * q.coverage);
+        eprintln!(
+            "{}: cv {:.4}% (reference {:.2}%), coverage {:.0}%",
+            log.file,
+            100.0 * cv,
+            100.0 * cv_ref,
+            100.0 * q.coverage
+        );
         // The reference is rounded to 0.01 %: allow that rounding on top of the 2 %.
         assert!(cv <= cv_ref * 1.02 + 0.00005, "{}: cv {cv} against {cv_ref}", log.file);
         assert!(q.warnings.is_empty(), "{}: {:?}", log.file, q.warnings);
@@ -31,7 +37,9 @@ fn refuse_files_are_refused_with_their_reason() {
                 assert!(e.to_string().contains("% of the sphere"), "{e}");
             }
             Err(e) => assert!(matches!(e, Error::Degenerate { .. }), "{}: unexpected {e}", log.file),
-            Ok(cal) => assert!(cal.quality.unwrap().warnings.low_coverage(), "{}: calibrated without a warning", log.file),
+            Ok(cal) => {
+                assert!(cal.quality.unwrap().warnings.low_coverage(), "{}: calibrated without a warning", log.file)
+            }
         }
     }
 }

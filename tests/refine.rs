@@ -13,7 +13,9 @@ fn with(refine: Refinement) -> Options {
 fn refinement_rescues_partial_coverage() {
     // Mean full-sphere RMS error of |h_c| − B over four seeds, algebraic against refined.
     eprintln!("coverage  samples  noise/B  algebraic nT  refined nT");
-    for (coverage, n, noise) in [(1.0, 50_000, 0.03), (0.6, 50_000, 0.03), (0.4, 2_000, 0.01), (0.25, 2_000, 0.01), (0.25, 50_000, 0.03)] {
+    for (coverage, n, noise) in
+        [(1.0, 50_000, 0.03), (0.6, 50_000, 0.03), (0.4, 2_000, 0.01), (0.25, 2_000, 0.01), (0.25, 50_000, 0.03)]
+    {
         let (mut algebraic, mut refined) = (0.0, 0.0);
         for seed in 1..=4 {
             let (sensor, sim) = fluxgate_run(seed, noise * FIELD, coverage, n);
@@ -24,7 +26,11 @@ fn refinement_rescues_partial_coverage() {
             // In-sample, the refined fit's spread is the noise itself, to four standard errors of
             // a deviation estimated from n samples (1/√(2n) each).
             let tolerance = 4.0 / (2.0 * n as f64).sqrt();
-            assert!((r.quality.unwrap().after.cv() / noise - 1.0).abs() < tolerance, "cv {}", r.quality.unwrap().after.cv());
+            assert!(
+                (r.quality.unwrap().after.cv() / noise - 1.0).abs() < tolerance,
+                "cv {}",
+                r.quality.unwrap().after.cv()
+            );
             algebraic += full_sphere(&a, &sensor, FIELD).rms_error / 4.0;
             refined += full_sphere(&r, &sensor, FIELD).rms_error / 4.0;
         }
@@ -61,7 +67,9 @@ fn refinement_keeps_the_fit_kind_and_the_same_bits_on_every_path() {
         assert_eq!(a, calibrate_iter(sim.samples.iter().copied(), &options).unwrap());
         let m = a.matrix;
         match fit {
-            FitKind::Offset => assert!(m[0][1] == 0.0 && m[0][2] == 0.0 && m[1][2] == 0.0 && m[0][0] == m[1][1] && m[1][1] == m[2][2]),
+            FitKind::Offset => {
+                assert!(m[0][1] == 0.0 && m[0][2] == 0.0 && m[1][2] == 0.0 && m[0][0] == m[1][1] && m[1][1] == m[2][2])
+            }
             FitKind::Diagonal => assert!(m[0][1] == 0.0 && m[0][2] == 0.0 && m[1][2] == 0.0),
             FitKind::Full => assert!(m[1][0] == 0.0 && m[2][0] == 0.0 && m[2][1] == 0.0),
         }

@@ -9,7 +9,12 @@ fn norm(v: [f64; 3]) -> f64 {
 }
 
 fn coverage_settings(coverage: f64, samples: usize, noise: f64) -> Settings {
-    Settings { sensor: Sensor::fluxgate(4, noise), trajectory: Trajectory::Coverage { coverage, samples }, seed: 4, ..Settings::default() }
+    Settings {
+        sensor: Sensor::fluxgate(4, noise),
+        trajectory: Trajectory::Coverage { coverage, samples },
+        seed: 4,
+        ..Settings::default()
+    }
 }
 
 #[test]
@@ -17,7 +22,8 @@ fn coverage_is_the_fraction_asked_for() {
     for coverage in [0.1, 0.26, 0.6, 1.0] {
         let sim = simulate(&coverage_settings(coverage, 20_000, 0.0)).unwrap();
         // Directions recovered from the samples through the true calibration.
-        let dirs: Vec<[f64; 3]> = sim.samples.iter().map(|&x| sim.truth.apply(x)).map(|h| h.map(|c| c / norm(h))).collect();
+        let dirs: Vec<[f64; 3]> =
+            sim.samples.iter().map(|&x| sim.truth.apply(x)).map(|h| h.map(|c| c / norm(h))).collect();
         // The cap's extent: area fraction (1 − min z) / 2.
         let min_z = dirs.iter().map(|d| d[2]).fold(f64::INFINITY, f64::min);
         let extent = (1.0 - min_z) / 2.0;
@@ -72,7 +78,11 @@ fn tumbling_turns_at_the_rate_asked_and_the_bandwidth_lags() {
     assert_eq!(wide.samples.len(), 60_000);
     // The field direction in the sensor frame turns at |ω × d|: on average (π/4)·ω for an axis
     // at a random angle to the field.
-    let turned: f64 = wide.directions.windows(2).map(|w| (w[0][0] * w[1][0] + w[0][1] * w[1][1] + w[0][2] * w[1][2]).min(1.0).acos()).sum();
+    let turned: f64 = wide
+        .directions
+        .windows(2)
+        .map(|w| (w[0][0] * w[1][0] + w[0][1] * w[1][1] + w[0][2] * w[1][2]).min(1.0).acos())
+        .sum();
     let rev_per_s = turned / 60.0 / (2.0 * std::f64::consts::PI) / (std::f64::consts::PI / 4.0);
     assert!((rev_per_s - 1.0).abs() < 0.1, "measured {rev_per_s} rev/s");
     // The directions visit most of the sphere in a minute.

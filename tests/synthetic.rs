@@ -14,7 +14,10 @@ fn full_fit_reaches_the_noise_at_full_coverage() {
         let cal = calibrate(&sim.samples, &Options::default()).unwrap();
         let q = cal.quality.unwrap();
         let full = full_sphere(&cal, &sensor, FIELD).ptp;
-        eprintln!("seed {seed}: full-sphere PTP {full:.4} nT, in-sample std {:.4} nT, PTP {:.3} nT", q.after.std, q.after.ptp);
+        eprintln!(
+            "seed {seed}: full-sphere PTP {full:.4} nT, in-sample std {:.4} nT, PTP {:.3} nT",
+            q.after.std, q.after.ptp
+        );
         assert!(full < 0.05, "seed {seed}: full-sphere PTP {full} nT");
         // In-sample: the spread of |h_c| is the radial noise, σ.
         assert!((q.after.std / SIGMA - 1.0).abs() < 0.02, "seed {seed}: std {} nT", q.after.std);
@@ -61,7 +64,8 @@ fn reference_field_choices() {
 fn simpler_kinds_fit_simpler_sensors() {
     // A sphere-shaped sensor (offset only): the offset fit recovers it to the noise.
     let sensor = Sensor { gains: [1.0; 3], angles: [0.0; 3], ..Sensor::fluxgate(11, SIGMA) };
-    let settings = Settings { sensor, trajectory: Trajectory::Coverage { coverage: 1.0, samples: 10_000 }, ..Settings::default() };
+    let settings =
+        Settings { sensor, trajectory: Trajectory::Coverage { coverage: 1.0, samples: 10_000 }, ..Settings::default() };
     let samples = simulate(&settings).unwrap().samples;
     for &fit in FitKind::ALL {
         let cal = calibrate(&samples, &Options { fit, ..Options::default() }).unwrap();
@@ -127,7 +131,14 @@ fn threaded_slices_and_serial_iterators_give_the_same_bits() {
 #[test]
 fn a_non_finite_sample_is_named_by_its_index_on_every_path() {
     let clean = fluxgate_run(14, SIGMA, 1.0, 140_000).1.samples;
-    for (at, bad) in [(0, f64::NAN), (3, f64::INFINITY), (255, f64::NEG_INFINITY), (256, f64::NAN), (65_537, f64::NAN), (139_999, f64::INFINITY)] {
+    for (at, bad) in [
+        (0, f64::NAN),
+        (3, f64::INFINITY),
+        (255, f64::NEG_INFINITY),
+        (256, f64::NAN),
+        (65_537, f64::NAN),
+        (139_999, f64::INFINITY),
+    ] {
         for axis in 0..3 {
             let mut samples = clean.clone();
             samples[at][axis] = bad;

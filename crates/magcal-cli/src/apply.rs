@@ -62,7 +62,11 @@ pub fn run(args: &ApplyArgs) -> Result<()> {
     if let (Some(a), Some(b)) = (&cal_units, &log.units)
         && a != b
     {
-        bail!("{}: the calibration is in {a} but {} is in {b}; calibrate this log's units", args.calibration.display(), args.log.display());
+        bail!(
+            "{}: the calibration is in {a} but {} is in {b}; calibrate this log's units",
+            args.calibration.display(),
+            args.log.display()
+        );
     }
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
@@ -96,7 +100,13 @@ fn write_csv(path: &Path, log: &Log, calibrated: &[[f64; 3]]) -> Result<()> {
             Some(t) => {
                 w.write_record(["t", "x", "y", "z", "magnitude"])?;
                 for (t, v) in t.iter().zip(calibrated) {
-                    w.write_record([seconds(*t), v[0].to_string(), v[1].to_string(), v[2].to_string(), norm(*v).to_string()])?;
+                    w.write_record([
+                        seconds(*t),
+                        v[0].to_string(),
+                        v[1].to_string(),
+                        v[2].to_string(),
+                        norm(*v).to_string(),
+                    ])?;
                 }
             }
             None => {
@@ -111,7 +121,14 @@ fn write_csv(path: &Path, log: &Log, calibrated: &[[f64; 3]]) -> Result<()> {
     file.commit()
 }
 
-fn write_mcap(path: &Path, source: &Path, log: &Log, calibrated: &[[f64; 3]], rate: Option<f64>, quiet: bool) -> Result<()> {
+fn write_mcap(
+    path: &Path,
+    source: &Path,
+    log: &Log,
+    calibrated: &[[f64; 3]],
+    rate: Option<f64>,
+    quiet: bool,
+) -> Result<()> {
     let stamps: Vec<i64> = match (&log.time_ns, rate.or(log.declared_rate)) {
         (Some(t), _) => t.clone(),
         (None, Some(r)) if r > 0.0 => (0..calibrated.len()).map(|i| (i as f64 * 1e9 / r).round() as i64).collect(),
@@ -122,7 +139,10 @@ fn write_mcap(path: &Path, source: &Path, log: &Log, calibrated: &[[f64; 3]], ra
         Some(s) => s,
         None => {
             if !quiet {
-                let _ = writeln!(std::io::stderr(), "warning: the log's units are unknown; MagneticField values are written as they are, not in tesla");
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "warning: the log's units are unknown; MagneticField values are written as they are, not in tesla"
+                );
             }
             1.0
         }

@@ -77,7 +77,8 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
     let units = doc.units.as_deref();
     let (m, b, field) = (&cal.matrix, cal.offset, cal.field);
     let u = units.unwrap_or("the log's units");
-    let convention = "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
+    let convention =
+        "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
     Ok(match form {
         Form::CHeader => format!(
             "/* magcal calibration from {source}.\n * {convention}.\n * Offset and field in {u}; |h_c| = MAGCAL_FIELD in every orientation. */\n\
@@ -171,7 +172,9 @@ mod tests {
         let s = symmetric(&m);
         assert!((s[0][1] - s[1][0]).abs() < 1e-12 && (s[1][2] - s[2][1]).abs() < 1e-12);
         for y in [[1.0, 0.0, 0.0], [0.3, -0.7, 0.2], [0.0, 0.5, 0.5]] {
-            let n = |a: &[[f64; 3]; 3]| (0..3).map(|i| (0..3).map(|j| a[i][j] * y[j]).sum::<f64>().powi(2)).sum::<f64>().sqrt();
+            let n = |a: &[[f64; 3]; 3]| {
+                (0..3).map(|i| (0..3).map(|j| a[i][j] * y[j]).sum::<f64>().powi(2)).sum::<f64>().sqrt()
+            };
             assert!((n(&m) - n(&s)).abs() < 1e-12);
         }
     }

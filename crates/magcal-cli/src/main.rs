@@ -18,7 +18,9 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, Warning, filter};
+use magcal_core::{
+    Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, Warning, filter,
+};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -199,7 +201,11 @@ impl CalibrateArgs {
     fn settings(&self, window: usize) -> Result<Settings> {
         let method = self.method.unwrap_or_default();
         let given = |name: &'static str, set: bool| set.then_some(name);
-        let geometric_only = [given("--fit", self.fit.is_some()), given("--matrix", self.matrix.is_some()), given("--refine", self.refine.is_some())];
+        let geometric_only = [
+            given("--fit", self.fit.is_some()),
+            given("--matrix", self.matrix.is_some()),
+            given("--refine", self.refine.is_some()),
+        ];
         let network_only = [
             given("--targets", self.targets.is_some()),
             given("--epochs", self.epochs.is_some()),
@@ -215,7 +221,9 @@ impl CalibrateArgs {
         let (foreign, which) = match method {
             Method::Ellipsoid => (network_only.iter().flatten().next(), "network"),
             Method::Network => (geometric_only.iter().flatten().next(), "ellipsoid"),
-            Method::Truth => bail!("--method truth is the true calibration of a simulated sensor, not a way to find one: expected ellipsoid or network"),
+            Method::Truth => bail!(
+                "--method truth is the true calibration of a simulated sensor, not a way to find one: expected ellipsoid or network"
+            ),
         };
         if let Some(flag) = foreign {
             bail!("{flag} applies to --method {which} only, not to --method {method}");
@@ -312,7 +320,11 @@ fn sig(v: f64) -> String {
 
 /// Trains the network with a progress bar on stderr when it is a terminal (indicatif draws
 /// nothing otherwise).
-fn train_with_progress(samples: &[[f64; 3]], o: &NetworkOptions, quiet: bool) -> Result<Calibration, magcal_core::Error> {
+fn train_with_progress(
+    samples: &[[f64; 3]],
+    o: &NetworkOptions,
+    quiet: bool,
+) -> Result<Calibration, magcal_core::Error> {
     let rounds = if o.targets == Targets::Reprojected { o.rounds } else { 1 };
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((rounds * o.epochs) as u64) };
     let mut length = 0;
@@ -373,4 +385,3 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         let _ = writeln!(err, "  warning: {w}");
     }
 }
-

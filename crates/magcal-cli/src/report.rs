@@ -41,7 +41,12 @@ fn thin<T: Copy>(v: &[T]) -> Vec<T> {
 fn register_font() -> Result<()> {
     static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *FONT.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../../../assets/DejaVuSans.ttf")).is_ok()
+        plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../../../assets/DejaVuSans.ttf"),
+        )
+        .is_ok()
     });
     if ok { Ok(()) } else { bail!("cannot load the embedded font") }
 }
@@ -59,7 +64,11 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             cal.quality = Some(cal.assess(log.samples.iter().copied(), None));
             (cal, p.display().to_string())
         }
-        None => (magcal_core::calibrate(&log.samples, &Options::default()).with_context(|| format!("{name}: cannot calibrate"))?, "the default geometric fit".into()),
+        None => (
+            magcal_core::calibrate(&log.samples, &Options::default())
+                .with_context(|| format!("{name}: cannot calibrate"))?,
+            "the default geometric fit".into(),
+        ),
     };
     register_font()?;
     let html = page(&name, &source, &log, &cal).map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
@@ -104,9 +113,23 @@ fn page(name: &str, source: &str, log: &Log, cal: &Calibration) -> Result<String
     )?;
     h += "<table><tr><th></th><th>mean</th><th>std</th><th>PTP</th><th>variance</th><th>cv</th></tr>\n";
     for (label, m) in [("|h_r| before", &q.before), ("|h_c| after", &q.after)] {
-        writeln!(h, "<tr><th>{label}</th><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.3} %</td></tr>", m.mean, m.std, m.ptp, m.variance, 100.0 * m.cv())?;
+        writeln!(
+            h,
+            "<tr><th>{label}</th><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.3} %</td></tr>",
+            m.mean,
+            m.std,
+            m.ptp,
+            m.variance,
+            100.0 * m.cv()
+        )?;
     }
-    writeln!(h, "</table>\n<p><b>Field B:</b> {:.6e} {}; <b>coverage:</b> {:.0} % of the sphere of directions.</p>", cal.field, escape(&units), 100.0 * q.coverage)?;
+    writeln!(
+        h,
+        "</table>\n<p><b>Field B:</b> {:.6e} {}; <b>coverage:</b> {:.0} % of the sphere of directions.</p>",
+        cal.field,
+        escape(&units),
+        100.0 * q.coverage
+    )?;
     for w in q.warnings.iter() {
         writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
     }
@@ -132,7 +155,10 @@ fn series(title: &str, xlabel: &str, points: &[(f64, f64)], colour: RGBColor) ->
         let root = SVGBackend::with_string(&mut svg, (1200, 300)).into_drawing_area();
         root.fill(&WHITE)?;
         let pts = thin(points);
-        let (x0, x1) = (pts.first().map_or(0.0, |p| p.0), pts.last().map_or(1.0, |p| p.0).max(pts.first().map_or(0.0, |p| p.0) + 1e-9));
+        let (x0, x1) = (
+            pts.first().map_or(0.0, |p| p.0),
+            pts.last().map_or(1.0, |p| p.0).max(pts.first().map_or(0.0, |p| p.0) + 1e-9),
+        );
         let lo = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
         let hi = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
         let pad = ((hi - lo) * 0.05).max(hi.abs() * 1e-9);
@@ -160,7 +186,12 @@ fn projections(points: &[[f64; 3]], radius: Option<f64>, units: &str, colour: RG
             let (lo, hi) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[k]), b.max(p[k])));
             0.5 * (lo + hi)
         });
-        let half = pts.iter().flat_map(|p| (0..3).map(move |k| (p[k] - centre[k]).abs())).fold(0.0, f64::max).max(radius.unwrap_or(0.0)) * 1.08;
+        let half = pts
+            .iter()
+            .flat_map(|p| (0..3).map(move |k| (p[k] - centre[k]).abs()))
+            .fold(0.0, f64::max)
+            .max(radius.unwrap_or(0.0))
+            * 1.08;
         let half = if half > 0.0 { half } else { 1.0 };
         let (c, r) = if radius.is_some() { ([0.0; 3], half) } else { (centre, half) };
         for (panel, (a, b)) in root.split_evenly((1, 3)).iter().zip([(0usize, 1usize), (0, 2), (1, 2)]) {
@@ -171,13 +202,21 @@ fn projections(points: &[[f64; 3]], radius: Option<f64>, units: &str, colour: RG
                 .x_label_area_size(30)
                 .y_label_area_size(75)
                 .build_cartesian_2d((c[a] - r)..(c[a] + r), (c[b] - r)..(c[b] + r))?;
-            chart.configure_mesh().x_labels(5).y_labels(5).x_label_formatter(&|v| format!("{v:.3e}")).y_label_formatter(&|v| format!("{v:.3e}")).draw()?;
+            chart
+                .configure_mesh()
+                .x_labels(5)
+                .y_labels(5)
+                .x_label_formatter(&|v| format!("{v:.3e}"))
+                .y_label_formatter(&|v| format!("{v:.3e}"))
+                .draw()?;
             chart.draw_series(pts.iter().map(|p| Circle::new((p[a], p[b]), 1, colour.mix(0.5).filled())))?;
             if let Some(radius) = radius {
-                let circle: Vec<(f64, f64)> = (0..=180).map(|i| {
-                    let t = i as f64 / 180.0 * std::f64::consts::TAU;
-                    (radius * t.cos(), radius * t.sin())
-                }).collect();
+                let circle: Vec<(f64, f64)> = (0..=180)
+                    .map(|i| {
+                        let t = i as f64 / 180.0 * std::f64::consts::TAU;
+                        (radius * t.cos(), radius * t.sin())
+                    })
+                    .collect();
                 chart.draw_series(LineSeries::new(circle, RED.stroke_width(1)))?;
             }
         }

@@ -96,7 +96,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     output::write_atomically(&truth_path, truth.to_json().as_bytes())?;
     let mut err = std::io::stderr().lock();
-    let _ = writeln!(err, "{}: {} samples at {} Hz; truth in {}", args.output.display(), sim.samples.len(), settings.rate, truth_path.display());
+    let _ = writeln!(
+        err,
+        "{}: {} samples at {} Hz; truth in {}",
+        args.output.display(),
+        sim.samples.len(),
+        settings.rate,
+        truth_path.display()
+    );
     Ok(())
 }
 

@@ -11,7 +11,8 @@ fn sphere_csv(n: usize, keep: impl Fn([f64; 3]) -> bool) -> String {
     for i in 0..n {
         let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
         let r = (1.0 - z * z).sqrt();
-        let v = [40.0 + 48.0 * r * (golden * i as f64).cos(), -7.0 + 50.0 * r * (golden * i as f64).sin(), 3.0 + 52.0 * z];
+        let v =
+            [40.0 + 48.0 * r * (golden * i as f64).cos(), -7.0 + 50.0 * r * (golden * i as f64).sin(), 3.0 + 52.0 * z];
         if keep([r * (golden * i as f64).cos(), r * (golden * i as f64).sin(), z]) {
             s += &format!("{},{},{}\n", v[0], v[1], v[2]);
         }
@@ -66,7 +67,11 @@ fn bad_input_ends_with_one_clear_line_and_no_output_file() {
         ("words.csv", "time,label\nnoon,north\n".into(), "no numeric rows"),
         ("nan.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,nan,2\n".into(), "line 5, column y"),
         ("cell.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2,north\n".into(), "line 5, column z: \"north\" is not a number"),
-        ("few.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n3,1,2\n0,0,1\n".into(), "too few samples: 5 distinct samples given, the full fit needs at least 9"),
+        (
+            "few.csv",
+            "x,y,z\n1,2,3\n4,5,6\n7,8,9\n3,1,2\n0,0,1\n".into(),
+            "too few samples: 5 distinct samples given, the full fit needs at least 9",
+        ),
         (
             "planar.csv",
             (0..200).fold(String::from("x,y,z\n"), |s, i| {
@@ -101,7 +106,8 @@ fn low_coverage_is_refused_unless_forced() {
     let last = err.lines().last().unwrap();
     assert!(last.contains("refused: low coverage") && last.contains("needs 20%"), "{err}");
     assert!(!output.exists());
-    let forced = run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "--force", "-o", output.to_str().unwrap()]);
+    let forced =
+        run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "--force", "-o", output.to_str().unwrap()]);
     assert!(forced.status.success());
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
     assert!(doc["warnings"][0].as_str().unwrap().starts_with("low coverage"));
@@ -121,31 +127,48 @@ fn options_field_window_and_columns() {
     let input = scratch("full.csv");
     std::fs::write(&input, sphere_csv(2000, |_| true)).unwrap();
     let p = input.to_str().unwrap();
-    let given: serde_json::Value = serde_json::from_slice(&run(&["calibrate", p, "--field", "50", "-q"]).stdout).unwrap();
+    let given: serde_json::Value =
+        serde_json::from_slice(&run(&["calibrate", p, "--field", "50", "-q"]).stdout).unwrap();
     assert_eq!(given["field"], 50.0);
     let no_rate = run(&["calibrate", p, "--window", "0.1"]);
     assert_one_line_error(&no_rate, "--window needs a sample rate");
     let windowed: serde_json::Value =
         serde_json::from_slice(&run(&["calibrate", p, "--window", "0.1", "--rate", "10", "-q"]).stdout).unwrap();
     assert_eq!(windowed["samples"], 2000);
-    let swapped: serde_json::Value = serde_json::from_slice(&run(&["calibrate", p, "--columns", "z,y,x", "-q"]).stdout).unwrap();
+    let swapped: serde_json::Value =
+        serde_json::from_slice(&run(&["calibrate", p, "--columns", "z,y,x", "-q"]).stdout).unwrap();
     assert!((swapped["offset"][0].as_f64().unwrap() - 3.0).abs() < 1e-6, "{}", swapped["offset"]);
 }
 
 #[test]
 fn simulate_writes_a_log_and_its_truth_that_calibrate_recovers() {
     let log = scratch("sim.csv");
-    let out = run(&["simulate", "--coverage", "1", "--samples", "5000", "--noise", "0.1", "--seed", "3", "-o", log.to_str().unwrap()]);
+    let out = run(&[
+        "simulate",
+        "--coverage",
+        "1",
+        "--samples",
+        "5000",
+        "--noise",
+        "0.1",
+        "--seed",
+        "3",
+        "-o",
+        log.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch("sim.truth.json")).unwrap()).unwrap();
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scratch("sim.truth.json")).unwrap()).unwrap();
     assert_eq!(truth["method"], "truth");
     assert_eq!(truth["simulation"]["trajectory"]["coverage"], 1.0);
     assert_eq!(truth["simulation"]["sensor"]["noise_sigma_nT"], 0.1);
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(text.starts_with("t,x,y,z\n"));
     assert_eq!(text.lines().count(), 5001);
-    let cal: serde_json::Value =
-        serde_json::from_slice(&run(&["calibrate", log.to_str().unwrap(), "--field", "44000", "--matrix", "symmetric", "-q"]).stdout).unwrap();
+    let cal: serde_json::Value = serde_json::from_slice(
+        &run(&["calibrate", log.to_str().unwrap(), "--field", "44000", "--matrix", "symmetric", "-q"]).stdout,
+    )
+    .unwrap();
     // The fitted offset is the true one to well under a nT.
     for i in 0..3 {
         let (fit, t) = (cal["offset"][i].as_f64().unwrap(), truth["offset"][i].as_f64().unwrap());

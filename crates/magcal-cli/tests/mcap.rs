@@ -28,11 +28,24 @@ fn every_encoding_and_compression_gives_the_same_calibration() {
     let reference = json(&run(&["calibrate", &fixture("zstd.mcap"), "-q"]));
     assert_eq!(reference["samples"], 400);
     assert_eq!(reference["units"], "T");
-    for name in ["lz4.mcap", "uncompressed.mcap", "big_endian.mcap", "json.mcap", "json_flat.mcap", "no_summary.mcap", "crashed.mcap"] {
+    for name in [
+        "lz4.mcap",
+        "uncompressed.mcap",
+        "big_endian.mcap",
+        "json.mcap",
+        "json_flat.mcap",
+        "no_summary.mcap",
+        "crashed.mcap",
+    ] {
         let doc = json(&run(&["calibrate", &fixture(name), "-q"]));
         assert_eq!(doc["samples"], 400, "{name}");
         for i in 0..3 {
-            assert!(close(&doc["offset"][i], &reference["offset"][i], 1.0, 1e-12), "{name}: {} vs {}", doc["offset"], reference["offset"]);
+            assert!(
+                close(&doc["offset"][i], &reference["offset"][i], 1.0, 1e-12),
+                "{name}: {} vs {}",
+                doc["offset"],
+                reference["offset"]
+            );
         }
         assert!(close(&doc["field"], &reference["field"], 1.0, 1e-12), "{name}");
     }
@@ -42,9 +55,14 @@ fn every_encoding_and_compression_gives_the_same_calibration() {
 fn the_same_rotation_from_csv_and_mcap_gives_the_same_calibration() {
     // data/sample.mcap is tests/data/real/broad-03 (µT) converted to tesla.
     let mcap = json(&run(&["calibrate", repo().join("data/sample.mcap").to_str().unwrap(), "-q"]));
-    let csv = json(&run(&["calibrate", repo().join("tests/data/real/broad-03/slow_rotation_C.csv").to_str().unwrap(), "-q"]));
+    let csv =
+        json(&run(&["calibrate", repo().join("tests/data/real/broad-03/slow_rotation_C.csv").to_str().unwrap(), "-q"]));
     assert_eq!(mcap["samples"], csv["samples"]);
-    let m_norm = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| csv["matrix"][i][j].as_f64().unwrap().powi(2)).sum::<f64>().sqrt();
+    let m_norm = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| csv["matrix"][i][j].as_f64().unwrap().powi(2))
+        .sum::<f64>()
+        .sqrt();
     for i in 0..3 {
         for j in 0..3 {
             let d = (mcap["matrix"][i][j].as_f64().unwrap() - csv["matrix"][i][j].as_f64().unwrap()).abs();
@@ -57,12 +75,32 @@ fn the_same_rotation_from_csv_and_mcap_gives_the_same_calibration() {
 
 #[test]
 fn topics_are_chosen_and_listed() {
-    assert_one_line_error(&run(&["calibrate", &fixture("two_topics.mcap"), "-q"]), "several magnetometer channels: /compass/mag, /imu/mag; choose one with --topic");
-    assert_eq!(json(&run(&["calibrate", &fixture("two_topics.mcap"), "--topic", "/compass/mag", "-q"]))["samples"], 400);
-    assert_one_line_error(&run(&["calibrate", &fixture("two_topics.mcap"), "--topic", "/nope"]), "no topic /nope; the file has: /compass/mag (sensor_msgs/msg/MagneticField, cdr)");
+    assert_one_line_error(
+        &run(&["calibrate", &fixture("two_topics.mcap"), "-q"]),
+        "several magnetometer channels: /compass/mag, /imu/mag; choose one with --topic",
+    );
+    assert_eq!(
+        json(&run(&["calibrate", &fixture("two_topics.mcap"), "--topic", "/compass/mag", "-q"]))["samples"],
+        400
+    );
+    assert_one_line_error(
+        &run(&["calibrate", &fixture("two_topics.mcap"), "--topic", "/nope"]),
+        "no topic /nope; the file has: /compass/mag (sensor_msgs/msg/MagneticField, cdr)",
+    );
     assert_one_line_error(&run(&["calibrate", &fixture("imu_only.mcap")]), "no magnetometer channel");
-    assert_one_line_error(&run(&["calibrate", &fixture("imu_only.mcap"), "--topic", "/imu/data"]), "topic /imu/data holds /imu/data (sensor_msgs/msg/Imu, cdr) messages");
-    let pointers = json(&run(&["calibrate", &fixture("json.mcap"), "--json-pointers", "/magnetic_field/x,/magnetic_field/y,/magnetic_field/z", "--topic", "/mag_nested", "-q"]));
+    assert_one_line_error(
+        &run(&["calibrate", &fixture("imu_only.mcap"), "--topic", "/imu/data"]),
+        "topic /imu/data holds /imu/data (sensor_msgs/msg/Imu, cdr) messages",
+    );
+    let pointers = json(&run(&[
+        "calibrate",
+        &fixture("json.mcap"),
+        "--json-pointers",
+        "/magnetic_field/x,/magnetic_field/y,/magnetic_field/z",
+        "--topic",
+        "/mag_nested",
+        "-q",
+    ]));
     assert_eq!(pointers["samples"], 400);
 }
 
@@ -99,7 +137,11 @@ fn apply_writes_csv_and_mcap_that_read_back() {
     }
     // MCAP out, read back by our own reader: the calibrated topic is a sphere of radius B.
     let mcap_out = scratch("applied.mcap");
-    assert!(run(&["apply", cal.to_str().unwrap(), &fixture("zstd.mcap"), "-o", mcap_out.to_str().unwrap(), "-q"]).status.success());
+    assert!(
+        run(&["apply", cal.to_str().unwrap(), &fixture("zstd.mcap"), "-o", mcap_out.to_str().unwrap(), "-q"])
+            .status
+            .success()
+    );
     let again = json(&run(&["calibrate", mcap_out.to_str().unwrap(), "--topic", "/magcal/magnetic_field", "-q"]));
     assert!(close(&again["before"]["mean"], &serde_json::json!(field), 1.0, 0.01));
     assert!(again["offset"][0].as_f64().unwrap().abs() < 1e-3 * field);
@@ -107,13 +149,23 @@ fn apply_writes_csv_and_mcap_that_read_back() {
     let broken = scratch("broken.json");
     std::fs::write(&broken, "{\"format\": \"magcal/1\"}").unwrap();
     let bad_out = scratch("never.csv");
-    assert_one_line_error(&run(&["apply", broken.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]), "not a magcal calibration JSON (missing field");
+    assert_one_line_error(
+        &run(&["apply", broken.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]),
+        "not a magcal calibration JSON (missing field",
+    );
     assert!(!bad_out.exists());
-    assert_one_line_error(&run(&["apply", "no/such.json", &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]), "cannot read no/such.json");
+    assert_one_line_error(
+        &run(&["apply", "no/such.json", &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]),
+        "cannot read no/such.json",
+    );
     // A calibration in other units than the log is refused.
     let ut = scratch("ut.json");
-    std::fs::write(&ut, std::fs::read_to_string(&cal).unwrap().replace("\"units\": \"T\"", "\"units\": \"uT\"")).unwrap();
-    assert_one_line_error(&run(&["apply", ut.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]), "the calibration is in uT but");
+    std::fs::write(&ut, std::fs::read_to_string(&cal).unwrap().replace("\"units\": \"T\"", "\"units\": \"uT\""))
+        .unwrap();
+    assert_one_line_error(
+        &run(&["apply", ut.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]),
+        "the calibration is in uT but",
+    );
 }
 
 #[test]
@@ -138,18 +190,21 @@ fn export_states_its_convention_in_every_form() {
     }
     // ArduPilot adds its offsets, in milligauss: OFS = -b · 1e7 for a calibration in tesla.
     let ardu = String::from_utf8(run(&["export", cal.to_str().unwrap(), "--as", "ardupilot"]).stdout).unwrap();
-    let ofs_x: f64 = ardu.lines().find(|l| l.starts_with("COMPASS_OFS_X")).unwrap().split(' ').nth(1).unwrap().parse().unwrap();
+    let ofs_x: f64 =
+        ardu.lines().find(|l| l.starts_with("COMPASS_OFS_X")).unwrap().split(' ').nth(1).unwrap().parse().unwrap();
     assert!((ofs_x + doc["offset"][0].as_f64().unwrap() * 1e7).abs() < 1e-9 * ofs_x.abs().max(1.0));
     // MATLAB's A is M transposed.
     let m = String::from_utf8(run(&["export", cal.to_str().unwrap(), "--as", "matlab"]).stdout).unwrap();
     let a_line = m.lines().find(|l| l.starts_with("A = [")).unwrap();
-    let first_row: Vec<f64> = a_line[5..].split(';').next().unwrap().split(',').map(|s| s.trim().parse().unwrap()).collect();
+    let first_row: Vec<f64> =
+        a_line[5..].split(';').next().unwrap().split(',').map(|s| s.trim().parse().unwrap()).collect();
     for j in 0..3 {
         assert!((first_row[j] - doc["matrix"][j][0].as_f64().unwrap()).abs() < 1e-15);
     }
     // Counts cannot become gauss.
     let counts = scratch("counts.json");
-    std::fs::write(&counts, std::fs::read_to_string(&cal).unwrap().replace("\"units\": \"T\"", "\"units\": null")).unwrap();
+    std::fs::write(&counts, std::fs::read_to_string(&cal).unwrap().replace("\"units\": \"T\"", "\"units\": null"))
+        .unwrap();
     assert_one_line_error(&run(&["export", counts.to_str().unwrap(), "--as", "px4"]), "cannot be converted to gauss");
 }
 
@@ -163,14 +218,18 @@ fn report_is_one_self_contained_html_page() {
     assert_eq!(html.matches("<svg").count(), 5, "two time series, two projection rows, one coverage map");
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "no external resources");
     assert!(html.contains("coverage 100 %"));
-    assert_one_line_error(&run(&["report", &fixture("zstd.mcap"), "-o", scratch("r.pdf").to_str().unwrap()]), "expected an .html output file");
+    assert_one_line_error(
+        &run(&["report", &fixture("zstd.mcap"), "-o", scratch("r.pdf").to_str().unwrap()]),
+        "expected an .html output file",
+    );
 }
 
 #[test]
 fn simulate_writes_mcap_in_tesla_with_its_truth() {
     let out = scratch("sim.mcap");
     assert!(run(&["simulate", "--samples", "3000", "--seed", "2", "-o", out.to_str().unwrap()]).status.success());
-    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch("sim.truth.json")).unwrap()).unwrap();
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scratch("sim.truth.json")).unwrap()).unwrap();
     assert_eq!(truth["units"], "T");
     let cal = json(&run(&["calibrate", out.to_str().unwrap(), "-q", "--field", "4.4e-5"]));
     assert_eq!(cal["units"], "T");

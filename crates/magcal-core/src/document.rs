@@ -141,7 +141,9 @@ pub fn simulation_settings(s: &crate::simulation::Settings) -> Value {
     use serde_json::json;
     let sensor = &s.sensor;
     let trajectory = match s.trajectory {
-        Trajectory::Coverage { coverage, samples } => json!({"kind": "coverage", "coverage": coverage, "samples": samples}),
+        Trajectory::Coverage { coverage, samples } => {
+            json!({"kind": "coverage", "coverage": coverage, "samples": samples})
+        }
         Trajectory::Tumble { rev_per_s, duration } => {
             json!({"kind": "tumble", "rev_per_s": rev_per_s, "duration_s": duration})
         }
@@ -294,8 +296,14 @@ mod tests {
         cal.fit = FitKind::Diagonal;
         let text = CalibrationDocument::new(&cal, Some("uT".into())).to_json();
         assert!(text.starts_with("{\n  \"format\": \"magcal/1\",\n  \"model\": \"h_c = M (h_r - b)\",\n"), "{text}");
-        assert!(text.contains("  \"matrix\": [\n    [2.0, 0.5, 0.0],\n    [0.0, 1.0, 0.0],\n    [0.0, 0.0, 1.0]\n  ],\n"), "{text}");
-        assert!(text.contains("  \"offset\": [1.0, -2.0, 0.25],\n") && text.ends_with("\"warnings\": []\n}\n"), "{text}");
+        assert!(
+            text.contains("  \"matrix\": [\n    [2.0, 0.5, 0.0],\n    [0.0, 1.0, 0.0],\n    [0.0, 0.0, 1.0]\n  ],\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("  \"offset\": [1.0, -2.0, 0.25],\n") && text.ends_with("\"warnings\": []\n}\n"),
+            "{text}"
+        );
         assert!(!text.contains("network") && !text.contains("simulation"), "{text}");
         let back = CalibrationDocument::from_json(&text).unwrap();
         assert_eq!(back.calibration().unwrap(), cal);
@@ -306,7 +314,10 @@ mod tests {
         let cal = Calibration::identity(1.0);
         let mut doc = CalibrationDocument::new(&cal, None);
         doc.matrix[1] = [0.0; 3];
-        assert_eq!(doc.calibration(), Err(Error::InvalidDocument { key: "matrix", expected: "an invertible 3x3 matrix" }));
+        assert_eq!(
+            doc.calibration(),
+            Err(Error::InvalidDocument { key: "matrix", expected: "an invertible 3x3 matrix" })
+        );
         let mut doc = CalibrationDocument::new(&cal, None);
         doc.fit = "ful".into();
         assert!(matches!(doc.calibration(), Err(Error::InvalidDocument { key: "fit", .. })));

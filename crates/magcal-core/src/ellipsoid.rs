@@ -163,10 +163,8 @@ struct Normalised {
 }
 
 /// The 10 monomials of the quadric, as exponents: z₁², z₂², z₃², z₁z₂, z₁z₃, z₂z₃, z₁, z₂, z₃, 1.
-const QUADRIC_TERMS: [[u8; 3]; 10] = [
-    [2, 0, 0], [0, 2, 0], [0, 0, 2], [1, 1, 0], [1, 0, 1], [0, 1, 1],
-    [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0],
-];
+const QUADRIC_TERMS: [[u8; 3]; 10] =
+    [[2, 0, 0], [0, 2, 0], [0, 0, 2], [1, 1, 0], [1, 0, 1], [0, 1, 1], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0]];
 
 /// 1, v, v², v³, v⁴ of four lanes (v³ = v²·v, v⁴ = v²·v², as `push` computes them).
 #[inline(always)]
@@ -206,11 +204,30 @@ fn add_power_sums(lanes: &mut [[f64; 4]; MOMENTS], b: &Block, quads: usize, o: [
             }
         }};
     }
-    group!((0, 0, 0, 0), (1, 0, 0, 1), (2, 0, 0, 2), (5, 0, 1, 0), (6, 0, 1, 1), (9, 0, 2, 0), (15, 1, 0, 0), (16, 1, 0, 1), (19, 1, 1, 0));
+    group!(
+        (0, 0, 0, 0),
+        (1, 0, 0, 1),
+        (2, 0, 0, 2),
+        (5, 0, 1, 0),
+        (6, 0, 1, 1),
+        (9, 0, 2, 0),
+        (15, 1, 0, 0),
+        (16, 1, 0, 1),
+        (19, 1, 1, 0)
+    );
     group!((25, 2, 0, 0), (3, 0, 0, 3), (7, 0, 1, 2), (10, 0, 2, 1), (12, 0, 3, 0));
     group!((17, 1, 0, 2), (20, 1, 1, 1), (22, 1, 2, 0), (26, 2, 0, 1), (28, 2, 1, 0), (31, 3, 0, 0));
     group!((4, 0, 0, 4), (8, 0, 1, 3), (11, 0, 2, 2), (13, 0, 3, 1), (14, 0, 4, 0), (18, 1, 0, 3), (21, 1, 1, 2));
-    group!((23, 1, 2, 1), (24, 1, 3, 0), (27, 2, 0, 2), (29, 2, 1, 1), (30, 2, 2, 0), (32, 3, 0, 1), (33, 3, 1, 0), (34, 4, 0, 0));
+    group!(
+        (23, 1, 2, 1),
+        (24, 1, 3, 0),
+        (27, 2, 0, 2),
+        (29, 2, 1, 1),
+        (30, 2, 2, 0),
+        (32, 3, 0, 1),
+        (33, 3, 1, 0),
+        (34, 4, 0, 0)
+    );
 }
 
 /// A point cloud thinner than this fraction of its extent (in any direction) is planar.
@@ -308,11 +325,7 @@ impl EllipsoidAccumulator {
             *self = other.clone();
             return;
         }
-        let d = [
-            other.origin[0] - self.origin[0],
-            other.origin[1] - self.origin[1],
-            other.origin[2] - self.origin[2],
-        ];
+        let d = [other.origin[0] - self.origin[0], other.origin[1] - self.origin[1], other.origin[2] - self.origin[2]];
         let moved = shift(&other.sums, d);
         for (s, m) in self.sums.iter_mut().zip(moved.iter()) {
             *s += m;
@@ -338,9 +351,15 @@ impl EllipsoidAccumulator {
         let mean = [self.origin[0] + d[0], self.origin[1] + d[1], self.origin[2] + d[2]];
 
         let cov = Matrix3::new(
-            m[idx(2, 0, 0)], m[idx(1, 1, 0)], m[idx(1, 0, 1)],
-            m[idx(1, 1, 0)], m[idx(0, 2, 0)], m[idx(0, 1, 1)],
-            m[idx(1, 0, 1)], m[idx(0, 1, 1)], m[idx(0, 0, 2)],
+            m[idx(2, 0, 0)],
+            m[idx(1, 1, 0)],
+            m[idx(1, 0, 1)],
+            m[idx(1, 1, 0)],
+            m[idx(0, 2, 0)],
+            m[idx(0, 1, 1)],
+            m[idx(1, 0, 1)],
+            m[idx(0, 1, 1)],
+            m[idx(0, 0, 2)],
         ) / n;
         let mut spread = SymmetricEigen::new(cov).eigenvalues;
         spread.as_mut_slice().sort_unstable_by(f64::total_cmp);
@@ -360,7 +379,13 @@ impl EllipsoidAccumulator {
         }
 
         let scale = math::sqrt(cov.trace());
-        let inv = [1.0, 1.0 / scale, 1.0 / (scale * scale), 1.0 / (scale * scale * scale), 1.0 / (scale * scale * scale * scale)];
+        let inv = [
+            1.0,
+            1.0 / scale,
+            1.0 / (scale * scale),
+            1.0 / (scale * scale * scale),
+            1.0 / (scale * scale * scale * scale),
+        ];
         for (s, &[a, b, c]) in m.iter_mut().zip(EXPONENTS.iter()) {
             *s *= inv[(a + b + c) as usize] / n;
         }
@@ -450,11 +475,7 @@ fn mat3(a: [[f64; 3]; 3]) -> Matrix3<f64> {
 
 /// Centre and shape of the quadric v (in normalised coordinates), back in sample units.
 fn quadric_to_ellipsoid(v: &[f64; 10], norm: &Normalised) -> Result<Ellipsoid, Error> {
-    let mut q = Matrix3::new(
-        v[0], v[3] / 2.0, v[4] / 2.0,
-        v[3] / 2.0, v[1], v[5] / 2.0,
-        v[4] / 2.0, v[5] / 2.0, v[2],
-    );
+    let mut q = Matrix3::new(v[0], v[3] / 2.0, v[4] / 2.0, v[3] / 2.0, v[1], v[5] / 2.0, v[4] / 2.0, v[5] / 2.0, v[2]);
     let mut p = Vector3::new(v[6], v[7], v[8]) / 2.0;
     let mut r = v[9];
     // The eigenvector's sign is arbitrary: make Q's trace positive.

@@ -102,10 +102,9 @@ pub enum Degeneracy {
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            Error::TooFewSamples { got, need, fit } => write!(
-                f,
-                "too few samples: {got} distinct samples given, the {fit} fit needs at least {need}"
-            ),
+            Error::TooFewSamples { got, need, fit } => {
+                write!(f, "too few samples: {got} distinct samples given, the {fit} fit needs at least {need}")
+            }
             Error::NonFinite { index } => {
                 write!(f, "sample {index} is not finite (NaN or infinity)")
             }
@@ -113,9 +112,7 @@ impl fmt::Display for Error {
                 let what = match shape {
                     Degeneracy::Stationary => "the sensor did not move: all samples are equal",
                     Degeneracy::Line => "the samples lie on a line",
-                    Degeneracy::Plane => {
-                        "the samples lie in a plane (rotate the sensor about more than one axis)"
-                    }
+                    Degeneracy::Plane => "the samples lie in a plane (rotate the sensor about more than one axis)",
                 };
                 write!(f, "degenerate geometry: {what} (thickness/extent {ratio:.3e}, needs > {limit:.0e})")
             }
@@ -155,4 +152,3 @@ impl fmt::Display for Error {
 }
 
 impl core::error::Error for Error {}
-

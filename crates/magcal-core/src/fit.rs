@@ -126,7 +126,10 @@ pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) ->
 /// [`calibrate_samples`], with the outlier rule it settled on (`None` when it kept every
 /// sample): the geometric pre-pass of a method that fits something else (the network trains on
 /// the samples [`outliers::kept`] keeps under it). Without the moving average.
-pub fn calibrate_with_outliers<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<(Calibration, Option<Rule>), Error> {
+pub fn calibrate_with_outliers<S: Samples + ?Sized>(
+    samples: &S,
+    options: &Options,
+) -> Result<(Calibration, Option<Rule>), Error> {
     options.validate()?;
     #[cfg(feature = "alloc")]
     if options.window > 1 {
@@ -248,7 +251,9 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
 ) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
-    let calibrate_from = |ellipsoid: Ellipsoid, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, Ellipsoid), Error> {
+    let calibrate_from = |ellipsoid: Ellipsoid,
+                          kept: Option<(Rule, &Calibration)>|
+     -> Result<(Calibration, Ellipsoid), Error> {
         let field = match options.field {
             FieldReference::MeanRadius => ellipsoid.mean_radius(),
             FieldReference::Value(b) => b,
@@ -265,11 +270,14 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         };
         Ok((Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?, ellipsoid))
     };
-    let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(options.fit)?, kept);
+    let make =
+        |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(options.fit)?, kept);
     let first = match make(&acc, None) {
         // A few samples far out can own the power sums: set them aside and try again.
         Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. })) if options.reject_outliers => {
-            outliers::screen_gross(&samples, options.skip_repeats).and_then(|screened| make(&screened, None).ok()).ok_or(e)
+            outliers::screen_gross(&samples, options.skip_repeats)
+                .and_then(|screened| make(&screened, None).ok())
+                .ok_or(e)
         }
         other => other,
     };

@@ -116,7 +116,14 @@ impl MagnitudeStats {
     /// The figures, with the RMS error measured against `field` (same units as the samples).
     pub fn finish(&self, field: f64) -> Metrics {
         if self.count == 0 {
-            return Metrics { count: 0, mean: f64::NAN, std: f64::NAN, variance: f64::NAN, ptp: f64::NAN, rms_error: f64::NAN };
+            return Metrics {
+                count: 0,
+                mean: f64::NAN,
+                std: f64::NAN,
+                variance: f64::NAN,
+                ptp: f64::NAN,
+                rms_error: f64::NAN,
+            };
         }
         let n = self.count as f64;
         let mean_d = self.sum / n;

@@ -48,9 +48,11 @@ impl Calibration {
         let a = Matrix3::from_fn(|i, j| ellipsoid.shape[i][j]);
         let unit = match form {
             // With A = L Lᵀ, U = Lᵀ is upper triangular and |U y|² = yᵀ A y.
-            MatrixForm::Cholesky => {
-                a.cholesky().ok_or(Error::SolverFailed { step: "the Cholesky factor of the ellipsoid" })?.l().transpose()
-            }
+            MatrixForm::Cholesky => a
+                .cholesky()
+                .ok_or(Error::SolverFailed { step: "the Cholesky factor of the ellipsoid" })?
+                .l()
+                .transpose(),
             MatrixForm::Symmetric => {
                 let eig = SymmetricEigen::new(a);
                 let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));

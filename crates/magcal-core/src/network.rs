@@ -165,7 +165,11 @@ impl NetworkOptions {
         ok(self.epochs >= 1, "epochs", "at least 1")?;
         ok(self.batch_size >= 1, "batch_size", "at least 1")?;
         ok(self.learning_rate.is_none_or(|r| r.is_finite() && r > 0.0), "learning_rate", "a step size > 0")?;
-        ok(self.final_rate_ratio.is_finite() && self.final_rate_ratio > 0.0 && self.final_rate_ratio <= 1.0, "final_rate_ratio", "a fraction in (0, 1]")?;
+        ok(
+            self.final_rate_ratio.is_finite() && self.final_rate_ratio > 0.0 && self.final_rate_ratio <= 1.0,
+            "final_rate_ratio",
+            "a fraction in (0, 1]",
+        )?;
         ok(self.dropout_count <= 4, "dropout_count", "at most 4 of the 6 hidden neurons")?;
         ok(self.dropout_count == 0 || self.dropout_period >= 1, "dropout_period", "at least 1 epoch")?;
         ok((0.0..0.9).contains(&self.validation), "validation", "a fraction in [0, 0.9)")?;
@@ -349,7 +353,11 @@ fn train_round(
     let mut best = (prob.mean_loss(&p, judge), p);
     let mut stale = 0;
     for epoch in 1..=epochs {
-        let (m1, m2) = if o.dropout_count > 0 && epoch % o.dropout_period == 0 { dropout_masks(o.dropout_count, rng) } else { ([1.0; 3], [1.0; 3]) };
+        let (m1, m2) = if o.dropout_count > 0 && epoch % o.dropout_period == 0 {
+            dropout_masks(o.dropout_count, rng)
+        } else {
+            ([1.0; 3], [1.0; 3])
+        };
         train.shuffle(rng);
         let mut sum = 0.0;
         for batch in train.chunks(o.batch_size) {
@@ -360,7 +368,14 @@ fn train_round(
         let loss = sum / train.len() as f64;
         // Without a split the epoch's own training loss judges (no second pass over the data).
         let validation_loss = if valid.is_empty() { loss } else { prob.mean_loss(&p, valid) };
-        progress(Progress { round, rounds: if o.targets == Targets::Reprojected { o.rounds } else { 1 }, epoch, epochs, loss, validation_loss });
+        progress(Progress {
+            round,
+            rounds: if o.targets == Targets::Reprojected { o.rounds } else { 1 },
+            epoch,
+            epochs,
+            loss,
+            validation_loss,
+        });
         if validation_loss < best.0 {
             best = (validation_loss, p);
             stale = 0;
@@ -394,7 +409,11 @@ fn dropout_masks(count: usize, rng: &mut StdRng) -> ([f64; 3], [f64; 3]) {
 ///
 /// `progress` is called once per epoch (a no-op closure is fine). The result's quality figures
 /// are measured over every sample, as for the geometric method.
-pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut dyn FnMut(Progress)) -> Result<Calibration, Error> {
+pub fn calibrate(
+    samples: &[[f64; 3]],
+    options: &NetworkOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Calibration, Error> {
     options.validate()?;
     if let Some(i) = samples.iter().position(|x| !math::is_finite3(*x)) {
         return Err(Error::NonFinite { index: i });
@@ -412,7 +431,9 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
     let all = samples;
     let pre_pass = Options { skip_repeats: options.skip_repeats, refine: Refinement::Off, ..Options::default() };
     let rule = match options.reject_outliers {
-        true => fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?))),
+        true => {
+            fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?)))
+        }
         false => None,
     };
     let repeat = |i: usize, h: [f64; 3]| options.skip_repeats && i > 0 && all[i - 1] == h;
@@ -436,13 +457,18 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
     let sphere_radius = 1.0 / math::sqrt(sphere.shape[0][0]);
     let field = match (options.field, options.targets) {
         (FieldReference::Value(b), _) => b,
-        (FieldReference::MeanRadius, Targets::Magnitude) => acc.fit(FitKind::Full).map_or(sphere_radius, |e| e.mean_radius()),
+        (FieldReference::MeanRadius, Targets::Magnitude) => {
+            acc.fit(FitKind::Full).map_or(sphere_radius, |e| e.mean_radius())
+        }
         _ => median_norm(samples.iter().copied()),
     };
 
     let n = samples.len();
     let mean: [f64; 3] = core::array::from_fn(|k| samples.iter().map(|x| x[k]).sum::<f64>() / n as f64);
-    let spread = math::sqrt(samples.iter().map(|x| (0..3).map(|k| (x[k] - mean[k]) * (x[k] - mean[k])).sum::<f64>()).sum::<f64>() / n as f64);
+    let spread = math::sqrt(
+        samples.iter().map(|x| (0..3).map(|k| (x[k] - mean[k]) * (x[k] - mean[k])).sum::<f64>()).sum::<f64>()
+            / n as f64,
+    );
     let x: Vec<[f64; 3]> = samples.iter().map(|s| core::array::from_fn(|k| (s[k] - mean[k]) / spread)).collect();
 
     let mut rng = StdRng::seed_from_u64(options.seed);
@@ -476,14 +502,26 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
                 samples.to_vec()
             } else {
                 let (a, c) = affine(&p);
-                prob.x.iter().map(|&xn| core::array::from_fn(|k| out_mean[k] + out_scale * ((a * nalgebra::Vector3::from(xn))[k] + c[k]))).collect()
+                prob.x
+                    .iter()
+                    .map(|&xn| {
+                        core::array::from_fn(|k| {
+                            out_mean[k] + out_scale * ((a * nalgebra::Vector3::from(xn))[k] + c[k])
+                        })
+                    })
+                    .collect()
             };
-            let t: Vec<[f64; 3]> = directions.iter().map(|d| {
-                let r = math::norm(*d);
-                d.map(|v| field * v / r)
-            }).collect();
+            let t: Vec<[f64; 3]> = directions
+                .iter()
+                .map(|d| {
+                    let r = math::norm(*d);
+                    d.map(|v| field * v / r)
+                })
+                .collect();
             let tm: [f64; 3] = core::array::from_fn(|k| t.iter().map(|v| v[k]).sum::<f64>() / n as f64);
-            let ts = math::sqrt(t.iter().map(|v| (0..3).map(|k| (v[k] - tm[k]) * (v[k] - tm[k])).sum::<f64>()).sum::<f64>() / n as f64);
+            let ts = math::sqrt(
+                t.iter().map(|v| (0..3).map(|k| (v[k] - tm[k]) * (v[k] - tm[k])).sum::<f64>()).sum::<f64>() / n as f64,
+            );
             if round > 1 {
                 // Keep the map while the output normalisation changes: ỹ' = (s ỹ + μ − μ') / s'.
                 rescale_output(&mut p, out_scale, out_mean, ts, tm);
@@ -498,7 +536,8 @@ pub fn calibrate(samples: &[[f64; 3]], options: &NetworkOptions, progress: &mut 
     // Fold the normalisations back: y = out_scale (A (x − mean)/spread + c) + out_mean.
     let (a, c) = affine(&p);
     let m_net = a * (out_scale / spread);
-    let b_net: [f64; 3] = core::array::from_fn(|k| out_scale * c[k] + out_mean[k] - (m_net * nalgebra::Vector3::from(mean))[k]);
+    let b_net: [f64; 3] =
+        core::array::from_fn(|k| out_scale * c[k] + out_mean[k] - (m_net * nalgebra::Vector3::from(mean))[k]);
     let inv = m_net.try_inverse().ok_or(Error::SolverFailed { step: "inverting the trained network's matrix" })?;
     let offset = core::array::from_fn(|k| -(inv * nalgebra::Vector3::from(b_net))[k]);
     let mut cal = Calibration {

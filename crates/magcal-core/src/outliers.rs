@@ -79,7 +79,13 @@ pub struct Rule {
 impl Rule {
     /// The residuals of `block` under `cal` into `r`; marks its outliers in `out`, returns
     /// how many.
-    pub(crate) fn mark(&self, cal: &Calibration, block: &Block, r: &mut [f64; block::LEN], out: &mut [bool; block::LEN]) -> usize {
+    pub(crate) fn mark(
+        &self,
+        cal: &Calibration,
+        block: &Block,
+        r: &mut [f64; block::LEN],
+        out: &mut [bool; block::LEN],
+    ) -> usize {
         let n = block.len();
         if n == 0 {
             return 0;
@@ -130,7 +136,11 @@ fn for_blocks<I: Iterator<Item = [f64; 3]>>(mut samples: I, mut f: impl FnMut(&B
 
 /// The rule under `cal`: μ and σ of the bulk by iterated sigma clipping, then the block rule.
 /// Returns it with the number of samples it keeps.
-pub(crate) fn clip<I: Iterator<Item = [f64; 3]>>(cal: &Calibration, total: usize, samples: &impl Fn() -> I) -> (Rule, usize) {
+pub(crate) fn clip<I: Iterator<Item = [f64; 3]>>(
+    cal: &Calibration,
+    total: usize,
+    samples: &impl Fn() -> I,
+) -> (Rule, usize) {
     let k = sigmas(total);
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
     let mut inside = usize::MAX;
@@ -231,21 +241,23 @@ pub fn kept_indexed<'a, I: Iterator<Item = [f64; 3]> + 'a>(
     let mut block = Block::new();
     let (mut r, mut out) = ([0.0; block::LEN], [false; block::LEN]);
     let (mut next, mut start) = (0, 0);
-    core::iter::from_fn(move || loop {
-        if next == block.len() {
-            start += block.len();
-            if block.fill(&mut samples) == 0 {
-                return None;
+    core::iter::from_fn(move || {
+        loop {
+            if next == block.len() {
+                start += block.len();
+                if block.fill(&mut samples) == 0 {
+                    return None;
+                }
+                if let Some(rule) = rule {
+                    rule.mark(selector, &block, &mut r, &mut out);
+                }
+                next = 0;
             }
-            if let Some(rule) = rule {
-                rule.mark(selector, &block, &mut r, &mut out);
+            let i = next;
+            next += 1;
+            if !out[i] {
+                return Some((start + i, block.get(i)));
             }
-            next = 0;
-        }
-        let i = next;
-        next += 1;
-        if !out[i] {
-            return Some((start + i, block.get(i)));
         }
     })
 }
@@ -276,7 +288,11 @@ pub(crate) fn drop_marked(cal: &Calibration, rule: Option<Rule>) -> impl DropOut
 /// rule), and the figures of `cal` on the samples it keeps, with the outliers counted and warned
 /// about (coverage threshold `min_coverage`, or the fit kind's default). The rule is `None` when
 /// it keeps every sample. Three passes over the samples, or more while the clipping settles.
-pub fn assess_without_outliers(cal: &Calibration, samples: &[[f64; 3]], min_coverage: Option<f64>) -> (Option<Rule>, Quality) {
+pub fn assess_without_outliers(
+    cal: &Calibration,
+    samples: &[[f64; 3]],
+    min_coverage: Option<f64>,
+) -> (Option<Rule>, Quality) {
     let (rule, kept) = clip(cal, samples.len(), &|| samples.iter().copied());
     let rule = (kept < samples.len()).then_some(rule);
     let a = quality::assess_indexed(cal.matrix, cal.offset, samples, &drop_marked(cal, rule));
@@ -320,7 +336,10 @@ pub(crate) fn reject<I: Iterator<Item = [f64; 3]>, T: Copy>(
 /// Gross screening: the power sums of the samples within [`GROSS_SPREADS`] RMS distances of
 /// the centre of the others (found by iterated clipping from the plain mean); `None` when no
 /// sample was set aside.
-pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(samples: &impl Fn() -> I, skip_repeats: bool) -> Option<EllipsoidAccumulator> {
+pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(
+    samples: &impl Fn() -> I,
+    skip_repeats: bool,
+) -> Option<EllipsoidAccumulator> {
     // Centre and RMS distance of the samples inside the current ball; the first ball holds all.
     let (mut centre, mut radius) = ([0.0; 3], f64::INFINITY);
     let mut kept = usize::MAX;
@@ -350,7 +369,8 @@ pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(samples: &impl Fn() -> 
         kept = n;
         let nf = n as f64;
         let mean_y = [s[0] / nf, s[1] / nf, s[2] / nf];
-        let rms = math::sqrt((s2 / nf - (mean_y[0] * mean_y[0] + mean_y[1] * mean_y[1] + mean_y[2] * mean_y[2])).max(0.0));
+        let rms =
+            math::sqrt((s2 / nf - (mean_y[0] * mean_y[0] + mean_y[1] * mean_y[1] + mean_y[2] * mean_y[2])).max(0.0));
         centre = [origin[0] + mean_y[0], origin[1] + mean_y[1], origin[2] + mean_y[2]];
         radius = GROSS_SPREADS * rms;
     }

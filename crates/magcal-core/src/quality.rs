@@ -198,14 +198,24 @@ pub(crate) fn keep_all(_: &mut Block, _: usize, _: &mut Assessment) {}
 
 /// The figures of `samples` under h_c = M (h_r − b), in chunks merged in order (the same bits
 /// as [`assess_indexed`]).
-pub(crate) fn assess_iter<I: Iterator<Item = [f64; 3]>>(m: [[f64; 3]; 3], b: [f64; 3], samples: I, drop: &impl DropOutliers) -> Assessment {
+pub(crate) fn assess_iter<I: Iterator<Item = [f64; 3]>>(
+    m: [[f64; 3]; 3],
+    b: [f64; 3],
+    samples: I,
+    drop: &impl DropOutliers,
+) -> Assessment {
     let mut total = Assessment::new();
     executor::each_chunk(samples, |chunk, start| total.merge(&assess_chunk(m, b, chunk, start, drop)));
     total
 }
 
 /// The figures of random-access `samples`, chunks on all cores with `std`.
-pub(crate) fn assess_indexed<S: Samples + ?Sized>(m: [[f64; 3]; 3], b: [f64; 3], samples: &S, drop: &impl DropOutliers) -> Assessment {
+pub(crate) fn assess_indexed<S: Samples + ?Sized>(
+    m: [[f64; 3]; 3],
+    b: [f64; 3],
+    samples: &S,
+    drop: &impl DropOutliers,
+) -> Assessment {
     let mut total = Assessment::new();
     let chunk = |start, end| assess_chunk(m, b, (start..end).map(|i| samples.get(i)), start, drop);
     executor::in_chunks(samples.len(), chunk, |a| total.merge(&a));
@@ -213,7 +223,13 @@ pub(crate) fn assess_indexed<S: Samples + ?Sized>(m: [[f64; 3]; 3], b: [f64; 3],
 }
 
 /// One chunk whose first sample is sample `start` of the input.
-fn assess_chunk<I: Iterator<Item = [f64; 3]>>(m: [[f64; 3]; 3], b: [f64; 3], mut samples: I, start: usize, drop: &impl DropOutliers) -> Assessment {
+fn assess_chunk<I: Iterator<Item = [f64; 3]>>(
+    m: [[f64; 3]; 3],
+    b: [f64; 3],
+    mut samples: I,
+    start: usize,
+    drop: &impl DropOutliers,
+) -> Assessment {
     let mut a = Assessment::new();
     let (mut block, mut scratch) = (Block::new(), Block::new());
     let mut index = start;

@@ -148,8 +148,15 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
     let Some(l) = Matrix3::from_fn(|i, j| start.shape[i][j]).cholesky() else { return *start };
     let u0 = l.l().transpose();
     let mut p = Params::from_column_slice(&[
-        u0[(0, 0)], u0[(0, 1)], u0[(0, 2)], u0[(1, 1)], u0[(1, 2)], u0[(2, 2)],
-        start.center[0], start.center[1], start.center[2],
+        u0[(0, 0)],
+        u0[(0, 1)],
+        u0[(0, 2)],
+        u0[(1, 1)],
+        u0[(1, 2)],
+        u0[(2, 2)],
+        start.center[0],
+        start.center[1],
+        start.center[2],
     ]);
     let (basis, k) = basis(kind);
     let (mut cost, mut jtj, mut jtr) = normal_equations(&p, samples());
@@ -158,7 +165,8 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
         // The kind's own normal equations, scaled to unit diagonal.
         let g = basis.transpose() * jtj * basis;
         let b = basis.transpose() * jtr;
-        let scale = SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
+        let scale =
+            SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
         let mut improved = false;
         for _ in 0..MAX_REJECTED {
             let mut a = SMatrix::<f64, 9, 9>::identity();

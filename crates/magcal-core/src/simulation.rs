@@ -89,9 +89,10 @@ impl Sensor {
     /// The true calibration for a field of magnitude `field`: M = G⁻¹, b = the offset.
     pub fn truth(&self, field: f64) -> Result<Calibration, Error> {
         let g = self.matrix();
-        let inv = Matrix3::from_fn(|i, j| g[i][j])
-            .try_inverse()
-            .ok_or(Error::InvalidOption { name: "sensor", expected: "gains and angles giving an invertible sensor matrix" })?;
+        let inv = Matrix3::from_fn(|i, j| g[i][j]).try_inverse().ok_or(Error::InvalidOption {
+            name: "sensor",
+            expected: "gains and angles giving an invertible sensor matrix",
+        })?;
         Ok(Calibration {
             matrix: core::array::from_fn(|i| core::array::from_fn(|j| inv[(i, j)])),
             offset: self.offset,
@@ -240,7 +241,11 @@ impl Settings {
         let s = &self.sensor;
         let ok = |c: bool, name, expected| if c { Ok(()) } else { Err(Error::InvalidOption { name, expected }) };
         ok(s.gains.iter().all(|g| g.is_finite() && *g > 0.0), "gains", "finite gains > 0")?;
-        ok(s.angles.iter().all(|a| a.is_finite() && a.abs() < 0.5), "angles", "non-orthogonality angles below 0.5 rad")?;
+        ok(
+            s.angles.iter().all(|a| a.is_finite() && a.abs() < 0.5),
+            "angles",
+            "non-orthogonality angles below 0.5 rad",
+        )?;
         ok(s.offset.iter().all(|b| b.is_finite()), "offset", "a finite offset")?;
         ok(s.noise.is_finite() && s.noise >= 0.0, "noise", "a noise sigma >= 0")?;
         ok(s.lsb.is_finite() && s.lsb >= 0.0, "lsb", "a quantisation step >= 0")?;
@@ -254,7 +259,11 @@ impl Settings {
             }
             Trajectory::Tumble { rev_per_s, duration } => {
                 ok(rev_per_s.is_finite() && rev_per_s > 0.0, "rotation rate", "a rate > 0 rev/s")?;
-                ok(duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0, "duration", "a duration of at least one sample")
+                ok(
+                    duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0,
+                    "duration",
+                    "a duration of at least one sample",
+                )
             }
         }
     }

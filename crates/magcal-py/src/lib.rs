@@ -7,7 +7,9 @@
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
-use magcal_core::{Calibration, Choice, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter};
+use magcal_core::{
+    Calibration, Choice, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter,
+};
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::create_exception;
@@ -15,7 +17,12 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-create_exception!(magcal, CalibrationError, PyValueError, "Unfit or bad data, or an unusable calibration: the core's message.");
+create_exception!(
+    magcal,
+    CalibrationError,
+    PyValueError,
+    "Unfit or bad data, or an unusable calibration: the core's message."
+);
 
 fn core_err(e: magcal_core::Error) -> PyErr {
     CalibrationError::new_err(e.to_string())
@@ -229,23 +236,40 @@ impl PyCalibration {
             self.cal.method.name(),
             self.cal.fit.name(),
             self.cal.field,
-            self.cal.offset[0], self.cal.offset[1], self.cal.offset[2],
-            m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+            self.cal.offset[0],
+            self.cal.offset[1],
+            self.cal.offset[2],
+            m[0][0],
+            m[0][1],
+            m[0][2],
+            m[1][0],
+            m[1][1],
+            m[1][2],
+            m[2][0],
+            m[2][1],
+            m[2][2],
         )
     }
 }
 
 fn parse<T: Choice>(option: &str, value: &Bound<'_, PyAny>) -> PyResult<T> {
-    let name: String = value.extract().map_err(|_| PyTypeError::new_err(format!("{option}: expected a string, one of {}", T::NAMES.join(", "))))?;
+    let name: String = value
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("{option}: expected a string, one of {}", T::NAMES.join(", "))))?;
     name.parse().map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("{option}={name:?}: {e}")))
 }
 
 /// `field`: a number in the samples' units, "mean-radius" or "median".
 fn field_reference(value: &Bound<'_, PyAny>) -> PyResult<FieldReference> {
     if let Ok(name) = value.extract::<String>() {
-        return name.parse().map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("field={name:?}: {e}")));
+        return name
+            .parse()
+            .map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("field={name:?}: {e}")));
     }
-    value.extract::<f64>().map(FieldReference::Value).map_err(|_| PyTypeError::new_err("field: expected a number, \"mean-radius\" or \"median\""))
+    value
+        .extract::<f64>()
+        .map(FieldReference::Value)
+        .map_err(|_| PyTypeError::new_err("field: expected a number, \"mean-radius\" or \"median\""))
 }
 
 /// `refine`: "auto", "always", "off", or a bool (True = always, False = off).
@@ -259,8 +283,18 @@ fn refinement(value: &Bound<'_, PyAny>) -> PyResult<Refinement> {
 
 /// The options of the geometric method only, and of the network only (the rest are shared).
 const GEOMETRIC_ONLY: &[&str] = &["fit", "matrix", "refine"];
-const NETWORK_ONLY: &[&str] =
-    &["epochs", "seed", "targets", "dropout", "optimizer", "batch_size", "learning_rate", "validation", "patience", "rounds"];
+const NETWORK_ONLY: &[&str] = &[
+    "epochs",
+    "seed",
+    "targets",
+    "dropout",
+    "optimizer",
+    "batch_size",
+    "learning_rate",
+    "validation",
+    "patience",
+    "rounds",
+];
 const SHARED: &[&str] = &["field", "window", "rate", "min_coverage", "skip_repeats", "reject_outliers"];
 
 /// The core's options for `method`: its defaults, with the keyword arguments given (named as the
@@ -275,7 +309,10 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
             _ => NETWORK_ONLY.contains(&key.as_str()).then_some("network"),
         };
         if let Some(other) = foreign {
-            return Err(PyValueError::new_err(format!("{key} applies to method={other:?} only, not to method={:?}", method.name())));
+            return Err(PyValueError::new_err(format!(
+                "{key} applies to method={other:?} only, not to method={:?}",
+                method.name()
+            )));
         }
         match key.as_str() {
             "fit" => geo.fit = parse("fit", &value)?,
@@ -299,7 +336,9 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
             "rounds" => net.rounds = value.extract()?,
             other => {
                 let known = [GEOMETRIC_ONLY, NETWORK_ONLY, SHARED].concat().join(", ");
-                return Err(PyTypeError::new_err(format!("calibrate() got an unknown option {other:?}; known: {known}")));
+                return Err(PyTypeError::new_err(format!(
+                    "calibrate() got an unknown option {other:?}; known: {known}"
+                )));
             }
         }
     }
@@ -342,7 +381,11 @@ fn _calibrate(
                 network::calibrate(slice, &net, &mut |_| {})
             })
             .map_err(core_err)?,
-        Method::Truth => return Err(PyValueError::new_err("method=\"truth\" is the true calibration of a simulated sensor: expected \"ellipsoid\" or \"network\"")),
+        Method::Truth => {
+            return Err(PyValueError::new_err(
+                "method=\"truth\" is the true calibration of a simulated sensor: expected \"ellipsoid\" or \"network\"",
+            ));
+        }
     };
     let mut doc = CalibrationDocument::new(&cal, units);
     if method == Method::Network {
@@ -375,7 +418,9 @@ fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Op
         with_samples(view, |src| {
             let cal = match given {
                 Some(c) => c,
-                None => src.calibrate(&Options { fit: FitKind::Offset, min_coverage: Some(0.0), ..Options::default() })?,
+                None => {
+                    src.calibrate(&Options { fit: FitKind::Offset, min_coverage: Some(0.0), ..Options::default() })?
+                }
             };
             Ok(src.assess(&cal).coverage)
         })
@@ -385,7 +430,11 @@ fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Op
 
 /// Moving average over `window` samples: (N − window + 1, 3).
 #[pyfunction]
-fn _moving_average<'py>(py: Python<'py>, samples: PyReadonlyArray2<'py, f64>, window: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn _moving_average<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    window: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let view = samples.as_array();
     let out = py
         .detach(|| {
@@ -427,7 +476,9 @@ fn _simulate<'py>(
     }
     let settings = s.settings();
     let sim = py.detach(|| simulation::simulate(&settings)).map_err(core_err)?;
-    let rows = |v: &[[f64; 3]]| Array2::from_shape_vec((v.len(), 3), v.iter().flatten().copied().collect()).expect("rows of 3");
+    let rows = |v: &[[f64; 3]]| {
+        Array2::from_shape_vec((v.len(), 3), v.iter().flatten().copied().collect()).expect("rows of 3")
+    };
     Ok((
         Array1::from_vec(sim.time.clone()).into_pyarray(py),
         rows(&sim.samples).into_pyarray(py),

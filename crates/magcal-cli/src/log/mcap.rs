@@ -59,7 +59,9 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
             let p: Vec<String> = spec.split(',').map(|s| s.trim().to_owned()).collect();
             match <[String; 3]>::try_from(p) {
                 Ok(p) if p.iter().all(|s| s.starts_with('/')) => Some(p),
-                _ => bail!("--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"),
+                _ => bail!(
+                    "--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"
+                ),
             }
         }
     };
@@ -81,9 +83,15 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
             Some(Ok(m)) => m,
             Some(Err(e)) => {
                 let what = match e {
-                    McapError::UnexpectedEof | McapError::UnexpectedEoc => "the file is truncated (it ends inside a record)".to_string(),
-                    McapError::BadChunkCrc { .. } | McapError::DecompressionError(_) => format!("a chunk is corrupt ({e})"),
-                    McapError::UnsupportedCompression(c) => format!("chunks use compression {c:?}; expected zstd, lz4 or none"),
+                    McapError::UnexpectedEof | McapError::UnexpectedEoc => {
+                        "the file is truncated (it ends inside a record)".to_string()
+                    }
+                    McapError::BadChunkCrc { .. } | McapError::DecompressionError(_) => {
+                        format!("a chunk is corrupt ({e})")
+                    }
+                    McapError::UnsupportedCompression(c) => {
+                        format!("chunks use compression {c:?}; expected zstd, lz4 or none")
+                    }
                     other => format!("corrupt MCAP ({other})"),
                 };
                 bail!("{name}: {what}, after {count} messages; expected a complete MCAP recording");
@@ -95,9 +103,16 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         }
         let id = msg.header.channel_id;
         if last != Some(id) && !channels.contains_key(&id) {
-            let channel = stream.get_channel(id).with_context(|| format!("{name}: message {count} refers to unknown channel {id}"))?;
+            let channel = stream
+                .get_channel(id)
+                .with_context(|| format!("{name}: message {count} refers to unknown channel {id}"))?;
             let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-            let describe = format!("{} ({}, {})", channel.topic, if schema.is_empty() { "no schema" } else { &schema }, channel.message_encoding);
+            let describe = format!(
+                "{} ({}, {})",
+                channel.topic,
+                if schema.is_empty() { "no schema" } else { &schema },
+                channel.message_encoding
+            );
             let wanted = selection.topic.as_ref().is_none_or(|t| *t == channel.topic);
             let decoder = match channel.message_encoding.as_str() {
                 "cdr" if wanted && MAGNETIC_FIELD.contains(&schema.as_str()) => Some(Decoder::Cdr),
@@ -110,7 +125,17 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
                     channel.topic
                 );
             }
-            channels.insert(id, ChannelData { topic: channel.topic.clone(), describe, decoder, samples: Vec::new(), time_ns: Vec::new(), frame_id: None });
+            channels.insert(
+                id,
+                ChannelData {
+                    topic: channel.topic.clone(),
+                    describe,
+                    decoder,
+                    samples: Vec::new(),
+                    time_ns: Vec::new(),
+                    frame_id: None,
+                },
+            );
         }
         last = Some(id);
         let ch = channels.get_mut(&id).expect("inserted above");
@@ -130,7 +155,11 @@ fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         let v = match decoded {
             Ok(v) if v.iter().all(|c| c.is_finite()) => v,
             Ok(v) => {
-                undecodable = Some(format!("{name}: message {} on {}: field {v:?} is not finite", ch.samples.len() + 1, ch.topic));
+                undecodable = Some(format!(
+                    "{name}: message {} on {}: field {v:?} is not finite",
+                    ch.samples.len() + 1,
+                    ch.topic
+                ));
                 continue;
             }
             Err(e) => {
@@ -215,7 +244,11 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
     let little = match (data[0], data[1]) {
         (0, 1) => true,
         (0, 0) => false,
-        (a, b) => return Err(format!("CDR encapsulation {a:02x} {b:02x} is not supported; expected plain CDR (00 00 or 00 01)")),
+        (a, b) => {
+            return Err(format!(
+                "CDR encapsulation {a:02x} {b:02x} is not supported; expected plain CDR (00 00 or 00 01)"
+            ));
+        }
     };
     let p = &data[4..];
     let u32_at = |o: usize| -> u32 {
@@ -229,7 +262,11 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
     let start = (12 + len).div_ceil(8) * 8;
     let need = start + 24;
     if len == 0 || p.len() < need {
-        return Err(format!("{} bytes, too short for a MagneticField with a {len}-byte frame id (needs {})", data.len(), need + 4));
+        return Err(format!(
+            "{} bytes, too short for a MagneticField with a {len}-byte frame id (needs {})",
+            data.len(),
+            need + 4
+        ));
     }
     let f64_at = |o: usize| -> f64 {
         let b: [u8; 8] = p[o..o + 8].try_into().expect("8 bytes");
@@ -262,13 +299,25 @@ pub fn encode_magnetic_field(stamp_ns: i64, frame_id: &str, v: [f64; 3], out: &m
 /// Writes vectors (tesla) as `sensor_msgs/msg/MagneticField` on `topic`, and, when asked, their
 /// magnitudes as `std_msgs/msg/Float64` on `magnitude_topic`; zstd chunks, ROS 2 profile,
 /// log and publish times = `stamps_ns`. The file appears only when complete.
-pub fn write(path: &Path, stamps_ns: &[i64], frame_id: &str, vectors: &[[f64; 3]], topic: &str, magnitude_topic: Option<&str>) -> Result<()> {
+pub fn write(
+    path: &Path,
+    stamps_ns: &[i64],
+    frame_id: &str,
+    vectors: &[[f64; 3]],
+    topic: &str,
+    magnitude_topic: Option<&str>,
+) -> Result<()> {
     use std::collections::BTreeMap;
     let file = crate::output::AtomicFile::create(path)?;
     let context = || format!("cannot write {}", path.display());
-    let mut w = mcap::Writer::with_options(file, mcap::WriteOptions::new().profile("ros2").compression(Some(mcap::Compression::Zstd)))
+    let mut w = mcap::Writer::with_options(
+        file,
+        mcap::WriteOptions::new().profile("ros2").compression(Some(mcap::Compression::Zstd)),
+    )
+    .with_context(context)?;
+    let field_schema = w
+        .add_schema("sensor_msgs/msg/MagneticField", "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes())
         .with_context(context)?;
-    let field_schema = w.add_schema("sensor_msgs/msg/MagneticField", "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).with_context(context)?;
     let field_ch = w.add_channel(field_schema, topic, "cdr", &BTreeMap::new()).with_context(context)?;
     let magnitude_ch = match magnitude_topic {
         Some(t) => {
@@ -280,7 +329,12 @@ pub fn write(path: &Path, stamps_ns: &[i64], frame_id: &str, vectors: &[[f64; 3]
     let mut buf = Vec::with_capacity(128);
     for (i, (v, &t)) in vectors.iter().zip(stamps_ns).enumerate() {
         encode_magnetic_field(t, frame_id, *v, &mut buf);
-        let header = |channel_id| mcap::records::MessageHeader { channel_id, sequence: i as u32, log_time: t as u64, publish_time: t as u64 };
+        let header = |channel_id| mcap::records::MessageHeader {
+            channel_id,
+            sequence: i as u32,
+            log_time: t as u64,
+            publish_time: t as u64,
+        };
         w.write_to_known_channel(&header(field_ch), &buf).with_context(context)?;
         if let Some(ch) = magnitude_ch {
             let mut m = [0u8; 12];
@@ -333,7 +387,9 @@ mod tests {
     #[test]
     fn bad_cdr_says_why() {
         assert!(decode_magnetic_field(&[0, 1], false).unwrap_err().contains("shorter than the 4-byte"));
-        assert!(decode_magnetic_field(&[0, 7, 0, 0, 0, 0, 0, 0], false).unwrap_err().contains("00 07 is not supported"));
+        assert!(
+            decode_magnetic_field(&[0, 7, 0, 0, 0, 0, 0, 0], false).unwrap_err().contains("00 07 is not supported")
+        );
         let mut buf = Vec::new();
         encode_magnetic_field(0, "imu", [1.0, 2.0, 3.0], &mut buf);
         assert!(decode_magnetic_field(&buf[..30], false).unwrap_err().contains("too short"));

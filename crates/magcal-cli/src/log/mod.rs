@@ -55,9 +55,5 @@ pub struct Selection {
 
 /// Reads a log: MCAP when the file starts with the MCAP magic, else delimited text.
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
-    if mcap::is_mcap(path) {
-        mcap::read(path, selection)
-    } else {
-        text::read(path, selection.columns.as_deref())
-    }
+    if mcap::is_mcap(path) { mcap::read(path, selection) } else { text::read(path, selection.columns.as_deref()) }
 }

@@ -38,7 +38,8 @@ fn split_rows(text: &str, sep: Separator) -> Vec<Row<'_>> {
 /// The separator used by the table: the one present on every one of the last sampled lines.
 /// A semicolon wins over a comma (then the comma is a decimal mark).
 fn detect_separator(text: &str) -> Separator {
-    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).take(200).collect();
+    let lines: Vec<&str> =
+        text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).take(200).collect();
     let tail = &lines[lines.len().saturating_sub(20)..];
     for b in [b';', b',', b'\t'] {
         if !tail.is_empty() && tail.iter().all(|l| l.as_bytes().contains(&b)) {
@@ -67,10 +68,21 @@ fn words(name: &str) -> Vec<String> {
 }
 
 const FIELD_UNITS: [(&str, &str); 12] = [
-    ("ut", "uT"), ("µt", "uT"), ("μt", "uT"), ("microtesla", "uT"), ("nt", "nT"), ("mt", "mT"),
-    ("t", "T"), ("tesla", "T"), ("gauss", "G"), ("mg", "mG"), ("counts", "counts"), ("lsb", "counts"),
+    ("ut", "uT"),
+    ("µt", "uT"),
+    ("μt", "uT"),
+    ("microtesla", "uT"),
+    ("nt", "nT"),
+    ("mt", "mT"),
+    ("t", "T"),
+    ("tesla", "T"),
+    ("gauss", "G"),
+    ("mg", "mG"),
+    ("counts", "counts"),
+    ("lsb", "counts"),
 ];
-const TIME_UNITS: [(&str, f64); 7] = [("s", 1.0), ("sec", 1.0), ("seconds", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6), ("ns", 1e-9)];
+const TIME_UNITS: [(&str, f64); 7] =
+    [("s", 1.0), ("sec", 1.0), ("seconds", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6), ("ns", 1e-9)];
 
 /// How strongly a column name says "magnetometer axis `axis`": 3 = a magnetometer name,
 /// 2 = a name ending in one, 1 = the bare axis letter, 0 = no.
@@ -106,10 +118,8 @@ fn time_scale(name: &str) -> Option<f64> {
 fn find_columns(header: &[&str]) -> Option<[usize; 3]> {
     let mut best = None;
     for score in [3u8, 2, 1] {
-        let pick: Vec<Option<usize>> = ['x', 'y', 'z']
-            .iter()
-            .map(|&a| header.iter().position(|h| axis_score(h, a) == score))
-            .collect();
+        let pick: Vec<Option<usize>> =
+            ['x', 'y', 'z'].iter().map(|&a| header.iter().position(|h| axis_score(h, a) == score)).collect();
         if let [Some(x), Some(y), Some(z)] = pick[..] {
             best = Some([x, y, z]);
             break;
@@ -147,11 +157,13 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
         })
         .ok_or_else(|| anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)"))?;
     let width = rows[start].fields.len();
-    let header = (start > 0)
-        .then(|| &rows[start - 1])
-        .filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
+    let header =
+        (start > 0).then(|| &rows[start - 1]).filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
     let declared_rate = rows[..start].iter().find_map(|r| match r.fields[..] {
-        [key, value] if ["fs", "rate", "samplerate", "samplingrate", "frequency", "hz"].contains(&words(key).concat().as_str()) => {
+        [key, value]
+            if ["fs", "rate", "samplerate", "samplingrate", "frequency", "hz"]
+                .contains(&words(key).concat().as_str()) =>
+        {
             parse_number(value, decimal_comma)
         }
         _ => None,
@@ -214,13 +226,21 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
         samples.push(v);
         if let (Some(t), Some((i, scale))) = (time_ns.as_mut(), time_col) {
             let cell = r.fields[i];
-            let x = parse_number(cell, decimal_comma)
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| anyhow::anyhow!("line {}, column {}: time {cell:?} is not a number", r.line, names[i]))?;
+            let x = parse_number(cell, decimal_comma).filter(|x| x.is_finite()).ok_or_else(|| {
+                anyhow::anyhow!("line {}, column {}: time {cell:?} is not a number", r.line, names[i])
+            })?;
             t.push((x * scale * 1e9).round() as i64);
         }
     }
-    Ok(Log { samples, time_ns, declared_rate, units, columns: chosen.map(|c| names[c].clone()), topic: None, frame_id: None })
+    Ok(Log {
+        samples,
+        time_ns,
+        declared_rate,
+        units,
+        columns: chosen.map(|c| names[c].clone()),
+        topic: None,
+        frame_id: None,
+    })
 }
 
 #[cfg(test)]
