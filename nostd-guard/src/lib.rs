@@ -5,7 +5,8 @@
 #![no_std]
 
 use magcal_core::{
-    Calibration, CoverageMap, EllipsoidAccumulator, FitKind, MagnitudeStats, MatrixForm, MovingAverage, Options, calibrate,
+    Calibration, CoverageMap, EllipsoidAccumulator, FitKind, MagnitudeStats, MatrixForm, MovingAverage, Options,
+    calibrate,
 };
 
 #[panic_handler]

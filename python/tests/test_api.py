@@ -58,7 +58,7 @@ def test_errors_are_clear(run):
     with pytest.raises(magcal.CalibrationError, match="lie in a plane"):
         magcal.calibrate(planar)
     assert issubclass(magcal.CalibrationError, ValueError)
-    with pytest.raises(TypeError, match="unknown options"):
+    with pytest.raises(TypeError, match="unexpected keyword argument .epoch."):
         magcal.calibrate(run.samples, epoch=3)
     with pytest.raises(ValueError, match="window"):
         magcal.calibrate(run.samples, window=0.1)

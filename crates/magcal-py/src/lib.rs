@@ -4,7 +4,7 @@
 //! shapes and converts dtypes; here arrays are read without copying (C or Fortran order), the
 //! GIL is released while the core works, and core errors become `magcal.CalibrationError`.
 
-use magcal_core::document::{CalibrationDocument, NetworkSettings};
+use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
@@ -106,13 +106,6 @@ fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict
 struct PyCalibration {
     cal: Calibration,
     doc: CalibrationDocument,
-}
-
-impl PyCalibration {
-    fn new(cal: Calibration, units: Option<String>) -> Self {
-        let doc = CalibrationDocument::new(&cal, units);
-        Self { cal, doc }
-    }
 }
 
 #[pymethods]
@@ -476,6 +469,7 @@ fn _simulate<'py>(
     }
     let settings = s.settings();
     let sim = py.detach(|| simulation::simulate(&settings)).map_err(core_err)?;
+    let truth = CalibrationDocument::new(&sim.truth, Some("nT".into()));
     let rows = |v: &[[f64; 3]]| {
         Array2::from_shape_vec((v.len(), 3), v.iter().flatten().copied().collect()).expect("rows of 3")
     };
@@ -483,7 +477,7 @@ fn _simulate<'py>(
         Array1::from_vec(sim.time.clone()).into_pyarray(py),
         rows(&sim.samples).into_pyarray(py),
         rows(&sim.directions).into_pyarray(py),
-        PyCalibration::new(sim.truth, None),
+        PyCalibration { cal: sim.truth, doc: CalibrationDocument { simulation: Some(document::simulation_settings(&settings)), ..truth } },
     ))
 }
 
