@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
@@ -44,6 +44,12 @@ enum Command {
     Export(export::ExportArgs),
     /// Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it.
     Simulate(simulate::SimulateArgs),
+    /// Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash >
+    /// ~/.local/share/bash-completion/completions/magcal-cli`).
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
 }
 
 /// Options of `magcal-cli calibrate`. Every default is the core's (`Options::default()`,
@@ -177,6 +183,10 @@ fn main() -> ExitCode {
         Command::Export(args) => export::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "magcal-cli", &mut std::io::stdout());
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -383,5 +393,53 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     let _ = writeln!(err, "  field B = {} {units}; coverage {:.0}% of the sphere", sig(cal.field), 100.0 * q.coverage);
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {w}");
+    }
+}
+
+#[cfg(test)]
+mod generated {
+    //! The man pages and completions in the repository (docs/man, docs/completions) are generated
+    //! from the CLI's definition; this test fails when they are stale. `MAGCAL_BLESS=1 cargo test
+    //! -p magcal-cli generated` rewrites them.
+
+    use super::*;
+    use std::path::Path;
+
+    fn check_or_write(path: &Path, text: &[u8], stale: &mut Vec<String>) {
+        if std::env::var_os("MAGCAL_BLESS").is_some() {
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(path, text).unwrap();
+        } else if std::fs::read(path).ok().as_deref() != Some(text) {
+            stale.push(path.display().to_string());
+        }
+    }
+
+    #[test]
+    fn man_pages_and_completions_are_current() {
+        let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs");
+        let mut stale = Vec::new();
+        let cli = Cli::command();
+        let mut pages = vec![("magcal-cli".to_string(), cli.clone())];
+        for sub in cli.get_subcommands().filter(|s| s.get_name() != "help") {
+            // A page is named after its command line ("magcal-cli calibrate"); clap wants a
+            // 'static name for it, and a test may leak a few bytes.
+            let title: &'static str = Box::leak(format!("magcal-cli {}", sub.get_name()).into_boxed_str());
+            pages.push((format!("magcal-cli-{}", sub.get_name()), sub.clone().name(title)));
+        }
+        for (name, command) in pages {
+            let mut page = Vec::new();
+            clap_mangen::Man::new(command).title(name.to_uppercase()).render(&mut page).unwrap();
+            check_or_write(&docs.join("man").join(format!("{name}.1")), &page, &mut stale);
+        }
+        for (shell, file) in [
+            (clap_complete::Shell::Bash, "magcal-cli.bash"),
+            (clap_complete::Shell::Zsh, "_magcal-cli"),
+            (clap_complete::Shell::Fish, "magcal-cli.fish"),
+        ] {
+            let mut script = Vec::new();
+            clap_complete::generate(shell, &mut Cli::command(), "magcal-cli", &mut script);
+            check_or_write(&docs.join("completions").join(file), &script, &mut stale);
+        }
+        assert!(stale.is_empty(), "stale generated files (run MAGCAL_BLESS=1 cargo test -p magcal-cli generated): {stale:?}");
     }
 }

@@ -1,0 +1,112 @@
+# Print an optspec for argparse to handle cmd's options that are independent of any subcommand.
+function __fish_magcal_cli_global_optspecs
+    string join \n h/help V/version
+end
+
+function __fish_magcal_cli_needs_command
+    # Figure out if the current invocation already has a command.
+    set -l cmd (commandline -opc)
+    set -e cmd[1]
+    argparse -s (__fish_magcal_cli_global_optspecs) -- $cmd 2>/dev/null
+    or return
+    if set -q argv[1]
+        # Also print the command, so this can be used to figure out what it is.
+        echo $argv[1]
+        return 1
+    end
+    return 0
+end
+
+function __fish_magcal_cli_using_subcommand
+    set -l cmd (__fish_magcal_cli_needs_command)
+    test -z "$cmd"
+    and return 1
+    contains -- $cmd[1] $argv
+end
+
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -s h -l help -d 'Print help'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -s V -l version -d 'Print version'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "apply" -d 'Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "report" -d 'Draw a self-contained HTML report of a calibration on its log'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "export" -d 'Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB)'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "simulate" -d 'Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "completions" -d 'Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash > ~/.local/share/bash-completion/completions/magcal-cli`)'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l method -d 'Calibration method: the geometric ellipsoid fit or the paper\'s linear network [default: ellipsoid]' -r -f -a "ellipsoid\t''
+network\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full [default: full]' -r -f -a "offset\t''
+diagonal\t''
+full\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: upper-triangular (cholesky) or symmetric (minimal rotation) [default: cholesky]' -r -f -a "cholesky\t''
+symmetric\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to the nearest whole number of samples (at least 1). Needs a rate. Default: none' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
+always\t''
+off\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l min-coverage -d 'Coverage (0..1) below which the calibration is refused; default per fit kind (full 0.5, diagonal 0.35, offset 0.2)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l targets -d 'Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper\'s eq. 3 targets; reprojected: paper targets re-projected round after round) [default: magnitude]' -r -f -a "magnitude\t''
+paper\t''
+reprojected\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l epochs -d 'Network: epochs per round (extended to make at least 3000 gradient steps) [default: 300]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = no dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l optimizer -d 'Network: gradient step rule [default: adam]' -r -f -a "adam\t''
+sgd\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l seed -d 'Network: seed of the split, initial weights, batch order and dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l batch-size -d 'Network: samples per gradient step [default: 1024]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l learning-rate -d 'Network: initial step size in normalised units (default: the optimiser\'s own)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validation -d 'Network: fraction of the samples held out for validation and early stopping [default: 0.1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s q -l quiet -d 'No summary on stderr'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s h -l help -d 'Print help (see more with \'--help\')'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l rate -d 'Sample rate in Hz, for MCAP time stamps when the log has no times' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s o -l output -d 'Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude)' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s q -l quiet -d 'No messages on stderr'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s h -l help -d 'Print help'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s o -l output -d 'Output HTML file' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s q -l quiet -d 'No messages on stderr'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s h -l help -d 'Print help'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l as -d 'The form to write' -r -f -a "c-header\t'C header: MAGCAL_MATRIX, MAGCAL_OFFSET, MAGCAL_FIELD and an inline apply function'
+rust\t'Rust constants and an apply function'
+json\t'The calibration JSON, checked, figures and warnings kept'
+ardupilot\t'ArduPilot parameters (COMPASS_OFS_*, COMPASS_DIA_*, COMPASS_ODI_*, COMPASS_SCALE), milligauss'
+px4\t'PX4 parameters (CAL_MAG0_*OFF, *SCALE, *ODIAG), gauss'
+matlab\t'MATLAB: A and b in MATLAB magcal\'s row-vector convention, C = (D - b) * A'"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s o -l output -d 'Write here instead of stdout' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s h -l help -d 'Print help (see more with \'--help\')'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l coverage -d 'Fraction of the sphere\'s area covered uniformly (static orientations, low-discrepancy) [default: 1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l samples -d 'Number of samples of a coverage run [default: 20000]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l duration -d 'Duration in seconds of a hand-like tumbling run (instead of a coverage run)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l rotation -d 'Angular speed of the tumbling, revolutions per second [default: 1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l noise -d 'White noise sigma per axis, nT [default: 0.1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l rate -d 'ADC sample rate, Hz [default: 250]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l bandwidth -d 'Sensor bandwidth (first-order), Hz; none by default' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l lsb -d 'Quantisation step, nT; none by default' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l field -d 'Field magnitude |B|, nT (inclined 60 degrees down) [default: 44000]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l seed -d 'Seed of the sensor\'s errors, the trajectory and the noise [default: 1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s o -l output -d 'Output log: FILE.csv (columns t,x,y,z, nT) or FILE.mcap (sensor_msgs/msg/MagneticField on /imu/mag, in tesla). The truth goes to FILE\'s stem + .truth.json' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s h -l help -d 'Print help'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand completions" -s h -l help -d 'Print help'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "apply" -d 'Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "report" -d 'Draw a self-contained HTML report of a calibration on its log'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "export" -d 'Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "simulate" -d 'Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "completions" -d 'Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash > ~/.local/share/bash-completion/completions/magcal-cli`)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'
