@@ -119,11 +119,12 @@ def _apply(self: Calibration, samples: Any) -> np.ndarray:
     """h_c = M (h_r - b) for one sample (shape (3,)) or many (shape (N, 3))."""
     a = np.asarray(samples, dtype=np.float64)
     if a.shape == (3,):
-        return self._apply(a.reshape(1, 3))[0]
+        one: np.ndarray = self._apply(a.reshape(1, 3))[0]
+        return one
     return self._apply(_samples(a))
 
 
-Calibration.apply = _apply  # type: ignore[attr-defined]
+Calibration.apply = _apply  # type: ignore[method-assign]
 
 
 def metrics(samples: Any) -> Dict[str, float]:

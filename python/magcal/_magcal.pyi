@@ -1,15 +1,21 @@
 """Type stubs of the compiled core (magcal._magcal). The public API is re-exported by magcal."""
 
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "__version__", "CalibrationError", "Calibration", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
+    "_moving_average", "_simulate",
+]
 
 __version__: str
 
 class CalibrationError(ValueError):
     """Unfit or bad data, or an unusable calibration: the core's message."""
 
+@final
 class Calibration:
     """A magnetometer calibration: h_c = M (h_r - b), column vectors, M row-major."""
 
@@ -60,7 +66,7 @@ class Calibration:
     @staticmethod
     def from_json(text: str) -> "Calibration": ...
     def __reduce__(self) -> Tuple[object, Tuple[str]]: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
 
 def _calibrate(
     samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
@@ -68,6 +74,9 @@ def _calibrate(
 ) -> Calibration: ...
 def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...
+def _coverage_cells(
+    samples: npt.NDArray[np.float64], calibration: Calibration,
+) -> Tuple[List[int], List[Tuple[float, float, float, float]]]: ...
 def _moving_average(samples: npt.NDArray[np.float64], window: int) -> npt.NDArray[np.float64]: ...
 def _simulate(
     settings: Optional[Dict[str, Any]] = None,

@@ -11,10 +11,10 @@ from typing import Any, Optional
 
 import numpy as np
 
-from . import Calibration, calibrate
+from . import Calibration, _magcal, calibrate
 
 
-def _plt():
+def _plt() -> Any:
     try:
         import matplotlib.pyplot as plt
     except ImportError as e:  # pragma: no cover - depends on the environment
@@ -22,7 +22,7 @@ def _plt():
     return plt
 
 
-def magnitude(samples: Any, calibration: Calibration, ax=None, time: Optional[np.ndarray] = None):
+def magnitude(samples: Any, calibration: Calibration, ax: Any = None, time: Optional[np.ndarray] = None) -> Any:
     """|h_r| and |h_c| against time (or sample number), on two y axes."""
     plt = _plt()
     x = np.asarray(samples, dtype=np.float64)
@@ -37,7 +37,7 @@ def magnitude(samples: Any, calibration: Calibration, ax=None, time: Optional[np
     return ax
 
 
-def projections(samples: Any, calibration: Calibration, axes=None):
+def projections(samples: Any, calibration: Calibration, axes: Any = None) -> Any:
     """The x-y, x-z and y-z projections, raw (grey) and calibrated (blue) with the circle of radius B."""
     plt = _plt()
     x = np.asarray(samples, dtype=np.float64)
@@ -55,23 +55,30 @@ def projections(samples: Any, calibration: Calibration, axes=None):
     return axes
 
 
-def coverage_map(samples: Any, calibration: Calibration, ax=None, bins: int = 36):
-    """Directions of the calibrated samples in the cylindrical equal-area projection
-    (azimuth, z): empty bins are orientations the rotation missed."""
+def coverage_map(samples: Any, calibration: Calibration, ax: Any = None) -> Any:
+    """The report's coverage map: the 100 equal-area cells of the sphere of calibrated
+    directions in the cylindrical equal-area projection (azimuth, z), shaded by their samples;
+    red cells are orientations the rotation never visited. The fraction of cells hit is the
+    calibration's coverage."""
     plt = _plt()
-    c = calibration.apply(np.asarray(samples, dtype=np.float64))
-    u = c / np.linalg.norm(c, axis=1, keepdims=True)
-    az = np.degrees(np.arctan2(u[:, 1], u[:, 0]))
+    from matplotlib.patches import Rectangle
+
+    hits, bounds = _magcal._coverage_cells(np.ascontiguousarray(samples, dtype=np.float64), calibration)
+    most = max(max(hits), 1)
     ax = ax or plt.figure(figsize=(8, 4)).gca()
-    h, _, _, img = ax.hist2d(az, u[:, 2], bins=[bins, bins // 2], range=[[-180, 180], [-1, 1]], cmin=1, cmap="Blues")
-    ax.set_facecolor("#d62728")
+    for n, (z0, z1, a0, a1) in zip(hits, bounds):
+        colour = plt.cm.Blues(0.25 + 0.75 * n / most) if n else "#d62728"
+        ax.add_patch(Rectangle((np.degrees(a0), z0), np.degrees(a1 - a0), z1 - z0, facecolor=colour, edgecolor="white", lw=0.5))
+    ax.set_xlim(-180, 180)
+    ax.set_ylim(-1, 1)
     ax.set_xlabel("azimuth (deg)")
     ax.set_ylabel("z")
-    ax.set_title(f"coverage {100 * (calibration.coverage or 0):.0f} %")
+    covered = sum(1 for n in hits if n) / len(hits)
+    ax.set_title(f"coverage {100 * covered:.0f} % ({len(hits)} equal-area cells)")
     return ax
 
 
-def report(samples: Any, calibration: Optional[Calibration] = None):
+def report(samples: Any, calibration: Optional[Calibration] = None) -> Any:
     """All three, in one figure. Without a calibration, the default one is fitted."""
     plt = _plt()
     cal = calibration or calibrate(samples)

@@ -7,8 +7,9 @@
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
+use magcal_core::metrics::COVERAGE_CELLS;
 use magcal_core::{
-    Calibration, Choice, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter,
+    Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter,
 };
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -421,6 +422,26 @@ fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Op
     .map_err(core_err)
 }
 
+/// The report's coverage map of `samples` calibrated by `calibration`: the hits of each of the
+/// 100 equal-area cells, and each cell's bounds `[z_low, z_high, azimuth_low, azimuth_high]`
+/// (azimuth in radians).
+#[pyfunction]
+fn _coverage_cells(
+    py: Python<'_>,
+    samples: PyReadonlyArray2<'_, f64>,
+    calibration: &PyCalibration,
+) -> (Vec<u32>, Vec<[f64; 4]>) {
+    let view = samples.as_array();
+    let cal = calibration.cal;
+    let map = py.detach(|| {
+        let mut map = CoverageMap::new();
+        with_samples(view, |src| src.each(&mut |x| map.push(cal.apply(x))));
+        map
+    });
+    let bounds = (0..COVERAGE_CELLS).map(|i| map.grid().bounds(i)).collect();
+    (map.hits().to_vec(), bounds)
+}
+
 /// Moving average over `window` samples: (N − window + 1, 3).
 #[pyfunction]
 fn _moving_average<'py>(
@@ -490,6 +511,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage, m)?)?;
+    m.add_function(wrap_pyfunction!(_coverage_cells, m)?)?;
     m.add_function(wrap_pyfunction!(_moving_average, m)?)?;
     m.add_function(wrap_pyfunction!(_simulate, m)?)?;
     Ok(())
