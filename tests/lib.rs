@@ -78,3 +78,8 @@ pub mod real {
         }
     }
 }
+
+/// The README's Rust snippets, compiled and run as doctests by `cargo test`.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeSnippets;
