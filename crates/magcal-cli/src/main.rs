@@ -440,6 +440,9 @@ mod generated {
             clap_complete::generate(shell, &mut Cli::command(), "magcal-cli", &mut script);
             check_or_write(&docs.join("completions").join(file), &script, &mut stale);
         }
-        assert!(stale.is_empty(), "stale generated files (run MAGCAL_BLESS=1 cargo test -p magcal-cli generated): {stale:?}");
+        assert!(
+            stale.is_empty(),
+            "stale generated files (run MAGCAL_BLESS=1 cargo test -p magcal-cli generated): {stale:?}"
+        );
     }
 }

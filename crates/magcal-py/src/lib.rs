@@ -5,11 +5,12 @@
 //! GIL is released while the core works, and core errors become `magcal.CalibrationError`.
 
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
+use magcal_core::metrics::COVERAGE_CELLS;
 use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
-use magcal_core::metrics::COVERAGE_CELLS;
 use magcal_core::{
-    Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement, Samples, filter,
+    Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
+    Samples, filter,
 };
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -498,7 +499,10 @@ fn _simulate<'py>(
         Array1::from_vec(sim.time.clone()).into_pyarray(py),
         rows(&sim.samples).into_pyarray(py),
         rows(&sim.directions).into_pyarray(py),
-        PyCalibration { cal: sim.truth, doc: CalibrationDocument { simulation: Some(document::simulation_settings(&settings)), ..truth } },
+        PyCalibration {
+            cal: sim.truth,
+            doc: CalibrationDocument { simulation: Some(document::simulation_settings(&settings)), ..truth },
+        },
     ))
 }
 
