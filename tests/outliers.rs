@@ -164,3 +164,46 @@ fn a_sensor_at_rest_is_refused_as_not_a_shell() {
         other => panic!("expected NotAShell, got {other:?}"),
     }
 }
+
+/// An iterator over a slice that counts how many of its clones were walked.
+#[derive(Debug)]
+struct Counted<'a> {
+    samples: core::slice::Iter<'a, [f64; 3]>,
+    walks: &'a core::cell::Cell<usize>,
+    started: bool,
+}
+
+impl Clone for Counted<'_> {
+    fn clone(&self) -> Self {
+        Self { samples: self.samples.clone(), walks: self.walks, started: false }
+    }
+}
+
+impl Iterator for Counted<'_> {
+    type Item = [f64; 3];
+    fn next(&mut self) -> Option<[f64; 3]> {
+        if !self.started {
+            self.started = true;
+            self.walks.set(self.walks.get() + 1);
+        }
+        self.samples.next().copied()
+    }
+}
+
+#[test]
+fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
+    // The doc of calibrate_iter: "6 walks on a clean 60 % cap of 20,000 samples, 20 with one spike".
+    let cap = fluxgate_run(5, SIGMA, 0.6, 20_000).1.samples;
+    let mut spiked = cap.clone();
+    spiked[7_000] = spiked[7_000].map(|v| v * 3.0);
+    let mut walks = Vec::new();
+    for samples in [&cap, &spiked] {
+        let count = core::cell::Cell::new(0);
+        let cal =
+            calibrate_iter(Counted { samples: samples.iter(), walks: &count, started: false }, &Options::default());
+        assert_eq!(cal.unwrap(), calibrate(samples, &Options::default()).unwrap());
+        walks.push(count.get());
+    }
+    eprintln!("calibrate_iter walks: clean 60 % cap {}, with one spike {}", walks[0], walks[1]);
+    assert_eq!(walks, [6, 20], "update calibrate_iter's documentation");
+}

@@ -88,7 +88,7 @@ impl<B: AsRef<[[f64; 3]]> + AsMut<[[f64; 3]]>> MovingAverage<B> {
 }
 
 #[cfg(feature = "alloc")]
-impl MovingAverage<Vec<[f64; 3]>> {
+impl MovingAverage<alloc::vec::Vec<[f64; 3]>> {
     /// A moving average over `window` samples on the heap.
     pub fn new(window: usize) -> Result<Self, Error> {
         Self::with_buffer(alloc::vec![[0.0; 3]; window])
@@ -98,7 +98,7 @@ impl MovingAverage<Vec<[f64; 3]>> {
 /// The moving average of a whole series: one output per full window, `len − window + 1` in all
 /// (empty when the series is shorter than the window).
 #[cfg(feature = "alloc")]
-pub fn smooth(samples: &[[f64; 3]], window: usize) -> Result<Vec<[f64; 3]>, Error> {
+pub fn smooth(samples: &[[f64; 3]], window: usize) -> Result<alloc::vec::Vec<[f64; 3]>, Error> {
     let mut avg = MovingAverage::new(window)?;
     Ok(samples.iter().filter_map(|&x| avg.push(x)).collect())
 }

@@ -160,8 +160,9 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
 
 /// Calibrates raw samples from an iterator; the same result to the bit as [`calibrate_samples`]
 /// on the same samples. The iterator is cloned and walked once per pass: the accumulation and
-/// the figures, and on top of those every outlier-clipping round and refinement step (about 7
-/// passes on a clean partial cap, 25 with a spike), so it must be cheap to clone and walk.
+/// the figures, and on top of those every outlier-clipping round and refinement step (6 walks on
+/// a clean 60 % cap of 20,000 samples, 20 with one spike: tests/outliers.rs), so it must be
+/// cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -200,7 +201,7 @@ where
 #[cfg(feature = "alloc")]
 fn fit_smoothed<I: Iterator<Item = [f64; 3]>>(samples: I, options: &Options) -> Result<Calibration, Error> {
     let mut avg = crate::filter::MovingAverage::new(options.window)?;
-    let mut smoothed = Vec::new();
+    let mut smoothed = alloc::vec::Vec::new();
     for (i, x) in samples.enumerate() {
         if !crate::math::is_finite3(x) {
             return Err(Error::NonFinite { index: i });

@@ -356,7 +356,7 @@ impl CoverageMap {
 /// Median of |h| (the mean of the two middle values for an even count; NaN for none).
 #[cfg(feature = "alloc")]
 pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
-    let mut norms: Vec<f64> = samples.map(math::norm).collect();
+    let mut norms: alloc::vec::Vec<f64> = samples.map(math::norm).collect();
     let n = norms.len();
     if n == 0 {
         return f64::NAN;
