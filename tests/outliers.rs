@@ -207,3 +207,18 @@ fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
     eprintln!("calibrate_iter walks: clean 60 % cap {}, with one spike {}", walks[0], walks[1]);
     assert_eq!(walks, [6, 20], "update calibrate_iter's documentation");
 }
+
+#[test]
+fn a_sensor_at_rest_is_refused_by_every_fit_kind() {
+    // A sphere or an axis-aligned ellipsoid always fits a blob of noise; what it explains is
+    // nothing, and each kind must refuse with the reason the full fit gives.
+    let mut noise = gaussian(12, SIGMA);
+    let samples: Vec<[f64; 3]> =
+        (0..5_000).map(|_| [21_000.0 + noise(), -3_000.0 + noise(), 38_000.0 + noise()]).collect();
+    for fit in [magcal_core::FitKind::Offset, magcal_core::FitKind::Diagonal, magcal_core::FitKind::Full] {
+        match calibrate(&samples, &Options { fit, ..Options::default() }) {
+            Err(e @ Error::NotAShell { spread, .. }) => assert!(spread > 0.3, "{fit}: {e}"),
+            other => panic!("{fit}: expected NotAShell, got {other:?}"),
+        }
+    }
+}

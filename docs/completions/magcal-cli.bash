@@ -79,7 +79,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__apply)
-            opts="-o -q -h --columns --topic --json-pointers --rate --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --rate --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -94,6 +94,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --json-pointers)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --units)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -117,7 +121,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --field --matrix --rate --window --columns --topic --json-pointers --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --field --matrix --rate --window --columns --topic --json-pointers --units --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -156,6 +160,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --json-pointers)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --units)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -375,7 +383,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__report)
-            opts="-o -q -h --columns --topic --json-pointers --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -390,6 +398,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --json-pointers)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --units)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

@@ -46,6 +46,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l wind
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
@@ -72,6 +73,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s h -l
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l rate -d 'Sample rate in Hz, for MCAP time stamps when the log has no times' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s o -l output -d 'Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude)' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s q -l quiet -d 'No messages on stderr'
@@ -79,6 +81,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s h -l hel
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s o -l output -d 'Output HTML file' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s q -l quiet -d 'No messages on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s h -l help -d 'Print help'

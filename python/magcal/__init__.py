@@ -71,6 +71,7 @@ def calibrate(
     patience: Optional[int] = None,
     rounds: Optional[int] = None,
     units: Optional[str] = None,
+    force: bool = False,
 ) -> Calibration:
     """Calibrate raw magnetometer samples.
 
@@ -98,9 +99,8 @@ def calibrate(
     epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout, optimizer ("adam" |
         "sgd"), batch_size, learning_rate, validation, patience, rounds: the network's settings.
     units: the samples' units, recorded in the calibration (e.g. "uT").
-
-    Unlike the CLI, a calibration whose coverage is too low is returned, with its low-coverage
-    warning in ``warnings``.
+    force: return a calibration whose coverage is too low for the fit kind (its low-coverage
+        warning kept in ``warnings``) instead of refusing it, as the CLI's ``--force``.
 
     Raises CalibrationError (a ValueError) for unfit data, with the reason.
     """
@@ -112,7 +112,7 @@ def calibrate(
         "validation": validation, "patience": patience, "rounds": rounds,
     }
     options = {k: v for k, v in given.items() if v is not None}
-    return _magcal._calibrate(_samples(samples), method, options, units)
+    return _magcal._calibrate(_samples(samples), method, options, units, force)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

@@ -64,11 +64,15 @@ def test_errors_are_clear(run):
         magcal.calibrate(run.samples, window=0.1)
 
 
-def test_partial_coverage_warns():
+def test_partial_coverage_is_refused_unless_forced_as_in_the_cli():
     cap = magcal.simulate(coverage=0.15, samples=3000, seed=4)
-    cal = magcal.calibrate(cap.samples, fit="offset")
+    with pytest.raises(magcal.CalibrationError, match=r"refused: low coverage.*force=True calibrates anyway"):
+        magcal.calibrate(cap.samples, fit="offset")
+    cal = magcal.calibrate(cap.samples, fit="offset", force=True)
     assert cal.coverage < 0.2
     assert cal.warnings and cal.warnings[0].startswith("low coverage")
+    with pytest.raises(magcal.CalibrationError, match="refused: low coverage"):
+        magcal.calibrate(magcal.simulate(coverage=0.3, samples=3000, seed=4).samples, min_coverage=0.5)
 
 
 def test_spikes_and_dropouts_are_left_out_unless_kept(run):
@@ -92,8 +96,8 @@ def test_refinement_runs_on_partial_coverage_and_can_be_chosen(run):
     assert magcal.calibrate(run.samples, refine=True).refined
     assert magcal.calibrate(run.samples, refine="always").refined
     cap = magcal.simulate(coverage=0.4, samples=5_000, noise=400.0, seed=2)
-    refined = magcal.calibrate(cap.samples)
-    algebraic = magcal.calibrate(cap.samples, refine="off")
+    refined = magcal.calibrate(cap.samples, force=True)
+    algebraic = magcal.calibrate(cap.samples, refine="off", force=True)
     assert refined.refined and not algebraic.refined
     assert json.loads(refined.to_json())["refined"] is True
     # Judged against the truth over the whole sphere: the refined fit is closer.
@@ -184,3 +188,23 @@ def test_the_coverage_cells_are_the_reports_map(run):
     assert sum(1 for n in hits if n) / 100 == cal.coverage
     area = sum((z1 - z0) * (a1 - a0) for z0, z1, a0, a1 in bounds)
     assert abs(area - 4 * np.pi) < 1e-9  # equal-area cells tile the (azimuth, z) rectangle
+
+
+def test_sizes_are_bounded_before_anything_is_allocated(run):
+    # Each once killed the interpreter or raised pyo3's PanicException (not an Exception).
+    with pytest.raises(magcal.CalibrationError, match="window of 1000000000000 samples is longer than the log"):
+        magcal.moving_average(run.samples, 10**12)
+    with pytest.raises(magcal.CalibrationError, match="longer than the log"):
+        magcal.calibrate(run.samples, window=1e9, rate=1e9)
+    with pytest.raises(magcal.CalibrationError, match="100,000,000 samples"):
+        magcal.simulate(samples=10**10)
+    with pytest.raises(magcal.CalibrationError, match="100,000,000 samples"):
+        magcal.simulate(duration=1e9, rate=1e3)
+
+
+def test_a_still_sensor_is_refused_by_every_fit_kind():
+    rng = np.random.default_rng(3)
+    still = np.array([21_000.0, -3_000.0, 38_000.0]) + rng.normal(scale=0.1, size=(4000, 3))
+    for fit in ("offset", "diagonal", "full"):
+        with pytest.raises(magcal.CalibrationError, match="do not lie on an ellipsoid shell"):
+            magcal.calibrate(still, fit=fit, force=True)

@@ -69,16 +69,16 @@ def test_every_option_gives_the_same_calibration_in_the_cli_and_python(cli, log,
     if out.returncode != 0:
         # Unfit data (averaging 8 scattered orientations leaves no shell): the same refusal.
         with pytest.raises(magcal.CalibrationError) as refusal:
-            magcal.calibrate(x, **kwargs)
+            magcal.calibrate(x, force=True, **kwargs)
         assert out.stdout == "" and str(refusal.value) in out.stderr, (refusal.value, out.stderr)
         return
-    cal = magcal.calibrate(x, **kwargs)
+    cal = magcal.calibrate(x, force=True, **kwargs)
     assert cal.to_json() == out.stdout
 
 
 def test_the_network_honours_min_coverage(cli, log):
     path, x = log
-    strict = magcal.calibrate(x, method="network", epochs=5, min_coverage=0.95)
+    strict = magcal.calibrate(x, method="network", epochs=5, min_coverage=0.95, force=True)
     assert any(w.startswith("low coverage") for w in strict.warnings), strict.warnings
     lenient = magcal.calibrate(x, method="network", epochs=5, min_coverage=0.5)
     assert not any(w.startswith("low coverage") for w in lenient.warnings), lenient.warnings
@@ -87,11 +87,16 @@ def test_the_network_honours_min_coverage(cli, log):
     assert refused.returncode == 1 and "refused: low coverage" in refused.stderr, refused.stderr
 
 
-def test_window_lengths_agree_at_a_half_sample(log):
+def test_window_lengths_agree_at_a_half_sample(cli, tmp_path):
     # 0.1 s at 25 Hz is 2.5 samples: both front ends round it the core's way, to 3.
-    _, x = log
-    cal = magcal.calibrate(x, window=0.1, rate=25.0, reject_outliers=False, skip_repeats=False)
-    assert cal.samples == len(x) - 3 + 1
+    run = magcal.simulate(duration=40.0, rate=25.0, rotation=0.2, noise=1.0, seed=3)
+    cal = magcal.calibrate(run.samples, window=0.1, rate=25.0)
+    assert cal.samples == len(run.samples) - 3 + 1
+    path = tmp_path / "tumble.csv"
+    np.savetxt(path, run.samples, delimiter=",", header="x,y,z", comments="", fmt="%.17g")
+    out = subprocess.run([cli, "calibrate", str(path), "-q", "--window", "0.1", "--rate", "25"], check=True,
+                         capture_output=True, text=True)
+    assert json.loads(out.stdout)["samples"] == cal.samples
 
 
 def test_an_option_of_the_other_method_is_an_error(cli, log):

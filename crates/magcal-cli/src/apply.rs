@@ -34,6 +34,7 @@ pub struct ApplyArgs {
 /// Reads and checks a calibration JSON file: the model, and the document it came from.
 pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
     let name = path.display();
+    crate::output::register_input(path);
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
     let doc = CalibrationDocument::from_json(&text)
         .map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;
@@ -57,7 +58,7 @@ pub fn tesla_per(units: &str) -> Option<f64> {
 /// Runs `apply`.
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, doc) = read_calibration(&args.calibration)?;
-    let cal_units = doc.units;
+    let cal_units = doc.units.clone();
     let log = log::read(&args.log, &args.select.selection(args.quiet))?;
     if let (Some(a), Some(b)) = (&cal_units, &log.units)
         && a != b
@@ -69,6 +70,18 @@ pub fn run(args: &ApplyArgs) -> Result<()> {
         );
     }
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
+    if let Some(i) = calibrated.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+        bail!(
+            "{}: sample {i} calibrates to a non-finite vector (the raw sample is {:?}): expected readings the calibration maps to finite values",
+            args.log.display(),
+            log.samples[i]
+        );
+    }
+    if !args.quiet
+        && let Some(w) = mismatch(&doc, &calibrated)
+    {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.log.display());
+    }
     let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     match ext.as_str() {
         "csv" => write_csv(&args.output, &log, &calibrated)?,
@@ -79,6 +92,28 @@ pub fn run(args: &ApplyArgs) -> Result<()> {
         let _ = writeln!(std::io::stderr(), "{}: {} calibrated samples", args.output.display(), calibrated.len());
     }
     Ok(())
+}
+
+/// A warning when the calibrated log's mean |h_c| lies farther from the calibration's field B
+/// than five times the spread of |h_c| the calibration had on its own data: either the field
+/// here differs from where the calibration was made, or the calibration does not belong to this
+/// log (another sensor, other units, a mistyped matrix).
+fn mismatch(doc: &CalibrationDocument, calibrated: &[[f64; 3]]) -> Option<String> {
+    let spread = doc.after.as_ref()?.std;
+    if calibrated.is_empty() || !(spread > 0.0) {
+        return None;
+    }
+    let mean = calibrated.iter().map(|&v| norm(v)).sum::<f64>() / calibrated.len() as f64;
+    let off = (mean - doc.field).abs();
+    (off > 5.0 * spread).then(|| {
+        format!(
+            "the mean calibrated magnitude {mean:.6e} differs from the calibration's field {:.6e} by {:.1} times the spread \
+             of |h_c| on the calibration data ({spread:.3e}): the field here differs from where the calibration was made, \
+             or the calibration does not belong to this log (another sensor, other units, a mistyped matrix)",
+            doc.field,
+            off / spread
+        )
+    })
 }
 
 fn norm(v: [f64; 3]) -> f64 {

@@ -110,7 +110,7 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
             fmt(field)
         ),
         // The document as read (figures, warnings and settings kept), checked, in the one layout.
-        Form::Json => doc.to_json(),
+        Form::Json => doc.to_json()?,
         Form::Ardupilot | Form::Px4 => {
             let Some(k) = to_gauss(units) else {
                 bail!("{source}: units {u:?} cannot be converted to gauss; calibrate a log in T, uT, nT, G or mG");
@@ -120,6 +120,13 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
             // or leave the sensor's average gain (PX4 has no scale), |det| = 1.
             let det = Matrix3::from_fn(|i, j| s[i][j]).determinant().cbrt();
             let n: [[f64; 3]; 3] = s.map(|r| r.map(|v| v / det));
+            let scaled = b.map(|v| v * k * 1000.0);
+            if !(det.is_finite() && det != 0.0 && n.iter().flatten().chain(&scaled).all(|v| v.is_finite())) {
+                bail!(
+                    "{source}: the firmware parameters of this calibration are not finite numbers (det(M)^(1/3) = {det:e}): \
+                     expected a calibration whose matrix and offset the firmware can hold"
+                );
+            }
             if let Form::Ardupilot = form {
                 let ofs = b.map(|v| -v * k * 1000.0);
                 format!(

@@ -161,6 +161,10 @@ pub struct SelectArgs {
     /// MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…).
     #[arg(long)]
     json_pointers: Option<String>,
+    /// The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …):
+    /// recorded in the calibration and used by apply and export.
+    #[arg(long)]
+    units: Option<String>,
 }
 
 impl SelectArgs {
@@ -170,6 +174,7 @@ impl SelectArgs {
             columns: self.columns.clone(),
             topic: self.topic.clone(),
             json_pointers: self.json_pointers.clone(),
+            units: self.units.clone(),
             progress: !quiet,
         }
     }
@@ -177,6 +182,7 @@ impl SelectArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    output::remove_temporaries_on_signal();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate(&args),
         Command::Apply(args) => apply::run(&args),
@@ -308,7 +314,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }
-    let json = doc.to_json();
+    let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
     match &args.output {
         Some(path) => output::write_atomically(path, json.as_bytes())?,
         None => std::io::stdout().write_all(json.as_bytes())?,

@@ -1,10 +1,42 @@
-//! Output files appear whole or not at all: written beside the target, then renamed.
+//! Output files appear whole or not at all, and never at the cost of another file.
+//!
+//! An output is written to a temporary file beside its target, then renamed over it. Before
+//! that, the target is checked: it must not be one of the files this run reads (same device and
+//! inode, so hard links and other spellings of the path count), and if it exists it must be a
+//! regular file, whose permissions the new file keeps. A symbolic link is followed: the file it
+//! points to is replaced and the link stays. The temporary file is removed on every error, and on
+//! SIGINT and SIGTERM (the handler removes every temporary file still open, then exits with 130).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
+
+/// The files this run reads, by (device, inode): an output may not replace one of them.
+static INPUTS: Mutex<Vec<(u64, u64, PathBuf)>> = Mutex::new(Vec::new());
+/// The temporary files not yet committed, removed if the process is interrupted.
+static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// Records that this run reads `path`, so that no output replaces it.
+pub fn register_input(path: &Path) {
+    use std::os::unix::fs::MetadataExt;
+    if let Ok(meta) = std::fs::metadata(path) {
+        INPUTS.lock().unwrap_or_else(|e| e.into_inner()).push((meta.dev(), meta.ino(), path.to_owned()));
+    }
+}
+
+/// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM.
+pub fn remove_temporaries_on_signal() {
+    let _ = ctrlc::set_handler(|| {
+        for tmp in TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).drain(..) {
+            let _ = std::fs::remove_file(tmp);
+        }
+        let _ = writeln!(std::io::stderr(), "magcal-cli: interrupted: no output written");
+        std::process::exit(130);
+    });
+}
 
 /// Writes `bytes` to `path` through a temporary file in the same directory.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -13,32 +45,79 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     file.commit()
 }
 
+/// The file an output at `path` replaces: `path`, or the file a symbolic link at `path` points
+/// to; checked as the module documentation says.
+fn target_of(path: &Path) -> Result<PathBuf> {
+    use std::os::unix::fs::MetadataExt;
+    let name = path.display();
+    let target = match std::fs::symlink_metadata(path) {
+        Ok(meta) if meta.file_type().is_symlink() => std::fs::canonicalize(path)
+            .with_context(|| format!("{name}: a symbolic link to a missing file: expected an output file"))?,
+        _ => path.to_owned(),
+    };
+    match std::fs::metadata(&target) {
+        Ok(meta) => {
+            if !meta.is_file() {
+                bail!("{name}: exists and is not a regular file: expected a new or regular output file");
+            }
+            let inputs = INPUTS.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some((_, _, input)) = inputs.iter().find(|(dev, ino, _)| (*dev, *ino) == (meta.dev(), meta.ino())) {
+                bail!(
+                    "{name}: is the input {}: expected an output file that is not read by this command",
+                    input.display()
+                );
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("cannot write {name}")),
+    }
+    Ok(target)
+}
+
 /// A file that appears at its path only on [`commit`](Self::commit); dropped uncommitted, it
 /// leaves nothing behind.
 pub struct AtomicFile {
+    /// The output as the user named it (for messages).
     path: PathBuf,
+    /// The file the rename replaces.
+    target: PathBuf,
     tmp: PathBuf,
     out: Option<BufWriter<File>>,
 }
 
 impl AtomicFile {
-    /// Opens a temporary file beside `path`.
+    /// Opens a temporary file beside the output's target.
     pub fn create(path: &Path) -> Result<Self> {
-        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let name = path.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
+        let target = target_of(path)?;
+        let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let name = target.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
         let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
         let file = File::create(&tmp).with_context(|| format!("cannot write {}", path.display()))?;
-        Ok(Self { path: path.to_owned(), tmp, out: Some(BufWriter::new(file)) })
+        TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).push(tmp.clone());
+        Ok(Self { path: path.to_owned(), target, tmp, out: Some(BufWriter::new(file)) })
     }
 
-    /// Flushes and moves the file into place.
+    /// Flushes, gives the file the permissions of the one it replaces, and moves it into place.
     pub fn commit(mut self) -> Result<()> {
         let out = self.out.take().expect("not yet committed");
-        out.into_inner()
-            .map_err(|e| e.into_error())
-            .and_then(|f| f.sync_all())
-            .and_then(|()| std::fs::rename(&self.tmp, &self.path))
-            .with_context(|| format!("cannot write {}", self.path.display()))
+        let file = out.into_inner().map_err(|e| e.into_error());
+        let result = file
+            .and_then(|f| {
+                if let Ok(existing) = std::fs::metadata(&self.target) {
+                    f.set_permissions(existing.permissions())?;
+                }
+                f.sync_all()
+            })
+            .and_then(|()| std::fs::rename(&self.tmp, &self.target));
+        self.forget_temporary();
+        if result.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        result.with_context(|| format!("cannot write {}", self.path.display()))
+    }
+
+    fn forget_temporary(&self) {
+        TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).retain(|t| t != &self.tmp);
     }
 }
 
@@ -60,6 +139,7 @@ impl std::io::Seek for AtomicFile {
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.out.take().is_some() {
+            self.forget_temporary();
             let _ = std::fs::remove_file(&self.tmp);
         }
     }

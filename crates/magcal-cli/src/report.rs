@@ -70,6 +70,15 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             "the default geometric fit".into(),
         ),
     };
+    // A plot's axes span its values: one that is not finite would never end the scale.
+    let unbounded = |x: [f64; 3]| !norm(x).is_finite() || !norm(cal.apply(x)).is_finite();
+    if let Some(i) = log.samples.iter().position(|&x| unbounded(x)) {
+        bail!(
+            "{name}: sample {i} ({:?}) has a raw or calibrated magnitude that is not finite: expected samples the report \
+             can draw (leave this one out of the log)",
+            log.samples[i]
+        );
+    }
     register_font()?;
     let html = page(&name, &source, &log, &cal).map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
     crate::output::write_atomically(&args.output, html.as_bytes())

@@ -94,7 +94,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         log.flush()?;
         log.commit()?;
     }
-    output::write_atomically(&truth_path, truth.to_json().as_bytes())?;
+    output::write_atomically(&truth_path, truth.to_json()?.as_bytes())?;
     let mut err = std::io::stderr().lock();
     let _ = writeln!(
         err,

@@ -198,10 +198,15 @@ impl CalibrationDocument {
 
     /// The document as JSON text: two-space indentation, keys in the order of the struct,
     /// arrays of numbers on one line (so `matrix` prints one row per line), numbers in their
-    /// shortest round-trip form, non-finite numbers as `null`, a final newline.
-    pub fn to_json(&self) -> String {
-        let value = serde_json::to_value(self).expect("a calibration document is always representable in JSON");
-        to_json(&value)
+    /// shortest round-trip form, a final newline. A figure that is not finite is written as
+    /// `null`; a model that is not (M, b or B) is an error, never written.
+    pub fn to_json(&self) -> Result<String, Error> {
+        if !self.matrix.iter().flatten().chain(&self.offset).chain([&self.field]).all(|v| v.is_finite()) {
+            return Err(Error::InvalidDocument { key: "matrix, offset and field", expected: "finite numbers" });
+        }
+        let value =
+            serde_json::to_value(self).map_err(|_| Error::InvalidDocument { key: "document", expected: "JSON" })?;
+        Ok(to_json(&value))
     }
 
     /// The calibration model (M, b, B, method, fit) of this document, checked: the format is
@@ -211,6 +216,15 @@ impl CalibrationDocument {
         let invalid = |key, expected| Err(Error::InvalidDocument { key, expected });
         if self.format != FORMAT {
             return invalid("format", "\"magcal/1\"");
+        }
+        if self.model != MODEL {
+            return invalid("model", "\"h_c = M (h_r - b)\"");
+        }
+        if self.convention.as_deref().is_some_and(|c| c != CONVENTION) {
+            return invalid(
+                "convention",
+                "magcal's (column vectors; matrix is M, row-major; offset b subtracted first)",
+            );
         }
         if !self.matrix.iter().flatten().all(|v| v.is_finite()) {
             return invalid("matrix", "finite numbers");
@@ -294,7 +308,7 @@ mod tests {
     fn the_writer_keeps_rows_on_one_line_and_keys_in_order() {
         let mut cal = Calibration::new([[2.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [1.0, -2.0, 0.25], 48.0);
         cal.fit = FitKind::Diagonal;
-        let text = CalibrationDocument::new(&cal, Some("uT".into())).to_json();
+        let text = CalibrationDocument::new(&cal, Some("uT".into())).to_json().unwrap();
         assert!(text.starts_with("{\n  \"format\": \"magcal/1\",\n  \"model\": \"h_c = M (h_r - b)\",\n"), "{text}");
         assert!(
             text.contains("  \"matrix\": [\n    [2.0, 0.5, 0.0],\n    [0.0, 1.0, 0.0],\n    [0.0, 0.0, 1.0]\n  ],\n"),
@@ -321,5 +335,14 @@ mod tests {
         let mut doc = CalibrationDocument::new(&cal, None);
         doc.fit = "ful".into();
         assert!(matches!(doc.calibration(), Err(Error::InvalidDocument { key: "fit", .. })));
+        let mut doc = CalibrationDocument::new(&cal, None);
+        doc.model = "h_c = M h_r + b".into();
+        assert!(matches!(doc.calibration(), Err(Error::InvalidDocument { key: "model", .. })));
+        let mut doc = CalibrationDocument::new(&cal, None);
+        doc.convention = Some("row vectors".into());
+        assert!(matches!(doc.calibration(), Err(Error::InvalidDocument { key: "convention", .. })));
+        let mut doc = CalibrationDocument::new(&cal, None);
+        doc.field = f64::INFINITY;
+        assert!(doc.to_json().is_err());
     }
 }

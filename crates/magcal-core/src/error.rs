@@ -43,11 +43,12 @@ pub enum Error {
         /// samples, when one could be made: the usual reason for a failed ellipsoid.
         coverage: Option<f64>,
     },
-    /// The samples fill a volume instead of lying on a shell, although their directions about
-    /// a sphere fit cover enough of the sphere: what a sensor at rest reads (its noise around
-    /// one point), which no ellipsoid explains.
+    /// The samples fill a volume instead of lying on a shell: what a sensor at rest reads (its
+    /// noise around one point), which no ellipsoid explains. Either no ellipsoid fits although
+    /// the directions about a sphere fit cover enough of the sphere, or the calibrated
+    /// magnitudes spread at least as much as a solid ball's (`fit::SOLID_BALL_CV`).
     NotAShell {
-        /// Coverage (0..=1) of the directions about the centre of a sphere fit.
+        /// Coverage (0..=1) of the directions about the centre of the fit.
         coverage: f64,
         /// RMS deviation of the distance from that centre, relative to the mean distance.
         spread: f64,
@@ -63,6 +64,13 @@ pub enum Error {
         name: &'static str,
         /// What is expected.
         expected: &'static str,
+    },
+    /// A moving-average window longer than the log it averages.
+    WindowTooLong {
+        /// The window, in samples.
+        window: usize,
+        /// The samples of the log.
+        samples: usize,
     },
     /// A name that is none of an option's values (`fit=ful`).
     UnknownName(UnknownName),
@@ -130,9 +138,9 @@ impl fmt::Display for Error {
             }
             Error::NotAShell { coverage, spread } => write!(
                 f,
-                "the samples do not lie on an ellipsoid shell: about a sphere fit their directions cover {:.0}% of the \
-                 sphere, yet their distance from its centre varies by {:.0}% (RMS); a sensor at rest reads only its noise \
-                 around one point: rotate it through many orientations",
+                "the samples do not lie on an ellipsoid shell: about the fit their directions cover {:.0}% of the \
+                 sphere, yet their distance from its centre varies by {:.0}% (RMS), as much as points filling a ball; \
+                 a sensor at rest reads only its noise around one point: rotate it through many orientations",
                 coverage * 100.0,
                 spread * 100.0
             ),
@@ -140,6 +148,11 @@ impl fmt::Display for Error {
             Error::InvalidOption { name, expected } => {
                 write!(f, "invalid option {name}: expected {expected}")
             }
+            Error::WindowTooLong { window, samples } => write!(
+                f,
+                "the moving-average window of {window} samples is longer than the log's {samples} samples: expected a \
+                 window of at most the log's length (check the window and the rate)"
+            ),
             Error::UnknownName(e) => write!(f, "invalid option {}: expected one of {}", e.option, NameList(e.names)),
             Error::LengthMismatch { input, output } => {
                 write!(f, "output has room for {output} samples, the input holds {input}: expected equal lengths")

@@ -95,10 +95,16 @@ impl MovingAverage<alloc::vec::Vec<[f64; 3]>> {
     }
 }
 
+/// Refuses a window longer than the `samples` it would average (before its buffer is allocated).
+pub fn check_window(window: usize, samples: usize) -> Result<(), Error> {
+    if window > samples { Err(Error::WindowTooLong { window, samples }) } else { Ok(()) }
+}
+
 /// The moving average of a whole series: one output per full window, `len − window + 1` in all
 /// (empty when the series is shorter than the window).
 #[cfg(feature = "alloc")]
 pub fn smooth(samples: &[[f64; 3]], window: usize) -> Result<alloc::vec::Vec<[f64; 3]>, Error> {
+    check_window(window, samples.len())?;
     let mut avg = MovingAverage::new(window)?;
     Ok(samples.iter().filter_map(|&x| avg.push(x)).collect())
 }

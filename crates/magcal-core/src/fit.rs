@@ -133,6 +133,7 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
     options.validate()?;
     #[cfg(feature = "alloc")]
     if options.window > 1 {
+        crate::filter::check_window(options.window, samples.len())?;
         return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
     let n = samples.len();
@@ -172,6 +173,7 @@ where
     let samples = samples.into_iter();
     #[cfg(feature = "alloc")]
     if options.window > 1 {
+        crate::filter::check_window(options.window, samples.clone().count())?;
         return fit_smoothed(samples, options);
     }
     let (mut acc, mut repeats, mut previous, mut failed) = (EllipsoidAccumulator::new(), 0, None, None);
@@ -322,6 +324,17 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     }
     let mean_radius = ellipsoid.mean_radius();
     let mut quality = a.quality(cal.fit, cal.field, options.min_coverage);
+    let model = cal.matrix.iter().flatten().chain(&cal.offset).chain([&cal.field]);
+    if !model.copied().all(f64::is_finite) {
+        return Err(Error::SolverFailed {
+            step: "the calibration (M, b or B is not finite: the samples' magnitude is beyond what the fit represents; rescale them)",
+        });
+    }
+    // Whatever the fit kind, a calibration whose magnitudes spread as much as a solid ball's
+    // explains nothing: the samples fill a volume (a sensor at rest, noise about one reading).
+    if !(quality.after.cv() < SOLID_BALL_CV) {
+        return Err(Error::NotAShell { coverage: quality.coverage, spread: quality.after.cv() });
+    }
     quality.repeats = repeats;
     quality.refined = refine;
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
@@ -330,6 +343,12 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     cal.quality = Some(quality);
     Ok((cal, rule))
 }
+
+/// The cv of the distance from the centre of points filling a ball uniformly: the distance r has
+/// density 3r² on [0, 1], mean 3/4 and variance 3/80, so cv = √(3/80) / (3/4) ≈ 0.258. Samples on
+/// a shell spread far less about their radius, points filling a volume at least as much (a
+/// Gaussian blob: 0.42), so a calibration with |h_c| spread this much is refused, as not a shell.
+pub const SOLID_BALL_CV: f64 = 0.258_198_889_747_161_1;
 
 /// Why no ellipsoid fits: a sphere holds on far less coverage, so the coverage about a sphere
 /// fit is the usual reason. If that coverage is enough, it is not the reason: the samples do

@@ -255,7 +255,7 @@ impl Settings {
         match self.trajectory {
             Trajectory::Coverage { coverage, samples } => {
                 ok(coverage > 0.0 && coverage <= 1.0, "coverage", "a fraction in (0, 1]")?;
-                ok(samples > 0, "samples", "at least 1 sample")
+                ok(samples > 0 && samples <= MAX_SAMPLES, "samples", "1 to 100,000,000 samples")
             }
             Trajectory::Tumble { rev_per_s, duration } => {
                 ok(rev_per_s.is_finite() && rev_per_s > 0.0, "rotation rate", "a rate > 0 rev/s")?;
@@ -263,11 +263,20 @@ impl Settings {
                     duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0,
                     "duration",
                     "a duration of at least one sample",
+                )?;
+                ok(
+                    duration * self.rate <= MAX_SAMPLES as f64,
+                    "duration",
+                    "at most 100,000,000 samples (duration × rate)",
                 )
             }
         }
     }
 }
+
+/// The most samples a simulation makes: 100,000,000 (2.4 GB per array of vectors), so that a
+/// mistyped size is an error, not an allocation the machine cannot make.
+pub const MAX_SAMPLES: usize = 100_000_000;
 
 /// Runs a simulation.
 pub fn simulate(settings: &Settings) -> Result<Simulation, Error> {

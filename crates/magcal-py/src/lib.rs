@@ -10,7 +10,7 @@ use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
     Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    Samples, filter,
+    Samples, Warning, filter,
 };
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -201,8 +201,8 @@ impl PyCalibration {
     }
 
     /// The calibration JSON (the CLI's format, "magcal/1").
-    fn to_json(&self) -> String {
-        self.doc.to_json()
+    fn to_json(&self) -> PyResult<String> {
+        self.doc.to_json().map_err(core_err)
     }
 
     /// A calibration from the CLI's JSON.
@@ -216,7 +216,7 @@ impl PyCalibration {
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
         let from_json = slf.get_type().getattr("from_json")?;
-        Ok((from_json, (slf.get().to_json(),)))
+        Ok((from_json, (slf.get().to_json()?,)))
     }
 
     fn __eq__(&self, other: &Self) -> bool {
@@ -347,13 +347,14 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
-#[pyo3(signature = (samples, method=None, options=None, units=None))]
+#[pyo3(signature = (samples, method=None, options=None, units=None, force=false))]
 fn _calibrate(
     py: Python<'_>,
     samples: PyReadonlyArray2<'_, f64>,
     method: Option<&Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
     units: Option<String>,
+    force: bool,
 ) -> PyResult<PyCalibration> {
     let method = match method {
         Some(m) => parse::<Method>("method", m)?,
@@ -382,6 +383,16 @@ fn _calibrate(
             ));
         }
     };
+    // Refused where the CLI refuses: too little coverage for the fit kind, unless forced.
+    let low = cal
+        .quality
+        .as_ref()
+        .and_then(|q| q.warnings.iter().find(|w| matches!(w, Warning::LowCoverage { .. })).copied());
+    if let Some(w) = low
+        && !force
+    {
+        return Err(CalibrationError::new_err(format!("refused: {w} (force=True calibrates anyway)")));
+    }
     let mut doc = CalibrationDocument::new(&cal, units);
     if method == Method::Network {
         doc.network = Some(NetworkSettings::new(&net));
@@ -453,6 +464,7 @@ fn _moving_average<'py>(
     let view = samples.as_array();
     let out = py
         .detach(|| {
+            filter::check_window(window, view.nrows())?;
             let mut avg = magcal_core::MovingAverage::new(window)?;
             let mut out = Vec::new();
             with_samples(view, |src| src.each(&mut |x| out.extend(avg.push(x))));

@@ -52,7 +52,8 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     read_bytes(&map, &name, selection)
 }
 
-fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
+/// Reads an MCAP log held in memory (`name` for messages).
+pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     let pointers = match &selection.json_pointers {
         None => None,
         Some(spec) => {

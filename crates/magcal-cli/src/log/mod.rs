@@ -3,9 +3,10 @@
 pub mod mcap;
 pub mod text;
 
+use std::io::Read;
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 
 /// A magnetometer log read from a file, whatever its format.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,11 +50,65 @@ pub struct Selection {
     pub topic: Option<String>,
     /// MCAP JSON channels: three JSON pointers ("/mag/x,/mag/y,/mag/z").
     pub json_pointers: Option<String>,
+    /// The units declared by the user for a log that does not say them.
+    pub units: Option<String>,
     /// Show a spinner on a terminal while reading.
     pub progress: bool,
 }
 
-/// Reads a log: MCAP when the file starts with the MCAP magic, else delimited text.
+/// The most a log read from a stream (standard input, a pipe, a FIFO, a device) may hold: 1 GiB.
+/// A regular file has no such bound (it is mapped or read in place).
+pub const MAX_STREAM_BYTES: u64 = 1 << 30;
+
+/// Reads a log: MCAP when it starts with the MCAP magic, else delimited text. `-` is standard
+/// input. Anything but a regular file (standard input, a pipe, a FIFO, a device) is read once,
+/// through one handle, up to [`MAX_STREAM_BYTES`], and sniffed from what was read.
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
-    if mcap::is_mcap(path) { mcap::read(path, selection) } else { text::read(path, selection.columns.as_deref()) }
+    let mut log = read_log(path, selection)?;
+    if let Some(declared) = &selection.units {
+        match &log.units {
+            Some(own) if own != declared => bail!(
+                "{}: the log says its units are {own}, --units says {declared}: expected --units only for a log that does not say",
+                path.display()
+            ),
+            _ => log.units = Some(declared.clone()),
+        }
+    }
+    Ok(log)
+}
+
+fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
+    crate::output::register_input(path);
+    let stdin = path.as_os_str() == "-";
+    if !stdin && std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return if mcap::is_mcap(path) {
+            mcap::read(path, selection)
+        } else {
+            text::read(path, selection.columns.as_deref())
+        };
+    }
+    let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
+    let bytes = if stdin {
+        read_bounded(std::io::stdin().lock(), &name)?
+    } else {
+        read_bounded(std::fs::File::open(path).with_context(|| format!("cannot read {name}"))?, &name)?
+    };
+    if bytes.starts_with(::mcap::MAGIC) {
+        mcap::read_bytes(&bytes, &name, selection)
+    } else {
+        text::parse_bytes(bytes, &name, selection.columns.as_deref())
+    }
+}
+
+/// Everything `source` holds, refused beyond [`MAX_STREAM_BYTES`].
+fn read_bounded(source: impl Read, name: &str) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    source.take(MAX_STREAM_BYTES + 1).read_to_end(&mut bytes).with_context(|| format!("cannot read {name}"))?;
+    if bytes.len() as u64 > MAX_STREAM_BYTES {
+        bail!(
+            "{name}: more than {} MiB without an end: expected a log of at most that size from a stream (save a larger one to a file)",
+            MAX_STREAM_BYTES >> 20
+        );
+    }
+    Ok(bytes)
 }

@@ -85,7 +85,7 @@ const TIME_UNITS: [(&str, f64); 7] =
     [("s", 1.0), ("sec", 1.0), ("seconds", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6), ("ns", 1e-9)];
 
 /// How strongly a column name says "magnetometer axis `axis`": 3 = a magnetometer name,
-/// 2 = a name ending in one, 1 = the bare axis letter, 0 = no.
+/// 2 = a name ending in one, 1 = the bare axis letter (alone or numbered: `x`, `x.1`, `x2`), 0 = no.
 fn axis_score(name: &str, axis: char) -> u8 {
     let w: Vec<String> = words(name).into_iter().filter(|w| !FIELD_UNITS.iter().any(|(u, _)| u == w)).collect();
     let key: String = w.concat();
@@ -95,7 +95,7 @@ fn axis_score(name: &str, axis: char) -> u8 {
         3
     } else if ["magneticfield", "magnetometer", "mag"].iter().any(|p| key.ends_with(&format!("{p}{a}"))) {
         2
-    } else if key == a {
+    } else if key.strip_prefix(&a).is_some_and(|rest| rest.chars().all(|c| c.is_ascii_digit())) {
         1
     } else {
         0
@@ -115,27 +115,46 @@ fn time_scale(name: &str) -> Option<f64> {
 }
 
 /// Picks the three magnetometer columns of a header: the best-scoring name for each axis.
-fn find_columns(header: &[&str]) -> Option<[usize; 3]> {
-    let mut best = None;
+/// `Ok(None)` when no score names all three axes; an error naming the candidates when the best
+/// score names an axis twice (two x,y,z groups: which is the magnetometer is not for us to guess).
+fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
     for score in [3u8, 2, 1] {
-        let pick: Vec<Option<usize>> =
-            ['x', 'y', 'z'].iter().map(|&a| header.iter().position(|h| axis_score(h, a) == score)).collect();
-        if let [Some(x), Some(y), Some(z)] = pick[..] {
-            best = Some([x, y, z]);
-            break;
+        let candidates: Vec<Vec<usize>> = ['x', 'y', 'z']
+            .iter()
+            .map(|&a| (0..header.len()).filter(|&i| axis_score(header[i], a) == score).collect())
+            .collect();
+        if candidates.iter().any(Vec::is_empty) {
+            continue;
         }
+        if candidates.iter().any(|c| c.len() > 1) {
+            let groups: Vec<String> = candidates
+                .iter()
+                .zip(["x", "y", "z"])
+                .map(|(c, a)| format!("{a}: {}", c.iter().map(|&i| header[i]).collect::<Vec<_>>().join(" or ")))
+                .collect();
+            bail!(
+                "the header names more than one column for an axis ({}): choose the magnetometer with --columns",
+                groups.join("; ")
+            );
+        }
+        return Ok(Some([candidates[0][0], candidates[1][0], candidates[2][0]]));
     }
-    best
+    Ok(None)
 }
 
 /// Reads a log. `columns`, when given, names the three magnetometer columns by header name or
 /// 0-based number, comma-separated ("mx,my,mz" or "3,4,5").
 pub fn read(path: &Path, columns: Option<&str>) -> Result<Log> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_bytes(bytes, &path.display().to_string(), columns)
+}
+
+/// Parses a text log held in memory (`name` for messages).
+pub fn parse_bytes(bytes: Vec<u8>, name: &str, columns: Option<&str>) -> Result<Log> {
     let text = String::from_utf8(bytes).map_err(|e| {
-        anyhow::anyhow!("{}: not a text file (invalid UTF-8 at byte {})", path.display(), e.utf8_error().valid_up_to())
+        anyhow::anyhow!("{name}: not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())
     })?;
-    parse(&text, columns).with_context(|| path.display().to_string())
+    parse(&text, columns).with_context(|| name.to_string())
 }
 
 /// Parses the text of a log (see [`read`]).
@@ -192,7 +211,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
             out
         }
         None => match header {
-            Some(h) => find_columns(&h.fields).ok_or_else(|| {
+            Some(h) => find_columns(&h.fields)?.ok_or_else(|| {
                 anyhow::anyhow!(
                     "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with --columns",
                     names.join(", ")

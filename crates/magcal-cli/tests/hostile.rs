@@ -1,0 +1,196 @@
+//! The paths a user or a damaged file can take that once gave a wrong result, a crash or a hang:
+//! each ends in a correct result or in one clear error line.
+
+mod common;
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use common::{assert_one_line_error, repo, run, scratch};
+
+fn cli() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+}
+
+/// Runs `calibrate` on `input` fed through standard input, with `args`.
+fn calibrate_stdin(path_arg: &str, input: &[u8], args: &[&str]) -> std::process::Output {
+    let mut child = cli()
+        .args(["calibrate", path_arg, "-q"])
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let input = input.to_vec();
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(&input);
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    out
+}
+
+#[test]
+fn standard_input_and_pipes_give_the_file_s_calibration() {
+    for sample in ["data/sample.csv", "data/sample.mcap"] {
+        let path = repo().join(sample);
+        let from_file = run(&["calibrate", path.to_str().unwrap(), "-q"]);
+        assert!(from_file.status.success());
+        let bytes = std::fs::read(&path).unwrap();
+        for arg in ["-", "/dev/stdin"] {
+            let piped = calibrate_stdin(arg, &bytes, &[]);
+            assert!(piped.status.success(), "{sample} via {arg}: {}", String::from_utf8_lossy(&piped.stderr));
+            // The same calibration: the same JSON (figures and all).
+            assert_eq!(
+                String::from_utf8_lossy(&piped.stdout),
+                String::from_utf8_lossy(&from_file.stdout),
+                "{sample} via {arg}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_fifo_reads_like_the_file() {
+    let fifo = scratch("log.fifo");
+    let _ = std::fs::remove_file(&fifo);
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let path = repo().join("data/sample.csv");
+    let bytes = std::fs::read(&path).unwrap();
+    let f = fifo.clone();
+    let writer = std::thread::spawn(move || std::fs::write(f, bytes).unwrap());
+    let out = run(&["calibrate", fifo.to_str().unwrap(), "-q"]);
+    writer.join().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.stdout, run(&["calibrate", path.to_str().unwrap(), "-q"]).stdout);
+}
+
+#[test]
+fn an_endless_source_is_refused_at_the_bound() {
+    let out = run(&["calibrate", "/dev/zero", "-q"]);
+    assert_one_line_error(&out, "more than 1024 MiB without an end");
+}
+
+#[test]
+fn a_still_sensor_is_refused_by_every_fit_kind() {
+    // Noise about one reading: a sphere fits it, and explains nothing.
+    let mut text = String::from("x,y,z\n");
+    let mut state = 12345u64;
+    let mut noise = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0
+    };
+    for _ in 0..3000 {
+        text += &format!("{},{},{}\n", 210.0 + noise(), -30.0 + noise(), 380.0 + noise());
+    }
+    let log = scratch("still.csv");
+    std::fs::write(&log, text).unwrap();
+    for fit in ["offset", "diagonal", "full"] {
+        let out = run(&["calibrate", log.to_str().unwrap(), "-q", "--force", "--fit", fit]);
+        assert_one_line_error(&out, "do not lie on an ellipsoid shell");
+    }
+}
+
+#[test]
+fn a_window_longer_than_the_log_says_so() {
+    let log = repo().join("data/sample.csv");
+    for (window, rate) in [("1000", "1e7"), ("1000", "50")] {
+        let out = run(&["calibrate", log.to_str().unwrap(), "-q", "--window", window, "--rate", rate]);
+        assert_one_line_error(&out, "is longer than the log's 22745 samples");
+    }
+}
+
+#[test]
+fn apply_refuses_a_foreign_model_and_warns_when_the_calibration_does_not_fit() {
+    let log = repo().join("data/sample.csv");
+    let cal = scratch("apply-cal.json");
+    assert!(run(&["calibrate", log.to_str().unwrap(), "-q", "-o", cal.to_str().unwrap()]).status.success());
+    let text = std::fs::read_to_string(&cal).unwrap();
+    let out_csv = scratch("apply-out.csv");
+    let (c, l, o) = (cal.to_str().unwrap(), log.to_str().unwrap(), out_csv.to_str().unwrap());
+
+    // A matching calibration: no warning.
+    let fine = run(&["apply", c, l, "-o", o]);
+    assert!(fine.status.success() && !String::from_utf8_lossy(&fine.stderr).contains("warning"));
+
+    // A mistyped matrix (one entry ten times too large): applied, with a warning that says so.
+    let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let m00 = doc["matrix"][0][0].as_f64().unwrap();
+    doc["matrix"][0][0] = serde_json::json!(m00 * 10.0);
+    let typo = scratch("apply-typo.json");
+    std::fs::write(&typo, doc.to_string()).unwrap();
+    let warned = run(&["apply", typo.to_str().unwrap(), l, "-o", o]);
+    let err = String::from_utf8_lossy(&warned.stderr);
+    assert!(warned.status.success() && err.contains("warning") && err.contains("does not belong to this log"), "{err}");
+
+    // Another model or convention: refused.
+    for (key, value) in [("model", "h_c = M h_r + b"), ("convention", "row vectors; offset added")] {
+        let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+        doc[key] = serde_json::json!(value);
+        let foreign = scratch("apply-foreign.json");
+        std::fs::write(&foreign, doc.to_string()).unwrap();
+        assert_one_line_error(&run(&["apply", foreign.to_str().unwrap(), l, "-o", o]), &format!("\"{key}\" must be"));
+    }
+}
+
+#[test]
+fn export_json_keeps_every_field_and_warning() {
+    let log = repo().join("tests/data/real/xio-fusion/sensor_data.csv");
+    let cal = scratch("forced.json");
+    assert!(
+        run(&["calibrate", log.to_str().unwrap(), "-q", "--force", "--fit", "offset", "-o", cal.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let out = run(&["export", cal.to_str().unwrap(), "--as", "json"]);
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8_lossy(&out.stdout), std::fs::read_to_string(&cal).unwrap());
+}
+
+#[test]
+fn a_glitch_too_large_to_draw_ends_the_report_with_a_message() {
+    let sample = repo().join("data/sample.csv");
+    let cal = scratch("glitch-cal.json");
+    assert!(run(&["calibrate", sample.to_str().unwrap(), "-q", "-o", cal.to_str().unwrap()]).status.success());
+    let text = std::fs::read_to_string(&sample).unwrap();
+    let mut text: String = text.lines().skip(2).take(3001).collect::<Vec<_>>().join("\n");
+    text += "\n1e200,0,0\n";
+    let log = scratch("glitch.csv");
+    std::fs::write(&log, text).unwrap();
+    let html = scratch("glitch.html");
+    let out = run(&["report", log.to_str().unwrap(), cal.to_str().unwrap(), "-o", html.to_str().unwrap()]);
+    assert_one_line_error(&out, "sample 3000");
+    assert!(!html.exists());
+}
+
+#[test]
+fn two_axis_groups_in_a_header_are_refused_naming_both() {
+    let sample = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
+    let mut text = String::from("t,x,y,z,x.1,y.1,z.1\n");
+    // Past the first minute, in which the sensor rests.
+    for (i, row) in sample.lines().skip(3 + 4000).take(8000).enumerate() {
+        text += &format!("{},0.01,-0.02,0.98,{row}\n", i as f64 * 0.02);
+    }
+    let log = scratch("two-groups.csv");
+    std::fs::write(&log, text).unwrap();
+    let out = run(&["calibrate", log.to_str().unwrap(), "-q"]);
+    assert_one_line_error(&out, "x: x or x.1; y: y or y.1; z: z or z.1");
+    let chosen = run(&["calibrate", log.to_str().unwrap(), "-q", "--columns", "x.1,y.1,z.1"]);
+    assert!(chosen.status.success(), "{}", String::from_utf8_lossy(&chosen.stderr));
+}
+
+#[test]
+fn units_can_be_declared_for_a_log_that_has_none() {
+    let log = repo().join("data/sample.csv");
+    let out = run(&["calibrate", log.to_str().unwrap(), "-q", "--units", "counts"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["units"], "counts");
+    let broad = repo().join("tests/data/real/broad-03/slow_rotation_C.csv");
+    assert_one_line_error(
+        &run(&["calibrate", broad.to_str().unwrap(), "-q", "--units", "nT"]),
+        "the log says its units are uT, --units says nT",
+    );
+}
