@@ -194,3 +194,39 @@ fn units_can_be_declared_for_a_log_that_has_none() {
         "the log says its units are uT, --units says nT",
     );
 }
+
+#[test]
+fn no_single_byte_flip_of_the_sample_mcap_crashes_the_reader() {
+    // Once about 5 % of these aborted on a huge allocation or panicked inside the mcap crate.
+    // Every position is equally likely to be hit: a seeded sweep over the whole file, denser over
+    // the first and last kilobytes where the headers, the summary and the footer live.
+    let original = std::fs::read(repo().join("data/sample.mcap")).unwrap();
+    let n = original.len();
+    let mut state = 2024u64;
+    let mut next = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 33) as usize
+    };
+    let mut positions: Vec<usize> = (0..160).map(|_| next() % n).collect();
+    positions.extend((0..60).map(|_| next() % 1024));
+    positions.extend((0..60).map(|_| n - 1 - next() % 1024));
+    let path = scratch("flipped.mcap");
+    let mut refused = 0;
+    for &at in &positions {
+        let mut bytes = original.clone();
+        bytes[at] ^= 1 << (next() % 8);
+        std::fs::write(&path, &bytes).unwrap();
+        let out = run(&["calibrate", path.to_str().unwrap(), "-q", "--force"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        match out.status.code() {
+            Some(0) => {}
+            Some(1) => {
+                refused += 1;
+                assert_eq!(err.lines().count(), 1, "byte {at}: {err}");
+                assert!(err.starts_with("magcal-cli: error: "), "byte {at}: {err}");
+            }
+            other => panic!("byte {at}: exit {other:?} (a crash): {err}"),
+        }
+    }
+    assert!(refused > 0, "no flip was detected at all: the checks are not running");
+}

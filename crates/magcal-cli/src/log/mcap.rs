@@ -52,8 +52,135 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     read_bytes(&map, &name, selection)
 }
 
-/// Reads an MCAP log held in memory (`name` for messages).
+/// The most uncompressed bytes a chunk may declare: 1 GiB (recorders write chunks of megabytes).
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Walks the top-level records and checks what the reader would allocate for before it does:
+/// each record's length against the bytes that remain, and each chunk's declared sizes, CRC and
+/// inner record lengths (a damaged compressed chunk can still decompress, to garbage lengths). A
+/// file that ends at a record boundary (a crashed recording) passes.
+fn check_structure(map: &[u8], name: &str) -> Result<()> {
+    let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
+    let mut at = mcap::MAGIC.len();
+    while at < map.len() {
+        let rest = &map[at..];
+        if rest == mcap::MAGIC {
+            return Ok(());
+        }
+        if rest.len() < 9 {
+            bail!(
+                "{name}: the file is truncated (it ends inside a record): a record header at byte {at}; expected a complete MCAP recording"
+            );
+        }
+        let (op, len) = (rest[0], u64_at(rest, 1));
+        if len > (rest.len() - 9) as u64 {
+            bail!(
+                "{name}: the file is truncated (it ends inside a record): the record at byte {at} declares {len} bytes \
+                 where {} remain (or its length is corrupt); expected a complete MCAP recording",
+                rest.len() - 9
+            );
+        }
+        let body = &rest[9..9 + len as usize];
+        if op == 0x06 {
+            check_chunk(body, at, name)?;
+        }
+        at += 9 + len as usize;
+    }
+    Ok(())
+}
+
+/// A chunk's fields: start and end time, uncompressed size and CRC, compression, records.
+fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
+    let corrupt = |what: String| {
+        anyhow::anyhow!(
+            "{name}: a chunk is corrupt ({what}, the chunk at byte {at}); expected a complete MCAP recording"
+        )
+    };
+    if body.len() < 32 {
+        return Err(corrupt(format!("{} bytes, shorter than a chunk header", body.len())));
+    }
+    let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8 bytes"));
+    let name_len = u32::from_le_bytes(body[28..32].try_into().expect("4 bytes")) as usize;
+    let records_at = 32usize.saturating_add(name_len);
+    if records_at.saturating_add(8) > body.len() {
+        return Err(corrupt(format!("its compression name declares {name_len} bytes")));
+    }
+    let compression = &body[32..records_at];
+    let records = u64::from_le_bytes(body[records_at..records_at + 8].try_into().expect("8 bytes"));
+    if records > (body.len() - records_at - 8) as u64 {
+        return Err(corrupt(format!(
+            "its records declare {records} bytes where {} remain",
+            body.len() - records_at - 8
+        )));
+    }
+    if uncompressed > MAX_CHUNK_BYTES {
+        return Err(corrupt(format!(
+            "it declares {uncompressed} uncompressed bytes, more than the {} MiB limit",
+            MAX_CHUNK_BYTES >> 20
+        )));
+    }
+    if compression.is_empty() && uncompressed != records {
+        return Err(corrupt(format!("uncompressed, yet it declares {uncompressed} bytes of its {records}")));
+    }
+    let data = &body[records_at + 8..records_at + 8 + records as usize];
+    let inflated: std::borrow::Cow<'_, [u8]> = match compression {
+        b"" => data.into(),
+        b"zstd" => {
+            zstd::bulk::decompress(data, uncompressed as usize).map_err(|e| corrupt(format!("zstd: {e}")))?.into()
+        }
+        b"lz4" => {
+            use std::io::Read;
+            let mut out = Vec::new();
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(uncompressed + 1).read_to_end(&mut out))
+                .map_err(|e| corrupt(format!("lz4: {e}")))?;
+            out.into()
+        }
+        // The reader names the compression it does not support.
+        _ => return Ok(()),
+    };
+    if inflated.len() as u64 != uncompressed {
+        return Err(corrupt(format!("it decompresses to {} bytes and declares {uncompressed}", inflated.len())));
+    }
+    let crc = u32::from_le_bytes(body[24..28].try_into().expect("4 bytes"));
+    if crc != 0 && crc32fast::hash(&inflated) != crc {
+        return Err(corrupt(format!(
+            "Chunk CRC failed: stored {crc:#010x}, computed {:#010x}",
+            crc32fast::hash(&inflated)
+        )));
+    }
+    let mut inner = 0;
+    while inner < inflated.len() {
+        let rest = &inflated[inner..];
+        let len = if rest.len() >= 9 { u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) } else { u64::MAX };
+        if len > rest.len().saturating_sub(9) as u64 {
+            return Err(corrupt(format!("the record at byte {inner} inside it overruns the chunk")));
+        }
+        inner += 9 + len as usize;
+    }
+    Ok(())
+}
+
+/// Reads an MCAP log held in memory (`name` for messages). The structure is checked first (see
+/// `check_structure`); should the mcap reader still fail on damage it does not expect (a
+/// panic), that is reported as corruption, never as a crash.
 pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
+    check_structure(map, name)?;
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_checked(map, name, selection)));
+    std::panic::set_hook(hook);
+    result.unwrap_or_else(|panic| {
+        let why = panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        bail!("{name}: corrupt MCAP (the reader failed: {why}); expected a complete MCAP recording")
+    })
+}
+
+fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     let pointers = match &selection.json_pointers {
         None => None,
         Some(spec) => {
