@@ -62,10 +62,11 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 fn check_structure(map: &[u8], name: &str) -> Result<()> {
     let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
     let mut at = mcap::MAGIC.len();
+    let mut chunks = Vec::new();
     while at < map.len() {
         let rest = &map[at..];
         if rest == mcap::MAGIC {
-            return Ok(());
+            break;
         }
         if rest.len() < 9 {
             bail!(
@@ -80,13 +81,29 @@ fn check_structure(map: &[u8], name: &str) -> Result<()> {
                 rest.len() - 9
             );
         }
-        let body = &rest[9..9 + len as usize];
         if op == 0x06 {
-            check_chunk(body, at, name)?;
+            chunks.push((at, &rest[9..9 + len as usize]));
         }
         at += 9 + len as usize;
     }
-    Ok(())
+    // The chunks are independent: decompressed and checked on every core, the first damaged one
+    // (in file order) reported.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
+    let per_thread = chunks.len().div_ceil(threads).max(1);
+    let failures: Vec<Option<anyhow::Error>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = chunks
+            .chunks(per_thread)
+            .map(|part| scope.spawn(move || part.iter().find_map(|&(at, body)| check_chunk(body, at, name).err())))
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| w.join().unwrap_or_else(|_| Some(anyhow::anyhow!("{name}: corrupt MCAP"))))
+            .collect()
+    });
+    match failures.into_iter().flatten().next() {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// A chunk's fields: start and end time, uncompressed size and CRC, compression, records.
