@@ -222,3 +222,18 @@ fn a_sensor_at_rest_is_refused_by_every_fit_kind() {
         }
     }
 }
+
+#[test]
+fn a_spike_too_large_to_square_is_an_outlier_not_a_still_sensor() {
+    // 1e200 overflows every square: once it made the log read as "the sensor did not move".
+    let clean = fluxgate_run(13, SIGMA, 1.0, 3_000).1.samples;
+    let mut spiked = clean.clone();
+    spiked.insert(1_234, [1e200, 0.0, 0.0]);
+    let cal = calibrate(&spiked, &Options::default()).unwrap();
+    assert_eq!(outlier_warning(&cal), Some((1, 1_234)));
+    let reference = calibrate(&clean, &Options::default()).unwrap();
+    for (a, b) in cal.offset.iter().zip(&reference.offset) {
+        assert!((a - b).abs() < 1e-6 * FIELD, "{:?} vs {:?}", cal.offset, reference.offset);
+    }
+    assert!((cal.field / reference.field - 1.0).abs() < 1e-9);
+}

@@ -230,3 +230,21 @@ fn no_single_byte_flip_of_the_sample_mcap_crashes_the_reader() {
     }
     assert!(refused > 0, "no flip was detected at all: the checks are not running");
 }
+
+#[test]
+fn a_byte_order_mark_is_not_part_of_the_first_field() {
+    let sample = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
+    let rows: Vec<&str> = sample.lines().skip(3).collect();
+    let plain = scratch("plain.csv");
+    std::fs::write(&plain, rows.join("\n")).unwrap();
+    for text in [format!("\u{feff}{}", rows.join("\n")), format!("\u{feff}mx,my,mz\n{}", rows.join("\n"))] {
+        let marked = scratch("bom.csv");
+        std::fs::write(&marked, text).unwrap();
+        let out = run(&["calibrate", marked.to_str().unwrap(), "-q"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let reference: serde_json::Value =
+            serde_json::from_slice(&run(&["calibrate", plain.to_str().unwrap(), "-q"]).stdout).unwrap();
+        assert_eq!(doc["matrix"], reference["matrix"]);
+    }
+}

@@ -123,7 +123,8 @@ fn median_of(v: &mut [f64]) -> f64 {
 /// sample) hold a sample outside μ ± kσ: the cheap test that decides if clipping runs at all.
 pub(crate) fn any_outside(count: usize, mean: f64, std: f64, min: f64, max: f64) -> bool {
     let half = sigmas(count) * std;
-    min < mean - half || max > mean + half
+    // Written so that figures made NaN or infinite by a sample too large to square say "yes".
+    !(min >= mean - half && max <= mean + half)
 }
 
 /// Calls `f` with every block of 256 consecutive samples (the last may be shorter).
@@ -149,7 +150,8 @@ pub(crate) fn clip<I: Iterator<Item = [f64; 3]>>(
         let mut stats = MagnitudeStats::new();
         for h in samples() {
             let r = math::norm(cal.apply(h));
-            if lo <= r && r <= hi {
+            // A magnitude that overflows is no part of the bulk, whatever the band.
+            if r.is_finite() && lo <= r && r <= hi {
                 stats.push(r);
             }
         }
@@ -342,14 +344,16 @@ pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(
 ) -> Option<EllipsoidAccumulator> {
     // Centre and RMS distance of the samples inside the current ball; the first ball holds all.
     let (mut centre, mut radius) = ([0.0; 3], f64::INFINITY);
-    let mut kept = usize::MAX;
-    let mut set_aside = false;
-    for _ in 0..MAX_CLIP_PASSES {
+    let (mut kept, mut total) = (usize::MAX, 0);
+    for pass in 0..MAX_CLIP_PASSES {
         // Sums about the first kept sample, so large offsets lose no digits.
         let (mut n, mut origin, mut s, mut s2) = (0usize, [0.0; 3], [0.0; 3], 0.0);
         for h in samples() {
+            total += usize::from(pass == 0);
             let d = [h[0] - centre[0], h[1] - centre[1], h[2] - centre[2]];
-            if !(math::norm(d) <= radius) {
+            // `<` against the first, infinite, radius: a sample whose distance overflows (|x| ~
+            // 1e155 and beyond) cannot be measured with the others and is set aside at once.
+            if !(math::norm(d) < radius) {
                 continue;
             }
             if n == 0 {
@@ -365,7 +369,6 @@ pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(
         if n == 0 || n == kept {
             break;
         }
-        set_aside |= kept != usize::MAX;
         kept = n;
         let nf = n as f64;
         let mean_y = [s[0] / nf, s[1] / nf, s[2] / nf];
@@ -374,7 +377,7 @@ pub(crate) fn screen_gross<I: Iterator<Item = [f64; 3]>>(
         centre = [origin[0] + mean_y[0], origin[1] + mean_y[1], origin[2] + mean_y[2]];
         radius = GROSS_SPREADS * rms;
     }
-    if !set_aside {
+    if kept >= total {
         return None;
     }
     let far = |h: [f64; 3]| !(math::norm([h[0] - centre[0], h[1] - centre[1], h[2] - centre[2]]) <= radius);

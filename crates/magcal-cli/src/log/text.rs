@@ -154,7 +154,8 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, columns: Option<&str>) -> Result<
     let text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!("{name}: not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())
     })?;
-    parse(&text, columns).with_context(|| name.to_string())
+    // A byte-order mark (spreadsheet exports write one) is not part of the first field.
+    parse(text.strip_prefix('\u{feff}').unwrap_or(&text), columns).with_context(|| name.to_string())
 }
 
 /// Parses the text of a log (see [`read`]).
