@@ -248,3 +248,14 @@ fn a_byte_order_mark_is_not_part_of_the_first_field() {
         assert_eq!(doc["matrix"], reference["matrix"]);
     }
 }
+
+#[test]
+fn a_field_too_large_for_its_square_is_refused_as_such() {
+    let log = repo().join("data/sample.csv");
+    assert_one_line_error(
+        &run(&["calibrate", log.to_str().unwrap(), "-q", "--field", "1e308"]),
+        "whose square is finite",
+    );
+    let fine = run(&["calibrate", log.to_str().unwrap(), "-q", "--field", "1e150"]);
+    assert!(fine.status.success(), "{}", String::from_utf8_lossy(&fine.stderr));
+}

@@ -79,10 +79,14 @@ impl Options {
 
 /// Checks a reference field (shared with the network's options).
 pub(crate) fn validate_field(field: FieldReference) -> Result<(), Error> {
+    // |h_c|² must be representable for the figures: B below about 1.3e154.
     if let FieldReference::Value(b) = field
-        && !(b.is_finite() && b > 0.0)
+        && !(b > 0.0 && (b * b).is_finite())
     {
-        return Err(Error::InvalidOption { name: "field", expected: "a finite field magnitude > 0" });
+        return Err(Error::InvalidOption {
+            name: "field",
+            expected: "a field magnitude > 0 whose square is finite (below 1e154)",
+        });
     }
     #[cfg(not(feature = "alloc"))]
     if field == FieldReference::Median {
@@ -328,6 +332,11 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     if !model.copied().all(f64::is_finite) {
         return Err(Error::SolverFailed {
             step: "the calibration (M, b or B is not finite: the samples' magnitude is beyond what the fit represents; rescale them)",
+        });
+    }
+    if !(quality.after.mean.is_finite() && quality.after.std.is_finite()) {
+        return Err(Error::SolverFailed {
+            step: "the figures (the calibrated magnitudes overflow: the samples or the field are too large; rescale them)",
         });
     }
     // Whatever the fit kind, a calibration whose magnitudes spread as much as a solid ball's
