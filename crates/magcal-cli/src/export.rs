@@ -128,7 +128,7 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
                 );
             }
             if let Form::Ardupilot = form {
-                let ofs = b.map(|v| -v * k * 1000.0);
+                let ofs = scaled.map(|v| -v);
                 format!(
                     "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
                      # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\

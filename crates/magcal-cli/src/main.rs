@@ -18,9 +18,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{
-    Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, Warning, filter,
-};
+use magcal_core::{Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, filter};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -305,7 +303,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     if !args.quiet {
         summary(&name, &log, &cal, window);
     }
-    if let Some(w) = quality.warnings.iter().find(|w| matches!(w, Warning::LowCoverage { .. }))
+    if let Some(w) = quality.warnings.coverage_warning()
         && !args.force
     {
         bail!("{name}: refused: {w} (--force calibrates anyway)");

@@ -19,18 +19,24 @@ static INPUTS: Mutex<Vec<(u64, u64, PathBuf)>> = Mutex::new(Vec::new());
 /// The temporary files not yet committed, removed if the process is interrupted.
 static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
+/// The list behind `mutex`; a thread that panicked holding it left it usable (a push or a removal
+/// is never half done).
+fn locked<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    mutex.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Records that this run reads `path`, so that no output replaces it.
 pub fn register_input(path: &Path) {
     use std::os::unix::fs::MetadataExt;
     if let Ok(meta) = std::fs::metadata(path) {
-        INPUTS.lock().unwrap_or_else(|e| e.into_inner()).push((meta.dev(), meta.ino(), path.to_owned()));
+        locked(&INPUTS).push((meta.dev(), meta.ino(), path.to_owned()));
     }
 }
 
 /// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM.
 pub fn remove_temporaries_on_signal() {
     let _ = ctrlc::set_handler(|| {
-        for tmp in TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).drain(..) {
+        for tmp in locked(&TEMPORARIES).drain(..) {
             let _ = std::fs::remove_file(tmp);
         }
         let _ = writeln!(std::io::stderr(), "magcal-cli: interrupted: no output written");
@@ -60,7 +66,7 @@ fn target_of(path: &Path) -> Result<PathBuf> {
             if !meta.is_file() {
                 bail!("{name}: exists and is not a regular file: expected a new or regular output file");
             }
-            let inputs = INPUTS.lock().unwrap_or_else(|e| e.into_inner());
+            let inputs = locked(&INPUTS);
             if let Some((_, _, input)) = inputs.iter().find(|(dev, ino, _)| (*dev, *ino) == (meta.dev(), meta.ino())) {
                 bail!(
                     "{name}: is the input {}: expected an output file that is not read by this command",
@@ -93,7 +99,7 @@ impl AtomicFile {
         let name = target.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
         let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
         let file = File::create(&tmp).with_context(|| format!("cannot write {}", path.display()))?;
-        TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).push(tmp.clone());
+        locked(&TEMPORARIES).push(tmp.clone());
         Ok(Self { path: path.to_owned(), target, tmp, out: Some(BufWriter::new(file)) })
     }
 
@@ -117,7 +123,7 @@ impl AtomicFile {
     }
 
     fn forget_temporary(&self) {
-        TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner()).retain(|t| t != &self.tmp);
+        locked(&TEMPORARIES).retain(|t| t != &self.tmp);
     }
 }
 

@@ -145,18 +145,11 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         let previous = (start > 0).then(|| samples.get(start - 1));
         accumulate_chunk((start..end).map(|i| samples.get(i)), start, previous, options.skip_repeats)
     };
-    let (mut acc, mut repeats, mut failed) = (EllipsoidAccumulator::new(), 0, None);
-    executor::in_chunks(n, chunk, |part| match part {
-        Ok((a, r, _)) if failed.is_none() => {
-            acc.merge(&a);
-            repeats += r;
-        }
-        Ok(_) => {}
-        Err(e) => failed = failed.or(Some(e)),
+    let mut sums = Sums::default();
+    executor::in_chunks(n, chunk, |part| {
+        sums.merge(part);
     });
-    if let Some(e) = failed {
-        return Err(e);
-    }
+    let (acc, repeats) = sums.total()?;
     let assess = |cal: &Calibration, rule: Option<Rule>| {
         quality::assess_indexed(cal.matrix, cal.offset, samples, &outliers::drop_marked(cal, rule))
     };
@@ -180,23 +173,14 @@ where
         crate::filter::check_window(options.window, samples.clone().count())?;
         return fit_smoothed(samples, options);
     }
-    let (mut acc, mut repeats, mut previous, mut failed) = (EllipsoidAccumulator::new(), 0, None, None);
+    let (mut sums, mut previous) = (Sums::default(), None);
     executor::each_chunk(samples.clone(), |chunk: ChunkIter<'_, _>, start| {
-        if failed.is_some() {
+        if sums.failed.is_some() {
             return chunk.for_each(drop);
         }
-        match accumulate_chunk(chunk, start, previous, options.skip_repeats) {
-            Ok((a, r, last)) => {
-                acc.merge(&a);
-                repeats += r;
-                previous = last;
-            }
-            Err(e) => failed = Some(e),
-        }
+        previous = sums.merge(accumulate_chunk(chunk, start, previous, options.skip_repeats));
     });
-    if let Some(e) = failed {
-        return Err(e);
-    }
+    let (acc, repeats) = sums.total()?;
     let assess = |cal: &Calibration, rule: Option<Rule>| {
         quality::assess_iter(cal.matrix, cal.offset, samples.clone(), &outliers::drop_marked(cal, rule))
     };
@@ -215,6 +199,40 @@ fn fit_smoothed<I: Iterator<Item = [f64; 3]>>(samples: I, options: &Options) -> 
         smoothed.extend(avg.push(x));
     }
     calibrate_samples(&smoothed[..], &Options { window: 0, ..*options })
+}
+
+/// The chunks' power sums merged in order, with the repeats left out, up to the first error.
+#[derive(Default)]
+struct Sums {
+    acc: EllipsoidAccumulator,
+    repeats: usize,
+    failed: Option<Error>,
+}
+
+impl Sums {
+    /// Adds the next chunk's result (after an error, nothing); returns the chunk's last sample.
+    fn merge(&mut self, part: Result<(EllipsoidAccumulator, usize, Option<[f64; 3]>), Error>) -> Option<[f64; 3]> {
+        match part {
+            Ok((a, r, last)) if self.failed.is_none() => {
+                self.acc.merge(&a);
+                self.repeats += r;
+                last
+            }
+            Ok(_) => None,
+            Err(e) => {
+                self.failed = self.failed.or(Some(e));
+                None
+            }
+        }
+    }
+
+    /// The sums and the repeats, or the first error.
+    fn total(self) -> Result<(EllipsoidAccumulator, usize), Error> {
+        match self.failed {
+            Some(e) => Err(e),
+            None => Ok((self.acc, self.repeats)),
+        }
+    }
 }
 
 /// The power sums of one chunk starting at sample `start` (for error positions), given the

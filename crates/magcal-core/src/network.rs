@@ -540,14 +540,8 @@ pub fn calibrate(
         core::array::from_fn(|k| out_scale * c[k] + out_mean[k] - (m_net * nalgebra::Vector3::from(mean))[k]);
     let inv = m_net.try_inverse().ok_or(Error::SolverFailed { step: "inverting the trained network's matrix" })?;
     let offset = core::array::from_fn(|k| -(inv * nalgebra::Vector3::from(b_net))[k]);
-    let mut cal = Calibration {
-        matrix: core::array::from_fn(|i| core::array::from_fn(|j| m_net[(i, j)])),
-        offset,
-        field,
-        method: Method::Network,
-        fit: FitKind::Full,
-        quality: None,
-    };
+    let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m_net[(i, j)]));
+    let mut cal = Calibration { method: Method::Network, ..Calibration::new(matrix, offset, field) };
     cal.quality = Some(match rule {
         // The outliers again, in this calibration's |h_c|.
         Some(_) => outliers::assess_without_outliers(&cal, all, options.min_coverage).1,

@@ -103,9 +103,14 @@ impl Warnings {
     pub fn is_empty(&self) -> bool {
         self.items[0].is_none()
     }
+    /// The low-coverage warning, when the coverage was too low for the fit kind: the reason the
+    /// front ends refuse a calibration unless forced.
+    pub fn coverage_warning(&self) -> Option<&Warning> {
+        self.iter().find(|w| matches!(w, Warning::LowCoverage { .. }))
+    }
     /// True when the coverage was too low for the fit kind.
     pub fn low_coverage(&self) -> bool {
-        self.iter().any(|w| matches!(w, Warning::LowCoverage { .. }))
+        self.coverage_warning().is_some()
     }
 }
 

@@ -17,7 +17,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::choice::{FitKind, Method};
+use crate::choice::Method;
 use crate::error::Error;
 use crate::math;
 use crate::metrics::{MagnitudeStats, Metrics};
@@ -93,14 +93,8 @@ impl Sensor {
             name: "sensor",
             expected: "gains and angles giving an invertible sensor matrix",
         })?;
-        Ok(Calibration {
-            matrix: core::array::from_fn(|i| core::array::from_fn(|j| inv[(i, j)])),
-            offset: self.offset,
-            field,
-            method: Method::Truth,
-            fit: FitKind::Full,
-            quality: None,
-        })
+        let matrix = core::array::from_fn(|i| core::array::from_fn(|j| inv[(i, j)]));
+        Ok(Calibration { method: Method::Truth, ..Calibration::new(matrix, self.offset, field) })
     }
 }
 

@@ -10,7 +10,7 @@ use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
     Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    Samples, Warning, filter,
+    Samples, filter,
 };
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -276,6 +276,11 @@ fn refinement(value: &Bound<'_, PyAny>) -> PyResult<Refinement> {
     }
 }
 
+/// One value for an option both methods share.
+fn shared<T: Copy>(value: T) -> (T, T) {
+    (value, value)
+}
+
 /// The options of the geometric method only, and of the network only (the rest are shared).
 const GEOMETRIC_ONLY: &[&str] = &["fit", "matrix", "refine"];
 const NETWORK_ONLY: &[&str] = &[
@@ -313,12 +318,12 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
             "fit" => geo.fit = parse("fit", &value)?,
             "matrix" => geo.matrix = parse("matrix", &value)?,
             "refine" => geo.refine = refinement(&value)?,
-            "field" => (geo.field, net.field) = (field_reference(&value)?, field_reference(&value)?),
+            "field" => (geo.field, net.field) = shared(field_reference(&value)?),
             "window" => window = Some(value.extract::<f64>()?),
             "rate" => rate = Some(value.extract::<f64>()?),
-            "min_coverage" => (geo.min_coverage, net.min_coverage) = (Some(value.extract()?), Some(value.extract()?)),
-            "skip_repeats" => (geo.skip_repeats, net.skip_repeats) = (value.extract()?, value.extract()?),
-            "reject_outliers" => (geo.reject_outliers, net.reject_outliers) = (value.extract()?, value.extract()?),
+            "min_coverage" => (geo.min_coverage, net.min_coverage) = shared(Some(value.extract()?)),
+            "skip_repeats" => (geo.skip_repeats, net.skip_repeats) = shared(value.extract()?),
+            "reject_outliers" => (geo.reject_outliers, net.reject_outliers) = shared(value.extract()?),
             "epochs" => net.epochs = value.extract()?,
             "seed" => net.seed = value.extract()?,
             "targets" => net.targets = parse("targets", &value)?,
@@ -384,10 +389,7 @@ fn _calibrate(
         }
     };
     // Refused where the CLI refuses: too little coverage for the fit kind, unless forced.
-    let low = cal
-        .quality
-        .as_ref()
-        .and_then(|q| q.warnings.iter().find(|w| matches!(w, Warning::LowCoverage { .. })).copied());
+    let low = cal.quality.as_ref().and_then(|q| q.warnings.coverage_warning().copied());
     if let Some(w) = low
         && !force
     {
