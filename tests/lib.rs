@@ -83,3 +83,179 @@ pub mod real {
 #[doc = include_str!("../README.md")]
 #[cfg(doctest)]
 pub struct ReadmeSnippets;
+
+/// The trust study: simulated calibrations whose predicted error over the whole sphere is
+/// compared with the true one (tests/uncertainty.rs and `cargo run -p magcal-bench --bin
+/// uncertainty-table`).
+pub mod trust {
+    use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, fibonacci_directions, simulate};
+    use magcal_core::{Calibration, Error, Options, calibrate};
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    use rand_distr::{Distribution, Normal};
+
+    /// The kinds of sensor simulated.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub enum Kind {
+        /// A paper-typical survey fluxgate in nT (gains ±0.5 %, < 1°, offsets ±10 nT).
+        Fluxgate,
+        /// A raw fluxgate chain in nT: gains ±5 %, non-orthogonality up to 3°, offsets ±2,000 nT.
+        RawFluxgate,
+        /// A MEMS part in counts: a 400-count field, gains ±15 %, non-orthogonality up to 4°,
+        /// offsets of up to two field radii, one-count quantisation.
+        Mems,
+    }
+
+    impl Kind {
+        /// Every kind.
+        pub const ALL: [Kind; 3] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems];
+
+        /// The field magnitude in the sensor's units.
+        pub fn field(self) -> f64 {
+            match self {
+                Kind::Fluxgate | Kind::RawFluxgate => 44_000.0,
+                Kind::Mems => 400.0,
+            }
+        }
+
+        /// A sensor of this kind drawn from `seed`, with white noise σ `noise` (its units).
+        pub fn sensor(self, seed: u64, noise: f64) -> Sensor {
+            let mut rng = StdRng::seed_from_u64(seed ^ 0x5e45_0a11);
+            let mut u = |a: f64| a * (2.0 * rng.random::<f64>() - 1.0);
+            match self {
+                Kind::Fluxgate => Sensor::fluxgate(seed, noise),
+                Kind::RawFluxgate => Sensor {
+                    gains: [1.0 + u(0.05), 1.0 + u(0.05), 1.0 + u(0.05)],
+                    angles: [u(3.0).to_radians(), u(3.0).to_radians(), u(3.0).to_radians()],
+                    offset: [u(2000.0), u(2000.0), u(2000.0)],
+                    noise,
+                    ..Sensor::ideal()
+                },
+                Kind::Mems => Sensor {
+                    gains: [1.0 + u(0.15), 1.0 + u(0.15), 1.0 + u(0.15)],
+                    angles: [u(4.0).to_radians(), u(4.0).to_radians(), u(4.0).to_radians()],
+                    offset: [u(800.0), u(800.0), u(800.0)],
+                    noise,
+                    lsb: 1.0,
+                    ..Sensor::ideal()
+                },
+            }
+        }
+    }
+
+    /// One simulated calibration problem.
+    #[derive(Debug, Clone, Copy)]
+    pub struct Case {
+        /// Sensor kind.
+        pub kind: Kind,
+        /// Fraction of the sphere covered (a uniform cap).
+        pub coverage: f64,
+        /// Samples.
+        pub samples: usize,
+        /// Noise σ in the sensor's units.
+        pub noise: f64,
+        /// Correlation length of the noise in samples (first-order low-pass; 0 = white).
+        pub correlation: f64,
+        /// Seed.
+        pub seed: u64,
+    }
+
+    /// What a case gives.
+    #[derive(Debug, Clone, Copy)]
+    pub struct Outcome {
+        /// The calibration (or the error it gave).
+        pub calibration: Result<Calibration, Error>,
+        /// True RMS error of |h_c| − B over the whole sphere (noise-free readings).
+        pub true_rms: f64,
+        /// The sensor's truth-referenced 95th percentile of |h_c| − B over the whole sphere.
+        pub true_p95: f64,
+    }
+
+    /// Noise-free readings of `sensor` over `coverage` of the sphere, with noise of σ `sigma` and
+    /// correlation length `correlation` samples added in sample order.
+    pub fn samples(case: &Case) -> (Sensor, Vec<[f64; 3]>) {
+        let b = case.kind.field();
+        let sensor = case.kind.sensor(case.seed, 0.0);
+        let settings = Settings {
+            sensor,
+            field: earth_field(b),
+            trajectory: Trajectory::Coverage { coverage: case.coverage, samples: case.samples },
+            seed: case.seed,
+            ..Settings::default()
+        };
+        let sim = simulate(&settings).expect("valid settings");
+        let sigma = case.noise;
+        let mut rng = StdRng::seed_from_u64(case.seed ^ 0xc0ff_ee00);
+        let normal = Normal::new(0.0, 1.0).expect("unit normal");
+        // AR(1) with unit variance: x ← a x + √(1 − a²) ε.
+        let a = if case.correlation > 0.0 { (-1.0 / case.correlation).exp() } else { 0.0 };
+        let mut state = [0.0f64; 3].map(|_| normal.sample(&mut rng));
+        let quantise = case.kind == Kind::Mems;
+        let out = sim
+            .samples
+            .iter()
+            .map(|h| {
+                core::array::from_fn(|k| {
+                    state[k] = a * state[k] + (1.0 - a * a).sqrt() * normal.sample(&mut rng);
+                    let v = h[k] + sigma * state[k];
+                    if quantise { v.round() } else { v }
+                })
+            })
+            .collect();
+        (sensor, out)
+    }
+
+    /// The truth-referenced error of `cal` over 20,000 directions of the whole sphere: RMS and
+    /// 95th percentile of |h_c| − B for the noise-free readings of `sensor`.
+    pub fn true_error(cal: &Calibration, sensor: &Sensor, field: f64) -> (f64, f64) {
+        let mut errors: Vec<f64> = fibonacci_directions(20_000)
+            .into_iter()
+            .map(|d| {
+                let h = cal.apply(sensor.read(d.map(|c| c * field)));
+                (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt() - cal.field
+            })
+            .collect();
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        errors.iter_mut().for_each(|e| *e = e.abs());
+        errors.sort_by(f64::total_cmp);
+        (rms, errors[errors.len() * 95 / 100])
+    }
+
+    /// Runs a case under `options`.
+    pub fn run(case: &Case, options: &Options) -> Outcome {
+        let (sensor, samples) = samples(case);
+        let calibration = calibrate(&samples, options);
+        let (true_rms, true_p95) =
+            calibration.as_ref().map_or((f64::NAN, f64::NAN), |c| true_error(c, &sensor, case.kind.field()));
+        Outcome { calibration, true_rms, true_p95 }
+    }
+
+    /// The noise levels of a kind (σ in its units, correlation length in samples): three white,
+    /// two correlated.
+    pub fn noises(kind: Kind) -> [(f64, f64); 5] {
+        let [lo, mid, hi] = match kind {
+            Kind::Fluxgate => [0.1, 0.3, 1.0],
+            Kind::RawFluxgate => [0.3, 3.0, 30.0],
+            Kind::Mems => [1.0, 3.0, 8.0],
+        };
+        [(lo, 0.0), (mid, 0.0), (hi, 0.0), (mid, 5.0), (mid, 30.0)]
+    }
+
+    /// The study's cases: every kind, coverage 10–100 %, 200–50,000 samples, three white noise
+    /// levels and two correlated ones ([`noises`]); `per_cell` seeds each.
+    pub fn cases(per_cell: u64) -> Vec<Case> {
+        let mut out = Vec::new();
+        for kind in Kind::ALL {
+            for coverage in [0.1, 0.18, 0.26, 0.4, 0.6, 1.0] {
+                for samples in [200, 2_000, 50_000] {
+                    for (noise, correlation) in noises(kind) {
+                        for s in 0..per_cell {
+                            let seed = 1 + s + 1000 * out.len() as u64;
+                            out.push(Case { kind, coverage, samples, noise, correlation, seed });
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}

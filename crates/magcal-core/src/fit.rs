@@ -157,10 +157,11 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
 }
 
 /// Calibrates raw samples from an iterator; the same result to the bit as [`calibrate_samples`]
-/// on the same samples. The iterator is cloned and walked once per pass: the accumulation and
-/// the figures, and on top of those every outlier-clipping round and refinement step (6 walks on
-/// a clean 60 % cap of 20,000 samples, 20 with one spike: tests/outliers.rs), so it must be
-/// cheap to clone and walk.
+/// on the same samples. The iterator is cloned and walked once per pass: the accumulation, the
+/// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
+/// round and refinement step, with the bias correction's one or two (9 walks on a clean 60 %
+/// cap of 20,000 samples, 23 with one spike:
+/// tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -364,6 +365,8 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     }
     quality.repeats = repeats;
     quality.refined = refine;
+    quality.uncertainty =
+        cal.uncertainty(options.field, || outliers::kept_indexed(samples(), &cal, rule.as_ref())).ok();
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }

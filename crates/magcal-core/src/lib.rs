@@ -35,6 +35,7 @@
 //! - [`model`]: the calibration h_c = M (h_r − b): construction, apply, assess.
 //! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
 //! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid.
+//! - [`uncertainty`]: the predicted error over the whole sphere and the parameters' uncertainty.
 //! - [`fit`]: the geometric method: its options and the pipeline of `calibrate`.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
 //! - [`document`]: the calibration JSON and its writer (features `serde` + `alloc`).
@@ -82,6 +83,7 @@ pub mod quality;
 pub mod refine;
 #[cfg(feature = "simulation")]
 pub mod simulation;
+pub mod uncertainty;
 
 pub use choice::{Choice, FieldReference, FitKind, MatrixForm, Method, UnknownName};
 pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator};

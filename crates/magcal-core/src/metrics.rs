@@ -370,6 +370,16 @@ pub fn median_norm<I: Iterator<Item = [f64; 3]>>(samples: I) -> f64 {
     }
 }
 
+/// Direction `i` of `n` on a Fibonacci lattice: unit vectors spread evenly over the whole sphere,
+/// each standing for an equal area.
+pub fn fibonacci_direction(i: usize, n: usize) -> [f64; 3] {
+    let golden = core::f64::consts::PI * (3.0 - math::sqrt(5.0));
+    let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+    let r = math::sqrt(1.0 - z * z);
+    let p = golden * i as f64;
+    [r * libm::cos(p), r * libm::sin(p), z]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,12 +7,13 @@
 
 use nalgebra::{Matrix3, SymmetricEigen};
 
-use crate::choice::{FitKind, MatrixForm, Method};
+use crate::choice::{FieldReference, FitKind, MatrixForm, Method};
 use crate::ellipsoid::Ellipsoid;
 use crate::error::Error;
 use crate::executor::Samples;
 use crate::math;
 use crate::quality::{self, Quality};
+use crate::uncertainty::{self, Affine, Uncertainty};
 
 /// A magnetometer calibration: h_c = M (h_r − b), with |h_c| = B in every orientation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,6 +94,18 @@ impl Calibration {
         for s in samples {
             *s = self.apply(*s);
         }
+    }
+
+    /// The predicted error over the whole sphere and the parameters' uncertainty, from the
+    /// samples it was fitted on with their indices in time order (outliers left out), B as
+    /// `field` says ([`crate::uncertainty`]). Three passes over the samples.
+    pub fn uncertainty<I: Iterator<Item = (usize, [f64; 3])>>(
+        &self,
+        field: FieldReference,
+        samples: impl Fn() -> I,
+    ) -> Result<Uncertainty, Error> {
+        let affine = Affine { matrix: self.matrix, offset: self.offset, field: self.field, fit: self.fit };
+        uncertainty::estimate(&affine, field, samples)
     }
 
     /// Measures this calibration on `samples`: |h| before and after, coverage, and the

@@ -9,6 +9,7 @@ use crate::choice::FitKind;
 use crate::executor::{self, Samples};
 use crate::math;
 use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
+use crate::uncertainty::Uncertainty;
 
 /// Coverage below which a fit kind is not trusted, as a fraction of the sphere's area.
 ///
@@ -133,6 +134,9 @@ pub struct Quality {
     pub after: Metrics,
     /// Reasons to distrust the calibration.
     pub warnings: Warnings,
+    /// The predicted error over the whole sphere and the parameters' uncertainty; `None` when
+    /// it could not be computed (a singular M).
+    pub uncertainty: Option<Uncertainty>,
 }
 
 /// Running figures of one pass: |h| before and after, coverage, outliers left out.
@@ -188,7 +192,17 @@ impl Assessment {
         if let Some(first) = self.first_outlier {
             warnings.push(Warning::Outliers { count: self.outliers, samples, first, sigmas: self.sigmas });
         }
-        Quality { samples, repeats: 0, outliers: self.outliers, refined: false, coverage, before, after, warnings }
+        Quality {
+            samples,
+            repeats: 0,
+            outliers: self.outliers,
+            refined: false,
+            coverage,
+            before,
+            after,
+            warnings,
+            uncertainty: None,
+        }
     }
 }
 

@@ -8,7 +8,15 @@
 //! instead, as |U d| − 1, a larger ellipsoid would always look better on a partial cap.)
 //! Levenberg–Marquardt from the algebraic fit, one pass over the samples per step, with the
 //! parameters scaled by the diagonal of the normal matrix (U is in 1/units and c in units,
-//! which would otherwise leave the normal matrix hopeless to factor).
+//! which would otherwise leave the normal matrix hopeless to factor). On a narrow cap the
+//! algebraic start can be far off and the valley of the cost long: up to 300 steps are allowed
+//! (a median of 4 and at most 183 over the trust study's 270 calibrations).
+//!
+//! The radial residual of a noisy sample is biased by O(σ²) where the ellipsoid is not a sphere;
+//! on a cap the fit turns that bias into large errors in the directions not visited (a MEMS part
+//! at 26 % coverage and noise 0.75 % of the field: 6.2 counts RMS over the sphere on a 400-count
+//! field, 1.0 once corrected). [`score_bias_step`] removes it where it matters and can be
+//! trusted.
 //!
 //! On a partial cap the algebraic fit degrades far faster with noise than on the whole sphere
 //! (tests/refine.rs: at 25 % coverage and noise 1 % of the field, 2,400 nT RMS error over the
@@ -47,7 +55,7 @@ pub fn worth_refining(coverage: f64, cv: f64, samples: usize) -> bool {
 }
 
 /// Levenberg–Marquardt steps at most (each is one pass over the samples).
-const MAX_STEPS: usize = 30;
+const MAX_STEPS: usize = 300;
 /// Rejected trial steps in a row (each a pass, the damping ten times larger) before stopping.
 const MAX_REJECTED: usize = 4;
 /// A step that lowers the cost by less than this fraction ends the refinement: what is left is
@@ -55,10 +63,10 @@ const MAX_REJECTED: usize = 4;
 const CONVERGED: f64 = 1e-10;
 
 /// Parameters: the six entries of U (u00, u01, u02, u11, u12, u22) then c.
-type Params = SVector<f64, 9>;
+pub(crate) type Params = SVector<f64, 9>;
 
 /// Which parameters a fit kind moves: the full map (9 × k) from the kind's own parameters.
-fn basis(kind: FitKind) -> (SMatrix<f64, 9, 9>, usize) {
+pub(crate) fn basis(kind: FitKind) -> (SMatrix<f64, 9, 9>, usize) {
     let mut p = SMatrix::<f64, 9, 9>::zeros();
     let k = match kind {
         FitKind::Full => {
@@ -85,41 +93,34 @@ fn basis(kind: FitKind) -> (SMatrix<f64, 9, 9>, usize) {
     (p, k)
 }
 
-fn upper(p: &Params) -> Matrix3<f64> {
+pub(crate) fn upper(p: &Params) -> Matrix3<f64> {
     Matrix3::new(p[0], p[1], p[2], 0.0, p[3], p[4], 0.0, 0.0, p[5])
 }
 
-/// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples.
-fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f64, SMatrix<f64, 9, 9>, Params) {
-    let u = upper(p);
-    let c = [p[6], p[7], p[8]];
-    let mut jtj = [[0.0f64; 9]; 9];
-    let mut jtr = [0.0f64; 9];
-    let mut cost = 0.0;
-    for h in samples {
-        let d = [h[0] - c[0], h[1] - c[1], h[2] - c[2]];
-        let y = [
-            u[(0, 0)] * d[0] + u[(0, 1)] * d[1] + u[(0, 2)] * d[2],
-            u[(1, 1)] * d[1] + u[(1, 2)] * d[2],
-            u[(2, 2)] * d[2],
-        ];
-        let (rho, dist) = (math::norm(y), math::norm(d));
-        if !(rho > 0.0) {
-            continue; // at the centre: no direction, no information
-        }
-        // The radial distance to the surface along the ray from the centre, in sample units:
-        // e = |d| − |d|/ρ, |d|/ρ being the ellipsoid's radius in the sample's direction.
-        let r = dist - dist / rho;
-        let w = [y[0] / rho, y[1] / rho, y[2] / rho];
-        let n = [d[0] / dist, d[1] / dist, d[2] / dist];
-        // ∂e/∂U_jk = |d|/ρ² · w_j d_k (j ≤ k); ∂e/∂c = −(1 − 1/ρ) n − |d|/ρ² · Uᵀw.
-        let (g, f) = (dist / (rho * rho), 1.0 - 1.0 / rho);
-        let utw = [
-            u[(0, 0)] * w[0],
-            u[(0, 1)] * w[0] + u[(1, 1)] * w[1],
-            u[(0, 2)] * w[0] + u[(1, 2)] * w[1] + u[(2, 2)] * w[2],
-        ];
-        let j = [
+/// The radial residual of sample `h` from the ellipsoid (U, c) and its gradient in the nine
+/// parameters (U's six entries, then c): e = |d| (1 − 1/|U d|), d = h − c, the distance in
+/// sample units from `h` to the surface along the ray from the centre. `None` at the centre (no
+/// direction, no information).
+#[inline]
+pub(crate) fn radial_residual(u: &Matrix3<f64>, c: [f64; 3], h: [f64; 3]) -> Option<(f64, [f64; 9])> {
+    let d = [h[0] - c[0], h[1] - c[1], h[2] - c[2]];
+    let y =
+        [u[(0, 0)] * d[0] + u[(0, 1)] * d[1] + u[(0, 2)] * d[2], u[(1, 1)] * d[1] + u[(1, 2)] * d[2], u[(2, 2)] * d[2]];
+    let (rho, dist) = (math::norm(y), math::norm(d));
+    if !(rho > 0.0) {
+        return None;
+    }
+    // |d|/ρ is the ellipsoid's radius in the sample's direction.
+    let r = dist - dist / rho;
+    let w = [y[0] / rho, y[1] / rho, y[2] / rho];
+    let n = [d[0] / dist, d[1] / dist, d[2] / dist];
+    // ∂e/∂U_jk = |d|/ρ² · w_j d_k (j ≤ k); ∂e/∂c = −(1 − 1/ρ) n − |d|/ρ² · Uᵀw.
+    let (g, f) = (dist / (rho * rho), 1.0 - 1.0 / rho);
+    let utw =
+        [u[(0, 0)] * w[0], u[(0, 1)] * w[0] + u[(1, 1)] * w[1], u[(0, 2)] * w[0] + u[(1, 2)] * w[1] + u[(2, 2)] * w[2]];
+    Some((
+        r,
+        [
             g * w[0] * d[0],
             g * w[0] * d[1],
             g * w[0] * d[2],
@@ -129,17 +130,40 @@ fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f6
             -(f * n[0] + g * utw[0]),
             -(f * n[1] + g * utw[1]),
             -(f * n[2] + g * utw[2]),
-        ];
-        cost += r * r;
-        for a in 0..9 {
-            jtr[a] += j[a] * r;
-            for b in a..9 {
-                jtj[a][b] += j[a] * j[b];
-            }
+        ],
+    ))
+}
+
+/// Adds one residual and its gradient to the upper triangle of JᵀJ and to Jᵀr.
+#[inline]
+pub(crate) fn add_normal(jtj: &mut [[f64; 9]; 9], jtr: &mut [f64; 9], r: f64, j: &[f64; 9]) {
+    for a in 0..9 {
+        jtr[a] += j[a] * r;
+        for b in a..9 {
+            jtj[a][b] += j[a] * j[b];
         }
     }
-    let m = SMatrix::<f64, 9, 9>::from_fn(|a, b| if a <= b { jtj[a][b] } else { jtj[b][a] });
-    (cost, m, Params::from_column_slice(&jtr))
+}
+
+/// The symmetric matrix of an upper triangle.
+pub(crate) fn symmetric(upper: &[[f64; 9]; 9]) -> SMatrix<f64, 9, 9> {
+    SMatrix::<f64, 9, 9>::from_fn(|a, b| if a <= b { upper[a][b] } else { upper[b][a] })
+}
+
+/// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples.
+fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f64, SMatrix<f64, 9, 9>, Params, usize) {
+    let u = upper(p);
+    let c = [p[6], p[7], p[8]];
+    let mut jtj = [[0.0f64; 9]; 9];
+    let mut jtr = [0.0f64; 9];
+    let (mut cost, mut n) = (0.0, 0);
+    for h in samples {
+        let Some((r, j)) = radial_residual(&u, c, h) else { continue };
+        cost += r * r;
+        n += 1;
+        add_normal(&mut jtj, &mut jtr, r, &j);
+    }
+    (cost, symmetric(&jtj), Params::from_column_slice(&jtr), n)
 }
 
 /// The ellipsoid of kind `kind` that maximises the likelihood of radial noise on `samples`
@@ -147,7 +171,7 @@ fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f6
 pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, samples: impl Fn() -> I) -> Ellipsoid {
     let Some(l) = Matrix3::from_fn(|i, j| start.shape[i][j]).cholesky() else { return *start };
     let u0 = l.l().transpose();
-    let mut p = Params::from_column_slice(&[
+    let p = Params::from_column_slice(&[
         u0[(0, 0)],
         u0[(0, 1)],
         u0[(0, 2)],
@@ -158,8 +182,156 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
         start.center[1],
         start.center[2],
     ]);
+    let (p, cost, n) = levenberg_marquardt(p, kind, &samples);
+    let k = basis(kind).1;
+    let p = if n > k { p + score_bias_step(&p, kind, &samples, cost / (n - k) as f64) } else { p };
+    let u = upper(&p);
+    let a = u.transpose() * u;
+    Ellipsoid { center: [p[6], p[7], p[8]], shape: core::array::from_fn(|i| core::array::from_fn(|j| a[(i, j)])) }
+}
+
+/// Σ ψ and Σ Δψ over the samples at `p` (ψ = e ∇θe, Δ the Laplacian in the sample's
+/// coordinates, by central differences), with JᵀJ.
+fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<f64, 9, 9>, Params, Params) {
+    let u = upper(p);
+    let c = [p[6], p[7], p[8]];
+    let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
+    let mut laplacian = [0.0f64; 9];
+    for h in samples {
+        let Some((r, j)) = radial_residual(&u, c, h) else { continue };
+        add_normal(&mut jtj, &mut jtr, r, &j);
+        // Δψ = Δe ∇θe + 2 Σ ∂e ∂∇θe + e Δ∇θe. The last term has mean O(σ²) (e has mean O(σ²)),
+        // so it adds O(σ⁴) to the correction but noise of order σ: it is left out.
+        let step = 1e-3 * math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]);
+        let (mut lap_e, mut cross) = (0.0, [0.0f64; 9]);
+        let mut complete = true;
+        for axis in 0..3 {
+            let (mut hp, mut hm) = (h, h);
+            hp[axis] += step;
+            hm[axis] -= step;
+            let (Some((ep, jp)), Some((em, jm))) = (radial_residual(&u, c, hp), radial_residual(&u, c, hm)) else {
+                complete = false;
+                break;
+            };
+            lap_e += (ep + em - 2.0 * r) / (step * step);
+            let de = (ep - em) / (2.0 * step);
+            for q in 0..9 {
+                cross[q] += de * (jp[q] - jm[q]) / (2.0 * step);
+            }
+        }
+        if complete {
+            for q in 0..9 {
+                laplacian[q] += lap_e * j[q] + 2.0 * cross[q];
+            }
+        }
+    }
+    (symmetric(&jtj), Params::from_column_slice(&jtr), Params::from_column_slice(&laplacian))
+}
+
+/// The step that removes the first-order bias of the estimate under isotropic noise of variance
+/// `variance` per axis, from the least-squares optimum `p`, or zero where it would not help.
+///
+/// The score ψ = e ∇θe of a noisy sample is on average ½σ² Δψ (Δ in the sample's coordinates)
+/// away from its noise-free value, so the unbiased estimating equation is Σ (ψ − ½σ² Δψ) = 0
+/// (a corrected score); from Σ ψ = 0 one Gauss–Newton step solves it to first order. It is
+/// taken on two conditions (one more pass for the first): the correction must be a contraction
+/// (moving the parameters by one standard deviation along their least determined direction
+/// moves it by less than that, or the step does not approximate the corrected root and feeds the
+/// noise back in), and the bias it removes must exceed the fit's statistical error, both
+/// measured as errors of |h_c| over the whole sphere.
+fn score_bias_step<I: Iterator<Item = [f64; 3]>>(
+    p: &Params,
+    kind: FitKind,
+    samples: &impl Fn() -> I,
+    variance: f64,
+) -> Params {
     let (basis, k) = basis(kind);
-    let (mut cost, mut jtj, mut jtr) = normal_equations(&p, samples());
+    let (jtj, jtr, laplacian) = score_sums(p, samples());
+    // The kind's normal matrix, scaled to unit diagonal.
+    let g = basis.transpose() * jtj * basis;
+    let scale =
+        SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
+    if scale.iter().take(k).any(|&s| !(s > 0.0)) {
+        return Params::zeros();
+    }
+    let mut a = SMatrix::<f64, 9, 9>::identity();
+    for i in 0..k {
+        for j in 0..k {
+            a[(i, j)] = scale[i] * g[(i, j)] * scale[j];
+        }
+    }
+    let Some(ch) = a.cholesky() else { return Params::zeros() };
+    let mut inverse = ch.inverse();
+    for i in k..9 {
+        inverse[(i, i)] = 0.0;
+    }
+    let d = SMatrix::<f64, 9, 9>::from_diagonal(&scale);
+    let sigma0 = basis * d * inverse * d * basis.transpose();
+    let correction = |lap: &Params| sigma0 * lap * (0.5 * variance);
+    let step = correction(&laplacian) - sigma0 * jtr;
+
+    let w = sphere_weights(p);
+    let bias = (step.transpose() * w * step)[(0, 0)];
+    let scatter = variance * (w * sigma0).trace();
+    if !(bias > scatter) {
+        return Params::zeros();
+    }
+    let eig = nalgebra::SymmetricEigen::new(a);
+    let weakest = (0..k).min_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j])).unwrap_or(0);
+    let lo = eig.eigenvalues[weakest];
+    if !(lo > 0.0) {
+        return Params::zeros();
+    }
+    let shift = basis * d * eig.eigenvectors.column(weakest).into_owned() * math::sqrt(variance / lo);
+    let moved = correction(&score_sums(&(p + shift), samples()).2) - correction(&laplacian);
+    let feedback = moved.dot(&shift) / shift.dot(&shift);
+    if feedback.abs() < 1.0 { step } else { Params::zeros() }
+}
+
+/// Directions over which errors of |h_c| are averaged: a Fibonacci lattice on the whole sphere.
+pub(crate) const DIRECTIONS: usize = 256;
+
+/// ∂|U (h − c)|/∂θ at the point h = c + U⁻¹w of the ellipsoid (w a unit vector): how the
+/// calibrated magnitude (over B) in direction w moves with the parameters.
+pub(crate) fn magnitude_gradient(u: &Matrix3<f64>, u_inv: &Matrix3<f64>, w: [f64; 3]) -> Params {
+    let w = nalgebra::Vector3::from(w);
+    let d = u_inv * w;
+    let utw = u.transpose() * w;
+    Params::from_column_slice(&[
+        w[0] * d[0],
+        w[0] * d[1],
+        w[0] * d[2],
+        w[1] * d[1],
+        w[1] * d[2],
+        w[2] * d[2],
+        -utw[0],
+        -utw[1],
+        -utw[2],
+    ])
+}
+
+/// W = the mean over [`DIRECTIONS`] directions of g gᵀ (g = [`magnitude_gradient`]): δθᵀ W δθ
+/// is the mean square change of |h_c|/B over the whole sphere for a change δθ.
+pub(crate) fn sphere_weights(p: &Params) -> SMatrix<f64, 9, 9> {
+    let u = upper(p);
+    let Some(u_inv) = u.try_inverse() else { return SMatrix::zeros() };
+    let mut w = SMatrix::<f64, 9, 9>::zeros();
+    for i in 0..DIRECTIONS {
+        let g = magnitude_gradient(&u, &u_inv, crate::metrics::fibonacci_direction(i, DIRECTIONS));
+        w += g * g.transpose() / DIRECTIONS as f64;
+    }
+    w
+}
+
+/// Levenberg–Marquardt on the kind's parameters from `p`: the parameters, their cost and the
+/// samples counted.
+fn levenberg_marquardt<I: Iterator<Item = [f64; 3]>>(
+    mut p: Params,
+    kind: FitKind,
+    samples: &impl Fn() -> I,
+) -> (Params, f64, usize) {
+    let (basis, k) = basis(kind);
+    let (mut cost, mut jtj, mut jtr, n) = normal_equations(&p, samples());
     let mut lambda = 1e-3;
     for _ in 0..MAX_STEPS {
         // The kind's own normal equations, scaled to unit diagonal.
@@ -187,7 +359,7 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
                 lambda *= 10.0;
                 continue;
             }
-            let (trial_cost, trial_jtj, trial_jtr) = normal_equations(&trial, samples());
+            let (trial_cost, trial_jtj, trial_jtr, _) = normal_equations(&trial, samples());
             if trial_cost < cost {
                 let converged = cost - trial_cost <= CONVERGED * cost;
                 (p, cost, jtj, jtr) = (trial, trial_cost, trial_jtj, trial_jtr);
@@ -201,7 +373,5 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
             break;
         }
     }
-    let u = upper(&p);
-    let a = u.transpose() * u;
-    Ellipsoid { center: [p[6], p[7], p[8]], shape: core::array::from_fn(|i| core::array::from_fn(|j| a[(i, j)])) }
+    (p, cost, n)
 }

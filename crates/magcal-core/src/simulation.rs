@@ -382,15 +382,7 @@ fn tumble(settings: &Settings, rev_per_s: f64, duration: f64) -> (Vec<f64>, Vec<
 
 /// `n` directions of a Fibonacci lattice, evenly spread over the whole sphere.
 pub fn fibonacci_directions(n: usize) -> Vec<[f64; 3]> {
-    let golden = core::f64::consts::PI * (3.0 - math::sqrt(5.0));
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
-            let r = math::sqrt(1.0 - z * z);
-            let p = golden * i as f64;
-            [r * libm::cos(p), r * libm::sin(p), z]
-        })
-        .collect()
+    (0..n).map(|i| crate::metrics::fibonacci_direction(i, n)).collect()
 }
 
 /// Number of directions over which [`full_sphere`] judges.

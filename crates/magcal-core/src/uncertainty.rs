@@ -1,0 +1,344 @@
+//! How far to trust a calibration where its samples did not go: the predicted error of |h_c|
+//! over the whole sphere of directions, and the parameters' uncertainty.
+//!
+//! The fit is a least-squares problem in the nine parameters θ of the ellipsoid (U upper
+//! triangular, centre c; [`crate::refine`]): near the optimum its estimate scatters as
+//! Σ = s² τ (JᵀJ)⁻¹, J the gradient of the radial residuals, s² their variance and τ the
+//! inflation of a sum of time-correlated residuals over independent ones. The calibrated
+//! magnitude of a reading in direction u (a unit vector of the calibrated frame) is
+//! B |U (h − c)|; to first order its error is gᵀ δθ with g = B ∂|U (h − c)|/∂θ at the point
+//! h = c + U⁻¹u of the fitted ellipsoid, of variance gᵀ Σ g. Over directions spread evenly on
+//! the whole sphere, the root mean of that variance is the predicted RMS error, and the 95th
+//! percentile of its square root the predicted p95. The error is against the calibration's own
+//! B: what its JSON claims, |h_c| = B in every orientation.
+//!
+//! Logs in time order carry correlated noise (a sensor's bandwidth, repeats of a slow sensor,
+//! hand motion): the sums of the residuals over batches of 1, 2, 4, … consecutive samples grow
+//! faster than their count when neighbours are alike. τ is the largest ratio of the batch sums'
+//! mean square to the residuals' over the batch lengths that leave at least
+//! [`MIN_BATCHES`] batches (at least 1); the effective number of samples is n/τ.
+//!
+//! The prediction is first order: it holds while the parameters' scatter is small enough for the
+//! residuals to stay linear in it. Where it cannot be trusted it says so ([`Doubt`]): when JᵀJ is
+//! too ill-conditioned to invert, and when a step of two standard deviations along the least
+//! determined direction of θ raises the cost by a factor far from the quadratic prediction (the
+//! cost is not a bowl over the range the parameters scatter in). Two more passes for that check.
+
+use core::fmt;
+
+use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
+
+use crate::choice::FieldReference;
+use crate::choice::FitKind;
+use crate::error::Error;
+use crate::math;
+use crate::metrics::fibonacci_direction;
+use crate::refine::{self, Params};
+
+/// Directions over which the prediction is averaged (a Fibonacci lattice on the whole sphere).
+pub const DIRECTIONS: usize = refine::DIRECTIONS;
+/// Fewest batches a batch length must leave for its ratio to count towards τ.
+pub const MIN_BATCHES: usize = 32;
+/// Longest batch length, as a power of two (2²⁵ samples).
+const LEVELS: usize = 26;
+/// Condition number of the scaled JᵀJ beyond which its inverse is not trusted.
+pub const MAX_CONDITION: f64 = 1e10;
+/// How far (as a factor either way) the cost may rise from its quadratic prediction at two
+/// standard deviations before the linearisation is doubted.
+pub const MAX_CURVATURE_RATIO: f64 = 2.0;
+
+/// Why a prediction cannot be trusted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(tag = "kind", rename_all = "snake_case")
+)]
+pub enum Doubt {
+    /// JᵀJ is too ill-conditioned to invert: some combination of the parameters is not
+    /// determined by the samples (a plane, a narrow arc).
+    IllConditioned {
+        /// Its condition number after scaling to unit diagonal.
+        condition: f64,
+    },
+    /// The cost is not quadratic over the parameters' scatter: a step of two standard
+    /// deviations along the least determined direction raised it `ratio` times the quadratic
+    /// prediction. The parameters move far, and not linearly, under a small change of the data.
+    Nonlinear {
+        /// Actual over predicted rise of the cost.
+        ratio: f64,
+    },
+}
+
+impl fmt::Display for Doubt {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Doubt::IllConditioned { condition } => write!(
+                f,
+                "the samples leave some combination of the parameters undetermined (condition number {condition:.1e})"
+            ),
+            Doubt::Nonlinear { ratio } => write!(
+                f,
+                "the fit is not linear over the range its parameters scatter in (the cost rose {ratio:.2} times its \
+                 first-order prediction two standard deviations out)"
+            ),
+        }
+    }
+}
+
+/// The predicted accuracy of a calibration, in the units of its samples (1σ figures).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Uncertainty {
+    /// Predicted RMS error of |h_c| − B over directions covering the whole sphere.
+    pub rms: f64,
+    /// Predicted 95th percentile over those directions of the error's standard deviation.
+    pub p95: f64,
+    /// Standard deviation of each component of the offset b.
+    pub offset: [f64; 3],
+    /// Relative standard deviation of the gains (the diagonal of the shape's triangular factor).
+    pub gains: [f64; 3],
+    /// Standard deviation, in radians, of the non-orthogonality angles (xy, xz, yz: the
+    /// off-diagonal of the triangular factor over its row's diagonal).
+    pub nonorthogonality: [f64; 3],
+    /// Standard deviation of B, when B comes from the fit (the mean radius); `None` when B was
+    /// given or is the median of the raw norms.
+    pub field: Option<f64>,
+    /// RMS radial residual of the samples from the fitted ellipsoid.
+    pub noise: f64,
+    /// Samples the prediction used (outliers left out).
+    pub samples: usize,
+    /// The number of independent samples they are worth: `samples` / τ.
+    pub effective_samples: f64,
+    /// Why the first-order prediction cannot be trusted, if it cannot; treat it as unknown then.
+    pub doubt: Option<Doubt>,
+}
+
+impl Uncertainty {
+    /// True when the prediction can be trusted ([`doubt`](Self::doubt) is `None`).
+    pub fn trusted(&self) -> bool {
+        self.doubt.is_none()
+    }
+}
+
+/// The scores ψ = r ∂r/∂θ summed over batches of 2ʲ consecutive samples (by input index),
+/// and for each length the sum over batches of S_bᵀ A S_b: with A = Σ₀ W Σ₀ (Σ₀ = (JᵀJ)⁻¹, W the
+/// mean over directions of g gᵀ) that is the mean predicted variance of |h_c| of the sandwich
+/// Σ₀ Ω Σ₀, Ω = Σ_b S_b S_bᵀ. Batches of one are the heteroscedasticity-robust sandwich; longer
+/// ones take in the correlation of neighbours (batch means, in one pass and about 2 KiB).
+struct BatchScores {
+    a: SMatrix<f64, 9, 9>,
+    open: [[f64; 9]; LEVELS],
+    variance: [f64; LEVELS],
+    last: Option<usize>,
+}
+
+impl BatchScores {
+    fn new(a: SMatrix<f64, 9, 9>) -> Self {
+        Self { a, open: [[0.0; 9]; LEVELS], variance: [0.0; LEVELS], last: None }
+    }
+
+    /// Closes the batches that sample `index` does not belong to (all, for `None`).
+    fn close_until(&mut self, index: Option<usize>) {
+        let Some(last) = self.last else { return };
+        for j in 0..LEVELS {
+            if index.is_some_and(|i| i >> j == last >> j) {
+                break;
+            }
+            let s = SVector::<f64, 9>::from(self.open[j]);
+            self.variance[j] += (s.transpose() * self.a * s)[(0, 0)];
+            if j + 1 < LEVELS {
+                for a in 0..9 {
+                    self.open[j + 1][a] += s[a];
+                }
+            }
+            self.open[j] = [0.0; 9];
+        }
+    }
+
+    fn push(&mut self, index: usize, score: [f64; 9]) {
+        self.close_until(Some(index));
+        for a in 0..9 {
+            self.open[0][a] += score[a];
+        }
+        self.last = Some(index);
+    }
+
+    /// The mean variance from the longest batches that leave at least [`MIN_BATCHES`] of `n`
+    /// samples (batches of one when there are fewer samples).
+    fn longest(mut self, n: usize) -> f64 {
+        self.close_until(None);
+        let j = (1..LEVELS).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0);
+        self.variance[j]
+    }
+}
+
+/// The parameters (U, c) of a calibration: the ellipsoid it maps onto the sphere of radius B.
+fn parameters(cal: &Affine) -> Result<Params, Error> {
+    let m = Matrix3::from_fn(|i, j| cal.matrix[i][j]) / cal.field;
+    let u = (m.transpose() * m)
+        .cholesky()
+        .ok_or(Error::SolverFailed { step: "the uncertainty (M is singular)" })?
+        .l()
+        .transpose();
+    Ok(Params::from_column_slice(&[
+        u[(0, 0)],
+        u[(0, 1)],
+        u[(0, 2)],
+        u[(1, 1)],
+        u[(1, 2)],
+        u[(2, 2)],
+        cal.offset[0],
+        cal.offset[1],
+        cal.offset[2],
+    ]))
+}
+
+/// The calibration h_c = M (h_r − b) whose accuracy is estimated (M row-major; b and B in
+/// sample units), and the ellipsoid kind it was fitted as.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Affine {
+    /// M, row-major.
+    pub matrix: [[f64; 3]; 3],
+    /// b.
+    pub offset: [f64; 3],
+    /// B.
+    pub field: f64,
+    /// The kind whose parameters were fitted.
+    pub fit: FitKind,
+}
+
+/// The predicted accuracy of `cal` (B as `field` says) from the samples it was fitted on, with
+/// their indices in time order (outliers left out): two passes over them. See the [module
+/// documentation](self). `Calibration::uncertainty` calls it.
+pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
+    cal: &Affine,
+    field: FieldReference,
+    samples: impl Fn() -> I,
+) -> Result<Uncertainty, Error> {
+    let p = parameters(cal)?;
+    let (basis, k) = refine::basis(cal.fit);
+    let u = refine::upper(&p);
+    let u_inv = u.try_inverse().ok_or(Error::SolverFailed { step: "the uncertainty (U is singular)" })?;
+    let c = [p[6], p[7], p[8]];
+
+    // Pass 1: the cost and JᵀJ.
+    let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
+    let (mut rss, mut n) = (0.0, 0usize);
+    for (_, h) in samples() {
+        let Some((r, j)) = refine::radial_residual(&u, c, h) else { continue };
+        rss += r * r;
+        n += 1;
+        refine::add_normal(&mut jtj, &mut jtr, r, &j);
+    }
+    if n <= k {
+        return Err(Error::TooFewSamples { got: n, need: k + 1, fit: cal.fit });
+    }
+    let s2 = rss / (n - k) as f64;
+    // The scores' mean (zero at the least-squares optimum, not after the bias step), left out
+    // of the batch sums.
+    let mean_score = jtr.map(|x| x / n as f64);
+
+    // The kind's normal matrix scaled to unit diagonal, and its inverse by eigenvectors (the
+    // inactive block is the identity; its eigenvectors have no active components).
+    let g = basis.transpose() * refine::symmetric(&jtj) * basis;
+    let scale =
+        SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
+    let mut scaled = SMatrix::<f64, 9, 9>::identity();
+    for i in 0..k {
+        for j in 0..k {
+            scaled[(i, j)] = scale[i] * g[(i, j)] * scale[j];
+        }
+    }
+    let eig = SymmetricEigen::new(scaled);
+    let active = |i: usize| eig.eigenvectors.column(i).iter().take(k).map(|v| v * v).sum::<f64>() >= 0.5;
+    let (mut lo, mut lo_at, mut hi) = (f64::INFINITY, 0, 0.0f64);
+    let mut inverse = SMatrix::<f64, 9, 9>::zeros();
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if !active(i) {
+            continue;
+        }
+        if l < lo {
+            (lo, lo_at) = (l, i);
+        }
+        hi = hi.max(l);
+        let v = eig.eigenvectors.column(i);
+        inverse += v * v.transpose() / l;
+    }
+    let condition = if lo > 0.0 { hi / lo } else { f64::INFINITY };
+    let mut doubt = (!(condition <= MAX_CONDITION) || scale.iter().take(k).any(|&s| !(s > 0.0)))
+        .then_some(Doubt::IllConditioned { condition });
+    if doubt.is_some() {
+        inverse.fill(0.0);
+    }
+    // Σ₀ = (JᵀJ)⁻¹ in θ, zero outside the kind's parameters.
+    let d = SMatrix::<f64, 9, 9>::from_diagonal(&scale);
+    let sigma0 = basis * d * inverse * d * basis.transpose();
+
+    // W, the mean over the directions of g gᵀ (g = B ∂|U (h − c)|/∂θ).
+    let w = refine::sphere_weights(&p) * (cal.field * cal.field);
+    let independent = s2 * (w * sigma0).trace();
+
+    // Pass 2: the batch sums of the scores, and the cost two standard deviations either way
+    // along the least determined direction (the linearisation check).
+    let step = basis * d * eig.eigenvectors.column(lo_at).into_owned() * (2.0 * math::sqrt(s2 / lo));
+    let (plus, minus) = (p + step, p - step);
+    let (u_plus, u_minus) = (refine::upper(&plus), refine::upper(&minus));
+    let (c_plus, c_minus) = ([plus[6], plus[7], plus[8]], [minus[6], minus[7], minus[8]]);
+    let mut batches = BatchScores::new(sigma0 * w * sigma0);
+    let (mut cost_plus, mut cost_minus) = (0.0, 0.0);
+    for (i, h) in samples() {
+        let Some((r, j)) = refine::radial_residual(&u, c, h) else { continue };
+        batches.push(i, core::array::from_fn(|a| j[a] * r - mean_score[a]));
+        if doubt.is_none() {
+            cost_plus += refine::radial_residual(&u_plus, c_plus, h).map_or(0.0, |(r, _)| r * r);
+            cost_minus += refine::radial_residual(&u_minus, c_minus, h).map_or(0.0, |(r, _)| r * r);
+        }
+    }
+    let tau = if independent > 0.0 { batches.longest(n) / independent } else { 1.0 };
+    if doubt.is_none() {
+        // At ±2σ the cost rises 4 s² above its minimum if it is quadratic there.
+        let ratio = 0.5 * (cost_plus + cost_minus - 2.0 * rss) / (4.0 * s2);
+        if !(1.0 / MAX_CURVATURE_RATIO..=MAX_CURVATURE_RATIO).contains(&ratio) {
+            doubt = Some(Doubt::Nonlinear { ratio });
+        }
+    }
+    let sigma = sigma0 * (s2 * tau);
+
+    // The predicted error of |h_c| over the whole sphere.
+    let mut spread = [0.0f64; DIRECTIONS];
+    for (i, s) in spread.iter_mut().enumerate() {
+        let grad = refine::magnitude_gradient(&u, &u_inv, fibonacci_direction(i, DIRECTIONS)) * cal.field;
+        *s = math::sqrt((grad.transpose() * sigma * grad)[(0, 0)].max(0.0));
+    }
+    spread.sort_unstable_by(f64::total_cmp);
+    let p95 = spread[(DIRECTIONS * 95).div_ceil(100) - 1];
+
+    let sd = |a: usize| math::sqrt(sigma[(a, a)].max(0.0));
+    // A ratio x/y: its variance to first order from the covariance of x and y.
+    let ratio_sd = |x: usize, y: usize| {
+        let (px, py) = (p[x], p[y]);
+        let (gx, gy) = (1.0 / py, -px / (py * py));
+        math::sqrt((gx * gx * sigma[(x, x)] + 2.0 * gx * gy * sigma[(x, y)] + gy * gy * sigma[(y, y)]).max(0.0))
+    };
+    let field_sd = match field {
+        // B = (u00 u11 u22)^(−1/3) in the units of U.
+        FieldReference::MeanRadius => {
+            let grad = Params::from_fn(|a, _| if [0, 3, 5].contains(&a) { -cal.field / (3.0 * p[a]) } else { 0.0 });
+            Some(math::sqrt((grad.transpose() * sigma * grad)[(0, 0)].max(0.0)))
+        }
+        _ => None,
+    };
+    Ok(Uncertainty {
+        rms: math::sqrt((independent * tau).max(0.0)),
+        p95,
+        offset: [sd(6), sd(7), sd(8)],
+        gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
+        nonorthogonality: [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
+        field: field_sd,
+        noise: math::sqrt(rss / n as f64),
+        samples: n,
+        effective_samples: n as f64 / tau,
+        doubt,
+    })
+}
