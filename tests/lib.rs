@@ -103,17 +103,20 @@ pub mod trust {
         /// A MEMS part in counts: a 400-count field, gains ±15 %, non-orthogonality up to 4°,
         /// offsets of up to two field radii, one-count quantisation.
         Mems,
+        /// A factory-trimmed MEMS part in counts with hard iron only: equal gains, orthogonal
+        /// axes, offsets of up to two field radii (a sphere is the right model).
+        HardIron,
     }
 
     impl Kind {
         /// Every kind.
-        pub const ALL: [Kind; 3] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems];
+        pub const ALL: [Kind; 4] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron];
 
         /// The field magnitude in the sensor's units.
         pub fn field(self) -> f64 {
             match self {
                 Kind::Fluxgate | Kind::RawFluxgate => 44_000.0,
-                Kind::Mems => 400.0,
+                Kind::Mems | Kind::HardIron => 400.0,
             }
         }
 
@@ -138,6 +141,7 @@ pub mod trust {
                     lsb: 1.0,
                     ..Sensor::ideal()
                 },
+                Kind::HardIron => Sensor { offset: [u(800.0), u(800.0), u(800.0)], noise, lsb: 1.0, ..Sensor::ideal() },
             }
         }
     }
@@ -189,7 +193,7 @@ pub mod trust {
         // AR(1) with unit variance: x ← a x + √(1 − a²) ε.
         let a = if case.correlation > 0.0 { (-1.0 / case.correlation).exp() } else { 0.0 };
         let mut state = [0.0f64; 3].map(|_| normal.sample(&mut rng));
-        let quantise = case.kind == Kind::Mems;
+        let quantise = matches!(case.kind, Kind::Mems | Kind::HardIron);
         let out = sim
             .samples
             .iter()
@@ -235,7 +239,7 @@ pub mod trust {
         let [lo, mid, hi] = match kind {
             Kind::Fluxgate => [0.1, 0.3, 1.0],
             Kind::RawFluxgate => [0.3, 3.0, 30.0],
-            Kind::Mems => [1.0, 3.0, 8.0],
+            Kind::Mems | Kind::HardIron => [1.0, 3.0, 8.0],
         };
         [(lo, 0.0), (mid, 0.0), (hi, 0.0), (mid, 5.0), (mid, 30.0)]
     }
@@ -256,6 +260,93 @@ pub mod trust {
                 }
             }
         }
+        out
+    }
+
+    /// One case of the study, run with the automatic fit kind and with each fixed kind.
+    #[derive(Debug, Clone, Copy)]
+    pub struct Row {
+        /// The case.
+        pub case: Case,
+        /// The automatic fit's true RMS error over the whole sphere.
+        pub true_rms: f64,
+        /// Its predicted RMS error.
+        pub predicted: f64,
+        /// Whether the prediction was trusted.
+        pub trusted: bool,
+        /// Whether it carries a warning (any), and a refusal (above tolerance or unknown).
+        pub warned: bool,
+        /// Refused unless forced.
+        pub refused: bool,
+        /// The tolerance it was judged against.
+        pub tolerance: f64,
+        /// The kind auto chose.
+        pub chosen: magcal_core::FitKind,
+        /// True RMS error of each fixed kind (offset, diagonal, full); NaN where it did not fit.
+        pub fixed: [f64; 3],
+    }
+
+    /// Runs every case of [`cases`]`(per_cell)`; cases that do not calibrate are left out.
+    pub fn study(per_cell: u64) -> Vec<Row> {
+        use magcal_core::{FitChoice, FitKind};
+        let mut rows = Vec::new();
+        for case in cases(per_cell) {
+            let (sensor, x) = samples(&case);
+            let field = case.kind.field();
+            let Ok(cal) = calibrate(&x, &Options::default()) else { continue };
+            let Some(q) = cal.quality else { continue };
+            let Some(u) = q.uncertainty else { continue };
+            let fixed = [FitKind::Offset, FitKind::Diagonal, FitKind::Full].map(|k| {
+                calibrate(&x, &Options { fit: FitChoice::from(k), ..Options::default() })
+                    .map_or(f64::NAN, |c| true_error(&c, &sensor, field).0)
+            });
+            rows.push(Row {
+                case,
+                true_rms: true_error(&cal, &sensor, field).0,
+                predicted: u.rms,
+                trusted: u.trusted(),
+                warned: !q.warnings.is_empty(),
+                refused: q.warnings.refusal().is_some(),
+                tolerance: q.tolerance.unwrap_or(f64::NAN),
+                chosen: cal.fit,
+                fixed,
+            });
+        }
+        rows
+    }
+
+    /// The study's summary table (markdown), per sensor kind and overall.
+    pub fn table(rows: &[Row]) -> String {
+        let mut out = String::from(
+            "| sensor | calibrations | flagged uncertain | median predicted / true | true > 3× predicted, of the unflagged | accepted | true > 3× tolerance, accepted without a warning | auto > 1.1× the best fixed kind, of the accepted | median auto / best fixed | auto chose offset or diagonal |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        let mut line = |name: &str, sel: &dyn Fn(&Row) -> bool| {
+            let r: Vec<&Row> = rows.iter().filter(|r| sel(r)).collect();
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+            };
+            let best = |r: &Row| r.fixed.iter().copied().filter(|x| x.is_finite()).fold(f64::INFINITY, f64::min);
+            let unflagged: Vec<_> = r.iter().filter(|r| r.trusted).collect();
+            let under = unflagged.iter().filter(|r| r.true_rms > 3.0 * r.predicted).count();
+            let silent = r.iter().filter(|r| r.true_rms > 3.0 * r.tolerance && !r.warned).count();
+            let accepted: Vec<_> = r.iter().filter(|r| !r.refused).collect();
+            let worse = accepted.iter().filter(|r| r.true_rms > 1.1 * best(r)).count();
+            let poorer = r.iter().filter(|r| r.chosen != magcal_core::FitKind::Full).count();
+            out += &format!(
+                "| {name} | {} | {} | {:.2} | {:.1} % | {} | {silent} | {worse} | {:.2} | {poorer} |\n",
+                r.len(),
+                r.len() - unflagged.len(),
+                median(r.iter().map(|r| r.predicted / r.true_rms).collect()),
+                100.0 * under as f64 / unflagged.len().max(1) as f64,
+                accepted.len(),
+                median(r.iter().map(|r| r.true_rms / best(r)).collect()),
+            );
+        };
+        for kind in Kind::ALL {
+            line(&format!("{kind:?}"), &|r| r.case.kind == kind);
+        }
+        line("all", &|_| true);
         out
     }
 }

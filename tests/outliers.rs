@@ -192,7 +192,7 @@ impl Iterator for Counted<'_> {
 
 #[test]
 fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
-    // The doc of calibrate_iter: "9 walks on a clean 60 % cap of 20,000 samples, 23 with one spike".
+    // The doc of calibrate_iter: "27 walks on a clean 60 % cap of 20,000 samples, 70 with one spike".
     let cap = fluxgate_run(5, SIGMA, 0.6, 20_000).1.samples;
     let mut spiked = cap.clone();
     spiked[7_000] = spiked[7_000].map(|v| v * 3.0);
@@ -205,7 +205,7 @@ fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
         walks.push(count.get());
     }
     eprintln!("calibrate_iter walks: clean 60 % cap {}, with one spike {}", walks[0], walks[1]);
-    assert_eq!(walks, [9, 23], "update calibrate_iter's documentation");
+    assert_eq!(walks, [27, 70], "update calibrate_iter's documentation");
 }
 
 #[test]
@@ -216,7 +216,7 @@ fn a_sensor_at_rest_is_refused_by_every_fit_kind() {
     let samples: Vec<[f64; 3]> =
         (0..5_000).map(|_| [21_000.0 + noise(), -3_000.0 + noise(), 38_000.0 + noise()]).collect();
     for fit in [magcal_core::FitKind::Offset, magcal_core::FitKind::Diagonal, magcal_core::FitKind::Full] {
-        match calibrate(&samples, &Options { fit, ..Options::default() }) {
+        match calibrate(&samples, &Options { fit: fit.into(), ..Options::default() }) {
             Err(e @ Error::NotAShell { spread, .. }) => assert!(spread > 0.3, "{fit}: {e}"),
             other => panic!("{fit}: expected NotAShell, got {other:?}"),
         }

@@ -36,9 +36,12 @@ fn refuse_files_are_refused_with_their_reason() {
                 assert!(c < 0.5, "{}: {e}", log.file);
                 assert!(e.to_string().contains("% of the sphere"), "{e}");
             }
-            Err(e) => assert!(matches!(e, Error::Degenerate { .. }), "{}: unexpected {e}", log.file),
+            Err(e) => {
+                assert!(matches!(e, Error::Degenerate { .. } | Error::NotAShell { .. }), "{}: unexpected {e}", log.file)
+            }
             Ok(cal) => {
-                assert!(cal.quality.unwrap().warnings.low_coverage(), "{}: calibrated without a warning", log.file)
+                let w = cal.quality.unwrap().warnings;
+                assert!(w.refusal().is_some(), "{}: calibrated without a refusal: {w:?}", log.file)
             }
         }
     }

@@ -19,7 +19,7 @@ fn refinement_rescues_partial_coverage() {
         let (mut algebraic, mut refined) = (0.0, 0.0);
         for seed in 1..=4 {
             let (sensor, sim) = fluxgate_run(seed, noise * FIELD, coverage, n);
-            let loose = Options { min_coverage: Some(0.0), ..Options::default() };
+            let loose = Options { fit: FitKind::Full.into(), min_coverage: Some(0.0), ..Options::default() };
             let a = calibrate(&sim.samples, &Options { refine: Refinement::Off, ..loose }).unwrap();
             let r = calibrate(&sim.samples, &loose).unwrap();
             assert!(r.quality.unwrap().refined, "auto refines here");
@@ -61,7 +61,7 @@ fn a_fluxgate_is_not_refined_and_would_not_change() {
 fn refinement_keeps_the_fit_kind_and_the_same_bits_on_every_path() {
     let sim = fluxgate_run(5, 0.02 * FIELD, 1.0, 100_000).1;
     for fit in [FitKind::Offset, FitKind::Diagonal, FitKind::Full] {
-        let options = Options { fit, ..Options::default() };
+        let options = Options { fit: fit.into(), ..Options::default() };
         let a = calibrate(&sim.samples, &options).unwrap();
         assert!(a.quality.unwrap().refined);
         assert_eq!(a, calibrate_iter(sim.samples.iter().copied(), &options).unwrap());

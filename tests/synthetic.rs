@@ -68,14 +68,14 @@ fn simpler_kinds_fit_simpler_sensors() {
         Settings { sensor, trajectory: Trajectory::Coverage { coverage: 1.0, samples: 10_000 }, ..Settings::default() };
     let samples = simulate(&settings).unwrap().samples;
     for &fit in FitKind::ALL {
-        let cal = calibrate(&samples, &Options { fit, ..Options::default() }).unwrap();
+        let cal = calibrate(&samples, &Options { fit: fit.into(), ..Options::default() }).unwrap();
         for i in 0..3 {
             assert!((cal.offset[i] - sensor.offset[i]).abs() < 0.05, "{fit}: {:?} vs {:?}", cal.offset, sensor.offset);
         }
     }
     // A full sensor is beyond the offset fit: its residual stays at the gain errors.
     let samples = fluxgate_run(12, SIGMA, 1.0, 10_000).1.samples;
-    let off = calibrate(&samples, &Options { fit: FitKind::Offset, ..Options::default() }).unwrap();
+    let off = calibrate(&samples, &Options { fit: FitKind::Offset.into(), ..Options::default() }).unwrap();
     let all = calibrate(&samples, &Options::default()).unwrap();
     assert!(off.quality.unwrap().after.ptp > 20.0 * all.quality.unwrap().after.ptp);
 }

@@ -121,7 +121,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --field --matrix --rate --window --columns --topic --json-pointers --units --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --tolerance --field --matrix --rate --window --columns --topic --json-pointers --units --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -132,7 +132,11 @@ _magcal__cli() {
                     return 0
                     ;;
                 --fit)
-                    COMPREPLY=($(compgen -W "offset diagonal full" -- "${cur}"))
+                    COMPREPLY=($(compgen -W "auto offset diagonal full" -- "${cur}"))
+                    return 0
+                    ;;
+                --tolerance)
+                    COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
                 --field)

@@ -35,9 +35,11 @@ complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "completions" 
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l method -d 'Calibration method: the geometric ellipsoid fit or the paper\'s linear network [default: ellipsoid]' -r -f -a "ellipsoid\t''
 network\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full [default: full]' -r -f -a "offset\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why) [default: auto]' -r -f -a "auto\t''
+offset\t''
 diagonal\t''
 full\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l tolerance -d 'Largest predicted RMS error of |h| over the whole sphere that is accepted: in the log\'s units (25), with a unit (1nT, 0.5uT, 2mG; the log\'s units must be known) or relative to B (0.5%). 0.5% of B goes with a heading error of about 0.29 deg / cos(inclination), 0.6 deg at 60 deg [default: 0.5%]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: upper-triangular (cholesky) or symmetric (minimal rotation) [default: cholesky]' -r -f -a "cholesky\t''
 symmetric\t''"
@@ -50,7 +52,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l unit
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l min-coverage -d 'Coverage (0..1) below which the calibration is refused; default per fit kind (full 0.5, diagonal 0.35, offset 0.2)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given; default per fit kind (full 0.5, diagonal 0.35, offset 0.2). A warning only: the gate is --tolerance' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l targets -d 'Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper\'s eq. 3 targets; reprojected: paper targets re-projected round after round) [default: magnitude]' -r -f -a "magnitude\t''
 paper\t''
 reprojected\t''"
@@ -65,7 +67,8 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l vali
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validate -d 'Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in the summary and the JSON\'s `validation`, beside the in-sample figures'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the predicted error over the whole sphere is above the tolerance or unknown (the warning is kept in the JSON)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s q -l quiet -d 'No summary on stderr'
@@ -103,7 +106,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l bandw
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l lsb -d 'Quantisation step, nT; none by default' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l field -d 'Field magnitude |B|, nT (inclined 60 degrees down) [default: 44000]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l seed -d 'Seed of the sensor\'s errors, the trajectory and the noise [default: 1]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s o -l output -d 'Output log: FILE.csv (columns t,x,y,z, nT) or FILE.mcap (sensor_msgs/msg/MagneticField on /imu/mag, in tesla). The truth goes to FILE\'s stem + .truth.json' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s o -l output -d 'Output log: FILE.csv (columns t_s,x_nT,y_nT,z_nT) or FILE.mcap (sensor_msgs/msg/MagneticField on /imu/mag, in tesla). The truth goes to FILE\'s stem + .truth.json' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand completions" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'

@@ -57,6 +57,7 @@ def calibrate(
     rate: Optional[float] = None,
     window: Optional[float] = None,
     min_coverage: Optional[float] = None,
+    tolerance: Union[None, float, str] = None,
     skip_repeats: Optional[bool] = None,
     reject_outliers: Optional[bool] = None,
     refine: Union[None, bool, str] = None,
@@ -72,6 +73,7 @@ def calibrate(
     rounds: Optional[int] = None,
     units: Optional[str] = None,
     force: bool = False,
+    validate: bool = False,
 ) -> Calibration:
     """Calibrate raw magnetometer samples.
 
@@ -83,14 +85,19 @@ def calibrate(
         and integer arrays are converted).
     method: "ellipsoid" (the geometric fit, the default) or "network" (the paper's 3-3-3-3
         linear network).
-    fit: "full" (default), "diagonal" or "offset" (ellipsoid method).
+    fit: "auto" (default: each kind is fitted and the one with the smallest predicted error over
+        the whole sphere kept; ``selection`` says why), "full", "diagonal" or "offset"
+        (ellipsoid method).
     field: the radius B: "mean-radius" (default: the fitted ellipsoid's mean radius), "median"
         (the median of the raw norms, the paper's choice), or a number in the samples' units.
     matrix: "cholesky" (default) or "symmetric" (ellipsoid method).
     rate, window: a moving average of `window` seconds at `rate` Hz before fitting, rounded to
         the nearest whole number of samples (at least 1).
     min_coverage: coverage (0..1) below which the low-coverage warning is raised (default per
-        fit kind: full 0.5, diagonal 0.35, offset 0.2).
+        fit kind: full 0.5, diagonal 0.35, offset 0.2); a warning only.
+    tolerance: the largest predicted RMS error of |h_c| over the whole sphere accepted: a number
+        in the samples' units, a string with a unit ("1nT", "0.5uT"; needs ``units``) or
+        relative to B ("0.5%", the default: about 0.3 degrees of heading / cos(inclination)).
     skip_repeats: leave out of the fit a sample equal to the one before (default True).
     reject_outliers: leave out, with a warning, samples whose |h_c| lies farther from the
         others' than Gaussian noise goes: spikes, dropouts (default True).
@@ -99,20 +106,25 @@ def calibrate(
     epochs, seed, targets ("magnitude" | "paper" | "reprojected"), dropout, optimizer ("adam" |
         "sgd"), batch_size, learning_rate, validation, patience, rounds: the network's settings.
     units: the samples' units, recorded in the calibration (e.g. "uT").
-    force: return a calibration whose coverage is too low for the fit kind (its low-coverage
-        warning kept in ``warnings``) instead of refusing it, as the CLI's ``--force``.
+    force: return a calibration whose predicted error over the whole sphere is above the
+        tolerance or unknown (the warning kept in ``warnings``) instead of refusing it, as the
+        CLI's ``--force``.
+    validate: cross-validate in time order (the CLI's ``--validate``): the log cut into 5
+        contiguous blocks, each judged by the calibration fitted on the others; in
+        ``validation`` (ellipsoid method).
 
     Raises CalibrationError (a ValueError) for unfit data, with the reason.
     """
     given = {
         "fit": fit, "field": field, "matrix": matrix, "rate": rate, "window": window,
-        "min_coverage": min_coverage, "skip_repeats": skip_repeats, "reject_outliers": reject_outliers,
+        "min_coverage": min_coverage, "tolerance": tolerance, "skip_repeats": skip_repeats,
+        "reject_outliers": reject_outliers,
         "refine": refine, "epochs": epochs, "seed": seed, "targets": targets, "dropout": dropout,
         "optimizer": optimizer, "batch_size": batch_size, "learning_rate": learning_rate,
         "validation": validation, "patience": patience, "rounds": rounds,
     }
     options = {k: v for k, v in given.items() if v is not None}
-    return _magcal._calibrate(_samples(samples), method, options, units, force)
+    return _magcal._calibrate(_samples(samples), method, options, units, force, validate)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

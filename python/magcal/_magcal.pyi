@@ -58,6 +58,25 @@ class Calibration:
         """|h_c| statistics of the calibration data."""
     @property
     def warnings(self) -> List[str]: ...
+    @property
+    def uncertainty(self) -> Optional[Dict[str, Any]]:
+        """The predicted error of |h_c| over the whole sphere (rms, p95) and the parameters'
+        1-sigma uncertainty (offset, gains, nonorthogonality, field), effective_samples, doubt;
+        in the samples' units, as in the JSON."""
+    @property
+    def guidance(self) -> List[Dict[str, Any]]:
+        """What to turn next, best first: advice (in words), direction (the field in the sensor's
+        axes), predicted_after (the predicted error once visited)."""
+    @property
+    def validation(self) -> Optional[Dict[str, Any]]:
+        """The cross-validation in time order (validate=True): folds, fitted, rms_error, cv,
+        samples."""
+    @property
+    def selection(self) -> Optional[Dict[str, Any]]:
+        """How the automatic fit kind was chosen: every candidate's predicted error."""
+    @property
+    def tolerance(self) -> Optional[float]:
+        """The tolerance on the predicted RMS error it was judged against (samples' units)."""
     def apply(self, samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """h_c = M (h_r - b) for shape (3,) or (N, 3)."""
     def _apply(self, samples: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
@@ -70,7 +89,7 @@ class Calibration:
 
 def _calibrate(
     samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
-    units: Optional[str] = None, force: bool = False,
+    units: Optional[str] = None, force: bool = False, validate: bool = False,
 ) -> Calibration: ...
 def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...

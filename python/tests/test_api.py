@@ -64,15 +64,16 @@ def test_errors_are_clear(run):
         magcal.calibrate(run.samples, window=0.1)
 
 
-def test_partial_coverage_is_refused_unless_forced_as_in_the_cli():
+def test_a_predicted_error_above_the_tolerance_is_refused_unless_forced_as_in_the_cli():
     cap = magcal.simulate(coverage=0.15, samples=3000, seed=4)
-    with pytest.raises(magcal.CalibrationError, match=r"refused: low coverage.*force=True calibrates anyway"):
-        magcal.calibrate(cap.samples, fit="offset")
-    cal = magcal.calibrate(cap.samples, fit="offset", force=True)
-    assert cal.coverage < 0.2
-    assert cal.warnings and cal.warnings[0].startswith("low coverage")
-    with pytest.raises(magcal.CalibrationError, match="refused: low coverage"):
-        magcal.calibrate(magcal.simulate(coverage=0.3, samples=3000, seed=4).samples, min_coverage=0.5)
+    with pytest.raises(magcal.CalibrationError, match=r"refused: predicted error too large.*force=True calibrates anyway"):
+        magcal.calibrate(cap.samples, fit="offset", tolerance=1e-3)
+    cal = magcal.calibrate(cap.samples, fit="offset", tolerance=1e-3, force=True)
+    assert cal.coverage < 0.2 and cal.tolerance == 1e-3
+    assert any(w.startswith("predicted error too large") for w in cal.warnings), cal.warnings
+    # Coverage below the kind's usual threshold is a warning, no longer a refusal.
+    low = magcal.calibrate(magcal.simulate(coverage=0.3, samples=3000, seed=4).samples, min_coverage=0.5)
+    assert any(w.startswith("low coverage") for w in low.warnings), low.warnings
 
 
 def test_spikes_and_dropouts_are_left_out_unless_kept(run):

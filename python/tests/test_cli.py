@@ -39,7 +39,9 @@ def test_same_calibration_as_the_cli_on_the_csv_sample(cli, root):
 def test_same_calibration_as_the_cli_on_real_logs(cli, root, fit):
     path = root / "tests" / "data" / "real" / "ck-explorer" / "acc_mag_log.csv"
     x = np.loadtxt(path, delimiter=",", skiprows=1)[:, 3:6]
-    assert_same(cli_calibrate(cli, path, "--fit", fit), magcal.calibrate(x, fit=fit))
+    # Forced: a sphere or an axis-aligned ellipsoid fits this sensor badly, and both front ends
+    # refuse it for its predicted error.
+    assert_same(cli_calibrate(cli, path, "--fit", fit, "--force"), magcal.calibrate(x, fit=fit, force=True))
 
 
 def test_same_calibration_as_the_cli_on_the_mcap_sample(cli, root):

@@ -41,6 +41,11 @@ CASES = [
     ({"window": 0.03, "rate": 250.0}, ["--window", "0.03", "--rate", "250"]),
     ({"min_coverage": 0.95}, ["--min-coverage", "0.95"]),
     ({"min_coverage": 0.0}, ["--min-coverage", "0"]),
+    ({"fit": "auto"}, ["--fit", "auto"]),
+    ({"tolerance": "0.1%"}, ["--tolerance", "0.1%"]),
+    ({"tolerance": 5.0}, ["--tolerance", "5"]),
+    ({"tolerance": "2nT", "units": "nT"}, ["--tolerance", "2nT", "--units", "nT"]),
+    ({"validate": True}, ["--validate"]),
     ({"skip_repeats": False}, ["--keep-repeats"]),
     ({"reject_outliers": False}, ["--keep-outliers"]),
     ({"refine": "always"}, ["--refine", "always"]),
@@ -82,9 +87,10 @@ def test_the_network_honours_min_coverage(cli, log):
     assert any(w.startswith("low coverage") for w in strict.warnings), strict.warnings
     lenient = magcal.calibrate(x, method="network", epochs=5, min_coverage=0.5)
     assert not any(w.startswith("low coverage") for w in lenient.warnings), lenient.warnings
-    refused = subprocess.run([cli, "calibrate", str(path), "-q", "--method", "network", "--epochs", "5", "--min-coverage", "0.95"],
-                             capture_output=True, text=True)
-    assert refused.returncode == 1 and "refused: low coverage" in refused.stderr, refused.stderr
+    # A warning, not a refusal: the gate is the predicted error (--tolerance).
+    warned = subprocess.run([cli, "calibrate", str(path), "--method", "network", "--epochs", "5", "--min-coverage", "0.95"],
+                            capture_output=True, text=True)
+    assert warned.returncode == 0 and "warning: low coverage" in warned.stderr, warned.stderr
 
 
 def test_window_lengths_agree_at_a_half_sample(cli, tmp_path):
@@ -105,7 +111,7 @@ def test_an_option_of_the_other_method_is_an_error(cli, log):
         magcal.calibrate(x, method="network", fit="diagonal")
     with pytest.raises(ValueError, match="epochs applies to method=\"network\" only"):
         magcal.calibrate(x, epochs=3)
-    with pytest.raises(ValueError, match="unknown fit: expected one of offset, diagonal, full"):
+    with pytest.raises(ValueError, match="unknown fit: expected one of auto, offset, diagonal, full"):
         magcal.calibrate(x, fit="ful")
     for flags, message in [(["--method", "network", "--fit", "diagonal"], "--fit applies to --method ellipsoid only"),
                            (["--epochs", "3"], "--epochs applies to --method network only")]:

@@ -18,7 +18,9 @@ use clap::{CommandFactory, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{Calibration, Choice, FieldReference, FitKind, MatrixForm, Method, Options, Refinement, filter};
+use magcal_core::{
+    Calibration, Choice, FieldReference, FitChoice, MatrixForm, Method, Options, Refinement, Tolerance, filter,
+};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -59,8 +61,12 @@ struct CalibrateArgs {
     log: PathBuf,
     #[arg(long, value_parser = choice_of(&[Method::Ellipsoid, Method::Network]), help = help("Calibration method: the geometric ellipsoid fit or the paper's linear network", Method::default()))]
     method: Option<Method>,
-    #[arg(long, value_parser = choice::<FitKind>(), help = help("Ellipsoid kind: offset (sphere), diagonal (axis-aligned) or full", GEOMETRIC.fit))]
-    fit: Option<FitKind>,
+    #[arg(long, value_parser = choice::<FitChoice>(), help = help("Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why)", GEOMETRIC.fit))]
+    fit: Option<FitChoice>,
+    #[arg(long, help = help(&format!(
+        "Largest predicted RMS error of |h| over the whole sphere that is accepted: in the log's units (25), with a unit (1nT, 0.5uT, 2mG; the log's units must be known) or relative to B (0.5%). {} of B goes with a heading error of about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
+        GEOMETRIC.tolerance, heading_degrees(GEOMETRIC.tolerance, 0.0), heading_degrees(GEOMETRIC.tolerance, 60.0)), GEOMETRIC.tolerance))]
+    tolerance: Option<String>,
     #[arg(long, value_parser = |s: &str| s.parse::<FieldReference>(), help = help(
         "Reference field B: the fitted ellipsoid's mean radius (mean-radius), the median of the raw norms (median, the paper's choice; right only for small offsets), or a value in the log's units (a scalar magnetometer or a geomagnetic model)",
         GEOMETRIC.field.name()))]
@@ -76,7 +82,13 @@ struct CalibrateArgs {
     window: Option<f64>,
     #[command(flatten)]
     select: SelectArgs,
-    /// Calibrate even when the coverage is too low for the fit kind (a warning is kept in the JSON).
+    /// Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the
+    /// calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in
+    /// the summary and the JSON's `validation`, beside the in-sample figures.
+    #[arg(long)]
+    validate: bool,
+    /// Calibrate even when the predicted error over the whole sphere is above the tolerance or
+    /// unknown (the warning is kept in the JSON).
     #[arg(long)]
     force: bool,
     /// Keep every sample in the fit: no outlier rejection (by default samples whose calibrated
@@ -92,8 +104,8 @@ struct CalibrateArgs {
         "Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit's bias can exceed its statistical error), always, or off",
         GEOMETRIC.refine))]
     refine: Option<Refinement>,
-    /// Coverage (0..1) below which the calibration is refused; default per fit kind
-    /// (full 0.5, diagonal 0.35, offset 0.2).
+    /// Coverage (0..1) below which a low-coverage warning is given; default per fit kind (full
+    /// 0.5, diagonal 0.35, offset 0.2). A warning only: the gate is --tolerance.
     #[arg(long)]
     min_coverage: Option<f64>,
     #[arg(long, value_parser = choice::<Targets>(), help = help(
@@ -212,13 +224,18 @@ enum Settings {
 impl CalibrateArgs {
     /// The core's options for this method: its defaults, with what was given on the command
     /// line; an option of the other method only is an error.
-    fn settings(&self, window: usize) -> Result<Settings> {
+    fn settings(&self, window: usize, units: Option<&str>) -> Result<Settings> {
         let method = self.method.unwrap_or_default();
+        let tolerance = match &self.tolerance {
+            Some(t) => Tolerance::parse(t, units).with_context(|| format!("--tolerance {t}"))?,
+            None => GEOMETRIC.tolerance,
+        };
         let given = |name: &'static str, set: bool| set.then_some(name);
         let geometric_only = [
             given("--fit", self.fit.is_some()),
             given("--matrix", self.matrix.is_some()),
             given("--refine", self.refine.is_some()),
+            given("--validate", self.validate),
         ];
         let network_only = [
             given("--targets", self.targets.is_some()),
@@ -261,6 +278,7 @@ impl CalibrateArgs {
                     reject_outliers: d.reject_outliers && !self.keep_outliers,
                     skip_repeats: d.skip_repeats && !self.keep_repeats,
                     min_coverage: self.min_coverage.or(d.min_coverage),
+                    tolerance,
                     ..d
                 })
             }
@@ -273,6 +291,7 @@ impl CalibrateArgs {
                     window,
                     skip_repeats: d.skip_repeats && !self.keep_repeats,
                     min_coverage: self.min_coverage.or(d.min_coverage),
+                    tolerance,
                     reject_outliers: d.reject_outliers && !self.keep_outliers,
                     refine: self.refine.unwrap_or(d.refine),
                 })
@@ -293,22 +312,43 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
             filter::window_samples(seconds, rate)?
         }
     };
-    let settings = args.settings(window)?;
+    let settings = args.settings(window, log.units.as_deref())?;
     let cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
     }
     .with_context(|| format!("{name}: cannot calibrate"))?;
     let quality = cal.quality.expect("calibrate() always measures quality");
+    let validation = match &settings {
+        Settings::Geometric(o) if args.validate => Some(
+            magcal_core::fit::cross_validate(&log.samples, o, VALIDATION_FOLDS)
+                .with_context(|| format!("{name}: cannot cross-validate"))?,
+        ),
+        _ => None,
+    };
     if !args.quiet {
         summary(&name, &log, &cal, window);
+        if let Some(v) = &validation {
+            let units = log.units.as_deref().unwrap_or("units");
+            let _ = writeln!(
+                std::io::stderr(),
+                "  cross-validated ({} contiguous blocks, each judged by the fit on the others, {} fitted): |h| - B RMS {} {units}, cv {:.3}% (in-sample: RMS {} {units}, cv {:.3}%)",
+                v.folds,
+                v.fitted,
+                sig(v.rms_error),
+                100.0 * v.cv,
+                sig(quality.after.rms_error),
+                100.0 * quality.after.cv()
+            );
+        }
     }
-    if let Some(w) = quality.warnings.coverage_warning()
+    if let Some(w) = quality.warnings.refusal()
         && !args.force
     {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
+    doc.validation = validation;
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }
@@ -318,6 +358,15 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         None => std::io::stdout().write_all(json.as_bytes())?,
     }
     Ok(())
+}
+
+/// Blocks of the cross-validation (`--validate`).
+const VALIDATION_FOLDS: usize = 5;
+
+/// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an
+/// inclination of `inclination` degrees (the horizontal field is B cos I).
+fn heading_degrees(tolerance: Tolerance, inclination: f64) -> f64 {
+    tolerance.of(1.0).to_degrees() / inclination.to_radians().cos()
 }
 
 /// Seven significant digits, in plain notation for ordinary sizes and exponent notation for
@@ -395,6 +444,61 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         );
     }
     let _ = writeln!(err, "  field B = {} {units}; coverage {:.0}% of the sphere", sig(cal.field), 100.0 * q.coverage);
+    if let Some(sel) = &q.selection {
+        let list: Vec<String> = sel
+            .candidates
+            .iter()
+            .flatten()
+            .map(|c| match c.predicted {
+                Some(p) => format!("{} {}{}", c.fit, sig(p), if c.trusted { "" } else { " (unknown)" }),
+                None => format!("{} not fitted (its lack of fit alone is larger)", c.fit),
+            })
+            .collect();
+        let _ = writeln!(
+            err,
+            "  fit auto: {} chosen, the smallest predicted error over the whole sphere ({} {units})",
+            cal.fit,
+            list.join(", ")
+        );
+    }
+    if let Some(u) = &q.uncertainty {
+        let _ = writeln!(
+            err,
+            "  predicted error of |h| over the whole sphere: RMS {}, 95th percentile {} {units}{} (from {:.0} effective samples of {})",
+            sig(u.rms),
+            sig(u.p95),
+            if u.trusted() { "" } else { " (not to be trusted)" },
+            u.effective_samples,
+            u.samples
+        );
+        let _ = writeln!(
+            err,
+            "  1-sigma: offset {} {} {} {units}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
+            sig(u.offset[0]),
+            sig(u.offset[1]),
+            sig(u.offset[2]),
+            u.gains[0],
+            u.gains[1],
+            u.gains[2],
+            u.nonorthogonality[0],
+            u.nonorthogonality[1],
+            u.nonorthogonality[2],
+            u.field.map(|f| format!("; B {} {units}", sig(f))).unwrap_or_default()
+        );
+        for (i, t) in u.guidance.turns.iter().flatten().enumerate() {
+            let d = t.direction;
+            let _ = writeln!(
+                err,
+                "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {units}",
+                ["next", "then", "then"][i],
+                t,
+                d[0],
+                d[1],
+                d[2],
+                sig(t.predicted_after)
+            );
+        }
+    }
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {w}");
     }

@@ -36,7 +36,7 @@ pub struct SimulateArgs {
     field: Option<f64>,
     #[arg(long, help = help("Seed of the sensor's errors, the trajectory and the noise", D.seed))]
     seed: Option<u64>,
-    /// Output log: FILE.csv (columns t,x,y,z, nT) or FILE.mcap (sensor_msgs/msg/MagneticField on
+    /// Output log: FILE.csv (columns t_s,x_nT,y_nT,z_nT) or FILE.mcap (sensor_msgs/msg/MagneticField on
     /// /imu/mag, in tesla). The truth goes to FILE's stem + .truth.json.
     #[arg(short, long)]
     output: PathBuf,
@@ -85,7 +85,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         let mut log = AtomicFile::create(&args.output)?;
         {
             let mut w = csv::Writer::from_writer(&mut log);
-            w.write_record(["t", "x", "y", "z"])?;
+            w.write_record(["t_s", "x_nT", "y_nT", "z_nT"])?;
             for (t, x) in sim.time.iter().zip(&sim.samples) {
                 w.serialize((t, x[0], x[1], x[2]))?;
             }

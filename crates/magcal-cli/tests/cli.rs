@@ -95,22 +95,40 @@ fn bad_input_ends_with_one_clear_line_and_no_output_file() {
 }
 
 #[test]
-fn low_coverage_is_refused_unless_forced() {
+fn a_predicted_error_above_the_tolerance_is_refused_unless_forced() {
+    // A survey fluxgate on 10 % of the sphere, 300 samples: about 10 nT predicted over the
+    // whole sphere, far within the default 0.5 % of B (220 nT) but not within 1 nT.
     let input = scratch("cap.csv");
-    // Directions within about 45° of +z: 15 % of the sphere.
-    std::fs::write(&input, sphere_csv(4000, |u| u[2] > 0.7)).unwrap();
+    let sim =
+        run(&["simulate", "--coverage", "0.1", "--samples", "300", "--noise", "0.3", "-o", input.to_str().unwrap()]);
+    assert!(sim.status.success());
     let output = scratch("cap.json");
-    let out = run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "-o", output.to_str().unwrap()]);
+    let accepted = run(&["calibrate", input.to_str().unwrap(), "-o", output.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&accepted.stderr);
+    assert!(accepted.status.success(), "{err}");
+    assert!(err.contains("warning: low coverage") && err.contains("RMS over the whole sphere"), "{err}");
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
+    let predicted = doc["uncertainty"]["rms"].as_f64().unwrap();
+    assert!(predicted > 1.0 && predicted < 220.0, "{predicted}");
+    assert_eq!(doc["tolerance"].as_f64(), Some(0.005 * doc["field"].as_f64().unwrap()));
+    std::fs::remove_file(&output).unwrap();
+
+    let strict = ["calibrate", input.to_str().unwrap(), "--tolerance", "1nT", "-o", output.to_str().unwrap()];
+    let out = run(&strict);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
     let last = err.lines().last().unwrap();
-    assert!(last.contains("refused: low coverage") && last.contains("needs 20%"), "{err}");
+    assert!(last.contains("refused: predicted error too large") && last.contains("above the tolerance of 1"), "{err}");
     assert!(!output.exists());
-    let forced =
-        run(&["calibrate", input.to_str().unwrap(), "--fit", "offset", "--force", "-o", output.to_str().unwrap()]);
+    let forced = run(&[&strict[..], &["--force"]].concat());
     assert!(forced.status.success());
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
-    assert!(doc["warnings"][0].as_str().unwrap().starts_with("low coverage"));
+    let warnings: Vec<&str> = doc["warnings"].as_array().unwrap().iter().map(|w| w.as_str().unwrap()).collect();
+    assert!(warnings.iter().any(|w| w.starts_with("predicted error too large")), "{warnings:?}");
+    assert_eq!(doc["tolerance"].as_f64(), Some(1.0));
+    // A unit the log's units cannot be converted from is one clear error.
+    let counts = run(&["calibrate", input.to_str().unwrap(), "--units", "counts", "--tolerance", "1nT"]);
+    assert_eq!(counts.status.code(), Some(1));
 }
 
 #[test]
@@ -163,7 +181,7 @@ fn simulate_writes_a_log_and_its_truth_that_calibrate_recovers() {
     assert_eq!(truth["simulation"]["trajectory"]["coverage"], 1.0);
     assert_eq!(truth["simulation"]["sensor"]["noise_sigma_nT"], 0.1);
     let text = std::fs::read_to_string(&log).unwrap();
-    assert!(text.starts_with("t,x,y,z\n"));
+    assert!(text.starts_with("t_s,x_nT,y_nT,z_nT\n"));
     assert_eq!(text.lines().count(), 5001);
     let cal: serde_json::Value = serde_json::from_slice(
         &run(&["calibrate", log.to_str().unwrap(), "--field", "44000", "--matrix", "symmetric", "-q"]).stdout,

@@ -121,6 +121,157 @@ impl FitKind {
     }
 }
 
+/// Which ellipsoid kind a calibration fits: one kind, or the best the data supports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum FitChoice {
+    /// Every kind is fitted and the one with the smallest predicted error over the whole sphere
+    /// (statistical error and lack of fit, see `fit`) is kept. The default.
+    #[default]
+    Auto,
+    /// [`FitKind::Offset`].
+    Offset,
+    /// [`FitKind::Diagonal`].
+    Diagonal,
+    /// [`FitKind::Full`].
+    Full,
+}
+
+choice!(FitChoice, "fit", { Auto => "auto", Offset => "offset", Diagonal => "diagonal", Full => "full" });
+
+impl FitChoice {
+    /// The kind asked for; `None` for `auto`.
+    pub const fn kind(self) -> Option<FitKind> {
+        match self {
+            FitChoice::Auto => None,
+            FitChoice::Offset => Some(FitKind::Offset),
+            FitChoice::Diagonal => Some(FitKind::Diagonal),
+            FitChoice::Full => Some(FitKind::Full),
+        }
+    }
+}
+
+impl From<FitKind> for FitChoice {
+    fn from(kind: FitKind) -> Self {
+        match kind {
+            FitKind::Offset => FitChoice::Offset,
+            FitKind::Diagonal => FitChoice::Diagonal,
+            FitKind::Full => FitChoice::Full,
+        }
+    }
+}
+
+/// The predicted error over the whole sphere a calibration may have and still be accepted.
+///
+/// Parsed by [`Tolerance::parse`] from a number in the log's units (`25`), a number with a unit
+/// (`1nT`, `0.5uT`, `2mG`: converted to the log's units, which must then be known) or a
+/// fraction of B (`0.5%`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Tolerance {
+    /// In the units of the samples.
+    Absolute(f64),
+    /// A fraction of B (0.005 = 0.5 %).
+    Relative(f64),
+}
+
+impl Tolerance {
+    /// The default, 0.5 % of B: for heading use, an error of e in |h| goes with errors of the same
+    /// order across the field, so a heading error of about e/B_h radians (B_h = B cos I, the
+    /// horizontal field): 0.29°/cos I, 0.6° at an inclination of 60°.
+    pub const DEFAULT: Self = Tolerance::Relative(0.005);
+
+    /// The tolerance in sample units for a field of magnitude `field`.
+    pub fn of(self, field: f64) -> f64 {
+        match self {
+            Tolerance::Absolute(t) => t,
+            Tolerance::Relative(f) => f * field,
+        }
+    }
+
+    /// Parses `25`, `1nT`, `0.5uT`, `2mG` or `0.5%`; a unit needs the log's `units` (T, mT, uT,
+    /// nT, G, mG) to convert to. The value must be finite and > 0.
+    pub fn parse(text: &str, units: Option<&str>) -> Result<Self, InvalidTolerance> {
+        let bad = |expected| InvalidTolerance { expected };
+        let text = text.trim();
+        let split = text
+            .find(|c: char| !(c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '+' | '-')))
+            .unwrap_or(text.len());
+        let (number, unit) = text.split_at(split);
+        let value: f64 = number
+            .parse()
+            .map_err(|_| bad("a number, a number with a unit (1nT, 0.5uT) or a percentage of B (0.5%)"))?;
+        if !(value.is_finite() && value > 0.0) {
+            return Err(bad("a tolerance > 0"));
+        }
+        match unit.trim() {
+            "" => Ok(Tolerance::Absolute(value)),
+            "%" => Ok(Tolerance::Relative(value / 100.0)),
+            unit => {
+                let given = decade(unit).ok_or(bad("a unit among T, mT, uT, nT, G, mG, or %"))?;
+                let log = units.and_then(decade).ok_or(bad(
+                    "a tolerance without a unit, or relative (0.5%): the log's units are not a known field unit",
+                ))?;
+                // Powers of ten, so that 0.5uT in nT is 500 exactly.
+                let exponent = given - log;
+                Ok(Tolerance::Absolute(if exponent >= 0 { value * pow10(exponent) } else { value / pow10(-exponent) }))
+            }
+        }
+    }
+}
+
+/// A tolerance that [`Tolerance::parse`] cannot read: what it expected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InvalidTolerance {
+    /// What a tolerance must be.
+    pub expected: &'static str,
+}
+
+impl fmt::Display for InvalidTolerance {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "invalid tolerance: expected {}", self.expected)
+    }
+}
+
+impl core::error::Error for InvalidTolerance {}
+
+impl Default for Tolerance {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl fmt::Display for Tolerance {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Tolerance::Absolute(t) => write!(f, "{t}"),
+            Tolerance::Relative(r) => write!(f, "{}%", r * 100.0),
+        }
+    }
+}
+
+/// Tesla per unit of the field units a log may declare (T, mT, uT or µT, nT, G, mG); `None` for
+/// others (counts, unknown).
+pub fn tesla_per(units: &str) -> Option<f64> {
+    decade(units).map(|d| if d >= 0 { pow10(d) } else { 1.0 / pow10(-d) })
+}
+
+/// 10ᵉ for e ≥ 0, exact while it fits in the mantissa.
+fn pow10(e: i32) -> f64 {
+    (0..e).fold(1.0, |x, _| x * 10.0)
+}
+
+/// The unit as a power of ten of a tesla.
+fn decade(units: &str) -> Option<i32> {
+    Some(match units {
+        "T" => 0,
+        "mT" => -3,
+        "uT" | "µT" => -6,
+        "nT" => -9,
+        "G" => -4,
+        "mG" => -7,
+        _ => return None,
+    })
+}
+
 /// Which of the many matrices M with |M (h − b)| = B on the ellipsoid to return. They differ
 /// only by a rotation of the output frame, so all give the same magnitudes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -212,11 +363,28 @@ mod tests {
     #[test]
     fn every_choice_parses_its_own_names_and_refuses_others() {
         round_trip::<FitKind>();
+        round_trip::<FitChoice>();
         round_trip::<MatrixForm>();
         round_trip::<Method>();
         round_trip::<Refinement>();
         round_trip::<Targets>();
         round_trip::<Optimizer>();
+    }
+
+    #[test]
+    fn tolerance_parses_numbers_units_and_percentages() {
+        assert_eq!(Tolerance::parse("25", None), Ok(Tolerance::Absolute(25.0)));
+        assert_eq!(Tolerance::parse("0.5%", None), Ok(Tolerance::Relative(0.005)));
+        assert_eq!(Tolerance::parse("1nT", Some("uT")), Ok(Tolerance::Absolute(1e-3)));
+        assert_eq!(Tolerance::parse("0.5uT", Some("nT")), Ok(Tolerance::Absolute(500.0)));
+        assert_eq!(Tolerance::parse("2 mG", Some("G")), Ok(Tolerance::Absolute(0.002)));
+        assert!(Tolerance::parse("1nT", None).is_err());
+        assert!(Tolerance::parse("1nT", Some("counts")).is_err());
+        assert!(Tolerance::parse("0", None).is_err());
+        assert!(Tolerance::parse("-1%", None).is_err());
+        assert!(Tolerance::parse("inf", None).is_err());
+        assert!(Tolerance::parse("1 parsec", Some("nT")).is_err());
+        assert_eq!(Tolerance::Relative(0.005).of(48.0), 0.24);
     }
 
     #[test]

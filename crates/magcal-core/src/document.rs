@@ -16,8 +16,11 @@ use serde_json::Value;
 
 use crate::choice::{FitKind, Method};
 use crate::error::Error;
+use crate::fit::Validation;
 use crate::metrics::Metrics;
 use crate::model::Calibration;
+use crate::quality::FitSelection;
+use crate::uncertainty::Uncertainty;
 
 /// Value of the `format` key.
 pub const FORMAT: &str = "magcal/1";
@@ -70,6 +73,23 @@ pub struct CalibrationDocument {
     /// |h_c| after calibration.
     #[serde(default)]
     pub after: Option<Metrics>,
+    /// The predicted error of |h_c| over the whole sphere and the parameters' uncertainty, in
+    /// `units` (1σ; see `uncertainty`).
+    #[serde(default)]
+    pub uncertainty: Option<Uncertainty>,
+    /// The tolerance on the predicted RMS error the calibration was judged against, in `units`.
+    #[serde(default)]
+    pub tolerance: Option<f64>,
+    /// What to turn next: the orientations whose visit would most lower the predicted error,
+    /// best first.
+    #[serde(default)]
+    pub guidance: Vec<Advice>,
+    /// The cross-validation in time order, when asked for (`fit::cross_validate`), in `units`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<Validation>,
+    /// How `fit` was chosen when it was automatic: every kind's predicted error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<FitSelection>,
     /// Why the calibration may not be trusted, in words.
     #[serde(default)]
     pub warnings: Vec<String>,
@@ -79,6 +99,18 @@ pub struct CalibrationDocument {
     /// The simulation's settings, for the truth of a simulated log.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub simulation: Option<Value>,
+}
+
+/// One orientation to visit next (see `uncertainty::Turn`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Advice {
+    /// In words: "point the sensor's -Z axis along the field".
+    pub advice: String,
+    /// The direction of the field in the sensor's axes (unit vector).
+    pub direction: [f64; 3],
+    /// The predicted RMS error over the whole sphere once this and the turns before it are
+    /// visited, in `units`.
+    pub predicted_after: f64,
 }
 
 /// The `network` block: what the network was and how it was trained.
@@ -185,6 +217,25 @@ impl CalibrationDocument {
             coverage: q.map(|q| q.coverage),
             before: q.map(|q| q.before),
             after: q.map(|q| q.after),
+            uncertainty: q.and_then(|q| q.uncertainty),
+            tolerance: q.and_then(|q| q.tolerance),
+            guidance: q
+                .and_then(|q| q.uncertainty)
+                .map(|u| {
+                    u.guidance
+                        .turns
+                        .iter()
+                        .flatten()
+                        .map(|t| Advice {
+                            advice: t.to_string(),
+                            direction: t.direction,
+                            predicted_after: t.predicted_after,
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
+            validation: None,
+            selection: q.and_then(|q| q.selection),
             warnings: q.map_or_else(Vec::new, |q| q.warnings.iter().map(|w| w.to_string()).collect()),
             network: None,
             simulation: None,

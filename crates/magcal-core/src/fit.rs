@@ -11,7 +11,7 @@
 //! to the bit as the serial passes over an iterator.
 
 use crate::block::Block;
-use crate::choice::{FieldReference, FitKind, MatrixForm};
+use crate::choice::{FieldReference, FitChoice, FitKind, MatrixForm, Tolerance};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 use crate::error::Error;
 use crate::executor::{self, ChunkIter, Samples};
@@ -19,14 +19,17 @@ use crate::model::Calibration;
 use crate::outliers::{self, Rule};
 use crate::quality::{self, Assessment, Warning};
 use crate::refine::{self, Refinement};
+use crate::uncertainty::Uncertainty;
 
 /// Settings of the geometric calibration. `Options::default()` is a full fit with Cholesky M
 /// onto the mean radius, no averaging, repeats skipped, outliers left out, refinement when it
 /// can matter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
-    /// Ellipsoid kind. Default [`FitKind::Full`].
-    pub fit: FitKind,
+    /// Ellipsoid kind, or the best the data supports. Default [`FitChoice::Auto`]: every kind is
+    /// fitted and the one with the smallest predicted error over the whole sphere kept
+    /// (its statistical error and lack of fit; [`quality::FitSelection`] keeps every kind's figures).
+    pub fit: FitChoice,
     /// Form of M. Default [`MatrixForm::Cholesky`].
     pub matrix: MatrixForm,
     /// Reference field B. Default [`FieldReference::MeanRadius`].
@@ -38,8 +41,13 @@ pub struct Options {
     /// than the sensor updates). Metrics still count every sample. Default true.
     pub skip_repeats: bool,
     /// Coverage (0..=1) below which a warning is raised; `None` = the fit kind's default
-    /// ([`quality::min_coverage`]: full 0.5, diagonal 0.35, offset 0.2).
+    /// ([`quality::min_coverage`]: full 0.5, diagonal 0.35, offset 0.2). A warning only: the
+    /// gate is the predicted error ([`Options::tolerance`]).
     pub min_coverage: Option<f64>,
+    /// The predicted RMS error over the whole sphere above which the calibration carries the
+    /// [`Warning::AboveTolerance`] that the front ends refuse unless forced. Default
+    /// [`Tolerance::DEFAULT`], 0.5 % of B.
+    pub tolerance: Tolerance,
     /// Leave out of the fit and of the figures samples whose calibrated magnitude lies farther
     /// from the others' than Gaussian noise goes ([`outliers::sigmas`] standard deviations),
     /// refitting until the kept set settles (see [`crate::outliers`]); warned about. Default true.
@@ -59,12 +67,13 @@ impl Default for Options {
 impl Options {
     /// The defaults, as a constant (the front ends show them in their help).
     pub const DEFAULT: Self = Self {
-        fit: FitKind::Full,
+        fit: FitChoice::Auto,
         matrix: MatrixForm::Cholesky,
         field: FieldReference::MeanRadius,
         window: 0,
         skip_repeats: true,
         min_coverage: None,
+        tolerance: Tolerance::DEFAULT,
         reject_outliers: true,
         refine: Refinement::Auto,
     };
@@ -72,6 +81,7 @@ impl Options {
     /// Checks every setting; [`calibrate`] calls it first.
     pub fn validate(&self) -> Result<(), Error> {
         validate_field(self.field)?;
+        validate_tolerance(self.tolerance)?;
         validate_min_coverage(self.min_coverage)?;
         validate_window(self.window)
     }
@@ -91,6 +101,15 @@ pub(crate) fn validate_field(field: FieldReference) -> Result<(), Error> {
     #[cfg(not(feature = "alloc"))]
     if field == FieldReference::Median {
         return Err(Error::InvalidOption { name: "field", expected: "not median without alloc" });
+    }
+    Ok(())
+}
+
+/// Checks a tolerance (shared with the network's options).
+pub(crate) fn validate_tolerance(tolerance: Tolerance) -> Result<(), Error> {
+    let (Tolerance::Absolute(t) | Tolerance::Relative(t)) = tolerance;
+    if !(t.is_finite() && t > 0.0) {
+        return Err(Error::InvalidOption { name: "tolerance", expected: "a finite tolerance > 0" });
     }
     Ok(())
 }
@@ -159,9 +178,9 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
 /// Calibrates raw samples from an iterator; the same result to the bit as [`calibrate_samples`]
 /// on the same samples. The iterator is cloned and walked once per pass: the accumulation, the
 /// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
-/// round and refinement step, with the bias correction's one or two (9 walks on a clean 60 %
-/// cap of 20,000 samples, 23 with one spike:
-/// tests/outliers.rs), so it must be cheap to clone and walk.
+/// round and refinement step, with the bias correction's one or two; all of it for each kind
+/// the automatic fit kind tries (27 walks on a clean 60 % cap of 20,000 samples, where it tries
+/// all three, 70 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -267,13 +286,212 @@ fn accumulate_chunk<I: Iterator<Item = [f64; 3]>>(
     Ok((acc, repeats, previous))
 }
 
-/// Fit, M, B, outliers, refinement, quality: the steps after the accumulation.
+/// The steps after the accumulation: one kind, or every kind and the best ([`choose_fit`]);
+/// then the warnings of the predicted error.
 fn finish<I: Iterator<Item = [f64; 3]>>(
     acc: EllipsoidAccumulator,
     repeats: usize,
     options: &Options,
     samples: impl Fn() -> I,
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
+) -> Result<(Calibration, Option<Rule>), Error> {
+    let (mut cal, rule) = match options.fit.kind() {
+        Some(kind) => finish_kind(acc, repeats, options, kind, &samples, &assess)?,
+        None => {
+            let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, &samples, &assess);
+            let fit = |kind| match &full {
+                Ok((f, _)) if !needs_fitting(&acc, kind, f, options) => None,
+                _ => Some(finish_kind(acc.clone(), repeats, options, kind, &samples, &assess)),
+            };
+            let (offset, diagonal) = (fit(FitKind::Offset), fit(FitKind::Diagonal));
+            choose_fit([offset, diagonal, Some(full)])?
+        }
+    };
+    if let Some(q) = cal.quality.as_mut() {
+        warn_of_predicted_error(q, options.tolerance.of(cal.field));
+    }
+    Ok((cal, rule))
+}
+
+/// Whether a poorer kind must be fitted in full to be compared with the `full` calibration. Not
+/// when the full fit was trusted and needed no refinement (its algebraic fit was the answer,
+/// as the poorer kind's would be) and the poorer kind's algebraic fit departs from it over the
+/// whole sphere by more than the full fit's predicted error explains, by more than that error
+/// again: its lack of fit alone would then exceed the full fit's whole predicted error.
+fn needs_fitting(acc: &EllipsoidAccumulator, kind: FitKind, full: &Calibration, options: &Options) -> bool {
+    let Some(q) = full.quality else { return true };
+    let Some(u) = q.uncertainty.filter(|u| u.trusted()) else { return true };
+    if q.refined {
+        return true;
+    }
+    let poorer = acc.fit(kind).and_then(|e| {
+        let field = match options.field {
+            FieldReference::Value(b) => b,
+            _ => full.field,
+        };
+        Calibration::from_ellipsoid(&e, kind, options.matrix, field)
+    });
+    let Ok(poorer) = poorer else { return true };
+    let d = crate::uncertainty::sphere_difference(&poorer.affine(), &full.affine());
+    !(d * d - u.rms * u.rms > u.rms * u.rms)
+}
+
+/// Adds the warnings the front ends refuse a calibration for: its predicted error over the whole
+/// sphere unknown, or above `tolerance` (sample units).
+pub(crate) fn warn_of_predicted_error(q: &mut quality::Quality, tolerance: f64) {
+    q.tolerance = Some(tolerance);
+    let known = q.uncertainty.filter(|u| u.trusted()).map(|u| u.rms);
+    for w in q.warnings.iter_mut() {
+        if let Warning::LowCoverage { predicted, .. } = w {
+            *predicted = known;
+        }
+    }
+    match q.uncertainty {
+        Some(u) => match u.doubt {
+            Some(doubt) => q.warnings.push(Warning::Uncertain { doubt, coverage: q.coverage }),
+            None if !(u.rms <= tolerance) => {
+                q.warnings.push(Warning::AboveTolerance { predicted: u.rms, tolerance, coverage: q.coverage })
+            }
+            None => {}
+        },
+        None => q.warnings.push(Warning::Uncertain {
+            doubt: crate::uncertainty::Doubt::IllConditioned { condition: f64::INFINITY },
+            coverage: q.coverage,
+        }),
+    }
+}
+
+/// The automatic fit kind: the full fit, or a poorer kind (offset, diagonal) whose predicted
+/// error over the whole sphere is smaller.
+///
+/// A poorer kind's predicted error is its statistical error (`uncertainty`) and its lack of
+/// fit. The lack of fit is zero when the poorer kind fits the samples as well as the full fit
+/// (a likelihood-ratio test at 1 %, [`nested_fit_is_adequate`]). Otherwise it is how far, over
+/// the whole sphere, the kind departs from the full fit beyond what the full fit's own error
+/// explains (the RMS over the sphere of the difference of their |h_c|, squared, less the full
+/// fit's predicted error squared), and at least its excess spread of |h_c| in-sample; that
+/// needs a full fit whose prediction is trusted, and is infinite without one.
+///
+/// With a trusted full fit, the smallest trusted predicted error wins. Without one, the poorest
+/// trusted kind that passes the test wins, with [`Warning::Unchecked`] (its model fits the
+/// samples, but nothing shows it holds where they did not go); failing that, the full fit is
+/// returned as it is, its prediction unknown (or its error, when it did not fit). A sphere thus
+/// wins on a narrow cap where it fits as well as a full fit whose error is large, and loses to
+/// the full fit on a sensor with unequal gains. The choice and every candidate's figures are
+/// kept in [`quality::Quality::selection`].
+///
+/// `None` stands for a kind not fitted because [`needs_fitting`] ruled it out.
+fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
+    let [a, b, c] = fits;
+    let full = c.expect("the full fit is always made")?;
+    let predicted = |cal: &Calibration| cal.quality.and_then(|q| q.uncertainty);
+    let kinds = [FitKind::Offset, FitKind::Diagonal, FitKind::Full];
+    let mut candidates = [None; 3];
+    let mut poorer = [a, b];
+    let reference = predicted(&full.0).filter(|u| u.trusted()).map(|u| (full.0, u.rms));
+    for (i, kind) in kinds.into_iter().enumerate() {
+        let fitted = if i < 2 { poorer[i].as_ref().map(|f| f.as_ref().ok()) } else { Some(Some(&full)) };
+        candidates[i] = match fitted {
+            // Not fitted: its lack of fit alone exceeds the full fit's predicted error.
+            None => Some(quality::Candidate {
+                fit: kind,
+                statistical: None,
+                lack_of_fit: None,
+                predicted: None,
+                trusted: true,
+            }),
+            Some(None) => None,
+            Some(Some((cal, _))) => predicted(cal).map(|u| {
+                // Not significantly worse in-sample than the full fit: no lack of fit to show.
+                let adequate = predicted(&full.0)
+                    .is_some_and(|f| nested_fit_is_adequate(&u, &f, kind.unknowns(), FitKind::Full.unknowns()));
+                let lack = match reference {
+                    _ if kind == FitKind::Full || adequate => 0.0,
+                    Some((r, own)) => {
+                        let d = crate::uncertainty::sphere_difference(&cal.affine(), &r.affine());
+                        let (q, rq) = (cal.quality.expect("measured"), r.quality.expect("measured"));
+                        let spread = q.after.std * q.after.std - rq.after.std * rq.after.std;
+                        crate::math::sqrt((d * d - own * own).max(spread).max(0.0))
+                    }
+                    None => f64::INFINITY,
+                };
+                quality::Candidate {
+                    fit: kind,
+                    statistical: Some(u.rms),
+                    lack_of_fit: Some(lack),
+                    predicted: Some(crate::math::sqrt(u.rms * u.rms + lack * lack)),
+                    trusted: u.trusted(),
+                }
+            }),
+        };
+    }
+    let mut unchecked = false;
+    let best = match reference {
+        Some(_) => (0..3)
+            .filter_map(|i| candidates[i].filter(|c| c.trusted).and_then(|c| Some((i, c.predicted?))))
+            .min_by(|(_, x), (_, y)| x.total_cmp(y))
+            .map_or(2, |(i, _)| i),
+        None => {
+            let adequate = |i: usize| candidates[i].is_some_and(|c| c.trusted && c.lack_of_fit == Some(0.0));
+            match (0..2).find(|&i| adequate(i)) {
+                Some(i) => {
+                    unchecked = true;
+                    i
+                }
+                None => 2,
+            }
+        }
+    };
+    let chosen = candidates[best];
+    let (mut cal, rule) = match best {
+        2 => full,
+        i => poorer[i].take().expect("a candidate was fitted")?,
+    };
+    if let Some(q) = cal.quality.as_mut() {
+        q.selection = Some(quality::FitSelection { candidates });
+        if unchecked {
+            q.warnings.push(Warning::Unchecked { fit: cal.fit, coverage: q.coverage });
+        }
+        if let (Some(u), Some(c)) = (q.uncertainty.as_mut(), chosen)
+            && let (Some(lack), Some(total)) = (c.lack_of_fit, c.predicted)
+        {
+            u.lack_of_fit = lack;
+            u.rms = total;
+            u.p95 = crate::math::sqrt(u.p95 * u.p95 + lack * lack);
+        }
+    }
+    Ok((cal, rule))
+}
+
+/// Whether a kind with `p` unknowns fits its samples as well as a richer one with `q` does: the
+/// likelihood ratio of the two, (RSSₚ − RSS_q) / σ², over the effective number of samples'
+/// inflation τ, below the 99th percentile of χ² with q − p degrees of freedom (Wilson–Hilferty).
+fn nested_fit_is_adequate(poorer: &Uncertainty, richer: &Uncertainty, p: usize, q: usize) -> bool {
+    let n = richer.samples as f64;
+    if !(n > q as f64) || q <= p {
+        return false;
+    }
+    let (rss_p, rss_q) = (poorer.noise * poorer.noise * poorer.samples as f64, richer.noise * richer.noise * n);
+    let variance = rss_q / (n - q as f64);
+    let tau = (n / richer.effective_samples).max(1.0);
+    let ratio = (rss_p - rss_q) / (variance * tau);
+    let k = (q - p) as f64;
+    let h = 2.0 / (9.0 * k);
+    let critical = k * libm::pow(1.0 - h + 2.326_347_874 * crate::math::sqrt(h), 3.0);
+    ratio < critical
+}
+
+/// A calibration and its outlier rule, or why there is none.
+type Fitted = Result<(Calibration, Option<Rule>), Error>;
+
+/// Fit of one kind, M, B, outliers, refinement, quality.
+fn finish_kind<I: Iterator<Item = [f64; 3]>>(
+    acc: EllipsoidAccumulator,
+    repeats: usize,
+    options: &Options,
+    kind: FitKind,
+    samples: &impl Fn() -> I,
+    assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
 ) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
@@ -294,10 +512,9 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
                 unreachable!("validate() refuses the median without alloc")
             }
         };
-        Ok((Calibration::from_ellipsoid(&ellipsoid, options.fit, options.matrix, field)?, ellipsoid))
+        Ok((Calibration::from_ellipsoid(&ellipsoid, kind, options.matrix, field)?, ellipsoid))
     };
-    let make =
-        |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(options.fit)?, kept);
+    let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(kind)?, kept);
     let first = match make(&acc, None) {
         // A few samples far out can own the power sums: set them aside and try again.
         Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. })) if options.reject_outliers => {
@@ -308,8 +525,8 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
         other => other,
     };
     let (mut cal, mut ellipsoid) = match first {
-        Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if options.fit != FitKind::Offset => {
-            return Err(explain_not_an_ellipsoid(&acc, bad_axes, options, &assess));
+        Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if kind != FitKind::Offset => {
+            return Err(explain_not_an_ellipsoid(&acc, bad_axes, options, kind, assess));
         }
         other => other?,
     };
@@ -337,7 +554,7 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     };
     if refine {
         let selector = cal;
-        let refined = refine::refine(&ellipsoid, options.fit, || outliers::kept(samples(), &selector, rule.as_ref()));
+        let refined = refine::refine(&ellipsoid, kind, || outliers::kept(samples(), &selector, rule.as_ref()));
         (cal, ellipsoid) = calibrate_from(refined, rule.map(|r| (r, &selector)))?;
         // The outlier rule was measured in the old calibration's |h_c|: measure it again in the new one.
         if rule.is_some() {
@@ -365,8 +582,9 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     }
     quality.repeats = repeats;
     quality.refined = refine;
-    quality.uncertainty =
-        cal.uncertainty(options.field, || outliers::kept_indexed(samples(), &cal, rule.as_ref())).ok();
+    quality.uncertainty = cal
+        .uncertainty(options.field, quality.coverage, || outliers::kept_indexed(samples(), &cal, rule.as_ref()))
+        .ok();
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }
@@ -387,6 +605,7 @@ fn explain_not_an_ellipsoid(
     acc: &EllipsoidAccumulator,
     bad_axes: u8,
     options: &Options,
+    kind: FitKind,
     assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
 ) -> Error {
     let sphere = acc
@@ -395,8 +614,92 @@ fn explain_not_an_ellipsoid(
     let Ok(sphere) = sphere else { return Error::NotAnEllipsoid { bad_axes, coverage: None } };
     let a = assess(&sphere, None);
     let (coverage, about) = (a.map.fraction(), a.after.finish(1.0));
-    if coverage >= options.min_coverage.unwrap_or(quality::min_coverage(options.fit)) {
+    if coverage >= options.min_coverage.unwrap_or(quality::min_coverage(kind)) {
         return Error::NotAShell { coverage, spread: about.std / about.mean };
     }
     Error::NotAnEllipsoid { bad_axes, coverage: Some(coverage) }
+}
+
+/// How a calibration does on samples it was not fitted on ([`cross_validate`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Validation {
+    /// Contiguous blocks the log was cut into.
+    pub folds: usize,
+    /// Blocks whose complement could be calibrated (the others are left out of the figures).
+    pub fitted: usize,
+    /// RMS over the held-out samples of |h_c| − B, each block under the calibration fitted on
+    /// the other blocks (sample units; outliers left out, as in-sample).
+    pub rms_error: f64,
+    /// The same samples' cv of |h_c| (std / mean), pooled over the blocks.
+    pub cv: f64,
+    /// Held-out samples judged.
+    pub samples: usize,
+}
+
+/// Samples `0..start` and `end..` of a slice: a log with one block left out.
+#[cfg(feature = "alloc")]
+struct WithoutBlock<'a> {
+    samples: &'a [[f64; 3]],
+    start: usize,
+    end: usize,
+}
+
+#[cfg(feature = "alloc")]
+impl Samples for WithoutBlock<'_> {
+    fn len(&self) -> usize {
+        self.samples.len() - (self.end - self.start)
+    }
+    fn get(&self, i: usize) -> [f64; 3] {
+        if i < self.start { self.samples[i] } else { self.samples[i + self.end - self.start] }
+    }
+}
+
+/// Cross-validation in time order: the log cut into `folds` contiguous blocks, each judged by
+/// the calibration `options` fits on the others. A calibration that only memorised its samples
+/// (a narrow cap, a distortion that moves with time) does worse on the block it did not see than
+/// in-sample. `folds` calibrations; blocks too short to judge (fewer than 10 samples) or whose
+/// complement cannot be calibrated are left out (`fitted` says how many were not).
+#[cfg(feature = "alloc")]
+pub fn cross_validate(samples: &[[f64; 3]], options: &Options, folds: usize) -> Result<Validation, Error> {
+    if folds < 2 {
+        return Err(Error::InvalidOption { name: "folds", expected: "at least 2 blocks" });
+    }
+    let n = samples.len();
+    let (mut fitted, mut count, mut square_error, mut square_cv) = (0, 0usize, 0.0, 0.0);
+    let mut failure = None;
+    for k in 0..folds {
+        let (start, end) = (k * n / folds, (k + 1) * n / folds);
+        if end - start < 10 {
+            continue;
+        }
+        let rest = WithoutBlock { samples, start, end };
+        let cal = match calibrate_samples(&rest, options) {
+            Ok(cal) => cal,
+            Err(e) => {
+                failure = failure.or(Some(e));
+                continue;
+            }
+        };
+        let held_out = &samples[start..end];
+        let q = outliers::assess_without_outliers(&cal, held_out, options.min_coverage).1;
+        let m = q.after;
+        if m.count == 0 {
+            continue;
+        }
+        fitted += 1;
+        count += m.count;
+        square_error += m.count as f64 * m.rms_error * m.rms_error;
+        square_cv += m.count as f64 * m.cv() * m.cv();
+    }
+    if count == 0 {
+        return Err(failure.unwrap_or(Error::TooFewSamples { got: n, need: 10 * folds, fit: FitKind::Full }));
+    }
+    Ok(Validation {
+        folds,
+        fitted,
+        rms_error: crate::math::sqrt(square_error / count as f64),
+        cv: crate::math::sqrt(square_cv / count as f64),
+        samples: count,
+    })
 }

@@ -85,7 +85,7 @@ pub mod refine;
 pub mod simulation;
 pub mod uncertainty;
 
-pub use choice::{Choice, FieldReference, FitKind, MatrixForm, Method, UnknownName};
+pub use choice::{Choice, FieldReference, FitChoice, FitKind, MatrixForm, Method, Tolerance, UnknownName};
 pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 pub use error::{Degeneracy, Error};
 pub use executor::Samples;
@@ -95,3 +95,4 @@ pub use metrics::{CoverageMap, MagnitudeStats, Metrics};
 pub use model::Calibration;
 pub use quality::{Quality, Warning, Warnings};
 pub use refine::Refinement;
+pub use uncertainty::Uncertainty;

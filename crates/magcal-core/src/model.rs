@@ -98,14 +98,20 @@ impl Calibration {
 
     /// The predicted error over the whole sphere and the parameters' uncertainty, from the
     /// samples it was fitted on with their indices in time order (outliers left out), B as
-    /// `field` says ([`crate::uncertainty`]). Three passes over the samples.
+    /// `field` says, their directions covering `coverage` (0..=1) of the sphere
+    /// ([`crate::uncertainty`]). Two passes over the samples.
     pub fn uncertainty<I: Iterator<Item = (usize, [f64; 3])>>(
         &self,
         field: FieldReference,
+        coverage: f64,
         samples: impl Fn() -> I,
     ) -> Result<Uncertainty, Error> {
-        let affine = Affine { matrix: self.matrix, offset: self.offset, field: self.field, fit: self.fit };
-        uncertainty::estimate(&affine, field, samples)
+        uncertainty::estimate(&self.affine(), field, coverage, samples)
+    }
+
+    /// M, b, B and the fit kind, without the figures.
+    pub fn affine(&self) -> Affine {
+        Affine { matrix: self.matrix, offset: self.offset, field: self.field, fit: self.fit }
     }
 
     /// Measures this calibration on `samples`: |h| before and after, coverage, and the

@@ -44,7 +44,7 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 
-use crate::choice::{FieldReference, FitKind, Method};
+use crate::choice::{FieldReference, FitKind, Method, Tolerance};
 use crate::ellipsoid::EllipsoidAccumulator;
 use crate::error::Error;
 use crate::fit::{self, Options};
@@ -128,6 +128,11 @@ pub struct NetworkOptions {
     /// Coverage (0..=1) below which the low-coverage warning is raised [`None`: the full fit's
     /// default, 0.5, as for the geometric method].
     pub min_coverage: Option<f64>,
+    /// The predicted RMS error over the whole sphere above which the calibration is warned
+    /// about (and refused by the front ends unless forced), as for the geometric method
+    /// (default: 0.5 % of B). The prediction treats the network's affine map as the ellipsoid
+    /// fit it is equivalent to ([`crate::uncertainty`]).
+    pub tolerance: Tolerance,
 }
 
 impl Default for NetworkOptions {
@@ -157,6 +162,7 @@ impl NetworkOptions {
         reject_outliers: true,
         skip_repeats: true,
         min_coverage: None,
+        tolerance: Tolerance::DEFAULT,
     };
 
     /// Checks every setting; [`calibrate`] calls it first.
@@ -176,6 +182,7 @@ impl NetworkOptions {
         ok(self.rounds >= 1, "rounds", "at least 1")?;
         fit::validate_field(self.field)?;
         fit::validate_min_coverage(self.min_coverage)?;
+        fit::validate_tolerance(self.tolerance)?;
         fit::validate_window(self.window)
     }
 }
@@ -429,7 +436,12 @@ pub fn calibrate(
     // is trained on the rest, and its figures are measured without them. Repeats of the sample
     // before are left out of training, as out of the geometric fit.
     let all = samples;
-    let pre_pass = Options { skip_repeats: options.skip_repeats, refine: Refinement::Off, ..Options::default() };
+    let pre_pass = Options {
+        fit: FitKind::Full.into(),
+        skip_repeats: options.skip_repeats,
+        refine: Refinement::Off,
+        ..Options::default()
+    };
     let rule = match options.reject_outliers {
         true => {
             fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?)))
@@ -542,11 +554,22 @@ pub fn calibrate(
     let offset = core::array::from_fn(|k| -(inv * nalgebra::Vector3::from(b_net))[k]);
     let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m_net[(i, j)]));
     let mut cal = Calibration { method: Method::Network, ..Calibration::new(matrix, offset, field) };
-    cal.quality = Some(match rule {
+    let (rule, mut quality) = match rule {
         // The outliers again, in this calibration's |h_c|.
-        Some(_) => outliers::assess_without_outliers(&cal, all, options.min_coverage).1,
-        None => cal.assess_samples(all, options.min_coverage),
-    });
+        Some(_) => outliers::assess_without_outliers(&cal, all, options.min_coverage),
+        None => (None, cal.assess_samples(all, options.min_coverage)),
+    };
+    // As for the geometric method: magnitudes spread as much as a solid ball's explain nothing.
+    if !(quality.after.cv() < fit::SOLID_BALL_CV) {
+        return Err(Error::NotAShell { coverage: quality.coverage, spread: quality.after.cv() });
+    }
+    quality.uncertainty = cal
+        .uncertainty(options.field, quality.coverage, || {
+            outliers::kept_indexed(all.iter().copied(), &cal, rule.as_ref())
+        })
+        .ok();
+    fit::warn_of_predicted_error(&mut quality, options.tolerance.of(cal.field));
+    cal.quality = Some(quality);
     Ok(cal)
 }
 

@@ -9,7 +9,7 @@ use crate::choice::FitKind;
 use crate::executor::{self, Samples};
 use crate::math;
 use crate::metrics::{CoverageMap, MagnitudeStats, Metrics};
-use crate::uncertainty::Uncertainty;
+use crate::uncertainty::{Doubt, Uncertainty};
 
 /// Coverage below which a fit kind is not trusted, as a fraction of the sphere's area.
 ///
@@ -35,6 +35,8 @@ pub enum Warning {
         threshold: f64,
         /// The fit kind asked for.
         fit: FitKind,
+        /// The predicted RMS error over the whole sphere (sample units), when known.
+        predicted: Option<f64>,
     },
     /// The median of the raw norms, used as B, differs from the ellipsoid's mean radius: the
     /// offset is not small, and the calibrated magnitude is scaled by that much.
@@ -43,6 +45,34 @@ pub enum Warning {
         median: f64,
         /// Geometric-mean radius of the fitted ellipsoid.
         mean_radius: f64,
+    },
+    /// The predicted error over the whole sphere exceeds the tolerance: the front ends refuse the
+    /// calibration unless forced.
+    AboveTolerance {
+        /// Predicted RMS error of |h_c| over the whole sphere (sample units).
+        predicted: f64,
+        /// The tolerance (sample units).
+        tolerance: f64,
+        /// Coverage of the sphere, 0..=1 (for the advice).
+        coverage: f64,
+    },
+    /// The predicted error cannot be trusted (see `uncertainty`): the front ends refuse the
+    /// calibration unless forced, as an error that is unknown, not small.
+    Uncertain {
+        /// Why.
+        doubt: Doubt,
+        /// Coverage of the sphere, 0..=1 (for the advice).
+        coverage: f64,
+    },
+    /// The automatic fit chose a poorer kind than full whose model the samples cannot check: it
+    /// fits them as well as the full fit, but the full fit's prediction cannot be trusted, so
+    /// whether the sensor really has (for offset) equal gains and orthogonal axes, or (for
+    /// diagonal) orthogonal axes, is assumed, not shown.
+    Unchecked {
+        /// The kind chosen.
+        fit: FitKind,
+        /// Coverage of the sphere, 0..=1.
+        coverage: f64,
     },
     /// Samples were left out as outliers (spikes, dropouts, a magnetic disturbance).
     Outliers {
@@ -60,18 +90,55 @@ pub enum Warning {
 impl fmt::Display for Warning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            Warning::LowCoverage { coverage, threshold, fit } => write!(
+            Warning::LowCoverage { coverage, threshold, fit, predicted } => {
+                write!(
+                    f,
+                    "low coverage: the samples cover {:.0}% of the sphere of directions (a {fit} fit is usually checked \
+                     on {:.0}% or more); ",
+                    coverage * 100.0,
+                    threshold * 100.0
+                )?;
+                match predicted {
+                    Some(p) => write!(
+                        f,
+                        "in the orientations not visited it is only as good as its predicted error, {} RMS over the \
+                         whole sphere (a first-order figure: more orientations would confirm it)",
+                        Sig(p)
+                    ),
+                    None => f.write_str("the calibration may be wrong in the orientations not visited"),
+                }
+            }
+            Warning::AboveTolerance { predicted, tolerance, coverage } => write!(
                 f,
-                "low coverage: the samples cover {:.0}% of the sphere of directions, the {fit} fit needs {:.0}%; \
-                 the calibration may be wrong in the orientations not visited (rotate the sensor through more of them)",
-                coverage * 100.0,
-                threshold * 100.0
+                "predicted error too large: {} RMS over the whole sphere, above the tolerance of {} (the samples cover \
+                 {:.0}% of the sphere: rotate the sensor through the orientations not visited, record more samples, \
+                 or fit fewer parameters)",
+                Sig(predicted),
+                Sig(tolerance),
+                coverage * 100.0
+            ),
+            Warning::Uncertain { doubt, coverage } => write!(
+                f,
+                "predicted error unknown: {doubt}; the samples cover {:.0}% of the sphere: rotate the sensor through \
+                 the orientations not visited",
+                coverage * 100.0
             ),
             Warning::MedianFieldBiased { median, mean_radius } => write!(
                 f,
                 "median field biased: the median of the raw norms ({median:.6}) differs from the fitted mean radius \
                  ({mean_radius:.6}) by {:.2}%; the offset is not small next to the field",
                 (median / mean_radius - 1.0) * 100.0
+            ),
+            Warning::Unchecked { fit, coverage } => write!(
+                f,
+                "model unchecked: the {fit} fit was chosen because it fits the samples as well as the full fit, but on \
+                 {:.0}% of the sphere the full fit cannot be trusted, so the {fit} fit's assumption ({}) is not checked; \
+                 rotate the sensor through more orientations to check it",
+                coverage * 100.0,
+                match fit {
+                    FitKind::Offset => "equal gains and orthogonal axes",
+                    _ => "orthogonal axes",
+                }
             ),
             Warning::Outliers { count, samples, first, sigmas } => write!(
                 f,
@@ -83,10 +150,25 @@ impl fmt::Display for Warning {
     }
 }
 
+/// A number to four significant digits, in exponent notation when very small or large.
+struct Sig(f64);
+
+impl fmt::Display for Sig {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let a = self.0.abs();
+        if a != 0.0 && !(1e-3..1e6).contains(&a) {
+            write!(f, "{:.3e}", self.0)
+        } else {
+            let digits = if a == 0.0 { 0 } else { (3 - libm::floor(libm::log10(a)) as i32).max(0) as usize };
+            write!(f, "{:.digits$}", self.0)
+        }
+    }
+}
+
 /// A short fixed-capacity list of warnings (no allocation).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Warnings {
-    items: [Option<Warning>; 4],
+    items: [Option<Warning>; 6],
 }
 
 impl Warnings {
@@ -104,14 +186,18 @@ impl Warnings {
     pub fn is_empty(&self) -> bool {
         self.items[0].is_none()
     }
-    /// The low-coverage warning, when the coverage was too low for the fit kind: the reason the
-    /// front ends refuse a calibration unless forced.
-    pub fn coverage_warning(&self) -> Option<&Warning> {
-        self.iter().find(|w| matches!(w, Warning::LowCoverage { .. }))
+    /// The warning the front ends refuse a calibration for unless forced: its predicted error over
+    /// the whole sphere is above the tolerance, or unknown.
+    pub fn refusal(&self) -> Option<&Warning> {
+        self.iter().find(|w| matches!(w, Warning::AboveTolerance { .. } | Warning::Uncertain { .. }))
     }
-    /// True when the coverage was too low for the fit kind.
+    /// Every warning, changeable.
+    pub(crate) fn iter_mut(&mut self) -> impl Iterator<Item = &mut Warning> {
+        self.items.iter_mut().flatten()
+    }
+    /// True when the coverage was below the fit kind's usual threshold (a warning, not a refusal).
     pub fn low_coverage(&self) -> bool {
-        self.coverage_warning().is_some()
+        self.iter().any(|w| matches!(w, Warning::LowCoverage { .. }))
     }
 }
 
@@ -137,6 +223,39 @@ pub struct Quality {
     /// The predicted error over the whole sphere and the parameters' uncertainty; `None` when
     /// it could not be computed (a singular M).
     pub uncertainty: Option<Uncertainty>,
+    /// How the automatic fit kind was chosen; `None` when a kind was asked for.
+    pub selection: Option<FitSelection>,
+    /// The tolerance on the predicted RMS error it was judged against (sample units); `None`
+    /// when it was not judged (a calibration assessed on other samples).
+    pub tolerance: Option<f64>,
+}
+
+/// The kinds the automatic fit compared (offset, diagonal, full; `None` where a kind did not
+/// fit), and so why it chose the one it did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FitSelection {
+    /// Offset, diagonal and full, in that order.
+    pub candidates: [Option<Candidate>; 3],
+}
+
+/// One kind the automatic fit considered. A poorer kind is not fitted in full when its
+/// algebraic fit's departure from a trusted, unrefined full fit shows its lack of fit alone to
+/// exceed the full fit's predicted error: its figures are then `None` (`null` in the JSON).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Candidate {
+    /// The kind.
+    pub fit: FitKind,
+    /// Its predicted RMS error over the whole sphere (sample units): statistical and lack of fit.
+    pub predicted: Option<f64>,
+    /// The statistical part (`uncertainty`).
+    pub statistical: Option<f64>,
+    /// The lack of fit: its departure over the whole sphere from the richest trusted kind, beyond
+    /// that kind's own error.
+    pub lack_of_fit: Option<f64>,
+    /// Whether its prediction can be trusted.
+    pub trusted: bool,
 }
 
 /// Running figures of one pass: |h| before and after, coverage, outliers left out.
@@ -187,7 +306,7 @@ impl Assessment {
         let samples = before.count + self.outliers;
         let mut warnings = Warnings::default();
         if coverage < threshold {
-            warnings.push(Warning::LowCoverage { coverage, threshold, fit });
+            warnings.push(Warning::LowCoverage { coverage, threshold, fit, predicted: None });
         }
         if let Some(first) = self.first_outlier {
             warnings.push(Warning::Outliers { count: self.outliers, samples, first, sigmas: self.sigmas });
@@ -202,6 +321,8 @@ impl Assessment {
             after,
             warnings,
             uncertainty: None,
+            selection: None,
+            tolerance: None,
         }
     }
 }

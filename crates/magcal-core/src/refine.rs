@@ -15,7 +15,7 @@
 //! The radial residual of a noisy sample is biased by O(σ²) where the ellipsoid is not a sphere;
 //! on a cap the fit turns that bias into large errors in the directions not visited (a MEMS part
 //! at 26 % coverage and noise 0.75 % of the field: 6.2 counts RMS over the sphere on a 400-count
-//! field, 1.0 once corrected). [`score_bias_step`] removes it where it matters and can be
+//! field, 1.0 once corrected). A corrected-score step removes it where it matters and can be
 //! trusted.
 //!
 //! On a partial cap the algebraic fit degrades far faster with noise than on the whole sphere

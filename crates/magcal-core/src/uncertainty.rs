@@ -22,7 +22,7 @@
 //! residuals to stay linear in it. Where it cannot be trusted it says so ([`Doubt`]): when JᵀJ is
 //! too ill-conditioned to invert, and when a step of two standard deviations along the least
 //! determined direction of θ raises the cost by a factor far from the quadratic prediction (the
-//! cost is not a bowl over the range the parameters scatter in). Two more passes for that check.
+//! cost is not a bowl over the range the parameters scatter in). Two passes in all: JᵀJ and the cost first, then the batch sums with the check.
 
 use core::fmt;
 
@@ -104,6 +104,9 @@ pub struct Uncertainty {
     /// Standard deviation of B, when B comes from the fit (the mean radius); `None` when B was
     /// given or is the median of the raw norms.
     pub field: Option<f64>,
+    /// The part of `rms` that is the automatic fit's lack of fit (see `fit::choose_fit`); 0 for
+    /// a kind asked for, whose prediction assumes the kind is right.
+    pub lack_of_fit: f64,
     /// RMS radial residual of the samples from the fitted ellipsoid.
     pub noise: f64,
     /// Samples the prediction used (outliers left out).
@@ -112,6 +115,8 @@ pub struct Uncertainty {
     pub effective_samples: f64,
     /// Why the first-order prediction cannot be trusted, if it cannot; treat it as unknown then.
     pub doubt: Option<Doubt>,
+    /// The orientations whose visit would most lower the predicted error.
+    pub guidance: Guidance,
 }
 
 impl Uncertainty {
@@ -209,11 +214,13 @@ pub struct Affine {
 }
 
 /// The predicted accuracy of `cal` (B as `field` says) from the samples it was fitted on, with
-/// their indices in time order (outliers left out): two passes over them. See the [module
+/// their indices in time order (outliers left out), whose directions cover `coverage` (0..=1)
+/// of the sphere (for the size of a visit in the guidance): two passes over them. See the [module
 /// documentation](self). `Calibration::uncertainty` calls it.
 pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
     cal: &Affine,
     field: FieldReference,
+    coverage: f64,
     samples: impl Fn() -> I,
 ) -> Result<Uncertainty, Error> {
     let p = parameters(cal)?;
@@ -224,11 +231,12 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
 
     // Pass 1: the cost and JᵀJ.
     let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
-    let (mut rss, mut n) = (0.0, 0usize);
+    let (mut rss, mut n, mut extent) = (0.0, 0usize, 0.0f64);
     for (_, h) in samples() {
         let Some((r, j)) = refine::radial_residual(&u, c, h) else { continue };
         rss += r * r;
         n += 1;
+        extent = extent.max(math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]));
         refine::add_normal(&mut jtj, &mut jtr, r, &j);
     }
     if n <= k {
@@ -295,8 +303,13 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
             cost_minus += refine::radial_residual(&u_minus, c_minus, h).map_or(0.0, |(r, _)| r * r);
         }
     }
-    let tau = if independent > 0.0 { batches.longest(n) / independent } else { 1.0 };
-    if doubt.is_none() {
+    // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
+    // (about 25 % with 32 batches), and n / τ must not exceed n.
+    let tau = if independent > 0.0 { (batches.longest(n) / independent).max(1.0) } else { 1.0 };
+    // Residuals at the rounding level of the samples (noise-free data): nothing to check, the
+    // cost's rise is rounding too, and the error predicted is as small as it is.
+    let rounding = 1e4 * f64::EPSILON * extent;
+    if doubt.is_none() && s2 > rounding * rounding {
         // At ±2σ the cost rises 4 s² above its minimum if it is quadratic there.
         let ratio = 0.5 * (cost_plus + cost_minus - 2.0 * rss) / (4.0 * s2);
         if !(1.0 / MAX_CURVATURE_RATIO..=MAX_CURVATURE_RATIO).contains(&ratio) {
@@ -304,6 +317,10 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
         }
     }
     let sigma = sigma0 * (s2 * tau);
+    // A visit: as many samples as the log has per cell of the coverage grid it reached.
+    let cells = libm::round(coverage * crate::metrics::COVERAGE_CELLS as f64).max(1.0);
+    let visit = n as f64 / cells;
+    let guidance = guide(&u, &u_inv, c, sigma0, w, s2 * tau, visit);
 
     // The predicted error of |h_c| over the whole sphere.
     let mut spread = [0.0f64; DIRECTIONS];
@@ -336,9 +353,117 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
         gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
         nonorthogonality: [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
         field: field_sd,
+        lack_of_fit: 0.0,
         noise: math::sqrt(rss / n as f64),
         samples: n,
         effective_samples: n as f64 / tau,
         doubt,
+        guidance,
     })
+}
+
+/// The orientations to visit next: greedily, the field direction (a unit vector in the sensor's
+/// axes) where `visit` more samples would most lower the predicted mean variance of |h_c| over
+/// the whole sphere, s²τ tr(W Σ₀); Σ₀ is updated for each pick (Sherman–Morrison), so the
+/// second pick is the best after the first.
+fn guide(
+    u: &Matrix3<f64>,
+    u_inv: &Matrix3<f64>,
+    c: [f64; 3],
+    mut sigma0: SMatrix<f64, 9, 9>,
+    w: SMatrix<f64, 9, 9>,
+    scale: f64,
+    visit: f64,
+) -> Guidance {
+    let mut out = Guidance::default();
+    if !(scale > 0.0 && visit > 0.0) || sigma0.iter().all(|&x| x == 0.0) {
+        return out;
+    }
+    for slot in out.turns.iter_mut() {
+        let mut best: Option<(f64, [f64; 3], SVector<f64, 9>)> = None;
+        for i in 0..DIRECTIONS {
+            let dir = fibonacci_direction(i, DIRECTIONS);
+            let d = u_inv * nalgebra::Vector3::from(dir);
+            let h = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
+            let Some((_, j)) = refine::radial_residual(u, c, h) else { continue };
+            let j = SVector::<f64, 9>::from(j);
+            let sj = sigma0 * j;
+            let gain = visit * (sj.transpose() * w * sj)[(0, 0)] / (1.0 + visit * j.dot(&sj));
+            if best.is_none_or(|(g, _, _)| gain > g) {
+                best = Some((gain, dir, j));
+            }
+        }
+        let Some((gain, dir, j)) = best else { break };
+        if !(gain > 0.0) {
+            break;
+        }
+        let sj = sigma0 * j;
+        sigma0 -= sj * sj.transpose() * (visit / (1.0 + visit * j.dot(&sj)));
+        let after = math::sqrt((scale * (w * sigma0).trace()).max(0.0));
+        *slot = Some(Turn { direction: dir, predicted_after: after });
+    }
+    out
+}
+
+/// What to turn next ([`Uncertainty::guidance`]): up to three orientations, best first.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Guidance {
+    /// The orientations, best first (each chosen after the ones before were visited).
+    pub turns: [Option<Turn>; 3],
+}
+
+/// One orientation to visit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Turn {
+    /// The direction of the field in the sensor's own axes (a unit vector, x y z): the sensor
+    /// held so that the field comes along it.
+    pub direction: [f64; 3],
+    /// The predicted RMS error over the whole sphere once this and the turns before it are
+    /// visited (as many samples as the log has per cell of the coverage grid it reached), in
+    /// the samples' units; statistical error only.
+    pub predicted_after: f64,
+}
+
+impl fmt::Display for Turn {
+    /// "point the sensor's −Z axis along the field", naming a second axis when the direction
+    /// lies more than 22.5° from the first.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.direction;
+        let name = |k: usize| {
+            let sign = if v[k] < 0.0 { '-' } else { '+' };
+            (sign, ['X', 'Y', 'Z'][k])
+        };
+        let mut order = [0usize, 1, 2];
+        order.sort_unstable_by(|&a, &b| v[b].abs().total_cmp(&v[a].abs()));
+        let (s1, a1) = name(order[0]);
+        // sin 22.5°: beyond it the direction is nearer the bisector of the two axes than either.
+        if v[order[1]].abs() > 0.382_683_432_365_089_8 {
+            let (s2, a2) = name(order[1]);
+            write!(f, "point the sensor between its {s1}{a1} and {s2}{a2} axes along the field")
+        } else {
+            write!(f, "point the sensor's {s1}{a1} axis along the field")
+        }
+    }
+}
+
+/// The RMS over directions covering the whole sphere of |h_c| − B under `cal`, for the raw
+/// readings that `reference` maps onto its sphere: how far two calibrations disagree where the
+/// samples may not have gone (sample units of `cal`).
+pub fn sphere_difference(cal: &Affine, reference: &Affine) -> f64 {
+    let m = Matrix3::from_fn(|i, j| reference.matrix[i][j]);
+    let Some(m_inv) = m.try_inverse() else { return f64::INFINITY };
+    let mut sum = 0.0;
+    for i in 0..DIRECTIONS {
+        let w = nalgebra::Vector3::from(fibonacci_direction(i, DIRECTIONS)) * reference.field;
+        let raw = m_inv * w;
+        let h = [raw[0] + reference.offset[0], raw[1] + reference.offset[1], raw[2] + reference.offset[2]];
+        let d = [h[0] - cal.offset[0], h[1] - cal.offset[1], h[2] - cal.offset[2]];
+        let y: [f64; 3] =
+            core::array::from_fn(|r| cal.matrix[r][0] * d[0] + cal.matrix[r][1] * d[1] + cal.matrix[r][2] * d[2]);
+        let e = math::norm(y) - cal.field;
+        sum += e * e;
+    }
+    math::sqrt(sum / DIRECTIONS as f64)
 }

@@ -10,7 +10,7 @@ use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
     Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    Samples, filter,
+    Samples, Tolerance, filter,
 };
 use numpy::ndarray::{Array1, Array2, ArrayView2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
@@ -90,6 +90,21 @@ impl SamplesDyn for View<'_> {
     fn each(&self, f: &mut dyn FnMut([f64; 3])) {
         (0..Samples::len(self)).for_each(|i| f(self.get(i)));
     }
+}
+
+/// A value as Python objects, through its JSON form (the same numbers as the JSON, to the bit).
+fn json_value<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// A tolerance from Python: a number (the samples' units) or a string as the CLI takes it.
+fn tolerance(value: &Bound<'_, PyAny>, units: Option<&str>) -> PyResult<Tolerance> {
+    if let Ok(text) = value.extract::<String>() {
+        return Tolerance::parse(&text, units).map_err(|e| PyValueError::new_err(e.to_string()));
+    }
+    let t: f64 = value.extract()?;
+    Tolerance::parse(&format!("{t:e}"), None).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict>> {
@@ -181,6 +196,36 @@ impl PyCalibration {
     #[getter]
     fn warnings(&self) -> Vec<String> {
         self.doc.warnings.clone()
+    }
+
+    /// The predicted error over the whole sphere and the parameters' uncertainty, as in the JSON.
+    #[getter]
+    fn uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.uncertainty.as_ref().map(|u| json_value(py, u)).transpose()
+    }
+
+    /// What to turn next, as in the JSON: a list of {advice, direction, predicted_after}.
+    #[getter]
+    fn guidance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_value(py, &self.doc.guidance)
+    }
+
+    /// The cross-validation in time order, as in the JSON (`None` unless asked for).
+    #[getter]
+    fn validation<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.validation.as_ref().map(|v| json_value(py, v)).transpose()
+    }
+
+    /// How the automatic fit kind was chosen, as in the JSON (`None` when a kind was asked for).
+    #[getter]
+    fn selection<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.selection.as_ref().map(|s| json_value(py, s)).transpose()
+    }
+
+    /// The tolerance on the predicted RMS error it was judged against, in its units.
+    #[getter]
+    fn tolerance(&self) -> Option<f64> {
+        self.doc.tolerance
     }
 
     /// h_c = M (h_r − b) for an (N, 3) float64 array; a new (N, 3) array.
@@ -295,11 +340,15 @@ const NETWORK_ONLY: &[&str] = &[
     "patience",
     "rounds",
 ];
-const SHARED: &[&str] = &["field", "window", "rate", "min_coverage", "skip_repeats", "reject_outliers"];
+const SHARED: &[&str] = &["field", "window", "rate", "min_coverage", "tolerance", "skip_repeats", "reject_outliers"];
 
 /// The core's options for `method`: its defaults, with the keyword arguments given (named as the
 /// CLI's flags); an option of the other method only is an error, as on the command line.
-fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Options, NetworkOptions)> {
+fn settings(
+    method: Method,
+    options: Option<&Bound<'_, PyDict>>,
+    units: Option<&str>,
+) -> PyResult<(Options, NetworkOptions)> {
     let (mut geo, mut net) = (Options::DEFAULT, NetworkOptions::DEFAULT);
     let (mut window, mut rate) = (None, None);
     for (key, value) in options.into_iter().flat_map(|d| d.iter()) {
@@ -322,6 +371,7 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
             "window" => window = Some(value.extract::<f64>()?),
             "rate" => rate = Some(value.extract::<f64>()?),
             "min_coverage" => (geo.min_coverage, net.min_coverage) = shared(Some(value.extract()?)),
+            "tolerance" => (geo.tolerance, net.tolerance) = shared(tolerance(&value, units)?),
             "skip_repeats" => (geo.skip_repeats, net.skip_repeats) = shared(value.extract()?),
             "reject_outliers" => (geo.reject_outliers, net.reject_outliers) = shared(value.extract()?),
             "epochs" => net.epochs = value.extract()?,
@@ -352,7 +402,7 @@ fn settings(method: Method, options: Option<&Bound<'_, PyDict>>) -> PyResult<(Op
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
-#[pyo3(signature = (samples, method=None, options=None, units=None, force=false))]
+#[pyo3(signature = (samples, method=None, options=None, units=None, force=false, validate=false))]
 fn _calibrate(
     py: Python<'_>,
     samples: PyReadonlyArray2<'_, f64>,
@@ -360,12 +410,13 @@ fn _calibrate(
     options: Option<&Bound<'_, PyDict>>,
     units: Option<String>,
     force: bool,
+    validate: bool,
 ) -> PyResult<PyCalibration> {
     let method = match method {
         Some(m) => parse::<Method>("method", m)?,
         None => Method::default(),
     };
-    let (geo, net) = settings(method, options)?;
+    let (geo, net) = settings(method, options, units.as_deref())?;
     let view = samples.as_array();
     let cal = match method {
         Method::Ellipsoid => py.detach(|| with_samples(view, |s| s.calibrate(&geo))).map_err(core_err)?,
@@ -388,8 +439,8 @@ fn _calibrate(
             ));
         }
     };
-    // Refused where the CLI refuses: too little coverage for the fit kind, unless forced.
-    let low = cal.quality.as_ref().and_then(|q| q.warnings.coverage_warning().copied());
+    // Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
+    let low = cal.quality.as_ref().and_then(|q| q.warnings.refusal().copied());
     if let Some(w) = low
         && !force
     {
@@ -397,7 +448,23 @@ fn _calibrate(
     }
     let mut doc = CalibrationDocument::new(&cal, units);
     if method == Method::Network {
+        if validate {
+            return Err(PyValueError::new_err(
+                "validate applies to method=\"ellipsoid\" only, not to method=\"network\"",
+            ));
+        }
         doc.network = Some(NetworkSettings::new(&net));
+    } else if validate {
+        let owned;
+        let slice: &[[f64; 3]] = match view.as_slice() {
+            Some(flat) => flat.as_chunks::<3>().0,
+            None => {
+                owned = View(view).to_vec();
+                &owned
+            }
+        };
+        let v = py.detach(|| magcal_core::fit::cross_validate(slice, &geo, 5)).map_err(core_err)?;
+        doc.validation = Some(v);
     }
     Ok(PyCalibration { cal, doc })
 }
@@ -426,9 +493,11 @@ fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Op
         with_samples(view, |src| {
             let cal = match given {
                 Some(c) => c,
-                None => {
-                    src.calibrate(&Options { fit: FitKind::Offset, min_coverage: Some(0.0), ..Options::default() })?
-                }
+                None => src.calibrate(&Options {
+                    fit: FitKind::Offset.into(),
+                    min_coverage: Some(0.0),
+                    ..Options::default()
+                })?,
             };
             Ok(src.assess(&cal).coverage)
         })
