@@ -192,14 +192,16 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
 
 /// Σ ψ and Σ Δψ over the samples at `p` (ψ = e ∇θe, Δ the Laplacian in the sample's
 /// coordinates, by central differences), with JᵀJ.
-fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<f64, 9, 9>, Params, Params) {
+fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<f64, 9, 9>, Params, Params, f64) {
     let u = upper(p);
     let c = [p[6], p[7], p[8]];
     let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
     let mut laplacian = [0.0f64; 9];
+    let mut batches = ResidualBatches::default();
     for h in samples {
         let Some((r, j)) = radial_residual(&u, c, h) else { continue };
         add_normal(&mut jtj, &mut jtr, r, &j);
+        batches.push(r);
         // Δψ = Δe ∇θe + 2 Σ ∂e ∂∇θe + e Δ∇θe. The last term has mean O(σ²) (e has mean O(σ²)),
         // so it adds O(σ⁴) to the correction but noise of order σ: it is left out.
         let step = 1e-3 * math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]);
@@ -225,7 +227,35 @@ fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<
             }
         }
     }
-    (symmetric(&jtj), Params::from_column_slice(&jtr), Params::from_column_slice(&laplacian))
+    (symmetric(&jtj), Params::from_column_slice(&jtr), Params::from_column_slice(&laplacian), batches.inflation())
+}
+
+/// Batch sums of residuals in sample order, over batches of 2ʲ: how much more the sum over the
+/// longest batches (at least 32 of them) varies than independent residuals would.
+#[derive(Default)]
+struct ResidualBatches {
+    open: [f64; 26],
+    squares: [f64; 26],
+    count: usize,
+}
+
+impl ResidualBatches {
+    fn push(&mut self, r: f64) {
+        for j in 0..26 {
+            self.open[j] += r;
+            if (self.count + 1).is_multiple_of(1 << j) {
+                self.squares[j] += self.open[j] * self.open[j];
+                self.open[j] = 0.0;
+            }
+        }
+        self.count += 1;
+    }
+
+    /// The ratio at the longest batches that leave at least 32, at least 1.
+    fn inflation(&self) -> f64 {
+        let j = (1..26).take_while(|&j| self.count >> j >= 32).last().unwrap_or(0);
+        if self.squares[0] > 0.0 { (self.squares[j] / self.squares[0]).max(1.0) } else { 1.0 }
+    }
 }
 
 /// The step that removes the first-order bias of the estimate under isotropic noise of variance
@@ -234,7 +264,9 @@ fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<
 /// The score ψ = e ∇θe of a noisy sample is on average ½σ² Δψ (Δ in the sample's coordinates)
 /// away from its noise-free value, so the unbiased estimating equation is Σ (ψ − ½σ² Δψ) = 0
 /// (a corrected score); from Σ ψ = 0 one Gauss–Newton step solves it to first order. It is
-/// taken on two conditions (one more pass for the first): the correction must be a contraction
+/// taken on three conditions (one more pass for the second): the residuals must be independent
+/// from sample to sample, as noise is (their sums over long batches vary less than twice as
+/// much as independent ones would); the correction must be a contraction
 /// (moving the parameters by one standard deviation along their least determined direction
 /// moves it by less than that, or the step does not approximate the corrected root and feeds the
 /// noise back in), and the bias it removes must exceed the fit's statistical error, both
@@ -246,7 +278,13 @@ fn score_bias_step<I: Iterator<Item = [f64; 3]>>(
     variance: f64,
 ) -> Params {
     let (basis, k) = basis(kind);
-    let (jtj, jtr, laplacian) = score_sums(p, samples());
+    let (jtj, jtr, laplacian, inflation) = score_sums(p, samples());
+    // The residuals' variance is the sensor's noise only if neighbours are independent: when
+    // their batch sums vary twice as much or more, at least half of it moves with time (motion,
+    // a disturbance, a lack of fit), and the correction, made for noise, would not apply.
+    if !(inflation < 2.0) {
+        return Params::zeros();
+    }
     // The kind's normal matrix, scaled to unit diagonal.
     let g = basis.transpose() * jtj * basis;
     let scale =

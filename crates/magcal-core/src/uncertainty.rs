@@ -24,6 +24,7 @@
 //! determined direction of θ raises the cost by a factor far from the quadratic prediction (the
 //! cost is not a bowl over the range the parameters scatter in). Two passes in all: JᵀJ and the cost first, then the batch sums with the check.
 
+use core::f64::consts::FRAC_1_SQRT_2;
 use core::fmt;
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
@@ -365,7 +366,7 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
 /// The orientations to visit next: greedily, the field direction (a unit vector in the sensor's
 /// axes) where `visit` more samples would most lower the predicted mean variance of |h_c| over
 /// the whole sphere, s²τ tr(W Σ₀); Σ₀ is updated for each pick (Sherman–Morrison), so the
-/// second pick is the best after the first.
+/// second pick is the best after the first, among directions more than 45° from those picked.
 fn guide(
     u: &Matrix3<f64>,
     u_inv: &Matrix3<f64>,
@@ -379,10 +380,18 @@ fn guide(
     if !(scale > 0.0 && visit > 0.0) || sigma0.iter().all(|&x| x == 0.0) {
         return out;
     }
-    for slot in out.turns.iter_mut() {
+    for slot in 0..out.turns.len() {
+        let chosen = out.turns;
         let mut best: Option<(f64, [f64; 3], SVector<f64, 9>)> = None;
         for i in 0..DIRECTIONS {
             let dir = fibonacci_direction(i, DIRECTIONS);
+            // Three different orientations: none within 45° of one already given.
+            let near = |t: &Option<Turn>| {
+                t.is_some_and(|t| (0..3).map(|k| t.direction[k] * dir[k]).sum::<f64>() > FRAC_1_SQRT_2)
+            };
+            if chosen.iter().any(near) {
+                continue;
+            }
             let d = u_inv * nalgebra::Vector3::from(dir);
             let h = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
             let Some((_, j)) = refine::radial_residual(u, c, h) else { continue };
@@ -400,7 +409,7 @@ fn guide(
         let sj = sigma0 * j;
         sigma0 -= sj * sj.transpose() * (visit / (1.0 + visit * j.dot(&sj)));
         let after = math::sqrt((scale * (w * sigma0).trace()).max(0.0));
-        *slot = Some(Turn { direction: dir, predicted_after: after });
+        out.turns[slot] = Some(Turn { direction: dir, predicted_after: after });
     }
     out
 }
