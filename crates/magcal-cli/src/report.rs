@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use magcal_core::{Calibration, CoverageMap, Options, metrics::COVERAGE_CELLS};
+use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, Options, metrics::COVERAGE_CELLS};
 use plotters::prelude::*;
 
 use crate::log::{self, Log};
@@ -58,17 +58,30 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     }
     let log = log::read(&args.log, &args.select.selection(args.quiet))?;
     let name = args.log.display().to_string();
-    let (cal, source) = match &args.calibration {
+    // The calibration shown, what it is, and why it would be refused (a refused log is when the
+    // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).
+    let (cal, source, refusal) = match &args.calibration {
         Some(p) => {
             let (mut cal, _) = crate::apply::read_calibration(p)?;
-            cal.quality = Some(cal.assess(log.samples.iter().copied(), None));
-            (cal, p.display().to_string())
+            let mut q = cal.assess(log.samples.iter().copied(), None);
+            q.uncertainty = cal
+                .uncertainty(FieldReference::Value(cal.field), q.coverage, || log.samples.iter().copied().enumerate())
+                .ok();
+            cal.quality = Some(q);
+            (cal, p.display().to_string(), None)
         }
-        None => (
-            magcal_core::calibrate(&log.samples, &Options::default())
-                .with_context(|| format!("{name}: cannot calibrate"))?,
-            "the default geometric fit".into(),
-        ),
+        None => match magcal_core::calibrate(&log.samples, &Options::default()) {
+            Ok(cal) => {
+                let refusal = cal.quality.and_then(|q| q.warnings.refusal().map(|w| w.to_string()));
+                (cal, "the default geometric fit".into(), refusal)
+            }
+            Err(e) => {
+                let sphere = Options { fit: FitKind::Offset.into(), ..Options::default() };
+                let cal = magcal_core::calibrate(&log.samples, &sphere)
+                    .with_context(|| format!("{name}: cannot calibrate ({e}), not even a sphere"))?;
+                (cal, "a sphere fit (offset), drawn because the default fit failed".into(), Some(e.to_string()))
+            }
+        },
     };
     // A plot's axes span its values: one that is not finite would never end the scale.
     let unbounded = |x: [f64; 3]| !norm(x).is_finite() || !norm(cal.apply(x)).is_finite();
@@ -80,7 +93,8 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         );
     }
     register_font()?;
-    let html = page(&name, &source, &log, &cal).map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
+    let html = page(&name, &source, refusal.as_deref(), &log, &cal)
+        .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
     crate::output::write_atomically(&args.output, html.as_bytes())
 }
 
@@ -92,10 +106,17 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
-fn page(name: &str, source: &str, log: &Log, cal: &Calibration) -> Result<String, Box<dyn std::error::Error>> {
+fn page(
+    name: &str,
+    source: &str,
+    refusal: Option<&str>,
+    log: &Log,
+    cal: &Calibration,
+) -> Result<String, Box<dyn std::error::Error>> {
     let q = cal.quality.expect("assessed");
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
-    let units = log.units.clone().unwrap_or_else(|| "log units".into());
+    let scale = Scale::of(log.units.as_deref(), cal.field);
+    let units = scale.label.clone();
     let (time, time_label): (Vec<f64>, &str) = match (&log.time_ns, log.declared_rate) {
         (Some(t), _) => (t.iter().map(|&v| (v - t[0]) as f64 * 1e-9).collect(), "time (s)"),
         (None, Some(rate)) => ((0..log.samples.len()).map(|i| i as f64 / rate).collect(), "time (s)"),
@@ -110,9 +131,15 @@ fn page(name: &str, source: &str, log: &Log, cal: &Calibration) -> Result<String
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\
          body{{font-family:sans-serif;margin:2em;max-width:1250px;color:#222}} table{{border-collapse:collapse}} \
          td,th{{border:1px solid #bbb;padding:4px 10px;text-align:right}} th{{background:#eee}} .warn{{color:#a40000}} \
-         code{{background:#f3f3f3;padding:1px 4px}}</style></head><body>\n\
-         <h1>magcal report</h1>\n<p><b>Log:</b> {n} ({count} samples, {units})<br><b>Calibration:</b> {s} \
+         .refused{{background:#fde8e8;border:2px solid #a40000;padding:8px 12px;font-weight:bold}} \
+         code{{background:#f3f3f3;padding:1px 4px}} canvas{{border:1px solid #ccc;cursor:grab}}</style></head><body>\n\
+         <h1>magcal report</h1>\n{refused}<p><b>Log:</b> {n} ({count} samples, {units})<br><b>Calibration:</b> {s} \
          (method {m}, fit {f})<br><b>Model:</b> <code>h_c = M (h_r − b)</code>, column vectors, M row-major, b subtracted first.</p>\n",
+        refused = refusal.map_or(String::new(), |r| format!(
+            "<p class=\"refused\">Refused: {} (the calibration below is shown to help fix it; \
+             <code>--force</code> would write it)</p>\n",
+            escape(r)
+        )),
         n = escape(name),
         count = log.samples.len(),
         units = escape(&units),
@@ -120,40 +147,107 @@ fn page(name: &str, source: &str, log: &Log, cal: &Calibration) -> Result<String
         m = cal.method.name(),
         f = cal.fit.name(),
     )?;
-    h += "<table><tr><th></th><th>mean</th><th>std</th><th>PTP</th><th>variance</th><th>cv</th></tr>\n";
+    writeln!(
+        h,
+        "<table><tr><th></th><th>mean ({u})</th><th>std ({u})</th><th>PTP ({u})</th><th>variance ({u}²)</th><th>cv</th></tr>",
+        u = escape(&units)
+    )?;
     for (label, m) in [("|h_r| before", &q.before), ("|h_c| after", &q.after)] {
         writeln!(
             h,
-            "<tr><th>{label}</th><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td><td>{:.3} %</td></tr>",
-            m.mean,
-            m.std,
-            m.ptp,
-            m.variance,
+            "<tr><th>{label}</th><td>{}</td><td>{}</td><td>{}</td><td>{:.4e}</td><td>{:.3} %</td></tr>",
+            scale.show(m.mean),
+            scale.show(m.std),
+            scale.show(m.ptp),
+            m.variance * scale.factor * scale.factor,
             100.0 * m.cv()
         )?;
     }
     writeln!(
         h,
-        "</table>\n<p><b>Field B:</b> {:.6e} {}; <b>coverage:</b> {:.0} % of the sphere of directions.</p>",
-        cal.field,
+        "</table>\n<p><b>Field B:</b> {} {}; <b>coverage:</b> {:.0} % of the sphere of directions.</p>",
+        scale.show(cal.field),
         escape(&units),
         100.0 * q.coverage
     )?;
+    if let Some(u) = &q.uncertainty {
+        writeln!(
+            h,
+            "<p><b>Predicted error of |h_c| over the whole sphere:</b> RMS {} {units}, 95th percentile {} {units}{} \
+             (first order, from {:.0} effective samples of {}).</p>",
+            scale.show(u.rms),
+            scale.show(u.p95),
+            if u.trusted() {
+                String::new()
+            } else {
+                format!(" — <b>not to be trusted</b>: {}", escape(&u.doubt.map(|d| d.to_string()).unwrap_or_default()))
+            },
+            u.effective_samples,
+            u.samples,
+            units = escape(&units)
+        )?;
+        let turns: Vec<_> = u.guidance.turns.iter().flatten().collect();
+        if !turns.is_empty() {
+            h +=
+                "<p><b>What to turn next</b> (the orientations whose visit most lowers the predicted error):</p><ol>\n";
+            for t in turns {
+                let d = t.direction;
+                writeln!(
+                    h,
+                    "<li>{} (the field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {}</li>",
+                    escape(&t.to_string()),
+                    d[0],
+                    d[1],
+                    d[2],
+                    scale.show(t.predicted_after),
+                    escape(&units)
+                )?;
+            }
+            h += "</ol>\n";
+        }
+    }
     for w in q.warnings.iter() {
         writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
     }
     h += "<h2>|h| over time</h2>\n";
-    h += &series(&format!("|h_r| raw ({units})"), time_label, &raw_norm, RGBColor(120, 120, 120))?;
-    h += &series(&format!("|h_c| calibrated ({units})"), time_label, &cal_norm, RGBColor(31, 119, 180))?;
+    let f = scale.factor;
+    let scaled = |v: &[(f64, f64)]| v.iter().map(|&(t, y)| (t, y * f)).collect::<Vec<_>>();
+    h += &series(&format!("|h_r| raw ({units})"), time_label, &scaled(&raw_norm), RGBColor(120, 120, 120))?;
+    h += &series(&format!("|h_c| calibrated ({units})"), time_label, &scaled(&cal_norm), RGBColor(31, 119, 180))?;
     h += "<h2>Point cloud: raw (top) and calibrated (bottom)</h2>\n";
-    h += &projections(&log.samples, None, &units, RGBColor(120, 120, 120))?;
-    h += &projections(&calibrated, Some(cal.field), &units, RGBColor(31, 119, 180))?;
-    h += "<h2>Coverage of the sphere of directions</h2>\n<p>100 cells of equal area in the cylindrical equal-area \
-          projection (azimuth atan2(y, x), z-component of the calibrated direction). Red cells hold no sample: \
+    let times = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| c * f)).collect::<Vec<_>>();
+    h += &projections(&times(&log.samples), None, &units, RGBColor(120, 120, 120))?;
+    h += &projections(&times(&calibrated), Some(cal.field * f), &units, RGBColor(31, 119, 180))?;
+    h += &view3d(&log.samples, cal);
+    h += "<h2>Coverage of the sphere of directions</h2>\n<p>100 cells of equal area, the two hemispheres of \
+          calibrated directions in the Lambert azimuthal equal-area projection (seen from +z, x to the right, y up; \
+          equal areas on the sphere are equal areas here, the poles at the centres). Red cells hold no sample: \
           orientations the rotation missed.</p>\n";
     let mut map = CoverageMap::new();
     calibrated.iter().for_each(|&v| map.push(v));
-    h += &coverage(&map)?;
+    let most = map.hits().iter().copied().max().unwrap_or(1).max(1);
+    let colours: Vec<RGBColor> = map.hits().iter().map(|&k| hits_colour(k, most)).collect();
+    let legend = [
+        (hits_colour(0, most), "no sample".to_string()),
+        (hits_colour(1, most), "1 sample".to_string()),
+        (hits_colour((most as f64).sqrt() as u32, most), format!("{} samples", (most as f64).sqrt() as u32)),
+        (hits_colour(most, most), format!("{most} samples (most)")),
+    ];
+    h += &hemispheres(&map, &colours, &format!("coverage {:.0} %", 100.0 * map.fraction()), &legend)?;
+    if let Some(u) = &q.uncertainty {
+        let errors: Vec<f64> =
+            (0..COVERAGE_CELLS).map(|i| u.error_at(&cal.affine(), cell_centre(&map, i)) * f).collect();
+        if errors.iter().all(|e| e.is_finite()) {
+            h += "<h2>Predicted error over the sphere</h2>\n<p>The predicted standard deviation of the error of |h_c| \
+                  at the centre of each cell (same projection), first order: where the samples did not go it is \
+                  largest.</p>\n";
+            let top = errors.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+            let colours: Vec<RGBColor> = errors.iter().map(|&e| error_colour(e / top)).collect();
+            let legend =
+                [0.0, 0.25, 0.5, 0.75, 1.0].map(|x| (error_colour(x), format!("{} {units}", scale.show(x * top / f))));
+            h += &hemispheres(&map, &colours, "predicted error of |h_c|", &legend)?;
+        }
+    }
     h += "</body></html>\n";
     Ok(h)
 }
@@ -177,7 +271,7 @@ fn series(title: &str, xlabel: &str, points: &[(f64, f64)], colour: RGBColor) ->
             .x_label_area_size(35)
             .y_label_area_size(90)
             .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))?;
-        chart.configure_mesh().x_desc(xlabel).y_label_formatter(&|v| format!("{v:.4e}")).draw()?;
+        chart.configure_mesh().x_desc(xlabel).y_label_formatter(&|v| tick(*v, hi - lo)).draw()?;
         chart.draw_series(LineSeries::new(pts, colour.stroke_width(1)))?;
         root.present()?;
     }
@@ -215,8 +309,8 @@ fn projections(points: &[[f64; 3]], radius: Option<f64>, units: &str, colour: RG
                 .configure_mesh()
                 .x_labels(5)
                 .y_labels(5)
-                .x_label_formatter(&|v| format!("{v:.3e}"))
-                .y_label_formatter(&|v| format!("{v:.3e}"))
+                .x_label_formatter(&|v| tick(*v, r))
+                .y_label_formatter(&|v| tick(*v, r))
                 .draw()?;
             chart.draw_series(pts.iter().map(|p| Circle::new((p[a], p[b]), 1, colour.mix(0.5).filled())))?;
             if let Some(radius) = radius {
@@ -234,36 +328,193 @@ fn projections(points: &[[f64; 3]], radius: Option<f64>, units: &str, colour: RG
     Ok(svg + "\n")
 }
 
-fn coverage(map: &CoverageMap) -> Svg {
+/// The units the report shows: a log in a field unit is shown with the SI prefix that puts B
+/// between 1 and 1000 (40 µT, not 4.000e-5 T); counts and unknown units as they are.
+struct Scale {
+    /// Shown value per sample unit.
+    factor: f64,
+    /// The unit shown.
+    label: String,
+}
+
+impl Scale {
+    fn of(units: Option<&str>, field: f64) -> Self {
+        let Some(tesla) = units.and_then(magcal_core::choice::tesla_per) else {
+            return Self { factor: 1.0, label: units.unwrap_or("log units").to_string() };
+        };
+        let b = field.abs() * tesla;
+        for (label, per) in [("T", 1.0), ("mT", 1e-3), ("µT", 1e-6), ("nT", 1e-9), ("pT", 1e-12)] {
+            if b >= per {
+                return Self { factor: tesla / per, label: label.into() };
+            }
+        }
+        Self { factor: tesla / 1e-12, label: "pT".into() }
+    }
+
+    /// A value in sample units, shown to five significant digits in the shown unit.
+    fn show(&self, v: f64) -> String {
+        let x = v * self.factor;
+        let a = x.abs();
+        if a != 0.0 && !(1e-3..1e7).contains(&a) {
+            return format!("{x:.4e}");
+        }
+        let digits = if a == 0.0 { 0 } else { (4 - a.log10().floor() as i32).max(0) as usize };
+        format!("{x:.digits$}")
+    }
+}
+
+/// A tick label for a scale spanning `range`: a value within rounding of zero is 0 (no
+/// "-5.551e-17"), and as many decimals as the range needs.
+fn tick(v: f64, range: f64) -> String {
+    let range = range.abs().max(f64::MIN_POSITIVE);
+    if v.abs() < range * 1e-9 {
+        return "0".into();
+    }
+    if !(1e-3..1e6).contains(&range) {
+        return format!("{v:.2e}");
+    }
+    let decimals = (2 - range.log10().floor() as i32).clamp(0, 8) as usize;
+    format!("{v:.decimals$}")
+}
+
+/// Red for no sample, then lighter to darker blue with more (log scale).
+fn hits_colour(hits: u32, most: u32) -> RGBColor {
+    if hits == 0 {
+        return RGBColor(214, 39, 40);
+    }
+    let f = ((hits as f64).ln_1p() / (most as f64).ln_1p()).clamp(0.0, 1.0);
+    RGBColor((200.0 - 170.0 * f) as u8, (220.0 - 100.0 * f) as u8, 255)
+}
+
+/// Pale yellow (0) to dark red (1).
+fn error_colour(x: f64) -> RGBColor {
+    let x = x.clamp(0.0, 1.0);
+    RGBColor((255.0 - 100.0 * x) as u8, (245.0 - 215.0 * x) as u8, (190.0 - 170.0 * x) as u8)
+}
+
+/// The centre direction of cell `i` of the map's grid.
+fn cell_centre(map: &CoverageMap, i: usize) -> [f64; 3] {
+    let [z0, z1, a0, a1] = map.grid().bounds(i);
+    let z = if i == 0 {
+        1.0
+    } else if i == COVERAGE_CELLS - 1 {
+        -1.0
+    } else {
+        0.5 * (z0 + z1)
+    };
+    let a = 0.5 * (a0 + a1);
+    let r = (1.0 - z * z).max(0.0).sqrt();
+    [r * a.cos(), r * a.sin(), z]
+}
+
+/// The two hemispheres of the 100-cell grid in the Lambert azimuthal equal-area projection, each
+/// cell filled with its colour, and a legend.
+fn hemispheres(map: &CoverageMap, colours: &[RGBColor], title: &str, legend: &[(RGBColor, String)]) -> Svg {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1000, 460)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("coverage {:.0} %", 100.0 * map.fraction()), ("sans-serif", 16))
+            .caption(title, ("sans-serif", 16))
             .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(50)
-            .build_cartesian_2d(-180.0..180.0, -1.0..1.0)?;
-        chart.configure_mesh().x_desc("azimuth (°)").y_desc("z").disable_mesh().draw()?;
-        let most = map.hits().iter().copied().max().unwrap_or(1).max(1) as f64;
-        chart.draw_series((0..COVERAGE_CELLS).map(|i| {
-            let [z0, z1, a0, a1] = map.grid().bounds(i);
-            let hits = map.hits()[i];
-            let style = if hits == 0 {
-                RGBColor(214, 39, 40).filled()
-            } else {
-                // Darker blue for more samples (log scale).
-                let f = ((hits as f64).ln_1p() / most.ln_1p()).clamp(0.0, 1.0);
-                RGBColor((200.0 - 170.0 * f) as u8, (220.0 - 100.0 * f) as u8, 255).filled()
-            };
-            Rectangle::new([(a0.to_degrees(), z0), (a1.to_degrees(), z1)], style)
-        }))?;
-        chart.draw_series((0..COVERAGE_CELLS).map(|i| {
-            let [z0, z1, a0, a1] = map.grid().bounds(i);
-            Rectangle::new([(a0.to_degrees(), z0), (a1.to_degrees(), z1)], BLACK.mix(0.4).stroke_width(1))
-        }))?;
+            .build_cartesian_2d(-1.15..4.6, -1.2..1.2)?;
+        for (centre, sign, name) in
+            [(0.0, 1.0, "z > 0 (the +z pole at the centre)"), (2.5, -1.0, "z < 0 (the −z pole at the centre)")]
+        {
+            // r = √(1 − |z|) is equal-area: the area inside r is proportional to 1 − |z|.
+            let radius = |z: f64| (1.0 - sign * z).max(0.0).sqrt();
+            let mut cells = Vec::new();
+            for i in 0..COVERAGE_CELLS {
+                let [z0, z1, a0, a1] = map.grid().bounds(i);
+                let (lo, hi) = if sign > 0.0 { (z0.max(0.0), z1) } else { (z0, z1.min(0.0)) };
+                if hi <= lo {
+                    continue;
+                }
+                let (outer, inner) = if sign > 0.0 { (radius(lo), radius(hi)) } else { (radius(hi), radius(lo)) };
+                let steps = (((a1 - a0) / std::f64::consts::TAU) * 96.0).ceil().max(2.0) as usize;
+                let arc = |r: f64| {
+                    (0..=steps).map(move |k| {
+                        let a = a0 + (a1 - a0) * k as f64 / steps as f64;
+                        (centre + r * a.cos(), r * a.sin())
+                    })
+                };
+                let mut polygon: Vec<(f64, f64)> = arc(outer).collect();
+                polygon.extend(arc(inner).collect::<Vec<_>>().into_iter().rev());
+                cells.push((polygon, colours[i]));
+            }
+            chart.draw_series(cells.iter().map(|(p, c)| Polygon::new(p.clone(), c.filled())))?;
+            chart.draw_series(cells.iter().map(|(p, _)| {
+                let mut closed = p.clone();
+                closed.push(p[0]);
+                PathElement::new(closed, BLACK.mix(0.35).stroke_width(1))
+            }))?;
+            chart.draw_series(std::iter::once(Text::new(
+                name.to_string(),
+                (centre - 0.95, -1.15),
+                ("sans-serif", 13),
+            )))?;
+            chart.draw_series(std::iter::once(Text::new(
+                "+x →".to_string(),
+                (centre + 1.02, 0.03),
+                ("sans-serif", 12),
+            )))?;
+        }
+        for (k, (colour, label)) in legend.iter().enumerate() {
+            let y = 0.9 - 0.22 * k as f64;
+            chart.draw_series(std::iter::once(Rectangle::new([(3.75, y), (3.9, y - 0.13)], colour.filled())))?;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(3.75, y), (3.9, y - 0.13)],
+                BLACK.mix(0.5).stroke_width(1),
+            )))?;
+            chart.draw_series(std::iter::once(Text::new(label.clone(), (3.95, y - 0.02), ("sans-serif", 13))))?;
+        }
         root.present()?;
     }
     Ok(svg + "\n")
+}
+
+/// A 3-D view of the raw cloud (centred on the offset, scaled by the fitted field) and of the
+/// calibrated one, turned with the mouse: two canvases and a script in the page (no network, no
+/// external script). The script marks the page `data-view3d="drawn"` once it has drawn.
+fn view3d(raw: &[[f64; 3]], cal: &Calibration) -> String {
+    let pts = |map: &dyn Fn([f64; 3]) -> [f64; 3]| {
+        let mut s = String::from("[");
+        for p in thin(raw).iter().step_by(2) {
+            let q = map(*p);
+            let _ = write!(s, "{:.4},{:.4},{:.4},", q[0], q[1], q[2]);
+        }
+        s.pop();
+        s + "]"
+    };
+    let b = cal.field;
+    let raw_js = pts(&|p| core::array::from_fn(|k| (p[k] - cal.offset[k]) / b));
+    let cal_js = pts(&|p| cal.apply(p).map(|c| c / b));
+    format!(
+        "<h2>3-D view: raw (left, centred on b) and calibrated (right, on the sphere |h_c| = B)</h2>\n\
+         <p>Drag to turn both views; the circles are the unit sphere's great circles.</p>\n\
+         <canvas id=\"raw3d\" width=\"560\" height=\"460\"></canvas> <canvas id=\"cal3d\" width=\"560\" height=\"460\"></canvas>\n\
+         <script>\n(function () {{\n\
+         window.addEventListener('error', function (e) {{ document.body.dataset.scriptError = String(e.message); }});\n\
+         var raw = {raw_js}, cal = {cal_js};\n\
+         var yaw = 0.6, pitch = 0.35, last = null;\n\
+         function draw(id, pts, colour) {{\n\
+           var c = document.getElementById(id), g = c.getContext('2d'), w = c.width, h = c.height, s = 0.36 * Math.min(w, h);\n\
+           var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);\n\
+           function at(x, y, z) {{ var X = cy * x - sy * y, Y = sy * x + cy * y; return [w / 2 + s * X, h / 2 - s * (cp * z - sp * Y)]; }}\n\
+           g.clearRect(0, 0, w, h); g.strokeStyle = '#bbb';\n\
+           for (var k = 0; k < 3; k++) {{ g.beginPath(); for (var i = 0; i <= 72; i++) {{ var t = i / 72 * 2 * Math.PI, a = Math.cos(t), b = Math.sin(t);\n\
+             var p = k == 0 ? at(a, b, 0) : k == 1 ? at(a, 0, b) : at(0, a, b); if (i) g.lineTo(p[0], p[1]); else g.moveTo(p[0], p[1]); }} g.stroke(); }}\n\
+           var axes = [[1.25, 0, 0, 'x'], [0, 1.25, 0, 'y'], [0, 0, 1.25, 'z']]; g.fillStyle = '#444'; g.font = '13px sans-serif';\n\
+           axes.forEach(function (e) {{ var o = at(0, 0, 0), p = at(e[0], e[1], e[2]); g.beginPath(); g.moveTo(o[0], o[1]); g.lineTo(p[0], p[1]); g.stroke(); g.fillText(e[3], p[0] + 3, p[1]); }});\n\
+           g.fillStyle = colour;\n\
+           for (var i = 0; i + 2 < pts.length; i += 3) {{ var p = at(pts[i], pts[i + 1], pts[i + 2]); g.fillRect(p[0] - 1, p[1] - 1, 2, 2); }}\n\
+         }}\n\
+         function redraw() {{ draw('raw3d', raw, 'rgba(110,110,110,0.6)'); draw('cal3d', cal, 'rgba(31,119,180,0.6)'); }}\n\
+         ['raw3d', 'cal3d'].forEach(function (id) {{ var c = document.getElementById(id);\n\
+           c.addEventListener('mousedown', function (e) {{ last = [e.clientX, e.clientY]; }});\n\
+           c.addEventListener('mousemove', function (e) {{ if (!last) return; yaw += 0.01 * (e.clientX - last[0]); pitch += 0.01 * (e.clientY - last[1]); last = [e.clientX, e.clientY]; redraw(); }}); }});\n\
+         window.addEventListener('mouseup', function () {{ last = null; }});\n\
+         redraw(); document.body.dataset.view3d = 'drawn';\n\
+         }})();\n</script>\n"
+    )
 }

@@ -215,7 +215,12 @@ fn report_is_one_self_contained_html_page() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let html = std::fs::read_to_string(&out).unwrap();
     assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
-    assert_eq!(html.matches("<svg").count(), 5, "two time series, two projection rows, one coverage map");
+    assert_eq!(
+        html.matches("<svg").count(),
+        6,
+        "two time series, two projection rows, the coverage map, the predicted-error map"
+    );
+    assert!(html.contains("<canvas id=\"raw3d\"") && html.contains("<script>"), "the 3-D view");
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "no external resources");
     assert!(html.contains("coverage 100 %"));
     assert_one_line_error(

@@ -118,12 +118,36 @@ pub struct Uncertainty {
     pub doubt: Option<Doubt>,
     /// The orientations whose visit would most lower the predicted error.
     pub guidance: Guidance,
+    /// Σ, the covariance of the nine parameters θ (U's upper triangle, then c; see
+    /// [`crate::refine`]) in the units of U and c, for [`Uncertainty::error_at`]. Not in the JSON.
+    #[cfg_attr(feature = "serde", serde(skip, default))]
+    pub covariance: [[f64; 9]; 9],
 }
 
 impl Uncertainty {
     /// True when the prediction can be trusted ([`doubt`](Self::doubt) is `None`).
     pub fn trusted(&self) -> bool {
         self.doubt.is_none()
+    }
+
+    /// The predicted standard deviation of the error of |h_c| in direction `direction` (a unit
+    /// vector of the calibrated frame of `cal`, the calibration this was estimated for), sample
+    /// units; statistical error only. NaN when the covariance is not known (read from JSON).
+    pub fn error_at(&self, cal: &Affine, direction: [f64; 3]) -> f64 {
+        let Ok(p) = parameters(cal) else { return f64::NAN };
+        let u = refine::upper(&p);
+        let Some(u_inv) = u.try_inverse() else { return f64::NAN };
+        if self.covariance.iter().flatten().all(|&x| x == 0.0) {
+            return f64::NAN;
+        }
+        let sigma = SMatrix::<f64, 9, 9>::from_fn(|i, j| self.covariance[i][j]);
+        // The calibrated frame of M is U's up to a rotation (none for a triangular M): the same
+        // reading, h − c = M⁻¹ v = U⁻¹ w.
+        let Some(m_inv) = Matrix3::from_fn(|i, j| cal.matrix[i][j]).try_inverse() else { return f64::NAN };
+        let w = u * m_inv * nalgebra::Vector3::from(direction);
+        let w = w / w.norm();
+        let g = refine::magnitude_gradient(&u, &u_inv, [w[0], w[1], w[2]]) * cal.field;
+        math::sqrt((g.transpose() * sigma * g)[(0, 0)].max(0.0))
     }
 }
 
@@ -360,6 +384,7 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
         effective_samples: n as f64 / tau,
         doubt,
         guidance,
+        covariance: core::array::from_fn(|i| core::array::from_fn(|j| sigma[(i, j)])),
     })
 }
 

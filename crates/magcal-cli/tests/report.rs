@@ -1,0 +1,56 @@
+//! The report of a refused log, opened in a browser: the refusal at the top, the coverage map,
+//! the predicted-error map and the 3-D view, the page's script run without errors (headless
+//! Chromium, when installed; scripts/test installs it where it can).
+
+mod common;
+
+use common::{repo, run, scratch};
+use std::process::Command;
+
+fn chromium() -> Option<&'static str> {
+    ["chromium", "chromium-browser", "google-chrome"]
+        .into_iter()
+        .find(|b| Command::new(b).arg("--version").output().is_ok_and(|o| o.status.success()))
+}
+
+#[test]
+fn the_report_of_a_refused_log_opens_in_a_browser_with_its_maps_and_3d_view() {
+    // x-io's Fusion log covers about a sixth of the sphere: no ellipsoid fits it.
+    let log = repo().join("tests/data/real/xio-fusion/sensor_data.csv");
+    let out = scratch("refused.html");
+    let r = run(&["report", log.to_str().unwrap(), "--columns", "7,8,9", "-o", out.to_str().unwrap(), "-q"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let html = std::fs::read_to_string(&out).unwrap();
+    assert!(html.contains("<p class=\"refused\">Refused: the best-fitting quadric is not an ellipsoid"));
+    for part in
+        ["Coverage of the sphere of directions", "Predicted error over the sphere", "What to turn next", "3-D view"]
+    {
+        assert!(html.contains(part), "{part}");
+    }
+    assert!(html.contains("(µT)") && !html.contains("e-17"), "SI-prefixed axes");
+    assert!(!html.contains("src=\"http") && !html.contains("<script src"), "self-contained");
+
+    let Some(browser) = chromium() else {
+        eprintln!("skipped the browser check: no chromium (apt-get install chromium)");
+        return;
+    };
+    let headless = |extra: &[&str]| {
+        Command::new(browser)
+            .args(["--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1300,4300"])
+            .args(extra)
+            .arg(format!("file://{}", out.display()))
+            .output()
+            .unwrap()
+    };
+    let dom = String::from_utf8_lossy(&headless(&["--dump-dom"]).stdout).to_string();
+    let body = dom.lines().find(|l| l.contains("<body")).unwrap_or("");
+    assert!(body.contains("data-view3d=\"drawn\""), "the 3-D view was not drawn: {body}");
+    assert!(!dom.contains("data-script-error"), "the page's script failed: {body}");
+    let shot = scratch("refused.png");
+    headless(&[&format!("--screenshot={}", shot.display())]);
+    let png = std::fs::read(&shot).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 50_000, "screenshot of {} bytes", png.len());
+    if std::env::var_os("MAGCAL_BLESS").is_some() {
+        std::fs::write(repo().join("docs/report-refused.png"), &png).unwrap();
+    }
+}
