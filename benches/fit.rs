@@ -49,12 +49,14 @@ fn main() {
         a.fit(FitKind::Full).unwrap()
     });
     let full = time(5, || calibrate(&samples, &Options::default()).unwrap());
+    let fixed = time(5, || calibrate(&samples, &Options { fit: FitKind::Full.into(), ..Options::default() }).unwrap());
     let cal = calibrate(&samples, &Options::default()).unwrap();
     let quality = time(5, || cal.assess_samples(&samples[..], None));
     let reference = time(3, || design_matrix_svd(&samples));
     for (name, t) in [
         ("accumulate + fit", acc),
-        ("calibrate (fit + metrics + coverage)", full),
+        ("calibrate (fit auto, metrics, coverage,", full),
+        ("  uncertainty); with --fit full", fixed),
         ("  of which the quality pass (all cores)", quality),
         ("reference: N x 10 design matrix + SVD", reference),
     ] {

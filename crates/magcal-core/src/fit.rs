@@ -19,7 +19,7 @@ use crate::model::Calibration;
 use crate::outliers::{self, Rule};
 use crate::quality::{self, Assessment, Warning};
 use crate::refine::{self, Refinement};
-use crate::uncertainty::Uncertainty;
+use crate::uncertainty::{self, Uncertainty};
 
 /// Settings of the geometric calibration. `Options::default()` is a full fit with Cholesky M
 /// onto the mean radius, no averaging, repeats skipped, outliers left out, refinement when it
@@ -172,7 +172,13 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
     let assess = |cal: &Calibration, rule: Option<Rule>| {
         quality::assess_indexed(cal.matrix, cal.offset, samples, &outliers::drop_marked(cal, rule))
     };
-    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess)
+    let predict = |cal: &Calibration, rule: Option<Rule>, coverage: f64| {
+        let kept = |s: usize, e: usize| {
+            outliers::kept_indexed((s..e).map(|i| samples.get(i)), cal, rule.as_ref()).map(move |(i, h)| (i + s, h))
+        };
+        cal.uncertainty_of(options.field, coverage, &uncertainty::Chunked { len: n, kept }).ok()
+    };
+    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess, predict)
 }
 
 /// Calibrates raw samples from an iterator; the same result to the bit as [`calibrate_samples`]
@@ -204,7 +210,11 @@ where
     let assess = |cal: &Calibration, rule: Option<Rule>| {
         quality::assess_iter(cal.matrix, cal.offset, samples.clone(), &outliers::drop_marked(cal, rule))
     };
-    finish(acc, repeats, options, || samples.clone(), assess).map(|(cal, _)| cal)
+    let predict = |cal: &Calibration, rule: Option<Rule>, coverage: f64| {
+        let kept = || outliers::kept_indexed(samples.clone(), cal, rule.as_ref());
+        cal.uncertainty_of(options.field, coverage, &uncertainty::Serial(kept)).ok()
+    };
+    finish(acc, repeats, options, || samples.clone(), assess, predict).map(|(cal, _)| cal)
 }
 
 /// Smooths, then calibrates the smoothed series.
@@ -294,14 +304,16 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     options: &Options,
     samples: impl Fn() -> I,
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
+    predict: impl Fn(&Calibration, Option<Rule>, f64) -> Option<Uncertainty>,
 ) -> Result<(Calibration, Option<Rule>), Error> {
+    let (samples, assess, predict) = (&samples, &assess, &predict);
     let (mut cal, rule) = match options.fit.kind() {
-        Some(kind) => finish_kind(acc, repeats, options, kind, &samples, &assess)?,
+        Some(kind) => finish_kind(acc, repeats, options, kind, samples, assess, predict)?,
         None => {
-            let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, &samples, &assess);
+            let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, samples, assess, predict);
             let fit = |kind| match &full {
                 Ok((f, _)) if !needs_fitting(&acc, kind, f, options) => None,
-                _ => Some(finish_kind(acc.clone(), repeats, options, kind, &samples, &assess)),
+                _ => Some(finish_kind(acc.clone(), repeats, options, kind, samples, assess, predict)),
             };
             let (offset, diagonal) = (fit(FitKind::Offset), fit(FitKind::Diagonal));
             choose_fit([offset, diagonal, Some(full)])?
@@ -492,6 +504,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     kind: FitKind,
     samples: &impl Fn() -> I,
     assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
+    predict: &impl Fn(&Calibration, Option<Rule>, f64) -> Option<Uncertainty>,
 ) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
@@ -582,9 +595,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     }
     quality.repeats = repeats;
     quality.refined = refine;
-    quality.uncertainty = cal
-        .uncertainty(options.field, quality.coverage, || outliers::kept_indexed(samples(), &cal, rule.as_ref()))
-        .ok();
+    quality.uncertainty = predict(&cal, rule, quality.coverage);
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }

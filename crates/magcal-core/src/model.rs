@@ -106,6 +106,17 @@ impl Calibration {
         coverage: f64,
         samples: impl Fn() -> I,
     ) -> Result<Uncertainty, Error> {
+        uncertainty::estimate(&self.affine(), field, coverage, &uncertainty::Serial(samples))
+    }
+
+    /// [`uncertainty`](Self::uncertainty) from samples visited chunk by chunk
+    /// ([`uncertainty::Serial`], or [`uncertainty::Chunked`] on all cores): the same bits either way.
+    pub fn uncertainty_of(
+        &self,
+        field: FieldReference,
+        coverage: f64,
+        samples: &impl uncertainty::Visit,
+    ) -> Result<Uncertainty, Error> {
         uncertainty::estimate(&self.affine(), field, coverage, samples)
     }
 

@@ -13,10 +13,12 @@
 //! B: what its JSON claims, |h_c| = B in every orientation.
 //!
 //! Logs in time order carry correlated noise (a sensor's bandwidth, repeats of a slow sensor,
-//! hand motion): the sums of the residuals over batches of 1, 2, 4, … consecutive samples grow
-//! faster than their count when neighbours are alike. τ is the largest ratio of the batch sums'
-//! mean square to the residuals' over the batch lengths that leave at least
-//! [`MIN_BATCHES`] batches (at least 1); the effective number of samples is n/τ.
+//! hand motion): sums of the scores ψ = r ∂r/∂θ over batches of consecutive samples then vary
+//! more than their count explains. The predicted variance is taken from the sandwich
+//! (JᵀJ)⁻¹ Ω (JᵀJ)⁻¹ with Ω the sum of the batch sums' outer products, over the longest
+//! power-of-two batches that leave at least [`MIN_BATCHES`] of them (batch means, which also
+//! take in a lack of fit that moves with time); τ is its ratio to the independent-noise
+//! prediction, at least 1, and the effective number of samples is n/τ.
 //!
 //! The prediction is first order: it holds while the parameters' scatter is small enough for the
 //! residuals to stay linear in it. Where it cannot be trusted it says so ([`Doubt`]): when JᵀJ is
@@ -32,6 +34,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
 use crate::choice::FieldReference;
 use crate::choice::FitKind;
 use crate::error::Error;
+use crate::executor::{self, CHUNK};
 use crate::math;
 use crate::metrics::fibonacci_direction;
 use crate::refine::{self, Params};
@@ -151,55 +154,178 @@ impl Uncertainty {
     }
 }
 
-/// The scores ψ = r ∂r/∂θ summed over batches of 2ʲ consecutive samples (by input index),
-/// and for each length the sum over batches of S_bᵀ A S_b: with A = Σ₀ W Σ₀ (Σ₀ = (JᵀJ)⁻¹, W the
-/// mean over directions of g gᵀ) that is the mean predicted variance of |h_c| of the sandwich
-/// Σ₀ Ω Σ₀, Ω = Σ_b S_b S_bᵀ. Batches of one are the heteroscedasticity-robust sandwich; longer
-/// ones take in the correlation of neighbours (batch means, in one pass and about 2 KiB).
+/// The scores ψ = r ∂r/∂θ summed over consecutive batches of one length (by input index), and
+/// the sum over batches of S_bᵀ A S_b: with A = Σ₀ W Σ₀ (Σ₀ = (JᵀJ)⁻¹, W the mean over
+/// directions of g gᵀ) that is the mean predicted variance of |h_c| of the sandwich Σ₀ Ω Σ₀,
+/// Ω = Σ_b S_b S_bᵀ (batch means: one pass, no storage of the samples).
 struct BatchScores {
     a: SMatrix<f64, 9, 9>,
-    open: [[f64; 9]; LEVELS],
-    variance: [f64; LEVELS],
-    last: Option<usize>,
+    /// log2 of the batch length.
+    level: u32,
+    open: SVector<f64, 9>,
+    batch: Option<usize>,
+    variance: f64,
 }
 
 impl BatchScores {
-    fn new(a: SMatrix<f64, 9, 9>) -> Self {
-        Self { a, open: [[0.0; 9]; LEVELS], variance: [0.0; LEVELS], last: None }
+    /// Batches of the longest power-of-two length that leaves at least [`MIN_BATCHES`] of `n`
+    /// samples (one sample when there are fewer).
+    fn new(a: SMatrix<f64, 9, 9>, level: u32) -> Self {
+        Self { a, level, open: SVector::zeros(), batch: None, variance: 0.0 }
     }
 
-    /// Closes the batches that sample `index` does not belong to (all, for `None`).
-    fn close_until(&mut self, index: Option<usize>) {
-        let Some(last) = self.last else { return };
-        for j in 0..LEVELS {
-            if index.is_some_and(|i| i >> j == last >> j) {
-                break;
-            }
-            let s = SVector::<f64, 9>::from(self.open[j]);
-            self.variance[j] += (s.transpose() * self.a * s)[(0, 0)];
-            if j + 1 < LEVELS {
-                for a in 0..9 {
-                    self.open[j + 1][a] += s[a];
-                }
-            }
-            self.open[j] = [0.0; 9];
-        }
+    /// The longest power-of-two batch length that leaves at least [`MIN_BATCHES`] of `n`
+    /// samples (one sample when there are fewer), at most a chunk of the passes (2¹⁶ samples:
+    /// batches never straddle two chunks).
+    fn level(n: usize) -> u32 {
+        (1..LEVELS as u32).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0).min(CHUNK.trailing_zeros())
+    }
+
+    fn close(&mut self) {
+        self.variance += (self.open.transpose() * self.a * self.open)[(0, 0)];
+        self.open.fill(0.0);
     }
 
     fn push(&mut self, index: usize, score: [f64; 9]) {
-        self.close_until(Some(index));
-        for a in 0..9 {
-            self.open[0][a] += score[a];
+        let batch = index >> self.level;
+        if self.batch.is_some_and(|b| b != batch) {
+            self.close();
         }
-        self.last = Some(index);
+        self.batch = Some(batch);
+        self.open += SVector::<f64, 9>::from(score);
     }
 
-    /// The mean variance from the longest batches that leave at least [`MIN_BATCHES`] of `n`
-    /// samples (batches of one when there are fewer samples).
-    fn longest(mut self, n: usize) -> f64 {
-        self.close_until(None);
-        let j = (1..LEVELS).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0);
-        self.variance[j]
+    /// The sum from the batches.
+    fn finish(mut self) -> f64 {
+        self.close();
+        self.variance
+    }
+}
+
+/// A pass's sums over one chunk of the samples, merged with the next chunk's in order.
+pub trait Accumulate: Send {
+    /// Adds sample `h`, number `index` in the input.
+    fn push(&mut self, index: usize, h: [f64; 3]);
+    /// Adds the sums of the chunk after this one.
+    fn merge(&mut self, next: Self);
+}
+
+/// How a pass visits the samples a calibration was fitted on (outliers left out, with their
+/// indices in the input): in the chunks of [`crate::executor`], merged in order, so that a
+/// serial walk and one on all cores give the same bits.
+pub trait Visit {
+    /// The merged sums of every chunk, each begun by `start`.
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A;
+}
+
+/// A [`Visit`] of an iterator, walked once per pass (serially).
+pub struct Serial<F>(pub F);
+
+impl<F: Fn() -> I, I: Iterator<Item = (usize, [f64; 3])>> Visit for Serial<F> {
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        let (mut total, mut part, mut chunk) = (start(), start(), 0);
+        for (i, h) in (self.0)() {
+            // The chunks a threaded walk would make: merged whenever a sample starts a new one.
+            while i / CHUNK > chunk {
+                total.merge(core::mem::replace(&mut part, start()));
+                chunk += 1;
+            }
+            part.push(i, h);
+        }
+        total.merge(part);
+        total
+    }
+}
+
+/// A [`Visit`] of random-access samples, chunk by chunk: `kept(start, end)` yields the samples
+/// of `start..end` kept, with their indices in the input. With `std` on all cores.
+pub struct Chunked<K> {
+    /// Number of samples in the input.
+    pub len: usize,
+    /// The kept samples of a range of the input.
+    pub kept: K,
+}
+
+impl<K: Fn(usize, usize) -> I + Sync, I: Iterator<Item = (usize, [f64; 3])>> Visit for Chunked<K> {
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        let mut total = start();
+        let mut chunk = 0;
+        let work = |s: usize, e: usize| {
+            let mut a = start();
+            (self.kept)(s, e).for_each(|(i, h)| a.push(i, h));
+            (s / CHUNK, a)
+        };
+        executor::in_chunks(self.len, work, |(c, a)| {
+            // As the serial walk does: one merge per chunk up to this one, empty ones included.
+            while chunk < c {
+                total.merge(start());
+                chunk += 1;
+            }
+            total.merge(a);
+            chunk = c + 1;
+        });
+        total
+    }
+}
+
+/// Pass 1: the cost, JᵀJ, Jᵀr, the count and the largest distance from the centre.
+struct Normal {
+    u: Matrix3<f64>,
+    c: [f64; 3],
+    jtj: [[f64; 9]; 9],
+    jtr: [f64; 9],
+    rss: f64,
+    n: usize,
+    extent: f64,
+}
+
+impl Accumulate for Normal {
+    fn push(&mut self, _: usize, h: [f64; 3]) {
+        let Some((r, j)) = refine::radial_residual(&self.u, self.c, h) else { return };
+        self.rss += r * r;
+        self.n += 1;
+        self.extent = self.extent.max(math::norm([h[0] - self.c[0], h[1] - self.c[1], h[2] - self.c[2]]));
+        refine::add_normal(&mut self.jtj, &mut self.jtr, r, &j);
+    }
+    fn merge(&mut self, next: Self) {
+        for a in 0..9 {
+            self.jtr[a] += next.jtr[a];
+            for b in a..9 {
+                self.jtj[a][b] += next.jtj[a][b];
+            }
+        }
+        self.rss += next.rss;
+        self.n += next.n;
+        self.extent = self.extent.max(next.extent);
+    }
+}
+
+/// Pass 2: the batch sums of the scores (less their mean), and the cost at θ ± a step.
+struct Scatter {
+    u: Matrix3<f64>,
+    c: [f64; 3],
+    mean_score: [f64; 9],
+    batches: BatchScores,
+    variance: f64,
+    /// (U, c) at θ + step and θ − step, when the linearisation is checked.
+    check: Option<[(Matrix3<f64>, [f64; 3]); 2]>,
+    costs: [f64; 2],
+}
+
+impl Accumulate for Scatter {
+    fn push(&mut self, index: usize, h: [f64; 3]) {
+        let Some((r, j)) = refine::radial_residual(&self.u, self.c, h) else { return };
+        self.batches.push(index, core::array::from_fn(|a| j[a] * r - self.mean_score[a]));
+        if let Some(check) = &self.check {
+            for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
+                *cost += refine::radial_residual(u, *c, h).map_or(0.0, |(r, _)| r * r);
+            }
+        }
+    }
+    fn merge(&mut self, next: Self) {
+        self.variance += next.batches.finish() + next.variance;
+        self.costs[0] += next.costs[0];
+        self.costs[1] += next.costs[1];
     }
 }
 
@@ -242,11 +368,11 @@ pub struct Affine {
 /// their indices in time order (outliers left out), whose directions cover `coverage` (0..=1)
 /// of the sphere (for the size of a visit in the guidance): two passes over them. See the [module
 /// documentation](self). `Calibration::uncertainty` calls it.
-pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
+pub fn estimate(
     cal: &Affine,
     field: FieldReference,
     coverage: f64,
-    samples: impl Fn() -> I,
+    samples: &impl Visit,
 ) -> Result<Uncertainty, Error> {
     let p = parameters(cal)?;
     let (basis, k) = refine::basis(cal.fit);
@@ -255,15 +381,8 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
     let c = [p[6], p[7], p[8]];
 
     // Pass 1: the cost and JᵀJ.
-    let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
-    let (mut rss, mut n, mut extent) = (0.0, 0usize, 0.0f64);
-    for (_, h) in samples() {
-        let Some((r, j)) = refine::radial_residual(&u, c, h) else { continue };
-        rss += r * r;
-        n += 1;
-        extent = extent.max(math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]));
-        refine::add_normal(&mut jtj, &mut jtr, r, &j);
-    }
+    let first = samples.visit(&|| Normal { u, c, jtj: [[0.0; 9]; 9], jtr: [0.0; 9], rss: 0.0, n: 0, extent: 0.0 });
+    let Normal { jtj, jtr, rss, n, extent, .. } = first;
     if n <= k {
         return Err(Error::TooFewSamples { got: n, need: k + 1, fit: cal.fit });
     }
@@ -318,19 +437,22 @@ pub fn estimate<I: Iterator<Item = (usize, [f64; 3])>>(
     let (plus, minus) = (p + step, p - step);
     let (u_plus, u_minus) = (refine::upper(&plus), refine::upper(&minus));
     let (c_plus, c_minus) = ([plus[6], plus[7], plus[8]], [minus[6], minus[7], minus[8]]);
-    let mut batches = BatchScores::new(sigma0 * w * sigma0);
-    let (mut cost_plus, mut cost_minus) = (0.0, 0.0);
-    for (i, h) in samples() {
-        let Some((r, j)) = refine::radial_residual(&u, c, h) else { continue };
-        batches.push(i, core::array::from_fn(|a| j[a] * r - mean_score[a]));
-        if doubt.is_none() {
-            cost_plus += refine::radial_residual(&u_plus, c_plus, h).map_or(0.0, |(r, _)| r * r);
-            cost_minus += refine::radial_residual(&u_minus, c_minus, h).map_or(0.0, |(r, _)| r * r);
-        }
-    }
+    let (a, level) = (sigma0 * w * sigma0, BatchScores::level(n));
+    let check = doubt.is_none().then_some([(u_plus, c_plus), (u_minus, c_minus)]);
+    let second = samples.visit(&|| Scatter {
+        u,
+        c,
+        mean_score,
+        batches: BatchScores::new(a, level),
+        variance: 0.0,
+        check,
+        costs: [0.0; 2],
+    });
+    let [cost_plus, cost_minus] = second.costs;
+    let scattered = second.variance + second.batches.finish();
     // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
     // (about 25 % with 32 batches), and n / τ must not exceed n.
-    let tau = if independent > 0.0 { (batches.longest(n) / independent).max(1.0) } else { 1.0 };
+    let tau = if independent > 0.0 { (scattered / independent).max(1.0) } else { 1.0 };
     // Residuals at the rounding level of the samples (noise-free data): nothing to check, the
     // cost's rise is rounding too, and the error predicted is as small as it is.
     let rounding = 1e4 * f64::EPSILON * extent;
