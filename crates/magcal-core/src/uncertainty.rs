@@ -268,10 +268,97 @@ impl<K: Fn(usize, usize) -> I + Sync, I: Iterator<Item = (usize, [f64; 3])>> Vis
     }
 }
 
+/// Samples gathered for a block kernel: up to [`LANES`] at a time, one array per axis.
+const LANES: usize = 256;
+
+/// Up to [`LANES`] samples and their indices.
+struct Lanes {
+    len: usize,
+    index: [usize; LANES],
+    xyz: [[f64; LANES]; 3],
+}
+
+impl Lanes {
+    fn new() -> Self {
+        Self { len: 0, index: [0; LANES], xyz: [[0.0; LANES]; 3] }
+    }
+    /// Adds a sample; true when the block is full.
+    fn push(&mut self, index: usize, h: [f64; 3]) -> bool {
+        let l = self.len;
+        self.index[l] = index;
+        for k in 0..3 {
+            self.xyz[k][l] = h[k];
+        }
+        self.len += 1;
+        self.len == LANES
+    }
+}
+
+/// The radial residuals (`refine::radial_residual`) of the first `n` samples of `x` and their
+/// gradients and distances from the centre, lane by lane so that it runs as vector code; a
+/// sample at the centre gets r = 0, a zero gradient and distance 0 (it carries no information).
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn residual_block(
+    u: &[f64; 6],
+    c: [f64; 3],
+    x: &[[f64; LANES]; 3],
+    n: usize,
+    r: &mut [f64; LANES],
+    j: &mut [[f64; LANES]; 9],
+    dist: &mut [f64; LANES],
+) {
+    let [u00, u01, u02, u11, u12, u22] = *u;
+    for l in 0..n.min(LANES) {
+        let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
+        let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
+        let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+        let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        let ok = rho > 0.0 && len > 0.0;
+        let (ir, il) = if ok { (1.0 / rho, 1.0 / len) } else { (0.0, 0.0) };
+        let w = [y[0] * ir, y[1] * ir, y[2] * ir];
+        let nn = [d[0] * il, d[1] * il, d[2] * il];
+        let (g, f) = (len * ir * ir, 1.0 - ir);
+        let utw = [u00 * w[0], u01 * w[0] + u11 * w[1], u02 * w[0] + u12 * w[1] + u22 * w[2]];
+        r[l] = if ok { len - len * ir } else { 0.0 };
+        dist[l] = if ok { len } else { 0.0 };
+        let jl = [
+            g * w[0] * d[0],
+            g * w[0] * d[1],
+            g * w[0] * d[2],
+            g * w[1] * d[1],
+            g * w[1] * d[2],
+            g * w[2] * d[2],
+            -(f * nn[0] + g * utw[0]),
+            -(f * nn[1] + g * utw[1]),
+            -(f * nn[2] + g * utw[2]),
+        ];
+        for a in 0..9 {
+            j[a][l] = if ok { jl[a] } else { 0.0 };
+        }
+    }
+}
+
+/// Σ a_l b_l over the first `n` lanes, in four interleaved partial sums (vector code).
+#[inline(always)]
+fn dot(a: &[f64; LANES], b: &[f64; LANES], n: usize) -> f64 {
+    let mut s = [0.0f64; 4];
+    for l in 0..n.min(LANES) {
+        s[l % 4] += a[l] * b[l];
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
+/// U's upper triangle as the kernel takes it.
+fn triangle(u: &Matrix3<f64>) -> [f64; 6] {
+    [u[(0, 0)], u[(0, 1)], u[(0, 2)], u[(1, 1)], u[(1, 2)], u[(2, 2)]]
+}
+
 /// Pass 1: the cost, JᵀJ, Jᵀr, the count and the largest distance from the centre.
 struct Normal {
-    u: Matrix3<f64>,
+    u: [f64; 6],
     c: [f64; 3],
+    lanes: Lanes,
     jtj: [[f64; 9]; 9],
     jtr: [f64; 9],
     rss: f64,
@@ -279,15 +366,43 @@ struct Normal {
     extent: f64,
 }
 
-impl Accumulate for Normal {
-    fn push(&mut self, _: usize, h: [f64; 3]) {
-        let Some((r, j)) = refine::radial_residual(&self.u, self.c, h) else { return };
-        self.rss += r * r;
-        self.n += 1;
-        self.extent = self.extent.max(math::norm([h[0] - self.c[0], h[1] - self.c[1], h[2] - self.c[2]]));
-        refine::add_normal(&mut self.jtj, &mut self.jtr, r, &j);
+impl Normal {
+    fn new(u: &Matrix3<f64>, c: [f64; 3]) -> Self {
+        Self { u: triangle(u), c, lanes: Lanes::new(), jtj: [[0.0; 9]; 9], jtr: [0.0; 9], rss: 0.0, n: 0, extent: 0.0 }
     }
-    fn merge(&mut self, next: Self) {
+
+    fn flush(&mut self) {
+        let n = self.lanes.len;
+        if n == 0 {
+            return;
+        }
+        let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
+        residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
+        for a in 0..9 {
+            self.jtr[a] += dot(&j[a], &r, n);
+            for b in a..9 {
+                self.jtj[a][b] += dot(&j[a], &j[b], n);
+            }
+        }
+        self.rss += dot(&r, &r, n);
+        for &d in &dist[..n] {
+            if d > 0.0 {
+                self.n += 1;
+                self.extent = self.extent.max(d);
+            }
+        }
+        self.lanes.len = 0;
+    }
+}
+
+impl Accumulate for Normal {
+    fn push(&mut self, index: usize, h: [f64; 3]) {
+        if self.lanes.push(index, h) {
+            self.flush();
+        }
+    }
+    fn merge(&mut self, mut next: Self) {
+        next.flush();
         for a in 0..9 {
             self.jtr[a] += next.jtr[a];
             for b in a..9 {
@@ -302,27 +417,50 @@ impl Accumulate for Normal {
 
 /// Pass 2: the batch sums of the scores (less their mean), and the cost at θ ± a step.
 struct Scatter {
-    u: Matrix3<f64>,
+    u: [f64; 6],
     c: [f64; 3],
+    lanes: Lanes,
     mean_score: [f64; 9],
     batches: BatchScores,
     variance: f64,
-    /// (U, c) at θ + step and θ − step, when the linearisation is checked.
-    check: Option<[(Matrix3<f64>, [f64; 3]); 2]>,
+    /// U's triangle and c at θ + step and θ − step, when the linearisation is checked.
+    check: Option<[([f64; 6], [f64; 3]); 2]>,
     costs: [f64; 2],
+}
+
+impl Scatter {
+    fn flush(&mut self) {
+        let n = self.lanes.len;
+        if n == 0 {
+            return;
+        }
+        let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
+        residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
+        for l in 0..n {
+            if dist[l] == 0.0 {
+                continue;
+            }
+            let score = core::array::from_fn(|a| j[a][l] * r[l] - self.mean_score[a]);
+            self.batches.push(self.lanes.index[l], score);
+        }
+        if let Some(check) = self.check {
+            for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
+                residual_block(&u, c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
+                *cost += dot(&r, &r, n);
+            }
+        }
+        self.lanes.len = 0;
+    }
 }
 
 impl Accumulate for Scatter {
     fn push(&mut self, index: usize, h: [f64; 3]) {
-        let Some((r, j)) = refine::radial_residual(&self.u, self.c, h) else { return };
-        self.batches.push(index, core::array::from_fn(|a| j[a] * r - self.mean_score[a]));
-        if let Some(check) = &self.check {
-            for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
-                *cost += refine::radial_residual(u, *c, h).map_or(0.0, |(r, _)| r * r);
-            }
+        if self.lanes.push(index, h) {
+            self.flush();
         }
     }
-    fn merge(&mut self, next: Self) {
+    fn merge(&mut self, mut next: Self) {
+        next.flush();
         self.variance += next.batches.finish() + next.variance;
         self.costs[0] += next.costs[0];
         self.costs[1] += next.costs[1];
@@ -381,7 +519,8 @@ pub fn estimate(
     let c = [p[6], p[7], p[8]];
 
     // Pass 1: the cost and JᵀJ.
-    let first = samples.visit(&|| Normal { u, c, jtj: [[0.0; 9]; 9], jtr: [0.0; 9], rss: 0.0, n: 0, extent: 0.0 });
+    let mut first = samples.visit(&|| Normal::new(&u, c));
+    first.flush();
     let Normal { jtj, jtr, rss, n, extent, .. } = first;
     if n <= k {
         return Err(Error::TooFewSamples { got: n, need: k + 1, fit: cal.fit });
@@ -438,16 +577,18 @@ pub fn estimate(
     let (u_plus, u_minus) = (refine::upper(&plus), refine::upper(&minus));
     let (c_plus, c_minus) = ([plus[6], plus[7], plus[8]], [minus[6], minus[7], minus[8]]);
     let (a, level) = (sigma0 * w * sigma0, BatchScores::level(n));
-    let check = doubt.is_none().then_some([(u_plus, c_plus), (u_minus, c_minus)]);
-    let second = samples.visit(&|| Scatter {
-        u,
+    let check = doubt.is_none().then_some([(triangle(&u_plus), c_plus), (triangle(&u_minus), c_minus)]);
+    let mut second = samples.visit(&|| Scatter {
+        u: triangle(&u),
         c,
+        lanes: Lanes::new(),
         mean_score,
         batches: BatchScores::new(a, level),
         variance: 0.0,
         check,
         costs: [0.0; 2],
     });
+    second.flush();
     let [cost_plus, cost_minus] = second.costs;
     let scattered = second.variance + second.batches.finish();
     // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
