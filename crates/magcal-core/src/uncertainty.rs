@@ -339,14 +339,42 @@ fn residual_block(
     }
 }
 
-/// Σ a_l b_l over the first `n` lanes, in four interleaved partial sums (vector code).
+/// Σ a_l b_l over the first `n` lanes, in four interleaved partial sums (vector code), the last
+/// `n mod 4` lanes added after in order.
 #[inline(always)]
 fn dot(a: &[f64; LANES], b: &[f64; LANES], n: usize) -> f64 {
+    let n = n.min(LANES);
     let mut s = [0.0f64; 4];
-    for l in 0..n.min(LANES) {
-        s[l % 4] += a[l] * b[l];
+    for q in 0..n / 4 {
+        for l in 0..4 {
+            s[l] += a[4 * q + l] * b[4 * q + l];
+        }
     }
-    (s[0] + s[1]) + (s[2] + s[3])
+    let mut tail = 0.0;
+    for l in (n / 4) * 4..n {
+        tail += a[l] * b[l];
+    }
+    ((s[0] + s[1]) + (s[2] + s[3])) + tail
+}
+
+/// Adds a block's JᵀJ (upper triangle), Jᵀr and rᵀr.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn normal_block(
+    j: &[[f64; LANES]; 9],
+    r: &[f64; LANES],
+    n: usize,
+    jtj: &mut [[f64; 9]; 9],
+    jtr: &mut [f64; 9],
+    rss: &mut f64,
+) {
+    for a in 0..9 {
+        jtr[a] += dot(&j[a], r, n);
+        for b in a..9 {
+            jtj[a][b] += dot(&j[a], &j[b], n);
+        }
+    }
+    *rss += dot(r, r, n);
 }
 
 /// U's upper triangle as the kernel takes it.
@@ -378,13 +406,7 @@ impl Normal {
         }
         let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
         residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
-        for a in 0..9 {
-            self.jtr[a] += dot(&j[a], &r, n);
-            for b in a..9 {
-                self.jtj[a][b] += dot(&j[a], &j[b], n);
-            }
-        }
-        self.rss += dot(&r, &r, n);
+        normal_block(&j, &r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
         for &d in &dist[..n] {
             if d > 0.0 {
                 self.n += 1;
