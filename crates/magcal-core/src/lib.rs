@@ -25,18 +25,22 @@
 //! ## Modules
 //! Each is one concept; they import each other from their home modules, never through the
 //! re-exports below, and without cycles (listed here from the bottom up).
-//! - [`choice`]: the option enums and their names (fit kind, matrix form, field reference, …).
+//! - [`choice`]: the option enums and their names (fit kind, matrix form, field reference,
+//!   tolerance, …).
 //! - [`error`]: the one error type.
 //! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
 //! - [`filter`]: the streaming moving average.
 //! - [`executor`]: random-access samples, chunks, the passes on all cores.
 //! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
+//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid and its bias
+//!   correction.
+//! - [`uncertainty`]: the predicted error over the whole sphere, the parameters' uncertainty and
+//!   what to turn next.
 //! - [`quality`]: the figures and warnings of a calibration on its samples.
 //! - [`model`]: the calibration h_c = M (h_r − b): construction, apply, assess.
 //! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
-//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid.
-//! - [`uncertainty`]: the predicted error over the whole sphere and the parameters' uncertainty.
-//! - [`fit`]: the geometric method: its options and the pipeline of `calibrate`.
+//! - [`fit`]: the geometric method: its options, the pipeline of `calibrate`, the automatic fit
+//!   kind, cross-validation.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
 //! - [`document`]: the calibration JSON and its writer (features `serde` + `alloc`).
 //! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
