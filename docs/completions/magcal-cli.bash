@@ -121,7 +121,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --matrix --rate --window --columns --topic --json-pointers --units --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -140,6 +140,14 @@ _magcal__cli() {
                     return 0
                     ;;
                 --field)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --location)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --date)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

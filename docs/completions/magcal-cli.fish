@@ -41,6 +41,8 @@ diagonal\t''
 full\t''"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l tolerance -d 'Largest predicted RMS error of |h| over the whole sphere that is accepted: in the log\'s units (25), with a unit (1nT, 0.5uT, 2mG; the log\'s units must be known) or relative to B (0.5%). 0.5% of B goes with a heading error of about 0.29 deg / cos(inclination), 0.6 deg at 60 deg [default: 0.5%]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l location -d 'B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the total field; needs the log\'s units (T, uT, nT, G, ...). Instead of --field' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l date -d 'The date for --location, YYYY-MM-DD (default: today, UTC)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: upper-triangular (cholesky) or symmetric (minimal rotation) [default: cholesky]' -r -f -a "cholesky\t''
 symmetric\t''"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r

@@ -4,6 +4,7 @@
 
 mod apply;
 mod export;
+mod geomag;
 mod log;
 mod output;
 mod report;
@@ -35,7 +36,7 @@ enum Command {
     ///
     /// Writes the calibration JSON (h_c = M (h_r - b), column vectors, M row-major) to stdout
     /// or to -o, and a short summary to stderr.
-    Calibrate(CalibrateArgs),
+    Calibrate(Box<CalibrateArgs>),
     /// Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP.
     Apply(apply::ApplyArgs),
     /// Draw a self-contained HTML report of a calibration on its log.
@@ -71,6 +72,14 @@ struct CalibrateArgs {
         "Reference field B: the fitted ellipsoid's mean radius (mean-radius), the median of the raw norms (median, the paper's choice; right only for small offsets), or a value in the log's units (a scalar magnetometer or a geomagnetic model)",
         GEOMETRIC.field.name()))]
     field: Option<FieldReference>,
+    /// B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in
+    /// degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the
+    /// total field; needs the log's units (T, uT, nT, G, ...). Instead of --field.
+    #[arg(long, value_name = "LAT,LON[,ALT]")]
+    location: Option<String>,
+    /// The date for --location, YYYY-MM-DD (default: today, UTC).
+    #[arg(long, value_name = "YYYY-MM-DD", requires = "location")]
+    date: Option<String>,
     #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: upper-triangular (cholesky) or symmetric (minimal rotation)", GEOMETRIC.matrix))]
     matrix: Option<MatrixForm>,
     /// Sample rate in Hz (default: from the log's time column or metadata).
@@ -224,7 +233,7 @@ enum Settings {
 impl CalibrateArgs {
     /// The core's options for this method: its defaults, with what was given on the command
     /// line; an option of the other method only is an error.
-    fn settings(&self, window: usize, units: Option<&str>) -> Result<Settings> {
+    fn settings(&self, window: usize, units: Option<&str>, model: Option<f64>) -> Result<Settings> {
         let method = self.method.unwrap_or_default();
         let tolerance = match &self.tolerance {
             Some(t) => Tolerance::parse(t, units).with_context(|| format!("--tolerance {t}"))?,
@@ -272,7 +281,7 @@ impl CalibrateArgs {
                     validation: self.validation.unwrap_or(d.validation),
                     patience: self.patience.unwrap_or(d.patience),
                     rounds: self.rounds.unwrap_or(d.rounds),
-                    field: self.field.unwrap_or(d.field),
+                    field: model.map(FieldReference::Value).or(self.field).unwrap_or(d.field),
                     window,
                     seed: self.seed.unwrap_or(d.seed),
                     reject_outliers: d.reject_outliers && !self.keep_outliers,
@@ -287,7 +296,7 @@ impl CalibrateArgs {
                 Settings::Geometric(Options {
                     fit: self.fit.unwrap_or(d.fit),
                     matrix: self.matrix.unwrap_or(d.matrix),
-                    field: self.field.unwrap_or(d.field),
+                    field: model.map(FieldReference::Value).or(self.field).unwrap_or(d.field),
                     window,
                     skip_repeats: d.skip_repeats && !self.keep_repeats,
                     min_coverage: self.min_coverage.or(d.min_coverage),
@@ -312,7 +321,22 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
             filter::window_samples(seconds, rate)?
         }
     };
-    let settings = args.settings(window, log.units.as_deref())?;
+    // B from the geomagnetic model, in the log's units.
+    let model = match &args.location {
+        None => None,
+        Some(_) if args.field.is_some() => bail!("--field and --location both give B: expected one of them"),
+        Some(location) => {
+            let m = geomag::total_field(location, args.date.as_deref())?;
+            let tesla = log.units.as_deref().and_then(magcal_core::choice::tesla_per).with_context(|| {
+                format!(
+                    "{name}: --location gives B in nT, but the log's units ({}) are not a field unit: give --units",
+                    log.units.as_deref().unwrap_or("not declared")
+                )
+            })?;
+            Some((m.nanotesla * 1e-9 / tesla, m.source))
+        }
+    };
+    let settings = args.settings(window, log.units.as_deref(), model.as_ref().map(|m| m.0))?;
     let cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
@@ -349,6 +373,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
     doc.validation = validation;
+    doc.field_source = model.map(|m| m.1);
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }

@@ -48,6 +48,10 @@ pub struct CalibrationDocument {
     /// Units of the samples, offset and field, when known, as the log declares them ("T",
     /// "uT", "nT", "G", "counts", …); `null` when the log does not say.
     pub units: Option<String>,
+    /// Where B came from when a front end took it from a geomagnetic model (`--location`): the
+    /// model, place, date and value; absent otherwise (the `field` option says).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_source: Option<String>,
     /// "ellipsoid", "network" or "truth".
     pub method: String,
     /// "offset", "diagonal" or "full".
@@ -208,6 +212,7 @@ impl CalibrationDocument {
             offset: cal.offset,
             field: cal.field,
             units,
+            field_source: None,
             method: cal.method.name().into(),
             fit: cal.fit.name().into(),
             samples: q.map_or(0, |q| q.samples),
@@ -217,7 +222,8 @@ impl CalibrationDocument {
             coverage: q.map(|q| q.coverage),
             before: q.map(|q| q.before),
             after: q.map(|q| q.after),
-            uncertainty: q.and_then(|q| q.uncertainty),
+            // As the JSON holds it: without the covariance, which is not written.
+            uncertainty: q.and_then(|q| q.uncertainty).map(|u| Uncertainty { covariance: [[0.0; 9]; 9], ..u }),
             tolerance: q.and_then(|q| q.tolerance),
             guidance: q
                 .and_then(|q| q.uncertainty)

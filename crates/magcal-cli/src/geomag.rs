@@ -1,0 +1,96 @@
+//! B from a geomagnetic model for a place and date (`--location LAT,LON[,ALT] --date
+//! YYYY-MM-DD`): the NOAA World Magnetic Model (WMM2025, valid 2025–2029, through the
+//! `world_magnetic_model` crate), so that |h_c| is the total field a survey reports and an
+//! autopilot's own model expects.
+
+use anyhow::{Context, Result, bail};
+use world_magnetic_model::GeomagneticField;
+use world_magnetic_model::time::{Date, Month};
+use world_magnetic_model::uom::si::angle::degree;
+use world_magnetic_model::uom::si::f32::{Angle, Length};
+use world_magnetic_model::uom::si::length::meter;
+use world_magnetic_model::uom::si::magnetic_flux_density::nanotesla;
+
+/// The model's total field at a place and date, and where it came from, in words.
+pub struct ModelField {
+    /// F, nT.
+    pub nanotesla: f64,
+    /// "WMM2025 at 48.8566°, 2.3522°, 35 m above the WGS 84 ellipsoid on 2026-12-15: F = 47,912 nT (±…)".
+    pub source: String,
+}
+
+/// Parses `LAT,LON[,ALT]` (degrees, degrees, metres above the WGS 84 ellipsoid) and
+/// `YYYY-MM-DD` (today, UTC, when `None`) and evaluates the model.
+pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
+    let parts: Vec<&str> = location.split(',').map(str::trim).collect();
+    let number = |s: &str, what: &str| -> Result<f64> {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .with_context(|| format!("--location {location}: {what} {s:?} is not a number"))
+    };
+    let (lat, lon, alt) = match parts.as_slice() {
+        [lat, lon] => (number(lat, "latitude")?, number(lon, "longitude")?, 0.0),
+        [lat, lon, alt] => (number(lat, "latitude")?, number(lon, "longitude")?, number(alt, "altitude")?),
+        _ => bail!("--location {location}: expected LAT,LON or LAT,LON,ALT (degrees, degrees, metres)"),
+    };
+    let date = match date {
+        Some(text) => parse_date(text)?,
+        None => today()?,
+    };
+    let field = GeomagneticField::new(
+        Length::new::<meter>(alt as f32),
+        Angle::new::<degree>(lat as f32),
+        Angle::new::<degree>(lon as f32),
+        date,
+    )
+    .map_err(|e| {
+        anyhow::anyhow!("--location {location} on {date}: the World Magnetic Model cannot be evaluated: {e}")
+    })?;
+    let (f, sigma) = (field.f().get::<nanotesla>() as f64, field.f_uncertainty().get::<nanotesla>() as f64);
+    Ok(ModelField {
+        nanotesla: f,
+        source: format!(
+            "World Magnetic Model 2025 at {lat}°, {lon}°, {alt} m above the WGS 84 ellipsoid on {date}: F = {f:.0} nT (model uncertainty {sigma:.0} nT, 1 sigma)"
+        ),
+    })
+}
+
+fn parse_date(text: &str) -> Result<Date> {
+    let bad = || format!("--date {text}: expected YYYY-MM-DD");
+    let parts: Vec<&str> = text.trim().split('-').collect();
+    let [y, m, d] = parts.as_slice() else { bail!(bad()) };
+    let (y, m, d): (i32, u8, u8) =
+        (y.parse().with_context(bad)?, m.parse().with_context(bad)?, d.parse().with_context(bad)?);
+    let month = Month::try_from(m).ok().with_context(bad)?;
+    Date::from_calendar_date(y, month, d).ok().with_context(bad)
+}
+
+fn today() -> Result<Date> {
+    let days =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).context("the system clock")?.as_secs()
+            / 86_400;
+    // The Julian day number of 1970-01-01 is 2,440,588.
+    Date::from_julian_day(2_440_588 + days as i32).ok().context("today's date")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_gives_a_plausible_field_and_refuses_nonsense() {
+        // Paris: about 48,000 nT.
+        let paris = total_field("48.8566,2.3522,35", Some("2026-06-01")).unwrap();
+        assert!((45_000.0..50_000.0).contains(&paris.nanotesla), "{}", paris.nanotesla);
+        assert!(paris.source.contains("2026-06-01") && paris.source.contains("World Magnetic Model"));
+        // The south Atlantic anomaly: much weaker.
+        let weak = total_field("-25,-45", Some("2026-06-01")).unwrap();
+        assert!(weak.nanotesla < 25_000.0, "{}", weak.nanotesla);
+        assert!(total_field("91,0", Some("2026-06-01")).is_err());
+        assert!(total_field("48.8,2.3", Some("2040-01-01")).is_err());
+        assert!(total_field("48.8", None).is_err());
+        assert!(total_field("48.8,2.3", Some("2026-13-01")).is_err());
+        assert!(total_field("48.8,2.3", None).is_ok());
+    }
+}
