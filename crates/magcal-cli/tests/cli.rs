@@ -235,3 +235,27 @@ fn a_spike_is_left_out_with_a_warning_unless_kept() {
     let kept = run(&["calibrate", log.to_str().unwrap(), "--keep-outliers"]);
     assert_one_line_error(&kept, "cannot calibrate");
 }
+
+#[test]
+fn the_field_from_the_world_magnetic_model_is_the_total_field_in_the_logs_units() {
+    let sample = repo().join("data/sample.mcap");
+    let out = run(&["calibrate", sample.to_str().unwrap(), "-q", "--location", "52.2,0.12,20", "--date", "2026-12-15"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Cambridge, UK: about 49,300 nT, in tesla as the log.
+    let b = doc["field"].as_f64().unwrap();
+    assert!((4.85e-5..5.0e-5).contains(&b), "{b}");
+    let source = doc["field_source"].as_str().unwrap();
+    assert!(source.contains("World Magnetic Model") && source.contains("2026-12-15"), "{source}");
+    // Not with --field, and not for a log without field units.
+    assert_one_line_error(
+        &run(&["calibrate", sample.to_str().unwrap(), "--location", "52.2,0.12", "--field", "5e-5"]),
+        "both give B",
+    );
+    let counts = repo().join("data/sample.csv");
+    assert_one_line_error(
+        &run(&["calibrate", counts.to_str().unwrap(), "--location", "52.2,0.12"]),
+        "not a field unit",
+    );
+    assert_one_line_error(&run(&["calibrate", sample.to_str().unwrap(), "--location", "52.2"]), "expected LAT,LON");
+}
