@@ -31,8 +31,7 @@ use core::fmt;
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
 
-use crate::choice::FieldReference;
-use crate::choice::FitKind;
+use crate::choice::{FieldReference, FitKind};
 use crate::error::Error;
 use crate::executor::{self, CHUNK};
 use crate::math;
@@ -41,10 +40,9 @@ use crate::refine::{self, Params};
 
 /// Directions over which the prediction is averaged (a Fibonacci lattice on the whole sphere).
 pub const DIRECTIONS: usize = refine::DIRECTIONS;
-/// Fewest batches a batch length must leave for its ratio to count towards τ.
+/// Fewest batches the batch length must leave (the batch sums' scatter estimate has about
+/// 1/√(batches / 2) relative error: 25 % with 32).
 pub const MIN_BATCHES: usize = 32;
-/// Longest batch length, as a power of two (2²⁵ samples).
-const LEVELS: usize = 26;
 /// Condition number of the scaled JᵀJ beyond which its inverse is not trusted.
 pub const MAX_CONDITION: f64 = 1e10;
 /// How far (as a factor either way) the cost may rise from its quadratic prediction at two
@@ -168,8 +166,7 @@ struct BatchScores {
 }
 
 impl BatchScores {
-    /// Batches of the longest power-of-two length that leaves at least [`MIN_BATCHES`] of `n`
-    /// samples (one sample when there are fewer).
+    /// Batches of 2^`level` samples ([`BatchScores::level`]), weighed by `a`.
     fn new(a: SMatrix<f64, 9, 9>, level: u32) -> Self {
         Self { a, level, open: SVector::zeros(), batch: None, variance: 0.0 }
     }
@@ -178,7 +175,7 @@ impl BatchScores {
     /// samples (one sample when there are fewer), at most a chunk of the passes (2¹⁶ samples:
     /// batches never straddle two chunks).
     fn level(n: usize) -> u32 {
-        (1..LEVELS as u32).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0).min(CHUNK.trailing_zeros())
+        (1..=CHUNK.trailing_zeros()).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0)
     }
 
     fn close(&mut self) {
