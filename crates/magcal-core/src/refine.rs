@@ -150,6 +150,28 @@ pub(crate) fn symmetric(upper: &[[f64; 9]; 9]) -> SMatrix<f64, 9, 9> {
     SMatrix::<f64, 9, 9>::from_fn(|a, b| if a <= b { upper[a][b] } else { upper[b][a] })
 }
 
+/// The normal matrix `jtj` restricted to a fit kind's `k` parameters (`basis`, [`basis`]) and
+/// scaled to unit diagonal, the identity outside them, with the scale (1/√ of the diagonal; 0
+/// for a parameter the samples do not move): U is in 1/units and c in units, and unscaled the
+/// matrix would be hopeless to factor. The form every solve on it (the refinement's steps, the
+/// bias correction, the uncertainty) takes.
+pub(crate) fn scaled_normal(
+    jtj: &SMatrix<f64, 9, 9>,
+    basis: &SMatrix<f64, 9, 9>,
+    k: usize,
+) -> (SMatrix<f64, 9, 9>, SVector<f64, 9>) {
+    let g = basis.transpose() * jtj * basis;
+    let scale =
+        SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
+    let mut scaled = SMatrix::<f64, 9, 9>::identity();
+    for i in 0..k {
+        for j in 0..k {
+            scaled[(i, j)] = scale[i] * g[(i, j)] * scale[j];
+        }
+    }
+    (scaled, scale)
+}
+
 /// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples.
 fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f64, SMatrix<f64, 9, 9>, Params, usize) {
     let u = upper(p);
@@ -285,18 +307,9 @@ fn score_bias_step<I: Iterator<Item = [f64; 3]>>(
     if !(inflation < 2.0) {
         return Params::zeros();
     }
-    // The kind's normal matrix, scaled to unit diagonal.
-    let g = basis.transpose() * jtj * basis;
-    let scale =
-        SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
+    let (a, scale) = scaled_normal(&jtj, &basis, k);
     if scale.iter().take(k).any(|&s| !(s > 0.0)) {
         return Params::zeros();
-    }
-    let mut a = SMatrix::<f64, 9, 9>::identity();
-    for i in 0..k {
-        for j in 0..k {
-            a[(i, j)] = scale[i] * g[(i, j)] * scale[j];
-        }
     }
     let Some(ch) = a.cholesky() else { return Params::zeros() };
     let mut inverse = ch.inverse();
@@ -373,17 +386,12 @@ fn levenberg_marquardt<I: Iterator<Item = [f64; 3]>>(
     let mut lambda = 1e-3;
     for _ in 0..MAX_STEPS {
         // The kind's own normal equations, scaled to unit diagonal.
-        let g = basis.transpose() * jtj * basis;
+        let (scaled, scale) = scaled_normal(&jtj, &basis, k);
         let b = basis.transpose() * jtr;
-        let scale =
-            SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
         let mut improved = false;
         for _ in 0..MAX_REJECTED {
-            let mut a = SMatrix::<f64, 9, 9>::identity();
+            let mut a = scaled;
             for i in 0..k {
-                for j in 0..k {
-                    a[(i, j)] = scale[i] * g[(i, j)] * scale[j];
-                }
                 a[(i, i)] += lambda;
             }
             let rhs = SVector::<f64, 9>::from_fn(|i, _| if i < k { -scale[i] * b[i] } else { 0.0 });

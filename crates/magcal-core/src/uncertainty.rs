@@ -291,8 +291,10 @@ impl Lanes {
     }
 }
 
-/// The radial residuals (`refine::radial_residual`) of the first `n` samples of `x` and their
-/// gradients and distances from the centre, lane by lane so that it runs as vector code; a
+/// The radial residuals (`refine::radial_residual`, with reciprocals of ρ and |d| multiplied
+/// instead of divided by: a third faster here than sharing its divisions) of the first `n`
+/// samples of `x` and their gradients and distances from the centre, lane by lane so that it
+/// runs as vector code; a
 /// sample at the centre gets r = 0, a zero gradient and distance 0 (it carries no information).
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
@@ -551,15 +553,7 @@ pub fn estimate(
 
     // The kind's normal matrix scaled to unit diagonal, and its inverse by eigenvectors (the
     // inactive block is the identity; its eigenvectors have no active components).
-    let g = basis.transpose() * refine::symmetric(&jtj) * basis;
-    let scale =
-        SVector::<f64, 9>::from_fn(|i, _| if i < k && g[(i, i)] > 0.0 { 1.0 / math::sqrt(g[(i, i)]) } else { 0.0 });
-    let mut scaled = SMatrix::<f64, 9, 9>::identity();
-    for i in 0..k {
-        for j in 0..k {
-            scaled[(i, j)] = scale[i] * g[(i, j)] * scale[j];
-        }
-    }
+    let (scaled, scale) = refine::scaled_normal(&refine::symmetric(&jtj), &basis, k);
     let eig = SymmetricEigen::new(scaled);
     let active = |i: usize| eig.eigenvectors.column(i).iter().take(k).map(|v| v * v).sum::<f64>() >= 0.5;
     let (mut lo, mut lo_at, mut hi) = (f64::INFINITY, 0, 0.0f64);
