@@ -42,19 +42,6 @@ pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument
     Ok((cal, doc))
 }
 
-/// Tesla per unit, for the units a log may declare (as the readers spell them).
-pub fn tesla_per(units: &str) -> Option<f64> {
-    Some(match units {
-        "T" => 1.0,
-        "mT" => 1e-3,
-        "uT" => 1e-6,
-        "nT" => 1e-9,
-        "G" => 1e-4,
-        "mG" => 1e-7,
-        _ => return None,
-    })
-}
-
 /// Runs `apply`.
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, doc) = read_calibration(&args.calibration)?;
@@ -170,7 +157,7 @@ fn write_mcap(
         _ => bail!("{}: MCAP output needs time stamps: the log has no time column, give --rate HZ", source.display()),
     };
     // ROS MagneticField is in tesla.
-    let scale = match log.units.as_deref().and_then(tesla_per) {
+    let scale = match log.units.as_deref().and_then(magcal_core::choice::tesla_per) {
         Some(s) => s,
         None => {
             if !quiet {

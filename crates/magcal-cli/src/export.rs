@@ -60,7 +60,7 @@ fn symmetric(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 
 /// Gauss per unit of the calibration (1 G = 1e-4 T).
 fn to_gauss(units: Option<&str>) -> Option<f64> {
-    crate::apply::tesla_per(units?).map(|t| t * 1e4)
+    magcal_core::choice::tesla_per(units?).map(|t| t * 1e4)
 }
 
 /// Runs `export`.
