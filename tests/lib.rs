@@ -315,10 +315,63 @@ pub mod trust {
         rows
     }
 
+    /// One configuration of the study (a sensor kind, coverage and length; its noise levels and
+    /// seeds pooled): the expected error of the automatic kind against each fixed kind.
+    #[derive(Debug, Clone, Copy)]
+    pub struct Configuration {
+        /// Sensor kind.
+        pub kind: Kind,
+        /// Fraction of the sphere covered.
+        pub coverage: f64,
+        /// Samples.
+        pub samples: usize,
+        /// Accepted draws pooled.
+        pub draws: usize,
+        /// RMS over those draws of the automatic kind's true error, in units of each draw's σ.
+        pub auto: f64,
+        /// The same for each fixed kind (offset, diagonal, full); infinite if one did not fit.
+        pub fixed: [f64; 3],
+    }
+
+    impl Configuration {
+        /// The automatic kind's expected error over the best fixed kind's.
+        pub fn versus_best(&self) -> f64 {
+            self.auto / self.fixed.iter().copied().fold(f64::INFINITY, f64::min)
+        }
+    }
+
+    /// The study's accepted draws grouped by configuration. A selection rule is judged by its
+    /// expected error, not per draw: on one draw a richer kind than the sensor's can be luckier
+    /// than the right one, which no rule that picks the right kind can match.
+    pub fn configurations(rows: &[Row]) -> Vec<Configuration> {
+        let mut out: Vec<Configuration> = Vec::new();
+        for r in rows.iter().filter(|r| !r.refused) {
+            let c = r.case;
+            let i = match out.iter().position(|g| g.kind == c.kind && g.coverage == c.coverage && g.samples == c.samples) {
+                Some(i) => i,
+                None => {
+                    out.push(Configuration { kind: c.kind, coverage: c.coverage, samples: c.samples, draws: 0, auto: 0.0, fixed: [0.0; 3] });
+                    out.len() - 1
+                }
+            };
+            let g = &mut out[i];
+            g.draws += 1;
+            g.auto += (r.true_rms / c.noise).powi(2);
+            for (sum, e) in g.fixed.iter_mut().zip(r.fixed) {
+                *sum += if e.is_finite() { (e / c.noise).powi(2) } else { f64::INFINITY };
+            }
+        }
+        for g in &mut out {
+            g.auto = (g.auto / g.draws as f64).sqrt();
+            g.fixed = g.fixed.map(|s| (s / g.draws as f64).sqrt());
+        }
+        out
+    }
+
     /// The study's summary table (markdown), per sensor kind and overall.
     pub fn table(rows: &[Row]) -> String {
         let mut out = String::from(
-            "| sensor | calibrations | flagged uncertain | median predicted / true | true > 3× predicted, of the unflagged | accepted | true > 3× tolerance, accepted without a warning | auto > 1.1× the best fixed kind, of the accepted | median auto / best fixed | auto chose offset or diagonal |\n|---|---|---|---|---|---|---|---|---|---|\n",
+            "| sensor | calibrations | flagged uncertain | median predicted / true | true > 3× predicted, of the unflagged | accepted | true > 3× tolerance, accepted without a warning | auto > 1.1× the best fixed kind, of the accepted | configurations where auto's expected error > 1.1× the best fixed kind's | median auto / best fixed | auto chose offset or diagonal |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         let mut line = |name: &str, sel: &dyn Fn(&Row) -> bool| {
             let r: Vec<&Row> = rows.iter().filter(|r| sel(r)).collect();
@@ -333,13 +386,17 @@ pub mod trust {
             let accepted: Vec<_> = r.iter().filter(|r| !r.refused).collect();
             let worse = accepted.iter().filter(|r| r.true_rms > 1.1 * best(r)).count();
             let poorer = r.iter().filter(|r| r.chosen != magcal_core::FitKind::Full).count();
+            let own: Vec<Row> = r.iter().map(|r| **r).collect();
+            let groups = configurations(&own);
+            let worse_groups = groups.iter().filter(|g| g.versus_best() > 1.1).count();
             out += &format!(
-                "| {name} | {} | {} | {:.2} | {:.1} % | {} | {silent} | {worse} | {:.2} | {poorer} |\n",
+                "| {name} | {} | {} | {:.2} | {:.1} % | {} | {silent} | {worse} | {worse_groups} of {} | {:.2} | {poorer} |\n",
                 r.len(),
                 r.len() - unflagged.len(),
                 median(r.iter().map(|r| r.predicted / r.true_rms).collect()),
                 100.0 * under as f64 / unflagged.len().max(1) as f64,
                 accepted.len(),
+                groups.len(),
                 median(r.iter().map(|r| r.true_rms / best(r)).collect()),
             );
         };

@@ -4,7 +4,7 @@
 //! the same table with one row per case.
 
 use magcal_core::{FitKind, Options, calibrate};
-use magcal_testsuite::trust::{Case, Kind, samples, study, table, true_error};
+use magcal_testsuite::trust::{Case, Kind, configurations, samples, study, table, true_error};
 
 #[test]
 fn the_prediction_holds_over_the_trust_study() {
@@ -27,22 +27,15 @@ fn the_prediction_holds_over_the_trust_study() {
             r.tolerance
         );
     }
-    // The automatic kind: as good as the best fixed kind in the median, within 10 % in all but a
-    // few accepted calibrations (a richer kind lucky on a sensor that is a sphere), and a sphere
-    // or diagonal where one is the right model.
-    let best = |r: &magcal_testsuite::trust::Row| {
-        r.fixed.iter().copied().filter(|x| x.is_finite()).fold(f64::INFINITY, f64::min)
-    };
-    let mut versus: Vec<f64> = rows.iter().map(|r| r.true_rms / best(r)).collect();
-    versus.sort_by(f64::total_cmp);
-    assert!(versus[versus.len() / 2] <= 1.1, "median auto/best {}", versus[versus.len() / 2]);
-    let accepted: Vec<_> = rows.iter().filter(|r| !r.refused).collect();
-    let worse = accepted.iter().filter(|r| r.true_rms > 1.1 * best(r)).count();
-    assert!(
-        (worse as f64) < 0.03 * accepted.len() as f64,
-        "{worse} of {} accepted worse than 1.1× best",
-        accepted.len()
-    );
+    // The automatic kind, judged as an estimator (its expected error per configuration, over the
+    // accepted draws): within 10 % of the best fixed kind everywhere, and a sphere where one is
+    // the right model. Per draw it can lose to a richer kind that happened to be luckier on a
+    // sensor that is a sphere; the table prints that count too.
+    let groups = configurations(&rows);
+    assert!(groups.len() >= 50, "{} configurations", groups.len());
+    for g in &groups {
+        assert!(g.versus_best() <= 1.1, "auto {:.3}× the best fixed kind: {g:?}", g.versus_best());
+    }
     let spheres = rows.iter().filter(|r| r.case.kind == Kind::HardIron && r.chosen != FitKind::Full).count();
     assert!(spheres * 10 >= 9 * rows.iter().filter(|r| r.case.kind == Kind::HardIron).count(), "{spheres}");
 }
