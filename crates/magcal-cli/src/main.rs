@@ -5,10 +5,10 @@
 mod apply;
 mod export;
 mod geomag;
-mod log;
-mod output;
 mod report;
 mod simulate;
+
+use magcal_cli::{log, output};
 
 use std::io::Write;
 use std::path::PathBuf;

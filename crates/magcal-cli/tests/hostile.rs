@@ -259,3 +259,31 @@ fn a_field_too_large_for_its_square_is_refused_as_such() {
     let fine = run(&["calibrate", log.to_str().unwrap(), "-q", "--field", "1e150"]);
     assert!(fine.status.success(), "{}", String::from_utf8_lossy(&fine.stderr));
 }
+
+/// An MCAP file cut short by another process while it is read: a clean error or the calibration
+/// of what was there, never SIGBUS (a mapped reader dies when the pages behind its map vanish).
+#[test]
+fn an_mcap_that_shrinks_while_it_is_read_never_kills_the_reader() {
+    use std::os::unix::process::ExitStatusExt;
+    let original = std::fs::read(repo().join("data/sample.mcap")).unwrap();
+    let path = scratch("shrinking.mcap");
+    for round in 0..12 {
+        std::fs::write(&path, &original).unwrap();
+        let child = cli()
+            .args(["calibrate", path.to_str().unwrap(), "-q"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Cut the file at a different moment and length each round, while the reader runs.
+        std::thread::sleep(std::time::Duration::from_micros(500 * round));
+        let f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+        f.set_len((original.len() / (round as usize + 2)) as u64).unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.signal().is_none(), "round {round}: killed by signal {:?}", out.status.signal());
+        assert!(matches!(out.status.code(), Some(0 | 1)), "round {round}: {:?}", out.status);
+        if !out.status.success() {
+            assert_one_line_error(&out, "");
+        }
+    }
+}

@@ -43,13 +43,11 @@ struct ChannelData {
 /// Reads the magnetometer channel of an MCAP file.
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let name = path.display().to_string();
-    let file = File::open(path).with_context(|| format!("cannot read {name}"))?;
-    // The file is mapped read-only and not expected to change while it is read.
-    #[allow(unsafe_code)]
-    // SAFETY: a read-only private mapping; another process truncating the file meanwhile would be
-    // the only hazard, as with any mmap-based reader.
-    let map = unsafe { memmap2::Mmap::map(&file) }.with_context(|| format!("cannot map {name}"))?;
-    read_bytes(&map, &name, selection)
+    // Read into memory rather than mapped: a mapped file that another process truncates while
+    // it is read kills the reader with SIGBUS. A read costs one copy from the page cache (about
+    // 5 % of reading a 2,000,000-message file) and sees the file as it was, or a short file.
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {name}"))?;
+    read_bytes(&bytes, &name, selection)
 }
 
 /// The most uncompressed bytes a chunk may declare: 1 GiB (recorders write chunks of megabytes).
@@ -81,8 +79,12 @@ fn check_structure(map: &[u8], name: &str) -> Result<()> {
                 rest.len() - 9
             );
         }
+        let body = &rest[9..9 + len as usize];
+        if let Err(what) = check_fields(op, body) {
+            bail!("{name}: a record is corrupt ({what}, the record at byte {at}); expected a complete MCAP recording");
+        }
         if op == 0x06 {
-            chunks.push((at, &rest[9..9 + len as usize]));
+            chunks.push((at, body));
         }
         at += 9 + len as usize;
     }
@@ -173,7 +175,99 @@ fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
         if len > rest.len().saturating_sub(9) as u64 {
             return Err(corrupt(format!("the record at byte {inner} inside it overruns the chunk")));
         }
+        check_fields(rest[0], &rest[9..9 + len as usize])
+            .map_err(|what| corrupt(format!("{what}, the record at byte {inner} inside it")))?;
         inner += 9 + len as usize;
+    }
+    Ok(())
+}
+
+/// One field of a record, as the MCAP specification lays it out: fixed bytes, or a length
+/// prefix and what it counts.
+#[derive(Clone, Copy)]
+enum Field {
+    /// Fixed-size fields, this many bytes together.
+    Fixed(usize),
+    /// A string: a u32 byte length, then the bytes.
+    Text,
+    /// Bytes with a u32 length.
+    Bytes32,
+    /// Bytes with a u64 length.
+    Bytes64,
+    /// An array or a map of fixed-size entries: a u32 byte length, then the entries.
+    Entries,
+    /// A map of strings to strings: a u32 byte length, then (string, string) pairs.
+    TextMap,
+}
+
+/// Each record kind's name and fields up to its last length-prefixed one (a record may carry
+/// more after them, for later versions of the format).
+fn layout(op: u8) -> Option<(&'static str, &'static [Field])> {
+    use Field::*;
+    Some(match op {
+        0x01 => ("header", &[Text, Text]),
+        0x02 => ("footer", &[Fixed(20)]),
+        0x03 => ("schema", &[Fixed(2), Text, Text, Bytes32]),
+        0x04 => ("channel", &[Fixed(4), Text, Text, TextMap]),
+        0x05 => ("message", &[Fixed(22)]),
+        0x06 => ("chunk", &[Fixed(28), Text, Bytes64]),
+        0x07 => ("message index", &[Fixed(2), Entries]),
+        0x08 => ("chunk index", &[Fixed(32), Entries, Fixed(8), Text, Fixed(16)]),
+        0x09 => ("attachment", &[Fixed(16), Text, Text, Bytes64, Fixed(4)]),
+        0x0A => ("attachment index", &[Fixed(40), Text, Text]),
+        0x0B => ("statistics", &[Fixed(42), Entries]),
+        0x0C => ("metadata", &[Text, TextMap]),
+        0x0D => ("metadata index", &[Fixed(16), Text]),
+        0x0E => ("summary offset", &[Fixed(17)]),
+        0x0F => ("data end", &[Fixed(4)]),
+        _ => return None,
+    })
+}
+
+/// Checks every length inside one record's body against the bytes that remain, so that the
+/// mcap reader never reserves memory for a string, map or byte array the record cannot hold
+/// (it reserves the declared length before reading). The error says which field is wrong.
+fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
+    let Some((kind, fields)) = layout(op) else { return Ok(()) };
+    fn take<'a>(rest: &mut &'a [u8], n: u64, kind: &str, what: &str) -> Result<&'a [u8], String> {
+        if n > rest.len() as u64 {
+            return Err(format!("its {kind} record's {what} declares {n} bytes where {} remain", rest.len()));
+        }
+        let (head, tail) = rest.split_at(n as usize);
+        *rest = tail;
+        Ok(head)
+    }
+    fn length(rest: &mut &[u8], bytes: usize, kind: &str) -> Result<u64, String> {
+        let raw = take(rest, bytes as u64, kind, "length prefix")?;
+        Ok(raw.iter().rev().fold(0u64, |v, &b| (v << 8) | u64::from(b)))
+    }
+    let mut rest = body;
+    for field in fields {
+        match *field {
+            Field::Fixed(n) => drop(take(&mut rest, n as u64, kind, "fixed fields")?),
+            Field::Text => {
+                let n = length(&mut rest, 4, kind)?;
+                take(&mut rest, n, kind, "string")?;
+            }
+            Field::Bytes32 | Field::Bytes64 => {
+                let n = length(&mut rest, if matches!(field, Field::Bytes32) { 4 } else { 8 }, kind)?;
+                take(&mut rest, n, kind, "data")?;
+            }
+            Field::Entries => {
+                let n = length(&mut rest, 4, kind)?;
+                take(&mut rest, n, kind, "array")?;
+            }
+            Field::TextMap => {
+                let n = length(&mut rest, 4, kind)?;
+                let mut map = take(&mut rest, n, kind, "map")?;
+                while !map.is_empty() {
+                    for what in ["map key", "map value"] {
+                        let n = length(&mut map, 4, kind)?;
+                        take(&mut map, n, kind, what)?;
+                    }
+                }
+            }
+        }
     }
     Ok(())
 }

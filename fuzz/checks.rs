@@ -1,0 +1,78 @@
+//! What each fuzz target asserts of one input. Shared by the fuzz targets (libFuzzer, nightly)
+//! and by `crates/magcal-cli/tests/fuzz_replay.rs`, which replays the kept corpora and crash
+//! reproducers on stable. Every check holds the project's promise for hostile input: an error
+//! or a well-formed result, never a panic, an abort or a non-finite number passed on.
+
+use magcal_cli::log::{self, Log, Selection};
+use magcal_core::document::CalibrationDocument;
+use magcal_core::{FitChoice, FitKind, Options};
+
+/// What every log a reader accepts must be: samples, all finite, times (if any) one per sample.
+fn well_formed(log: &Log) {
+    assert!(!log.samples.is_empty(), "a log with no samples was accepted");
+    assert!(log.samples.iter().flatten().all(|v| v.is_finite()), "a non-finite reading was accepted");
+    if let Some(t) = &log.time_ns {
+        assert_eq!(t.len(), log.samples.len(), "times and samples differ in number");
+    }
+}
+
+/// The delimited-text reader, with column detection (and, when the input starts with a
+/// `columns=` line, with that column choice).
+pub fn text_log(data: &[u8]) {
+    let (columns, body) = match data.strip_prefix(b"columns=").and_then(|rest| {
+        let end = rest.iter().position(|&b| b == b'\n')?;
+        Some((core::str::from_utf8(&rest[..end]).ok()?, &rest[end + 1..]))
+    }) {
+        Some((c, body)) => (Some(c), body),
+        None => (None, data),
+    };
+    if let Ok(log) = log::text::parse_bytes(body.to_vec(), "fuzz input", columns) {
+        well_formed(&log);
+    }
+}
+
+/// The MCAP reader and its CDR / JSON message decoders.
+pub fn mcap_log(data: &[u8]) {
+    if let Ok(log) = log::mcap::read_bytes(data, "fuzz input", &Selection::default()) {
+        well_formed(&log);
+    }
+}
+
+/// The calibration JSON loader: a document that loads gives a finite, invertible model, and
+/// writing it again and reading it back gives the same model to the bit.
+pub fn calibration_json(data: &[u8]) {
+    let Ok(text) = core::str::from_utf8(data) else { return };
+    let Ok(doc) = CalibrationDocument::from_json(text) else { return };
+    let Ok(cal) = doc.calibration() else { return };
+    assert!(cal.matrix.iter().flatten().chain(&cal.offset).all(|v| v.is_finite()) && cal.field > 0.0);
+    let again = doc.to_json().expect("a document whose model loads can be written");
+    let back = CalibrationDocument::from_json(&again).expect("written JSON reads back").calibration();
+    let back = back.expect("a written model loads");
+    assert_eq!((back.matrix, back.offset, back.field), (cal.matrix, cal.offset, cal.field));
+}
+
+/// The fit on arbitrary finite samples: the input read as little-endian f64 triples (non-finite
+/// triples skipped, at most 4,096), the first byte choosing the fit kind. A calibration that
+/// comes back is finite with B > 0; anything else is an error.
+pub fn fit(data: &[u8]) {
+    let Some((&kind, rest)) = data.split_first() else { return };
+    let samples: Vec<[f64; 3]> = rest
+        .chunks_exact(24)
+        .take(4096)
+        .map(|c| core::array::from_fn(|k| f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"))))
+        .filter(|v: &[f64; 3]| v.iter().all(|x| x.is_finite()))
+        .collect();
+    let fit = match kind % 4 {
+        0 => FitChoice::Auto,
+        1 => FitKind::Offset.into(),
+        2 => FitKind::Diagonal.into(),
+        _ => FitKind::Full.into(),
+    };
+    if let Ok(cal) = magcal_core::calibrate(&samples, &Options { fit, ..Options::default() }) {
+        assert!(
+            cal.matrix.iter().flatten().chain(&cal.offset).all(|v| v.is_finite()),
+            "a non-finite calibration came back: {cal:?}"
+        );
+        assert!(cal.field.is_finite() && cal.field > 0.0, "field {}", cal.field);
+    }
+}
