@@ -347,13 +347,21 @@ pub mod trust {
         let mut out: Vec<Configuration> = Vec::new();
         for r in rows.iter().filter(|r| !r.refused) {
             let c = r.case;
-            let i = match out.iter().position(|g| g.kind == c.kind && g.coverage == c.coverage && g.samples == c.samples) {
-                Some(i) => i,
-                None => {
-                    out.push(Configuration { kind: c.kind, coverage: c.coverage, samples: c.samples, draws: 0, auto: 0.0, fixed: [0.0; 3] });
-                    out.len() - 1
-                }
-            };
+            let i =
+                match out.iter().position(|g| g.kind == c.kind && g.coverage == c.coverage && g.samples == c.samples) {
+                    Some(i) => i,
+                    None => {
+                        out.push(Configuration {
+                            kind: c.kind,
+                            coverage: c.coverage,
+                            samples: c.samples,
+                            draws: 0,
+                            auto: 0.0,
+                            fixed: [0.0; 3],
+                        });
+                        out.len() - 1
+                    }
+                };
             let g = &mut out[i];
             g.draws += 1;
             g.auto += (r.true_rms / c.noise).powi(2);
