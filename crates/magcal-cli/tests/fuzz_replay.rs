@@ -18,7 +18,12 @@ fn replay(target: &str, check: fn(&[u8])) -> usize {
         let mut paths: Vec<_> = entries.map(|e| e.expect("a directory entry").path()).collect();
         paths.sort();
         for path in paths {
-            let data = std::fs::read(&path).expect("a readable corpus file");
+            let data = match std::fs::read(&path) {
+                Ok(data) => data,
+                // A fuzzer running meanwhile replaces corpus files with smaller ones.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                Err(e) => panic!("{}: {e}", path.display()),
+            };
             let outcome = std::panic::catch_unwind(|| check(&data));
             assert!(outcome.is_ok(), "{target}: {} breaks the contract", path.display());
             count += 1;

@@ -507,6 +507,18 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
             need + 4
         ));
     }
+    // The field and its 3×3 covariance follow the frame id: a string length that does not
+    // account for the message's size (or a string without its final NUL) is a corrupt message,
+    // not a reading to pass on (it would read the vector from the wrong bytes). Serialisers may
+    // pad the end to 8 bytes.
+    let whole = start + 24 + 72;
+    if !(whole..whole + 8).contains(&p.len()) || p[12 + len - 1] != 0 {
+        return Err(format!(
+            "its frame id declares {len} bytes, which would make a MagneticField of {} bytes, but the message has {}              (the CDR string length is corrupt, or the message is not a sensor_msgs/MagneticField)",
+            whole + 4,
+            data.len()
+        ));
+    }
     let f64_at = |o: usize| -> f64 {
         let b: [u8; 8] = p[o..o + 8].try_into().expect("8 bytes");
         if little { f64::from_le_bytes(b) } else { f64::from_be_bytes(b) }
@@ -632,5 +644,26 @@ mod tests {
         let mut buf = Vec::new();
         encode_magnetic_field(0, "imu", [1.0, 2.0, 3.0], &mut buf);
         assert!(decode_magnetic_field(&buf[..30], false).unwrap_err().contains("too short"));
+    }
+
+    /// A frame id whose declared length is off by a few bytes once read the vector from the
+    /// wrong offset, and the fit then called the garbage "samples lie in a plane".
+    #[test]
+    fn a_wrong_cdr_string_length_is_named() {
+        let mut buf = Vec::new();
+        encode_magnetic_field(0, "imu_link", [1.0, 2.0, 3.0], &mut buf);
+        for wrong in [1u32, 5, 8, 17, 40] {
+            let mut bad = buf.clone();
+            bad[12..16].copy_from_slice(&wrong.to_le_bytes());
+            let e = decode_magnetic_field(&bad, false).unwrap_err();
+            assert!(e.contains(&format!("frame id declares {wrong} bytes")) || e.contains("too short"), "{wrong}: {e}");
+        }
+        // The right length without its final NUL.
+        let mut bad = buf.clone();
+        bad[16 + 8] = b'x';
+        assert!(decode_magnetic_field(&bad, false).unwrap_err().contains("CDR string length is corrupt"));
+        // Padding to 8 bytes at the end is accepted.
+        buf.extend_from_slice(&[0; 4]);
+        assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, [1.0, 2.0, 3.0]);
     }
 }
