@@ -138,7 +138,7 @@ fn write_csv(path: &Path, log: &Log, calibrated: &[[f64; 3]]) -> Result<()> {
                 }
             }
         }
-        w.flush().with_context(|| format!("cannot write {}", path.display()))?;
+        w.flush()?;
     }
     file.commit()
 }

@@ -47,7 +47,7 @@ pub fn remove_temporaries_on_signal() {
 /// Writes `bytes` to `path` through a temporary file in the same directory.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut file = AtomicFile::create(path)?;
-    file.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    file.write_all(bytes)?;
     file.commit()
 }
 
@@ -127,18 +127,24 @@ impl AtomicFile {
     }
 }
 
+/// A write error that names the output (a full disk says which file it could not write, whichever
+/// writer, csv, mcap or plain, passes the error on).
+fn naming(path: &Path) -> impl Fn(std::io::Error) -> std::io::Error + '_ {
+    move |e| std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display()))
+}
+
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.out.as_mut().expect("not yet committed").write(buf)
+        self.out.as_mut().expect("not yet committed").write(buf).map_err(naming(&self.path))
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.out.as_mut().expect("not yet committed").flush()
+        self.out.as_mut().expect("not yet committed").flush().map_err(naming(&self.path))
     }
 }
 
 impl std::io::Seek for AtomicFile {
     fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
-        self.out.as_mut().expect("not yet committed").seek(pos)
+        self.out.as_mut().expect("not yet committed").seek(pos).map_err(naming(&self.path))
     }
 }
 

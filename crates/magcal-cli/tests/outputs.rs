@@ -131,3 +131,44 @@ fn an_interrupted_apply_leaves_the_old_output_and_no_temporary_file() {
         assert!(leftovers(&dir).is_empty(), "{signal}: {:?}", leftovers(&dir));
     }
 }
+
+/// A write that fails for want of room names the file it could not write, whichever writer (JSON,
+/// CSV, MCAP, HTML, firmware text) hit it, and leaves neither the output nor a temporary file.
+/// The shell's file-size limit (with SIGXFSZ ignored, so that the write fails instead of killing
+/// the process) stands in for a full disk: the same failed write, without mounting anything.
+#[test]
+fn a_write_that_does_not_fit_names_the_file() {
+    let (dir, log, cal) = workspace("full");
+    let bin = env!("CARGO_BIN_EXE_magcal-cli");
+    let (log, cal) = (log.to_str().unwrap(), cal.to_str().unwrap());
+    let cases: [(&str, Vec<&str>); 7] = [
+        ("out.json", vec!["calibrate", log, "--method", "network"]),
+        ("out.csv", vec!["apply", cal, log]),
+        ("out.mcap", vec!["apply", cal, log]),
+        ("out.html", vec!["report", log]),
+        ("sim.csv", vec!["simulate"]),
+        ("sim.mcap", vec!["simulate"]),
+        ("out.h", vec!["export", cal, "--as", "c-header"]),
+    ];
+    for (name, args) in cases {
+        let out_path = dir.join(name);
+        // 1 KiB blocks: every one of these outputs is larger than 1 KiB.
+        let out = Command::new("sh")
+            .arg("-c")
+            .arg(r#"trap '' XFSZ; ulimit -f 1; exec "$@""#)
+            .arg("sh")
+            .arg(bin)
+            .args(&args)
+            .args(["-o", out_path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        let last = err.lines().last().unwrap_or("");
+        assert_eq!(out.status.code(), Some(1), "{name}: {err}");
+        assert!(last.starts_with("magcal-cli: error: cannot write "), "{name}: {err}");
+        assert!(last.contains(out_path.to_str().unwrap()), "{name}: {err}");
+        assert_eq!(err.matches("cannot write").count(), 1, "{name}: {err}");
+        assert!(!out_path.exists(), "{name}: a partial output was left");
+        assert!(leftovers(&dir).is_empty(), "{name}: {:?}", leftovers(&dir));
+    }
+}

@@ -560,20 +560,23 @@ pub fn write(
 ) -> Result<()> {
     use std::collections::BTreeMap;
     let file = crate::output::AtomicFile::create(path)?;
-    let context = || format!("cannot write {}", path.display());
+    // The output's own write errors already name it (see `AtomicFile`); the writer's others do not.
+    let context = |e: mcap::McapError| match e {
+        mcap::McapError::Io(e) => anyhow::Error::new(e),
+        e => anyhow::Error::new(e).context(format!("cannot write {}", path.display())),
+    };
     let mut w = mcap::Writer::with_options(
         file,
         mcap::WriteOptions::new().profile("ros2").compression(Some(mcap::Compression::Zstd)),
     )
-    .with_context(context)?;
-    let field_schema = w
-        .add_schema("sensor_msgs/msg/MagneticField", "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes())
-        .with_context(context)?;
-    let field_ch = w.add_channel(field_schema, topic, "cdr", &BTreeMap::new()).with_context(context)?;
+    .map_err(context)?;
+    let field_schema =
+        w.add_schema("sensor_msgs/msg/MagneticField", "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).map_err(context)?;
+    let field_ch = w.add_channel(field_schema, topic, "cdr", &BTreeMap::new()).map_err(context)?;
     let magnitude_ch = match magnitude_topic {
         Some(t) => {
-            let schema = w.add_schema("std_msgs/msg/Float64", "ros2msg", b"float64 data\n").with_context(context)?;
-            Some(w.add_channel(schema, t, "cdr", &BTreeMap::new()).with_context(context)?)
+            let schema = w.add_schema("std_msgs/msg/Float64", "ros2msg", b"float64 data\n").map_err(context)?;
+            Some(w.add_channel(schema, t, "cdr", &BTreeMap::new()).map_err(context)?)
         }
         None => None,
     };
@@ -586,15 +589,15 @@ pub fn write(
             log_time: t as u64,
             publish_time: t as u64,
         };
-        w.write_to_known_channel(&header(field_ch), &buf).with_context(context)?;
+        w.write_to_known_channel(&header(field_ch), &buf).map_err(context)?;
         if let Some(ch) = magnitude_ch {
             let mut m = [0u8; 12];
             m[1] = 1; // CDR little-endian
             m[4..].copy_from_slice(&(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().to_le_bytes());
-            w.write_to_known_channel(&header(ch), &m).with_context(context)?;
+            w.write_to_known_channel(&header(ch), &m).map_err(context)?;
         }
     }
-    w.finish().with_context(context)?;
+    w.finish().map_err(context)?;
     w.into_inner().commit()
 }
 
