@@ -129,9 +129,9 @@ def calibrate(
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:
     """h_c = M (h_r - b) for one sample (shape (3,)) or many (shape (N, 3))."""
-    a = np.asarray(samples, dtype=np.float64)
+    a = np.asarray(samples)
     if a.shape == (3,):
-        one: np.ndarray = self._apply(a.reshape(1, 3))[0]
+        one: np.ndarray = self._apply(_samples(a.reshape(1, 3)))[0]
         return one
     return self._apply(_samples(a))
 

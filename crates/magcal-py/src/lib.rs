@@ -1,8 +1,9 @@
 //! Python bindings of magcal-core: the same calibration code the CLI and the firmware run.
 //!
 //! This module is thin on purpose: the pure-Python layer (`python/magcal/__init__.py`) checks
-//! shapes and converts dtypes; here arrays are read without copying (C or Fortran order), the
-//! GIL is released while the core works, and core errors become `magcal.CalibrationError`.
+//! shapes and converts dtypes; here arrays are copied while the GIL is held (another thread may
+//! resize them once it is released), the GIL is released while the core works, and core errors
+//! become `magcal.CalibrationError`.
 
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::metrics::COVERAGE_CELLS;
@@ -10,10 +11,10 @@ use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
     Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    Samples, Tolerance, filter,
+    Tolerance, filter,
 };
-use numpy::ndarray::{Array1, Array2, ArrayView2};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -30,66 +31,21 @@ fn core_err(e: magcal_core::Error) -> PyErr {
     CalibrationError::new_err(e.to_string())
 }
 
-/// An (N, 3) float64 array read in place, whatever its strides.
-struct View<'a>(ArrayView2<'a, f64>);
-
-impl Samples for View<'_> {
-    fn len(&self) -> usize {
-        self.0.nrows()
+/// The samples of an (N, 3) float64 array (any strides), copied while the GIL is held, row after
+/// row (`as_chunks::<3>` makes them triples). The work that follows runs without the GIL, when
+/// another thread may resize the array: numpy's `resize(refcheck=False)` frees its buffer under
+/// any reader, a buffer export included, so only a copy is safe (and the copy registers no
+/// borrow, which rust-numpy would fail to release once the buffer moved). It costs one pass over
+/// the samples (see the README's Python figures).
+fn copied(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<f64>> {
+    let shape = samples.shape();
+    if shape[1] != 3 {
+        return Err(PyValueError::new_err(format!("samples: expected shape (N, 3), got ({}, {})", shape[0], shape[1])));
     }
-    fn get(&self, i: usize) -> [f64; 3] {
-        let v = &self.0;
-        [v[[i, 0]], v[[i, 1]], v[[i, 2]]]
+    if samples.is_c_contiguous() {
+        return Ok(samples.to_vec()?);
     }
-}
-
-/// Runs `f` on the samples as a slice of triples when the array is C-contiguous (no copy), or
-/// as a strided view.
-fn with_samples<R>(view: ArrayView2<'_, f64>, f: impl FnOnce(&dyn SamplesDyn) -> R) -> R {
-    match view.as_slice() {
-        Some(flat) => f(&Slice(flat.as_chunks::<3>().0)),
-        None => f(&View(view)),
-    }
-}
-
-/// Object-safe access to both kinds of sample source.
-trait SamplesDyn: Sync {
-    fn calibrate(&self, o: &Options) -> Result<Calibration, magcal_core::Error>;
-    fn assess(&self, cal: &Calibration) -> magcal_core::Quality;
-    fn to_vec(&self) -> Vec<[f64; 3]>;
-    fn each(&self, f: &mut dyn FnMut([f64; 3]));
-}
-
-struct Slice<'a>(&'a [[f64; 3]]);
-
-impl SamplesDyn for Slice<'_> {
-    fn calibrate(&self, o: &Options) -> Result<Calibration, magcal_core::Error> {
-        magcal_core::calibrate_samples(self.0, o)
-    }
-    fn assess(&self, cal: &Calibration) -> magcal_core::Quality {
-        cal.assess_samples(self.0, None)
-    }
-    fn to_vec(&self) -> Vec<[f64; 3]> {
-        self.0.to_vec()
-    }
-    fn each(&self, f: &mut dyn FnMut([f64; 3])) {
-        self.0.iter().for_each(|&x| f(x));
-    }
-}
-
-impl SamplesDyn for View<'_> {
-    fn calibrate(&self, o: &Options) -> Result<Calibration, magcal_core::Error> {
-        magcal_core::calibrate_samples(self, o)
-    }
-    fn assess(&self, cal: &Calibration) -> magcal_core::Quality {
-        cal.assess_samples(self, None)
-    }
-    fn to_vec(&self) -> Vec<[f64; 3]> {
-        (0..Samples::len(self)).map(|i| self.get(i)).collect()
-    }
-    fn each(&self, f: &mut dyn FnMut([f64; 3])) {
-        (0..Samples::len(self)).for_each(|i| f(self.get(i)));
-    }
+    Ok(samples.to_owned_array().rows().into_iter().flat_map(|r| [r[0], r[1], r[2]]).collect())
 }
 
 /// A value as Python objects, through its JSON form (the same numbers as the JSON, to the bit).
@@ -229,20 +185,11 @@ impl PyCalibration {
     }
 
     /// h_c = M (h_r − b) for an (N, 3) float64 array; a new (N, 3) array.
-    fn _apply<'py>(&self, py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> Bound<'py, PyArray2<f64>> {
-        let view = samples.as_array();
+    fn _apply<'py>(&self, py: Python<'py>, samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let mut flat = copied(samples)?;
         let cal = self.cal;
-        let out = py.detach(|| {
-            let mut out = Array2::<f64>::zeros((view.nrows(), 3));
-            for (i, mut row) in out.rows_mut().into_iter().enumerate() {
-                let c = cal.apply([view[[i, 0]], view[[i, 1]], view[[i, 2]]]);
-                row[0] = c[0];
-                row[1] = c[1];
-                row[2] = c[2];
-            }
-            out
-        });
-        out.into_pyarray(py)
+        py.detach(|| flat.as_chunks_mut::<3>().0.iter_mut().for_each(|x| *x = cal.apply(*x)));
+        Ok(Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py))
     }
 
     /// The calibration JSON (the CLI's format, "magcal/1").
@@ -405,7 +352,7 @@ fn settings(
 #[pyo3(signature = (samples, method=None, options=None, units=None, force=false, validate=false))]
 fn _calibrate(
     py: Python<'_>,
-    samples: PyReadonlyArray2<'_, f64>,
+    samples: &Bound<'_, PyArray2<f64>>,
     method: Option<&Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
     units: Option<String>,
@@ -417,22 +364,11 @@ fn _calibrate(
         None => Method::default(),
     };
     let (geo, net) = settings(method, options, units.as_deref())?;
-    let view = samples.as_array();
+    let flat = copied(samples)?;
+    let samples = flat.as_chunks::<3>().0;
     let cal = match method {
-        Method::Ellipsoid => py.detach(|| with_samples(view, |s| s.calibrate(&geo))).map_err(core_err)?,
-        Method::Network => py
-            .detach(|| {
-                let owned;
-                let slice: &[[f64; 3]] = match view.as_slice() {
-                    Some(flat) => flat.as_chunks::<3>().0,
-                    None => {
-                        owned = View(view).to_vec();
-                        &owned
-                    }
-                };
-                network::calibrate(slice, &net, &mut |_| {})
-            })
-            .map_err(core_err)?,
+        Method::Ellipsoid => py.detach(|| magcal_core::calibrate(samples, &geo)).map_err(core_err)?,
+        Method::Network => py.detach(|| network::calibrate(samples, &net, &mut |_| {})).map_err(core_err)?,
         Method::Truth => {
             return Err(PyValueError::new_err(
                 "method=\"truth\" is the true calibration of a simulated sensor: expected \"ellipsoid\" or \"network\"",
@@ -455,15 +391,7 @@ fn _calibrate(
         }
         doc.network = Some(NetworkSettings::new(&net));
     } else if validate {
-        let owned;
-        let slice: &[[f64; 3]] = match view.as_slice() {
-            Some(flat) => flat.as_chunks::<3>().0,
-            None => {
-                owned = View(view).to_vec();
-                &owned
-            }
-        };
-        let v = py.detach(|| magcal_core::fit::cross_validate(slice, &geo, 5)).map_err(core_err)?;
+        let v = py.detach(|| magcal_core::fit::cross_validate(samples, &geo, 5)).map_err(core_err)?;
         doc.validation = Some(v);
     }
     Ok(PyCalibration { cal, doc })
@@ -471,11 +399,12 @@ fn _calibrate(
 
 /// Statistics of |h| of an (N, 3) array: count, mean, std, variance, ptp, rms_error (about the mean).
 #[pyfunction]
-fn _metrics<'py>(py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
-    let view = samples.as_array();
+fn _metrics<'py>(py: Python<'py>, samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Bound<'py, PyDict>> {
+    let flat = copied(samples)?;
+    let samples = flat.as_chunks::<3>().0;
     let m = py.detach(|| {
         let mut s = MagnitudeStats::new();
-        with_samples(view, |src| src.each(&mut |x| s.push_vector(x)));
+        samples.iter().for_each(|&x| s.push_vector(x));
         let mean = s.finish(0.0).mean;
         s.finish(mean)
     });
@@ -486,21 +415,19 @@ fn _metrics<'py>(py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResu
 /// without one, about the centre of a sphere fit to the samples.
 #[pyfunction]
 #[pyo3(signature = (samples, calibration=None))]
-fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Option<&PyCalibration>) -> PyResult<f64> {
-    let view = samples.as_array();
+fn _coverage(py: Python<'_>, samples: &Bound<'_, PyArray2<f64>>, calibration: Option<&PyCalibration>) -> PyResult<f64> {
+    let flat = copied(samples)?;
+    let samples = flat.as_chunks::<3>().0;
     let given = calibration.map(|c| c.cal);
     py.detach(|| {
-        with_samples(view, |src| {
-            let cal = match given {
-                Some(c) => c,
-                None => src.calibrate(&Options {
-                    fit: FitKind::Offset.into(),
-                    min_coverage: Some(0.0),
-                    ..Options::default()
-                })?,
-            };
-            Ok(src.assess(&cal).coverage)
-        })
+        let cal = match given {
+            Some(c) => c,
+            None => magcal_core::calibrate(
+                samples,
+                &Options { fit: FitKind::Offset.into(), min_coverage: Some(0.0), ..Options::default() },
+            )?,
+        };
+        Ok(cal.assess_samples(samples, None).coverage)
     })
     .map_err(core_err)
 }
@@ -511,34 +438,36 @@ fn _coverage(py: Python<'_>, samples: PyReadonlyArray2<'_, f64>, calibration: Op
 #[pyfunction]
 fn _coverage_cells(
     py: Python<'_>,
-    samples: PyReadonlyArray2<'_, f64>,
+    samples: &Bound<'_, PyArray2<f64>>,
     calibration: &PyCalibration,
-) -> (Vec<u32>, Vec<[f64; 4]>) {
-    let view = samples.as_array();
+) -> PyResult<(Vec<u32>, Vec<[f64; 4]>)> {
+    let flat = copied(samples)?;
+    let samples = flat.as_chunks::<3>().0;
     let cal = calibration.cal;
     let map = py.detach(|| {
         let mut map = CoverageMap::new();
-        with_samples(view, |src| src.each(&mut |x| map.push(cal.apply(x))));
+        samples.iter().for_each(|&x| map.push(cal.apply(x)));
         map
     });
     let bounds = (0..COVERAGE_CELLS).map(|i| map.grid().bounds(i)).collect();
-    (map.hits().to_vec(), bounds)
+    Ok((map.hits().to_vec(), bounds))
 }
 
 /// Moving average over `window` samples: (N − window + 1, 3).
 #[pyfunction]
 fn _moving_average<'py>(
     py: Python<'py>,
-    samples: PyReadonlyArray2<'py, f64>,
+    samples: &Bound<'py, PyArray2<f64>>,
     window: usize,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let view = samples.as_array();
+    filter::check_window(window, samples.shape()[0]).map_err(core_err)?;
+    let flat = copied(samples)?;
+    let samples = flat.as_chunks::<3>().0;
     let out = py
         .detach(|| {
-            filter::check_window(window, view.nrows())?;
             let mut avg = magcal_core::MovingAverage::new(window)?;
             let mut out = Vec::new();
-            with_samples(view, |src| src.each(&mut |x| out.extend(avg.push(x))));
+            samples.iter().for_each(|&x| out.extend(avg.push(x)));
             Ok::<_, magcal_core::Error>(out)
         })
         .map_err(core_err)?;
