@@ -26,15 +26,21 @@ pub fn text_log(data: &[u8]) {
         Some((c, body)) => (Some(c), body),
         None => (None, data),
     };
-    if let Ok(log) = log::text::parse_bytes(body.to_vec(), "fuzz input", columns) {
-        well_formed(&log);
+    for salvage in [false, true] {
+        let selection = Selection { columns: columns.map(str::to_owned), salvage, ..Selection::default() };
+        if let Ok(log) = log::text::parse_bytes(body.to_vec(), "fuzz input", &selection) {
+            well_formed(&log);
+        }
     }
 }
 
 /// The MCAP reader and its CDR / JSON message decoders.
 pub fn mcap_log(data: &[u8]) {
-    if let Ok(log) = log::mcap::read_bytes(data, "fuzz input", &Selection::default()) {
-        well_formed(&log);
+    for salvage in [false, true] {
+        let selection = Selection { salvage, ..Selection::default() };
+        if let Ok(log) = log::mcap::read_bytes(data, "fuzz input", &selection) {
+            well_formed(&log);
+        }
     }
 }
 

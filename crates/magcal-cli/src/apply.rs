@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
 
-use crate::log::{self, Log, mcap};
+use crate::log::{Log, mcap};
 use crate::output::AtomicFile;
 
 /// Options of `magcal-cli apply`.
@@ -46,7 +46,7 @@ pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, doc) = read_calibration(&args.calibration)?;
     let cal_units = doc.units.clone();
-    let log = log::read(&args.log, &args.select.selection(args.quiet))?;
+    let log = args.select.read(&args.log, args.quiet)?;
     if let (Some(a), Some(b)) = (&cal_units, &log.units)
         && a != b
     {

@@ -184,6 +184,10 @@ pub struct SelectArgs {
     /// recorded in the calibration and used by apply and export.
     #[arg(long)]
     units: Option<String>,
+    /// A file cut short (a crashed recording): use its complete records (MCAP) or lines (text)
+    /// and say what was dropped, instead of refusing it.
+    #[arg(long)]
+    salvage: bool,
 }
 
 impl SelectArgs {
@@ -195,7 +199,19 @@ impl SelectArgs {
             json_pointers: self.json_pointers.clone(),
             units: self.units.clone(),
             progress: !quiet,
+            salvage: self.salvage,
         }
+    }
+
+    /// Reads `path` with this selection; what `--salvage` dropped is said on stderr unless quiet.
+    pub fn read(&self, path: &std::path::Path, quiet: bool) -> Result<log::Log> {
+        let log = log::read(path, &self.selection(quiet))?;
+        if let Some(what) = &log.salvaged
+            && !quiet
+        {
+            let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {what}", path.display());
+        }
+        Ok(log)
     }
 }
 
@@ -310,7 +326,7 @@ impl CalibrateArgs {
 }
 
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let log = log::read(&args.log, &args.select.selection(args.quiet))?;
+    let log = args.select.read(&args.log, args.quiet)?;
     let name = args.log.display().to_string();
     let window = match args.window {
         None => 0,
@@ -372,6 +388,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
+    doc.warnings.extend(log.salvaged.clone());
     doc.validation = validation;
     doc.field_source = model.map(|m| m.1);
     if let Settings::Network(o) = &settings {

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, Options, metrics::COVERAGE_CELLS};
 use plotters::prelude::*;
 
-use crate::log::{self, Log};
+use crate::log::Log;
 
 /// Options of `magcal-cli report`.
 #[derive(clap::Args)]
@@ -56,7 +56,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     if args.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() != Some("html") {
         bail!("{}: expected an .html output file", args.output.display());
     }
-    let log = log::read(&args.log, &args.select.selection(args.quiet))?;
+    let log = args.select.read(&args.log, args.quiet)?;
     let name = args.log.display().to_string();
     // The calibration shown, what it is, and why it would be refused (a refused log is when the
     // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).

@@ -287,3 +287,64 @@ fn an_mcap_that_shrinks_while_it_is_read_never_kills_the_reader() {
         }
     }
 }
+
+/// The JSON of `calibrate FILE` with `args`, and its stderr.
+fn calibrate_json(path: &std::path::Path, args: &[&str]) -> (serde_json::Value, String) {
+    let out = cli().arg("calibrate").arg(path).args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{}: {err}", path.display());
+    (serde_json::from_slice(&out.stdout).unwrap(), err)
+}
+
+/// A recording cut mid-line (text) or mid-record (MCAP) is refused, naming --salvage; with it,
+/// the complete lines or records give the calibration of the file cut cleanly before the damage,
+/// and the warning (on stderr and in the JSON) says what was dropped.
+#[test]
+fn salvage_uses_the_complete_part_of_a_cut_file() {
+    let csv = std::fs::read(repo().join("data/sample.csv")).unwrap();
+    let mcap = std::fs::read(repo().join("data/sample.mcap")).unwrap();
+    // Cut points inside a line / inside a record, at several places. A line cut inside its last
+    // number still reads as a line (a file may lawfully end without a line end), so only
+    // --salvage, which drops whatever follows the last line end, is safe from it.
+    let cases: Vec<(&str, &[u8], usize, bool)> = vec![
+        ("csv", &csv, 200_003, true),
+        ("csv", &csv, 150_004, true),
+        ("csv", &csv, csv.len() - 2, false),
+        ("mcap", &mcap, 900_000, true),
+        ("mcap", &mcap, 1_500_000, true),
+        ("mcap", &mcap, mcap.len() - 5, true),
+    ];
+    for (i, (ext, bytes, cut, refused)) in cases.into_iter().enumerate() {
+        let path = scratch(&format!("cut{i}.{ext}"));
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        if refused {
+            assert_one_line_error(&cli().arg("calibrate").arg(&path).arg("-q").output().unwrap(), "--salvage");
+        }
+        let (salvaged, err) = calibrate_json(&path, &["--salvage"]);
+        let warning = err.lines().find(|l| l.contains("salvaged:")).unwrap_or_else(|| panic!("{err}"));
+        assert!(warning.starts_with("magcal-cli: warning: "), "{warning}");
+        let warnings = salvaged["warnings"].as_array().unwrap();
+        assert!(
+            warnings.iter().any(|w| w.as_str().unwrap().starts_with("salvaged: the file ends inside")),
+            "{warnings:?}"
+        );
+        // The file cut at the last complete line / record reads without --salvage, to the same calibration.
+        let clean_end = match ext {
+            "csv" => bytes[..cut].iter().rposition(|&b| b == b'\n').unwrap() + 1,
+            _ => {
+                let at: usize = warning.split(" at byte ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+                at
+            }
+        };
+        let clean = scratch(&format!("clean{i}.{ext}"));
+        std::fs::write(&clean, &bytes[..clean_end]).unwrap();
+        let (whole, _) = calibrate_json(&clean, &["-q"]);
+        for key in ["matrix", "offset", "field", "samples", "after"] {
+            assert_eq!(salvaged[key], whole[key], "{ext} cut at {cut}: {key}");
+        }
+    }
+    // Nothing complete to salvage: one line without a line end.
+    let path = scratch("one-line.csv");
+    std::fs::write(&path, b"1,2,3").unwrap();
+    assert_one_line_error(&cli().arg("calibrate").arg(&path).arg("--salvage").output().unwrap(), "nothing complete");
+}

@@ -56,29 +56,46 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// Walks the top-level records and checks what the reader would allocate for before it does:
 /// each record's length against the bytes that remain, and each chunk's declared sizes, CRC and
 /// inner record lengths (a damaged compressed chunk can still decompress, to garbage lengths). A
-/// file that ends at a record boundary (a crashed recording) passes.
-fn check_structure(map: &[u8], name: &str) -> Result<()> {
+/// file that ends at a record boundary (a crashed recording) passes. A file that ends inside a
+/// record is refused, or with `salvage` cut at that record's start: the returned length, with
+/// what was dropped (the whole file's length and None when it is complete).
+fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Option<String>)> {
     let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
     let mut at = mcap::MAGIC.len();
     let mut chunks = Vec::new();
+    let mut end = (map.len(), None);
     while at < map.len() {
         let rest = &map[at..];
         if rest == mcap::MAGIC {
             break;
         }
-        if rest.len() < 9 {
-            bail!(
-                "{name}: the file is truncated (it ends inside a record): a record header at byte {at}; expected a complete MCAP recording"
+        // A record that does not fit: its kind, and the bytes present of the bytes it declares.
+        let cut = if rest.len() < 9 {
+            Some(("record header", rest.len() as u64, 9))
+        } else {
+            let len = u64_at(rest, 1);
+            let kind = layout(rest[0]).map_or("record", |(kind, _)| kind);
+            (len > (rest.len() - 9) as u64).then_some((kind, rest.len() as u64, len.saturating_add(9)))
+        };
+        if let Some((kind, present, declared)) = cut {
+            if !salvage {
+                bail!(
+                    "{name}: the file is truncated (it ends inside a record): the {kind} at byte {at} declares {declared} bytes \
+                     where {present} remain (or its length is corrupt); expected a complete MCAP recording \
+                     (--salvage reads the complete records before it)"
+                );
+            }
+            let with = if kind == "chunk" { ", with the messages in it" } else { "" };
+            end = (
+                at,
+                Some(format!(
+                    "salvaged: the file ends inside the {kind} at byte {at} ({present} of its {declared} bytes present); \
+                     that {kind} is dropped{with}"
+                )),
             );
+            break;
         }
         let (op, len) = (rest[0], u64_at(rest, 1));
-        if len > (rest.len() - 9) as u64 {
-            bail!(
-                "{name}: the file is truncated (it ends inside a record): the record at byte {at} declares {len} bytes \
-                 where {} remain (or its length is corrupt); expected a complete MCAP recording",
-                rest.len() - 9
-            );
-        }
         let body = &rest[9..9 + len as usize];
         if let Err(what) = check_fields(op, body) {
             bail!("{name}: a record is corrupt ({what}, the record at byte {at}); expected a complete MCAP recording");
@@ -104,7 +121,7 @@ fn check_structure(map: &[u8], name: &str) -> Result<()> {
     });
     match failures.into_iter().flatten().next() {
         Some(e) => Err(e),
-        None => Ok(()),
+        None => Ok(end),
     }
 }
 
@@ -276,11 +293,13 @@ fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
 /// `check_structure`); should the mcap reader still fail on damage it does not expect (a
 /// panic), that is reported as corruption, never as a crash.
 pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
-    check_structure(map, name)?;
+    let (complete, salvaged) = check_structure(map, name, selection.salvage)?;
+    let map = &map[..complete];
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_checked(map, name, selection)));
     std::panic::set_hook(hook);
+    let result = result.map(|log| log.map(|log| Log { salvaged, ..log }));
     result.unwrap_or_else(|panic| {
         let why = panic
             .downcast_ref::<String>()
@@ -445,6 +464,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         // ROS messages carry tesla by convention; JSON channels say nothing.
         units: matches!(chosen.decoder, Some(Decoder::Cdr)).then(|| "T".to_string()),
         columns: fields,
+        salvaged: None,
         topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),
     })

@@ -25,6 +25,8 @@ pub struct Log {
     pub topic: Option<String>,
     /// The frame id of ROS messages, kept for the calibrated output.
     pub frame_id: Option<String>,
+    /// What `--salvage` dropped from a cut file, as a warning to show (None: nothing dropped).
+    pub salvaged: Option<String>,
 }
 
 impl Log {
@@ -54,6 +56,9 @@ pub struct Selection {
     pub units: Option<String>,
     /// Show a spinner on a terminal while reading.
     pub progress: bool,
+    /// Use the complete records (MCAP) or lines (text) of a file cut short, and say what was
+    /// dropped ([`Log::salvaged`]), instead of refusing it.
+    pub salvage: bool,
 }
 
 /// The most a log read from a stream (standard input, a pipe, a FIFO, a device) may hold: 1 GiB.
@@ -81,11 +86,7 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
     crate::output::register_input(path);
     let stdin = path.as_os_str() == "-";
     if !stdin && std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
-        return if mcap::is_mcap(path) {
-            mcap::read(path, selection)
-        } else {
-            text::read(path, selection.columns.as_deref())
-        };
+        return if mcap::is_mcap(path) { mcap::read(path, selection) } else { text::read(path, selection) };
     }
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {
@@ -96,7 +97,7 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
     if bytes.starts_with(::mcap::MAGIC) {
         mcap::read_bytes(&bytes, &name, selection)
     } else {
-        text::parse_bytes(bytes, &name, selection.columns.as_deref())
+        text::parse_bytes(bytes, &name, selection)
     }
 }
 

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
-use super::Log;
+use super::{Log, Selection};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Separator {
@@ -142,20 +142,39 @@ fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
     Ok(None)
 }
 
-/// Reads a log. `columns`, when given, names the three magnetometer columns by header name or
-/// 0-based number, comma-separated ("mx,my,mz" or "3,4,5").
-pub fn read(path: &Path, columns: Option<&str>) -> Result<Log> {
+/// Reads a log. `selection.columns`, when given, names the three magnetometer columns by header
+/// name or 0-based number, comma-separated ("mx,my,mz" or "3,4,5"); `selection.salvage` drops a
+/// last line the file does not end (a recording cut mid-line).
+pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse_bytes(bytes, &path.display().to_string(), columns)
+    parse_bytes(bytes, &path.display().to_string(), selection)
 }
 
 /// Parses a text log held in memory (`name` for messages).
-pub fn parse_bytes(bytes: Vec<u8>, name: &str, columns: Option<&str>) -> Result<Log> {
-    let text = String::from_utf8(bytes).map_err(|e| {
+pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
+    let mut text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!("{name}: not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())
     })?;
+    let mut salvaged = None;
+    if selection.salvage && !text.is_empty() && !text.ends_with('\n') {
+        // Whatever follows the last line end may be cut anywhere, even inside a number that still
+        // parses ("4812" cut to "48"), so it goes whole.
+        let Some(end) = text.rfind('\n') else {
+            bail!("{name}: --salvage: the file is one line without a line end: nothing complete to salvage")
+        };
+        let line = text[..end].lines().count() + 1;
+        let bytes = text.len() - end - 1;
+        salvaged = Some(format!(
+            "salvaged: the file ends inside line {line} (no line end); that line ({bytes} byte{}) is dropped",
+            if bytes == 1 { "" } else { "s" }
+        ));
+        text.truncate(end + 1);
+    }
     // A byte-order mark (spreadsheet exports write one) is not part of the first field.
-    parse(text.strip_prefix('\u{feff}').unwrap_or(&text), columns).with_context(|| name.to_string())
+    let mut log = parse(text.strip_prefix('\u{feff}').unwrap_or(&text), selection.columns.as_deref())
+        .with_context(|| name.to_string())?;
+    log.salvaged = salvaged;
+    Ok(log)
 }
 
 /// Parses the text of a log (see [`read`]).
@@ -231,7 +250,12 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let mut time_ns = time_col.map(|_| Vec::with_capacity(rows.len() - start));
     for r in &rows[start..] {
         if r.fields.len() != width {
-            bail!("line {}: expected {width} fields like the rows before, found {}", r.line, r.fields.len());
+            let cut = if r.line == rows.last().map_or(0, |l| l.line) && !text.ends_with('\n') {
+                " (the last line, without a line end: a cut recording? --salvage drops it)"
+            } else {
+                ""
+            };
+            bail!("line {}: expected {width} fields like the rows before, found {}{cut}", r.line, r.fields.len());
         }
         let mut v = [0.0; 3];
         for (k, &c) in chosen.iter().enumerate() {
@@ -260,6 +284,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
         columns: chosen.map(|c| names[c].clone()),
         topic: None,
         frame_id: None,
+        salvaged: None,
     })
 }
 
