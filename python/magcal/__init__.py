@@ -15,7 +15,8 @@ core runs here, in the ``magcal-cli`` command line and in firmware.
 
 from __future__ import annotations
 
-from typing import Any, Dict, NamedTuple, Optional, Union
+import os
+from typing import Any, Dict, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
@@ -26,11 +27,13 @@ __all__ = [
     "Calibration",
     "CalibrationError",
     "Calibrator",
+    "Log",
     "Simulation",
     "calibrate",
     "coverage",
     "metrics",
     "moving_average",
+    "read_log",
     "simulate",
     "__version__",
 ]
@@ -155,6 +158,52 @@ def moving_average(samples: Any, window: int) -> np.ndarray:
     if int(window) < 1:
         raise ValueError(f"window={window}: expected at least 1 sample")
     return _magcal._moving_average(_samples(samples), int(window))
+
+
+class Log(NamedTuple):
+    """A magnetometer log read by `read_log`: raw samples (N, 3) in the file's units, times (N,)
+    in seconds (None if the file has none), the units if the file or `units=` says them, the
+    three column or message-field names, the MCAP topic, what `salvage=True` dropped (None:
+    nothing), and a sample rate the file declares (Hz)."""
+
+    samples: np.ndarray
+    time: Optional[np.ndarray]
+    units: Optional[str]
+    columns: Tuple[str, str, str]
+    topic: Optional[str]
+    salvaged: Optional[str]
+    declared_rate: Optional[float]
+
+
+def read_log(
+    path: Union[str, "os.PathLike[str]"],
+    *,
+    columns: Optional[str] = None,
+    topic: Optional[str] = None,
+    json_pointers: Optional[str] = None,
+    units: Optional[str] = None,
+    salvage: bool = False,
+) -> Log:
+    """Read a log as ``magcal-cli`` reads it: MCAP (ROS 2 MagneticField in CDR, or JSON
+    channels) or delimited text with header detection. ``columns="mx,my,mz"`` (names or 0-based
+    numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
+    options; ``salvage=True`` uses the complete records or lines of a file cut short (a crashed
+    recording) and says in ``Log.salvaged`` what was dropped. Bad or cut files raise
+    `CalibrationError` with the CLI's message."""
+    try:
+        s, t, u, c, topic_read, salvaged, rate = _magcal._read_log(
+            os.fspath(path), columns, topic, json_pointers, units, salvage)
+    except CalibrationError as e:
+        # The readers' messages name the CLI's options; here they are keyword arguments.
+        message = str(e)
+        for flag, keyword in _READ_OPTIONS:
+            message = message.replace(flag, keyword)
+        raise CalibrationError(message) from None
+    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate)
+
+
+_READ_OPTIONS = [("--salvage", "salvage=True"), ("--columns", "columns="), ("--topic", "topic="),
+                 ("--json-pointers", "json_pointers="), ("--units", "units=")]
 
 
 class Simulation(NamedTuple):

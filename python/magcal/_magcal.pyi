@@ -7,7 +7,7 @@ import numpy.typing as npt
 
 __all__ = [
     "__version__", "CalibrationError", "Calibration", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
-    "_moving_average", "_simulate",
+    "_moving_average", "_simulate", "_read_log",
 ]
 
 __version__: str
@@ -100,3 +100,14 @@ def _moving_average(samples: npt.NDArray[np.float64], window: int) -> npt.NDArra
 def _simulate(
     settings: Optional[Dict[str, Any]] = None,
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], Calibration]: ...
+def _read_log(
+    path: Any,
+    columns: Optional[str] = None,
+    topic: Optional[str] = None,
+    json_pointers: Optional[str] = None,
+    units: Optional[str] = None,
+    salvage: bool = False,
+) -> Tuple[
+    npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
+    Optional[str], Optional[float],
+]: ...

@@ -475,6 +475,40 @@ fn _moving_average<'py>(
     Ok(Array2::from_shape_vec((out.len(), 3), flat).expect("rows of 3").into_pyarray(py))
 }
 
+/// What `_read_log` returns: samples (N, 3), times (N,) in seconds or None, units, the three
+/// column or field names, the MCAP topic, what `salvage` dropped, the declared sample rate.
+type LogParts<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Option<Bound<'py, PyArray1<f64>>>,
+    Option<String>,
+    [String; 3],
+    Option<String>,
+    Option<String>,
+    Option<f64>,
+);
+
+/// A magnetometer log read from a file by the CLI's readers (see `magcal.read_log`).
+#[pyfunction]
+#[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false))]
+fn _read_log<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    columns: Option<String>,
+    topic: Option<String>,
+    json_pointers: Option<String>,
+    units: Option<String>,
+    salvage: bool,
+) -> PyResult<LogParts<'py>> {
+    let selection = magcal_cli::log::Selection { columns, topic, json_pointers, units, progress: false, salvage };
+    let log = py
+        .detach(|| magcal_cli::log::read(&path, &selection))
+        .map_err(|e: anyhow::Error| CalibrationError::new_err(format!("{e:#}")))?;
+    let flat: Vec<f64> = log.samples.into_flattened();
+    let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
+    let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
+    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate))
+}
+
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).
 /// Settings left out (or None) take the core's defaults (`Scenario::DEFAULT`).
 #[pyfunction]
@@ -530,5 +564,6 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_coverage_cells, m)?)?;
     m.add_function(wrap_pyfunction!(_moving_average, m)?)?;
     m.add_function(wrap_pyfunction!(_simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(_read_log, m)?)?;
     Ok(())
 }
