@@ -89,6 +89,30 @@ proptest! {
     }
 
     #[test]
+    fn units_far_from_any_sensor_s_fit_as_well_or_are_refused(seed in 0u64..10_000, exp in -290i32..=290) {
+        // Powers of two up to 2^±290 (1e±87): inside the spread range the same model to 1e-8 (the
+        // determinant behind B once fell into subnormals near 1e50); outside it, refused by name.
+        let (samples, r) = case(seed, 400, 50.0);
+        let k = 2f64.powi(exp);
+        let scaled: Vec<[f64; 3]> = samples.iter().map(|x| [x[0] * k, x[1] * k, x[2] * k]).collect();
+        let a = calibrate(&samples, &Options::default()).unwrap();
+        let [low, high] = magcal_core::ellipsoid::SPREAD_RANGE;
+        match calibrate(&scaled, &Options::default()) {
+            Ok(b) => {
+                let a_in_k = Calibration { offset: a.offset.map(|v| v * k), field: a.field * k, ..a };
+                same_model(&a_in_k, &b, r * k, 1e-8)?;
+            }
+            Err(e) => {
+                prop_assert!(matches!(e, magcal_core::Error::OutOfRange { .. }), "{e}");
+                prop_assert!(!(low * 1e3..=high * 1e-3).contains(&(r * k)), "refused at radius {}: {e}", r * k);
+            }
+        }
+        if (low * 1e3..=high * 1e-3).contains(&(r * k)) {
+            prop_assert!(calibrate(&scaled, &Options::default()).is_ok(), "radius {}", r * k);
+        }
+    }
+
+    #[test]
     fn a_shift_moves_the_offset(seed in 0u64..10_000, dx in -100.0f64..100.0, dy in -100.0f64..100.0, dz in -100.0f64..100.0) {
         // Shifts up to 100 field radii.
         let (samples, r) = case(seed, 400, 50.0);

@@ -47,13 +47,22 @@ impl Ellipsoid {
     }
 
     /// Geometric mean of the semi-axes, det(A)^(−1/6): the radius of the sphere of equal volume.
+    /// A is scaled to unit trace first: det(A) itself goes as radius⁻⁶ and falls into the
+    /// subnormal range, losing digits, for radii beyond about 1e51 (or overflows below 1e-51).
     pub fn mean_radius(&self) -> f64 {
-        1.0 / math::sqrt(math::cbrt(mat3(self.shape).determinant()))
+        let a = mat3(self.shape);
+        let t = a.trace() / 3.0;
+        1.0 / math::sqrt(t * math::cbrt((a / t).determinant()))
     }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Power sums
+
+/// The RMS spread of samples (their units) the fit takes: its fourth powers, summed over up to
+/// 10⁹ samples, stay normal f64 numbers with room to spare (1e±280 against 1e±308), so
+/// the fit gives the same digits in any units inside this range (a test scales a log by 1e±60).
+pub const SPREAD_RANGE: [f64; 2] = [1e-70, 1e70];
 
 /// Number of monomials y₁ᵃ y₂ᵇ y₃ᶜ with a + b + c ≤ 4.
 const MOMENTS: usize = 35;
@@ -346,6 +355,9 @@ impl EllipsoidAccumulator {
     /// RMS spread.
     fn normalise(&self) -> Result<Normalised, Error> {
         let n = self.count as f64;
+        if !self.sums.iter().all(|s| s.is_finite()) {
+            return Err(Error::OutOfRange { spread: f64::INFINITY });
+        }
         let d = [self.sums[idx(1, 0, 0)] / n, self.sums[idx(0, 1, 0)] / n, self.sums[idx(0, 0, 1)] / n];
         let mut m = shift(&self.sums, [-d[0], -d[1], -d[2]]);
         let mean = [self.origin[0] + d[0], self.origin[1] + d[1], self.origin[2] + d[2]];
@@ -379,6 +391,9 @@ impl EllipsoidAccumulator {
         }
 
         let scale = math::sqrt(cov.trace());
+        if !(SPREAD_RANGE[0]..=SPREAD_RANGE[1]).contains(&scale) {
+            return Err(Error::OutOfRange { spread: scale });
+        }
         let inv = [
             1.0,
             1.0 / scale,

@@ -53,6 +53,13 @@ pub enum Error {
         /// RMS deviation of the distance from that centre, relative to the mean distance.
         spread: f64,
     },
+    /// The samples spread over more (or less) than the fit's fourth-power sums hold exactly in
+    /// f64 ([`crate::ellipsoid::SPREAD_RANGE`]): their units are far from any sensor's.
+    OutOfRange {
+        /// RMS spread of the samples about their mean, in their units (infinite when the sums
+        /// overflowed).
+        spread: f64,
+    },
     /// The numeric solver failed (should not happen on finite input; reported, never hidden).
     SolverFailed {
         /// Which step failed.
@@ -144,6 +151,13 @@ impl fmt::Display for Error {
                 coverage * 100.0,
                 spread * 100.0
             ),
+            Error::OutOfRange { spread } => {
+                let [low, high] = crate::ellipsoid::SPREAD_RANGE;
+                write!(
+                    f,
+                    "the samples spread over {spread:.1e} units, outside the {low:.0e} to {high:.0e} the fit computes exactly: rescale them (to nT or uT, say)"
+                )
+            }
             Error::SolverFailed { step } => write!(f, "numerical failure in {step}"),
             Error::InvalidOption { name, expected } => {
                 write!(f, "invalid option {name}: expected {expected}")

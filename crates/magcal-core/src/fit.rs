@@ -529,8 +529,11 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     };
     let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(kind)?, kept);
     let first = match make(&acc, None) {
-        // A few samples far out can own the power sums: set them aside and try again.
-        Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. })) if options.reject_outliers => {
+        // A few samples far out can own the power sums (or overflow them): set them aside and
+        // try again.
+        Err(e @ (Error::NotAnEllipsoid { .. } | Error::Degenerate { .. } | Error::OutOfRange { .. }))
+            if options.reject_outliers =>
+        {
             outliers::screen_gross(&samples, options.skip_repeats)
                 .and_then(|screened| make(&screened, None).ok())
                 .ok_or(e)
