@@ -98,12 +98,13 @@ def test_an_array_resized_by_another_thread_meanwhile_is_never_read_freed():
     # numpy's resize(refcheck=False) frees the buffer under any reader; the binding must have
     # copied it before releasing the GIL. A crash would kill the interpreter, hence a subprocess.
     script = textwrap.dedent("""
-        import threading, numpy as np, magcal
-        X = magcal.simulate(samples=150_000, seed=1).samples.copy()
+        import sys, threading, numpy as np, magcal
+        sys.setswitchinterval(1e-5)  # switch threads often: the race shows within a few calls
+        X = magcal.simulate(samples=50_000, seed=1).samples.copy()
         stop = False
         def resizer():
             while not stop:
-                for shape in ((10, 3), (150_000, 3)):
+                for shape in ((10, 3), (50_000, 3)):
                     X.resize(shape, refcheck=False)
         t = threading.Thread(target=resizer)
         t.start()
