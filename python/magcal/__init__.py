@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 def _samples(samples: Any, name: str = "samples") -> np.ndarray:
-    """An (N, 3) float64 view of `samples` (no copy for float64 arrays, C or F order)."""
+    """`samples` as an (N, 3) float64 array (converted from other numeric dtypes; the binding copies it)."""
     a = np.asarray(samples)
     if a.dtype != np.float64:
         if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):

@@ -44,8 +44,9 @@ struct ChannelData {
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let name = path.display().to_string();
     // Read into memory rather than mapped: a mapped file that another process truncates while
-    // it is read kills the reader with SIGBUS. A read costs one copy from the page cache (about
-    // 5 % of reading a 2,000,000-message file) and sees the file as it was, or a short file.
+    // it is read kills the reader with SIGBUS. A read costs one copy from the page cache (with
+    // the field checks, 0.76 → 0.86 s on a 2,000,000-message file) and sees the file as it was,
+    // or a short file.
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {name}"))?;
     read_bytes(&bytes, &name, selection)
 }
