@@ -77,6 +77,8 @@ def calibrate(
     units: Optional[str] = None,
     force: bool = False,
     validate: bool = False,
+    location: Union[None, str, Tuple[float, float], Tuple[float, float, float]] = None,
+    date: Optional[str] = None,
 ) -> Calibration:
     """Calibrate raw magnetometer samples.
 
@@ -84,8 +86,7 @@ def calibrate(
     None takes the core's default, the same as the CLI's (``magcal-cli calibrate --help`` shows
     them). An option of the other method only is an error.
 
-    samples: (N, 3) array of raw readings, any units (float64 is read without a copy; float32
-        and integer arrays are converted).
+    samples: (N, 3) array of raw readings, any units (any numeric dtype, order and strides).
     method: "ellipsoid" (the geometric fit, the default) or "network" (the paper's 3-3-3-3
         linear network).
     fit: "auto" (default: each kind is fitted and the one with the smallest predicted error over
@@ -112,6 +113,10 @@ def calibrate(
     force: return a calibration whose predicted error over the whole sphere is above the
         tolerance or unknown (the warning kept in ``warnings``) instead of refusing it, as the
         CLI's ``--force``.
+    location, date: B from the World Magnetic Model (WMM2025) at (lat, lon[, alt]) in degrees
+        and metres above the WGS 84 ellipsoid (or "lat,lon[,alt]"), on date "YYYY-MM-DD"
+        (default today, UTC), converted to ``units`` (which must be a field unit): the CLI's
+        ``--location`` and ``--date``, instead of ``field``. ``field_source`` says where B came from.
     validate: cross-validate in time order (the CLI's ``--validate``): the log cut into 5
         contiguous blocks, each judged by the calibration fitted on the others; in
         ``validation`` (ellipsoid method).
@@ -127,7 +132,9 @@ def calibrate(
         "validation": validation, "patience": patience, "rounds": rounds,
     }
     options = {k: v for k, v in given.items() if v is not None}
-    return _magcal._calibrate(_samples(samples), method, options, units, force, validate)
+    if location is not None and not isinstance(location, str):
+        location = ",".join(repr(float(v)) for v in location)
+    return _magcal._calibrate(_samples(samples), method, options, units, force, validate, location, date)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

@@ -77,6 +77,9 @@ class Calibration:
     @property
     def tolerance(self) -> Optional[float]:
         """The tolerance on the predicted RMS error it was judged against (samples' units)."""
+    @property
+    def field_source(self) -> Optional[str]:
+        """Where B came from when a geomagnetic model gave it (location=): model, place, date, value."""
     def apply(self, samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """h_c = M (h_r - b) for shape (3,) or (N, 3)."""
     def _apply(self, samples: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
@@ -89,7 +92,8 @@ class Calibration:
 
 def _calibrate(
     samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
-    units: Optional[str] = None, force: bool = False, validate: bool = False,
+    units: Optional[str] = None, force: bool = False, validate: bool = False, location: Optional[str] = None,
+    date: Optional[str] = None,
 ) -> Calibration: ...
 def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...

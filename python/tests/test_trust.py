@@ -5,6 +5,7 @@ CLI's."""
 import json
 import subprocess
 
+import numpy as np
 import pytest
 
 import magcal
@@ -75,3 +76,23 @@ def test_the_automatic_fit_says_why_and_validation_reports_held_out_figures(cap)
     assert magcal.calibrate(x, fit="full").selection is None
     with pytest.raises(ValueError):
         magcal.calibrate(x, method="network", epochs=2, validate=True)
+
+
+def test_location_gives_the_cli_s_field_and_its_source(root, cli):
+    log = magcal.read_log(root / "data/sample.mcap")
+    args = ["--location", "48.8566,2.3522,35", "--date", "2026-06-01"]
+    doc = json.loads(subprocess.run([cli, "calibrate", str(root / "data/sample.mcap"), "-q", *args],
+                                    capture_output=True, check=True).stdout)
+    for location in ((48.8566, 2.3522, 35), "48.8566,2.3522,35"):
+        cal = magcal.calibrate(log.samples, units=log.units, location=location, date="2026-06-01")
+        assert cal.field == doc["field"] and cal.field_source == doc["field_source"]
+        assert cal.field_source.startswith("World Magnetic Model 2025 at 48.8566°, 2.3522°, 35 m")
+        assert np.array_equal(cal.matrix, np.array(doc["matrix"]))
+    with pytest.raises(ValueError, match="field= and location= both"):
+        magcal.calibrate(log.samples, units=log.units, location=(0, 0), field=5e-5)
+    with pytest.raises(ValueError, match="give units="):
+        magcal.calibrate(log.samples, location=(0, 0))
+    with pytest.raises(ValueError, match="location="):
+        magcal.calibrate(log.samples, units="T", location="north")
+    with pytest.raises(ValueError, match="date= is the date for location="):
+        magcal.calibrate(log.samples, units="T", date="2026-06-01")

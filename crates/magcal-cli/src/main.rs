@@ -4,11 +4,10 @@
 
 mod apply;
 mod export;
-mod geomag;
 mod report;
 mod simulate;
 
-use magcal_cli::{log, output};
+use magcal_cli::{geomag, log, output};
 
 use std::io::Write;
 use std::path::PathBuf;

@@ -184,6 +184,12 @@ impl PyCalibration {
         self.doc.tolerance
     }
 
+    /// Where B came from when a geomagnetic model gave it (`location=`): model, place, date, value.
+    #[getter]
+    fn field_source(&self) -> Option<String> {
+        self.doc.field_source.clone()
+    }
+
     /// h_c = M (h_r − b) for an (N, 3) float64 array; a new (N, 3) array.
     fn _apply<'py>(&self, py: Python<'py>, samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let mut flat = copied(samples)?;
@@ -349,7 +355,8 @@ fn settings(
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
-#[pyo3(signature = (samples, method=None, options=None, units=None, force=false, validate=false))]
+#[pyo3(signature = (samples, method=None, options=None, units=None, force=false, validate=false, location=None, date=None))]
+#[allow(clippy::too_many_arguments)]
 fn _calibrate(
     py: Python<'_>,
     samples: &Bound<'_, PyArray2<f64>>,
@@ -358,12 +365,38 @@ fn _calibrate(
     units: Option<String>,
     force: bool,
     validate: bool,
+    location: Option<String>,
+    date: Option<String>,
 ) -> PyResult<PyCalibration> {
     let method = match method {
         Some(m) => parse::<Method>("method", m)?,
         None => Method::default(),
     };
-    let (geo, net) = settings(method, options, units.as_deref())?;
+    let (mut geo, mut net) = settings(method, options, units.as_deref())?;
+    // B from the World Magnetic Model, in the samples' units, as the CLI's --location.
+    let field_source = match location {
+        None if date.is_some() => {
+            return Err(PyValueError::new_err("date= is the date for location=: give location= too"));
+        }
+        None => None,
+        Some(_) if options.is_some_and(|o| o.contains("field").unwrap_or(false)) => {
+            return Err(PyValueError::new_err("field= and location= both give B: expected one of them"));
+        }
+        Some(location) => {
+            let named = |e: anyhow::Error| {
+                PyValueError::new_err(format!("{e:#}").replace("--location", "location=").replace("--date", "date="))
+            };
+            let m = magcal_cli::geomag::total_field(&location, date.as_deref()).map_err(named)?;
+            let tesla = units.as_deref().and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
+                    units.as_deref().unwrap_or("not given")
+                ))
+            })?;
+            (geo.field, net.field) = shared(FieldReference::Value(m.nanotesla * 1e-9 / tesla));
+            Some(m.source)
+        }
+    };
     let flat = copied(samples)?;
     let samples = flat.as_chunks::<3>().0;
     let cal = match method {
@@ -383,6 +416,7 @@ fn _calibrate(
         return Err(CalibrationError::new_err(format!("refused: {w} (force=True calibrates anyway)")));
     }
     let mut doc = CalibrationDocument::new(&cal, units);
+    doc.field_source = field_source;
     if method == Method::Network {
         if validate {
             return Err(PyValueError::new_err(
