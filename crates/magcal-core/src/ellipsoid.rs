@@ -356,7 +356,7 @@ impl EllipsoidAccumulator {
     fn normalise(&self) -> Result<Normalised, Error> {
         let n = self.count as f64;
         if !self.sums.iter().all(|s| s.is_finite()) {
-            return Err(Error::OutOfRange { spread: f64::INFINITY });
+            return Err(Error::OutOfRange { spread: f64::INFINITY, range: SPREAD_RANGE });
         }
         let d = [self.sums[idx(1, 0, 0)] / n, self.sums[idx(0, 1, 0)] / n, self.sums[idx(0, 0, 1)] / n];
         let mut m = shift(&self.sums, [-d[0], -d[1], -d[2]]);
@@ -392,7 +392,7 @@ impl EllipsoidAccumulator {
 
         let scale = math::sqrt(cov.trace());
         if !(SPREAD_RANGE[0]..=SPREAD_RANGE[1]).contains(&scale) {
-            return Err(Error::OutOfRange { spread: scale });
+            return Err(Error::OutOfRange { spread: scale, range: SPREAD_RANGE });
         }
         let inv = [
             1.0,

@@ -59,6 +59,8 @@ pub enum Error {
         /// RMS spread of the samples about their mean, in their units (infinite when the sums
         /// overflowed).
         spread: f64,
+        /// The spreads the fit takes, [low, high].
+        range: [f64; 2],
     },
     /// The numeric solver failed (should not happen on finite input; reported, never hidden).
     SolverFailed {
@@ -151,8 +153,7 @@ impl fmt::Display for Error {
                 coverage * 100.0,
                 spread * 100.0
             ),
-            Error::OutOfRange { spread } => {
-                let [low, high] = crate::ellipsoid::SPREAD_RANGE;
+            Error::OutOfRange { spread, range: [low, high] } => {
                 write!(
                     f,
                     "the samples spread over {spread:.1e} units, outside the {low:.0e} to {high:.0e} the fit computes exactly: rescale them (to nT or uT, say)"
