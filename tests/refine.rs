@@ -71,7 +71,8 @@ fn refinement_keeps_the_fit_kind_and_the_same_bits_on_every_path() {
                 assert!(m[0][1] == 0.0 && m[0][2] == 0.0 && m[1][2] == 0.0 && m[0][0] == m[1][1] && m[1][1] == m[2][2])
             }
             FitKind::Diagonal => assert!(m[0][1] == 0.0 && m[0][2] == 0.0 && m[1][2] == 0.0),
-            FitKind::Full => assert!(m[1][0] == 0.0 && m[2][0] == 0.0 && m[2][1] == 0.0),
+            // The default form: symmetric (the sensor's frame kept).
+            FitKind::Full => assert!(m[0][1] == m[1][0] && m[0][2] == m[2][0] && m[1][2] == m[2][1], "{m:?}"),
         }
     }
 }

@@ -31,16 +31,18 @@ fn full_fit_reaches_the_noise_at_full_coverage() {
 #[test]
 fn cholesky_and_symmetric_give_the_same_magnitudes() {
     let samples = fluxgate_run(7, SIGMA, 1.0, 5_000).1.samples;
-    let a = calibrate(&samples, &Options::default()).unwrap();
-    let b = calibrate(&samples, &Options { matrix: MatrixForm::Symmetric, ..Options::default() }).unwrap();
+    let a = calibrate(&samples, &Options { matrix: MatrixForm::Cholesky, ..Options::default() }).unwrap();
+    let b = calibrate(&samples, &Options::default()).unwrap();
+    assert_eq!(Options::default().matrix, MatrixForm::Symmetric, "the sensor's frame is kept by default");
     for x in samples.iter().step_by(97) {
         let (ha, hb) = (a.apply(*x), b.apply(*x));
         let (na, nb) = (ha.iter().map(|v| v * v).sum::<f64>().sqrt(), hb.iter().map(|v| v * v).sum::<f64>().sqrt());
         assert!((na - nb).abs() < 1e-9 * FIELD);
     }
-    // Cholesky's M is upper triangular, the symmetric one symmetric.
+    // Cholesky's M is upper triangular, the symmetric one symmetric to the bit.
     assert!(a.matrix[1][0] == 0.0 && a.matrix[2][0] == 0.0 && a.matrix[2][1] == 0.0);
-    assert!((b.matrix[0][1] - b.matrix[1][0]).abs() < 1e-12 && (b.matrix[0][2] - b.matrix[2][0]).abs() < 1e-12);
+    let m = b.matrix;
+    assert!(m[0][1] == m[1][0] && m[0][2] == m[2][0] && m[1][2] == m[2][1], "{m:?}");
 }
 
 #[test]

@@ -79,7 +79,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__apply)
-            opts="-o -q -h --columns --topic --json-pointers --units --rate --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --salvage --rate --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -121,7 +121,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -395,7 +395,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__report)
-            opts="-o -q -h --columns --topic --json-pointers --units --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --salvage --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0

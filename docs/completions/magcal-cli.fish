@@ -43,7 +43,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l tole
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l location -d 'B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the total field; needs the log\'s units (T, uT, nT, G, ...). Instead of --field' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l date -d 'The date for --location, YYYY-MM-DD (default: today, UTC)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: upper-triangular (cholesky) or symmetric (minimal rotation) [default: cholesky]' -r -f -a "cholesky\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: upper-triangular (cholesky) or symmetric (minimal rotation) [default: symmetric]' -r -f -a "cholesky\t''
 symmetric\t''"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to the nearest whole number of samples (at least 1). Needs a rate. Default: none' -r
@@ -69,6 +69,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l vali
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validate -d 'Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in the summary and the JSON\'s `validation`, beside the in-sample figures'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the predicted error over the whole sphere is above the tolerance or unknown (the warning is kept in the JSON)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
@@ -81,6 +82,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l json-poi
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l rate -d 'Sample rate in Hz, for MCAP time stamps when the log has no times' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s o -l output -d 'Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude)' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s q -l quiet -d 'No messages on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
@@ -88,6 +90,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l topic -
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s o -l output -d 'Output HTML file' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s q -l quiet -d 'No messages on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l as -d 'The form to write' -r -f -a "c-header\t'C header: MAGCAL_MATRIX, MAGCAL_OFFSET, MAGCAL_FIELD and an inline apply function'

@@ -94,7 +94,8 @@ def calibrate(
         (ellipsoid method).
     field: the radius B: "mean-radius" (default: the fitted ellipsoid's mean radius), "median"
         (the median of the raw norms, the paper's choice), or a number in the samples' units.
-    matrix: "cholesky" (default) or "symmetric" (ellipsoid method).
+    matrix: "symmetric" (default: the sensor's frame kept) or "cholesky" (upper triangular; turns
+        the frame, the same magnitudes) (ellipsoid method).
     rate, window: a moving average of `window` seconds at `rate` Hz before fitting, rounded to
         the nearest whole number of samples (at least 1).
     min_coverage: coverage (0..1) below which the low-coverage warning is raised (default per

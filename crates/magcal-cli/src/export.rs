@@ -113,9 +113,28 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
         Form::Json => doc.to_json()?,
         Form::Ardupilot | Form::Px4 => {
             let Some(k) = to_gauss(units) else {
-                bail!("{source}: units {u:?} cannot be converted to gauss; calibrate a log in T, uT, nT, G or mG");
+                match units {
+                    None => bail!(
+                        "{source}: the calibration has no units (its log did not say them), so it cannot be converted to \
+                         gauss for the firmware: calibrate again with --units (T, uT, nT, G or mG) or from a log whose header names them"
+                    ),
+                    Some(u) => bail!(
+                        "{source}: units {u:?} cannot be converted to gauss for the firmware: expected a field unit \
+                         (T, uT, nT, G or mG); counts need the sensor's scale first"
+                    ),
+                }
             };
             let s = symmetric(m);
+            // The firmware's symmetric S is M itself when M is symmetric (the default form):
+            // then the vectors are the same, else only the magnitudes (the frames differ by a rotation).
+            let same_frame =
+                (0..3).all(|i| (0..3).all(|j| (s[i][j] - m[i][j]).abs() <= 1e-12 * s[i][i].abs().max(s[j][j].abs())));
+            let frame = if same_frame {
+                "M is symmetric, so these parameters give the same vectors"
+            } else {
+                "M is not symmetric (--matrix cholesky, or the network): these parameters give the same magnitudes, \
+                 but vectors turned by a rotation of the frame; calibrate with --matrix symmetric for the same vectors"
+            };
             // The parameters take a matrix near identity: move its scale into COMPASS_SCALE (ArduPilot)
             // or leave the sensor's average gain (PX4 has no scale), |det| = 1.
             let det = Matrix3::from_fn(|i, j| s[i][j]).determinant().cbrt();
@@ -133,7 +152,7 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
                     "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
                      # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\
                      # so OFS = -b (in milligauss), S = the symmetric form of M with det 1, SCALE = det(M)^(1/3).\n\
-                     # Same magnitudes as {convention}.\n\
+                     # Against {convention}: {frame}.\n\
                      COMPASS_OFS_X {}\nCOMPASS_OFS_Y {}\nCOMPASS_OFS_Z {}\n\
                      COMPASS_DIA_X {}\nCOMPASS_DIA_Y {}\nCOMPASS_DIA_Z {}\n\
                      COMPASS_ODI_X {}\nCOMPASS_ODI_Y {}\nCOMPASS_ODI_Z {}\nCOMPASS_SCALE {}\n",
@@ -146,7 +165,7 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
                      # PX4 SUBTRACTS its offsets and applies a symmetric matrix: corrected = S (raw - OFF),\n\
                      # so OFF = b (in gauss) and S = the symmetric form of M scaled to det 1: PX4 keeps the\n\
                      # sensor's average gain, so its |h_c| is magcal's divided by det(M)^(1/3) = {}.\n\
-                     # Same directions as {convention}.\n\
+                     # Against {convention}: {frame}, up to that factor.\n\
                      1\t1\tCAL_MAG0_XOFF\t{}\t9\n1\t1\tCAL_MAG0_YOFF\t{}\t9\n1\t1\tCAL_MAG0_ZOFF\t{}\t9\n\
                      1\t1\tCAL_MAG0_XSCALE\t{}\t9\n1\t1\tCAL_MAG0_YSCALE\t{}\t9\n1\t1\tCAL_MAG0_ZSCALE\t{}\t9\n\
                      1\t1\tCAL_MAG0_XODIAG\t{}\t9\n1\t1\tCAL_MAG0_YODIAG\t{}\t9\n1\t1\tCAL_MAG0_ZODIAG\t{}\t9\n",

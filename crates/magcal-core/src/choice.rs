@@ -277,10 +277,13 @@ fn decade(units: &str) -> Option<i32> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum MatrixForm {
     /// Upper-triangular M from the Cholesky factor of the ellipsoid's shape matrix. Keeps the
-    /// sensor's x axis and the x-y plane. The default.
-    #[default]
+    /// sensor's x axis and the x-y plane, but turns the other axes by the soft iron's skew (2.5°
+    /// on the shipped sample): the same |h_c|, fine for a scalar survey, not for a heading.
     Cholesky,
-    /// Symmetric M = B A^½ (the paper's M = S⁻¹R′ with the smallest rotation).
+    /// Symmetric M = B A^½ (the paper's M = S⁻¹R′ with the smallest rotation): the calibrated
+    /// vectors stay in the sensor's frame, as ArduPilot, PX4, MATLAB's `magcal` and Fusion
+    /// expect. The default.
+    #[default]
     Symmetric,
 }
 

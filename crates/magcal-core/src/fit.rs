@@ -21,8 +21,8 @@ use crate::quality::{self, Assessment, Warning};
 use crate::refine::{self, Refinement};
 use crate::uncertainty::{self, Uncertainty};
 
-/// Settings of the geometric calibration. `Options::default()` is a full fit with Cholesky M
-/// onto the mean radius, no averaging, repeats skipped, outliers left out, refinement when it
+/// Settings of the geometric calibration. `Options::default()` is the automatic fit kind with a
+/// symmetric M (the sensor's frame kept) onto the mean radius, no averaging, repeats skipped, outliers left out, refinement when it
 /// can matter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -30,7 +30,7 @@ pub struct Options {
     /// fitted and the one with the smallest predicted error over the whole sphere kept
     /// (its statistical error and lack of fit; [`quality::FitSelection`] keeps every kind's figures).
     pub fit: FitChoice,
-    /// Form of M. Default [`MatrixForm::Cholesky`].
+    /// Form of M. Default [`MatrixForm::Symmetric`].
     pub matrix: MatrixForm,
     /// Reference field B. Default [`FieldReference::MeanRadius`].
     pub field: FieldReference,
@@ -68,7 +68,7 @@ impl Options {
     /// The defaults, as a constant (the front ends show them in their help).
     pub const DEFAULT: Self = Self {
         fit: FitChoice::Auto,
-        matrix: MatrixForm::Cholesky,
+        matrix: MatrixForm::Symmetric,
         field: FieldReference::MeanRadius,
         window: 0,
         skip_repeats: true,

@@ -57,7 +57,9 @@ impl Calibration {
             MatrixForm::Symmetric => {
                 let eig = SymmetricEigen::new(a);
                 let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));
-                eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose()
+                let s = eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose();
+                // Symmetric to the last bit, not only to rounding.
+                (s + s.transpose()) * 0.5
             }
         };
         let m = unit * field;
