@@ -1,0 +1,211 @@
+//! Every export of one calibration gives the same calibrated vectors: the C header compiled by the
+//! system's C compiler and the Rust constants by rustc, both run; the MATLAB form, the ArduPilot
+//! and the PX4 parameter sets applied with the firmware's own formulas, in their order and units.
+
+mod common;
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use common::{repo, run, scratch};
+
+/// The default calibration of the sample MCAP (tesla), its JSON path, M, b and B.
+fn calibration() -> (std::path::PathBuf, [[f64; 3]; 3], [f64; 3], f64) {
+    let path = scratch("export-cal.json");
+    let out =
+        run(&["calibrate", repo().join("data/sample.mcap").to_str().unwrap(), "-q", "-o", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let num = |v: &serde_json::Value| v.as_f64().unwrap();
+    let m = core::array::from_fn(|i| core::array::from_fn(|j| num(&doc["matrix"][i][j])));
+    let b = core::array::from_fn(|i| num(&doc["offset"][i]));
+    (path, m, b, num(&doc["field"]))
+}
+
+/// Raw readings that calibrate to B along 26 directions spread over the sphere, and those vectors.
+fn readings(m: &[[f64; 3]; 3], b: &[f64; 3], field: f64) -> Vec<([f64; 3], [f64; 3])> {
+    let inverse = nalgebra::Matrix3::from_fn(|i, j| m[i][j]).try_inverse().unwrap();
+    let mut out = Vec::new();
+    for x in [-1.0, 0.0, 1.0] {
+        for y in [-1.0, 0.0, 1.0] {
+            for z in [-1.0f64, 0.0, 1.0] {
+                let n = (x * x + y * y + z * z).sqrt();
+                if n == 0.0 {
+                    continue;
+                }
+                let h = nalgebra::Vector3::new(x, y, z) * (field / n);
+                let raw = inverse * h + nalgebra::Vector3::from(*b);
+                out.push(([raw[0], raw[1], raw[2]], [h[0], h[1], h[2]]));
+            }
+        }
+    }
+    out
+}
+
+fn export(cal: &std::path::Path, form: &str) -> String {
+    let out = run(&["export", cal.to_str().unwrap(), "--as", form]);
+    assert!(out.status.success(), "{form}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs `program` with the raw readings on stdin (one "x y z" per line); its output lines as vectors.
+fn run_program(program: &std::path::Path, raws: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let mut child = Command::new(program).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+    let input: String = raws.iter().map(|r| format!("{:e} {:e} {:e}\n", r[0], r[1], r[2])).collect();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|s| s.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+/// `got` equals `want` to `rel` of `scale` per component.
+fn close(form: &str, got: &[[f64; 3]], want: &[[f64; 3]], scale: f64, rel: f64) {
+    assert_eq!(got.len(), want.len(), "{form}");
+    for (g, w) in got.iter().zip(want) {
+        for k in 0..3 {
+            assert!((g[k] - w[k]).abs() <= rel * scale, "{form}: got {g:?}, want {w:?}");
+        }
+    }
+}
+
+/// The value of `name` in a parameter file (`NAME value` or QGroundControl's tab-separated rows).
+fn param(text: &str, name: &str) -> f64 {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            let i = f.iter().position(|x| *x == name)?;
+            f.get(i + 1)?.parse().ok()
+        })
+        .unwrap_or_else(|| panic!("{name} missing"))
+}
+
+#[test]
+fn the_c_header_compiles_and_gives_m_times_h_minus_b() {
+    let Ok(cc) = Command::new("cc").arg("--version").output() else {
+        eprintln!("no C compiler (cc) here: the C header is checked by text only");
+        return;
+    };
+    assert!(cc.status.success());
+    let (cal, m, b, field) = calibration();
+    let cases = readings(&m, &b, field);
+    let dir = scratch("c-export");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("magcal.h"), export(&cal, "c-header")).unwrap();
+    std::fs::write(
+        dir.join("main.c"),
+        "#include <stdio.h>\n#include \"magcal.h\"\nint main(void) {\n  double raw[3], out[3];\n\
+         while (scanf(\"%lf %lf %lf\", &raw[0], &raw[1], &raw[2]) == 3) {\n    magcal_apply(raw, out);\n\
+         printf(\"%.17g %.17g %.17g\\n\", out[0], out[1], out[2]);\n  }\n  return 0;\n}\n",
+    )
+    .unwrap();
+    let exe = dir.join("apply-c");
+    let built = Command::new("cc")
+        .args(["-std=c99", "-Wall", "-Werror", "-O2", "-o"])
+        .arg(&exe)
+        .arg(dir.join("main.c"))
+        .output()
+        .unwrap();
+    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
+    let raws: Vec<_> = cases.iter().map(|c| c.0).collect();
+    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
+    close("C", &run_program(&exe, &raws), &want, field, 1e-12);
+}
+
+#[test]
+fn the_rust_constants_compile_and_give_m_times_h_minus_b() {
+    let (cal, m, b, field) = calibration();
+    let cases = readings(&m, &b, field);
+    let dir = scratch("rust-export");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("calibration.rs"), export(&cal, "rust")).unwrap();
+    std::fs::write(
+        dir.join("main.rs"),
+        "#![deny(warnings)]\nmod calibration { include!(\"calibration.rs\"); }\nuse std::io::BufRead;\nfn main() {\n\
+         for line in std::io::stdin().lock().lines() {\n    let v: Vec<f64> = line.unwrap().split_whitespace().map(|s| s.parse().unwrap()).collect();\n\
+         let c = calibration::apply([v[0], v[1], v[2]]);\n    println!(\"{:e} {:e} {:e}\", c[0], c[1], c[2]);\n  }\n\
+         let _ = (calibration::MATRIX, calibration::OFFSET, calibration::FIELD);\n}\n",
+    )
+    .unwrap();
+    let exe = dir.join("apply-rust");
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let built = Command::new(rustc)
+        .args(["--edition", "2021", "-O", "-o"])
+        .arg(&exe)
+        .arg(dir.join("main.rs"))
+        .output()
+        .unwrap();
+    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
+    let raws: Vec<_> = cases.iter().map(|c| c.0).collect();
+    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
+    close("Rust", &run_program(&exe, &raws), &want, field, 1e-12);
+}
+
+#[test]
+fn matlab_ardupilot_and_px4_give_the_same_vectors_by_their_own_formulas() {
+    let (cal, m, b, field) = calibration();
+    let cases = readings(&m, &b, field);
+    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
+
+    // MATLAB's row-vector convention: C = (D - b) * A.
+    let text = export(&cal, "matlab");
+    let numbers = |key: &str| -> Vec<f64> {
+        let line = text.lines().find(|l| l.starts_with(key)).unwrap();
+        let inner = line.split('[').nth(1).unwrap().split(']').next().unwrap();
+        inner.split([' ', ';', ',']).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect()
+    };
+    let (a, off) = (numbers("A ="), numbers("b ="));
+    let matlab: Vec<[f64; 3]> = cases
+        .iter()
+        .map(|(raw, _)| core::array::from_fn(|j| (0..3).map(|i| (raw[i] - off[i]) * a[3 * i + j]).sum()))
+        .collect();
+    close("MATLAB", &matlab, &want, field, 1e-12);
+
+    // ArduPilot, in milligauss: mag += OFS; mag = SCALE * S * mag, S symmetric from DIA and ODI
+    // (ODI_X the xy element, ODI_Y xz, ODI_Z yz). The parameters are floats on the vehicle.
+    let p = export(&cal, "ardupilot");
+    let f = |name: &str| param(&p, name) as f32 as f64;
+    let s = [
+        [f("COMPASS_DIA_X"), f("COMPASS_ODI_X"), f("COMPASS_ODI_Y")],
+        [f("COMPASS_ODI_X"), f("COMPASS_DIA_Y"), f("COMPASS_ODI_Z")],
+        [f("COMPASS_ODI_Y"), f("COMPASS_ODI_Z"), f("COMPASS_DIA_Z")],
+    ];
+    let ofs = [f("COMPASS_OFS_X"), f("COMPASS_OFS_Y"), f("COMPASS_OFS_Z")];
+    let mg = 1e7; // milligauss per tesla
+    let ardupilot: Vec<[f64; 3]> = cases
+        .iter()
+        .map(|(raw, _)| {
+            let y: [f64; 3] = core::array::from_fn(|i| raw[i] * mg + ofs[i]);
+            core::array::from_fn(|i| f("COMPASS_SCALE") * (0..3).map(|j| s[i][j] * y[j]).sum::<f64>() / mg)
+        })
+        .collect();
+    close("ArduPilot", &ardupilot, &want, field, 1e-6);
+
+    // PX4, in gauss: corrected = S (raw - OFF), S symmetric from SCALE and ODIAG (X the xy
+    // element, Y xz, Z yz), det S = 1: magcal's vectors divided by det(M)^(1/3).
+    let p = export(&cal, "px4");
+    let f = |name: &str| param(&p, name) as f32 as f64;
+    let s = [
+        [f("CAL_MAG0_XSCALE"), f("CAL_MAG0_XODIAG"), f("CAL_MAG0_YODIAG")],
+        [f("CAL_MAG0_XODIAG"), f("CAL_MAG0_YSCALE"), f("CAL_MAG0_ZODIAG")],
+        [f("CAL_MAG0_YODIAG"), f("CAL_MAG0_ZODIAG"), f("CAL_MAG0_ZSCALE")],
+    ];
+    let off = [f("CAL_MAG0_XOFF"), f("CAL_MAG0_YOFF"), f("CAL_MAG0_ZOFF")];
+    let det = nalgebra::Matrix3::from_fn(|i, j| m[i][j]).determinant().cbrt();
+    let gauss = 1e4;
+    let px4: Vec<[f64; 3]> = cases
+        .iter()
+        .map(|(raw, _)| {
+            let y: [f64; 3] = core::array::from_fn(|i| raw[i] * gauss - off[i]);
+            core::array::from_fn(|i| det * (0..3).map(|j| s[i][j] * y[j]).sum::<f64>() / gauss)
+        })
+        .collect();
+    close("PX4", &px4, &want, field, 1e-6);
+}
