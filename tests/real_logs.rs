@@ -25,6 +25,10 @@ fn calibrate_files_reach_the_reference_cv() {
         // The reference is rounded to 0.01 %: allow that rounding on top of the 2 %.
         assert!(cv <= cv_ref * 1.02 + 0.00005, "{}: cv {cv} against {cv_ref}", log.file);
         assert!(q.warnings.is_empty(), "{}: {:?}", log.file, q.warnings);
+        // The default M keeps the sensor's frame: symmetric to the bit, so no rotation from the
+        // minimum-rotation form.
+        let m = cal.matrix;
+        assert!(m[0][1] == m[1][0] && m[0][2] == m[2][0] && m[1][2] == m[2][1], "{}: {m:?}", log.file);
     }
 }
 
