@@ -257,7 +257,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__export)
-            opts="-o -h --as --output --help"
+            opts="-o -h --as --output --device-id --system-id --component-id --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -272,6 +272,18 @@ _magcal__cli() {
                     return 0
                     ;;
                 -o)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --device-id)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --system-id)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --component-id)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

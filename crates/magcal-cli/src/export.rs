@@ -22,7 +22,32 @@ pub struct ExportArgs {
     /// Write here instead of stdout.
     #[arg(short, long)]
     output: Option<PathBuf>,
+    /// ArduPilot and PX4: the compass's device id (COMPASS_DEV_ID, CAL_MAG0_ID), so the
+    /// firmware applies the parameters to that compass only (default: not written).
+    #[arg(long)]
+    device_id: Option<u32>,
+    /// PX4: the vehicle's MAVLink system id in the QGroundControl file (QGroundControl refuses a
+    /// whole file whose system id is not the vehicle's).
+    #[arg(long, default_value_t = 1)]
+    system_id: u8,
+    /// PX4: the MAVLink component id in the QGroundControl file.
+    #[arg(long, default_value_t = 1)]
+    component_id: u8,
 }
+
+/// What a firmware export needs beyond the calibration.
+#[derive(Clone, Copy)]
+struct Target {
+    device_id: Option<u32>,
+    system_id: u8,
+    component_id: u8,
+}
+
+/// ArduPilot refuses offsets beyond COMPASS_OFFS_MAX (1800 mG by default) on any axis, and a
+/// soft-iron matrix with a diagonal element outside 0.2..5 or an off-diagonal beyond ±1.
+const ARDUPILOT_OFFSET_MAX_MG: f64 = 1800.0;
+/// PX4 warns of an offset beyond 1.3 G on any axis (a compass too close to iron or current).
+const PX4_OFFSET_WARN_G: f64 = 1.3;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Form {
@@ -66,14 +91,18 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 /// Runs `export`.
 pub fn run(args: &ExportArgs) -> Result<()> {
     let (cal, doc) = crate::apply::read_calibration(&args.calibration)?;
-    let text = render(&cal, &doc, args.form, &args.calibration.display().to_string())?;
+    let target = Target { device_id: args.device_id, system_id: args.system_id, component_id: args.component_id };
+    let text = render(&cal, &doc, args.form, &args.calibration.display().to_string(), target)?;
+    for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
+    }
     match &args.output {
         Some(p) => crate::output::write_atomically(p, text.as_bytes()),
         None => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }
 }
 
-fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str) -> Result<String> {
+fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str, target: Target) -> Result<String> {
     let units = doc.units.as_deref();
     let (m, b, field) = (&cal.matrix, cal.offset, cal.field);
     let u = units.unwrap_or("the log's units");
@@ -146,13 +175,37 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
                      expected a calibration whose matrix and offset the firmware can hold"
                 );
             }
+            let mut warnings = String::new();
+            let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
             if let Form::Ardupilot = form {
                 let ofs = scaled.map(|v| -v);
+                for (axis, v) in ["X", "Y", "Z"].iter().zip(ofs) {
+                    if !(v.abs() <= ARDUPILOT_OFFSET_MAX_MG) {
+                        warn(format!(
+                            "COMPASS_OFS_{axis} = {v:.0} mG is beyond ArduPilot's COMPASS_OFFS_MAX ({ARDUPILOT_OFFSET_MAX_MG:.0} mG by default): \
+                             the firmware refuses it; raise COMPASS_OFFS_MAX or mount the compass away from iron and current"
+                        ));
+                    }
+                }
+                for (name, v) in [("DIA_X", n[0][0]), ("DIA_Y", n[1][1]), ("DIA_Z", n[2][2])] {
+                    if !(0.2..=5.0).contains(&v) {
+                        warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted 0.2 to 5"));
+                    }
+                }
+                for (name, v) in [("ODI_X", n[0][1]), ("ODI_Y", n[0][2]), ("ODI_Z", n[1][2])] {
+                    if !(v.abs() < 1.0) {
+                        warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted -1 to 1"));
+                    }
+                }
+                let id = target.device_id.map_or(String::new(), |id| format!("COMPASS_DEV_ID {id}\n"));
                 format!(
                     "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
                      # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\
                      # so OFS = -b (in milligauss), S = the symmetric form of M with det 1, SCALE = det(M)^(1/3).\n\
                      # Against {convention}: {frame}.\n\
+                     # ArduPilot applies these in the vehicle's body frame (after COMPASS_ORIENT): the log must hold\n\
+                     # the compass readings rotated as ArduPilot reports them (e.g. its MAG messages), not raw sensor axes.\n\
+                     {warnings}{id}\
                      COMPASS_OFS_X {}\nCOMPASS_OFS_Y {}\nCOMPASS_OFS_Z {}\n\
                      COMPASS_DIA_X {}\nCOMPASS_DIA_Y {}\nCOMPASS_DIA_Z {}\n\
                      COMPASS_ODI_X {}\nCOMPASS_ODI_Y {}\nCOMPASS_ODI_Z {}\nCOMPASS_SCALE {}\n",
@@ -160,15 +213,28 @@ fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str
                 )
             } else {
                 let off = b.map(|v| v * k);
+                for (axis, v) in ["X", "Y", "Z"].iter().zip(off) {
+                    if !(v.abs() <= PX4_OFFSET_WARN_G) {
+                        warn(format!(
+                            "CAL_MAG0_{axis}OFF = {v:.3} G is beyond the {PX4_OFFSET_WARN_G} G PX4 warns of: mount the compass away from iron and current"
+                        ));
+                    }
+                }
+                let (sys, comp) = (target.system_id, target.component_id);
+                let id = target.device_id.map_or(String::new(), |id| format!("{sys}\t{comp}\tCAL_MAG0_ID\t{id}\t6\n"));
                 format!(
                     "# magcal calibration from {source}, for PX4 (QGroundControl parameter file: vehicle, component, name, value, type).\n\
                      # PX4 SUBTRACTS its offsets and applies a symmetric matrix: corrected = S (raw - OFF),\n\
                      # so OFF = b (in gauss) and S = the symmetric form of M scaled to det 1: PX4 keeps the\n\
                      # sensor's average gain, so its |h_c| is magcal's divided by det(M)^(1/3) = {}.\n\
                      # Against {convention}: {frame}, up to that factor.\n\
-                     1\t1\tCAL_MAG0_XOFF\t{}\t9\n1\t1\tCAL_MAG0_YOFF\t{}\t9\n1\t1\tCAL_MAG0_ZOFF\t{}\t9\n\
-                     1\t1\tCAL_MAG0_XSCALE\t{}\t9\n1\t1\tCAL_MAG0_YSCALE\t{}\t9\n1\t1\tCAL_MAG0_ZSCALE\t{}\t9\n\
-                     1\t1\tCAL_MAG0_XODIAG\t{}\t9\n1\t1\tCAL_MAG0_YODIAG\t{}\t9\n1\t1\tCAL_MAG0_ZODIAG\t{}\t9\n",
+                     # PX4 applies these in the sensor's own frame, before CAL_MAG0_ROT: the log must hold the\n\
+                     # sensor's raw axes (e.g. sensor_mag, not vehicle_magnetometer). System id {sys}, component id {comp}\n\
+                     # (--system-id, --component-id: QGroundControl refuses a file whose system id is not the vehicle's).\n\
+                     {warnings}{id}\
+                     {sys}\t{comp}\tCAL_MAG0_XOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZOFF\t{}\t9\n\
+                     {sys}\t{comp}\tCAL_MAG0_XSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZSCALE\t{}\t9\n\
+                     {sys}\t{comp}\tCAL_MAG0_XODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZODIAG\t{}\t9\n",
                     det, off[0], off[1], off[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2]
                 )
             }

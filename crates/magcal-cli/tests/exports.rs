@@ -209,3 +209,40 @@ fn matlab_ardupilot_and_px4_give_the_same_vectors_by_their_own_formulas() {
         .collect();
     close("PX4", &px4, &want, field, 1e-6);
 }
+
+/// The firmware forms say which frame the log must be in, warn (on stderr and in the file) of
+/// offsets the firmware refuses or warns of, and write the device, system and component ids asked.
+#[test]
+fn firmware_exports_warn_of_out_of_range_offsets_and_take_the_ids() {
+    let (cal, ..) = calibration();
+    let mut doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&cal).unwrap()).unwrap();
+    doc["offset"] = serde_json::json!([2.5e-4, -1e-6, 0.0]); // 2.5 G = 2500 mG on x
+    let far = scratch("far-offset.json");
+    std::fs::write(&far, serde_json::to_string(&doc).unwrap()).unwrap();
+    let far = far.to_str().unwrap();
+
+    let out = run(&["export", far, "--as", "ardupilot", "--device-id", "97539"]);
+    assert!(out.status.success());
+    let (text, err) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("# WARNING: COMPASS_OFS_X = -2500 mG is beyond ArduPilot's COMPASS_OFFS_MAX"), "{text}");
+    assert!(!text.contains("COMPASS_OFS_Y = "), "{text}");
+    assert!(
+        err.starts_with("magcal-cli: warning: ") && err.contains("COMPASS_OFFS_MAX") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(text.contains("body frame") && text.contains("\nCOMPASS_DEV_ID 97539\n"), "{text}");
+
+    let out = run(&["export", far, "--as", "px4", "--device-id", "97539", "--system-id", "3", "--component-id", "7"]);
+    assert!(out.status.success());
+    let (text, err) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("# WARNING: CAL_MAG0_XOFF = 2.500 G is beyond the 1.3 G PX4 warns of"), "{text}");
+    assert!(err.contains("CAL_MAG0_XOFF") && err.lines().count() == 1, "{err}");
+    assert!(text.contains("sensor's own frame") && text.contains("\n3\t7\tCAL_MAG0_ID\t97539\t6\n"), "{text}");
+    let rows: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(rows.len(), 10);
+    assert!(rows.iter().all(|r| r.starts_with("3\t7\tCAL_MAG0_")), "{rows:?}");
+
+    // The sample's own calibration is within range: no warning.
+    let out = run(&["export", cal.to_str().unwrap(), "--as", "ardupilot"]);
+    assert!(out.status.success() && out.stderr.is_empty() && !String::from_utf8_lossy(&out.stdout).contains("WARNING"));
+}
