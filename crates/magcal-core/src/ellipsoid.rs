@@ -242,6 +242,75 @@ fn add_power_sums(lanes: &mut [[f64; 4]; MOMENTS], b: &Block, quads: usize, o: [
 /// A point cloud thinner than this fraction of its extent (in any direction) is planar.
 pub const FLATNESS_LIMIT: f64 = 1e-2;
 
+/// The streaming accumulator in single precision, for microcontrollers whose FPU is f32 only (a
+/// Cortex-M4F emulates every f64 operation in software). As in [`EllipsoidAccumulator`], the
+/// samples are taken relative to the first one; each power sum is compensated: the exact
+/// rounding error of every addition (Knuth's TwoSum) is carried in a second f32, so a sum keeps
+/// about twice f32's precision over any number of samples, and the products' own roundings,
+/// unbiased, average out. The fit runs once, in f64, on [`to_f64`](Self::to_f64).
+/// `tests/firmware.rs` checks it against the f64 accumulator on the real logs and the simulator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EllipsoidAccumulatorF32 {
+    origin: [f32; 3],
+    count: usize,
+    sums: [f32; MOMENTS],
+    carries: [f32; MOMENTS],
+}
+
+impl Default for EllipsoidAccumulatorF32 {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl EllipsoidAccumulatorF32 {
+    /// An empty accumulator.
+    pub const fn new() -> Self {
+        Self { origin: [0.0; 3], count: 0, sums: [0.0; MOMENTS], carries: [0.0; MOMENTS] }
+    }
+
+    /// Number of samples pushed.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Adds one sample (in the sensor's units). A non-finite sample is refused and leaves the
+    /// accumulator unchanged.
+    pub fn push(&mut self, x: [f32; 3]) -> Result<(), Error> {
+        if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite()) {
+            return Err(Error::NonFinite { index: self.count });
+        }
+        if self.count == 0 {
+            self.origin = x;
+        }
+        let y = [x[0] - self.origin[0], x[1] - self.origin[1], x[2] - self.origin[2]];
+        let pow = |v: f32| {
+            let v2 = v * v;
+            [1.0, v, v2, v2 * v, v2 * v2]
+        };
+        let (p0, p1, p2) = (pow(y[0]), pow(y[1]), pow(y[2]));
+        for ((s, carry), &[a, b, c]) in self.sums.iter_mut().zip(self.carries.iter_mut()).zip(EXPONENTS.iter()) {
+            let term = p0[a as usize] * p1[b as usize] * p2[c as usize];
+            // TwoSum: t + e = s + term exactly.
+            let t = *s + term;
+            let back = t - *s;
+            *carry += (*s - (t - back)) + (term - back);
+            *s = t;
+        }
+        self.count += 1;
+        Ok(())
+    }
+
+    /// The same sums in f64 (each sum plus its carry), to fit.
+    pub fn to_f64(&self) -> EllipsoidAccumulator {
+        EllipsoidAccumulator {
+            origin: self.origin.map(f64::from),
+            count: self.count,
+            sums: core::array::from_fn(|k| f64::from(self.sums[k]) + f64::from(self.carries[k])),
+        }
+    }
+}
+
 impl EllipsoidAccumulator {
     /// An empty accumulator.
     pub const fn new() -> Self {

@@ -90,13 +90,13 @@ pub mod simulation;
 pub mod uncertainty;
 
 pub use choice::{Choice, FieldReference, FitChoice, FitKind, MatrixForm, Method, Tolerance, UnknownName};
-pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator};
+pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, EllipsoidAccumulatorF32};
 pub use error::{Degeneracy, Error};
 pub use executor::Samples;
 pub use filter::MovingAverage;
 pub use fit::{Options, calibrate, calibrate_iter, calibrate_samples};
 pub use metrics::{CoverageMap, MagnitudeStats, Metrics};
-pub use model::Calibration;
+pub use model::{Calibration, CalibrationF32};
 pub use quality::{Quality, Warning, Warnings};
 pub use refine::Refinement;
 pub use uncertainty::Uncertainty;

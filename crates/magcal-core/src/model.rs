@@ -15,6 +15,38 @@ use crate::math;
 use crate::quality::{self, Quality};
 use crate::uncertainty::{self, Affine, Uncertainty};
 
+/// A calibration in single precision, for firmware whose FPU is f32 only: h_c = M (h_r − b),
+/// M row-major, b and B in sample units. Build it from constants in flash with [`new`](Self::new),
+/// or from a fitted [`Calibration`] with [`Calibration::to_f32`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationF32 {
+    /// M, row-major, applied to column vectors.
+    pub matrix: [[f32; 3]; 3],
+    /// b, subtracted before M (sample units).
+    pub offset: [f32; 3],
+    /// B (sample units).
+    pub field: f32,
+}
+
+impl CalibrationF32 {
+    /// A calibration from its constants.
+    pub const fn new(matrix: [[f32; 3]; 3], offset: [f32; 3], field: f32) -> Self {
+        Self { matrix, offset, field }
+    }
+
+    /// h_c = M (h_r − b) for one sample, in f32.
+    #[inline]
+    pub fn apply(&self, raw: [f32; 3]) -> [f32; 3] {
+        let y = [raw[0] - self.offset[0], raw[1] - self.offset[1], raw[2] - self.offset[2]];
+        let m = &self.matrix;
+        [
+            m[0][0] * y[0] + m[0][1] * y[1] + m[0][2] * y[2],
+            m[1][0] * y[0] + m[1][1] * y[1] + m[1][2] * y[2],
+            m[2][0] * y[0] + m[2][1] * y[1] + m[2][2] * y[2],
+        ]
+    }
+}
+
 /// A magnetometer calibration: h_c = M (h_r − b), with |h_c| = B in every orientation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Calibration {
@@ -37,6 +69,11 @@ impl Calibration {
     /// units; method ellipsoid, full fit, no figures.
     pub const fn new(matrix: [[f64; 3]; 3], offset: [f64; 3], field: f64) -> Self {
         Self { matrix, offset, field, method: Method::Ellipsoid, fit: FitKind::Full, quality: None }
+    }
+
+    /// The same model in f32 for [`CalibrationF32::apply`] (each number rounded to nearest).
+    pub fn to_f32(&self) -> CalibrationF32 {
+        CalibrationF32::new(self.matrix.map(|r| r.map(|v| v as f32)), self.offset.map(|v| v as f32), self.field as f32)
     }
 
     /// The identity calibration (M = I, b = 0) for a field of magnitude `field`.
