@@ -78,3 +78,46 @@ fn the_f32_path_gives_the_f64_cv_within_1_percent_of_the_noise() {
         assert!(apply < 1e-6, "{name}: f32 apply off by {apply} of B");
     }
 }
+
+/// Every number on the firmware's output line for the `name` path (M row-major, b, B).
+fn printed(output: &str, name: &str) -> Vec<f64> {
+    let line = output
+        .lines()
+        .find(|l| l.starts_with(&format!("{name} matrix ")))
+        .unwrap_or_else(|| panic!("no {name} line in:\n{output}"));
+    line.split_whitespace().filter_map(|w| w.parse::<f64>().ok()).collect()
+}
+
+/// The firmware example (`firmware/`, run by scripts/test under QEMU when it can be installed;
+/// its output in `$MAGCAL_FIRMWARE_OUTPUT`) prints the host's calibrations of the same samples:
+/// the f64 path to 1e-9, the f32 path to the bit-for-bit same f32 arithmetic, to 1e-9 too.
+#[test]
+#[ignore = "needs the firmware's output under QEMU: scripts/test runs it with --ignored"]
+fn the_firmware_under_qemu_prints_the_host_calibration() {
+    let path = std::env::var("MAGCAL_FIRMWARE_OUTPUT").expect("MAGCAL_FIRMWARE_OUTPUT: the firmware's output file");
+    let output = std::fs::read_to_string(path).unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../data/sample.csv")).unwrap();
+    let samples: Vec<[f32; 3]> = text
+        .lines()
+        .skip(3)
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f32> = l.split(',').map(|s| s.trim().parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let (mut a64, mut a32) = (EllipsoidAccumulator::new(), EllipsoidAccumulatorF32::new());
+    for &x in &samples {
+        a64.push(x.map(f64::from)).unwrap();
+        a32.push(x).unwrap();
+    }
+    for (name, cal) in [("f64", fit(&a64)), ("f32", fit(&a32.to_f64()))] {
+        let want: Vec<f64> = cal.matrix.iter().flatten().chain(&cal.offset).chain([&cal.field]).copied().collect();
+        let got = printed(&output, name);
+        assert_eq!(got.len(), want.len(), "{name}: {got:?}");
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() <= 1e-9 * w.abs().max(1e-3 * cal.field), "{name}: firmware {g}, host {w}");
+        }
+    }
+    assert!(output.contains("push f32") && output.contains("peak stack"), "{output}");
+}

@@ -244,18 +244,26 @@ pub const FLATNESS_LIMIT: f64 = 1e-2;
 
 /// The streaming accumulator in single precision, for microcontrollers whose FPU is f32 only (a
 /// Cortex-M4F emulates every f64 operation in software). As in [`EllipsoidAccumulator`], the
-/// samples are taken relative to the first one; each power sum is compensated: the exact
-/// rounding error of every addition (Knuth's TwoSum) is carried in a second f32, so a sum keeps
-/// about twice f32's precision over any number of samples, and the products' own roundings,
-/// unbiased, average out. The fit runs once, in f64, on [`to_f64`](Self::to_f64).
-/// `tests/firmware.rs` checks it against the f64 accumulator on the real logs and the simulator.
+/// samples are taken relative to the first one. Each sample's power terms go into a short block
+/// of plain f32 sums ([`F32_BLOCK`] samples), and each block into a compensated total: the exact
+/// rounding error of that addition (Knuth's TwoSum) is carried in a second f32, so the total
+/// keeps about twice f32's precision over any number of samples, while the block's and the
+/// products' own roundings, unbiased, average out. The fit runs once, in f64, on
+/// [`to_f64`](Self::to_f64). `tests/firmware.rs` checks it against the f64 accumulator on the
+/// real logs and the simulator.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EllipsoidAccumulatorF32 {
     origin: [f32; 3],
     count: usize,
     sums: [f32; MOMENTS],
     carries: [f32; MOMENTS],
+    block: [f32; MOMENTS],
 }
+
+/// Samples summed plainly in f32 before a block joins the compensated total: the compensation's
+/// cost is paid once per block, and a block is short enough that its own rounding stays at the
+/// level of the products'.
+pub const F32_BLOCK: usize = 8;
 
 impl Default for EllipsoidAccumulatorF32 {
     fn default() -> Self {
@@ -266,7 +274,7 @@ impl Default for EllipsoidAccumulatorF32 {
 impl EllipsoidAccumulatorF32 {
     /// An empty accumulator.
     pub const fn new() -> Self {
-        Self { origin: [0.0; 3], count: 0, sums: [0.0; MOMENTS], carries: [0.0; MOMENTS] }
+        Self { origin: [0.0; 3], count: 0, sums: [0.0; MOMENTS], carries: [0.0; MOMENTS], block: [0.0; MOMENTS] }
     }
 
     /// Number of samples pushed.
@@ -289,24 +297,40 @@ impl EllipsoidAccumulatorF32 {
             [1.0, v, v2, v2 * v, v2 * v2]
         };
         let (p0, p1, p2) = (pow(y[0]), pow(y[1]), pow(y[2]));
-        for ((s, carry), &[a, b, c]) in self.sums.iter_mut().zip(self.carries.iter_mut()).zip(EXPONENTS.iter()) {
-            let term = p0[a as usize] * p1[b as usize] * p2[c as usize];
-            // TwoSum: t + e = s + term exactly.
-            let t = *s + term;
-            let back = t - *s;
-            *carry += (*s - (t - back)) + (term - back);
-            *s = t;
+        // In `INDEX` order (a, then b, then c), each product built on the one before: 50
+        // multiplications, fixed loop bounds the compiler unrolls.
+        let mut k = 0;
+        for a in 0..5 {
+            for b in 0..5 - a {
+                let pab = p0[a] * p1[b];
+                for c in 0..5 - a - b {
+                    self.block[k] += pab * p2[c];
+                    k += 1;
+                }
+            }
         }
         self.count += 1;
+        if self.count.is_multiple_of(F32_BLOCK) {
+            for ((s, carry), term) in self.sums.iter_mut().zip(self.carries.iter_mut()).zip(self.block.iter_mut()) {
+                // TwoSum: t + e = s + term exactly.
+                let t = *s + *term;
+                let back = t - *s;
+                *carry += (*s - (t - back)) + (*term - back);
+                *s = t;
+                *term = 0.0;
+            }
+        }
         Ok(())
     }
 
-    /// The same sums in f64 (each sum plus its carry), to fit.
+    /// The same sums in f64 (each total, its carry and the open block), to fit.
     pub fn to_f64(&self) -> EllipsoidAccumulator {
         EllipsoidAccumulator {
             origin: self.origin.map(f64::from),
             count: self.count,
-            sums: core::array::from_fn(|k| f64::from(self.sums[k]) + f64::from(self.carries[k])),
+            sums: core::array::from_fn(|k| {
+                f64::from(self.sums[k]) + f64::from(self.carries[k]) + f64::from(self.block[k])
+            }),
         }
     }
 }
