@@ -18,7 +18,7 @@
 //! With an allocator the eigen-solve runs on faer; without one on nalgebra's fixed-size types.
 //! Both are tested to agree.
 
-use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::block::{self, Block};
 use crate::choice::FitKind;
@@ -505,7 +505,7 @@ impl EllipsoidAccumulator {
         #[cfg(feature = "alloc")]
         let solver = eigen::smallest_faer;
         #[cfg(not(feature = "alloc"))]
-        let solver = eigen::smallest_nalgebra;
+        let solver = eigen::smallest_jacobi;
         self.fit_with(kind, solver)
     }
 
@@ -617,19 +617,72 @@ fn quadric_to_ellipsoid(v: &[f64; 10], norm: &Normalised) -> Result<Ellipsoid, E
 mod eigen {
     use super::*;
 
-    #[cfg_attr(feature = "alloc", allow(dead_code))] // the no-alloc path; kept in tests for the agreement check
-    pub(super) fn smallest_nalgebra(s: &[[f64; 10]; 10]) -> Result<[f64; 10], Error> {
-        let m = SMatrix::<f64, 10, 10>::from_fn(|i, j| s[i][j]);
-        let eig = SymmetricEigen::try_new(m, f64::EPSILON, 0)
-            .ok_or(Error::SolverFailed { step: "the 10x10 eigen-decomposition" })?;
-        // nalgebra does not sort its eigenvalues.
-        let (k, _) = eig
-            .eigenvalues
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.total_cmp(b.1))
-            .ok_or(Error::SolverFailed { step: "the 10x10 eigen-decomposition" })?;
-        Ok(core::array::from_fn(|i| eig.eigenvectors[(i, k)]))
+    /// The eigenvector of the smallest eigenvalue, by cyclic Jacobi rotations in place: the
+    /// no-allocation path. Its state is the matrix and the rotations (1.6 KB); nalgebra's
+    /// decomposition kept several 10×10 copies live, 9.4 KB of stack for the whole fit on a
+    /// Cortex-M4F. Jacobi also finds small eigenvalues to high relative accuracy.
+    #[cfg_attr(feature = "alloc", allow(dead_code))] // kept in tests for the agreement check
+    pub(super) fn smallest_jacobi(s: &[[f64; 10]; 10]) -> Result<[f64; 10], Error> {
+        const N: usize = 10;
+        let failed = Error::SolverFailed { step: "the 10x10 eigen-decomposition" };
+        if !s.iter().flatten().all(|v| v.is_finite()) {
+            return Err(failed);
+        }
+        let mut a = *s;
+        let mut v = [[0.0; N]; N];
+        for (i, row) in v.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let off = |a: &[[f64; N]; N]| {
+            (0..N).flat_map(|i| (i + 1..N).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum::<f64>()
+        };
+        let diagonal = |a: &[[f64; N]; N]| (0..N).map(|i| a[i][i] * a[i][i]).sum::<f64>();
+        let mut converged = false;
+        // Quadratic convergence: a handful of sweeps; 50 is a bound, not a budget.
+        for _ in 0..50 {
+            if off(&a) <= (f64::EPSILON * f64::EPSILON) * diagonal(&a) {
+                converged = true;
+                break;
+            }
+            for p in 0..N {
+                for q in p + 1..N {
+                    let apq = a[p][q];
+                    if apq == 0.0 {
+                        continue;
+                    }
+                    // The rotation that zeroes a[p][q] (the smaller of the two angles).
+                    let theta = (a[q][q] - a[p][p]) / (2.0 * apq);
+                    let t = if theta.abs() > 1e150 {
+                        0.5 / theta
+                    } else {
+                        let sign = if theta < 0.0 { -1.0 } else { 1.0 };
+                        sign / (theta.abs() + math::sqrt(theta * theta + 1.0))
+                    };
+                    let c = 1.0 / math::sqrt(t * t + 1.0);
+                    let s = t * c;
+                    for k in 0..N {
+                        let (kp, kq) = (a[k][p], a[k][q]);
+                        a[k][p] = c * kp - s * kq;
+                        a[k][q] = s * kp + c * kq;
+                    }
+                    for k in 0..N {
+                        let (pk, qk) = (a[p][k], a[q][k]);
+                        a[p][k] = c * pk - s * qk;
+                        a[q][k] = s * pk + c * qk;
+                    }
+                    for row in v.iter_mut() {
+                        let (kp, kq) = (row[p], row[q]);
+                        row[p] = c * kp - s * kq;
+                        row[q] = s * kp + c * kq;
+                    }
+                }
+            }
+        }
+        if !converged {
+            return Err(failed);
+        }
+        let k = (0..N).min_by(|&i, &j| a[i][i].total_cmp(&a[j][j])).ok_or(failed)?;
+        Ok(core::array::from_fn(|i| v[i][k]))
     }
 
     #[cfg(feature = "alloc")]
@@ -743,7 +796,7 @@ mod tests {
     }
 
     #[test]
-    fn faer_and_nalgebra_agree() {
+    fn faer_and_jacobi_agree() {
         let mut acc = EllipsoidAccumulator::new();
         shell([3e4, -2e4, 1e4], SKEW, 300).for_each(|x| acc.push([x[0] * 1e3, x[1] * 1e3, x[2] * 1e3]).unwrap());
         // Noise from a deterministic wobble, so the smallest eigenvalue is not zero.
@@ -752,7 +805,7 @@ mod tests {
             acc.push([3e7 + 1300.0 + w, -2e7 + w, 1e7 - w]).unwrap();
         }
         for &kind in <FitKind as crate::choice::Choice>::ALL {
-            let a = acc.fit_with(kind, eigen::smallest_nalgebra).unwrap();
+            let a = acc.fit_with(kind, eigen::smallest_jacobi).unwrap();
             #[cfg(feature = "alloc")]
             {
                 let b = acc.fit_with(kind, eigen::smallest_faer).unwrap();
