@@ -101,8 +101,8 @@ px4\t'PX4 parameters (CAL_MAG0_*OFF, *SCALE, *ODIAG), gauss'
 matlab\t'MATLAB: A and b in MATLAB magcal\'s row-vector convention, C = (D - b) * A'"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s o -l output -d 'Write here instead of stdout' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l device-id -d 'ArduPilot and PX4: the compass\'s device id (COMPASS_DEV_ID, CAL_MAG0_ID), so the firmware applies the parameters to that compass only (default: not written)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l system-id -d 'PX4: the vehicle\'s MAVLink system id in the QGroundControl file (QGroundControl refuses a whole file whose system id is not the vehicle\'s)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l component-id -d 'PX4: the MAVLink component id in the QGroundControl file' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l system-id -d 'PX4: the vehicle\'s MAVLink system id in the QGroundControl file (QGroundControl refuses a whole file whose system id is not the vehicle\'s). Default 1' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l component-id -d 'PX4: the MAVLink component id in the QGroundControl file. Default 1' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s h -l help -d 'Print help (see more with \'--help\')'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l coverage -d 'Fraction of the sphere\'s area covered uniformly (static orientations, low-discrepancy) [default: 1]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l samples -d 'Number of samples of a coverage run [default: 20000]' -r

@@ -27,12 +27,12 @@ pub struct ExportArgs {
     #[arg(long)]
     device_id: Option<u32>,
     /// PX4: the vehicle's MAVLink system id in the QGroundControl file (QGroundControl refuses a
-    /// whole file whose system id is not the vehicle's).
-    #[arg(long, default_value_t = 1)]
-    system_id: u8,
-    /// PX4: the MAVLink component id in the QGroundControl file.
-    #[arg(long, default_value_t = 1)]
-    component_id: u8,
+    /// whole file whose system id is not the vehicle's). Default 1.
+    #[arg(long)]
+    system_id: Option<u8>,
+    /// PX4: the MAVLink component id in the QGroundControl file. Default 1.
+    #[arg(long)]
+    component_id: Option<u8>,
 }
 
 /// What a firmware export needs beyond the calibration.
@@ -91,7 +91,19 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 /// Runs `export`.
 pub fn run(args: &ExportArgs) -> Result<()> {
     let (cal, doc) = crate::apply::read_calibration(&args.calibration)?;
-    let target = Target { device_id: args.device_id, system_id: args.system_id, component_id: args.component_id };
+    // A firmware option given for a form that has no use for it is an error, not ignored.
+    let firmware = matches!(args.form, Form::Ardupilot | Form::Px4);
+    if args.device_id.is_some() && !firmware {
+        bail!("--device-id applies to --as ardupilot and --as px4 only");
+    }
+    if (args.system_id.is_some() || args.component_id.is_some()) && !matches!(args.form, Form::Px4) {
+        bail!("--system-id and --component-id apply to --as px4 only (the QGroundControl file)");
+    }
+    let target = Target {
+        device_id: args.device_id,
+        system_id: args.system_id.unwrap_or(1),
+        component_id: args.component_id.unwrap_or(1),
+    };
     let text = render(&cal, &doc, args.form, &args.calibration.display().to_string(), target)?;
     for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());

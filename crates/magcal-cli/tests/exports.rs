@@ -242,6 +242,12 @@ fn firmware_exports_warn_of_out_of_range_offsets_and_take_the_ids() {
     assert_eq!(rows.len(), 10);
     assert!(rows.iter().all(|r| r.starts_with("3\t7\tCAL_MAG0_")), "{rows:?}");
 
+    // Options of another form are errors, not ignored.
+    for (form, flag) in [("c-header", "--device-id"), ("ardupilot", "--system-id"), ("json", "--component-id")] {
+        let out = run(&["export", far, "--as", form, flag, "3"]);
+        common::assert_one_line_error(&out, flag);
+    }
+
     // The sample's own calibration is within range: no warning.
     let out = run(&["export", cal.to_str().unwrap(), "--as", "ardupilot"]);
     assert!(out.status.success() && out.stderr.is_empty() && !String::from_utf8_lossy(&out.stdout).contains("WARNING"));
