@@ -79,7 +79,7 @@ struct CalibrateArgs {
     /// The date for --location, YYYY-MM-DD (default: today, UTC).
     #[arg(long, value_name = "YYYY-MM-DD", requires = "location")]
     date: Option<String>,
-    #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: upper-triangular (cholesky) or symmetric (minimal rotation)", GEOMETRIC.matrix))]
+    #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: symmetric (minimal rotation: the sensor's frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|)", GEOMETRIC.matrix))]
     matrix: Option<MatrixForm>,
     /// Sample rate in Hz (default: from the log's time column or metadata).
     #[arg(long)]
