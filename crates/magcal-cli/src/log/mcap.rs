@@ -3,7 +3,6 @@
 //! without a summary (a crashed recording) read like any other.
 
 use std::collections::HashMap;
-use std::fs::File;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -15,13 +14,6 @@ use super::{Log, Selection};
 
 /// Schema names of ROS 2 (and ROS 1 style) magnetic field messages.
 const MAGNETIC_FIELD: [&str; 2] = ["sensor_msgs/msg/MagneticField", "sensor_msgs/MagneticField"];
-
-/// True when the file starts with the MCAP magic bytes.
-pub fn is_mcap(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = [0u8; 8];
-    File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok() && head == *mcap::MAGIC
-}
 
 /// How one channel's messages become vectors.
 #[derive(Debug, Clone)]
@@ -38,17 +30,6 @@ struct ChannelData {
     samples: Vec<[f64; 3]>,
     time_ns: Vec<i64>,
     frame_id: Option<String>,
-}
-
-/// Reads the magnetometer channel of an MCAP file.
-pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
-    let name = path.display().to_string();
-    // Read into memory rather than mapped: a mapped file that another process truncates while
-    // it is read kills the reader with SIGBUS. A read costs one copy from the page cache (with
-    // the field checks, 0.76 → 0.86 s on a 2,000,000-message file) and sees the file as it was,
-    // or a short file.
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {name}"))?;
-    read_bytes(&bytes, &name, selection)
 }
 
 /// The most uncompressed bytes a chunk may declare: 1 GiB (recorders write chunks of megabytes).

@@ -62,12 +62,15 @@ pub struct Selection {
 }
 
 /// The most a log read from a stream (standard input, a pipe, a FIFO, a device) may hold: 1 GiB.
-/// A regular file has no such bound (it is mapped or read in place).
+/// A regular file has no such bound.
 pub const MAX_STREAM_BYTES: u64 = 1 << 30;
 
 /// Reads a log: MCAP when it starts with the MCAP magic, else delimited text. `-` is standard
-/// input. Anything but a regular file (standard input, a pipe, a FIFO, a device) is read once,
-/// through one handle, up to [`MAX_STREAM_BYTES`], and sniffed from what was read.
+/// input. Every source is read once, into memory, and sniffed from what was read: a regular file
+/// whole (not mapped: a mapped file that another process cuts meanwhile kills the reader with
+/// SIGBUS; the read costs one copy from the page cache, with the MCAP field checks 0.76 → 0.86 s
+/// on a 2,000,000-message file), anything else (standard input, a pipe, a FIFO, a device)
+/// through one handle, up to [`MAX_STREAM_BYTES`].
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let mut log = read_log(path, selection)?;
     if let Some(declared) = &selection.units {
@@ -85,12 +88,11 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
 fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
     crate::output::register_input(path);
     let stdin = path.as_os_str() == "-";
-    if !stdin && std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
-        return if mcap::is_mcap(path) { mcap::read(path, selection) } else { text::read(path, selection) };
-    }
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {
         read_bounded(std::io::stdin().lock(), &name)?
+    } else if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        std::fs::read(path).with_context(|| format!("cannot read {name}"))?
     } else {
         read_bounded(std::fs::File::open(path).with_context(|| format!("cannot read {name}"))?, &name)?
     };

@@ -1,8 +1,6 @@
 //! Reading magnetometer logs from delimited text: CSV, semicolon, tab or whitespace separated,
 //! with or without a header, with metadata lines before the table.
 
-use std::path::Path;
-
 use anyhow::{Context, Result, bail};
 
 use super::{Log, Selection};
@@ -142,15 +140,10 @@ fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
     Ok(None)
 }
 
-/// Reads a log. `selection.columns`, when given, names the three magnetometer columns by header
-/// name or 0-based number, comma-separated ("mx,my,mz" or "3,4,5"); `selection.salvage` drops a
-/// last line the file does not end (a recording cut mid-line).
-pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse_bytes(bytes, &path.display().to_string(), selection)
-}
-
-/// Parses a text log held in memory (`name` for messages).
+/// Parses a text log held in memory (`name` for messages). `selection.columns`, when given, names
+/// the three magnetometer columns by header name or 0-based number, comma-separated ("mx,my,mz"
+/// or "3,4,5"); `selection.salvage` drops a last line the file does not end (a recording cut
+/// mid-line).
 pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
     let mut text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!("{name}: not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())
