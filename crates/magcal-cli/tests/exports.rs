@@ -65,6 +65,22 @@ fn run_program(program: &std::path::Path, raws: &[[f64; 3]]) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// Builds `exe` with `compiler` (its arguments but `-o`), runs it on the readings and checks that
+/// it gives M (h − b) to 1e-12 of B.
+fn built_program_applies_m(
+    form: &str,
+    mut compiler: Command,
+    exe: &std::path::Path,
+    cases: &[([f64; 3], [f64; 3])],
+    field: f64,
+) {
+    let built = compiler.arg("-o").arg(exe).output().unwrap();
+    assert!(built.status.success(), "{form}: {}", String::from_utf8_lossy(&built.stderr));
+    let raws: Vec<_> = cases.iter().map(|c| c.0).collect();
+    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
+    close(form, &run_program(exe, &raws), &want, field, 1e-12);
+}
+
 /// `got` equals `want` to `rel` of `scale` per component.
 fn close(form: &str, got: &[[f64; 3]], want: &[[f64; 3]], scale: f64, rel: f64) {
     assert_eq!(got.len(), want.len(), "{form}");
@@ -106,17 +122,9 @@ fn the_c_header_compiles_and_gives_m_times_h_minus_b() {
          printf(\"%.17g %.17g %.17g\\n\", out[0], out[1], out[2]);\n  }\n  return 0;\n}\n",
     )
     .unwrap();
-    let exe = dir.join("apply-c");
-    let built = Command::new("cc")
-        .args(["-std=c99", "-Wall", "-Werror", "-O2", "-o"])
-        .arg(&exe)
-        .arg(dir.join("main.c"))
-        .output()
-        .unwrap();
-    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
-    let raws: Vec<_> = cases.iter().map(|c| c.0).collect();
-    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
-    close("C", &run_program(&exe, &raws), &want, field, 1e-12);
+    let mut cc = Command::new("cc");
+    cc.args(["-std=c99", "-Wall", "-Werror", "-O2"]).arg(dir.join("main.c"));
+    built_program_applies_m("C", cc, &dir.join("apply-c"), &cases, field);
 }
 
 #[test]
@@ -134,18 +142,9 @@ fn the_rust_constants_compile_and_give_m_times_h_minus_b() {
          let _ = (calibration::MATRIX, calibration::OFFSET, calibration::FIELD);\n}\n",
     )
     .unwrap();
-    let exe = dir.join("apply-rust");
-    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
-    let built = Command::new(rustc)
-        .args(["--edition", "2021", "-O", "-o"])
-        .arg(&exe)
-        .arg(dir.join("main.rs"))
-        .output()
-        .unwrap();
-    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
-    let raws: Vec<_> = cases.iter().map(|c| c.0).collect();
-    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
-    close("Rust", &run_program(&exe, &raws), &want, field, 1e-12);
+    let mut rustc = Command::new(std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into()));
+    rustc.args(["--edition", "2021", "-O"]).arg(dir.join("main.rs"));
+    built_program_applies_m("Rust", rustc, &dir.join("apply-rust"), &cases, field);
 }
 
 #[test]
