@@ -170,7 +170,7 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<
     Ok(log)
 }
 
-/// Parses the text of a log (see [`read`]).
+/// Parses the text of a log (see [`parse_bytes`]).
 pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let sep = detect_separator(text);
     let decimal_comma = sep == Separator::Byte(b';');
