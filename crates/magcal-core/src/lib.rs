@@ -42,6 +42,8 @@
 //! - [`fit`]: the geometric method: its options, the pipeline of `calibrate`, the automatic fit
 //!   kind, cross-validation.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
+//! - [`live`]: calibration while the readings arrive: re-fitted, judged, told when to stop
+//!   (feature `alloc`).
 //! - [`document`]: the calibration JSON and its writer (features `serde` + `alloc`).
 //! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
 //!   `simulation`).
@@ -77,6 +79,8 @@ pub mod error;
 pub mod executor;
 pub mod filter;
 pub mod fit;
+#[cfg(feature = "alloc")]
+pub mod live;
 mod math;
 pub mod metrics;
 pub mod model;
