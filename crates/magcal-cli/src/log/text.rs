@@ -24,13 +24,17 @@ fn split_rows(text: &str, sep: Separator) -> Vec<Row<'_>> {
         if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
             continue;
         }
-        let fields = match sep {
-            Separator::Whitespace => line.split_whitespace().collect(),
-            Separator::Byte(b) => line.split(b as char).map(|f| f.trim().trim_matches('"').trim()).collect(),
-        };
-        rows.push(Row { line: i + 1, fields });
+        rows.push(Row { line: i + 1, fields: split_line(line, sep) });
     }
     rows
+}
+
+/// The fields of one trimmed line.
+fn split_line(line: &str, sep: Separator) -> Vec<&str> {
+    match sep {
+        Separator::Whitespace => line.split_whitespace().collect(),
+        Separator::Byte(b) => line.split(b as char).map(|f| f.trim().trim_matches('"').trim()).collect(),
+    }
 }
 
 /// The separator used by the table: the one present on every one of the last sampled lines.
@@ -173,112 +177,198 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<
 /// Parses the text of a log (see [`parse_bytes`]).
 pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let sep = detect_separator(text);
-    let decimal_comma = sep == Separator::Byte(b';');
     let rows = split_rows(text, sep);
-    if rows.is_empty() {
-        bail!("the file is empty: expected rows of magnetometer readings x, y, z");
-    }
-    let numeric = |r: &Row| r.fields.iter().filter(|f| parse_number(f, decimal_comma).is_some()).count();
-
-    // The table starts at the first row of at least three numbers whose width the next rows
-    // (up to three) share; metadata lines before it have other widths.
-    let start = (0..rows.len())
-        .find(|&i| {
-            let w = rows[i].fields.len();
-            numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w)
-        })
-        .ok_or_else(|| anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)"))?;
-    let width = rows[start].fields.len();
-    let header =
-        (start > 0).then(|| &rows[start - 1]).filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
-    let declared_rate = rows[..start].iter().find_map(|r| match r.fields[..] {
-        [key, value]
-            if ["fs", "rate", "samplerate", "samplingrate", "frequency", "hz"]
-                .contains(&words(key).concat().as_str()) =>
-        {
-            parse_number(value, decimal_comma)
-        }
-        _ => None,
-    });
-
-    let names: Vec<String> = match header {
-        Some(h) => h.fields.iter().map(|s| s.to_string()).collect(),
-        None => (0..width).map(|i| i.to_string()).collect(),
-    };
-    let chosen: [usize; 3] = match columns {
-        Some(spec) => {
-            let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
-            if parts.len() != 3 {
-                bail!("--columns {spec:?}: expected three column names or numbers separated by commas");
-            }
-            let mut out = [0; 3];
-            for (o, p) in out.iter_mut().zip(&parts) {
-                *o = match p.parse::<usize>() {
-                    Ok(i) if i < width => i,
-                    Ok(i) => bail!("--columns: column {i} does not exist (the table has {width} columns, numbered from 0)"),
-                    Err(_) => names.iter().position(|n| n.eq_ignore_ascii_case(p)).ok_or_else(|| {
-                        anyhow::anyhow!("--columns: no column named {p:?} (columns: {})", names.join(", "))
-                    })?,
-                };
-            }
-            out
-        }
-        None => match header {
-            Some(h) => find_columns(&h.fields)?.ok_or_else(|| {
-                anyhow::anyhow!(
-                    "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with --columns",
-                    names.join(", ")
-                )
-            })?,
-            None if width == 3 => [0, 1, 2],
-            None => bail!(
-                "{width} columns and no header: choose the magnetometer columns with --columns (0-based numbers, e.g. --columns 1,2,3)"
-            ),
-        },
-    };
-    let time_col = header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_scale(n).map(|s| (i, s))));
-    let units = header.and_then(|h| units_of(h.fields[chosen[0]]));
-
+    let (layout, start) = Layout::detect(&rows, sep, columns)?;
     let mut samples = Vec::with_capacity(rows.len() - start);
-    let mut time_ns = time_col.map(|_| Vec::with_capacity(rows.len() - start));
+    let mut time_ns = layout.time.map(|_| Vec::with_capacity(rows.len() - start));
     for r in &rows[start..] {
-        if r.fields.len() != width {
+        if r.fields.len() != layout.width {
             let cut = if r.line == rows.last().map_or(0, |l| l.line) && !text.ends_with('\n') {
                 " (the last line, without a line end: a cut recording? --salvage drops it)"
             } else {
                 ""
             };
-            bail!("line {}: expected {width} fields like the rows before, found {}{cut}", r.line, r.fields.len());
+            bail!(
+                "line {}: expected {} fields like the rows before, found {}{cut}",
+                r.line,
+                layout.width,
+                r.fields.len()
+            );
         }
-        let mut v = [0.0; 3];
-        for (k, &c) in chosen.iter().enumerate() {
-            let cell = r.fields[c];
-            let x = parse_number(cell, decimal_comma)
-                .ok_or_else(|| anyhow::anyhow!("line {}, column {}: {cell:?} is not a number", r.line, names[c]))?;
-            if !x.is_finite() {
-                bail!("line {}, column {}: {cell:?} is not a finite reading", r.line, names[c]);
-            }
-            v[k] = x;
-        }
+        let (v, t) = layout.row(&r.fields).map_err(|e| anyhow::anyhow!("line {}, {e}", r.line))?;
         samples.push(v);
-        if let (Some(t), Some((i, scale))) = (time_ns.as_mut(), time_col) {
-            let cell = r.fields[i];
-            let x = parse_number(cell, decimal_comma).filter(|x| x.is_finite()).ok_or_else(|| {
-                anyhow::anyhow!("line {}, column {}: time {cell:?} is not a number", r.line, names[i])
-            })?;
-            t.push((x * scale * 1e9).round() as i64);
+        if let (Some(times), Some(t)) = (time_ns.as_mut(), t) {
+            times.push(t);
         }
     }
     Ok(Log {
         samples,
         time_ns,
-        declared_rate,
-        units,
-        columns: chosen.map(|c| names[c].clone()),
+        declared_rate: layout.declared_rate,
+        units: layout.units.clone(),
+        columns: layout.chosen.map(|c| layout.names[c].clone()),
         topic: None,
         frame_id: None,
         salvaged: None,
     })
+}
+
+/// How the rows of one table hold the magnetometer: found from its first rows, then applied to
+/// each row (the whole file's, or line by line to a stream as it arrives).
+#[derive(Debug, Clone)]
+pub struct Layout {
+    separator: Separator,
+    decimal_comma: bool,
+    /// Fields per row.
+    width: usize,
+    /// Column names (the header's, else the 0-based numbers).
+    names: Vec<String>,
+    /// The x, y, z columns.
+    chosen: [usize; 3],
+    /// The time column and its seconds per unit.
+    time: Option<(usize, f64)>,
+    /// Units of the readings, from the header.
+    pub units: Option<String>,
+    /// Sample rate (Hz) declared by a metadata line before the table.
+    pub declared_rate: Option<f64>,
+}
+
+impl Layout {
+    /// The layout of the table that begins the `head` of a stream (its first lines), and how
+    /// many of those lines come before the table's first row (metadata, the header); `None`
+    /// while the head is too short to tell (fewer than four rows of the table's width after its
+    /// start, unless `complete`).
+    pub fn from_head(head: &str, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>> {
+        let sep = detect_separator(head);
+        let rows = split_rows(head, sep);
+        let (layout, start) = match Layout::detect(&rows, sep, columns) {
+            Ok(found) => found,
+            Err(_) if !complete => return Ok(None),
+            Err(e) => return Err(e),
+        };
+        if !complete && rows.len() < start + 4 {
+            return Ok(None);
+        }
+        // The lines before the table, blank and comment lines included, are not samples.
+        let before = rows.get(start).map_or(0, |r| r.line - 1);
+        Ok(Some((layout, before)))
+    }
+
+    /// The reading of one line of the table; `Ok(None)` for a blank or comment line.
+    pub fn line(&self, line: &str) -> Result<Option<([f64; 3], Option<i64>)>, String> {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+            return Ok(None);
+        }
+        let fields = split_line(line, self.separator);
+        if fields.len() != self.width {
+            return Err(format!("expected {} fields like the rows before, found {}", self.width, fields.len()));
+        }
+        self.row(&fields).map(Some)
+    }
+
+    /// The three column names (or numbers) read.
+    pub fn columns(&self) -> [String; 3] {
+        self.chosen.map(|c| self.names[c].clone())
+    }
+
+    /// The reading and time (ns) of a row of the table's width.
+    fn row(&self, fields: &[&str]) -> Result<([f64; 3], Option<i64>), String> {
+        let mut v = [0.0; 3];
+        for (k, &c) in self.chosen.iter().enumerate() {
+            let cell = fields[c];
+            let x = parse_number(cell, self.decimal_comma)
+                .ok_or_else(|| format!("column {}: {cell:?} is not a number", self.names[c]))?;
+            if !x.is_finite() {
+                return Err(format!("column {}: {cell:?} is not a finite reading", self.names[c]));
+            }
+            v[k] = x;
+        }
+        let time = match self.time {
+            None => None,
+            Some((i, scale)) => {
+                let cell = fields[i];
+                let x = parse_number(cell, self.decimal_comma)
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("column {}: time {cell:?} is not a number", self.names[i]))?;
+                Some((x * scale * 1e9).round() as i64)
+            }
+        };
+        Ok((v, time))
+    }
+
+    /// The layout of the table in `rows`, and the index of its first row.
+    fn detect(rows: &[Row], sep: Separator, columns: Option<&str>) -> Result<(Self, usize)> {
+        if rows.is_empty() {
+            bail!("the file is empty: expected rows of magnetometer readings x, y, z");
+        }
+        let decimal_comma = sep == Separator::Byte(b';');
+        let numeric = |r: &Row| r.fields.iter().filter(|f| parse_number(f, decimal_comma).is_some()).count();
+
+        // The table starts at the first row of at least three numbers whose width the next rows
+        // (up to three) share; metadata lines before it have other widths.
+        let start = (0..rows.len())
+            .find(|&i| {
+                let w = rows[i].fields.len();
+                numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w)
+            })
+            .ok_or_else(|| {
+                anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)")
+            })?;
+        let width = rows[start].fields.len();
+        let header =
+            (start > 0).then(|| &rows[start - 1]).filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
+        let declared_rate = rows[..start].iter().find_map(|r| match r.fields[..] {
+            [key, value]
+                if ["fs", "rate", "samplerate", "samplingrate", "frequency", "hz"]
+                    .contains(&words(key).concat().as_str()) =>
+            {
+                parse_number(value, decimal_comma)
+            }
+            _ => None,
+        });
+
+        let names: Vec<String> = match header {
+            Some(h) => h.fields.iter().map(|s| s.to_string()).collect(),
+            None => (0..width).map(|i| i.to_string()).collect(),
+        };
+        let chosen: [usize; 3] = match columns {
+            Some(spec) => {
+                let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
+                if parts.len() != 3 {
+                    bail!("--columns {spec:?}: expected three column names or numbers separated by commas");
+                }
+                let mut out = [0; 3];
+                for (o, p) in out.iter_mut().zip(&parts) {
+                    *o = match p.parse::<usize>() {
+                        Ok(i) if i < width => i,
+                        Ok(i) => bail!(
+                            "--columns: column {i} does not exist (the table has {width} columns, numbered from 0)"
+                        ),
+                        Err(_) => names.iter().position(|n| n.eq_ignore_ascii_case(p)).ok_or_else(|| {
+                            anyhow::anyhow!("--columns: no column named {p:?} (columns: {})", names.join(", "))
+                        })?,
+                    };
+                }
+                out
+            }
+            None => match header {
+                Some(h) => find_columns(&h.fields)?.ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with --columns",
+                        names.join(", ")
+                    )
+                })?,
+                None if width == 3 => [0, 1, 2],
+                None => bail!(
+                    "{width} columns and no header: choose the magnetometer columns with --columns (0-based numbers, e.g. --columns 1,2,3)"
+                ),
+            },
+        };
+        let time = header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_scale(n).map(|s| (i, s))));
+        let units = header.and_then(|h| units_of(h.fields[chosen[0]]));
+        Ok((Self { separator: sep, decimal_comma, width, names, chosen, time, units, declared_rate }, start))
+    }
 }
 
 #[cfg(test)]
