@@ -27,6 +27,7 @@ end
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -s V -l version -d 'Print version'
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'
+complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "live" -d 'Calibrate while the sensor is turned: readings streamed in (standard input, a serial port, a file being written), coverage and the predicted error shown as they fill in, stopped when the predicted error over the whole sphere is within the tolerance'
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "apply" -d 'Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP'
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "report" -d 'Draw a self-contained HTML report of a calibration on its log'
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "export" -d 'Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB)'
@@ -76,6 +77,52 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s q -l quiet -d 'No summary on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s h -l help -d 'Print help (see more with \'--help\')'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l serial -d 'Read a serial port instead (8N1), e.g. /dev/ttyACM0: lines as for SOURCE' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l baud -d 'The serial port\'s speed, bits per second' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l record -d 'Keep the raw readings the calibration was fitted to: RAW.csv (x,y,z, the units in the header) or RAW.mcap (JSON messages on /magnetometer/raw, the units in the channel\'s metadata); `magcal-cli calibrate RAW` with the same options gives the same calibration to the bit. Written also when the source fails or the calibration is refused or discarded' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l method -d 'Calibration method: the geometric ellipsoid fit or the paper\'s linear network [default: ellipsoid]' -r -f -a "ellipsoid\t''
+network\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why) [default: auto]' -r -f -a "auto\t''
+offset\t''
+diagonal\t''
+full\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l tolerance -d 'Largest predicted RMS error of |h| over the whole sphere that is accepted: in the log\'s units (25), with a unit (1nT, 0.5uT, 2mG; the log\'s units must be known) or relative to B (0.5%). 0.5% of B goes with a heading error of about 0.29 deg / cos(inclination), 0.6 deg at 60 deg [default: 0.5%]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l location -d 'B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the total field; needs the log\'s units (T, uT, nT, G, ...). Instead of --field' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l date -d 'The date for --location, YYYY-MM-DD (default: today, UTC)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l matrix -d 'Form of M: symmetric (minimal rotation: the sensor\'s frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|) [default: symmetric]' -r -f -a "cholesky\t''
+symmetric\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to the nearest whole number of samples (at least 1). Needs a rate. Default: none' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
+always\t''
+off\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given; default per fit kind (full 0.5, diagonal 0.35, offset 0.2). A warning only: the gate is --tolerance' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l targets -d 'Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper\'s eq. 3 targets; reprojected: paper targets re-projected round after round) [default: magnitude]' -r -f -a "magnitude\t''
+paper\t''
+reprojected\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l epochs -d 'Network: epochs per round (extended to make at least 3000 gradient steps) [default: 300]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = no dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l optimizer -d 'Network: gradient step rule [default: adam]' -r -f -a "adam\t''
+sgd\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l seed -d 'Network: seed of the split, initial weights, batch order and dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l batch-size -d 'Network: samples per gradient step [default: 1024]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l learning-rate -d 'Network: initial step size in normalised units (default: the optimiser\'s own)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l validation -d 'Network: fraction of the samples held out for validation and early stopping [default: 0.1]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l validate -d 'Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in the summary and the JSON\'s `validation`, beside the in-sample figures'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l force -d 'Calibrate even when the predicted error over the whole sphere is above the tolerance or unknown (the warning is kept in the JSON)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s q -l quiet -d 'No summary on stderr'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s h -l help -d 'Print help (see more with \'--help\')'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
@@ -117,10 +164,11 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l seed 
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s o -l output -d 'Output log: FILE.csv (columns t_s,x_nT,y_nT,z_nT) or FILE.mcap (sensor_msgs/msg/MagneticField on /imu/mag, in tesla). The truth goes to FILE\'s stem + .truth.json' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand completions" -s h -l help -d 'Print help'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "apply" -d 'Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "report" -d 'Draw a self-contained HTML report of a calibration on its log'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "export" -d 'Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "simulate" -d 'Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "completions" -d 'Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash > ~/.local/share/bash-completion/completions/magcal-cli`)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate apply report export simulate completions help" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "calibrate" -d 'Fit a calibration to a log of a sensor rotated in a constant field'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "live" -d 'Calibrate while the sensor is turned: readings streamed in (standard input, a serial port, a file being written), coverage and the predicted error shown as they fill in, stopped when the predicted error over the whole sphere is within the tolerance'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "apply" -d 'Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "report" -d 'Draw a self-contained HTML report of a calibration on its log'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "export" -d 'Write a calibration in a firmware-ready form (C header, Rust, JSON, ArduPilot, PX4, MATLAB)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "simulate" -d 'Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "completions" -d 'Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash > ~/.local/share/bash-completion/completions/magcal-cli`)'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand help; and not __fish_seen_subcommand_from calibrate live apply report export simulate completions help" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'

@@ -4,6 +4,7 @@
 
 mod apply;
 mod export;
+mod live;
 mod report;
 mod simulate;
 
@@ -36,6 +37,12 @@ enum Command {
     /// Writes the calibration JSON (h_c = M (h_r - b), column vectors, M row-major) to stdout
     /// or to -o, and a short summary to stderr.
     Calibrate(Box<CalibrateArgs>),
+    /// Calibrate while the sensor is turned: readings streamed in (standard input, a serial port,
+    /// a file being written), coverage and the predicted error shown as they fill in, stopped
+    /// when the predicted error over the whole sphere is within the tolerance.
+    ///
+    /// Writes the calibration JSON as calibrate does, with the same summary.
+    Live(Box<live::LiveArgs>),
     /// Apply a calibration to a log: calibrated vectors and |h_c| as CSV or MCAP.
     Apply(apply::ApplyArgs),
     /// Draw a self-contained HTML report of a calibration on its log.
@@ -52,13 +59,20 @@ enum Command {
     },
 }
 
-/// Options of `magcal-cli calibrate`. Every default is the core's (`Options::default()`,
-/// `NetworkOptions::default()`), shown in the help from there.
+/// Options of `magcal-cli calibrate`.
 #[derive(clap::Args)]
 struct CalibrateArgs {
     /// The log: MCAP (ROS 2 MagneticField or JSON channels), or CSV, semicolon-, tab- or
     /// whitespace-separated text.
     log: PathBuf,
+    #[command(flatten)]
+    fit: FitArgs,
+}
+
+/// How to calibrate and what to write, shared by `calibrate` and `live`. Every default is the
+/// core's (`Options::default()`, `NetworkOptions::default()`), shown in the help from there.
+#[derive(clap::Args)]
+pub struct FitArgs {
     #[arg(long, value_parser = choice_of(&[Method::Ellipsoid, Method::Network]), help = help("Calibration method: the geometric ellipsoid fit or the paper's linear network", Method::default()))]
     method: Option<Method>,
     #[arg(long, value_parser = choice::<FitChoice>(), help = help("Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why)", GEOMETRIC.fit))]
@@ -219,6 +233,7 @@ fn main() -> ExitCode {
     output::remove_temporaries_on_signal();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate(&args),
+        Command::Live(args) => live::run(&args),
         Command::Apply(args) => apply::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Report(args) => report::run(&args),
@@ -245,7 +260,7 @@ enum Settings {
     Network(NetworkOptions),
 }
 
-impl CalibrateArgs {
+impl FitArgs {
     /// The core's options for this method: its defaults, with what was given on the command
     /// line; an option of the other method only is an error.
     fn settings(&self, window: usize, units: Option<&str>, model: Option<f64>) -> Result<Settings> {
@@ -325,12 +340,25 @@ impl CalibrateArgs {
 }
 
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let log = args.select.read(&args.log, args.quiet)?;
-    let name = args.log.display().to_string();
+    let log = args.fit.select.read(&args.log, args.fit.quiet)?;
+    calibrate_log(&args.fit, &args.log.display().to_string(), &log, args.fit.force)
+}
+
+/// What calibrating a log takes, found from the options and the log's units and rate.
+struct Setup {
+    settings: Settings,
+    /// B from `--location`, in the log's units, and its source.
+    model: Option<(f64, String)>,
+    /// The moving-average window, samples.
+    window: usize,
+}
+
+/// The [`Setup`] for a log with `units` and, when known, a sample rate.
+fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: Option<f64>) -> Result<Setup> {
     let window = match args.window {
         None => 0,
         Some(seconds) => {
-            let rate = args.rate.or_else(|| log.rate()).with_context(|| {
+            let rate = args.rate.or(rate).with_context(|| {
                 format!("{name}: --window needs a sample rate: the log has no time column, give --rate HZ")
             })?;
             filter::window_samples(seconds, rate)?
@@ -342,16 +370,24 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         Some(_) if args.field.is_some() => bail!("--field and --location both give B: expected one of them"),
         Some(location) => {
             let m = geomag::total_field(location, args.date.as_deref())?;
-            let tesla = log.units.as_deref().and_then(magcal_core::choice::tesla_per).with_context(|| {
+            let tesla = units.and_then(magcal_core::choice::tesla_per).with_context(|| {
                 format!(
                     "{name}: --location gives B in nT, but the log's units ({}) are not a field unit: give --units",
-                    log.units.as_deref().unwrap_or("not declared")
+                    units.unwrap_or("not declared")
                 )
             })?;
             Some((m.nanotesla * 1e-9 / tesla, m.source))
         }
     };
-    let settings = args.settings(window, log.units.as_deref(), model.as_ref().map(|m| m.0))?;
+    let settings = args.settings(window, units, model.as_ref().map(|m| m.0))?;
+    Ok(Setup { settings, model, window })
+}
+
+/// Calibrates a log read by `calibrate` or recorded by `live` (`name` for messages): the
+/// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
+/// the tolerance or unknown, unless `force`.
+fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
+    let Setup { settings, model, window } = settings_for(args, name, log.units.as_deref(), log.rate())?;
     let cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
@@ -366,7 +402,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         _ => None,
     };
     if !args.quiet {
-        summary(&name, &log, &cal, window);
+        summary(name, log, &cal, window);
         if let Some(v) = &validation {
             let units = log.units.as_deref().unwrap_or("units");
             let _ = writeln!(
@@ -382,7 +418,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
         }
     }
     if let Some(w) = quality.warnings.refusal()
-        && !args.force
+        && !force
     {
         bail!("{name}: refused: {w} (--force calibrates anyway)");
     }

@@ -11,6 +11,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 
@@ -33,9 +34,29 @@ pub fn register_input(path: &Path) {
     }
 }
 
-/// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM.
+/// Set by [`stop_on_first_signal`]: the first SIGINT or SIGTERM asks to stop instead of exiting.
+static GRACEFUL: AtomicBool = AtomicBool::new(false);
+/// Set when a signal has asked to stop (see [`interrupted`]).
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Makes the first SIGINT or SIGTERM only ask to stop ([`interrupted`] turns true), for a
+/// command that then finishes what it has; a second one exits as usual.
+pub fn stop_on_first_signal() {
+    GRACEFUL.store(true, Ordering::SeqCst);
+}
+
+/// True once a signal has asked to stop (after [`stop_on_first_signal`]).
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
+
+/// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM (the first
+/// one only asks to stop after [`stop_on_first_signal`]).
 pub fn remove_temporaries_on_signal() {
     let _ = ctrlc::set_handler(|| {
+        if GRACEFUL.load(Ordering::SeqCst) && !INTERRUPTED.swap(true, Ordering::SeqCst) {
+            return;
+        }
         for tmp in locked(&TEMPORARIES).drain(..) {
             let _ = std::fs::remove_file(tmp);
         }

@@ -13,11 +13,11 @@ use mcap::read::{Options, RawMessageStream};
 use super::{Log, Selection};
 
 /// Schema names of ROS 2 (and ROS 1 style) magnetic field messages.
-const MAGNETIC_FIELD: [&str; 2] = ["sensor_msgs/msg/MagneticField", "sensor_msgs/MagneticField"];
+pub(super) const MAGNETIC_FIELD: [&str; 2] = ["sensor_msgs/msg/MagneticField", "sensor_msgs/MagneticField"];
 
 /// How one channel's messages become vectors.
 #[derive(Debug, Clone)]
-enum Decoder {
+pub(super) enum Decoder {
     Cdr,
     Json([String; 3]),
 }
@@ -30,10 +30,12 @@ struct ChannelData {
     samples: Vec<[f64; 3]>,
     time_ns: Vec<i64>,
     frame_id: Option<String>,
+    /// The channel's `units` metadata (how magcal records JSON channels).
+    units: Option<String>,
 }
 
 /// The most uncompressed bytes a chunk may declare: 1 GiB (recorders write chunks of megabytes).
-const MAX_CHUNK_BYTES: u64 = 1 << 30;
+pub(super) const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
 /// Walks the top-level records and checks what the reader would allocate for before it does:
 /// each record's length against the bytes that remain, and each chunk's declared sizes, CRC and
@@ -226,7 +228,7 @@ fn layout(op: u8) -> Option<(&'static str, &'static [Field])> {
 /// Checks every length inside one record's body against the bytes that remain, so that the
 /// mcap reader never reserves memory for a string, map or byte array the record cannot hold
 /// (it reserves the declared length before reading). The error says which field is wrong.
-fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
+pub(super) fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
     let Some((kind, fields)) = layout(op) else { return Ok(()) };
     fn take<'a>(rest: &mut &'a [u8], n: u64, kind: &str, what: &str) -> Result<&'a [u8], String> {
         if n > rest.len() as u64 {
@@ -293,18 +295,7 @@ pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> 
 }
 
 fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
-    let pointers = match &selection.json_pointers {
-        None => None,
-        Some(spec) => {
-            let p: Vec<String> = spec.split(',').map(|s| s.trim().to_owned()).collect();
-            match <[String; 3]>::try_from(p) {
-                Ok(p) if p.iter().all(|s| s.starts_with('/')) => Some(p),
-                _ => bail!(
-                    "--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"
-                ),
-            }
-        }
-    };
+    let pointers = json_pointers(selection.json_pointers.as_deref())?;
     // Ending at the data end record keeps a file without summary or footer readable.
     // Chunk CRCs (when the writer stored them) catch corruption that still decompresses.
     let mut stream = RawMessageStream::new_with_options(map, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
@@ -374,6 +365,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
                     samples: Vec::new(),
                     time_ns: Vec::new(),
                     frame_id: None,
+                    units: channel.metadata.get("units").cloned(),
                 },
             );
         }
@@ -443,8 +435,11 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         samples: chosen.samples.clone(),
         time_ns: Some(chosen.time_ns.clone()),
         declared_rate: None,
-        // ROS messages carry tesla by convention; JSON channels say nothing.
-        units: matches!(chosen.decoder, Some(Decoder::Cdr)).then(|| "T".to_string()),
+        // ROS messages carry tesla by convention; JSON channels may say in a `units` metadata entry.
+        units: match chosen.decoder {
+            Some(Decoder::Cdr) => Some("T".to_string()),
+            _ => chosen.units.clone(),
+        },
         columns: fields,
         salvaged: None,
         topic: Some(chosen.topic.clone()),
@@ -452,9 +447,21 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     })
 }
 
+/// The three JSON pointers of `--json-pointers`.
+pub(super) fn json_pointers(spec: Option<&str>) -> Result<Option<[String; 3]>> {
+    let Some(spec) = spec else { return Ok(None) };
+    let p: Vec<String> = spec.split(',').map(|s| s.trim().to_owned()).collect();
+    match <[String; 3]>::try_from(p) {
+        Ok(p) if p.iter().all(|s| s.starts_with('/')) => Ok(Some(p)),
+        _ => bail!(
+            "--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"
+        ),
+    }
+}
+
 /// The JSON pointers of a channel's first message: given ones, else the first of
 /// `/magnetic_field/{x,y,z}` and `/{x,y,z}` that holds numbers.
-fn json_decoder(first: &[u8], given: Option<&[String; 3]>) -> Option<Decoder> {
+pub(super) fn json_decoder(first: &[u8], given: Option<&[String; 3]>) -> Option<Decoder> {
     if let Some(p) = given {
         return Some(Decoder::Json(p.clone()));
     }
@@ -465,7 +472,7 @@ fn json_decoder(first: &[u8], given: Option<&[String; 3]>) -> Option<Decoder> {
     })
 }
 
-fn decode_json(data: &[u8], pointers: &[String; 3]) -> Result<[f64; 3], String> {
+pub(super) fn decode_json(data: &[u8], pointers: &[String; 3]) -> Result<[f64; 3], String> {
     let value: serde_json::Value = serde_json::from_slice(data).map_err(|e| format!("invalid JSON ({e})"))?;
     let mut v = [0.0; 3];
     for (o, p) in v.iter_mut().zip(pointers) {

@@ -1,6 +1,8 @@
-//! Magnetometer logs in: delimited text ([`text`]) and MCAP ([`mcap`]).
+//! Magnetometer logs in: delimited text ([`text`]) and MCAP ([`mcap`]), whole or as they arrive
+//! ([`stream`]).
 
 pub mod mcap;
+pub mod stream;
 pub mod text;
 
 use std::io::Read;

@@ -144,6 +144,20 @@ fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
     Ok(None)
 }
 
+/// The header of an `x,y,z` table as magcal writes one (`live --record`): the units in each
+/// column's name ("x (uT)") when they read back as those units, and whether they do (other
+/// units must be given again with `--units`).
+pub fn header(units: Option<&str>) -> (String, bool) {
+    let Some(u) = units else { return ("x,y,z".to_string(), true) };
+    // The units as written, else a name the reader knows them by ("gauss": a bare "g" is not
+    // read as a field unit, it may be an accelerometer's).
+    let names = std::iter::once(u).chain(FIELD_UNITS.iter().filter(|(_, c)| *c == u).map(|(w, _)| *w));
+    match names.into_iter().find(|n| units_of(&format!("x ({n})")).as_deref() == Some(u)) {
+        Some(n) => (format!("x ({n}),y ({n}),z ({n})"), true),
+        None => ("x,y,z".to_string(), false),
+    }
+}
+
 /// Parses a text log held in memory (`name` for messages). `selection.columns`, when given, names
 /// the three magnetometer columns by header name or 0-based number, comma-separated ("mx,my,mz"
 /// or "3,4,5"); `selection.salvage` drops a last line the file does not end (a recording cut
@@ -213,6 +227,9 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     })
 }
 
+/// A row's reading [x, y, z] and its time in ns (when the table has a time column).
+pub type Reading = ([f64; 3], Option<i64>);
+
 /// How the rows of one table hold the magnetometer: found from its first rows, then applied to
 /// each row (the whole file's, or line by line to a stream as it arrives).
 #[derive(Debug, Clone)]
@@ -255,7 +272,7 @@ impl Layout {
     }
 
     /// The reading of one line of the table; `Ok(None)` for a blank or comment line.
-    pub fn line(&self, line: &str) -> Result<Option<([f64; 3], Option<i64>)>, String> {
+    pub fn line(&self, line: &str) -> Result<Option<Reading>, String> {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
             return Ok(None);
@@ -273,7 +290,7 @@ impl Layout {
     }
 
     /// The reading and time (ns) of a row of the table's width.
-    fn row(&self, fields: &[&str]) -> Result<([f64; 3], Option<i64>), String> {
+    fn row(&self, fields: &[&str]) -> Result<Reading, String> {
         let mut v = [0.0; 3];
         for (k, &c) in self.chosen.iter().enumerate() {
             let cell = fields[c];
@@ -411,6 +428,18 @@ mod tests {
         assert_eq!(parse(text, Some("d,c,b")).unwrap().samples[1], [8.0, 7.0, 6.0]);
         assert!(parse(text, None).unwrap_err().to_string().contains("--columns"));
         assert!(parse(text, Some("a,b,q")).unwrap_err().to_string().contains("no column named \"q\""));
+    }
+
+    #[test]
+    fn written_headers_read_back() {
+        for units in ["uT", "nT", "T", "G", "mG", "counts"] {
+            let (h, kept) = header(Some(units));
+            assert!(kept);
+            let log = parse(&format!("{h}\n1,2,3\n"), None).unwrap();
+            assert_eq!((log.units.as_deref(), log.samples[0]), (Some(units), [1.0, 2.0, 3.0]));
+        }
+        assert_eq!(header(Some("LSB/gauss")), ("x,y,z".to_string(), false));
+        assert_eq!(header(None), ("x,y,z".to_string(), true));
     }
 
     #[test]
