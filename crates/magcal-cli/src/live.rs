@@ -19,6 +19,7 @@ use magcal_cli::log::stream::{self, Event, Found, Source};
 use magcal_cli::log::{self, text};
 use magcal_cli::output;
 use magcal_core::live::{FIRST_FIT, LiveCalibrator};
+use magcal_core::uncertainty::Turn;
 use magcal_core::{Calibration, CoverageMap, Error, Options};
 
 use crate::{FitArgs, Settings};
@@ -180,14 +181,14 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     let recorded = match &args.record {
         Some(path) if n > 0 => {
             write_record(path, &session)?;
-            format!("; the {n} readings are kept in {}", path.display())
+            format!(", kept in {}", path.display())
         }
-        Some(_) => "; nothing to record".to_string(),
+        Some(_) => ", nothing to record".to_string(),
         None => String::new(),
     };
     let why = match ending {
-        Ending::Failed(e) => return Err(e.context(format!("after {n} readings{recorded}"))),
-        Ending::Discarded => bail!("{name}: stopped after {n} readings, the calibration discarded{recorded}"),
+        Ending::Failed(e) => bail!("{e:#}; {n} readings read before{recorded}"),
+        Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
         Ending::Kept => "stopped by a key, the calibration kept",
@@ -196,8 +197,10 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     if !args.fit.quiet {
         let _ = writeln!(
             std::io::stderr(),
-            "magcal-cli live: {why} after {:.1} s{recorded}",
-            session.started.elapsed().as_secs_f64()
+            "magcal-cli live: {why} after {:.1} s and {n} readings{recorded}; {} bad lines{}",
+            session.started.elapsed().as_secs_f64(),
+            session.bad,
+            session.first_bad.as_ref().map(|b| format!(" (the first: {b})")).unwrap_or_default()
         );
     }
     if n == 0 {
@@ -407,7 +410,7 @@ impl View {
 
     fn print(&mut self, session: &mut Session, name: &str) {
         if let View::Plain { quiet: false } = self {
-            let _ = writeln!(std::io::stderr(), "magcal-cli live: {}", figures(session, name).join("; "));
+            let _ = writeln!(std::io::stderr(), "magcal-cli live: {}", Figures::of(session).line(name));
         }
     }
 
@@ -433,10 +436,10 @@ impl View {
             Some(Ok(cal)) if cal.quality.as_ref().is_some_and(|q| q.warnings.refusal().is_none()) => {
                 "within the tolerance"
             }
-            Some(Ok(_)) => "NOT within the tolerance",
+            Some(Ok(_)) => "above the tolerance",
             _ => "no calibration yet",
         };
-        let question = format!("Stop: keep the calibration ({verdict})? y keep, n discard, other key: go on");
+        let question = format!("Stop: keep the calibration ({verdict})? y/n, other key: go on");
         t.draw(session, name, Some(&question))?;
         loop {
             match Tui::key_blocking()? {
@@ -455,35 +458,72 @@ impl View {
     }
 }
 
-/// The session in words: one entry per figure.
-fn figures(session: &mut Session, name: &str) -> Vec<String> {
-    let rate = session.rate();
-    let n = session.samples().len();
-    let units = session.units.clone().unwrap_or_else(|| "units".into());
-    let mut out = vec![format!("{name}: {n} readings ({rate:.0}/s), {} bad lines", session.bad)];
-    match session.latest() {
-        None if session.found.is_none() => out.push("waiting for the first readings".into()),
-        None => out.push(format!("waiting for {FIRST_FIT} readings")),
-        Some(Err(e)) => out.push(format!("no calibration yet: {e}")),
-        Some(Ok(cal)) => {
-            let q = cal.quality.as_ref().expect("calibrate() always measures quality");
-            out.push(format!("coverage {:.0}%", 100.0 * q.coverage));
-            out.push(match (&q.uncertainty, q.tolerance) {
-                (Some(u), Some(t)) if u.trusted() => {
-                    format!("predicted error {} {units} (tolerance {} {units})", sig3(u.rms), sig3(t))
+/// The session's figures, as both views show them.
+struct Figures {
+    readings: usize,
+    /// Readings a second, lately.
+    rate: f64,
+    bad: usize,
+    /// What the latest fit says, a line each, or why there is no fit yet.
+    verdict: Vec<String>,
+    /// The tolerance over the predicted error, when both are known (1 or more: done).
+    progress: Option<f64>,
+    /// What to turn next, by the latest fit.
+    turns: Vec<Turn>,
+    units: String,
+}
+
+impl Figures {
+    fn of(session: &mut Session) -> Self {
+        let rate = session.rate();
+        let units = session.units.clone().unwrap_or_else(|| "units".into());
+        let mut verdict = Vec::new();
+        let mut progress = None;
+        let mut turns = Vec::new();
+        match session.latest() {
+            None if session.found.is_none() => verdict.push("waiting for the first readings".into()),
+            None => verdict.push(format!("waiting for {FIRST_FIT} readings")),
+            Some(Err(e)) => verdict.push(format!("no calibration yet: {e}")),
+            Some(Ok(cal)) => {
+                let q = cal.quality.as_ref().expect("calibrate() always measures quality");
+                verdict.push(format!("fit: {} ellipsoid{}", cal.fit, if q.refined { ", refined" } else { "" }));
+                verdict.push(format!("coverage {:.0}% of the sphere", 100.0 * q.coverage));
+                match &q.uncertainty {
+                    Some(u) if u.trusted() => {
+                        verdict.push(format!("predicted error {} {units}", sig3(u.rms)));
+                        progress = q.tolerance.map(|t| t / u.rms);
+                    }
+                    Some(u) => verdict.push(format!(
+                        "predicted error unknown: {}",
+                        u.doubt.map(|d| d.to_string()).unwrap_or_default()
+                    )),
+                    None => verdict.push("predicted error unknown".into()),
                 }
-                (Some(u), _) => {
-                    format!("predicted error unknown: {}", u.doubt.map(|d| d.to_string()).unwrap_or_default())
+                if let Some(t) = q.tolerance {
+                    verdict.push(format!("tolerance {} {units}", sig3(t)));
                 }
-                (None, _) => "predicted error unknown".into(),
-            });
-            out.push(format!("|h| std {} -> {} {units}", sig3(q.before.std), sig3(q.after.std)));
-            if let Some(Some(turn)) = q.uncertainty.as_ref().map(|u| u.guidance.turns[0]) {
-                out.push(format!("next: {turn}"));
+                verdict.push(format!("|h| std {} -> {} {units}", sig3(q.before.std), sig3(q.after.std)));
+                verdict.push(format!("field B {} {units}", sig3(cal.field)));
+                turns = q.uncertainty.iter().flat_map(|u| u.guidance.turns.into_iter().flatten()).collect();
             }
         }
+        Self { readings: session.samples().len(), rate, bad: session.bad, verdict, progress, turns, units }
     }
-    out
+
+    /// One line: the plain view's.
+    fn line(&self, name: &str) -> String {
+        let mut line = format!(
+            "{name}: {} readings ({:.0}/s), {} bad lines; {}",
+            self.readings,
+            self.rate,
+            self.bad,
+            self.verdict.join("; ")
+        );
+        if let Some(t) = self.turns.first() {
+            line += &format!("; next: {t}");
+        }
+        line
+    }
 }
 
 /// Three significant digits.
@@ -551,32 +591,29 @@ impl Tui {
         use ratatui::layout::{Constraint, Layout};
         use ratatui::style::{Color, Modifier, Style};
         use ratatui::text::{Line, Span};
-        use ratatui::widgets::{Block, Paragraph, Wrap};
+        use ratatui::widgets::{Block, LineGauge, Paragraph, Wrap};
 
-        let mut words = figures(session, name);
-        let headline = words.remove(0);
-        let turns: Vec<magcal_core::uncertainty::Turn> = match session.latest() {
-            Some(Ok(cal)) => cal
-                .quality
-                .as_ref()
-                .and_then(|q| q.uncertainty)
-                .map_or(Vec::new(), |u| u.guidance.turns.iter().flatten().copied().collect()),
-            _ => Vec::new(),
-        };
-        let units = session.units.clone().unwrap_or_else(|| "units".into());
-        let discs = disc_lines(session.coverage.as_ref(), &turns);
-        let bad = session.first_bad.clone();
+        let f = Figures::of(session);
+        let discs = disc_lines(session.coverage.as_ref(), &f.turns);
+        let first_bad = session.first_bad.clone();
+        let elapsed = session.started.elapsed().as_secs_f64();
         self.terminal.draw(|frame| {
             let outer = Block::bordered().title(format!(" magcal live: {name} "));
             let area = outer.inner(frame.area());
             frame.render_widget(outer, frame.area());
-            let [top, guide, keys] =
-                Layout::vertical([Constraint::Min(DISC_ROWS as u16 + 1), Constraint::Length(4), Constraint::Length(1)])
-                    .areas(area);
+            let [top, gauge, guide, _, keys] = Layout::vertical([
+                Constraint::Length(DISC_ROWS as u16 + 1),
+                Constraint::Length(1),
+                Constraint::Length(5),
+                Constraint::Min(0),
+                Constraint::Length(1),
+            ])
+            .areas(area);
             let [left, right] =
                 Layout::horizontal([Constraint::Length(2 * DISC_COLS as u16 + 5), Constraint::Min(20)]).areas(top);
+
             let mut lines =
-                vec![Line::from(format!(" {:^w$}   {:^w$}", "+z toward you", "-z toward you", w = DISC_COLS))];
+                vec![Line::from(format!(" {:^w$}   {:^w$}", "z>0, x right, y up", "z<0, seen from +z", w = DISC_COLS))];
             for row in &discs {
                 let spans: Vec<Span> = row
                     .iter()
@@ -593,16 +630,33 @@ impl Tui {
                 lines.push(Line::from(spans));
             }
             frame.render_widget(Paragraph::new(lines), left);
-            let mut figures: Vec<Line> = vec![Line::from(headline.clone())];
-            figures.extend(words.iter().filter(|w| !w.starts_with("next:")).map(|w| Line::from(w.clone())));
-            if let Some(b) = &bad {
+
+            let mut figures = vec![
+                Line::from(format!("readings {} ({:.0}/s)", f.readings, f.rate)),
+                Line::from(format!("elapsed {elapsed:.0} s, bad lines {}", f.bad)),
+            ];
+            figures.extend(f.verdict.iter().map(|v| Line::from(v.clone())));
+            if let Some(b) = &first_bad {
                 figures.push(Line::styled(format!("first bad: {b}"), Style::default().fg(Color::Red)));
             }
             frame.render_widget(Paragraph::new(figures).wrap(Wrap { trim: true }), right);
-            let guidance: Vec<Line> = if turns.is_empty() {
+
+            // How far the predicted error is from the tolerance: full when within it.
+            let ratio = f.progress.unwrap_or(0.0).clamp(0.0, 1.0);
+            let label = match f.progress {
+                Some(p) if p >= 1.0 => "within the tolerance".to_string(),
+                Some(p) => format!("tolerance / predicted error {:.0}%", 100.0 * p),
+                None => "predicted error not known yet".to_string(),
+            };
+            frame.render_widget(
+                LineGauge::default().ratio(ratio).label(label).filled_style(Style::default().fg(Color::Green)),
+                gauge,
+            );
+
+            let guidance: Vec<Line> = if f.turns.is_empty() {
                 vec![Line::from("turn the sensor through every orientation you can")]
             } else {
-                turns
+                f.turns
                     .iter()
                     .enumerate()
                     .map(|(i, t)| {
@@ -611,12 +665,15 @@ impl Tui {
                                 format!("{} ", i + 1),
                                 Style::default().fg(Color::Yellow).add_modifier(Modifier::BOLD),
                             ),
-                            Span::raw(format!("{t}: error then {} {units}", sig3(t.predicted_after))),
+                            Span::raw(format!("{t} -> {} {}", sig3(t.predicted_after), f.units)),
                         ])
                     })
                     .collect()
             };
-            frame.render_widget(Paragraph::new(guidance).block(Block::bordered().title(" what to turn next ")), guide);
+            frame.render_widget(
+                Paragraph::new(guidance).block(Block::bordered().title(" what to turn next (predicted error then) ")),
+                guide,
+            );
             let bottom = question.map_or_else(
                 || Line::from("q, Esc, Enter or Ctrl-C: stop (and choose whether to keep the calibration)"),
                 |q| Line::styled(q.to_string(), Style::default().add_modifier(Modifier::REVERSED)),
@@ -644,7 +701,7 @@ enum Cell {
 /// The two hemispheres of calibrated directions, side by side, each in the Lambert azimuthal
 /// equal-area projection seen from its pole (x to the right, y up; the coverage grid's cells,
 /// the same as the report's): filled where a sample has gone, the turns to make numbered.
-fn disc_lines(map: Option<&CoverageMap>, turns: &[magcal_core::uncertainty::Turn]) -> Vec<Vec<(char, Cell)>> {
+fn disc_lines(map: Option<&CoverageMap>, turns: &[Turn]) -> Vec<Vec<(char, Cell)>> {
     let half = (DISC_COLS as f64 / 2.0, DISC_ROWS as f64 / 2.0);
     let mut rows = vec![vec![(' ', Cell::Outside); 2 * DISC_COLS + 4]; DISC_ROWS];
     for (disc, sign) in [(0usize, 1.0f64), (1, -1.0)] {
@@ -696,7 +753,7 @@ mod tests {
                 map.push(d);
             }
         }
-        let turn = magcal_core::uncertainty::Turn { direction: [0.0, 0.0, -1.0], predicted_after: 1.0 };
+        let turn = Turn { direction: [0.0, 0.0, -1.0], predicted_after: 1.0 };
         let rows = disc_lines(Some(&map), &[turn]);
         let count = |range: std::ops::Range<usize>, kind: Cell| {
             rows.iter().flat_map(|r| r[range.clone()].iter()).filter(|(_, k)| *k == kind).count()

@@ -153,8 +153,12 @@ fn read_source(source: &Source, selection: &super::Selection, stop: &AtomicBool,
                 .timeout(Duration::from_millis(100))
                 .open()
                 .with_context(|| format!("cannot open {name} at {baud} baud"))?;
-            pump(port, &name, AtEnd::Wait, selection, stop, events, None)
-                .with_context(|| format!("{name} stopped answering (unplugged?)"))
+            pump(port, &name, AtEnd::Wait, selection, stop, events, None).map_err(|e| {
+                match e.root_cause().downcast_ref::<std::io::Error>() {
+                    Some(io) => anyhow::anyhow!("{name} vanished (unplugged?): {io}"),
+                    None => e,
+                }
+            })
         }
         Source::File(path) => {
             let file = std::fs::File::open(path).with_context(|| format!("cannot read {name}"))?;
