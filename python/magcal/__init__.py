@@ -16,7 +16,7 @@ core runs here, in the ``magcal-cli`` command line and in firmware.
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
@@ -27,6 +27,7 @@ __all__ = [
     "Calibration",
     "CalibrationError",
     "Calibrator",
+    "LiveCalibrator",
     "Log",
     "Simulation",
     "calibrate",
@@ -249,6 +250,109 @@ def simulate(
     }
     t, x, d, truth = _magcal._simulate({k: v for k, v in given.items() if v is not None})
     return Simulation(t, x, d, truth)
+
+
+class LiveCalibrator:
+    """Calibration while the readings arrive: push samples as the sensor is turned, watch the
+    predicted error and the guidance, stop when ``done`` (what ``magcal-cli live`` does).
+
+    The options are `calibrate`'s for the ellipsoid method (and ``units``, ``location``,
+    ``date``). Every fit is `calibrate` on all the samples pushed so far, so ``calibration()``
+    equals ``calibrate(live.samples, **options)``. `push` re-fits when the samples have grown by
+    an eighth since the last fit, which bounds the fitting to about nine fits' worth of work per
+    sample however the stream is cut into pushes; `refit` fits now.
+
+    >>> live = magcal.LiveCalibrator(tolerance="1nT", units="nT")
+    >>> for batch in stream:                   # (N, 3) arrays or single (3,) readings
+    ...     live.push(batch)
+    ...     if live.done:
+    ...         break
+    >>> cal = live.calibration()
+    """
+
+    def __init__(
+        self,
+        *,
+        fit: Optional[str] = None,
+        field: Union[None, float, str] = None,
+        matrix: Optional[str] = None,
+        rate: Optional[float] = None,
+        window: Optional[float] = None,
+        min_coverage: Optional[float] = None,
+        tolerance: Union[None, float, str] = None,
+        skip_repeats: Optional[bool] = None,
+        reject_outliers: Optional[bool] = None,
+        refine: Union[None, bool, str] = None,
+        units: Optional[str] = None,
+        location: Union[None, str, Tuple[float, float], Tuple[float, float, float]] = None,
+        date: Optional[str] = None,
+    ) -> None:
+        given = {
+            "fit": fit, "field": field, "matrix": matrix, "rate": rate, "window": window,
+            "min_coverage": min_coverage, "tolerance": tolerance, "skip_repeats": skip_repeats,
+            "reject_outliers": reject_outliers, "refine": refine,
+        }
+        options = {k: v for k, v in given.items() if v is not None}
+        if location is not None and not isinstance(location, str):
+            location = ",".join(repr(float(v)) for v in location)
+        self._session = _magcal._LiveCalibrator(options, units, location, date)
+
+    def push(self, samples: Any) -> bool:
+        """Adds raw readings: one (shape (3,)) or many (shape (N, 3)). Returns whether it re-fitted."""
+        a = np.asarray(samples)
+        return self._session._push(_samples(a.reshape(1, 3) if a.shape == (3,) else a))
+
+    def refit(self) -> None:
+        """Fits every sample pushed so far now."""
+        self._session.refit()
+
+    def calibration(self, *, force: bool = False) -> Calibration:
+        """The calibration of every sample pushed so far; raises `CalibrationError` where
+        `calibrate` does (unfit data; a predicted error above the tolerance or unknown, unless
+        ``force``)."""
+        return self._session.calibration(force)
+
+    @property
+    def latest(self) -> Optional[Calibration]:
+        """The latest fit, whatever its verdict (None before one succeeds)."""
+        return self._session.latest
+
+    @property
+    def error(self) -> Optional[str]:
+        """Why the latest fit failed (too few samples, a plane, ...), or None."""
+        return self._session.error
+
+    @property
+    def uncertainty(self) -> Optional[Dict[str, Any]]:
+        """The latest fit's predicted error over the whole sphere (rms, p95) and the parameters'
+        uncertainty, as `Calibration.uncertainty`; None before a fit."""
+        return self._session.uncertainty
+
+    @property
+    def guidance(self) -> List[Dict[str, Any]]:
+        """What to turn next by the latest fit, as `Calibration.guidance` (empty before a fit)."""
+        return self._session.guidance
+
+    @property
+    def done(self) -> bool:
+        """True when the latest fit's predicted error is known and within the tolerance."""
+        return self._session.done
+
+    @property
+    def fitted(self) -> int:
+        """Samples the latest fit used (the first ones pushed)."""
+        return self._session.fitted
+
+    @property
+    def samples(self) -> np.ndarray:
+        """Every sample pushed so far (a new (N, 3) array)."""
+        return self._session.samples
+
+    def __len__(self) -> int:
+        return len(self._session)
+
+    def __repr__(self) -> str:
+        return f"LiveCalibrator({len(self)} samples, {self.fitted} fitted, done={self.done})"
 
 
 class Calibrator:

@@ -6,6 +6,7 @@
 //! become `magcal.CalibrationError`.
 
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
+use magcal_core::live::LiveCalibrator;
 use magcal_core::metrics::COVERAGE_CELLS;
 use magcal_core::network::{self, NetworkOptions};
 use magcal_core::simulation::{self, Scenario};
@@ -353,6 +354,36 @@ fn settings(
     Ok((geo, net))
 }
 
+/// B from the World Magnetic Model at `location` on `date`, in `units`, and its source, as the
+/// CLI's --location; `None` without a location.
+fn model_field(
+    options: Option<&Bound<'_, PyDict>>,
+    units: Option<&str>,
+    location: Option<String>,
+    date: Option<String>,
+) -> PyResult<Option<(f64, String)>> {
+    match location {
+        None if date.is_some() => Err(PyValueError::new_err("date= is the date for location=: give location= too")),
+        None => Ok(None),
+        Some(_) if options.is_some_and(|o| o.contains("field").unwrap_or(false)) => {
+            Err(PyValueError::new_err("field= and location= both give B: expected one of them"))
+        }
+        Some(location) => {
+            let named = |e: anyhow::Error| {
+                PyValueError::new_err(format!("{e:#}").replace("--location", "location=").replace("--date", "date="))
+            };
+            let m = magcal_cli::geomag::total_field(&location, date.as_deref()).map_err(named)?;
+            let tesla = units.and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
+                    units.unwrap_or("not given")
+                ))
+            })?;
+            Ok(Some((m.nanotesla * 1e-9 / tesla, m.source)))
+        }
+    }
+}
+
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
 #[pyfunction]
 #[pyo3(signature = (samples, method=None, options=None, units=None, force=false, validate=false, location=None, date=None))]
@@ -373,29 +404,12 @@ fn _calibrate(
         None => Method::default(),
     };
     let (mut geo, mut net) = settings(method, options, units.as_deref())?;
-    // B from the World Magnetic Model, in the samples' units, as the CLI's --location.
-    let field_source = match location {
-        None if date.is_some() => {
-            return Err(PyValueError::new_err("date= is the date for location=: give location= too"));
+    let field_source = match model_field(options, units.as_deref(), location, date)? {
+        Some((field, source)) => {
+            (geo.field, net.field) = shared(FieldReference::Value(field));
+            Some(source)
         }
         None => None,
-        Some(_) if options.is_some_and(|o| o.contains("field").unwrap_or(false)) => {
-            return Err(PyValueError::new_err("field= and location= both give B: expected one of them"));
-        }
-        Some(location) => {
-            let named = |e: anyhow::Error| {
-                PyValueError::new_err(format!("{e:#}").replace("--location", "location=").replace("--date", "date="))
-            };
-            let m = magcal_cli::geomag::total_field(&location, date.as_deref()).map_err(named)?;
-            let tesla = units.as_deref().and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
-                    units.as_deref().unwrap_or("not given")
-                ))
-            })?;
-            (geo.field, net.field) = shared(FieldReference::Value(m.nanotesla * 1e-9 / tesla));
-            Some(m.source)
-        }
     };
     let flat = copied(samples)?;
     let samples = flat.as_chunks::<3>().0;
@@ -408,13 +422,7 @@ fn _calibrate(
             ));
         }
     };
-    // Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
-    let low = cal.quality.as_ref().and_then(|q| q.warnings.refusal().copied());
-    if let Some(w) = low
-        && !force
-    {
-        return Err(CalibrationError::new_err(format!("refused: {w} (force=True calibrates anyway)")));
-    }
+    refuse_unless(&cal, force)?;
     let mut doc = CalibrationDocument::new(&cal, units);
     doc.field_source = field_source;
     if method == Method::Network {
@@ -429,6 +437,144 @@ fn _calibrate(
         doc.validation = Some(v);
     }
     Ok(PyCalibration { cal, doc })
+}
+
+/// Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
+fn refuse_unless(cal: &Calibration, force: bool) -> PyResult<()> {
+    match cal.quality.as_ref().and_then(|q| q.warnings.refusal()) {
+        Some(w) if !force => Err(CalibrationError::new_err(format!("refused: {w} (force=True calibrates anyway)"))),
+        _ => Ok(()),
+    }
+}
+
+/// A calibration session (see `magcal.LiveCalibrator`): samples pushed in, re-fitted as they grow.
+#[pyclass(name = "_LiveCalibrator", module = "magcal._magcal")]
+struct PyLiveCalibrator {
+    session: LiveCalibrator,
+    units: Option<String>,
+    field_source: Option<String>,
+}
+
+impl PyLiveCalibrator {
+    fn document(&self, cal: &Calibration) -> PyCalibration {
+        let mut doc = CalibrationDocument::new(cal, self.units.clone());
+        doc.field_source = self.field_source.clone();
+        PyCalibration { cal: *cal, doc }
+    }
+
+    /// The latest fit as a Python calibration, refused or not; `None` before one succeeds.
+    fn latest_document(&self) -> Option<PyCalibration> {
+        match self.session.latest() {
+            Some(Ok(cal)) => Some(self.document(cal)),
+            _ => None,
+        }
+    }
+}
+
+#[pymethods]
+impl PyLiveCalibrator {
+    #[new]
+    #[pyo3(signature = (options=None, units=None, location=None, date=None))]
+    fn new(
+        options: Option<&Bound<'_, PyDict>>,
+        units: Option<String>,
+        location: Option<String>,
+        date: Option<String>,
+    ) -> PyResult<Self> {
+        let (mut geo, _) = settings(Method::Ellipsoid, options, units.as_deref())?;
+        let field_source = match model_field(options, units.as_deref(), location, date)? {
+            Some((field, source)) => {
+                geo.field = FieldReference::Value(field);
+                Some(source)
+            }
+            None => None,
+        };
+        Ok(Self { session: LiveCalibrator::new(geo).map_err(core_err)?, units, field_source })
+    }
+
+    /// Adds an (N, 3) float64 array; re-fits when the samples have grown by an eighth. Whether it did.
+    fn _push(&mut self, py: Python<'_>, samples: &Bound<'_, PyArray2<f64>>) -> PyResult<bool> {
+        let flat = copied(samples)?;
+        let session = &mut self.session;
+        Ok(py.detach(|| session.push(flat.as_chunks::<3>().0)))
+    }
+
+    /// Fits every sample pushed so far.
+    fn refit(&mut self, py: Python<'_>) {
+        let session = &mut self.session;
+        py.detach(|| {
+            let _ = session.refit();
+        });
+    }
+
+    /// The calibration of every sample pushed so far (re-fitted if samples came since the last
+    /// fit): refused as `calibrate` refuses, unless `force`.
+    #[pyo3(signature = (force=false))]
+    fn calibration(&mut self, py: Python<'_>, force: bool) -> PyResult<PyCalibration> {
+        if self.session.samples().len() > self.session.fitted() || self.session.latest().is_none() {
+            self.refit(py);
+        }
+        match self.session.latest().expect("fitted above") {
+            Ok(cal) => {
+                refuse_unless(cal, force)?;
+                Ok(self.document(cal))
+            }
+            Err(e) => Err(CalibrationError::new_err(e.to_string())),
+        }
+    }
+
+    /// The latest fit, whatever its verdict; `None` before one succeeds.
+    #[getter]
+    fn latest(&self) -> Option<PyCalibration> {
+        self.latest_document()
+    }
+
+    /// Why the latest fit failed (too few samples, a plane, ...); `None` when it did not.
+    #[getter]
+    fn error(&self) -> Option<String> {
+        match self.session.latest() {
+            Some(Err(e)) => Some(e.to_string()),
+            _ => None,
+        }
+    }
+
+    /// The latest fit's predicted error over the whole sphere and the parameters' uncertainty.
+    #[getter]
+    fn uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.latest_document().map_or(Ok(None), |c| c.uncertainty(py))
+    }
+
+    /// What to turn next by the latest fit (empty before one).
+    #[getter]
+    fn guidance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        match self.latest_document() {
+            Some(c) => c.guidance(py),
+            None => Ok(pyo3::types::PyList::empty(py).into_any()),
+        }
+    }
+
+    /// True when the latest fit's predicted error is known and within the tolerance.
+    #[getter]
+    fn done(&self) -> bool {
+        self.session.done()
+    }
+
+    /// Samples the latest fit used (the first ones pushed).
+    #[getter]
+    fn fitted(&self) -> usize {
+        self.session.fitted()
+    }
+
+    /// Every sample pushed so far, a new (N, 3) array.
+    #[getter]
+    fn samples<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let flat: Vec<f64> = self.session.samples().iter().flatten().copied().collect();
+        Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py)
+    }
+
+    fn __len__(&self) -> usize {
+        self.session.samples().len()
+    }
 }
 
 /// Statistics of |h| of an (N, 3) array: count, mean, std, variance, ptp, rms_error (about the mean).
@@ -592,6 +738,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("CalibrationError", m.py().get_type::<CalibrationError>())?;
     m.add_class::<PyCalibration>()?;
+    m.add_class::<PyLiveCalibrator>()?;
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage, m)?)?;
