@@ -335,8 +335,15 @@ class LiveCalibrator:
 
     @property
     def done(self) -> bool:
-        """True when the latest fit's predicted error is known and within the tolerance."""
+        """True when the predicted error over the whole sphere is known and within the tolerance
+        on the latest two fits, the latest on more samples (a single fit's prediction is a draw:
+        stopping at the first low one picks lucky draws; ``benches/live_stopping.py``)."""
         return self._session.done
+
+    @property
+    def within_tolerance(self) -> bool:
+        """True when the latest fit alone is within the tolerance (not yet confirmed)."""
+        return self._session.within_tolerance
 
     @property
     def fitted(self) -> int:

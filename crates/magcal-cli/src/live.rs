@@ -81,8 +81,9 @@ struct Session {
     units: Option<String>,
     /// Created once the layout (and so the units, which the tolerance may need) is known.
     calibrator: Option<LiveCalibrator>,
-    /// When each sample arrived, ns since the Unix epoch (the MCAP record's log times).
-    arrived_ns: Vec<i64>,
+    /// When each sample arrived, ns since the Unix epoch: the log times of an MCAP record (kept
+    /// only for one).
+    arrived_ns: Option<Vec<i64>>,
     bad: usize,
     first_bad: Option<String>,
     started: Instant,
@@ -110,6 +111,14 @@ impl Session {
         let (t0, n0) = self.history[0];
         let dt = now.duration_since(t0).as_secs_f64();
         if dt > 0.0 { (n - n0) as f64 / dt } else { 0.0 }
+    }
+
+    /// What a bad one is: a line of text or an MCAP message.
+    fn unit_of_input(&self) -> &'static str {
+        match self.found.as_ref().and_then(|f| f.topic.as_ref()) {
+            Some(_) => "messages",
+            None => "lines",
+        }
     }
 
     fn latest(&self) -> Option<Result<&Calibration, &Error>> {
@@ -159,13 +168,16 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let (events, received) = mpsc::channel();
     stream::spawn(source, &args.fit.select.selection(false), stop.clone(), events);
-    let mut view =
-        if terminal { View::Terminal(Box::new(Tui::open()?)) } else { View::Plain { quiet: args.fit.quiet } };
+    // A terminal that cannot be set up (no controlling terminal for the keys) gets the plain lines.
+    let mut view = match terminal.then(Tui::open) {
+        Some(Ok(tui)) => View::Terminal(Box::new(tui)),
+        _ => View::Plain { quiet: args.fit.quiet },
+    };
     let mut session = Session {
         found: None,
         units: None,
         calibrator: None,
-        arrived_ns: Vec::new(),
+        arrived_ns: args.record.as_deref().is_some_and(|r| record_format(r).unwrap_or(false)).then(Vec::new),
         bad: 0,
         first_bad: None,
         started: Instant::now(),
@@ -197,9 +209,10 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     if !args.fit.quiet {
         let _ = writeln!(
             std::io::stderr(),
-            "magcal-cli live: {why} after {:.1} s and {n} readings{recorded}; {} bad lines{}",
+            "magcal-cli live: {why} after {:.1} s and {n} readings{recorded}; {} bad {}{}",
             session.started.elapsed().as_secs_f64(),
             session.bad,
+            session.unit_of_input(),
             session.first_bad.as_ref().map(|b| format!(" (the first: {b})")).unwrap_or_default()
         );
     }
@@ -208,7 +221,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     }
     let found = session.found.clone().expect("samples come after the layout");
     let log = log::Log {
-        samples: session.samples().to_vec(),
+        samples: session.calibrator.take().expect("samples came").into_samples(),
         time_ns: None,
         declared_rate: None,
         units: session.units.clone(),
@@ -242,8 +255,10 @@ fn watch(
                 Event::Batch(batch) => {
                     let Some(c) = session.calibrator.as_mut() else { continue };
                     c.extend(&batch.samples);
-                    let now = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
-                    session.arrived_ns.resize(session.arrived_ns.len() + batch.samples.len(), now);
+                    if let Some(times) = session.arrived_ns.as_mut() {
+                        let now = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+                        times.resize(times.len() + batch.samples.len(), now);
+                    }
                     session.bad += batch.bad;
                     if session.first_bad.is_none() {
                         session.first_bad = batch.first_bad;
@@ -363,7 +378,8 @@ fn write_record(path: &Path, session: &Session) -> Result<()> {
         let metadata: BTreeMap<String, String> =
             session.units.iter().map(|u| ("units".to_string(), u.clone())).collect();
         let channel = w.add_channel(schema, RECORD_TOPIC, "json", &metadata).map_err(context)?;
-        for (i, (v, &t)) in samples.iter().zip(&session.arrived_ns).enumerate() {
+        let times = session.arrived_ns.as_deref().expect("kept for an MCAP record");
+        for (i, (v, &t)) in samples.iter().zip(times).enumerate() {
             let message = serde_json::to_vec(&serde_json::json!({"x": v[0], "y": v[1], "z": v[2]}))?;
             let header = mcap::records::MessageHeader {
                 channel_id: channel,
@@ -464,6 +480,8 @@ struct Figures {
     /// Readings a second, lately.
     rate: f64,
     bad: usize,
+    /// Lines or messages.
+    bad_what: &'static str,
     /// What the latest fit says, a line each, or why there is no fit yet.
     verdict: Vec<String>,
     /// The tolerance over the predicted error, when both are known (1 or more: done).
@@ -507,16 +525,26 @@ impl Figures {
                 turns = q.uncertainty.iter().flat_map(|u| u.guidance.turns.into_iter().flatten()).collect();
             }
         }
-        Self { readings: session.samples().len(), rate, bad: session.bad, verdict, progress, turns, units }
+        Self {
+            readings: session.samples().len(),
+            rate,
+            bad: session.bad,
+            bad_what: session.unit_of_input(),
+            verdict,
+            progress,
+            turns,
+            units,
+        }
     }
 
     /// One line: the plain view's.
     fn line(&self, name: &str) -> String {
         let mut line = format!(
-            "{name}: {} readings ({:.0}/s), {} bad lines; {}",
+            "{name}: {} readings ({:.0}/s), {} bad {}; {}",
             self.readings,
             self.rate,
             self.bad,
+            self.bad_what,
             self.verdict.join("; ")
         );
         if let Some(t) = self.turns.first() {
@@ -633,7 +661,7 @@ impl Tui {
 
             let mut figures = vec![
                 Line::from(format!("readings {} ({:.0}/s)", f.readings, f.rate)),
-                Line::from(format!("elapsed {elapsed:.0} s, bad lines {}", f.bad)),
+                Line::from(format!("elapsed {elapsed:.0} s, bad {} {}", f.bad_what, f.bad)),
             ];
             figures.extend(f.verdict.iter().map(|v| Line::from(v.clone())));
             if let Some(b) = &first_bad {
@@ -644,7 +672,7 @@ impl Tui {
             // How far the predicted error is from the tolerance: full when within it.
             let ratio = f.progress.unwrap_or(0.0).clamp(0.0, 1.0);
             let label = match f.progress {
-                Some(p) if p >= 1.0 => "within the tolerance".to_string(),
+                Some(p) if p >= 1.0 => "within the tolerance: confirming on more readings".to_string(),
                 Some(p) => format!("tolerance / predicted error {:.0}%", 100.0 * p),
                 None => "predicted error not known yet".to_string(),
             };

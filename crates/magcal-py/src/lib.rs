@@ -553,10 +553,16 @@ impl PyLiveCalibrator {
         }
     }
 
-    /// True when the latest fit's predicted error is known and within the tolerance.
+    /// True when the latest two fits' predicted error is known and within the tolerance.
     #[getter]
     fn done(&self) -> bool {
         self.session.done()
+    }
+
+    /// True when the latest fit alone is within the tolerance.
+    #[getter]
+    fn within_tolerance(&self) -> bool {
+        self.session.within_tolerance()
     }
 
     /// Samples the latest fit used (the first ones pushed).

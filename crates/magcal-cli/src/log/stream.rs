@@ -326,7 +326,7 @@ impl LineDecoder {
     pub fn feed(&mut self, bytes: &[u8], batch: &mut Batch) -> Result<Option<Found>> {
         let mut found = None;
         let mut rest = bytes;
-        while let Some(end) = rest.iter().position(|&b| b == b'\n') {
+        while let Some(end) = memchr::memchr(b'\n', rest) {
             let (line, tail) = rest.split_at(end);
             rest = &tail[1..];
             let found_now = if self.partial.is_empty() {

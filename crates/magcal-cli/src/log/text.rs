@@ -271,17 +271,35 @@ impl Layout {
         Ok(Some((layout, before)))
     }
 
-    /// The reading of one line of the table; `Ok(None)` for a blank or comment line.
-    pub fn line(&self, line: &str) -> Result<Option<Reading>, String> {
+    /// The reading of one line of the table; `Ok(None)` for a blank or comment line. One pass
+    /// over the line, nothing allocated (a stream's lines come one at a time).
+    pub fn line<'a>(&self, line: &'a str) -> Result<Option<Reading>, String> {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
             return Ok(None);
         }
-        let fields = split_line(line, self.separator);
-        if fields.len() != self.width {
-            return Err(format!("expected {} fields like the rows before, found {}", self.width, fields.len()));
+        let (mut cells, mut time, mut count) = ([""; 3], None, 0);
+        let mut take = |i: usize, field: &'a str| {
+            let field =
+                if let Separator::Byte(_) = self.separator { field.trim().trim_matches('"').trim() } else { field };
+            for (cell, &c) in cells.iter_mut().zip(&self.chosen) {
+                if c == i {
+                    *cell = field;
+                }
+            }
+            if self.time.is_some_and(|(t, _)| t == i) {
+                time = Some(field);
+            }
+            count += 1;
+        };
+        match self.separator {
+            Separator::Whitespace => line.split_whitespace().enumerate().for_each(|(i, f)| take(i, f)),
+            Separator::Byte(b) => line.split(b as char).enumerate().for_each(|(i, f)| take(i, f)),
         }
-        self.row(&fields).map(Some)
+        if count != self.width {
+            return Err(format!("expected {} fields like the rows before, found {count}", self.width));
+        }
+        self.reading(cells, time).map(Some)
     }
 
     /// The three column names (or numbers) read.
@@ -291,25 +309,28 @@ impl Layout {
 
     /// The reading and time (ns) of a row of the table's width.
     fn row(&self, fields: &[&str]) -> Result<Reading, String> {
+        self.reading(self.chosen.map(|c| fields[c]), self.time.map(|(i, _)| fields[i]))
+    }
+
+    /// The reading of the x, y, z cells and the time cell (when the table has a time column).
+    fn reading(&self, cells: [&str; 3], time: Option<&str>) -> Result<Reading, String> {
         let mut v = [0.0; 3];
-        for (k, &c) in self.chosen.iter().enumerate() {
-            let cell = fields[c];
+        for ((o, cell), &c) in v.iter_mut().zip(cells).zip(&self.chosen) {
             let x = parse_number(cell, self.decimal_comma)
                 .ok_or_else(|| format!("column {}: {cell:?} is not a number", self.names[c]))?;
             if !x.is_finite() {
                 return Err(format!("column {}: {cell:?} is not a finite reading", self.names[c]));
             }
-            v[k] = x;
+            *o = x;
         }
-        let time = match self.time {
-            None => None,
-            Some((i, scale)) => {
-                let cell = fields[i];
+        let time = match (self.time, time) {
+            (Some((i, scale)), Some(cell)) => {
                 let x = parse_number(cell, self.decimal_comma)
                     .filter(|x| x.is_finite())
                     .ok_or_else(|| format!("column {}: time {cell:?} is not a number", self.names[i]))?;
                 Some((x * scale * 1e9).round() as i64)
             }
+            _ => None,
         };
         Ok((v, time))
     }
@@ -428,6 +449,22 @@ mod tests {
         assert_eq!(parse(text, Some("d,c,b")).unwrap().samples[1], [8.0, 7.0, 6.0]);
         assert!(parse(text, None).unwrap_err().to_string().contains("--columns"));
         assert!(parse(text, Some("a,b,q")).unwrap_err().to_string().contains("no column named \"q\""));
+    }
+
+    #[test]
+    fn a_layout_reads_each_line_as_the_whole_file_reads_it() {
+        for text in [
+            "t (s),\"mx\",\"my\",\"mz\"\n0,1.5,2,3\n0.1,4,5,6\n0.2,7,8,9\n0.3,1e3,-2.5e-3,3\n",
+            "x;y;z\n1,5;2;3\n4;5,25;6\n7;8;9,125\n1;2;3\n",
+            "# comment\n-163 64 1\n-168  64\t6\n1 2 3\n4 5 6\n",
+            "a\tmx\tmy\tmz\n9\t1\t2\t3\n9\t4\t5\t6\n9\t7\t8\t9\n9\t1\t2\t3\n",
+        ] {
+            let whole = parse(text, None).unwrap();
+            let (layout, before) = Layout::from_head(text, None, true).unwrap().unwrap();
+            let lines: Vec<Reading> = text.lines().skip(before).filter_map(|l| layout.line(l).unwrap()).collect();
+            assert_eq!(lines.iter().map(|r| r.0).collect::<Vec<_>>(), whole.samples, "{text}");
+            assert_eq!(lines.iter().map(|r| r.1).collect::<Option<Vec<_>>>(), whole.time_ns, "{text}");
+        }
     }
 
     #[test]
