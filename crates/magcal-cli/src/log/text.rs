@@ -188,31 +188,32 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<
     Ok(log)
 }
 
-/// Parses the text of a log (see [`parse_bytes`]).
+/// Parses the text of a log (see [`parse_bytes`]): the layout from its first lines, then every
+/// line by that layout, one at a time (nothing held per line but the reading).
 pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let sep = detect_separator(text);
-    let rows = split_rows(text, sep);
-    let (layout, start) = Layout::detect(&rows, sep, columns)?;
-    let mut samples = Vec::with_capacity(rows.len() - start);
-    let mut time_ns = layout.time.map(|_| Vec::with_capacity(rows.len() - start));
-    for r in &rows[start..] {
-        if r.fields.len() != layout.width {
-            let cut = if r.line == rows.last().map_or(0, |l| l.line) && !text.ends_with('\n') {
-                " (the last line, without a line end: a cut recording? --salvage drops it)"
-            } else {
-                ""
-            };
-            bail!(
-                "line {}: expected {} fields like the rows before, found {}{cut}",
-                r.line,
-                layout.width,
-                r.fields.len()
-            );
-        }
-        let (v, t) = layout.row(&r.fields).map_err(|e| anyhow::anyhow!("line {}, {e}", r.line))?;
-        samples.push(v);
-        if let (Some(times), Some(t)) = (time_ns.as_mut(), t) {
-            times.push(t);
+    let (layout, before) = Layout::find(text, sep, columns)?;
+    let lines = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
+    let mut samples = Vec::with_capacity(lines - before.min(lines));
+    let mut time_ns = layout.time.map(|_| Vec::with_capacity(samples.capacity()));
+    for (i, line) in text.split_inclusive('\n').enumerate().skip(before) {
+        match layout.line_checked(line) {
+            Ok(None) => {}
+            Ok(Some((v, t))) => {
+                samples.push(v);
+                if let (Some(times), Some(t)) = (time_ns.as_mut(), t) {
+                    times.push(t);
+                }
+            }
+            Err(LineError::Width(found)) => {
+                let cut = if line.ends_with('\n') {
+                    ""
+                } else {
+                    " (the last line, without a line end: a cut recording? --salvage drops it)"
+                };
+                bail!("line {}: expected {} fields like the rows before, found {found}{cut}", i + 1, layout.width);
+            }
+            Err(LineError::Cell(e)) => bail!("line {}, {e}", i + 1),
         }
     }
     Ok(Log {
@@ -220,11 +221,19 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
         time_ns,
         declared_rate: layout.declared_rate,
         units: layout.units.clone(),
-        columns: layout.chosen.map(|c| layout.names[c].clone()),
+        columns: layout.columns(),
         topic: None,
         frame_id: None,
         salvaged: None,
     })
+}
+
+/// Why a line of a table does not read.
+enum LineError {
+    /// It has this many fields, not the table's width.
+    Width(usize),
+    /// A cell is not a (finite) number: which, and why.
+    Cell(String),
 }
 
 /// A row's reading [x, y, z] and its time in ns (when the table has a time column).
@@ -256,8 +265,25 @@ impl Layout {
     /// while the head is too short to tell (fewer than four rows of the table's width after its
     /// start, unless `complete`).
     pub fn from_head(head: &str, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>> {
-        let sep = detect_separator(head);
-        let rows = split_rows(head, sep);
+        Self::in_prefix(head, detect_separator(head), columns, complete)
+    }
+
+    /// The layout of a whole text, found in as few of its first lines as tell it (64, then 4,096,
+    /// then all of them), the same as from all of them: a start is taken once the four rows it
+    /// is judged on are in the prefix.
+    fn find(text: &str, sep: Separator, columns: Option<&str>) -> Result<(Self, usize)> {
+        for lines in [64, 4096] {
+            let Some(end) = memchr::memchr_iter(b'\n', text.as_bytes()).nth(lines - 1) else { break };
+            if let Ok(Some(found)) = Self::in_prefix(&text[..=end], sep, columns, false) {
+                return Ok(found);
+            }
+        }
+        Ok(Self::in_prefix(text, sep, columns, true)?.expect("a complete text decides"))
+    }
+
+    /// [`from_head`](Self::from_head) with the separator known.
+    fn in_prefix(prefix: &str, sep: Separator, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>> {
+        let rows = split_rows(prefix, sep);
         let (layout, start) = match Layout::detect(&rows, sep, columns) {
             Ok(found) => found,
             Err(_) if !complete => return Ok(None),
@@ -272,8 +298,15 @@ impl Layout {
     }
 
     /// The reading of one line of the table; `Ok(None)` for a blank or comment line. One pass
-    /// over the line, nothing allocated (a stream's lines come one at a time).
-    pub fn line<'a>(&self, line: &'a str) -> Result<Option<Reading>, String> {
+    /// over the line, nothing allocated.
+    pub fn line(&self, line: &str) -> Result<Option<Reading>, String> {
+        self.line_checked(line).map_err(|e| match e {
+            LineError::Width(found) => format!("expected {} fields like the rows before, found {found}", self.width),
+            LineError::Cell(e) => e,
+        })
+    }
+
+    fn line_checked<'a>(&self, line: &'a str) -> Result<Option<Reading>, LineError> {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
             return Ok(None);
@@ -297,19 +330,14 @@ impl Layout {
             Separator::Byte(b) => line.split(b as char).enumerate().for_each(|(i, f)| take(i, f)),
         }
         if count != self.width {
-            return Err(format!("expected {} fields like the rows before, found {count}", self.width));
+            return Err(LineError::Width(count));
         }
-        self.reading(cells, time).map(Some)
+        self.reading(cells, time).map(Some).map_err(LineError::Cell)
     }
 
     /// The three column names (or numbers) read.
     pub fn columns(&self) -> [String; 3] {
         self.chosen.map(|c| self.names[c].clone())
-    }
-
-    /// The reading and time (ns) of a row of the table's width.
-    fn row(&self, fields: &[&str]) -> Result<Reading, String> {
-        self.reading(self.chosen.map(|c| fields[c]), self.time.map(|(i, _)| fields[i]))
     }
 
     /// The reading of the x, y, z cells and the time cell (when the table has a time column).
