@@ -51,6 +51,21 @@ def _samples(samples: Any, name: str = "samples") -> np.ndarray:
     return a
 
 
+_Location = Union[None, str, Tuple[float, float], Tuple[float, float, float]]
+
+
+def _given(options: Dict[str, Any]) -> Dict[str, Any]:
+    """The options given (not None): the others take the core's defaults."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _place(location: _Location) -> Optional[str]:
+    """A location as the CLI's --location takes it: "lat,lon[,alt]"."""
+    if location is None or isinstance(location, str):
+        return location
+    return ",".join(repr(float(v)) for v in location)
+
+
 def calibrate(
     samples: Any,
     *,
@@ -78,7 +93,7 @@ def calibrate(
     units: Optional[str] = None,
     force: bool = False,
     validate: bool = False,
-    location: Union[None, str, Tuple[float, float], Tuple[float, float, float]] = None,
+    location: _Location = None,
     date: Optional[str] = None,
 ) -> Calibration:
     """Calibrate raw magnetometer samples.
@@ -133,10 +148,7 @@ def calibrate(
         "optimizer": optimizer, "batch_size": batch_size, "learning_rate": learning_rate,
         "validation": validation, "patience": patience, "rounds": rounds,
     }
-    options = {k: v for k, v in given.items() if v is not None}
-    if location is not None and not isinstance(location, str):
-        location = ",".join(repr(float(v)) for v in location)
-    return _magcal._calibrate(_samples(samples), method, options, units, force, validate, location, date)
+    return _magcal._calibrate(_samples(samples), method, _given(given), units, force, validate, _place(location), date)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:
@@ -284,7 +296,7 @@ class LiveCalibrator:
         reject_outliers: Optional[bool] = None,
         refine: Union[None, bool, str] = None,
         units: Optional[str] = None,
-        location: Union[None, str, Tuple[float, float], Tuple[float, float, float]] = None,
+        location: _Location = None,
         date: Optional[str] = None,
     ) -> None:
         given = {
@@ -292,10 +304,7 @@ class LiveCalibrator:
             "min_coverage": min_coverage, "tolerance": tolerance, "skip_repeats": skip_repeats,
             "reject_outliers": reject_outliers, "refine": refine,
         }
-        options = {k: v for k, v in given.items() if v is not None}
-        if location is not None and not isinstance(location, str):
-            location = ",".join(repr(float(v)) for v in location)
-        self._session = _magcal._LiveCalibrator(options, units, location, date)
+        self._session = _magcal._LiveCalibrator(_given(given), units, _place(location), date)
 
     def push(self, samples: Any) -> bool:
         """Adds raw readings: one (shape (3,)) or many (shape (N, 3)). Returns whether it re-fitted."""

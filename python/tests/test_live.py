@@ -3,7 +3,9 @@
 writes it."""
 
 import json
+import pathlib
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -11,23 +13,8 @@ import pytest
 
 import magcal
 
-MAGNETIC_FIELD = """std_msgs/Header header
-geometry_msgs/Vector3 magnetic_field
-float64[9] magnetic_field_covariance
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-"""
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "tests" / "data" / "mcap"))
+from make_fixtures import MAGFIELD, magfield  # noqa: E402  (the MCAP fixtures' ROS 2 definition and message)
 
 
 def tumbling(seconds=60.0, seed=3):
@@ -78,21 +65,16 @@ def test_single_readings_too_few_samples_and_refusals():
 
 
 def write_slowly(path, x, *, batch, pause, chunk_size):
-    """Writes x (nT) as ROS 2 MagneticField (tesla) with the official writer, flushing each
-    batch; returns the open process's handle of nothing (the file is finished at the end)."""
+    """Writes x (nT) as ROS 2 MagneticField messages (tesla) with the official writer, flushing
+    every `batch` messages and pausing `pause` seconds, then finishes the file (its footer)."""
     from mcap_ros2.writer import Writer
 
     with open(path, "wb") as f:
         writer = Writer(f, chunk_size=chunk_size)
-        schema = writer.register_msgdef("sensor_msgs/msg/MagneticField", MAGNETIC_FIELD)
+        schema = writer.register_msgdef("sensor_msgs/msg/MagneticField", MAGFIELD)
         for i, v in enumerate(x):
             t = 1_700_000_000_000_000_000 + i * 10_000_000
-            message = {
-                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "mag"},
-                "magnetic_field": {"x": v[0] * 1e-9, "y": v[1] * 1e-9, "z": v[2] * 1e-9},
-                "magnetic_field_covariance": [0.0] * 9,
-            }
-            writer.write_message("/imu/mag", schema, message, log_time=t, sequence=i)
+            writer.write_message("/imu/mag", schema, magfield(t, v * 1e-9, "mag"), log_time=t, sequence=i)
             if i % batch == batch - 1:
                 f.flush()
                 time.sleep(pause)
@@ -103,11 +85,9 @@ def write_slowly(path, x, *, batch, pause, chunk_size):
 def test_follows_a_growing_mcap_from_the_official_writer(cli, tmp_path, tolerance, stops):
     x = tumbling(seconds=40, seed=5)
     path, record = tmp_path / "growing.mcap", tmp_path / "raw.csv"
-    # The file exists with its header before live starts, as a recorder's does.
+    # The file exists before live starts, as a recorder's does.
     live = None
     try:
-        from mcap_ros2.writer import Writer  # noqa: F401  (the writer must be importable)
-
         path.write_bytes(b"")
         live = subprocess.Popen(
             [cli, "live", str(path), "--tolerance", tolerance, "--record", str(record), "--force"],

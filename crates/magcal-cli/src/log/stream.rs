@@ -459,8 +459,13 @@ fn motioncal(line: &str) -> Option<Result<[f64; 3], String>> {
 /// Follows an MCAP file as records are appended: the magnetometer channel's messages as they
 /// arrive, until the footer.
 struct McapFollower {
-    name: String,
     reader: LinearReader,
+    records: Records,
+}
+
+/// What the records so far have said.
+struct Records {
+    name: String,
     topic: Option<String>,
     pointers: Option<[String; 3]>,
     schemas: HashMap<u16, String>,
@@ -483,14 +488,16 @@ impl McapFollower {
     fn new(selection: &super::Selection, name: &str) -> Result<Self> {
         let options = LinearReaderOptions::default().with_record_length_limit(MAX_CHUNK_BYTES as usize);
         Ok(Self {
-            name: name.to_string(),
             reader: LinearReader::new_with_options(options),
-            topic: selection.topic.clone(),
-            pointers: super::mcap::json_pointers(selection.json_pointers.as_deref())?,
-            schemas: HashMap::new(),
-            channels: HashMap::new(),
-            chosen: None,
-            messages: 0,
+            records: Records {
+                name: name.to_string(),
+                topic: selection.topic.clone(),
+                pointers: super::mcap::json_pointers(selection.json_pointers.as_deref())?,
+                schemas: HashMap::new(),
+                channels: HashMap::new(),
+                chosen: None,
+                messages: 0,
+            },
         })
     }
 
@@ -501,7 +508,7 @@ impl McapFollower {
         loop {
             let event = match self.reader.next_event() {
                 None => return Ok((found, true)),
-                Some(e) => e.map_err(|e| anyhow::anyhow!("{}: corrupt MCAP ({e})", self.name))?,
+                Some(e) => e.map_err(|e| anyhow::anyhow!("{}: corrupt MCAP ({e})", self.records.name))?,
             };
             match event {
                 LinearReadEvent::ReadRequest(need) => {
@@ -517,38 +524,34 @@ impl McapFollower {
                     if opcode == mcap::records::op::FOOTER {
                         return Ok((found, true));
                     }
-                    check_fields(opcode, data).map_err(|e| anyhow::anyhow!("{}: corrupt MCAP: {e}", self.name))?;
-                    let record = mcap::parse_record(opcode, data)
-                        .map_err(|e| anyhow::anyhow!("{}: corrupt MCAP ({e})", self.name))?;
-                    let f = Self::record(
-                        &self.name,
-                        record,
-                        &self.topic,
-                        &self.pointers,
-                        &mut self.schemas,
-                        &mut self.channels,
-                        &mut self.chosen,
-                        &mut self.messages,
-                        batch,
-                    )?;
-                    found = found.or(f);
+                    let name = &self.records.name;
+                    check_fields(opcode, data).map_err(|e| anyhow::anyhow!("{name}: corrupt MCAP: {e}"))?;
+                    let record =
+                        mcap::parse_record(opcode, data).map_err(|e| anyhow::anyhow!("{name}: corrupt MCAP ({e})"))?;
+                    found = found.or(self.records.record(record, batch)?);
                 }
             }
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn record(
-        name: &str,
-        record: Record<'_>,
-        topic: &Option<String>,
-        pointers: &Option<[String; 3]>,
-        schemas: &mut HashMap<u16, String>,
-        channels: &mut HashMap<u16, Channel>,
-        chosen: &mut Option<u16>,
-        messages: &mut usize,
-        batch: &mut Batch,
-    ) -> Result<Option<Found>> {
+    /// The source ended before the footer: a file cut inside a record is an error; one that
+    /// ends between records (a recording stopped without its summary) is complete.
+    fn finish(&mut self) -> Result<()> {
+        self.reader.notify_read(0);
+        match self.reader.next_event() {
+            None | Some(Ok(LinearReadEvent::ReadRequest(_))) => Ok(()),
+            Some(Ok(LinearReadEvent::Record { .. })) => Ok(()),
+            Some(Err(mcap::McapError::UnexpectedEof)) => Ok(()),
+            Some(Err(e)) => bail!("{}: corrupt MCAP ({e})", self.records.name),
+        }
+    }
+}
+
+impl Records {
+    /// Takes in one record; returns the layout when it is the magnetometer channel's first
+    /// message.
+    fn record(&mut self, record: Record<'_>, batch: &mut Batch) -> Result<Option<Found>> {
+        let Self { name, topic, pointers, schemas, channels, chosen, messages } = self;
         match record {
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, header.name);
@@ -629,18 +632,6 @@ impl McapFollower {
             _ => {}
         }
         Ok(None)
-    }
-
-    /// The source ended before the footer: a file cut inside a record is an error; one that
-    /// ends between records (a recording stopped without its summary) is complete.
-    fn finish(&mut self) -> Result<()> {
-        self.reader.notify_read(0);
-        match self.reader.next_event() {
-            None | Some(Ok(LinearReadEvent::ReadRequest(_))) => Ok(()),
-            Some(Ok(LinearReadEvent::Record { .. })) => Ok(()),
-            Some(Err(mcap::McapError::UnexpectedEof)) => Ok(()),
-            Some(Err(e)) => bail!("{}: corrupt MCAP ({e})", self.name),
-        }
     }
 }
 
