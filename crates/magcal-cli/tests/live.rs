@@ -350,10 +350,56 @@ fn the_terminal_view_at_80_by_24_in_tmux() {
 }
 
 #[test]
+fn sigint_without_a_terminal_finishes_as_if_the_stream_had_ended() {
+    let (header, lines) = tumbling("sigint", 20, 9);
+    let mut child = cli()
+        .args(["live", "-", "--tolerance", "1e-6nT", "--force"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The stream stays open: only the signal ends the session.
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all((header + &lines.concat()).as_bytes()).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    drop(stdin);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("magcal-cli live: interrupted after"), "{err}");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["samples"].as_u64(), Some(lines.len() as u64));
+}
+
+#[test]
+fn a_followed_file_that_shrinks_ends_the_session() {
+    let (header, lines) = tumbling("shrinks", 10, 10);
+    let log = scratch("shrinks.csv");
+    std::fs::write(&log, header + &lines.concat()).unwrap();
+    let mut child = cli()
+        .args(["live", log.to_str().unwrap(), "--tolerance", "1e-6nT", "-q"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    std::fs::write(&log, "x,y,z\n").unwrap();
+    let status = wait(&mut child, Duration::from_secs(20));
+    let out = std::process::Output { status, stdout: Vec::new(), stderr: stderr_of(&mut child).into_bytes() };
+    assert_one_line_error(&out, "while followed: expected a file that only grows");
+}
+
+#[test]
 fn bad_sources_get_one_line() {
     assert_one_line_error(&run(&["live", "no-such-file.csv"]), "cannot read no-such-file.csv");
     assert_one_line_error(&run(&["live", "-", "--record", "raw.json"]), "expected a file name ending in .csv or .mcap");
     assert_one_line_error(&run(&["live", "-", "--salvage"]), "--salvage");
+    assert_one_line_error(
+        &run(&["live", "--serial", "/dev/no-such-port"]),
+        "cannot open serial port /dev/no-such-port",
+    );
     let out = cli().args(["live", "-"]).stdin(Stdio::null()).output().unwrap();
     assert_one_line_error(&out, "ended without any data");
     let junk = "no readings here\n".repeat(80);
