@@ -365,6 +365,11 @@ impl LineDecoder {
         self.lines += 1;
         let Ok(line) = std::str::from_utf8(bytes) else {
             batch.reject(format!("line {}: not text (invalid UTF-8)", self.lines));
+            if self.format.is_none() {
+                // An empty line in its place keeps the head's line numbers.
+                self.head.push('\n');
+                self.head_lines += 1;
+            }
             return Ok(None);
         };
         match &self.format {
@@ -667,6 +672,18 @@ mod tests {
         assert_eq!(batch.samples.len(), 5);
         assert_eq!(batch.bad, 3);
         assert_eq!(batch.first_bad.as_deref(), Some("line 6: column y: \"oops\" is not a number"));
+    }
+
+    #[test]
+    fn lines_are_numbered_as_in_the_stream() {
+        let (found, batch) = decode(&[b"x,y,z\n\xff\xfe\n1,2,3\n4,5,6\n7,8,9\n1,2,3\n4,5\n"]);
+        assert_eq!((batch.bad, batch.samples.len()), (2, 4));
+        assert_eq!(batch.first_bad.as_deref(), Some("line 2: not text (invalid UTF-8)"));
+        // The header is still the row before the table, the bad line between them a blank.
+        assert_eq!(found.into_iter().flatten().next().unwrap().columns, ["x", "y", "z"]);
+        let (_, batch) = decode(&[b"x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2,3\n\xff\n4,q,6\n"]);
+        assert_eq!(batch.first_bad.as_deref(), Some("line 6: not text (invalid UTF-8)"));
+        assert_eq!(batch.bad, 2);
     }
 
     #[test]
