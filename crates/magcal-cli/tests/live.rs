@@ -269,6 +269,24 @@ fn follows_an_mcap_file_to_its_footer() {
     assert_eq!(out.stdout, whole);
 }
 
+#[test]
+fn mcap_through_standard_input_and_a_choice_of_topic() {
+    let fixtures = common::repo().join("tests/data/mcap");
+    let two = fixtures.join("two_topics.mcap");
+    let stdin = |path: &Path, args: &[&str]| {
+        let mut all = vec!["live", "-", "--tolerance", "1e-15", "--force", "-q"];
+        all.extend_from_slice(args);
+        cli().args(all).stdin(std::fs::File::open(path).unwrap()).output().unwrap()
+    };
+    let out = stdin(&fixtures.join("zstd.mcap"), &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.stdout, calibrate(&fixtures.join("zstd.mcap"), &["--tolerance", "1e-15", "--force"]));
+    assert_one_line_error(&stdin(&two, &[]), "several magnetometer channels: ");
+    let out = stdin(&two, &["--topic", "/compass/mag"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.stdout, calibrate(&two, &["--topic", "/compass/mag", "--tolerance", "1e-15", "--force"]));
+}
+
 /// The screen of tmux session `session`.
 fn screen(session: &str) -> String {
     let out = Command::new("tmux").args(["capture-pane", "-p", "-t", session]).output().unwrap();

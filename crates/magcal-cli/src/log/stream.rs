@@ -575,6 +575,7 @@ impl Records {
                 );
             }
             Record::Message { header, data } => {
+                let chosen_topic = chosen.and_then(|id| channels.get(&id)).map(|c| c.topic.clone());
                 let Some(ch) = channels.get_mut(&header.channel_id) else {
                     bail!("{name}: a message refers to unknown channel {}", header.channel_id)
                 };
@@ -614,12 +615,11 @@ impl Records {
                         };
                         found = Some(Found { units, columns, topic: Some(ch.topic.clone()) });
                     }
-                    Some(id) if id != header.channel_id => {
-                        bail!(
-                            "{name}: several magnetometer channels: {} and another; choose one with --topic",
-                            ch.topic
-                        )
-                    }
+                    Some(id) if id != header.channel_id => bail!(
+                        "{name}: several magnetometer channels: {}, {}; choose one with --topic",
+                        chosen_topic.unwrap_or_default(),
+                        ch.topic
+                    ),
                     Some(_) => {}
                 }
                 *messages += 1;
