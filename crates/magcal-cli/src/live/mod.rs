@@ -203,6 +203,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         None => String::new(),
     };
     let why = match ending {
+        Ending::Failed(e) if n == 0 => return Err(e),
         Ending::Failed(e) => bail!("{e:#}; {n} readings read before{recorded}"),
         Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
