@@ -18,6 +18,11 @@ fn cli() -> Command {
     Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
 }
 
+/// `magcal-cli ARGS` started with its standard input, output and error piped to this test.
+fn piped(args: &[&str]) -> Child {
+    cli().args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
 /// A hand-like tumbling run of a simulated fluxgate (nT, 100 Hz, 1 nT noise): the header line
 /// and the rows.
 fn tumbling(name: &str, seconds: u32, seed: u32) -> (String, Vec<String>) {
@@ -134,13 +139,7 @@ fn a_stream_that_ends_first_is_calibrated_or_refused_as_calibrate_would() {
     let input = header + &lines.concat();
     for (tolerance, accepted) in [("5nT", true), ("0.001nT", false)] {
         let record = scratch(&format!("ends-{tolerance}.mcap"));
-        let mut child = cli()
-            .args(["live", "-", "--tolerance", tolerance, "--record", record.to_str().unwrap()])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut child = piped(&["live", "-", "--tolerance", tolerance, "--record", record.to_str().unwrap()]);
         // Fast: the whole stream may come before the first fit.
         child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
         let out = child.wait_with_output().unwrap();
@@ -370,13 +369,7 @@ fn the_terminal_view_at_80_by_24_in_tmux() {
 #[test]
 fn sigint_without_a_terminal_finishes_as_if_the_stream_had_ended() {
     let (header, lines) = tumbling("sigint", 20, 9);
-    let mut child = cli()
-        .args(["live", "-", "--tolerance", "1e-6nT", "--force"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = piped(&["live", "-", "--tolerance", "1e-6nT", "--force"]);
     // The stream stays open: only the signal ends the session.
     let mut stdin = child.stdin.take().unwrap();
     stdin.write_all((header + &lines.concat()).as_bytes()).unwrap();
@@ -421,7 +414,7 @@ fn bad_sources_get_one_line() {
     let out = cli().args(["live", "-"]).stdin(Stdio::null()).output().unwrap();
     assert_one_line_error(&out, "ended without any data");
     let junk = "no readings here\n".repeat(80);
-    let mut child = cli().args(["live", "-"]).stdin(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = piped(&["live", "-"]);
     child.stdin.take().unwrap().write_all(junk.as_bytes()).unwrap();
     assert_one_line_error(&child.wait_with_output().unwrap(), "the first 64 lines hold no table of readings");
 }
