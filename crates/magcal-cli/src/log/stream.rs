@@ -106,6 +106,10 @@ const POLL: Duration = Duration::from_millis(20);
 /// The first lines of a text stream read before its layout must be known: 64.
 pub const HEAD_LINES: usize = 64;
 
+/// The longest line of a text stream held: 64 KiB (a reading takes tens of bytes; a source that
+/// sends no line ends must not fill the memory).
+pub const MAX_LINE_BYTES: usize = 1 << 16;
+
 /// Starts reading `source` on a thread; events go to `events` until the source ends or fails,
 /// or `stop` is set. `columns`, `topic` and `json_pointers` choose the magnetometer as
 /// `calibrate`'s options do.
@@ -293,6 +297,8 @@ pub struct LineDecoder {
     columns: Option<String>,
     /// The part of a line received so far, without its end.
     partial: Vec<u8>,
+    /// The line being received is longer than [`MAX_LINE_BYTES`]: the rest of it is skipped.
+    overlong: bool,
     /// Lines seen (for messages).
     lines: usize,
     /// The first lines, kept until they show the layout.
@@ -314,6 +320,7 @@ impl LineDecoder {
             name: name.to_string(),
             columns,
             partial: Vec::new(),
+            overlong: false,
             lines: 0,
             head: String::new(),
             head_lines: 0,
@@ -329,6 +336,16 @@ impl LineDecoder {
         while let Some(end) = memchr::memchr(b'\n', rest) {
             let (line, tail) = rest.split_at(end);
             rest = &tail[1..];
+            if std::mem::take(&mut self.overlong) || self.partial.len() + line.len() > MAX_LINE_BYTES {
+                self.lines += 1;
+                self.partial.clear();
+                batch.reject(format!("line {}: longer than {MAX_LINE_BYTES} bytes: not a reading", self.lines));
+                if self.format.is_none() {
+                    self.head.push('\n');
+                    self.head_lines += 1;
+                }
+                continue;
+            }
             let found_now = if self.partial.is_empty() {
                 self.line(line, batch)?
             } else {
@@ -341,14 +358,20 @@ impl LineDecoder {
             };
             found = found.or(found_now);
         }
-        self.partial.extend_from_slice(rest);
+        if self.overlong || self.partial.len() + rest.len() > MAX_LINE_BYTES {
+            // Held no further: the line is rejected at its end.
+            self.overlong = true;
+            self.partial.clear();
+        } else {
+            self.partial.extend_from_slice(rest);
+        }
         Ok(found)
     }
 
     /// The stream has ended: a line it ended inside is dropped and counted; a head too short to
     /// have shown its layout is read as a whole file would be.
     pub fn finish(&mut self, batch: &mut Batch) -> Result<Option<Found>> {
-        if !self.partial.is_empty() {
+        if !self.partial.is_empty() || std::mem::take(&mut self.overlong) {
             self.partial.clear();
             batch.reject(format!(
                 "line {}: the stream ended inside it (no line end), so it was dropped",
@@ -684,6 +707,22 @@ mod tests {
         let (_, batch) = decode(&[b"x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2,3\n\xff\n4,q,6\n"]);
         assert_eq!(batch.first_bad.as_deref(), Some("line 6: not text (invalid UTF-8)"));
         assert_eq!(batch.bad, 2);
+    }
+
+    #[test]
+    fn an_endless_line_is_not_held() {
+        let mut d = LineDecoder::new(None, "test");
+        let mut batch = Batch::default();
+        d.feed(b"x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2,3\n", &mut batch).unwrap();
+        let junk = vec![b'7'; 1 << 20];
+        for _ in 0..64 {
+            d.feed(&junk, &mut batch).unwrap();
+            assert!(d.partial.len() <= MAX_LINE_BYTES);
+        }
+        d.feed(b"\n4,5,6\n", &mut batch).unwrap();
+        d.finish(&mut batch).unwrap();
+        assert_eq!((batch.samples.len(), batch.bad), (5, 1));
+        assert_eq!(batch.first_bad.as_deref(), Some("line 6: longer than 65536 bytes: not a reading"));
     }
 
     #[test]
