@@ -2,8 +2,10 @@
 //! everything so far, and judged, so that the turning can stop as soon as the predicted error
 //! over the whole sphere is within the tolerance (feature `alloc`).
 //!
-//! Every fit is [`crate::fit::calibrate`] on all the samples pushed so far, so the calibration a
-//! session ends with is, to the bit, the one a later `calibrate` of the same samples gives.
+//! Every fit is the geometric calibration of all the samples pushed so far, run on the calling
+//! thread alone ([`crate::fit::calibrate_iter`]: a session shares the machine with the source it
+//! reads), which gives the same bits as [`crate::fit::calibrate`]: the calibration a session ends
+//! with is, to the bit, the one a later `calibrate` of the same samples gives.
 //! Re-fitting costs a pass over every sample; [`LiveCalibrator::push`] re-fits only when the
 //! samples have grown by [`GROWTH`] since the last fit, which bounds the fitting to about nine
 //! fits' worth of work per sample however the stream is cut into pushes. A front end that
@@ -12,7 +14,7 @@
 use alloc::vec::Vec;
 
 use crate::error::Error;
-use crate::fit::{Options, calibrate};
+use crate::fit::{Options, calibrate_iter};
 use crate::model::Calibration;
 use crate::uncertainty::{Guidance, Uncertainty};
 
@@ -75,11 +77,13 @@ impl LiveCalibrator {
         self.samples.extend_from_slice(samples);
     }
 
-    /// Fits every sample so far (one [`calibrate`]) and keeps the result as the latest.
+    /// Fits every sample so far (one [`calibrate_iter`], on this thread) and keeps the result as
+    /// the latest.
     pub fn refit(&mut self) -> Result<&Calibration, &Error> {
         let grown = self.latest.is_none() || self.samples.len() > self.fitted;
         self.fitted = self.samples.len();
-        let fit = calibrate(&self.samples, &self.options);
+        // On this thread alone: a session shares the machine with the source it reads.
+        let fit = calibrate_iter(self.samples.iter().copied(), &self.options);
         // The same samples again give the same fit: it confirms nothing.
         if grown {
             self.within = if accepted(&fit) { self.within + 1 } else { 0 };

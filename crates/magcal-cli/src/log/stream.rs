@@ -100,6 +100,9 @@ impl Batch {
     }
 }
 
+/// The most a reader takes from its source at once: 64 KiB (a serial port gives what it has).
+const READ_BYTES: usize = 1 << 16;
+
 /// How long a reader waits before looking again at a source that has nothing new.
 const POLL: Duration = Duration::from_millis(20);
 
@@ -185,7 +188,7 @@ fn pump(
     events: &Sender<Event>,
     followed: Option<&PathBuf>,
 ) -> Result<()> {
-    let mut buffer = vec![0u8; 1 << 16];
+    let mut buffer = vec![0u8; READ_BYTES];
     let mut decoder: Option<StreamDecoder> = None;
     let mut pending: Vec<u8> = Vec::new();
     let mut position: u64 = 0;
@@ -333,7 +336,17 @@ impl LineDecoder {
     pub fn feed(&mut self, bytes: &[u8], batch: &mut Batch) -> Result<Option<Found>> {
         let mut found = None;
         let mut rest = bytes;
-        while let Some(end) = memchr::memchr(b'\n', rest) {
+        loop {
+            // Once the layout is known, the whole lines of a chunk are text checked at once and
+            // read straight by the layout (what a stream at full speed spends its time on).
+            if let (Some(Format::Table(layout)), true) = (&self.format, self.partial.is_empty() && !self.overlong)
+                && let Some(last) = memchr::memrchr(b'\n', rest)
+                && let Ok(text) = std::str::from_utf8(&rest[..last])
+            {
+                self.lines = table_lines(layout, text, self.lines, batch);
+                rest = &rest[last + 1..];
+            }
+            let Some(end) = memchr::memchr(b'\n', rest) else { break };
             let (line, tail) = rest.split_at(end);
             rest = &tail[1..];
             if std::mem::take(&mut self.overlong) || self.partial.len() + line.len() > MAX_LINE_BYTES {
@@ -453,6 +466,27 @@ impl LineDecoder {
         self.format = Some(Format::Table(layout));
         Ok(Some(found))
     }
+}
+
+/// Reads the lines of `text` (whole lines, without the last one's end) by `layout` into `batch`;
+/// `lines` were seen before them. Returns the lines seen after them.
+fn table_lines(layout: &Layout, text: &str, mut lines: usize, batch: &mut Batch) -> usize {
+    let mut start = 0;
+    for end in memchr::memchr_iter(b'\n', text.as_bytes()).chain([text.len()]) {
+        let line = &text[start..end];
+        start = end + 1;
+        lines += 1;
+        if line.len() > MAX_LINE_BYTES {
+            batch.reject(format!("line {lines}: longer than {MAX_LINE_BYTES} bytes: not a reading"));
+            continue;
+        }
+        match layout.line(line) {
+            Ok(Some((v, _))) => batch.samples.push(v),
+            Ok(None) => {}
+            Err(e) => batch.reject(format!("line {lines}: {e}")),
+        }
+    }
+    lines
 }
 
 /// The magnetometer of a MotionCal `Raw:` (counts of 0.1 µT) or `Uni:` (µT) line, in µT; `None`

@@ -29,6 +29,28 @@ fn split_rows(text: &str, sep: Separator) -> Vec<Row<'_>> {
     rows
 }
 
+/// A delimited field without the blanks and quotes around it (`split_line`'s cleaning, with a
+/// fast path for the usual field that has none).
+fn clean(field: &str) -> &str {
+    let plain = |b: Option<&u8>| b.is_some_and(|&b| b.is_ascii() && !b.is_ascii_whitespace() && b != b'"');
+    if plain(field.as_bytes().first()) && plain(field.as_bytes().last()) {
+        field
+    } else {
+        field.trim().trim_matches('"').trim()
+    }
+}
+
+/// The lines of `text`, each with its line end (the last without one when the text ends
+/// inside it): `split_inclusive('\n')`, found by the memchr crate's vector search.
+fn lines_with_ends(text: &str) -> impl Iterator<Item = &str> {
+    let mut start = 0;
+    memchr::memchr_iter(b'\n', text.as_bytes()).map(|end| end + 1).chain([text.len()]).filter_map(move |end| {
+        let line = &text[start..end];
+        start = end;
+        (!line.is_empty()).then_some(line)
+    })
+}
+
 /// The fields of one trimmed line.
 fn split_line(line: &str, sep: Separator) -> Vec<&str> {
     match sep {
@@ -196,7 +218,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
     let lines = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
     let mut samples = Vec::with_capacity(lines - before.min(lines));
     let mut time_ns = layout.time.map(|_| Vec::with_capacity(samples.capacity()));
-    for (i, line) in text.split_inclusive('\n').enumerate().skip(before) {
+    for (i, line) in lines_with_ends(text).enumerate().skip(before) {
         match layout.line_checked(line) {
             Ok(None) => {}
             Ok(Some((v, t))) => {
@@ -313,21 +335,31 @@ impl Layout {
         }
         let (mut cells, mut time, mut count) = ([""; 3], None, 0);
         let mut take = |i: usize, field: &'a str| {
-            let field =
-                if let Separator::Byte(_) = self.separator { field.trim().trim_matches('"').trim() } else { field };
+            count += 1;
+            let timed = self.time.is_some_and(|(t, _)| t == i);
+            if !(timed || self.chosen.contains(&i)) {
+                return;
+            }
+            let field = if let Separator::Byte(_) = self.separator { clean(field) } else { field };
             for (cell, &c) in cells.iter_mut().zip(&self.chosen) {
                 if c == i {
                     *cell = field;
                 }
             }
-            if self.time.is_some_and(|(t, _)| t == i) {
+            if timed {
                 time = Some(field);
             }
-            count += 1;
         };
         match self.separator {
             Separator::Whitespace => line.split_whitespace().enumerate().for_each(|(i, f)| take(i, f)),
-            Separator::Byte(b) => line.split(b as char).enumerate().for_each(|(i, f)| take(i, f)),
+            Separator::Byte(b) => {
+                // The separators are ASCII: the fields lie between their bytes.
+                let mut start = 0;
+                for (i, end) in memchr::memchr_iter(b, line.as_bytes()).chain([line.len()]).enumerate() {
+                    take(i, &line[start..end]);
+                    start = end + 1;
+                }
+            }
         }
         if count != self.width {
             return Err(LineError::Width(count));
