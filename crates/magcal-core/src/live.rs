@@ -9,7 +9,8 @@
 //! Re-fitting costs a pass over every sample; [`LiveCalibrator::push`] re-fits only when the
 //! samples have grown by [`GROWTH`] since the last fit, which bounds the fitting to about nine
 //! fits' worth of work per sample however the stream is cut into pushes. A front end that
-//! re-fits on a clock instead calls [`LiveCalibrator::extend`] and [`LiveCalibrator::refit`].
+//! re-fits on a clock instead calls [`LiveCalibrator::extend`] and [`LiveCalibrator::refit`], or,
+//! fitting on another thread, keeps the samples itself and [`Verdict::record`]s each [`fit`].
 
 use alloc::vec::Vec;
 
@@ -35,11 +36,18 @@ pub const FIRST_FIT: usize = 10;
 /// samples more at the median.
 pub const CONFIRMING_FITS: usize = 2;
 
-/// A calibration session: the samples so far and the verdict of the last fit.
-#[derive(Debug, Clone)]
-pub struct LiveCalibrator {
-    options: Options,
-    samples: Vec<[f64; 3]>,
+/// The fit a session makes of its samples: the geometric calibration ([`calibrate_iter`], the
+/// same bits as [`crate::fit::calibrate`]) on the calling thread alone, because a session shares
+/// the machine with the source it reads.
+pub fn fit(samples: &[[f64; 3]], options: &Options) -> Result<Calibration, Error> {
+    calibrate_iter(samples.iter().copied(), options)
+}
+
+/// What the fits so far say: the latest, and how many in a row, on growing samples, were within
+/// the tolerance. [`LiveCalibrator`] keeps one; a front end that fits elsewhere (on another
+/// thread) keeps its own and [`record`](Self::record)s each fit.
+#[derive(Debug, Clone, Default)]
+pub struct Verdict {
     /// The last fit, on the first `fitted` samples.
     latest: Option<Result<Calibration, Error>>,
     fitted: usize,
@@ -47,61 +55,23 @@ pub struct LiveCalibrator {
     within: usize,
 }
 
-impl LiveCalibrator {
-    /// A session calibrating with `options` (checked here); the stop is
-    /// [`Options::tolerance`].
-    pub fn new(options: Options) -> Result<Self, Error> {
-        options.validate()?;
-        Ok(Self { options, samples: Vec::new(), latest: None, fitted: 0, within: 0 })
+impl Verdict {
+    /// No fit yet.
+    pub fn new() -> Self {
+        Self::default()
     }
 
-    /// The options every fit uses.
-    pub fn options(&self) -> &Options {
-        &self.options
-    }
-
-    /// Adds raw samples (sample units) and re-fits when they have grown by [`GROWTH`] since the
-    /// last fit (and number at least [`FIRST_FIT`]). Returns whether it re-fitted.
-    pub fn push(&mut self, samples: &[[f64; 3]]) -> bool {
-        self.extend(samples);
-        let due = (self.fitted as f64 * (1.0 + GROWTH)).max(FIRST_FIT as f64);
-        let grown = self.samples.len() as f64 >= due && self.samples.len() > self.fitted;
-        if grown {
-            let _ = self.refit();
-        }
-        grown
-    }
-
-    /// Adds raw samples without fitting.
-    pub fn extend(&mut self, samples: &[[f64; 3]]) {
-        self.samples.extend_from_slice(samples);
-    }
-
-    /// Fits every sample so far (one [`calibrate_iter`], on this thread) and keeps the result as
-    /// the latest.
-    pub fn refit(&mut self) -> Result<&Calibration, &Error> {
-        let grown = self.latest.is_none() || self.samples.len() > self.fitted;
-        self.fitted = self.samples.len();
-        // On this thread alone: a session shares the machine with the source it reads.
-        let fit = calibrate_iter(self.samples.iter().copied(), &self.options);
+    /// Takes in a fit of the first `samples` samples of the session.
+    pub fn record(&mut self, fit: Result<Calibration, Error>, samples: usize) {
         // The same samples again give the same fit: it confirms nothing.
-        if grown {
+        if self.latest.is_none() || samples > self.fitted {
             self.within = if accepted(&fit) { self.within + 1 } else { 0 };
         }
-        self.latest.insert(fit).as_ref()
+        self.fitted = samples;
+        self.latest = Some(fit);
     }
 
-    /// The samples pushed so far, in order.
-    pub fn samples(&self) -> &[[f64; 3]] {
-        &self.samples
-    }
-
-    /// The samples, the session ended.
-    pub fn into_samples(self) -> Vec<[f64; 3]> {
-        self.samples
-    }
-
-    /// How many samples the latest fit used (the first ones of [`samples`](Self::samples)).
+    /// How many samples the latest fit used (the first ones of the session).
     pub fn fitted(&self) -> usize {
         self.fitted
     }
@@ -114,7 +84,7 @@ impl LiveCalibrator {
 
     /// The latest fit's predicted error over the whole sphere and the parameters' uncertainty.
     pub fn uncertainty(&self) -> Option<&Uncertainty> {
-        self.calibration()?.quality.as_ref()?.uncertainty.as_ref()
+        self.latest.as_ref()?.as_ref().ok()?.quality.as_ref()?.uncertainty.as_ref()
     }
 
     /// What to turn next, by the latest fit (no turns before a fit).
@@ -133,9 +103,91 @@ impl LiveCalibrator {
     pub fn within_tolerance(&self) -> bool {
         self.within > 0
     }
+}
 
-    fn calibration(&self) -> Option<&Calibration> {
-        self.latest.as_ref()?.as_ref().ok()
+/// A calibration session: the samples so far and the [`Verdict`] of the fits.
+#[derive(Debug, Clone)]
+pub struct LiveCalibrator {
+    options: Options,
+    samples: Vec<[f64; 3]>,
+    verdict: Verdict,
+}
+
+impl LiveCalibrator {
+    /// A session calibrating with `options` (checked here); the stop is
+    /// [`Options::tolerance`].
+    pub fn new(options: Options) -> Result<Self, Error> {
+        options.validate()?;
+        Ok(Self { options, samples: Vec::new(), verdict: Verdict::new() })
+    }
+
+    /// The options every fit uses.
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+
+    /// Adds raw samples (sample units) and re-fits when they have grown by [`GROWTH`] since the
+    /// last fit (and number at least [`FIRST_FIT`]). Returns whether it re-fitted.
+    pub fn push(&mut self, samples: &[[f64; 3]]) -> bool {
+        self.extend(samples);
+        let fitted = self.verdict.fitted();
+        let due = (fitted as f64 * (1.0 + GROWTH)).max(FIRST_FIT as f64);
+        let grown = self.samples.len() as f64 >= due && self.samples.len() > fitted;
+        if grown {
+            let _ = self.refit();
+        }
+        grown
+    }
+
+    /// Adds raw samples without fitting.
+    pub fn extend(&mut self, samples: &[[f64; 3]]) {
+        self.samples.extend_from_slice(samples);
+    }
+
+    /// Fits every sample so far (one [`fit`], on this thread) and keeps the result as the latest.
+    pub fn refit(&mut self) -> Result<&Calibration, &Error> {
+        self.verdict.record(fit(&self.samples, &self.options), self.samples.len());
+        self.verdict.latest().expect("recorded above")
+    }
+
+    /// The samples pushed so far, in order.
+    pub fn samples(&self) -> &[[f64; 3]] {
+        &self.samples
+    }
+
+    /// What the fits so far say.
+    pub fn verdict(&self) -> &Verdict {
+        &self.verdict
+    }
+
+    /// How many samples the latest fit used (the first ones of [`samples`](Self::samples)).
+    pub fn fitted(&self) -> usize {
+        self.verdict.fitted()
+    }
+
+    /// The latest fit (see [`Verdict::latest`]).
+    pub fn latest(&self) -> Option<Result<&Calibration, &Error>> {
+        self.verdict.latest()
+    }
+
+    /// The latest fit's predicted error over the whole sphere and the parameters' uncertainty.
+    pub fn uncertainty(&self) -> Option<&Uncertainty> {
+        self.verdict.uncertainty()
+    }
+
+    /// What to turn next, by the latest fit (no turns before a fit).
+    pub fn guidance(&self) -> Guidance {
+        self.verdict.guidance()
+    }
+
+    /// See [`Verdict::done`].
+    pub fn done(&self) -> bool {
+        self.verdict.done()
+    }
+
+    /// See [`Verdict::within_tolerance`].
+    pub fn within_tolerance(&self) -> bool {
+        self.verdict.within_tolerance()
     }
 }
 

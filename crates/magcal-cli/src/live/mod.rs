@@ -1,8 +1,9 @@
 //! `magcal-cli live`: calibrate while the sensor is turned.
 //!
-//! A reader thread decodes the source ([`stream`]); this thread keeps every sample in a
-//! [`LiveCalibrator`], re-fits it on a clock (every [`REFIT_EVERY`], or three times as long as the
-//! last fit took, so fitting takes at most a quarter of this thread), shows the verdict
+//! A reader thread decodes the source ([`stream`]); this thread keeps every sample, has them
+//! fitted on a thread of its own on a clock (every [`REFIT_EVERY`], or three times as long as the
+//! last fit took, so fitting takes at most a quarter of a core, and never holds up the reading or
+//! the view), keeps the [`Verdict`], shows it
 //! ([`view`]), and stops when the predicted error over the whole sphere is within the tolerance
 //! (on two successive fits: [`magcal_core::live::CONFIRMING_FITS`]). The calibration written is
 //! then `calibrate`'s, on exactly the samples the last fit was judged on (the samples `--record`
@@ -19,7 +20,7 @@ use anyhow::{Context, Result, bail};
 use magcal_cli::log::stream::{self, Event, Found, Source};
 use magcal_cli::log::{self, text};
 use magcal_cli::output;
-use magcal_core::live::{FIRST_FIT, LiveCalibrator};
+use magcal_core::live::{self, FIRST_FIT, Verdict};
 use magcal_core::{Calibration, CoverageMap, Error, Options};
 
 use crate::{FitArgs, Settings};
@@ -83,8 +84,16 @@ struct Session {
     found: Option<Found>,
     /// The units: the stream's, or `--units`.
     units: Option<String>,
-    /// Created once the layout (and so the units, which the tolerance may need) is known.
-    calibrator: Option<LiveCalibrator>,
+    /// The options of the judging fits, once the layout (and so the units, which the tolerance
+    /// may need) is known.
+    options: Option<Options>,
+    /// The readings, in order. Shared with the fit in progress, which sees the first ones; the
+    /// next reading to come copies them once if that fit still holds them.
+    samples: Arc<Vec<[f64; 3]>>,
+    /// What the fits so far say.
+    verdict: Verdict,
+    /// The fit in progress, on its own thread: how many samples it fits, and its result to come.
+    fitting: Option<(usize, mpsc::Receiver<Result<Calibration, Error>>)>,
     /// When each sample arrived, ns since the Unix epoch: the log times of an MCAP record (kept
     /// only for one).
     arrived_ns: Option<Vec<i64>>,
@@ -101,7 +110,7 @@ struct Session {
 
 impl Session {
     fn samples(&self) -> &[[f64; 3]] {
-        self.calibrator.as_ref().map_or(&[], |c| c.samples())
+        &self.samples
     }
 
     /// Samples a second, over the last two seconds.
@@ -126,23 +135,59 @@ impl Session {
     }
 
     fn latest(&self) -> Option<Result<&Calibration, &Error>> {
-        self.calibrator.as_ref()?.latest()
+        self.verdict.latest()
+    }
+
+    /// Starts fitting every sample so far on a thread of its own, unless a fit is in progress.
+    fn start_fit(&mut self) {
+        let Some(options) = self.options else { return };
+        if self.fitting.is_some() {
+            return;
+        }
+        let (result, receive) = mpsc::channel();
+        let samples = Arc::clone(&self.samples);
+        std::thread::spawn(move || {
+            let _ = result.send(live::fit(&samples, &options));
+        });
+        self.fitting = Some((self.samples.len(), receive));
+    }
+
+    /// The fit in progress, once it has finished: recorded in the verdict. Whether it was.
+    fn fit_finished(&mut self) -> bool {
+        let Some((n, receive)) = &self.fitting else { return false };
+        match receive.try_recv() {
+            Ok(fit) => {
+                self.verdict.record(fit, *n);
+                self.fitting = None;
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Fits every sample so far here and now (a fit in progress is left to itself).
+    fn fit_now(&mut self) {
+        if let Some(options) = self.options
+            && self.samples.len() > self.verdict.fitted()
+        {
+            self.fitting = None;
+            self.verdict.record(live::fit(&self.samples, &options), self.samples.len());
+        }
     }
 
     /// Adds the directions of the samples not yet in the coverage map, by the latest fit (all of
     /// them again after a new fit).
     fn update_coverage(&mut self, refitted: bool) {
-        let Some(Ok(cal)) = self.calibrator.as_ref().and_then(|c| c.latest()) else { return };
+        let Some(Ok(cal)) = self.verdict.latest() else { return };
         if refitted || self.coverage.is_none() {
             self.coverage = Some(CoverageMap::new());
             self.covered = 0;
         }
-        let samples = self.calibrator.as_ref().expect("fitted").samples();
         let map = self.coverage.as_mut().expect("set above");
-        for &s in &samples[self.covered..] {
+        for &s in &self.samples[self.covered..] {
             map.push(cal.apply(s));
         }
-        self.covered = samples.len();
+        self.covered = self.samples.len();
     }
 }
 
@@ -180,7 +225,10 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     let mut session = Session {
         found: None,
         units: None,
-        calibrator: None,
+        options: None,
+        samples: Arc::new(Vec::new()),
+        verdict: Verdict::new(),
+        fitting: None,
         arrived_ns: args.record.as_deref().is_some_and(|r| record_format(r).unwrap_or(false)).then(Vec::new),
         bad: 0,
         first_bad: None,
@@ -193,6 +241,14 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     stop.store(true, Ordering::Relaxed);
     view.close();
     let ending = ending?;
+    if let Ending::Done = ending {
+        // The calibration is the one judged: on the samples its fit had, not those since.
+        let fitted = session.verdict.fitted();
+        Arc::make_mut(&mut session.samples).truncate(fitted);
+        if let Some(times) = session.arrived_ns.as_mut() {
+            times.truncate(fitted);
+        }
+    }
     let n = session.samples().len();
     let recorded = match &args.record {
         Some(path) if n > 0 => {
@@ -226,7 +282,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     }
     let found = session.found.clone().expect("samples come after the layout");
     let log = log::Log {
-        samples: session.calibrator.take().expect("samples came").into_samples(),
+        samples: Arc::try_unwrap(std::mem::take(&mut session.samples)).unwrap_or_else(|shared| shared.to_vec()),
         time_ns: None,
         declared_rate: None,
         units: session.units.clone(),
@@ -247,6 +303,7 @@ fn watch(
     view: &mut View,
 ) -> Result<Ending> {
     let mut next_fit = Instant::now();
+    let mut fit_started = Instant::now();
     let mut next_draw = Instant::now();
     let mut next_print = Instant::now();
     loop {
@@ -258,8 +315,10 @@ fn watch(
             match e {
                 Event::Layout(found) => begin(args, name, session, found)?,
                 Event::Batch(batch) => {
-                    let Some(c) = session.calibrator.as_mut() else { continue };
-                    c.extend(&batch.samples);
+                    if session.options.is_none() {
+                        continue;
+                    }
+                    Arc::make_mut(&mut session.samples).extend_from_slice(&batch.samples);
                     if let Some(times) = session.arrived_ns.as_mut() {
                         let now = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
                         times.resize(times.len() + batch.samples.len(), now);
@@ -276,16 +335,10 @@ fn watch(
                 event = received.try_recv().ok();
             }
         }
-        let now = Instant::now();
-        if let Some(c) = session.calibrator.as_mut()
-            && c.samples().len() > c.fitted()
-            && c.samples().len() >= FIRST_FIT
-            && now >= next_fit
-        {
-            let _ = c.refit();
-            let cost = now.elapsed();
+        if session.fit_finished() {
+            let cost = fit_started.elapsed();
             next_fit = Instant::now() + REFIT_EVERY.max(3 * cost);
-            if c.done() {
+            if session.verdict.done() {
                 return Ok(Ending::Done);
             }
             if view.draws_coverage() {
@@ -296,6 +349,14 @@ fn watch(
                 next_print = Instant::now() + PRINT_EVERY;
             }
         }
+        if session.fitting.is_none()
+            && session.samples.len() > session.verdict.fitted()
+            && session.samples.len() >= FIRST_FIT
+            && Instant::now() >= next_fit
+        {
+            fit_started = Instant::now();
+            session.start_fit();
+        }
         if Instant::now() >= next_draw {
             if view.draws_coverage() {
                 session.update_coverage(false);
@@ -305,12 +366,8 @@ fn watch(
         }
         if view.stop_key()? {
             // The verdict on everything so far, then the question.
-            if let Some(c) = session.calibrator.as_mut()
-                && c.samples().len() > c.fitted()
-            {
-                let _ = c.refit();
-                session.update_coverage(true);
-            }
+            session.fit_now();
+            session.update_coverage(true);
             match view.ask(session, name)? {
                 Some(true) => return Ok(Ending::Kept),
                 Some(false) => return Ok(Ending::Discarded),
@@ -345,7 +402,8 @@ fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Re
             ..Options::DEFAULT
         },
     };
-    session.calibrator = Some(LiveCalibrator::new(options).with_context(|| name.to_string())?);
+    options.validate().with_context(|| name.to_string())?;
+    session.options = Some(options);
     session.units = units;
     session.found = Some(found);
     Ok(())
