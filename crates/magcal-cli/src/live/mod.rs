@@ -1,13 +1,12 @@
 //! `magcal-cli live`: calibrate while the sensor is turned.
 //!
-//! A reader thread decodes the source ([`stream`]); this thread keeps every sample, has them
+//! A reader thread decodes the source ([`stream`]). This thread keeps every sample and has them
 //! fitted on a thread of its own on a clock (every [`REFIT_EVERY`], or three times as long as the
-//! last fit took, so fitting takes at most a quarter of a core, and never holds up the reading or
-//! the view), keeps the [`Verdict`], shows it
-//! ([`view`]), and stops when the predicted error over the whole sphere is within the tolerance
-//! (on two successive fits: [`magcal_core::live::CONFIRMING_FITS`]). The calibration written is
-//! then `calibrate`'s, on exactly the samples the last fit was judged on (the samples `--record`
-//! keeps), so `magcal-cli calibrate RAW.csv` gives it again to the bit.
+//! last fit took: at most a quarter of a core, never holding up the reading or the view). It
+//! keeps the [`Verdict`], shows it ([`view`]), and stops when the predicted error over the whole
+//! sphere is within the tolerance on two successive fits ([`live::CONFIRMING_FITS`]). The
+//! calibration written is then `calibrate`'s, on exactly the samples the last fit was judged on
+//! (the samples `--record` keeps), so `magcal-cli calibrate RAW.csv` gives it again to the bit.
 
 use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
@@ -63,7 +62,7 @@ const PRINT_EVERY: Duration = Duration::from_secs(1);
 
 /// Why the session ended.
 enum Ending {
-    /// The latest fit's predicted error is within the tolerance.
+    /// The predicted error is within the tolerance (on two successive fits).
     Done,
     /// The source ended (standard input closed, an MCAP footer).
     SourceEnded,
