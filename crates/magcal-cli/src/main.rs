@@ -353,12 +353,13 @@ struct Setup {
     window: usize,
 }
 
-/// The [`Setup`] for a log with `units` and, when known, a sample rate.
-fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: Option<f64>) -> Result<Setup> {
+/// The [`Setup`] for a log with `units` and, when known, a sample rate (asked for only when
+/// `--window` needs one and `--rate` does not give it: a pass over the log's times).
+fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: impl FnOnce() -> Option<f64>) -> Result<Setup> {
     let window = match args.window {
         None => 0,
         Some(seconds) => {
-            let rate = args.rate.or(rate).with_context(|| {
+            let rate = args.rate.or_else(rate).with_context(|| {
                 format!("{name}: --window needs a sample rate: the log has no time column, give --rate HZ")
             })?;
             filter::window_samples(seconds, rate)?
@@ -387,7 +388,7 @@ fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: Option<f6
 /// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
 /// the tolerance or unknown, unless `force`.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
-    let Setup { settings, model, window } = settings_for(args, name, log.units.as_deref(), log.rate())?;
+    let Setup { settings, model, window } = settings_for(args, name, log.units.as_deref(), || log.rate())?;
     let cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),

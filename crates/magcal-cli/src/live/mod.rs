@@ -387,7 +387,7 @@ fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Re
         ),
         (own, declared) => declared.clone().or(own.clone()),
     };
-    let setup = crate::settings_for(&args.fit, name, units.as_deref(), None)?;
+    let setup = crate::settings_for(&args.fit, name, units.as_deref(), || None)?;
     // The network is trained once, at the end; the stop is judged by the ellipsoid fit.
     let options = match setup.settings {
         Settings::Geometric(o) => o,
