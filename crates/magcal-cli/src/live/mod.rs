@@ -196,9 +196,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
             "--salvage: live drops a line or record its source ends inside by itself: expected it with calibrate only"
         );
     }
-    if let Some(r) = &args.record {
-        record_format(r)?;
-    }
+    let mcap_record = args.record.as_deref().map(record_format).transpose()?.unwrap_or(false);
     let source = match (&args.source, &args.serial) {
         (_, Some(path)) => Source::Serial { path: path.clone(), baud: args.baud },
         (Some(path), None) if path.as_os_str() == "-" => Source::Stdin,
@@ -228,7 +226,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         samples: Arc::new(Vec::new()),
         verdict: Verdict::new(),
         fitting: None,
-        arrived_ns: args.record.as_deref().is_some_and(|r| record_format(r).unwrap_or(false)).then(Vec::new),
+        arrived_ns: mcap_record.then(Vec::new),
         bad: 0,
         first_bad: None,
         started: Instant::now(),
@@ -251,7 +249,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     let n = session.samples().len();
     let recorded = match &args.record {
         Some(path) if n > 0 => {
-            write_record(path, &session)?;
+            write_record(path, mcap_record, &session)?;
             format!(", kept in {}", path.display())
         }
         Some(_) => ", nothing to record".to_string(),
@@ -420,10 +418,10 @@ fn record_format(path: &Path) -> Result<bool> {
 /// Topic of the readings in an MCAP record.
 const RECORD_TOPIC: &str = "/magnetometer/raw";
 
-/// Writes the session's readings, whole or not at all.
-fn write_record(path: &Path, session: &Session) -> Result<()> {
+/// Writes the session's readings, whole or not at all: MCAP (`mcap_record`) or CSV.
+fn write_record(path: &Path, mcap_record: bool, session: &Session) -> Result<()> {
     let samples = session.samples();
-    if record_format(path)? {
+    if mcap_record {
         use std::collections::BTreeMap;
         let file = output::AtomicFile::create(path)?;
         let context = |e: mcap::McapError| anyhow::Error::new(e).context(format!("cannot write {}", path.display()));

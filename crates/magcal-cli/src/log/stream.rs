@@ -410,11 +410,7 @@ impl LineDecoder {
         };
         match &self.format {
             Some(Format::Table(layout)) => {
-                match layout.line(line) {
-                    Ok(Some((v, _))) => batch.samples.push(v),
-                    Ok(None) => {}
-                    Err(e) => batch.reject(format!("line {}: {e}", self.lines)),
-                }
+                table_line(layout, line, self.lines, batch);
                 Ok(None)
             }
             Some(Format::MotionCal) => {
@@ -456,11 +452,7 @@ impl LineDecoder {
         let first = self.lines - self.head_lines;
         let head = std::mem::take(&mut self.head);
         for (i, line) in head.lines().enumerate().skip(before) {
-            match layout.line(line) {
-                Ok(Some((v, _))) => batch.samples.push(v),
-                Ok(None) => {}
-                Err(e) => batch.reject(format!("line {}: {e}", first + i + 1)),
-            }
+            table_line(&layout, line, first + i + 1, batch);
         }
         let found = Found { units: layout.units.clone(), columns: layout.columns(), topic: None };
         self.format = Some(Format::Table(layout));
@@ -480,13 +472,18 @@ fn table_lines(layout: &Layout, text: &str, mut lines: usize, batch: &mut Batch)
             batch.reject(format!("line {lines}: longer than {MAX_LINE_BYTES} bytes: not a reading"));
             continue;
         }
-        match layout.line(line) {
-            Ok(Some((v, _))) => batch.samples.push(v),
-            Ok(None) => {}
-            Err(e) => batch.reject(format!("line {lines}: {e}")),
-        }
+        table_line(layout, line, lines, batch);
     }
     lines
+}
+
+/// Reads line number `number` of a table by `layout` into `batch`: its reading, or why not.
+fn table_line(layout: &Layout, line: &str, number: usize, batch: &mut Batch) {
+    match layout.line(line) {
+        Ok(Some((v, _))) => batch.samples.push(v),
+        Ok(None) => {}
+        Err(e) => batch.reject(format!("line {number}: {e}")),
+    }
 }
 
 /// The magnetometer of a MotionCal `Raw:` (counts of 0.1 µT) or `Uni:` (µT) line, in µT; `None`

@@ -29,8 +29,8 @@ fn split_rows(text: &str, sep: Separator) -> Vec<Row<'_>> {
     rows
 }
 
-/// A delimited field without the blanks and quotes around it (`split_line`'s cleaning, with a
-/// fast path for the usual field that has none).
+/// A delimited field without the blanks and quotes around it (with a fast path for the usual
+/// field that has none).
 fn clean(field: &str) -> &str {
     let plain = |b: Option<&u8>| b.is_some_and(|&b| b.is_ascii() && !b.is_ascii_whitespace() && b != b'"');
     if plain(field.as_bytes().first()) && plain(field.as_bytes().last()) {
@@ -55,7 +55,7 @@ fn lines_with_ends(text: &str) -> impl Iterator<Item = &str> {
 fn split_line(line: &str, sep: Separator) -> Vec<&str> {
     match sep {
         Separator::Whitespace => line.split_whitespace().collect(),
-        Separator::Byte(b) => line.split(b as char).map(|f| f.trim().trim_matches('"').trim()).collect(),
+        Separator::Byte(b) => line.split(b as char).map(clean).collect(),
     }
 }
 
