@@ -49,6 +49,13 @@ fn export(cal: &std::path::Path, form: &str) -> String {
 }
 
 /// Runs `program` with the raw readings on stdin (one "x y z" per line); its output lines as vectors.
+/// The symmetric matrix with diagonal `diagonal` and off-diagonal `off` (xy, xz, yz), as both
+/// ArduPilot (DIA, ODI) and PX4 (SCALE, ODIAG) store theirs.
+fn symmetric(diagonal: [f64; 3], off: [f64; 3]) -> [[f64; 3]; 3] {
+    let [xy, xz, yz] = off;
+    [[diagonal[0], xy, xz], [xy, diagonal[1], yz], [xz, yz, diagonal[2]]]
+}
+
 fn run_program(program: &std::path::Path, raws: &[[f64; 3]]) -> Vec<[f64; 3]> {
     let mut child = Command::new(program).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
     let input: String = raws.iter().map(|r| format!("{:e} {:e} {:e}\n", r[0], r[1], r[2])).collect();
@@ -171,11 +178,10 @@ fn matlab_ardupilot_and_px4_give_the_same_vectors_by_their_own_formulas() {
     // (ODI_X the xy element, ODI_Y xz, ODI_Z yz). The parameters are floats on the vehicle.
     let p = export(&cal, "ardupilot");
     let f = |name: &str| param(&p, name) as f32 as f64;
-    let s = [
-        [f("COMPASS_DIA_X"), f("COMPASS_ODI_X"), f("COMPASS_ODI_Y")],
-        [f("COMPASS_ODI_X"), f("COMPASS_DIA_Y"), f("COMPASS_ODI_Z")],
-        [f("COMPASS_ODI_Y"), f("COMPASS_ODI_Z"), f("COMPASS_DIA_Z")],
-    ];
+    let s = symmetric(
+        [f("COMPASS_DIA_X"), f("COMPASS_DIA_Y"), f("COMPASS_DIA_Z")],
+        [f("COMPASS_ODI_X"), f("COMPASS_ODI_Y"), f("COMPASS_ODI_Z")],
+    );
     let ofs = [f("COMPASS_OFS_X"), f("COMPASS_OFS_Y"), f("COMPASS_OFS_Z")];
     let mg = 1e7; // milligauss per tesla
     let ardupilot: Vec<[f64; 3]> = cases
@@ -191,11 +197,10 @@ fn matlab_ardupilot_and_px4_give_the_same_vectors_by_their_own_formulas() {
     // element, Y xz, Z yz), det S = 1: magcal's vectors divided by det(M)^(1/3).
     let p = export(&cal, "px4");
     let f = |name: &str| param(&p, name) as f32 as f64;
-    let s = [
-        [f("CAL_MAG0_XSCALE"), f("CAL_MAG0_XODIAG"), f("CAL_MAG0_YODIAG")],
-        [f("CAL_MAG0_XODIAG"), f("CAL_MAG0_YSCALE"), f("CAL_MAG0_ZODIAG")],
-        [f("CAL_MAG0_YODIAG"), f("CAL_MAG0_ZODIAG"), f("CAL_MAG0_ZSCALE")],
-    ];
+    let s = symmetric(
+        [f("CAL_MAG0_XSCALE"), f("CAL_MAG0_YSCALE"), f("CAL_MAG0_ZSCALE")],
+        [f("CAL_MAG0_XODIAG"), f("CAL_MAG0_YODIAG"), f("CAL_MAG0_ZODIAG")],
+    );
     let off = [f("CAL_MAG0_XOFF"), f("CAL_MAG0_YOFF"), f("CAL_MAG0_ZOFF")];
     let det = nalgebra::Matrix3::from_fn(|i, j| m[i][j]).determinant().cbrt();
     let gauss = 1e4;
