@@ -6,7 +6,7 @@
 
 use magcal_core::network::{self, NetworkOptions, Targets};
 use magcal_core::{Calibration, Error, MagnitudeStats, Options, calibrate};
-use magcal_testsuite::real::LOGS;
+use magcal_testsuite::real;
 
 fn method(name: &str, samples: &[[f64; 3]]) -> Result<Calibration, Error> {
     let net = |targets, dropout_count| {
@@ -38,7 +38,7 @@ fn main() {
     let names = ["geometric", "network", "network, paper dropout", "network (paper targets)", "network (reprojected)"];
     println!("| log | reference cv | {} |", names.join(" | "));
     println!("|---|---|{}", "---|".repeat(names.len()));
-    for log in LOGS {
+    for log in real::available() {
         let samples = log.read();
         let even: Vec<[f64; 3]> = samples.iter().step_by(2).copied().collect();
         let odd: Vec<[f64; 3]> = samples.iter().skip(1).step_by(2).copied().collect();

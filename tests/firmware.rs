@@ -6,7 +6,7 @@
 
 use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, simulate};
 use magcal_core::{Calibration, EllipsoidAccumulator, EllipsoidAccumulatorF32, FitKind, MatrixForm};
-use magcal_testsuite::real::LOGS;
+use magcal_testsuite::real::{LOGS, Source};
 
 /// The algebraic full fit of the sums (what firmware fits once, after streaming).
 fn fit(acc: &EllipsoidAccumulator) -> Calibration {
@@ -54,8 +54,11 @@ fn simulated(sensor: Sensor, field: f64, seed: u64) -> Vec<[f64; 3]> {
 
 #[test]
 fn the_f32_path_gives_the_f64_cv_within_1_percent_of_the_noise() {
-    let mut cases: Vec<(String, Vec<[f64; 3]>)> =
-        LOGS.iter().filter(|l| l.cv_reference.is_some()).map(|l| (l.file.to_string(), l.read())).collect();
+    let mut cases: Vec<(String, Vec<[f64; 3]>)> = LOGS
+        .iter()
+        .filter(|l| l.source == Source::Repo && l.cv_reference.is_some())
+        .map(|l| (l.file.to_string(), l.read()))
+        .collect();
     for seed in 1..=3 {
         // A survey fluxgate read through a 24-bit converter over ±100,000 nT (0.012 nT steps).
         let fluxgate = Sensor { lsb: 200_000.0 / f64::from(1u32 << 24), ..Sensor::fluxgate(seed, 0.1) };

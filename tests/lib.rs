@@ -18,61 +18,119 @@ pub fn fluxgate_run(seed: u64, noise: f64, coverage: f64, n: usize) -> (Sensor, 
 /// The Earth field of the paper's experiments, nT.
 pub const FIELD: f64 = 44_000.0;
 
-/// The real logs of `tests/data/real` (sources and licences in its README).
+/// The real logs: those of `tests/data/real` (sources and licences in its README), and those
+/// read from the shared data beside the repository (`../shared/data/real`, or the folder that
+/// `MAGCAL_SHARED_DATA` names), whose licences forbid copying them here.
 pub mod real {
     use std::path::PathBuf;
+
+    /// Where a log is kept.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum Source {
+        /// In the repository, `tests/data/real`.
+        Repo,
+        /// Only in the shared data beside the repository (never copied into it).
+        Shared,
+    }
 
     /// One log: where its magnetometer columns are, and the cv (std/mean of |h_c|) a careful
     /// full fit reaches, or `None` for logs unfit for calibration.
     #[derive(Debug, Clone, Copy)]
     pub struct RealLog {
-        /// Path under tests/data/real.
+        /// Path under the source's folder.
         pub file: &'static str,
+        /// Where the file is kept.
+        pub source: Source,
         /// Lines before the first data row.
         pub skip: usize,
         /// 0-based magnetometer columns.
         pub columns: [usize; 3],
+        /// The data rows used (0-based, end excluded), `None` for all: a segment of a longer
+        /// recording.
+        pub rows: Option<[usize; 2]>,
         /// The cv a careful fit reaches (from the data's README), or None: "refuse".
         pub cv_reference: Option<f64>,
     }
 
+    const fn log(file: &'static str, skip: usize, columns: [usize; 3], cv_reference: Option<f64>) -> RealLog {
+        RealLog { file, source: Source::Repo, skip, columns, rows: None, cv_reference }
+    }
+
+    const fn shared(file: &'static str, skip: usize, columns: [usize; 3], cv_reference: Option<f64>) -> RealLog {
+        RealLog { source: Source::Shared, ..log(file, skip, columns, cv_reference) }
+    }
+
     /// Every real log.
-    pub const LOGS: [RealLog; 7] = [
+    pub const LOGS: [RealLog; 12] = [
+        log("qmc5883l-tomisuarez/filtered_raw_data.csv", 3, [0, 1, 2], Some(0.0280)),
+        log("qmc5883l-tomisuarez/noisy_raw_data.csv", 3, [0, 1, 2], Some(0.0619)),
+        log("ck-explorer/acc_mag_log.csv", 1, [3, 4, 5], Some(0.0126)),
+        log("broad-03/slow_rotation_C.csv", 1, [1, 2, 3], Some(0.0168)),
+        log("bazhin/mag_out.txt", 0, [0, 1, 2], Some(0.0206)),
+        log("wagonwheel_magcal/data.csv", 0, [1, 2, 3], Some(0.0240)),
+        shared("freeimu_updates_gui/magn.txt", 0, [0, 1, 2], Some(0.0259)),
+        shared("hightower70_magcal/mag.txt", 0, [0, 1, 2], Some(0.0175)),
+        // The logger's clean hand tumble; the rest of the file mixes dwells and a distorted field.
         RealLog {
-            file: "qmc5883l-tomisuarez/filtered_raw_data.csv",
-            skip: 3,
-            columns: [0, 1, 2],
-            cv_reference: Some(0.0280),
+            rows: Some([16_000, 18_500]),
+            ..shared("twlogger_lsm303/T1D0711-00.CSV", 1, [7, 8, 9], Some(0.0234))
         },
-        RealLog {
-            file: "qmc5883l-tomisuarez/noisy_raw_data.csv",
-            skip: 3,
-            columns: [0, 1, 2],
-            cv_reference: Some(0.0619),
-        },
-        RealLog { file: "ck-explorer/acc_mag_log.csv", skip: 1, columns: [3, 4, 5], cv_reference: Some(0.0126) },
-        RealLog { file: "broad-03/slow_rotation_C.csv", skip: 1, columns: [1, 2, 3], cv_reference: Some(0.0168) },
-        RealLog { file: "bazhin/mag_out.txt", skip: 0, columns: [0, 1, 2], cv_reference: Some(0.0206) },
-        RealLog { file: "xio-fusion/sensor_data.csv", skip: 1, columns: [7, 8, 9], cv_reference: None },
-        RealLog { file: "px4-stationary/vehicle_magnetometer_0.csv", skip: 1, columns: [1, 2, 3], cv_reference: None },
+        log("xio-fusion/sensor_data.csv", 1, [7, 8, 9], None),
+        log("px4-stationary/vehicle_magnetometer_0.csv", 1, [1, 2, 3], None),
+        shared("freeimu_updates_tempdrift/Tempdata01-02-14.csv", 1, [6, 7, 8], None),
     ];
 
+    /// The logs whose files are here: every repository log, and the shared ones when the shared
+    /// data is beside the repository (each missing one is named on stderr).
+    pub fn available() -> Vec<RealLog> {
+        LOGS.iter()
+            .copied()
+            .filter(|l| {
+                let here = l.path().is_file();
+                if !here {
+                    eprintln!("{}: not found at {} (shared data absent): left out", l.file, l.path().display());
+                }
+                here
+            })
+            .collect()
+    }
+
+    /// The folder of the shared logs.
+    pub fn shared_folder() -> PathBuf {
+        match std::env::var_os("MAGCAL_SHARED_DATA") {
+            Some(dir) => PathBuf::from(dir),
+            None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/real"),
+        }
+    }
+
     impl RealLog {
-        /// The samples, read with a minimal reader (commas or whitespace), independent of the
-        /// CLI's.
+        /// The file's path.
+        pub fn path(&self) -> PathBuf {
+            match self.source {
+                Source::Repo => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/real").join(self.file),
+                Source::Shared => shared_folder().join(self.file),
+            }
+        }
+
+        /// A short name: the folder.
+        pub fn name(&self) -> &'static str {
+            self.file.rsplit_once(".").map_or(self.file, |(stem, _)| stem)
+        }
+
+        /// The samples, read with a minimal reader (commas, or else whitespace), independent of
+        /// the CLI's.
         pub fn read(&self) -> Vec<[f64; 3]> {
-            let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/real").join(self.file);
+            let path = self.path();
             let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            text.lines()
-                .skip(self.skip)
-                .filter(|l| !l.trim().is_empty())
+            let rows = text.lines().skip(self.skip).filter(|l| !l.trim().is_empty());
+            let [start, end] = self.rows.unwrap_or([0, usize::MAX]);
+            rows.skip(start)
+                .take(end - start)
                 .map(|l| {
-                    let f: Vec<f64> = l
-                        .split(|c: char| c == ',' || c.is_whitespace())
-                        .filter(|s| !s.is_empty())
-                        .map(|s| s.parse().unwrap())
-                        .collect();
-                    self.columns.map(|c| f[c])
+                    let fields: Vec<&str> =
+                        if l.contains(',') { l.split(',').collect() } else { l.split_whitespace().collect() };
+                    self.columns
+                        .map(|c| fields[c].trim().parse().unwrap_or_else(|e| panic!("{}: {l:?}: {e}", self.file)))
                 })
                 .collect()
         }
@@ -414,4 +472,328 @@ pub mod trust {
         line("all", &|_| true);
         out
     }
+}
+
+/// The real-log hold-out study: how far the trust figures hold on recordings nobody simulated.
+/// Each whole-sphere log of [`real`] is calibrated whole (the reference, a full fit); its
+/// samples are cut into spherical caps in the reference's calibrated directions (centres ±x, ±y,
+/// ±z; caps of 60, 40, 26 and 15 % of the sphere) and each cap is calibrated alone with the
+/// defaults. A cap's true error is that of its calibration over the whole sphere against the
+/// reference (readings made from the reference at 5,000 directions; |h_c| − B with the cap's own
+/// B), and, from the real samples, the excess residual of those outside the cap over the
+/// reference's own residual there. tests/holdout.rs holds its figures; `cargo run --release -p
+/// magcal-bench --bin holdout-table` prints them.
+pub mod holdout {
+    use magcal_core::simulation::fibonacci_directions;
+    use magcal_core::{Calibration, FitChoice, FitKind, Options, calibrate};
+
+    use crate::real::RealLog;
+
+    /// Cap sizes, as fractions of the sphere.
+    pub const FRACTIONS: [f64; 4] = [0.60, 0.40, 0.26, 0.15];
+    /// Cap centres in the reference's calibrated frame.
+    pub const CENTRES: [[f64; 3]; 6] =
+        [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
+    /// Directions of the whole sphere the true error is measured over.
+    pub const JUDGE_DIRECTIONS: usize = 5_000;
+    /// Fewest samples a cap needs to be calibrated.
+    pub const MIN_CAP_SAMPLES: usize = 30;
+
+    /// What the defaults did with a cap.
+    #[derive(Debug, Clone, PartialEq)]
+    pub enum Verdict {
+        /// Calibrated without a refusal.
+        Accepted,
+        /// Calibrated with a refusal (what `--force` would override): its words.
+        Refused(String),
+        /// No calibration even with `--force`: the error's words.
+        Failed(String),
+    }
+
+    /// One cap of one log.
+    #[derive(Debug, Clone)]
+    pub struct CapRow {
+        /// The log's short name.
+        pub log: &'static str,
+        /// Index into [`CENTRES`].
+        pub centre: usize,
+        /// Cap size (fraction of the sphere).
+        pub fraction: f64,
+        /// Samples in the cap.
+        pub samples: usize,
+        /// What the defaults did.
+        pub verdict: Verdict,
+        /// Predicted RMS error over the whole sphere (NaN when there is none).
+        pub predicted: f64,
+        /// The prediction carries no doubt.
+        pub trusted: bool,
+        /// Any warning at all (low coverage, doubt, tolerance, …).
+        pub warned: bool,
+        /// The tolerance it was judged against (sample units).
+        pub tolerance: f64,
+        /// The kind auto chose.
+        pub fit: Option<FitKind>,
+        /// The coverage the calibration reported.
+        pub coverage: f64,
+        /// True error over the whole sphere against the reference.
+        pub true_sphere: f64,
+        /// Excess RMS residual of the real samples outside the cap.
+        pub true_outside: f64,
+        /// The mean of the error over the whole sphere (its level).
+        pub true_level: f64,
+        /// Whether the validation flagged the calibration (None: not run or not possible).
+        pub flagged: Option<bool>,
+        /// Whether an offset or diagonal fit calibrates a cap that failed.
+        pub poorer_fits: bool,
+    }
+
+    impl CapRow {
+        /// Predicted over true error (over the whole sphere).
+        pub fn ratio(&self) -> f64 {
+            self.predicted / self.true_sphere
+        }
+        /// Accepted without `--force`.
+        pub fn accepted(&self) -> bool {
+            self.verdict == Verdict::Accepted
+        }
+    }
+
+    /// |h_c| − B of `cal` for raw reading `h`.
+    fn residual(cal: &Calibration, h: [f64; 3]) -> f64 {
+        let v = cal.apply(h);
+        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() - cal.field
+    }
+
+    /// The RMS over the whole sphere of |h_c| − B under `cal` for the readings that `reference`
+    /// maps onto its sphere.
+    pub fn sphere_error(cal: &Calibration, reference: &Calibration) -> f64 {
+        sphere_errors(cal, reference).0
+    }
+
+    /// [`sphere_error`] and the mean of |h_c| − B over the sphere (the level).
+    pub fn sphere_errors(cal: &Calibration, reference: &Calibration) -> (f64, f64) {
+        let m = reference.matrix;
+        let inv = invert(m);
+        let sum = fibonacci_directions(JUDGE_DIRECTIONS)
+            .into_iter()
+            .map(|u| {
+                let w = u.map(|c| c * reference.field);
+                let h: [f64; 3] = core::array::from_fn(|r| {
+                    inv[r][0] * w[0] + inv[r][1] * w[1] + inv[r][2] * w[2] + reference.offset[r]
+                });
+                let e = residual(cal, h);
+                [e * e, e]
+            })
+            .fold([0.0, 0.0], |a, b| [a[0] + b[0], a[1] + b[1]]);
+        ((sum[0] / JUDGE_DIRECTIONS as f64).sqrt(), sum[1] / JUDGE_DIRECTIONS as f64)
+    }
+
+    fn invert(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+        let c = |r: usize, k: usize| {
+            let (r1, r2, k1, k2) = ((r + 1) % 3, (r + 2) % 3, (k + 1) % 3, (k + 2) % 3);
+            m[r1][k1] * m[r2][k2] - m[r1][k2] * m[r2][k1]
+        };
+        let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+        core::array::from_fn(|r| core::array::from_fn(|k| c(k, r) / det))
+    }
+
+    /// The reference calibration of a whole log: a full fit, its samples' calibrated directions.
+    pub fn reference(samples: &[[f64; 3]]) -> Calibration {
+        calibrate(samples, &Options { fit: FitChoice::from(FitKind::Full), ..Options::default() })
+            .expect("a whole-sphere log calibrates")
+    }
+
+    /// Every cap of one log, each calibrated under `options`, validated by `validate` (true:
+    /// flagged; None: no verdict).
+    pub fn caps(
+        log: &RealLog,
+        options: &Options,
+        validate: &dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>,
+    ) -> Vec<CapRow> {
+        let samples = log.read();
+        let reference = reference(&samples);
+        let directions: Vec<[f64; 3]> = samples
+            .iter()
+            .map(|&h| {
+                let v = reference.apply(h);
+                let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                v.map(|c| c / n)
+            })
+            .collect();
+        let mut rows = Vec::new();
+        for &fraction in &FRACTIONS {
+            // A cap of fraction f of the sphere: the directions within angle θ of its centre,
+            // (1 − cos θ) / 2 = f.
+            let min_cos = 1.0 - 2.0 * fraction;
+            for (centre, c) in CENTRES.iter().enumerate() {
+                let inside = |d: &[f64; 3]| d[0] * c[0] + d[1] * c[1] + d[2] * c[2] >= min_cos;
+                let cap: Vec<[f64; 3]> =
+                    samples.iter().zip(&directions).filter(|(_, d)| inside(d)).map(|(h, _)| *h).collect();
+                if cap.len() < MIN_CAP_SAMPLES {
+                    continue;
+                }
+                let outside: Vec<[f64; 3]> =
+                    samples.iter().zip(&directions).filter(|(_, d)| !inside(d)).map(|(h, _)| *h).collect();
+                rows.push(judge(log.name(), centre, fraction, &cap, &outside, &reference, options, validate));
+            }
+        }
+        rows
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn judge(
+        log: &'static str,
+        centre: usize,
+        fraction: f64,
+        cap: &[[f64; 3]],
+        outside: &[[f64; 3]],
+        reference: &Calibration,
+        options: &Options,
+        validate: &dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>,
+    ) -> CapRow {
+        let mut row = CapRow {
+            log,
+            centre,
+            fraction,
+            samples: cap.len(),
+            verdict: Verdict::Accepted,
+            predicted: f64::NAN,
+            trusted: false,
+            warned: true,
+            tolerance: f64::NAN,
+            fit: None,
+            coverage: f64::NAN,
+            true_sphere: f64::NAN,
+            true_outside: f64::NAN,
+            true_level: f64::NAN,
+            flagged: None,
+            poorer_fits: false,
+        };
+        let cal = match calibrate(cap, options) {
+            Ok(cal) => cal,
+            Err(e) => {
+                row.verdict = Verdict::Failed(e.to_string());
+                row.poorer_fits = [FitKind::Offset, FitKind::Diagonal]
+                    .iter()
+                    .any(|&k| calibrate(cap, &Options { fit: FitChoice::from(k), ..*options }).is_ok());
+                return row;
+            }
+        };
+        let q = cal.quality.as_ref().expect("measured");
+        if let Some(w) = q.warnings.refusal() {
+            row.verdict = Verdict::Refused(w.to_string());
+        }
+        if let Some(u) = q.uncertainty {
+            row.predicted = u.rms;
+            row.trusted = u.trusted();
+        }
+        row.warned = !q.warnings.is_empty();
+        row.tolerance = q.tolerance.unwrap_or(f64::NAN);
+        row.fit = Some(cal.fit);
+        row.coverage = q.coverage;
+        (row.true_sphere, row.true_level) = sphere_errors(&cal, reference);
+        let mean_square = |c: &Calibration| outside.iter().map(|&h| residual(c, h).powi(2)).sum::<f64>();
+        let n = outside.len().max(1) as f64;
+        row.true_outside = ((mean_square(&cal) - mean_square(reference)) / n).max(0.0).sqrt();
+        row.flagged = validate(cap, &cal);
+        row
+    }
+
+    /// The validation's verdict on a cap's calibration: flagged when the regions held out miss
+    /// their predicted error by more than `fit::MISSED_BY` (not flagged when none can be held out).
+    pub fn validate(cap: &[[f64; 3]], cal: &Calibration) -> Option<bool> {
+        let check = magcal_core::fit::hold_out_regions(cap, &Options::default(), cal);
+        Some(check.is_some_and(|r| !(r.ratio <= magcal_core::fit::MISSED_BY)))
+    }
+
+    /// The study's figures over a set of caps.
+    #[derive(Debug, Clone, Copy, Default)]
+    pub struct Summary {
+        /// Caps cut.
+        pub caps: usize,
+        /// Caps calibrated (with `--force`).
+        pub calibrated: usize,
+        /// Median predicted / true over the calibrated caps with a prediction.
+        pub median_ratio: f64,
+        /// Median predicted / true from the samples outside the cap.
+        pub median_ratio_outside: f64,
+        /// Calibrated with no doubt and no warning, and true > 3× predicted.
+        pub silent_under: usize,
+        /// Accepted without `--force`.
+        pub accepted: usize,
+        /// Of those, true error within the tolerance.
+        pub accepted_within: usize,
+        /// Of those, true > 3× predicted.
+        pub accepted_under: usize,
+        /// Caps whose true error is above 2× the prediction.
+        pub low: usize,
+        /// Of those, flagged by the validation.
+        pub low_flagged: usize,
+        /// Caps whose true error is within 1.5× the prediction.
+        pub fair: usize,
+        /// Of those, flagged by the validation (false alarms).
+        pub fair_flagged: usize,
+        /// Caps with no calibration although an offset or diagonal fit calibrates them.
+        pub failed_with_poorer: usize,
+    }
+
+    fn median(mut v: Vec<f64>) -> f64 {
+        v.retain(|x| !x.is_nan());
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    }
+
+    /// The figures of `rows`.
+    pub fn summary<'a>(rows: impl IntoIterator<Item = &'a CapRow>) -> Summary {
+        let rows: Vec<&CapRow> = rows.into_iter().collect();
+        let fitted: Vec<&&CapRow> = rows.iter().filter(|r| !matches!(r.verdict, Verdict::Failed(_))).collect();
+        let known: Vec<&&&CapRow> = fitted.iter().filter(|r| r.predicted.is_finite()).collect();
+        let accepted: Vec<&&&CapRow> = fitted.iter().filter(|r| r.accepted()).collect();
+        let validated: Vec<&&&CapRow> = known.iter().copied().filter(|r| r.flagged.is_some()).collect();
+        let low: Vec<_> = validated.iter().filter(|r| r.true_sphere > 2.0 * r.predicted).collect();
+        let fair: Vec<_> = validated.iter().filter(|r| r.true_sphere <= 1.5 * r.predicted).collect();
+        Summary {
+            caps: rows.len(),
+            calibrated: fitted.len(),
+            median_ratio: median(known.iter().map(|r| r.ratio()).collect()),
+            median_ratio_outside: median(known.iter().map(|r| r.predicted / r.true_outside).collect()),
+            silent_under: fitted.iter().filter(|r| !r.warned && r.true_sphere > 3.0 * r.predicted).count(),
+            accepted: accepted.len(),
+            accepted_within: accepted.iter().filter(|r| r.true_sphere <= r.tolerance).count(),
+            accepted_under: accepted.iter().filter(|r| r.true_sphere > 3.0 * r.predicted).count(),
+            low: low.len(),
+            low_flagged: low.iter().filter(|r| r.flagged == Some(true)).count(),
+            fair: fair.len(),
+            fair_flagged: fair.iter().filter(|r| r.flagged == Some(true)).count(),
+            failed_with_poorer: rows.iter().filter(|r| r.poorer_fits).count(),
+        }
+    }
+
+    /// `part` of `whole` as a percentage, "—" of nothing.
+    fn percent(part: usize, whole: usize) -> String {
+        if whole == 0 { "—".into() } else { format!("{:.0} %", 100.0 * part as f64 / whole as f64) }
+    }
+
+    /// One markdown table row of a summary.
+    pub fn line(name: &str, s: &Summary) -> String {
+        format!(
+            "| {name} | {} / {} | {:.2} | {:.2} | {} | {} | {} | {} | {} of {} | {} of {} | {} |\n",
+            s.calibrated,
+            s.caps,
+            s.median_ratio,
+            s.median_ratio_outside,
+            percent(s.silent_under, s.calibrated),
+            s.accepted,
+            percent(s.accepted_within, s.accepted),
+            percent(s.accepted_under, s.accepted),
+            s.low_flagged,
+            s.low,
+            s.fair_flagged,
+            s.fair,
+            s.failed_with_poorer,
+        )
+    }
+
+    /// The table header of [`line`].
+    pub const HEADER: &str = "| caps | calibrated / cut | median predicted / true | the same, true from the samples outside | silent true > 3× predicted | accepted | of those, true within the tolerance | of those, true > 3× predicted | validation flagged, of true > 2× predicted | validation flagged, of true ≤ 1.5× predicted (false alarms) | no calibration though offset or diagonal fits |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
 }

@@ -75,8 +75,13 @@ fn a_burst_of_garbage_is_left_out() {
     for s in &mut samples[30_000..30_200] {
         *s = [garbage(), garbage(), garbage()];
     }
+    // Kept in, the burst bends the full quadric open; refined from a sphere the fit that results
+    // is refused by default (its prediction is unknown), never accepted.
     let plain = calibrate(&samples, &Options { reject_outliers: false, ..Options::default() });
-    assert!(matches!(plain, Err(Error::NotAnEllipsoid { .. })), "{plain:?}");
+    match &plain {
+        Err(e) => assert!(matches!(e, Error::NotAnEllipsoid { .. }), "{e}"),
+        Ok(cal) => assert!(cal.quality.as_ref().unwrap().warnings.refusal().is_some(), "{plain:?}"),
+    }
     let cal = calibrate(&samples, &Options::default()).unwrap();
     assert_eq!(outlier_warning(&cal), Some((200, 30_000)));
     assert!(full_sphere(&cal, &sensor, FIELD).ptp < 0.05);

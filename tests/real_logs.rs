@@ -6,11 +6,11 @@
 //! tests run it on the same files).
 
 use magcal_core::{Error, Options, calibrate};
-use magcal_testsuite::real::LOGS;
+use magcal_testsuite::real;
 
 #[test]
 fn calibrate_files_reach_the_reference_cv() {
-    for log in LOGS {
+    for log in real::available() {
         let Some(cv_ref) = log.cv_reference else { continue };
         let cal = calibrate(&log.read(), &Options::default()).unwrap_or_else(|e| panic!("{}: {e}", log.file));
         let q = cal.quality.unwrap();
@@ -34,7 +34,7 @@ fn calibrate_files_reach_the_reference_cv() {
 
 #[test]
 fn refuse_files_are_refused_with_their_reason() {
-    for log in LOGS.iter().filter(|l| l.cv_reference.is_none()) {
+    for log in real::available().into_iter().filter(|l| l.cv_reference.is_none()) {
         match calibrate(&log.read(), &Options::default()) {
             Err(e @ Error::NotAnEllipsoid { coverage: Some(c), .. }) => {
                 assert!(c < 0.5, "{}: {e}", log.file);

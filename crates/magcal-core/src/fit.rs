@@ -395,7 +395,20 @@ pub(crate) fn warn_of_predicted_error(q: &mut quality::Quality, tolerance: f64) 
 /// `None` stands for a kind not fitted because [`needs_fitting`] ruled it out.
 fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
     let [a, b, c] = fits;
-    let full = c.expect("the full fit is always made")?;
+    let full = match c.expect("the full fit is always made") {
+        Ok(full) => full,
+        // No full quadric is an ellipsoid (even from a poorer start): the richest poorer kind
+        // that fits, with the warning that its model is not checked. Data unfit for any kind
+        // (too few, flat, at rest) keeps its reason.
+        Err(e @ (Error::NotAnEllipsoid { .. } | Error::SolverFailed { .. })) => {
+            let Some((mut cal, rule)) = [b, a].into_iter().flatten().find_map(Result::ok) else { return Err(e) };
+            if let Some(q) = cal.quality.as_mut() {
+                q.warnings.push(Warning::Unchecked { fit: cal.fit, coverage: q.coverage });
+            }
+            return Ok((cal, rule));
+        }
+        Err(e) => return Err(e),
+    };
     let predicted = |cal: &Calibration| cal.quality.and_then(|q| q.uncertainty);
     let kinds = [FitKind::Offset, FitKind::Diagonal, FitKind::Full];
     let mut candidates = [None; 3];
@@ -540,9 +553,22 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
         }
         other => other,
     };
+    // When the kind's best-fitting quadric is not an ellipsoid (a partial cap whose noise bends
+    // it open), a poorer kind's ellipsoid starts the refinement instead: the maximum-likelihood
+    // fit needs a start, not an algebraic optimum.
+    let mut from_poorer = false;
     let (mut cal, mut ellipsoid) = match first {
         Err(Error::NotAnEllipsoid { bad_axes, coverage: None }) if kind != FitKind::Offset => {
-            return Err(explain_not_an_ellipsoid(&acc, bad_axes, options, kind, assess));
+            let start = (options.refine != Refinement::Off)
+                .then(|| poorer_kinds(kind).iter().find_map(|&k| calibrate_from(acc.fit(k).ok()?, None).ok()))
+                .flatten();
+            match start {
+                Some(found) => {
+                    from_poorer = true;
+                    found
+                }
+                None => return Err(explain_not_an_ellipsoid(&acc, bad_axes, options, kind, assess)),
+            }
         }
         other => other?,
     };
@@ -565,6 +591,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     let after = a.after.finish(cal.field);
     let refine = match options.refine {
         Refinement::Always => true,
+        Refinement::Auto if from_poorer => true,
         Refinement::Auto => refine::worth_refining(a.map.fraction(), after.std / after.mean, after.count),
         Refinement::Off => false,
     };
@@ -606,6 +633,15 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     Ok((cal, rule))
 }
 
+/// The kinds with fewer parameters than `kind`, richest first.
+fn poorer_kinds(kind: FitKind) -> &'static [FitKind] {
+    match kind {
+        FitKind::Full => &[FitKind::Diagonal, FitKind::Offset],
+        FitKind::Diagonal => &[FitKind::Offset],
+        FitKind::Offset => &[],
+    }
+}
+
 /// The cv of the distance from the centre of points filling a ball uniformly: the distance r has
 /// density 3r² on [0, 1], mean 3/4 and variance 3/80, so cv = √(3/80) / (3/4) ≈ 0.258. Samples on
 /// a shell spread far less about their radius, points filling a volume at least as much (a
@@ -634,6 +670,29 @@ fn explain_not_an_ellipsoid(
     Error::NotAnEllipsoid { bad_axes, coverage: Some(coverage) }
 }
 
+/// How a calibration's predicted error fares where its samples did not go ([`hold_out_regions`]):
+/// each region of directions held out in turn, the rest calibrated alone, and its error on the
+/// held-out samples set against what that calibration predicted there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RegionCheck {
+    /// Regions held out and judged.
+    pub regions: usize,
+    /// Held-out samples judged.
+    pub samples: usize,
+    /// RMS over the held-out samples of the error of |h_c| under the calibration fitted without
+    /// their region, beyond the whole calibration's own residual there (sample units).
+    pub observed: f64,
+    /// RMS of the error those calibrations predicted for the same samples (sample units).
+    pub predicted: f64,
+    /// `observed` / `predicted`: above [`MISSED_BY`] the prediction is flagged as too low.
+    pub ratio: f64,
+}
+
+/// How many times its prediction a held-out region's error may be before the prediction is
+/// flagged as too low ([`RegionCheck::ratio`]).
+pub const MISSED_BY: f64 = 2.0;
+
 /// How a calibration does on samples it was not fitted on ([`cross_validate`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -649,6 +708,9 @@ pub struct Validation {
     pub cv: f64,
     /// Held-out samples judged.
     pub samples: usize,
+    /// The regions of directions held out ([`hold_out_regions`]); `None` when none could be.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub regions: Option<RegionCheck>,
 }
 
 /// Samples `0..start` and `end..` of a slice: a log with one block left out.
@@ -715,5 +777,128 @@ pub fn cross_validate(samples: &[[f64; 3]], options: &Options, folds: usize) -> 
         rms_error: crate::math::sqrt(square_error / count as f64),
         cv: crate::math::sqrt(square_cv / count as f64),
         samples: count,
+        regions: None,
     })
+}
+
+/// Samples of a slice outside one region of directions (`region[i]` the region of sample i).
+#[cfg(feature = "alloc")]
+struct OutsideRegion<'a> {
+    samples: &'a [[f64; 3]],
+    index: alloc::vec::Vec<usize>,
+}
+
+#[cfg(feature = "alloc")]
+impl Samples for OutsideRegion<'_> {
+    fn len(&self) -> usize {
+        self.index.len()
+    }
+    fn get(&self, i: usize) -> [f64; 3] {
+        self.samples[self.index[i]]
+    }
+}
+
+/// Fewest samples a region needs to be held out and judged.
+pub const MIN_REGION_SAMPLES: usize = 10;
+
+/// Validates `cal` (fitted on `samples` under `options`) both ways: in time order
+/// ([`cross_validate`], `folds` blocks) and by regions of directions ([`hold_out_regions`]). A
+/// calibration whose held-out regions miss their predicted error by more than [`MISSED_BY`]
+/// gets the [`Warning::Uncertain`] that the front ends refuse unless forced.
+#[cfg(feature = "alloc")]
+pub fn validate(
+    samples: &[[f64; 3]],
+    options: &Options,
+    folds: usize,
+    cal: &mut Calibration,
+) -> Result<Validation, Error> {
+    let mut validation = cross_validate(samples, options, folds)?;
+    validation.regions = hold_out_regions(samples, options, cal);
+    if let (Some(r), Some(q)) = (validation.regions, cal.quality.as_mut())
+        && !(r.ratio <= MISSED_BY)
+    {
+        let doubt = crate::uncertainty::Doubt::MissedHeldOut { ratio: r.ratio, regions: r.regions };
+        q.warnings.push(Warning::Uncertain { doubt, coverage: q.coverage });
+    }
+    Ok(validation)
+}
+
+/// Regions of directions held out in turn. The calibrated directions of `cal` are split into
+/// six regions, the faces of a cube aligned with the principal axes of their scatter (for a cap,
+/// one axis is its centre: a face is its middle, four are its rim, one is empty). Each region
+/// with at least [`MIN_REGION_SAMPLES`] samples and at most half of them is held out; the others
+/// are calibrated alone with `cal`'s fit kind, and on the held-out samples its |h_c| error beyond
+/// `cal`'s own residual there is set against the error it predicted for their directions
+/// ([`Uncertainty::error_at`]). A fit that extrapolates worse than it says misses its region
+/// by more than its prediction. `None` when no region could be judged.
+#[cfg(feature = "alloc")]
+pub fn hold_out_regions(samples: &[[f64; 3]], options: &Options, cal: &Calibration) -> Option<RegionCheck> {
+    use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+    let unit = |h: [f64; 3]| {
+        let v = cal.apply(h);
+        let r = crate::math::norm(v);
+        (r > 0.0).then(|| [v[0] / r, v[1] / r, v[2] / r])
+    };
+    let directions: alloc::vec::Vec<Option<[f64; 3]>> = samples.iter().map(|&h| unit(h)).collect();
+    let mut scatter = Matrix3::<f64>::zeros();
+    for u in directions.iter().flatten() {
+        let u = Vector3::from(*u);
+        scatter += u * u.transpose();
+    }
+    let axes = SymmetricEigen::new(scatter).eigenvectors;
+    // Each principal axis splits the directions at its median: six halves, each held out in turn.
+    let coordinates: alloc::vec::Vec<Option<Vector3<f64>>> =
+        directions.iter().map(|u| u.map(|u| axes.transpose() * Vector3::from(u))).collect();
+    let medians: [f64; 3] = core::array::from_fn(|k| {
+        let mut c: alloc::vec::Vec<f64> = coordinates.iter().flatten().map(|d| d[k]).collect();
+        c.sort_unstable_by(f64::total_cmp);
+        c.get(c.len() / 2).copied().unwrap_or(0.0)
+    });
+    let in_region = |i: usize, g: usize| coordinates[i].is_some_and(|d| (d[g / 2] >= medians[g / 2]) == (g % 2 == 0));
+    // Samples far off the whole calibration's shell (spikes) are not judged: they say nothing
+    // of the extrapolation.
+    let noise = cal.quality.as_ref().map_or(f64::INFINITY, |q| q.after.rms_error);
+    let options = Options { fit: FitChoice::from(cal.fit), ..*options };
+    let (mut judged, mut fitted, mut observed, mut predicted) = (0usize, 0usize, 0.0, 0.0);
+    for g in 0..6 {
+        let inside: alloc::vec::Vec<usize> = (0..samples.len()).filter(|&i| in_region(i, g)).collect();
+        if inside.len() < MIN_REGION_SAMPLES {
+            continue;
+        }
+        let rest = OutsideRegion { samples, index: (0..samples.len()).filter(|&i| !in_region(i, g)).collect() };
+        let Ok(other) = calibrate_samples(&rest, &options) else { continue };
+        let Some(u) = other.quality.as_ref().and_then(|q| q.uncertainty) else { continue };
+        let affine = other.affine();
+        let (mut excess, mut expected, mut count) = (0.0, 0.0, 0usize);
+        for &i in &inside {
+            let h = samples[i];
+            let own = crate::math::norm(cal.apply(h)) - cal.field;
+            if !(own.abs() <= 6.0 * noise) {
+                continue;
+            }
+            let e = crate::math::norm(other.apply(h)) - other.field;
+            let v = other.apply(h);
+            let r = crate::math::norm(v);
+            let sd = if r > 0.0 { u.error_at(&affine, [v[0] / r, v[1] / r, v[2] / r]) } else { f64::NAN };
+            if !sd.is_finite() {
+                continue;
+            }
+            excess += e * e - own * own;
+            expected += sd * sd;
+            count += 1;
+        }
+        if count == 0 {
+            continue;
+        }
+        fitted += 1;
+        judged += count;
+        observed += excess;
+        predicted += expected;
+    }
+    if fitted == 0 {
+        return None;
+    }
+    let observed = crate::math::sqrt(observed.max(0.0) / judged as f64);
+    let predicted = crate::math::sqrt(predicted / judged as f64);
+    Some(RegionCheck { regions: fitted, samples: judged, observed, predicted, ratio: observed / predicted })
 }

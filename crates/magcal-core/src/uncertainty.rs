@@ -35,7 +35,7 @@ use crate::choice::{FieldReference, FitKind};
 use crate::error::Error;
 use crate::executor::{self, CHUNK};
 use crate::math;
-use crate::metrics::fibonacci_direction;
+use crate::metrics::{COVERAGE_CELLS, SphereGrid, fibonacci_direction};
 use crate::refine::{self, Params};
 
 /// Directions over which the prediction is averaged (a Fibonacci lattice on the whole sphere).
@@ -70,6 +70,15 @@ pub enum Doubt {
         /// Actual over predicted rise of the cost.
         ratio: f64,
     },
+    /// Held out in turn, regions of the directions visited were missed by the calibrations
+    /// fitted without them by `ratio` times the error those predicted there
+    /// (`fit::hold_out_regions`): the prediction is too low for these samples.
+    MissedHeldOut {
+        /// Observed over predicted error on the held-out regions.
+        ratio: f64,
+        /// Regions held out.
+        regions: usize,
+    },
 }
 
 impl fmt::Display for Doubt {
@@ -83,6 +92,11 @@ impl fmt::Display for Doubt {
                 f,
                 "the fit is not linear over the range its parameters scatter in (the cost rose {ratio:.2} times its \
                  first-order prediction two standard deviations out)"
+            ),
+            Doubt::MissedHeldOut { ratio, regions } => write!(
+                f,
+                "held out in turn, {regions} regions of the directions visited were missed by {ratio:.1} times the error \
+                 predicted there by the fit on the others: the prediction is too low for these samples"
             ),
         }
     }
@@ -163,12 +177,27 @@ struct BatchScores {
     open: SVector<f64, 9>,
     batch: Option<usize>,
     variance: f64,
+    /// The open batch's scores summed by direction cell, and the cells it touched.
+    open_cells: [[f64; 9]; COVERAGE_CELLS],
+    touched: u128,
+    /// Σ over batches and cells of the batch's cell sums' quadratic forms (the intersection of
+    /// the two clusterings).
+    both: f64,
 }
 
 impl BatchScores {
     /// Batches of 2^`level` samples ([`BatchScores::level`]), weighed by `a`.
     fn new(a: SMatrix<f64, 9, 9>, level: u32) -> Self {
-        Self { a, level, open: SVector::zeros(), batch: None, variance: 0.0 }
+        Self {
+            a,
+            level,
+            open: SVector::zeros(),
+            batch: None,
+            variance: 0.0,
+            open_cells: [[0.0; 9]; COVERAGE_CELLS],
+            touched: 0,
+            both: 0.0,
+        }
     }
 
     /// The longest power-of-two batch length that leaves at least [`MIN_BATCHES`] of `n`
@@ -181,21 +210,32 @@ impl BatchScores {
     fn close(&mut self) {
         self.variance += (self.open.transpose() * self.a * self.open)[(0, 0)];
         self.open.fill(0.0);
+        while self.touched != 0 {
+            let cell = self.touched.trailing_zeros() as usize;
+            self.touched &= self.touched - 1;
+            let s = SVector::<f64, 9>::from(self.open_cells[cell]);
+            self.both += (s.transpose() * self.a * s)[(0, 0)];
+            self.open_cells[cell] = [0.0; 9];
+        }
     }
 
-    fn push(&mut self, index: usize, score: [f64; 9]) {
+    fn push(&mut self, index: usize, cell: usize, score: [f64; 9]) {
         let batch = index >> self.level;
         if self.batch.is_some_and(|b| b != batch) {
             self.close();
         }
         self.batch = Some(batch);
         self.open += SVector::<f64, 9>::from(score);
+        self.touched |= 1 << cell;
+        for (a, s) in self.open_cells[cell].iter_mut().zip(score) {
+            *a += s;
+        }
     }
 
-    /// The sum from the batches.
-    fn finish(mut self) -> f64 {
+    /// The sums from the batches: over batches, and over the batches' cells.
+    fn finish(mut self) -> (f64, f64) {
         self.close();
-        self.variance
+        (self.variance, self.both)
     }
 }
 
@@ -444,6 +484,12 @@ struct Scatter {
     mean_score: [f64; 9],
     batches: BatchScores,
     variance: f64,
+    both: f64,
+    /// The scores summed by direction cell (of U (h − c), on the coverage grid).
+    cells: [[f64; 9]; COVERAGE_CELLS],
+    /// Per cell: the residuals' gradients, the residuals, the unit directions and the count.
+    shape: [CellSums; COVERAGE_CELLS],
+    grid: SphereGrid,
     /// U's triangle and c at θ + step and θ − step, when the linearisation is checked.
     check: Option<[([f64; 6], [f64; 3]); 2]>,
     costs: [f64; 2],
@@ -457,12 +503,30 @@ impl Scatter {
         }
         let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
         residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
+        let [u00, u01, u02, u11, u12, u22] = self.u;
         for l in 0..n {
             if dist[l] == 0.0 {
                 continue;
             }
             let score = core::array::from_fn(|a| j[a][l] * r[l] - self.mean_score[a]);
-            self.batches.push(self.lanes.index[l], score);
+            let x = &self.lanes.xyz;
+            let d = [x[0][l] - self.c[0], x[1][l] - self.c[1], x[2][l] - self.c[2]];
+            let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
+            let rho = math::norm(y);
+            let cell = self.grid.cell_of(y, rho);
+            for (a, s) in self.cells[cell].iter_mut().zip(score) {
+                *a += s;
+            }
+            let sums = &mut self.shape[cell];
+            for a in 0..9 {
+                sums.jacobian[a] += j[a][l];
+            }
+            sums.residual += r[l];
+            for k in 0..3 {
+                sums.direction[k] += y[k] / rho;
+            }
+            sums.count += 1.0;
+            self.batches.push(self.lanes.index[l], cell, score);
         }
         if let Some(check) = self.check {
             for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
@@ -482,10 +546,139 @@ impl Accumulate for Scatter {
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
-        self.variance += next.batches.finish() + next.variance;
+        let (variance, both) = next.batches.finish();
+        self.variance += variance + next.variance;
+        self.both += both + next.both;
+        for (a, b) in self.cells.iter_mut().zip(&next.cells) {
+            for k in 0..9 {
+                a[k] += b[k];
+            }
+        }
+        for (a, b) in self.shape.iter_mut().zip(&next.shape) {
+            a.merge(b);
+        }
         self.costs[0] += next.costs[0];
         self.costs[1] += next.costs[1];
     }
+}
+
+/// The sums of one direction cell that the misfit estimate needs ([`misfit`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct CellSums {
+    jacobian: [f64; 9],
+    residual: f64,
+    direction: [f64; 3],
+    count: f64,
+}
+
+impl CellSums {
+    fn merge(&mut self, other: &Self) {
+        for a in 0..9 {
+            self.jacobian[a] += other.jacobian[a];
+        }
+        self.residual += other.residual;
+        for k in 0..3 {
+            self.direction[k] += other.direction[k];
+        }
+        self.count += other.count;
+    }
+}
+
+/// Spherical harmonics of the misfit model: degrees 3 and 4 (7 + 9).
+const HARMONICS: usize = 16;
+
+/// The real spherical harmonics of degrees 3 and 4 at unit vector `u`, each up to a constant
+/// ([`harmonic_scales`] makes their mean square over the sphere 1).
+fn harmonics(u: [f64; 3]) -> [f64; HARMONICS] {
+    let [x, y, z] = u;
+    let (x2, y2, z2) = (x * x, y * y, z * z);
+    [
+        y * (3.0 * x2 - y2),
+        x * y * z,
+        y * (5.0 * z2 - 1.0),
+        z * (5.0 * z2 - 3.0),
+        x * (5.0 * z2 - 1.0),
+        z * (x2 - y2),
+        x * (x2 - 3.0 * y2),
+        x * y * (x2 - y2),
+        y * z * (3.0 * x2 - y2),
+        x * y * (7.0 * z2 - 1.0),
+        y * z * (7.0 * z2 - 3.0),
+        35.0 * z2 * z2 - 30.0 * z2 + 3.0,
+        x * z * (7.0 * z2 - 3.0),
+        (x2 - y2) * (7.0 * z2 - 1.0),
+        x * z * (x2 - 3.0 * y2),
+        x2 * (x2 - 3.0 * y2) - y2 * (3.0 * x2 - y2),
+    ]
+}
+
+/// 1 / RMS over the sphere of each of [`harmonics`] (over [`DIRECTIONS`] directions).
+fn harmonic_scales() -> [f64; HARMONICS] {
+    let mut square = [0.0; HARMONICS];
+    for i in 0..DIRECTIONS {
+        for (s, v) in square.iter_mut().zip(harmonics(fibonacci_direction(i, DIRECTIONS))) {
+            *s += v * v / DIRECTIONS as f64;
+        }
+    }
+    square.map(|s| 1.0 / math::sqrt(s))
+}
+
+/// The part of the predicted variance (mean over the sphere, sample units squared) that a misfit
+/// the ellipsoid cannot follow adds, and its covariance of θ.
+///
+/// Real sensors' residuals vary with direction beyond any ellipsoid (a small share of their
+/// variance: most of it is noise, which averages out), and a fit on part of the sphere turns
+/// that smooth misfit into parameter errors that grow where it did not go. The misfit is
+/// modelled as m(u) = Σ a_j φ_j(u) over the spherical harmonics of degrees 3 and 4 (orthonormal
+/// on the sphere), the coefficients drawn with variance s² each, which is rotation invariant. The
+/// residuals show the part of m the ellipsoid cannot absorb, (I − H) Φ a: its explained sum of
+/// squares is ŝ² tr(Φᵀ(I − H)Φ) plus noise, σ²τ per kept dimension, which gives ŝ² (a method of
+/// moments; 0 when the noise explains it). The parameters then move by δθ = Σ₀ JᵀΦ a, of
+/// covariance ŝ² Σ₀ JᵀΦ ΦᵀJ Σ₀. Sums are taken per direction cell (the harmonics at the cell's
+/// mean direction): degree 4 varies over 45°, the cells are 20° across.
+fn misfit(
+    cells: &[CellSums; COVERAGE_CELLS],
+    sigma0: &SMatrix<f64, 9, 9>,
+    w: &SMatrix<f64, 9, 9>,
+    noise: f64,
+) -> (f64, SMatrix<f64, 9, 9>) {
+    let scales = harmonic_scales();
+    let mut phi_phi = SMatrix::<f64, HARMONICS, HARMONICS>::zeros();
+    let mut j_phi = SMatrix::<f64, 9, HARMONICS>::zeros();
+    let mut phi_r = SVector::<f64, HARMONICS>::zeros();
+    for c in cells.iter().filter(|c| c.count > 0.0) {
+        let norm = math::norm(c.direction);
+        if !(norm > 0.0) {
+            continue;
+        }
+        let u = c.direction.map(|x| x / norm);
+        let h = harmonics(u);
+        let phi = SVector::<f64, HARMONICS>::from_fn(|i, _| h[i] * scales[i]);
+        phi_phi += phi * phi.transpose() * c.count;
+        j_phi += SVector::<f64, 9>::from(c.jacobian) * phi.transpose();
+        phi_r += phi * c.residual;
+    }
+    // Φᵀ(I − H)Φ, with H the kind's hat matrix J Σ₀ Jᵀ.
+    let left = phi_phi - j_phi.transpose() * sigma0 * j_phi;
+    let eig = SymmetricEigen::new((left + left.transpose()) * 0.5);
+    let top = eig.eigenvalues.max();
+    let (mut explained, mut kept, mut trace) = (0.0, 0.0, 0.0);
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if !(l > 1e-9 * top) {
+            continue;
+        }
+        let p = eig.eigenvectors.column(i).dot(&phi_r);
+        explained += p * p / l;
+        kept += 1.0;
+        trace += l;
+    }
+    if !(trace > 0.0) {
+        return (0.0, SMatrix::zeros());
+    }
+    let s2 = ((explained - noise * kept) / trace).max(0.0);
+    let spread = sigma0 * j_phi;
+    let covariance = spread * spread.transpose() * s2;
+    ((w * covariance).trace(), covariance)
 }
 
 /// The parameters (U, c) of a calibration: the ellipsoid it maps onto the sphere of radius B.
@@ -598,12 +791,30 @@ pub fn estimate(
         mean_score,
         batches: BatchScores::new(a, level),
         variance: 0.0,
+        both: 0.0,
+        cells: [[0.0; 9]; COVERAGE_CELLS],
+        shape: [CellSums::default(); COVERAGE_CELLS],
+        grid: SphereGrid::new(),
         check,
         costs: [0.0; 2],
     });
     second.flush();
     let [cost_plus, cost_minus] = second.costs;
-    let scattered = second.variance + second.batches.finish();
+    let (last, last_both) = second.batches.finish();
+    let (in_time, both) = (second.variance + last, second.both + last_both);
+    let (mut in_direction, mut cells) = (0.0, 0usize);
+    for sum in second.cells.iter().filter(|s| s.iter().any(|&x| x != 0.0)) {
+        let s = SVector::<f64, 9>::from(*sum);
+        in_direction += (s.transpose() * a * s)[(0, 0)];
+        cells += 1;
+    }
+    // Each clustering's sum of G residual scores is short by about k/G of its expectation (the fit
+    // absorbs k degrees of freedom): scaled back by G / (G − k). With too few cells the direction
+    // clustering says nothing, and the batches alone are used.
+    let corrected = |sum: f64, clusters: usize| sum * clusters as f64 / (clusters - k) as f64;
+    let batches = n.div_ceil(1 << level);
+    let in_time = if batches > k { corrected(in_time, batches) } else { in_time };
+    let scattered = if cells > k + 1 { in_time + corrected(in_direction, cells) - both } else { in_time };
     // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
     // (about 25 % with 32 batches), and n / τ must not exceed n.
     let tau = if independent > 0.0 { (scattered / independent).max(1.0) } else { 1.0 };
@@ -617,7 +828,11 @@ pub fn estimate(
             doubt = Some(Doubt::Nonlinear { ratio });
         }
     }
-    let sigma = sigma0 * (s2 * tau);
+    // The noise in the misfit's explained sum of squares: white, or correlated in time (the
+    // direction clusters would count the misfit itself as noise).
+    let tau_time = if independent > 0.0 { (in_time / independent).max(1.0) } else { 1.0 };
+    let (misfit_variance, misfit_covariance) = misfit(&second.shape, &sigma0, &w, s2 * tau_time);
+    let sigma = sigma0 * (s2 * tau) + misfit_covariance;
     // A visit: as many samples as the log has per cell of the coverage grid it reached.
     let cells = libm::round(coverage * crate::metrics::COVERAGE_CELLS as f64).max(1.0);
     let visit = n as f64 / cells;
@@ -648,7 +863,7 @@ pub fn estimate(
         _ => None,
     };
     Ok(Uncertainty {
-        rms: math::sqrt((independent * tau).max(0.0)),
+        rms: math::sqrt((independent * tau + misfit_variance).max(0.0)),
         p95,
         offset: [sd(6), sd(7), sd(8)],
         gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
