@@ -28,7 +28,7 @@ fn main() {
                 Verdict::Failed(e) => format!("failed: {}", e.chars().take(60).collect::<String>()),
             };
             println!(
-                "{} c{} {:.2} n {} | fit {:?} cov {:.2} pred {:.4e} true {:.4e} level {:+.2e} out {:.4e} ratio {:.2} trusted {} tol {:.3e} flagged {:?} | {verdict}",
+                "{} c{} {:.2} n {} | fit {:?} cov {:.2} pred {:.4e} upper {:.4e} true {:.4e} level {:+.2e} out {:.4e} ratio {:.2} trusted {} tol {:.3e} flagged {:?} | {verdict}",
                 r.log,
                 r.centre,
                 r.fraction,
@@ -36,6 +36,7 @@ fn main() {
                 r.fit,
                 r.coverage,
                 r.predicted,
+                r.upper,
                 r.true_sphere,
                 r.true_level,
                 r.true_outside,
@@ -55,4 +56,16 @@ fn main() {
         print!("{}", holdout::line(&name, &holdout::summary(rows.iter().filter(|r| r.fraction == f))));
     }
     print!("{}", holdout::line("all", &holdout::summary(&rows)));
+    println!("\n| whole log | verdict | predicted RMS / B | cv | reference cv |\n|---|---|---|---|---|");
+    for log in real::available().into_iter().filter(|l| only.as_ref().is_none_or(|o| l.file.contains(o.as_str()))) {
+        let row = holdout::whole(&log);
+        println!(
+            "| {} | {} | {:.3} % | {:.3} % | {} |",
+            log.name(),
+            row.verdict,
+            100.0 * row.predicted,
+            100.0 * row.cv,
+            log.cv_reference.map_or("refuse".into(), |c| format!("{:.2} %", 100.0 * c)),
+        );
+    }
 }

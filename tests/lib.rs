@@ -499,6 +499,10 @@ pub mod holdout {
     /// Fewest samples a cap needs to be calibrated.
     pub const MIN_CAP_SAMPLES: usize = 30;
 
+    /// A validation of a cap's calibration (the cap's samples, the calibration): flagged or not,
+    /// `None` for no verdict.
+    pub type Validator = dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>;
+
     /// What the defaults did with a cap.
     #[derive(Debug, Clone, PartialEq)]
     pub enum Verdict {
@@ -525,6 +529,8 @@ pub mod holdout {
         pub verdict: Verdict,
         /// Predicted RMS error over the whole sphere (NaN when there is none).
         pub predicted: f64,
+        /// Its upper bound, what acceptance is judged by (NaN when there is none).
+        pub upper: f64,
         /// The prediction carries no doubt.
         pub trusted: bool,
         /// Any warning at all (low coverage, doubt, tolerance, …).
@@ -605,11 +611,7 @@ pub mod holdout {
 
     /// Every cap of one log, each calibrated under `options`, validated by `validate` (true:
     /// flagged; None: no verdict).
-    pub fn caps(
-        log: &RealLog,
-        options: &Options,
-        validate: &dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>,
-    ) -> Vec<CapRow> {
+    pub fn caps(log: &RealLog, options: &Options, validate: &Validator) -> Vec<CapRow> {
         let samples = log.read();
         let reference = reference(&samples);
         let directions: Vec<[f64; 3]> = samples
@@ -649,7 +651,7 @@ pub mod holdout {
         outside: &[[f64; 3]],
         reference: &Calibration,
         options: &Options,
-        validate: &dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>,
+        validate: &Validator,
     ) -> CapRow {
         let mut row = CapRow {
             log,
@@ -658,6 +660,7 @@ pub mod holdout {
             samples: cap.len(),
             verdict: Verdict::Accepted,
             predicted: f64::NAN,
+            upper: f64::NAN,
             trusted: false,
             warned: true,
             tolerance: f64::NAN,
@@ -685,6 +688,7 @@ pub mod holdout {
         }
         if let Some(u) = q.uncertainty {
             row.predicted = u.rms;
+            row.upper = u.upper;
             row.trusted = u.trusted();
         }
         row.warned = !q.warnings.is_empty();
@@ -703,7 +707,37 @@ pub mod holdout {
     /// their predicted error by more than `fit::MISSED_BY` (not flagged when none can be held out).
     pub fn validate(cap: &[[f64; 3]], cal: &Calibration) -> Option<bool> {
         let check = magcal_core::fit::hold_out_regions(cap, &Options::default(), cal);
-        Some(check.is_some_and(|r| !(r.ratio <= magcal_core::fit::MISSED_BY)))
+        Some(check.is_some_and(|r| r.ratio > magcal_core::fit::MISSED_BY))
+    }
+
+    /// What the defaults do with a whole log.
+    #[derive(Debug, Clone)]
+    pub struct WholeLog {
+        /// "accepted", "refused: …" or "failed: …".
+        pub verdict: String,
+        /// Predicted RMS error over the whole sphere over B (NaN without one).
+        pub predicted: f64,
+        /// cv of |h_c| in-sample (NaN without a calibration).
+        pub cv: f64,
+        /// Accepted without `--force`.
+        pub accepted: bool,
+    }
+
+    /// A whole log calibrated with the defaults.
+    pub fn whole(log: &RealLog) -> WholeLog {
+        match calibrate(&log.read(), &Options::default()) {
+            Err(e) => WholeLog { verdict: format!("failed: {e}"), predicted: f64::NAN, cv: f64::NAN, accepted: false },
+            Ok(cal) => {
+                let q = cal.quality.expect("measured");
+                let refusal = q.warnings.refusal().map(|w| w.to_string());
+                WholeLog {
+                    accepted: refusal.is_none(),
+                    verdict: refusal.map_or("accepted".into(), |w| format!("refused: {w}")),
+                    predicted: q.uncertainty.map_or(f64::NAN, |u| u.rms / cal.field),
+                    cv: q.after.cv(),
+                }
+            }
+        }
     }
 
     /// The study's figures over a set of caps.

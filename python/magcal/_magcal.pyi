@@ -45,6 +45,10 @@ class Calibration:
     def repeats(self) -> int:
         """Samples left out of the fit as repeats of the one before."""
     @property
+    def thinned(self) -> int:
+        """Samples left out of the fit (not of the figures) to balance the directions: those of a
+        direction held far longer than the others (a sensor at rest)."""
+    @property
     def outliers(self) -> int:
         """Samples left out of the fit and of the figures as outliers (spikes, dropouts)."""
     @property
@@ -60,7 +64,7 @@ class Calibration:
     def warnings(self) -> List[str]: ...
     @property
     def uncertainty(self) -> Optional[Dict[str, Any]]:
-        """The predicted error of |h_c| over the whole sphere (rms, p95) and the parameters'
+        """The predicted error of |h_c| over the whole sphere (rms, upper, p95) and the parameters'
         1-sigma uncertainty (offset, gains, nonorthogonality, field), effective_samples, doubt;
         in the samples' units, as in the JSON."""
     @property

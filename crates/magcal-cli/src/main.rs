@@ -78,7 +78,7 @@ pub struct FitArgs {
     #[arg(long, value_parser = choice::<FitChoice>(), help = help("Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why)", GEOMETRIC.fit))]
     fit: Option<FitChoice>,
     #[arg(long, help = help(&format!(
-        "Largest predicted RMS error of |h| over the whole sphere that is accepted: in the log's units (25), with a unit (1nT, 0.5uT, 2mG; the log's units must be known) or relative to B (0.5%). {} of B goes with a heading error of about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
+        "Largest predicted error of |h| over the whole sphere that is accepted (its 90% upper bound, over the calibrations such a recording would give): in the log's units (25), with a unit (1nT, 0.5uT, 2mG; the log's units must be known) or relative to B (0.5%). {} of B goes with a heading error of about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
         GEOMETRIC.tolerance, heading_degrees(GEOMETRIC.tolerance, 0.0), heading_degrees(GEOMETRIC.tolerance, 60.0)), GEOMETRIC.tolerance))]
     tolerance: Option<String>,
     #[arg(long, value_parser = |s: &str| s.parse::<FieldReference>(), help = help(
@@ -502,10 +502,15 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         match cal.method {
             Method::Network => "linear network".to_string(),
             _ => format!(
-                "{} ellipsoid fit{}, {} repeated samples{} left out of the fit",
+                "{} ellipsoid fit{}, {} repeated samples{}{} left out of the fit",
                 cal.fit,
                 if q.refined { " (maximum-likelihood refined)" } else { "" },
                 q.repeats,
+                if q.thinned > 0 {
+                    format!(", {} of over-represented directions (the sensor at rest)", q.thinned)
+                } else {
+                    String::new()
+                },
                 if q.outliers > 0 { format!(" and {} outliers", q.outliers) } else { String::new() }
             ),
         }
@@ -542,12 +547,15 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     if let Some(u) = &q.uncertainty {
         let _ = writeln!(
             err,
-            "  predicted error of |h| over the whole sphere: RMS {}, 95th percentile {} {units}{} (from {:.0} effective samples of {})",
+            "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {} {units}{} (from {:.0} effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
             sig(u.rms),
+            sig(u.upper),
             sig(u.p95),
             if u.trusted() { "" } else { " (not to be trusted)" },
             u.effective_samples,
-            u.samples
+            u.samples,
+            heading_degrees(Tolerance::Relative(u.upper / cal.field), 0.0),
+            heading_degrees(Tolerance::Relative(u.upper / cal.field), 60.0),
         );
         let _ = writeln!(
             err,

@@ -174,10 +174,15 @@ pub enum Tolerance {
 }
 
 impl Tolerance {
-    /// The default, 0.5 % of B: for heading use, an error of e in |h| goes with errors of the same
+    /// The default, 2 % of B, judged against the predicted error's 90 % upper bound
+    /// (`Uncertainty::upper`). For heading use, an error of e in |h| goes with errors of the same
     /// order across the field, so a heading error of about e/B_h radians (B_h = B cos I, the
-    /// horizontal field): 0.29°/cos I, 0.6° at an inclination of 60°.
-    pub const DEFAULT: Self = Tolerance::Relative(0.005);
+    /// horizontal field): 1.1°/cos I, 2.3° at an inclination of 60°, what a compass that is
+    /// trusted to a degree or two needs. A careful whole-sphere hand rotation of a MEMS part
+    /// reaches it (tests/holdout.rs); a survey's nanotesla needs `--tolerance 1nT`. ArduPilot
+    /// accepts an in-sample fit residual of up to 16 mG (COMPASS_CAL_FIT, about 3 % of a 500 mG
+    /// field), PX4 any fit that converges; neither says what happens where the samples did not go.
+    pub const DEFAULT: Self = Tolerance::Relative(0.02);
 
     /// The tolerance in sample units for a field of magnitude `field`.
     pub fn of(self, field: f64) -> f64 {

@@ -62,6 +62,10 @@ pub struct CalibrationDocument {
     /// Samples left out of the fit as repeats of the previous one.
     #[serde(default)]
     pub repeats: usize,
+    /// Samples left out of the fit (not of the figures) to balance the directions: those of a
+    /// direction held far longer than the others (a sensor at rest; `fit::BALANCE`).
+    #[serde(default)]
+    pub thinned: usize,
     /// Samples left out of the fit and of the figures as outliers.
     #[serde(default)]
     pub outliers: usize,
@@ -217,6 +221,7 @@ impl CalibrationDocument {
             fit: cal.fit.name().into(),
             samples: q.map_or(0, |q| q.samples),
             repeats: q.map_or(0, |q| q.repeats),
+            thinned: q.map_or(0, |q| q.thinned),
             outliers: q.map_or(0, |q| q.outliers),
             refined: q.is_some_and(|q| q.refined),
             coverage: q.map(|q| q.coverage),

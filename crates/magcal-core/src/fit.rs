@@ -15,6 +15,7 @@ use crate::choice::{FieldReference, FitChoice, FitKind, MatrixForm, Tolerance};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 use crate::error::Error;
 use crate::executor::{self, ChunkIter, Samples};
+use crate::metrics::{COVERAGE_CELLS, SphereGrid};
 use crate::model::Calibration;
 use crate::outliers::{self, Rule};
 use crate::quality::{self, Assessment, Warning};
@@ -44,9 +45,10 @@ pub struct Options {
     /// ([`quality::min_coverage`]: full 0.5, diagonal 0.35, offset 0.2). A warning only: the
     /// gate is the predicted error ([`Options::tolerance`]).
     pub min_coverage: Option<f64>,
-    /// The predicted RMS error over the whole sphere above which the calibration carries the
+    /// The predicted error over the whole sphere above which the calibration carries the
     /// [`Warning::AboveTolerance`] that the front ends refuse unless forced. Default
-    /// [`Tolerance::DEFAULT`], 0.5 % of B.
+    /// [`Tolerance::DEFAULT`], 2 % of B, judged against the prediction's upper bound
+    /// ([`Uncertainty::upper`]).
     pub tolerance: Tolerance,
     /// Leave out of the fit and of the figures samples whose calibrated magnitude lies farther
     /// from the others' than Gaussian noise goes ([`outliers::sigmas`] standard deviations),
@@ -159,6 +161,27 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         crate::filter::check_window(options.window, samples.len())?;
         return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
+    let (cal, rule) = calibrate_all(samples, options)?;
+    let Some(plan) = Balance::plan(&cal, (0..samples.len()).map(|i| samples.get(i))) else { return Ok((cal, rule)) };
+    #[cfg(feature = "alloc")]
+    let (balanced, rule) = {
+        let mut seen = [0u32; COVERAGE_CELLS];
+        let index: alloc::vec::Vec<usize> =
+            (0..samples.len()).filter(|&i| plan.keeps(&mut seen, samples.get(i))).collect();
+        calibrate_all(&Subset { samples, index }, options)?
+    };
+    #[cfg(not(feature = "alloc"))]
+    let (balanced, rule) = {
+        let thinned = Thinned { inner: (0..samples.len()).map(|i| samples.get(i)), plan, seen: [0; COVERAGE_CELLS] };
+        calibrate_iter_all(thinned, options)?
+    };
+    let all =
+        quality::assess_indexed(balanced.matrix, balanced.offset, samples, &outliers::drop_marked(&balanced, rule));
+    Ok((Balance::figures(balanced, &all, options), rule))
+}
+
+/// [`calibrate_with_outliers`] on every sample as it comes, without the balance of directions.
+fn calibrate_all<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<(Calibration, Option<Rule>), Error> {
     let n = samples.len();
     let chunk = |start: usize, end| {
         let previous = (start > 0).then(|| samples.get(start - 1));
@@ -185,8 +208,9 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
 /// on the same samples. The iterator is cloned and walked once per pass: the accumulation, the
 /// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
 /// round and refinement step, with the bias correction's one or two; all of it for each kind
-/// the automatic fit kind tries (27 walks on a clean 60 % cap of 20,000 samples, where it tries
-/// all three, 70 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
+/// the automatic fit kind tries; then one for the balance of directions, and all of it again
+/// when that thins the samples (28 walks on a clean 60 % cap of 20,000 samples, where it tries
+/// all three kinds, 71 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -199,6 +223,19 @@ where
         crate::filter::check_window(options.window, samples.clone().count())?;
         return fit_smoothed(samples, options);
     }
+    let (cal, _) = calibrate_iter_all(samples.clone(), options)?;
+    let Some(plan) = Balance::plan(&cal, samples.clone()) else { return Ok(cal) };
+    let thinned = Thinned { inner: samples.clone(), plan, seen: [0; COVERAGE_CELLS] };
+    let (balanced, rule) = calibrate_iter_all(thinned, options)?;
+    let all = quality::assess_iter(balanced.matrix, balanced.offset, samples, &outliers::drop_marked(&balanced, rule));
+    Ok(Balance::figures(balanced, &all, options))
+}
+
+/// [`calibrate_iter`] on every sample as it comes, without the balance of directions.
+fn calibrate_iter_all<I: Iterator<Item = [f64; 3]> + Clone>(
+    samples: I,
+    options: &Options,
+) -> Result<(Calibration, Option<Rule>), Error> {
     let (mut sums, mut previous) = (Sums::default(), None);
     executor::each_chunk(samples.clone(), |chunk: ChunkIter<'_, _>, start| {
         if sums.failed.is_some() {
@@ -214,7 +251,120 @@ where
         let kept = || outliers::kept_indexed(samples.clone(), cal, rule.as_ref());
         cal.uncertainty_of(options.field, coverage, &uncertainty::Serial(kept)).ok()
     };
-    finish(acc, repeats, options, || samples.clone(), assess, predict).map(|(cal, _)| cal)
+    finish(acc, repeats, options, || samples.clone(), assess, predict)
+}
+
+/// How many times the mean count of the visited cells of the coverage grid one cell may hold
+/// before it is thinned ([`Balance`]).
+pub const BALANCE: f64 = 2.0;
+
+/// The balance of directions. A least-squares fit weighs each direction by the time spent in it,
+/// but a sensor at rest, or turned slowly through one region, adds samples without adding
+/// directions: real logs begin and end with the sensor lying still, often where the field
+/// differs (a desk, a vehicle's frame), and those dwells then pull the ellipsoid towards their
+/// one direction. So once a first calibration gives the samples' directions, a cell of the
+/// coverage grid holding more than [`BALANCE`] times the mean count of the visited cells keeps
+/// only that many of its samples, evenly spaced in time, and the fit is made again on the
+/// samples kept. A log turned evenly is left as it is.
+#[derive(Debug, Clone, Copy)]
+struct Balance {
+    matrix: [[f64; 3]; 3],
+    offset: [f64; 3],
+    grid: SphereGrid,
+    /// Samples in each cell, and how many of them are kept.
+    count: [u32; COVERAGE_CELLS],
+    keep: [u32; COVERAGE_CELLS],
+}
+
+impl Balance {
+    fn cell(&self, h: [f64; 3]) -> usize {
+        let d = [h[0] - self.offset[0], h[1] - self.offset[1], h[2] - self.offset[2]];
+        let m = &self.matrix;
+        self.grid.cell(core::array::from_fn(|r| m[r][0] * d[0] + m[r][1] * d[1] + m[r][2] * d[2]))
+    }
+
+    /// The thinning `cal`'s directions call for, or `None` when no cell is over-full.
+    fn plan(cal: &Calibration, samples: impl Iterator<Item = [f64; 3]>) -> Option<Self> {
+        let mut plan = Self {
+            matrix: cal.matrix,
+            offset: cal.offset,
+            grid: SphereGrid::new(),
+            count: [0; COVERAGE_CELLS],
+            keep: [0; COVERAGE_CELLS],
+        };
+        let mut total = 0u64;
+        for h in samples {
+            let c = plan.cell(h);
+            plan.count[c] = plan.count[c].saturating_add(1);
+            total += 1;
+        }
+        let visited = plan.count.iter().filter(|&&c| c > 0).count().max(1);
+        let most = libm::ceil(BALANCE * total as f64 / visited as f64) as u32;
+        plan.keep = plan.count.map(|c| c.min(most));
+        (plan.keep != plan.count).then_some(plan)
+    }
+
+    /// Whether the next sample `h` is kept; `seen` counts the samples met in each cell so far.
+    fn keeps(&self, seen: &mut [u32; COVERAGE_CELLS], h: [f64; 3]) -> bool {
+        let c = self.cell(h);
+        let (j, count, keep) = (u64::from(seen[c]), u64::from(self.count[c]), u64::from(self.keep[c]));
+        seen[c] = seen[c].saturating_add(1);
+        // The j-th of `count` samples is kept when it starts a new `count / keep` stretch: `keep`
+        // of them, evenly spaced.
+        keep == count || (j + 1) * keep / count > j * keep / count
+    }
+
+    /// The calibration fitted on the kept samples, with its figures (and their warnings)
+    /// measured over every sample, `all`: the balance changes the fit, not what is reported of
+    /// the log.
+    fn figures(mut cal: Calibration, all: &Assessment, options: &Options) -> Calibration {
+        if let Some(q) = cal.quality.as_mut() {
+            let every = all.quality(cal.fit, cal.field, options.min_coverage);
+            q.thinned = every.samples - q.samples;
+            (q.samples, q.outliers, q.before, q.after) = (every.samples, every.outliers, every.before, every.after);
+            for w in q.warnings.iter_mut() {
+                if let (Warning::Outliers { .. }, Some(o)) =
+                    (&w, every.warnings.iter().find(|w| matches!(w, Warning::Outliers { .. })))
+                {
+                    *w = *o;
+                }
+            }
+        }
+        cal
+    }
+}
+
+/// A [`Balance`]'s samples kept from an iterator.
+#[derive(Clone)]
+struct Thinned<I> {
+    inner: I,
+    plan: Balance,
+    seen: [u32; COVERAGE_CELLS],
+}
+
+impl<I: Iterator<Item = [f64; 3]>> Iterator for Thinned<I> {
+    type Item = [f64; 3];
+    fn next(&mut self) -> Option<[f64; 3]> {
+        let (plan, seen) = (&self.plan, &mut self.seen);
+        self.inner.find(|h| plan.keeps(seen, *h))
+    }
+}
+
+/// Some of a slice's samples, by index.
+#[cfg(feature = "alloc")]
+struct Subset<'a, S: ?Sized> {
+    samples: &'a S,
+    index: alloc::vec::Vec<usize>,
+}
+
+#[cfg(feature = "alloc")]
+impl<S: Samples + ?Sized> Samples for Subset<'_, S> {
+    fn len(&self) -> usize {
+        self.index.len()
+    }
+    fn get(&self, i: usize) -> [f64; 3] {
+        self.samples.get(self.index[i])
+    }
 }
 
 /// Smooths, then calibrates the smoothed series.
@@ -361,9 +511,12 @@ pub(crate) fn warn_of_predicted_error(q: &mut quality::Quality, tolerance: f64) 
     match q.uncertainty {
         Some(u) => match u.doubt {
             Some(doubt) => q.warnings.push(Warning::Uncertain { doubt, coverage: q.coverage }),
-            None if !(u.rms <= tolerance) => {
-                q.warnings.push(Warning::AboveTolerance { predicted: u.rms, tolerance, coverage: q.coverage })
-            }
+            None if !(u.upper <= tolerance) => q.warnings.push(Warning::AboveTolerance {
+                predicted: u.rms,
+                upper: u.upper,
+                tolerance,
+                coverage: q.coverage,
+            }),
             None => {}
         },
         None => q.warnings.push(Warning::Uncertain {
@@ -412,6 +565,9 @@ fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
     let predicted = |cal: &Calibration| cal.quality.and_then(|q| q.uncertainty);
     let kinds = [FitKind::Offset, FitKind::Diagonal, FitKind::Full];
     let mut candidates = [None; 3];
+    // Per kind, how far it departs from the full fit over the whole sphere: its lack of fit may
+    // be as large as that (when the full fit happens to be right), which the upper bound takes.
+    let mut departures = [0.0f64; 3];
     let mut poorer = [a, b];
     let reference = predicted(&full.0).filter(|u| u.trusted()).map(|u| (full.0, u.rms));
     for (i, kind) in kinds.into_iter().enumerate() {
@@ -430,10 +586,15 @@ fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
                 // Not significantly worse in-sample than the full fit: no lack of fit to show.
                 let adequate = predicted(&full.0)
                     .is_some_and(|f| nested_fit_is_adequate(&u, &f, kind.unknowns(), FitKind::Full.unknowns()));
+                departures[i] = match reference {
+                    _ if kind == FitKind::Full => 0.0,
+                    Some((r, _)) => crate::uncertainty::sphere_difference(&cal.affine(), &r.affine()),
+                    None => f64::INFINITY,
+                };
                 let lack = match reference {
                     _ if kind == FitKind::Full || adequate => 0.0,
                     Some((r, own)) => {
-                        let d = crate::uncertainty::sphere_difference(&cal.affine(), &r.affine());
+                        let d = departures[i];
                         let (q, rq) = (cal.quality.expect("measured"), r.quality.expect("measured"));
                         let spread = q.after.std * q.after.std - rq.after.std * rq.after.std;
                         crate::math::sqrt((d * d - own * own).max(spread).max(0.0))
@@ -483,6 +644,8 @@ fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
             u.lack_of_fit = lack;
             u.rms = total;
             u.p95 = crate::math::sqrt(u.p95 * u.p95 + lack * lack);
+            let bound = lack.max(departures[best]);
+            u.upper = crate::math::sqrt(u.upper * u.upper + bound * bound);
         }
     }
     Ok((cal, rule))
@@ -854,7 +1017,8 @@ pub fn hold_out_regions(samples: &[[f64; 3]], options: &Options, cal: &Calibrati
         c.sort_unstable_by(f64::total_cmp);
         c.get(c.len() / 2).copied().unwrap_or(0.0)
     });
-    let in_region = |i: usize, g: usize| coordinates[i].is_some_and(|d| (d[g / 2] >= medians[g / 2]) == (g % 2 == 0));
+    let in_region =
+        |i: usize, g: usize| coordinates[i].is_some_and(|d| (d[g / 2] >= medians[g / 2]) == g.is_multiple_of(2));
     // Samples far off the whole calibration's shell (spikes) are not judged: they say nothing
     // of the extrapolation.
     let noise = cal.quality.as_ref().map_or(f64::INFINITY, |q| q.after.rms_error);

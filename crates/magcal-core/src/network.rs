@@ -130,7 +130,7 @@ pub struct NetworkOptions {
     pub min_coverage: Option<f64>,
     /// The predicted RMS error over the whole sphere above which the calibration is warned
     /// about (and refused by the front ends unless forced), as for the geometric method
-    /// (default: 0.5 % of B). The prediction treats the network's affine map as the ellipsoid
+    /// (default: 2 % of B, against the prediction's upper bound). The prediction treats the network's affine map as the ellipsoid
     /// fit it is equivalent to ([`crate::uncertainty`]).
     pub tolerance: Tolerance,
 }

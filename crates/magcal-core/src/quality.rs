@@ -46,11 +46,13 @@ pub enum Warning {
         /// Geometric-mean radius of the fitted ellipsoid.
         mean_radius: f64,
     },
-    /// The predicted error over the whole sphere exceeds the tolerance: the front ends refuse the
-    /// calibration unless forced.
+    /// The predicted error's upper bound over the whole sphere (`Uncertainty::upper`) exceeds
+    /// the tolerance: the front ends refuse the calibration unless forced.
     AboveTolerance {
         /// Predicted RMS error of |h_c| over the whole sphere (sample units).
         predicted: f64,
+        /// Its upper bound, judged against the tolerance (`Uncertainty::upper`).
+        upper: f64,
         /// The tolerance (sample units).
         tolerance: f64,
         /// Coverage of the sphere, 0..=1 (for the advice).
@@ -67,7 +69,8 @@ pub enum Warning {
     /// The automatic fit chose a poorer kind than full whose model the samples cannot check: it
     /// fits them as well as the full fit, but the full fit's prediction cannot be trusted, so
     /// whether the sensor really has (for offset) equal gains and orthogonal axes, or (for
-    /// diagonal) orthogonal axes, is assumed, not shown.
+    /// diagonal) orthogonal axes, is assumed, not shown. The front ends refuse it unless forced:
+    /// its predicted error holds only if the assumption does.
     Unchecked {
         /// The kind chosen.
         fit: FitKind,
@@ -108,12 +111,13 @@ impl fmt::Display for Warning {
                     None => f.write_str("the calibration may be wrong in the orientations not visited"),
                 }
             }
-            Warning::AboveTolerance { predicted, tolerance, coverage } => write!(
+            Warning::AboveTolerance { predicted, upper, tolerance, coverage } => write!(
                 f,
-                "predicted error too large: {} RMS over the whole sphere, above the tolerance of {} (the samples cover \
-                 {:.0}% of the sphere: rotate the sensor through the orientations not visited, record more samples, \
-                 or fit fewer parameters)",
+                "predicted error too large: {} RMS over the whole sphere, up to {} (90% bound), above the tolerance of \
+                 {} (the samples cover {:.0}% of the sphere: rotate the sensor through the orientations not visited, \
+                 record more samples, or fit fewer parameters)",
                 Sig(predicted),
+                Sig(upper),
                 Sig(tolerance),
                 coverage * 100.0
             ),
@@ -187,9 +191,12 @@ impl Warnings {
         self.items[0].is_none()
     }
     /// The warning the front ends refuse a calibration for unless forced: its predicted error over
-    /// the whole sphere is above the tolerance, or unknown.
+    /// the whole sphere is above the tolerance (its upper bound is), unknown, or rests on a model
+    /// the samples cannot check.
     pub fn refusal(&self) -> Option<&Warning> {
-        self.iter().find(|w| matches!(w, Warning::AboveTolerance { .. } | Warning::Uncertain { .. }))
+        self.iter().find(|w| {
+            matches!(w, Warning::AboveTolerance { .. } | Warning::Uncertain { .. } | Warning::Unchecked { .. })
+        })
     }
     /// Every warning, changeable.
     pub(crate) fn iter_mut(&mut self) -> impl Iterator<Item = &mut Warning> {
@@ -208,6 +215,10 @@ pub struct Quality {
     pub samples: usize,
     /// Samples left out of the fit as repeats of the one before.
     pub repeats: usize,
+    /// Samples left out of the fit (the figures count them) to balance the directions: those of
+    /// a cell of the coverage grid held far longer than the others (a sensor at rest; see
+    /// `fit::BALANCE`).
+    pub thinned: usize,
     /// Samples left out of the fit and of the figures as outliers (see `outliers`).
     pub outliers: usize,
     /// Whether the algebraic fit was refined to the maximum-likelihood one (see `refine`).
@@ -314,6 +325,7 @@ impl Assessment {
         Quality {
             samples,
             repeats: 0,
+            thinned: 0,
             outliers: self.outliers,
             refined: false,
             coverage,

@@ -38,6 +38,18 @@ use crate::math;
 use crate::metrics::{COVERAGE_CELLS, SphereGrid, fibonacci_direction};
 use crate::refine::{self, Params};
 
+/// The quantile of the error that [`Uncertainty::upper`] gives.
+pub const UPPER_QUANTILE: f64 = 0.9;
+
+/// The standard normal quantile of [`UPPER_QUANTILE`].
+const UPPER_Z: f64 = 1.281_551_565_544_600_5;
+
+/// The [`UPPER_QUANTILE`] quantile of χ²_ν / ν (Wilson–Hilferty; ν need not be whole).
+fn chi_square_quantile_per_degree(nu: f64) -> f64 {
+    let h = 2.0 / (9.0 * nu);
+    libm::pow((1.0 - h + UPPER_Z * math::sqrt(h)).max(0.0), 3.0)
+}
+
 /// Directions over which the prediction is averaged (a Fibonacci lattice on the whole sphere).
 pub const DIRECTIONS: usize = refine::DIRECTIONS;
 /// Fewest batches the batch length must leave (the batch sums' scatter estimate has about
@@ -110,6 +122,12 @@ pub struct Uncertainty {
     pub rms: f64,
     /// Predicted 95th percentile over those directions of the error's standard deviation.
     pub p95: f64,
+    /// The upper bound that acceptance is judged by: the [`UPPER_QUANTILE`] quantile of the RMS
+    /// error over the whole sphere, over the calibrations that recordings like this one would
+    /// give. One calibration's error scatters about `rms` as the norm of a few Gaussian modes:
+    /// the fewer modes carry it, the wider (1.6 `rms` for one mode, towards `rms` for many).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub upper: f64,
     /// Standard deviation of each component of the offset b.
     pub offset: [f64; 3],
     /// Relative standard deviation of the gains (the diagonal of the shape's triangular factor).
@@ -814,7 +832,10 @@ pub fn estimate(
     let corrected = |sum: f64, clusters: usize| sum * clusters as f64 / (clusters - k) as f64;
     let batches = n.div_ceil(1 << level);
     let in_time = if batches > k { corrected(in_time, batches) } else { in_time };
-    let scattered = if cells > k + 1 { in_time + corrected(in_direction, cells) - both } else { in_time };
+    // The two-way sum is a difference of three noisy sums: it may not fall below what the time
+    // batches alone show.
+    let scattered =
+        if cells > k + 1 { (in_time + corrected(in_direction, cells) - both).max(in_time) } else { in_time };
     // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
     // (about 25 % with 32 batches), and n / τ must not exceed n.
     let tau = if independent > 0.0 { (scattered / independent).max(1.0) } else { 1.0 };
@@ -862,7 +883,15 @@ pub fn estimate(
         }
         _ => None,
     };
+    // The mean square error over the sphere is δθᵀ W δθ, a sum of modes λ_i z_i² (λ the
+    // eigenvalues of W Σ): Σλ = tr(W Σ), Σλ² = tr((W Σ)²), matched by a scaled χ²_ν
+    // (Welch–Satterthwaite, ν = (Σλ)² / Σλ²).
+    let ws = w * sigma;
+    let (mean_square, spread_square) = (ws.trace().max(0.0), (ws * ws).trace());
+    let nu = if spread_square > 0.0 { (mean_square * mean_square / spread_square).max(1.0) } else { 1.0 };
+    let upper = math::sqrt(mean_square * chi_square_quantile_per_degree(nu));
     Ok(Uncertainty {
+        upper,
         rms: math::sqrt((independent * tau + misfit_variance).max(0.0)),
         p95,
         offset: [sd(6), sd(7), sd(8)],

@@ -129,6 +129,12 @@ impl PyCalibration {
     fn repeats(&self) -> usize {
         self.doc.repeats
     }
+    /// Samples left out of the fit (not of the figures) to balance the directions: those of a
+    /// direction held far longer than the others (a sensor at rest).
+    #[getter]
+    fn thinned(&self) -> usize {
+        self.doc.thinned
+    }
     /// Samples left out of the fit and of the figures as outliers.
     #[getter]
     fn outliers(&self) -> usize {
