@@ -10,7 +10,7 @@ use magcal_testsuite::trust::{study, table};
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let seeds = args.iter().position(|a| a == "--seeds").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(1);
-    let rows = study(seeds);
+    let rows = study(seeds, &magcal_testsuite::trust::Kind::ALL);
     if args.iter().any(|a| a == "--cases") {
         for r in &rows {
             let c = r.case;

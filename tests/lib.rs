@@ -164,17 +164,35 @@ pub mod trust {
         /// A factory-trimmed MEMS part in counts with hard iron only: equal gains, orthogonal
         /// axes, offsets of up to two field radii (a sphere is the right model).
         HardIron,
+        /// The MEMS part with what the real logs showed ([`REAL_MISFIT`], [`REST`]): a smooth
+        /// misfit of spherical-harmonic degrees 3–4 no ellipsoid follows, and a rest at the
+        /// start, in one orientation, where the field is weaker.
+        RealMems,
     }
+
+    /// The RMS over the sphere of [`Kind::RealMems`]'s radial misfit, as a fraction of B: the
+    /// degree 3–4 part of the real logs' residuals after a full fit is 0.3–1.5 % of B (broad-03
+    /// 0.43 %, ck-explorer 0.33 %, the noisy QMC5883L 0.63 %, hightower70 0.86 %, WagonWheel
+    /// 1.46 %); the middle of that range.
+    pub const REAL_MISFIT: f64 = 0.006;
+
+    /// [`Kind::RealMems`]'s rest: the fraction of its samples, first, read in the first
+    /// orientation, and how much weaker the field is there (WagonWheel's robot rests for a third
+    /// of its log where the field is 1.4 % weaker; broad-03 rests for 41 % of its samples).
+    pub const REST: (f64, f64) = (0.25, 0.015);
 
     impl Kind {
         /// Every kind.
-        pub const ALL: [Kind; 4] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron];
+        pub const ALL: [Kind; 5] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron, Kind::RealMems];
+        /// The kinds whose figures tests/uncertainty.rs holds: the prediction does not yet hold
+        /// on [`Kind::RealMems`] (the README's table says by how much).
+        pub const HELD: [Kind; 4] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron];
 
         /// The field magnitude in the sensor's units.
         pub fn field(self) -> f64 {
             match self {
                 Kind::Fluxgate | Kind::RawFluxgate => 44_000.0,
-                Kind::Mems | Kind::HardIron => 400.0,
+                Kind::Mems | Kind::HardIron | Kind::RealMems => 400.0,
             }
         }
 
@@ -191,7 +209,7 @@ pub mod trust {
                     noise,
                     ..Sensor::ideal()
                 },
-                Kind::Mems => Sensor {
+                Kind::Mems | Kind::RealMems => Sensor {
                     gains: [1.0 + u(0.15), 1.0 + u(0.15), 1.0 + u(0.15)],
                     angles: [u(4.0).to_radians(), u(4.0).to_radians(), u(4.0).to_radians()],
                     offset: [u(800.0), u(800.0), u(800.0)],
@@ -251,9 +269,12 @@ pub mod trust {
         // AR(1) with unit variance: x ← a x + √(1 − a²) ε.
         let a = if case.correlation > 0.0 { (-1.0 / case.correlation).exp() } else { 0.0 };
         let mut state = [0.0f64; 3].map(|_| normal.sample(&mut rng));
-        let quantise = matches!(case.kind, Kind::Mems | Kind::HardIron);
-        let out = sim
-            .samples
+        let quantise = matches!(case.kind, Kind::Mems | Kind::HardIron | Kind::RealMems);
+        let mut raw = sim.samples.clone();
+        if case.kind == Kind::RealMems {
+            real_effects(&mut raw, &sensor, b, case.seed);
+        }
+        let out = raw
             .iter()
             .map(|h| {
                 core::array::from_fn(|k| {
@@ -264,6 +285,56 @@ pub mod trust {
             })
             .collect();
         (sensor, out)
+    }
+
+    /// Degree 3 and 4 polynomials on the sphere (the real spherical harmonics up to constants).
+    fn harmonics(u: [f64; 3]) -> [f64; 16] {
+        let [x, y, z] = u;
+        let (x2, y2, z2) = (x * x, y * y, z * z);
+        [
+            y * (3.0 * x2 - y2),
+            x * y * z,
+            y * (5.0 * z2 - 1.0),
+            z * (5.0 * z2 - 3.0),
+            x * (5.0 * z2 - 1.0),
+            z * (x2 - y2),
+            x * (x2 - 3.0 * y2),
+            x * y * (x2 - y2),
+            y * z * (3.0 * x2 - y2),
+            x * y * (7.0 * z2 - 1.0),
+            y * z * (7.0 * z2 - 3.0),
+            35.0 * z2 * z2 - 30.0 * z2 + 3.0,
+            x * z * (7.0 * z2 - 3.0),
+            (x2 - y2) * (7.0 * z2 - 1.0),
+            x * z * (x2 - 3.0 * y2),
+            x2 * (x2 - 3.0 * y2) - y2 * (3.0 * x2 - y2),
+        ]
+    }
+
+    /// [`Kind::RealMems`]'s effects on its noise-free readings: the field along each reading's
+    /// direction u scaled by 1 + m(u) (m a random combination of [`harmonics`] whose RMS over the
+    /// sphere is [`REAL_MISFIT`]), then the first [`REST`] share of the samples replaced by the
+    /// first orientation's reading in a weaker field.
+    fn real_effects(raw: &mut [[f64; 3]], sensor: &Sensor, field: f64, seed: u64) {
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x0d15_7a11);
+        let normal = Normal::new(0.0, 1.0).expect("unit normal");
+        let c: Vec<f64> = (0..16).map(|_| normal.sample(&mut rng)).collect();
+        let m = |u: [f64; 3]| harmonics(u).iter().zip(&c).map(|(h, c)| h * c).sum::<f64>();
+        let lattice = fibonacci_directions(4_000);
+        let rms = (lattice.iter().map(|&u| m(u).powi(2)).sum::<f64>() / lattice.len() as f64).sqrt();
+        let truth = sensor.truth(field).expect("an invertible sensor");
+        let b = sensor.offset;
+        for h in raw.iter_mut() {
+            let v = truth.apply(*h);
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let scale = 1.0 + REAL_MISFIT * m(v.map(|x| x / n)) / rms;
+            *h = core::array::from_fn(|k| b[k] + (h[k] - b[k]) * scale);
+        }
+        let rest = (REST.0 * raw.len() as f64) as usize;
+        let first = raw[0];
+        for h in raw.iter_mut().take(rest) {
+            *h = core::array::from_fn(|k| b[k] + (first[k] - b[k]) * (1.0 - REST.1));
+        }
     }
 
     /// The truth-referenced error of `cal` over 20,000 directions of the whole sphere: RMS and
@@ -297,16 +368,16 @@ pub mod trust {
         let [lo, mid, hi] = match kind {
             Kind::Fluxgate => [0.1, 0.3, 1.0],
             Kind::RawFluxgate => [0.3, 3.0, 30.0],
-            Kind::Mems | Kind::HardIron => [1.0, 3.0, 8.0],
+            Kind::Mems | Kind::HardIron | Kind::RealMems => [1.0, 3.0, 8.0],
         };
         [(lo, 0.0), (mid, 0.0), (hi, 0.0), (mid, 5.0), (mid, 30.0)]
     }
 
-    /// The study's cases: every kind, coverage 10–100 %, 200–50,000 samples, three white noise
-    /// levels and two correlated ones ([`noises`]); `per_cell` seeds each.
-    pub fn cases(per_cell: u64) -> Vec<Case> {
+    /// The study's cases: each of `kinds`, coverage 10–100 %, 200–50,000 samples, three white
+    /// noise levels and two correlated ones ([`noises`]); `per_cell` seeds each.
+    pub fn cases(per_cell: u64, kinds: &[Kind]) -> Vec<Case> {
         let mut out = Vec::new();
-        for kind in Kind::ALL {
+        for &kind in kinds {
             for coverage in [0.1, 0.18, 0.26, 0.4, 0.6, 1.0] {
                 for samples in [200, 2_000, 50_000] {
                     for (noise, correlation) in noises(kind) {
@@ -344,11 +415,11 @@ pub mod trust {
         pub fixed: [f64; 3],
     }
 
-    /// Runs every case of [`cases`]`(per_cell)`; cases that do not calibrate are left out.
-    pub fn study(per_cell: u64) -> Vec<Row> {
+    /// Runs every case of [`cases`]`(per_cell, kinds)`; cases that do not calibrate are left out.
+    pub fn study(per_cell: u64, kinds: &[Kind]) -> Vec<Row> {
         use magcal_core::{FitChoice, FitKind};
         let mut rows = Vec::new();
-        for case in cases(per_cell) {
+        for case in cases(per_cell, kinds) {
             let (sensor, x) = samples(&case);
             let field = case.kind.field();
             let Ok(cal) = calibrate(&x, &Options::default()) else { continue };
@@ -466,10 +537,10 @@ pub mod trust {
                 median(r.iter().map(|r| r.true_rms / best(r)).collect()),
             );
         };
-        for kind in Kind::ALL {
+        for kind in Kind::ALL.into_iter().filter(|&k| rows.iter().any(|r| r.case.kind == k)) {
             line(&format!("{kind:?}"), &|r| r.case.kind == kind);
         }
-        line("all", &|_| true);
+        line("all held (every kind but RealMems)", &|r| Kind::HELD.contains(&r.case.kind));
         out
     }
 }

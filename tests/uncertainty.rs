@@ -8,7 +8,7 @@ use magcal_testsuite::trust::{Case, Kind, configurations, samples, study, table,
 
 #[test]
 fn the_prediction_holds_over_the_trust_study() {
-    let rows = study(1);
+    let rows = study(1, &Kind::HELD);
     eprintln!("{}", table(&rows));
     assert!(rows.len() >= 200, "{} calibrations", rows.len());
     let mut ratios: Vec<f64> = rows.iter().map(|r| r.predicted / r.true_rms).collect();

@@ -389,19 +389,20 @@ fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: impl FnOn
 /// the tolerance or unknown, unless `force`.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
     let Setup { settings, model, window } = settings_for(args, name, log.units.as_deref(), || log.rate())?;
-    let cal = match &settings {
+    let mut cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
     }
     .with_context(|| format!("{name}: cannot calibrate"))?;
-    let quality = cal.quality.expect("calibrate() always measures quality");
+    // The validation can add the refusal that regions held out and missed give.
     let validation = match &settings {
         Settings::Geometric(o) if args.validate => Some(
-            magcal_core::fit::cross_validate(&log.samples, o, VALIDATION_FOLDS)
+            magcal_core::fit::validate(&log.samples, o, VALIDATION_FOLDS, &mut cal)
                 .with_context(|| format!("{name}: cannot cross-validate"))?,
         ),
         _ => None,
     };
+    let quality = cal.quality.expect("calibrate() always measures quality");
     if !args.quiet {
         summary(name, log, &cal, window);
         if let Some(v) = &validation {
@@ -416,6 +417,17 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
                 sig(quality.after.rms_error),
                 100.0 * quality.after.cv()
             );
+            if let Some(r) = &v.regions {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "  regions held out ({} halves of the directions, each judged by the fit on the other half): error {} {units} against {} predicted there ({:.2}x; flagged above {}x)",
+                    r.regions,
+                    sig(r.observed),
+                    sig(r.predicted),
+                    r.ratio,
+                    magcal_core::fit::MISSED_BY
+                );
+            }
         }
     }
     if let Some(w) = quality.warnings.refusal()

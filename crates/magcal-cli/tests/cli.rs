@@ -97,7 +97,7 @@ fn bad_input_ends_with_one_clear_line_and_no_output_file() {
 #[test]
 fn a_predicted_error_above_the_tolerance_is_refused_unless_forced() {
     // A survey fluxgate on 10 % of the sphere, 300 samples: about 10 nT predicted over the
-    // whole sphere, far within the default 0.5 % of B (220 nT) but not within 1 nT.
+    // whole sphere, far within the default 2 % of B (880 nT) but not within 1 nT.
     let input = scratch("cap.csv");
     let sim =
         run(&["simulate", "--coverage", "0.1", "--samples", "300", "--noise", "0.3", "-o", input.to_str().unwrap()]);
@@ -110,7 +110,7 @@ fn a_predicted_error_above_the_tolerance_is_refused_unless_forced() {
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
     let predicted = doc["uncertainty"]["rms"].as_f64().unwrap();
     assert!(predicted > 1.0 && predicted < 220.0, "{predicted}");
-    assert_eq!(doc["tolerance"].as_f64(), Some(0.005 * doc["field"].as_f64().unwrap()));
+    assert_eq!(doc["tolerance"].as_f64(), Some(0.02 * doc["field"].as_f64().unwrap()));
     std::fs::remove_file(&output).unwrap();
 
     let strict = ["calibrate", input.to_str().unwrap(), "--tolerance", "1nT", "-o", output.to_str().unwrap()];
@@ -231,9 +231,14 @@ fn a_spike_is_left_out_with_a_warning_unless_kept() {
     assert_eq!(doc["outliers"], 1);
     assert_eq!(doc["samples"], 2001);
     assert!(doc["after"]["std"].as_f64().unwrap() < 1e-9, "{}", doc["after"]);
-    // Kept, the spike owns the fit: refused.
+    // Kept, the spike owns the fit (its quadric is no ellipsoid; refined from a sphere, the fit
+    // leaves its parameters undetermined): refused, the summary saying why.
     let kept = run(&["calibrate", log.to_str().unwrap(), "--keep-outliers"]);
-    assert_one_line_error(&kept, "cannot calibrate");
+    let err = String::from_utf8_lossy(&kept.stderr);
+    assert_eq!(kept.status.code(), Some(1), "{err}");
+    assert!(kept.stdout.is_empty());
+    let last = err.lines().last().unwrap();
+    assert!(last.starts_with("magcal-cli: error: ") && last.contains("refused: predicted error unknown"), "{err}");
 }
 
 #[test]

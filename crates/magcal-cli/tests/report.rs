@@ -15,13 +15,14 @@ fn chromium() -> Option<&'static str> {
 
 #[test]
 fn the_report_of_a_refused_log_opens_in_a_browser_with_its_maps_and_3d_view() {
-    // x-io's Fusion log covers about a sixth of the sphere: no ellipsoid fits it.
+    // x-io's Fusion log covers about a sixth of the sphere: no full fit there can be trusted, and
+    // the sphere that fits it as well is an assumption the samples cannot check.
     let log = repo().join("tests/data/real/xio-fusion/sensor_data.csv");
     let out = scratch("refused.html");
     let r = run(&["report", log.to_str().unwrap(), "--columns", "7,8,9", "-o", out.to_str().unwrap(), "-q"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let html = std::fs::read_to_string(&out).unwrap();
-    assert!(html.contains("<p class=\"refused\">Refused: the best-fitting quadric is not an ellipsoid"));
+    assert!(html.contains("<p class=\"refused\">Refused: model unchecked"), "the refusal at the top");
     for part in
         ["Coverage of the sphere of directions", "Predicted error over the sphere", "What to turn next", "3-D view"]
     {

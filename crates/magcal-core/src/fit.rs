@@ -834,8 +834,8 @@ fn explain_not_an_ellipsoid(
 }
 
 /// How a calibration's predicted error fares where its samples did not go ([`hold_out_regions`]):
-/// each region of directions held out in turn, the rest calibrated alone, and its error on the
-/// held-out samples set against what that calibration predicted there.
+/// each half of the directions held out in turn, the other half calibrated alone, and its error
+/// on the held-out samples set against what that calibration predicted there.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct RegionCheck {
@@ -944,7 +944,7 @@ pub fn cross_validate(samples: &[[f64; 3]], options: &Options, folds: usize) -> 
     })
 }
 
-/// Samples of a slice outside one region of directions (`region[i]` the region of sample i).
+/// Samples of a slice outside one region of directions, by index.
 #[cfg(feature = "alloc")]
 struct OutsideRegion<'a> {
     samples: &'a [[f64; 3]],
@@ -986,14 +986,17 @@ pub fn validate(
     Ok(validation)
 }
 
-/// Regions of directions held out in turn. The calibrated directions of `cal` are split into
-/// six regions, the faces of a cube aligned with the principal axes of their scatter (for a cap,
-/// one axis is its centre: a face is its middle, four are its rim, one is empty). Each region
-/// with at least [`MIN_REGION_SAMPLES`] samples and at most half of them is held out; the others
-/// are calibrated alone with `cal`'s fit kind, and on the held-out samples its |h_c| error beyond
+/// Regions of directions held out in turn. The calibrated directions of `cal` are cut in half
+/// at the median along each principal axis of their scatter (for a cap, one axis is its centre):
+/// six halves. Each half with at least [`MIN_REGION_SAMPLES`] samples is held out; the other half
+/// is calibrated alone with `cal`'s fit kind, and on the held-out samples its |h_c| error beyond
 /// `cal`'s own residual there is set against the error it predicted for their directions
-/// ([`Uncertainty::error_at`]). A fit that extrapolates worse than it says misses its region
-/// by more than its prediction. `None` when no region could be judged.
+/// ([`Uncertainty::error_at`]): a fit that extrapolates worse than it says misses its half by
+/// more than its prediction. Six calibrations on half the samples. `None` when no half could be
+/// judged.
+///
+/// What it cannot see: an error that comes from outside the samples (a field that differs
+/// where the sensor was turned next, a rest in another place) shows in no half of them.
 #[cfg(feature = "alloc")]
 pub fn hold_out_regions(samples: &[[f64; 3]], options: &Options, cal: &Calibration) -> Option<RegionCheck> {
     use nalgebra::{Matrix3, SymmetricEigen, Vector3};

@@ -419,7 +419,7 @@ fn _calibrate(
     };
     let flat = copied(samples)?;
     let samples = flat.as_chunks::<3>().0;
-    let cal = match method {
+    let mut cal = match method {
         Method::Ellipsoid => py.detach(|| magcal_core::calibrate(samples, &geo)).map_err(core_err)?,
         Method::Network => py.detach(|| network::calibrate(samples, &net, &mut |_| {})).map_err(core_err)?,
         Method::Truth => {
@@ -428,19 +428,20 @@ fn _calibrate(
             ));
         }
     };
+    if validate && method == Method::Network {
+        return Err(PyValueError::new_err("validate applies to method=\"ellipsoid\" only, not to method=\"network\""));
+    }
+    // The validation can add the refusal that regions held out and missed give.
+    let validation = match validate {
+        true => Some(py.detach(|| magcal_core::fit::validate(samples, &geo, 5, &mut cal)).map_err(core_err)?),
+        false => None,
+    };
     refuse_unless(&cal, force)?;
     let mut doc = CalibrationDocument::new(&cal, units);
     doc.field_source = field_source;
+    doc.validation = validation;
     if method == Method::Network {
-        if validate {
-            return Err(PyValueError::new_err(
-                "validate applies to method=\"ellipsoid\" only, not to method=\"network\"",
-            ));
-        }
         doc.network = Some(NetworkSettings::new(&net));
-    } else if validate {
-        let v = py.detach(|| magcal_core::fit::cross_validate(samples, &geo, 5)).map_err(core_err)?;
-        doc.validation = Some(v);
     }
     Ok(PyCalibration { cal, doc })
 }
