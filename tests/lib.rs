@@ -899,6 +899,6 @@ pub mod holdout {
         )
     }
 
-    /// The table header of [`line`].
+    /// The table header of [`line()`].
     pub const HEADER: &str = "| caps | calibrated / cut | median predicted / true | the same, true from the samples outside | silent true > 3× predicted | accepted | of those, true within the tolerance | of those, true > 3× predicted | validation flagged, of true > 2× predicted | validation flagged, of true ≤ 1.5× predicted (false alarms) | no calibration though offset or diagonal fits |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
 }

@@ -5,7 +5,9 @@
 //! 3. the algebraic ellipsoid fit, M and b from it, B as asked;
 //! 4. outliers left out and the ellipsoid refitted until the kept set settles ([`crate::outliers`]);
 //! 5. the maximum-likelihood refinement when it can matter ([`crate::refine`]);
-//! 6. the figures and warnings over every sample ([`crate::quality`]).
+//! 6. the figures and warnings over every sample ([`crate::quality`]);
+//! 7. the balance of directions: when a direction holds far more samples than the others (a
+//!    rest), it is thinned and steps 2–6 are made again ([`BALANCE`]).
 //!
 //! With `std` the passes over random-access samples run on all cores; the results are the same
 //! to the bit as the serial passes over an iterator.
@@ -254,18 +256,20 @@ fn calibrate_iter_all<I: Iterator<Item = [f64; 3]> + Clone>(
     finish(acc, repeats, options, || samples.clone(), assess, predict)
 }
 
-/// How many times the mean count of the visited cells of the coverage grid one cell may hold
-/// before it is thinned ([`Balance`]).
+/// The balance of directions: how many times the mean count of the visited cells of the coverage
+/// grid one cell may hold before it is thinned.
+///
+/// A least-squares fit weighs each direction by the time spent in it, but a sensor at rest, or
+/// turned slowly through one region, adds samples without adding directions: real logs begin and
+/// end with the sensor lying still, often where the field differs (a desk, a vehicle's frame), and
+/// those rests pull the ellipsoid towards their one direction. So once a first calibration gives
+/// the samples' directions, a cell holding more than `BALANCE` times the mean count of the visited
+/// cells keeps only that many of its samples, evenly spaced in time, and the fit is made again on
+/// the samples kept; the figures still count every sample (`Quality::thinned` says how many were
+/// left out of the fit). A log turned evenly is left as it is.
 pub const BALANCE: f64 = 2.0;
 
-/// The balance of directions. A least-squares fit weighs each direction by the time spent in it,
-/// but a sensor at rest, or turned slowly through one region, adds samples without adding
-/// directions: real logs begin and end with the sensor lying still, often where the field
-/// differs (a desk, a vehicle's frame), and those dwells then pull the ellipsoid towards their
-/// one direction. So once a first calibration gives the samples' directions, a cell of the
-/// coverage grid holding more than [`BALANCE`] times the mean count of the visited cells keeps
-/// only that many of its samples, evenly spaced in time, and the fit is made again on the
-/// samples kept. A log turned evenly is left as it is.
+/// The thinning that [`BALANCE`] calls for.
 #[derive(Debug, Clone, Copy)]
 struct Balance {
     matrix: [[f64; 3]; 3],
