@@ -5,7 +5,7 @@
 //! The logs are read with a minimal reader (the CLI's own reader has its own tests and the CLI
 //! tests run it on the same files).
 
-use magcal_core::{Error, Options, calibrate};
+use magcal_core::{Error, Options, Warning, calibrate};
 use magcal_testsuite::real;
 
 #[test]
@@ -29,7 +29,8 @@ fn calibrate_files_reach_the_reference_cv() {
         if q.thinned == 0 {
             assert!(cv <= cv_ref * 1.02 + 0.00005, "{}: cv {cv} against {cv_ref}", log.file);
         }
-        assert!(q.warnings.is_empty(), "{}: {:?}", log.file, q.warnings);
+        // Accepted, and warned of nothing but spikes left out (the FreeIMU GUI log has 244).
+        assert!(q.warnings.iter().all(|w| matches!(w, Warning::Outliers { .. })), "{}: {:?}", log.file, q.warnings);
         // The default M keeps the sensor's frame: symmetric to the bit, so no rotation from the
         // minimum-rotation form.
         let m = cal.matrix;
