@@ -30,12 +30,12 @@ def test_python_and_the_cli_give_the_same_uncertainty(cli, cap):
     cal = magcal.calibrate(x, units="nT")
     u = cal.uncertainty
     assert u is not None and u["doubt"] is None
-    for key in ("rms", "p95", "noise", "effective_samples"):
+    for key in ("rms", "upper", "p95", "noise", "effective_samples"):
         assert u[key] == pytest.approx(from_cli[key], rel=1e-12), key
     for key in ("offset", "gains", "nonorthogonality"):
         assert u[key] == pytest.approx(from_cli[key], rel=1e-12), key
-    # The paper's cap is accepted: its predicted error is far within 0.5 % of B.
-    assert u["rms"] < 0.005 * cal.field and cal.tolerance == pytest.approx(0.005 * cal.field)
+    # The paper's cap is accepted: its predicted error's upper bound is far within 2 % of B.
+    assert u["rms"] <= u["upper"] < 0.02 * cal.field and cal.tolerance == pytest.approx(0.02 * cal.field)
     assert any(w.startswith("low coverage") for w in cal.warnings)
 
 
