@@ -192,7 +192,6 @@ struct BatchScores {
     a: SMatrix<f64, 9, 9>,
     /// log2 of the batch length.
     level: u32,
-    open: SVector<f64, 9>,
     batch: Option<usize>,
     variance: f64,
     /// The open batch's scores summed by direction cell, and the cells it touched.
@@ -201,6 +200,8 @@ struct BatchScores {
     /// Σ over batches and cells of the batch's cell sums' quadratic forms (the intersection of
     /// the two clusterings).
     both: f64,
+    /// The scores summed by direction cell over the closed batches.
+    cells: [[f64; 9]; COVERAGE_CELLS],
 }
 
 impl BatchScores {
@@ -209,12 +210,12 @@ impl BatchScores {
         Self {
             a,
             level,
-            open: SVector::zeros(),
             batch: None,
             variance: 0.0,
             open_cells: [[0.0; 9]; COVERAGE_CELLS],
             touched: 0,
             both: 0.0,
+            cells: [[0.0; 9]; COVERAGE_CELLS],
         }
     }
 
@@ -225,16 +226,22 @@ impl BatchScores {
         (1..=CHUNK.trailing_zeros()).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0)
     }
 
+    /// Closes the open batch: its sum is that of its cells' sums, which also add to the cells'
+    /// totals (each score is added once per sample, to its batch's cell).
     fn close(&mut self) {
-        self.variance += (self.open.transpose() * self.a * self.open)[(0, 0)];
-        self.open.fill(0.0);
+        let mut open = SVector::<f64, 9>::zeros();
         while self.touched != 0 {
             let cell = self.touched.trailing_zeros() as usize;
             self.touched &= self.touched - 1;
             let s = SVector::<f64, 9>::from(self.open_cells[cell]);
             self.both += (s.transpose() * self.a * s)[(0, 0)];
+            open += s;
+            for (t, x) in self.cells[cell].iter_mut().zip(s.iter()) {
+                *t += x;
+            }
             self.open_cells[cell] = [0.0; 9];
         }
+        self.variance += (open.transpose() * self.a * open)[(0, 0)];
     }
 
     fn push(&mut self, index: usize, cell: usize, score: [f64; 9]) {
@@ -243,17 +250,16 @@ impl BatchScores {
             self.close();
         }
         self.batch = Some(batch);
-        self.open += SVector::<f64, 9>::from(score);
         self.touched |= 1 << cell;
         for (a, s) in self.open_cells[cell].iter_mut().zip(score) {
             *a += s;
         }
     }
 
-    /// The sums from the batches: over batches, and over the batches' cells.
-    fn finish(mut self) -> (f64, f64) {
+    /// The sums from the batches: over batches, over the batches' cells, and each cell's total.
+    fn finish(mut self) -> (f64, f64, [[f64; 9]; COVERAGE_CELLS]) {
         self.close();
-        (self.variance, self.both)
+        (self.variance, self.both, self.cells)
     }
 }
 
@@ -532,9 +538,6 @@ impl Scatter {
             let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
             let rho = math::norm(y);
             let cell = self.grid.cell_of(y, rho);
-            for (a, s) in self.cells[cell].iter_mut().zip(score) {
-                *a += s;
-            }
             let sums = &mut self.shape[cell];
             for a in 0..9 {
                 sums.jacobian[a] += j[a][l];
@@ -564,12 +567,12 @@ impl Accumulate for Scatter {
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
-        let (variance, both) = next.batches.finish();
+        let (variance, both, cells) = next.batches.finish();
         self.variance += variance + next.variance;
         self.both += both + next.both;
-        for (a, b) in self.cells.iter_mut().zip(&next.cells) {
+        for ((a, b), c) in self.cells.iter_mut().zip(&next.cells).zip(&cells) {
             for k in 0..9 {
-                a[k] += b[k];
+                a[k] += b[k] + c[k];
             }
         }
         for (a, b) in self.shape.iter_mut().zip(&next.shape) {
@@ -818,11 +821,14 @@ pub fn estimate(
     });
     second.flush();
     let [cost_plus, cost_minus] = second.costs;
-    let (last, last_both) = second.batches.finish();
+    let (last, last_both, last_cells) = second.batches.finish();
     let (in_time, both) = (second.variance + last, second.both + last_both);
     let (mut in_direction, mut cells) = (0.0, 0usize);
-    for sum in second.cells.iter().filter(|s| s.iter().any(|&x| x != 0.0)) {
-        let s = SVector::<f64, 9>::from(*sum);
+    for (total, last) in second.cells.iter().zip(&last_cells) {
+        let s = SVector::<f64, 9>::from(*total) + SVector::<f64, 9>::from(*last);
+        if s.iter().all(|&x| x == 0.0) {
+            continue;
+        }
         in_direction += (s.transpose() * a * s)[(0, 0)];
         cells += 1;
     }
