@@ -287,39 +287,16 @@ pub mod trust {
         (sensor, out)
     }
 
-    /// Degree 3 and 4 polynomials on the sphere (the real spherical harmonics up to constants).
-    fn harmonics(u: [f64; 3]) -> [f64; 16] {
-        let [x, y, z] = u;
-        let (x2, y2, z2) = (x * x, y * y, z * z);
-        [
-            y * (3.0 * x2 - y2),
-            x * y * z,
-            y * (5.0 * z2 - 1.0),
-            z * (5.0 * z2 - 3.0),
-            x * (5.0 * z2 - 1.0),
-            z * (x2 - y2),
-            x * (x2 - 3.0 * y2),
-            x * y * (x2 - y2),
-            y * z * (3.0 * x2 - y2),
-            x * y * (7.0 * z2 - 1.0),
-            y * z * (7.0 * z2 - 3.0),
-            35.0 * z2 * z2 - 30.0 * z2 + 3.0,
-            x * z * (7.0 * z2 - 3.0),
-            (x2 - y2) * (7.0 * z2 - 1.0),
-            x * z * (x2 - 3.0 * y2),
-            x2 * (x2 - 3.0 * y2) - y2 * (3.0 * x2 - y2),
-        ]
-    }
-
     /// [`Kind::RealMems`]'s effects on its noise-free readings: the field along each reading's
-    /// direction u scaled by 1 + m(u) (m a random combination of [`harmonics`] whose RMS over the
-    /// sphere is [`REAL_MISFIT`]), then the first [`REST`] share of the samples replaced by the
+    /// direction u scaled by 1 + m(u) (m a random combination of the spherical harmonics of
+    /// degrees 3 and 4, `magcal_core::uncertainty::harmonics`, whose RMS over the sphere is
+    /// [`REAL_MISFIT`]), then the first [`REST`] share of the samples replaced by the
     /// first orientation's reading in a weaker field.
     fn real_effects(raw: &mut [[f64; 3]], sensor: &Sensor, field: f64, seed: u64) {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x0d15_7a11);
         let normal = Normal::new(0.0, 1.0).expect("unit normal");
         let c: Vec<f64> = (0..16).map(|_| normal.sample(&mut rng)).collect();
-        let m = |u: [f64; 3]| harmonics(u).iter().zip(&c).map(|(h, c)| h * c).sum::<f64>();
+        let m = |u: [f64; 3]| magcal_core::uncertainty::harmonics(u).iter().zip(&c).map(|(h, c)| h * c).sum::<f64>();
         let lattice = fibonacci_directions(4_000);
         let rms = (lattice.iter().map(|&u| m(u).powi(2)).sum::<f64>() / lattice.len() as f64).sqrt();
         let truth = sensor.truth(field).expect("an invertible sensor");

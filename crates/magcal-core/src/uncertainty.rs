@@ -606,11 +606,11 @@ impl CellSums {
 }
 
 /// Spherical harmonics of the misfit model: degrees 3 and 4 (7 + 9).
-const HARMONICS: usize = 16;
+pub const HARMONICS: usize = 16;
 
-/// The real spherical harmonics of degrees 3 and 4 at unit vector `u`, each up to a constant
-/// ([`harmonic_scales`] makes their mean square over the sphere 1).
-fn harmonics(u: [f64; 3]) -> [f64; HARMONICS] {
+/// The real spherical harmonics of degrees 3 and 4 at unit vector `u`, each up to a constant:
+/// the shapes of the misfit the prediction carries (and the simulator's, in tests/lib.rs).
+pub fn harmonics(u: [f64; 3]) -> [f64; HARMONICS] {
     let [x, y, z] = u;
     let (x2, y2, z2) = (x * x, y * y, z * z);
     [
