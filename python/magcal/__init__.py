@@ -116,9 +116,10 @@ def calibrate(
         the nearest whole number of samples (at least 1).
     min_coverage: coverage (0..1) below which the low-coverage warning is raised (default per
         fit kind: full 0.5, diagonal 0.35, offset 0.2); a warning only.
-    tolerance: the largest predicted RMS error of |h_c| over the whole sphere accepted: a number
-        in the samples' units, a string with a unit ("1nT", "0.5uT"; needs ``units``) or
-        relative to B ("0.5%", the default: about 0.3 degrees of heading / cos(inclination)).
+    tolerance: the largest predicted error of |h_c| over the whole sphere accepted (its 90 %
+        upper bound, ``uncertainty["upper"]``): a number in the samples' units, a string with a
+        unit ("1nT", "0.5uT"; needs ``units``) or relative to B ("0.5%"; the default is "2%":
+        about 1.1 degrees of heading / cos(inclination)).
     skip_repeats: leave out of the fit a sample equal to the one before (default True).
     reject_outliers: leave out, with a warning, samples whose |h_c| lies farther from the
         others' than Gaussian noise goes: spikes, dropouts (default True).
