@@ -20,6 +20,15 @@
 //! take in a lack of fit that moves with time); τ is its ratio to the independent-noise
 //! prediction, at least 1, and the effective number of samples is n/τ.
 //!
+//! Real logs add two things the batches miss (measured on real recordings, tests/holdout.rs).
+//! Samples alike in direction but apart in time (a rest, a region passed twice) are not
+//! independent either: the scores are clustered by direction cell too (two-way clustering, Ω =
+//! Ω_batches + Ω_cells − Ω_both, each sum scaled by G / (G − k) for the k parameters its G
+//! clusters lose, never below the batches' alone). And residuals vary with direction beyond
+//! any ellipsoid: a misfit of spherical-harmonic degrees 3 and 4 is estimated from the residuals
+//! and propagated into Σ ([`harmonics`], `misfit`). The error's 90 % bound
+//! ([`Uncertainty::upper`]) is what acceptance is judged by.
+//!
 //! The prediction is first order: it holds while the parameters' scatter is small enough for the
 //! residuals to stay linear in it. Where it cannot be trusted it says so ([`Doubt`]): when JᵀJ is
 //! too ill-conditioned to invert, and when a step of two standard deviations along the least
