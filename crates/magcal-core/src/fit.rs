@@ -948,23 +948,6 @@ pub fn cross_validate(samples: &[[f64; 3]], options: &Options, folds: usize) -> 
     })
 }
 
-/// Samples of a slice outside one region of directions, by index.
-#[cfg(feature = "alloc")]
-struct OutsideRegion<'a> {
-    samples: &'a [[f64; 3]],
-    index: alloc::vec::Vec<usize>,
-}
-
-#[cfg(feature = "alloc")]
-impl Samples for OutsideRegion<'_> {
-    fn len(&self) -> usize {
-        self.index.len()
-    }
-    fn get(&self, i: usize) -> [f64; 3] {
-        self.samples[self.index[i]]
-    }
-}
-
 /// Fewest samples a region needs to be held out and judged.
 pub const MIN_REGION_SAMPLES: usize = 10;
 
@@ -1036,7 +1019,7 @@ pub fn hold_out_regions(samples: &[[f64; 3]], options: &Options, cal: &Calibrati
         if inside.len() < MIN_REGION_SAMPLES {
             continue;
         }
-        let rest = OutsideRegion { samples, index: (0..samples.len()).filter(|&i| !in_region(i, g)).collect() };
+        let rest = Subset { samples, index: (0..samples.len()).filter(|&i| !in_region(i, g)).collect() };
         let Ok(other) = calibrate_samples(&rest, &options) else { continue };
         let Some(u) = other.quality.as_ref().and_then(|q| q.uncertainty) else { continue };
         let affine = other.affine();
