@@ -28,7 +28,7 @@ fn main() {
                 Verdict::Failed(e) => format!("failed: {}", e.chars().take(60).collect::<String>()),
             };
             println!(
-                "{} c{} {:.2} n {} | fit {:?} cov {:.2} pred {:.4e} upper {:.4e} true {:.4e} level {:+.2e} out {:.4e} ratio {:.2} trusted {} tol {:.3e} flagged {:?} | {verdict}",
+                "{} c{} {:.2} n {} | fit {:?} cov {:.2} pred {:.4e} upper {:.4e} true {:.4e} level {:+.2e} out {:.4e} ratio {:.2} trusted {} tol {:.3e} held out {:?} | {verdict}",
                 r.log,
                 r.centre,
                 r.fraction,
@@ -43,7 +43,7 @@ fn main() {
                 r.ratio(),
                 r.trusted,
                 r.tolerance,
-                r.flagged
+                r.held_out
             );
         }
     }
@@ -56,6 +56,12 @@ fn main() {
         print!("{}", holdout::line(&name, &holdout::summary(rows.iter().filter(|r| r.fraction == f))));
     }
     print!("{}", holdout::line("all", &holdout::summary(&rows)));
+    let (threshold, flagged, low) = holdout::validation_reach(&rows);
+    println!(
+        "\nThe validation at best: a threshold of {threshold:.2} on its score (now {:.1}) flags 20 % of the caps \
+         within 1.5× their prediction and {flagged} of the {low} above 2×.",
+        magcal_core::fit::MISSED_BY
+    );
     println!("\n| whole log | verdict | predicted RMS / B | cv | reference cv |\n|---|---|---|---|---|");
     for log in real::available().into_iter().filter(|l| only.as_ref().is_none_or(|o| l.file.contains(o.as_str()))) {
         let row = holdout::whole(&log);

@@ -547,9 +547,9 @@ pub mod holdout {
     /// Fewest samples a cap needs to be calibrated.
     pub const MIN_CAP_SAMPLES: usize = 30;
 
-    /// A validation of a cap's calibration (the cap's samples, the calibration): flagged or not,
-    /// `None` for no verdict.
-    pub type Validator = dyn Fn(&[[f64; 3]], &Calibration) -> Option<bool>;
+    /// A validation of a cap's calibration (the cap's samples, the calibration): its score, the
+    /// calibration flagged when it is above `fit::MISSED_BY`; `None` for no verdict.
+    pub type Validator = dyn Fn(&[[f64; 3]], &Calibration) -> Option<f64>;
 
     /// What the defaults did with a cap.
     #[derive(Debug, Clone, PartialEq)]
@@ -595,8 +595,8 @@ pub mod holdout {
         pub true_outside: f64,
         /// The mean of the error over the whole sphere (its level).
         pub true_level: f64,
-        /// Whether the validation flagged the calibration (None: not run or not possible).
-        pub flagged: Option<bool>,
+        /// The validation's score (None: not run or not possible).
+        pub held_out: Option<f64>,
         /// Whether an offset or diagonal fit calibrates a cap that failed.
         pub poorer_fits: bool,
     }
@@ -609,6 +609,10 @@ pub mod holdout {
         /// Accepted without `--force`.
         pub fn accepted(&self) -> bool {
             self.verdict == Verdict::Accepted
+        }
+        /// Whether the validation flagged the calibration (None: not run or not possible).
+        pub fn flagged(&self) -> Option<bool> {
+            self.held_out.map(|r| r > magcal_core::fit::MISSED_BY)
         }
     }
 
@@ -657,8 +661,7 @@ pub mod holdout {
             .expect("a whole-sphere log calibrates")
     }
 
-    /// Every cap of one log, each calibrated under `options`, validated by `validate` (true:
-    /// flagged; None: no verdict).
+    /// Every cap of one log, each calibrated under `options`, validated by `validate`.
     pub fn caps(log: &RealLog, options: &Options, validate: &Validator) -> Vec<CapRow> {
         let samples = log.read();
         let reference = reference(&samples);
@@ -717,7 +720,7 @@ pub mod holdout {
             true_sphere: f64::NAN,
             true_outside: f64::NAN,
             true_level: f64::NAN,
-            flagged: None,
+            held_out: None,
             poorer_fits: false,
         };
         let cal = match calibrate(cap, options) {
@@ -747,15 +750,31 @@ pub mod holdout {
         let mean_square = |c: &Calibration| outside.iter().map(|&h| residual(c, h).powi(2)).sum::<f64>();
         let n = outside.len().max(1) as f64;
         row.true_outside = ((mean_square(&cal) - mean_square(reference)) / n).max(0.0).sqrt();
-        row.flagged = validate(cap, &cal);
+        row.held_out = validate(cap, &cal);
         row
     }
 
-    /// The validation's verdict on a cap's calibration: flagged when the regions held out miss
-    /// their predicted error by more than `fit::MISSED_BY` (not flagged when none can be held out).
-    pub fn validate(cap: &[[f64; 3]], cal: &Calibration) -> Option<bool> {
+    /// The validation's score of a cap's calibration: how many times their predicted error the
+    /// regions held out missed by (`RegionCheck::ratio`; 0 when none can be held out, which is no
+    /// evidence against the prediction).
+    pub fn validate(cap: &[[f64; 3]], cal: &Calibration) -> Option<f64> {
         let check = magcal_core::fit::hold_out_regions(cap, &Options::default(), cal);
-        Some(check.is_some_and(|r| r.ratio > magcal_core::fit::MISSED_BY))
+        Some(check.map_or(0.0, |r| r.ratio))
+    }
+
+    /// What the validation's score could do at best: over the validated caps, the threshold that
+    /// flags at most 20 % of those whose true error is within 1.5× the prediction, and how many
+    /// of those above 2× it would then flag: (threshold, flagged, of how many). Any threshold
+    /// flags no more of them at that false-alarm rate.
+    pub fn validation_reach(rows: &[CapRow]) -> (f64, usize, usize) {
+        let known: Vec<&CapRow> = rows.iter().filter(|r| r.predicted.is_finite() && r.held_out.is_some()).collect();
+        let score = |r: &&CapRow| r.held_out.unwrap_or(0.0);
+        let mut fair: Vec<f64> = known.iter().filter(|r| r.true_sphere <= 1.5 * r.predicted).map(score).collect();
+        fair.sort_by(f64::total_cmp);
+        // Flagging is "above the threshold": the fair score at rank ⌈0.8 n⌉ lets at most 20 % pass.
+        let threshold = fair.get((0.8 * fair.len() as f64).ceil() as usize - 1).copied().unwrap_or(0.0);
+        let low: Vec<f64> = known.iter().filter(|r| r.true_sphere > 2.0 * r.predicted).map(score).collect();
+        (threshold, low.iter().filter(|&&s| s > threshold).count(), low.len())
     }
 
     /// What the defaults do with a whole log.
@@ -831,7 +850,7 @@ pub mod holdout {
         let fitted: Vec<&&CapRow> = rows.iter().filter(|r| !matches!(r.verdict, Verdict::Failed(_))).collect();
         let known: Vec<&&&CapRow> = fitted.iter().filter(|r| r.predicted.is_finite()).collect();
         let accepted: Vec<&&&CapRow> = fitted.iter().filter(|r| r.accepted()).collect();
-        let validated: Vec<&&&CapRow> = known.iter().copied().filter(|r| r.flagged.is_some()).collect();
+        let validated: Vec<&&&CapRow> = known.iter().copied().filter(|r| r.held_out.is_some()).collect();
         let low: Vec<_> = validated.iter().filter(|r| r.true_sphere > 2.0 * r.predicted).collect();
         let fair: Vec<_> = validated.iter().filter(|r| r.true_sphere <= 1.5 * r.predicted).collect();
         Summary {
@@ -844,9 +863,9 @@ pub mod holdout {
             accepted_within: accepted.iter().filter(|r| r.true_sphere <= r.tolerance).count(),
             accepted_under: accepted.iter().filter(|r| r.true_sphere > 3.0 * r.predicted).count(),
             low: low.len(),
-            low_flagged: low.iter().filter(|r| r.flagged == Some(true)).count(),
+            low_flagged: low.iter().filter(|r| r.flagged() == Some(true)).count(),
             fair: fair.len(),
-            fair_flagged: fair.iter().filter(|r| r.flagged == Some(true)).count(),
+            fair_flagged: fair.iter().filter(|r| r.flagged() == Some(true)).count(),
             failed_with_poorer: rows.iter().filter(|r| r.poorer_fits).count(),
         }
     }

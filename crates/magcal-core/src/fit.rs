@@ -163,8 +163,10 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         crate::filter::check_window(options.window, samples.len())?;
         return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
-    let (cal, rule) = calibrate_all(samples, options)?;
-    let Some(plan) = Balance::plan(&cal, (0..samples.len()).map(|i| samples.get(i))) else { return Ok((cal, rule)) };
+    let (cal, rule_all) = calibrate_all(samples, options)?;
+    let Some(plan) = Balance::plan(&cal, (0..samples.len()).map(|i| samples.get(i))) else {
+        return Ok((cal, rule_all));
+    };
     #[cfg(feature = "alloc")]
     let (balanced, rule) = {
         let mut seen = [0u32; COVERAGE_CELLS];
@@ -177,6 +179,9 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         let thinned = Thinned { inner: (0..samples.len()).map(|i| samples.get(i)), plan, seen: [0; COVERAGE_CELLS] };
         calibrate_iter_all(thinned, options)?
     };
+    if Balance::is_needless(&cal, &balanced) {
+        return Ok((cal, rule_all));
+    }
     let all =
         quality::assess_indexed(balanced.matrix, balanced.offset, samples, &outliers::drop_marked(&balanced, rule));
     Ok((Balance::figures(balanced, &all, options), rule))
@@ -229,6 +234,9 @@ where
     let Some(plan) = Balance::plan(&cal, samples.clone()) else { return Ok(cal) };
     let thinned = Thinned { inner: samples.clone(), plan, seen: [0; COVERAGE_CELLS] };
     let (balanced, rule) = calibrate_iter_all(thinned, options)?;
+    if Balance::is_needless(&cal, &balanced) {
+        return Ok(cal);
+    }
     let all = quality::assess_iter(balanced.matrix, balanced.offset, samples, &outliers::drop_marked(&balanced, rule));
     Ok(Balance::figures(balanced, &all, options))
 }
@@ -306,6 +314,27 @@ impl Balance {
         let most = libm::ceil(BALANCE * total as f64 / visited as f64) as u32;
         plan.keep = plan.count.map(|c| c.min(most));
         (plan.keep != plan.count).then_some(plan)
+    }
+
+    /// Whether the thinning was needless: the calibration of every sample, `all`, and that of the
+    /// kept ones, `balanced`, agree over the whole sphere within what chance alone would part
+    /// them by, so the over-full cells pulled nothing and `all`, which has more samples, stands.
+    ///
+    /// A test in the manner of Hausman's: `all` is the efficient fit when the dense cells lie on
+    /// the same shell as the rest, `balanced` is sound either way; when both hold, the kept
+    /// samples being a subset, their difference varies as the difference of their variances. So
+    /// the RMS departure of `balanced` from `all` over the sphere is set against
+    /// √(rms²_balanced − rms²_all), scaled to its 90 % quantile by `balanced`'s own
+    /// upper / rms. A departure beyond it is a pull the balance was right to remove; fits of
+    /// different kinds, or a prediction that is not trusted, keep the balance.
+    fn is_needless(all: &Calibration, balanced: &Calibration) -> bool {
+        let predicted = |c: &Calibration| c.quality.and_then(|q| q.uncertainty).filter(|u| u.trusted());
+        let (Some(a), Some(b)) = (predicted(all), predicted(balanced)) else { return false };
+        if all.fit != balanced.fit || !(b.rms > 0.0) {
+            return false;
+        }
+        let chance = crate::math::sqrt((b.rms * b.rms - a.rms * a.rms).max(0.0)) * (b.upper / b.rms);
+        crate::uncertainty::sphere_difference(&balanced.affine(), &all.affine()) <= chance
     }
 
     /// Whether the next sample `h` is kept; `seen` counts the samples met in each cell so far.
