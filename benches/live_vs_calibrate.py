@@ -6,7 +6,7 @@ Measured for each route:
 - live: the time until the session has consumed the whole stream (its final line, "the source
   ended after X s": the reader at the end of the pipe and every sample in the session, with the
   fits it made on the way), and the wall time of the whole run (the final calibration included);
-- calibrate: the wall time of the whole run, and its reader alone (`magcal_cli::log::read`
+- calibrate: the wall time of the whole run, and its reader alone (`magcal_io::log::read`
   in-process, by the `read-throughput` benchmark binary: the whole file read, sniffed, parsed).
 
 The tolerance is one no log reaches (1e-9 nT), with --force, so live reads to the end.

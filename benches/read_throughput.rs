@@ -1,4 +1,4 @@
-//! The time `magcal-cli calibrate` spends reading a log: its reader (`magcal_cli::log::read`,
+//! The time `magcal-cli calibrate` spends reading a log: its reader (`magcal_io::log::read`,
 //! the whole file into memory, sniffed, parsed), for `benches/live_vs_calibrate.py`.
 //!
 //! `read-throughput LOG` reads it once, in a fresh process as `calibrate` does (a second read
@@ -7,7 +7,7 @@
 
 use std::time::Instant;
 
-use magcal_cli::log::{self, Selection};
+use magcal_io::log::{self, Selection};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

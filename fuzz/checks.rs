@@ -3,9 +3,9 @@
 //! reproducers on stable. Every check holds the project's promise for hostile input: an error
 //! or a well-formed result, never a panic, an abort or a non-finite number passed on.
 
-use magcal_cli::log::{self, Log, Selection};
 use magcal_core::document::CalibrationDocument;
 use magcal_core::{FitChoice, FitKind, Options};
+use magcal_io::log::{self, Log, Selection};
 
 /// What every log a reader accepts must be: samples, all finite, times (if any) one per sample.
 fn well_formed(log: &Log) {

@@ -7,8 +7,8 @@ use anyhow::{Context, Result, bail};
 use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
 
-use crate::log::{Log, mcap};
-use crate::output::AtomicFile;
+use magcal_io::log::{Log, mcap};
+use magcal_io::output::AtomicFile;
 
 /// Options of `magcal-cli apply`.
 #[derive(clap::Args)]
@@ -34,7 +34,7 @@ pub struct ApplyArgs {
 /// Reads and checks a calibration JSON file: the model, and the document it came from.
 pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
     let name = path.display();
-    crate::output::register_input(path);
+    magcal_io::output::register_input(path);
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
     let doc = CalibrationDocument::from_json(&text)
         .map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;

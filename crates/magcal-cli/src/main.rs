@@ -6,9 +6,10 @@ mod apply;
 mod export;
 mod live;
 mod report;
+mod signals;
 mod simulate;
 
-use magcal_cli::{geomag, log, output};
+use magcal_io::{geomag, log, output};
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -204,21 +205,29 @@ pub struct SelectArgs {
 }
 
 impl SelectArgs {
-    /// The reader's selection, with a progress spinner unless quiet.
-    pub fn selection(&self, quiet: bool) -> log::Selection {
+    /// The reader's selection.
+    pub fn selection(&self) -> log::Selection {
         log::Selection {
             columns: self.columns.clone(),
             topic: self.topic.clone(),
             json_pointers: self.json_pointers.clone(),
             units: self.units.clone(),
-            progress: !quiet,
             salvage: self.salvage,
         }
     }
 
-    /// Reads `path` with this selection; what `--salvage` dropped is said on stderr unless quiet.
+    /// Reads `path` with this selection, registered as an input that no output may replace,
+    /// with a spinner on a terminal unless quiet; what `--salvage` dropped is said on stderr
+    /// unless quiet.
     pub fn read(&self, path: &std::path::Path, quiet: bool) -> Result<log::Log> {
-        let log = log::read(path, &self.selection(quiet))?;
+        output::register_input(path);
+        let spinner = if quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+        spinner.set_style(ProgressStyle::with_template("reading {msg} [{elapsed}]").expect("valid template"));
+        spinner.set_message(path.display().to_string());
+        spinner.enable_steady_tick(std::time::Duration::from_millis(200));
+        let log = log::read(path, &self.selection());
+        spinner.finish_and_clear();
+        let log = log?;
         if let Some(what) = &log.salvaged
             && !quiet
         {
@@ -230,7 +239,7 @@ impl SelectArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    output::remove_temporaries_on_signal();
+    signals::remove_temporaries_on_signal();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate(&args),
         Command::Live(args) => live::run(&args),

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, Options, metrics::COVERAGE_CELLS};
 use plotters::prelude::*;
 
-use crate::log::Log;
+use magcal_io::log::Log;
 
 /// Options of `magcal-cli report`.
 #[derive(clap::Args)]
@@ -95,7 +95,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     register_font()?;
     let html = page(&name, &source, refusal.as_deref(), &log, &cal)
         .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
-    crate::output::write_atomically(&args.output, html.as_bytes())
+    magcal_io::output::write_atomically(&args.output, html.as_bytes())
 }
 
 fn norm(v: [f64; 3]) -> f64 {

@@ -8,7 +8,7 @@ use magcal_core::document::{self, CalibrationDocument};
 use magcal_core::simulation::{Scenario, simulate};
 
 use crate::help;
-use crate::output::{self, AtomicFile};
+use magcal_io::output::{self, AtomicFile};
 
 /// Options of `magcal-cli simulate`; every default is the core's (`Scenario::DEFAULT`).
 #[derive(clap::Args)]
@@ -80,7 +80,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if ext == "mcap" {
         let stamps: Vec<i64> = sim.time.iter().map(|t| (t * 1e9).round() as i64).collect();
         let tesla: Vec<[f64; 3]> = sim.samples.iter().map(|v| v.map(|c| c * 1e-9)).collect();
-        crate::log::mcap::write(&args.output, &stamps, "magcal_sim", &tesla, "/imu/mag", None)?;
+        magcal_io::log::mcap::write(&args.output, &stamps, "magcal_sim", &tesla, "/imu/mag", None)?;
     } else {
         let mut log = AtomicFile::create(&args.output)?;
         {

@@ -378,7 +378,7 @@ fn model_field(
             let named = |e: anyhow::Error| {
                 PyValueError::new_err(format!("{e:#}").replace("--location", "location=").replace("--date", "date="))
             };
-            let m = magcal_cli::geomag::total_field(&location, date.as_deref()).map_err(named)?;
+            let m = magcal_io::geomag::total_field(&location, date.as_deref()).map_err(named)?;
             let tesla = units.and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
                 PyValueError::new_err(format!(
                     "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
@@ -692,9 +692,9 @@ fn _read_log<'py>(
     units: Option<String>,
     salvage: bool,
 ) -> PyResult<LogParts<'py>> {
-    let selection = magcal_cli::log::Selection { columns, topic, json_pointers, units, progress: false, salvage };
+    let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage };
     let log = py
-        .detach(|| magcal_cli::log::read(&path, &selection))
+        .detach(|| magcal_io::log::read(&path, &selection))
         .map_err(|e: anyhow::Error| CalibrationError::new_err(format!("{e:#}")))?;
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);

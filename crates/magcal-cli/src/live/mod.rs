@@ -16,11 +16,11 @@ use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
-use magcal_cli::log::stream::{self, Event, Found, Source};
-use magcal_cli::log::{self, text};
-use magcal_cli::output;
 use magcal_core::live::{self, FIRST_FIT, Verdict};
 use magcal_core::{Calibration, CoverageMap, Error, Options};
+use magcal_io::log::stream::{self, Event, Found, Source};
+use magcal_io::log::{self, text};
+use magcal_io::output;
 
 use crate::{FitArgs, Settings};
 
@@ -210,10 +210,10 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     let terminal = !args.fit.quiet
         && std::io::stderr().is_terminal()
         && !(matches!(source, Source::Stdin) && std::io::stdin().is_terminal());
-    output::stop_on_first_signal();
+    crate::signals::stop_on_first_signal();
     let stop = Arc::new(AtomicBool::new(false));
     let (events, received) = mpsc::channel();
-    stream::spawn(source, &args.fit.select.selection(false), stop.clone(), events);
+    stream::spawn(source, &args.fit.select.selection(), stop.clone(), events);
     // A terminal that cannot be set up (no controlling terminal for the keys) gets the plain lines.
     let mut view = match terminal.then(Tui::open) {
         Some(Ok(tui)) => View::Terminal(Box::new(tui)),
@@ -371,7 +371,7 @@ fn watch(
                 None => {}
             }
         }
-        if output::interrupted() {
+        if crate::signals::interrupted() {
             return Ok(Ending::Interrupted);
         }
     }

@@ -6,7 +6,6 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use mcap::McapError;
 use mcap::read::{Options, RawMessageStream};
 
@@ -300,8 +299,6 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     // Chunk CRCs (when the writer stored them) catch corruption that still decompresses.
     let mut stream = RawMessageStream::new_with_options(map, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
         .map_err(|e| anyhow::anyhow!("{name}: not a readable MCAP file: {e}"))?;
-    let spinner = if selection.progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
-    spinner.set_style(ProgressStyle::with_template("reading {msg} [{elapsed}]").expect("valid template"));
     let mut channels: HashMap<u16, ChannelData> = HashMap::new();
     let mut count: u64 = 0;
     let mut last: Option<u16> = None;
@@ -329,9 +326,6 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
             }
         };
         count += 1;
-        if count.is_multiple_of(65_536) {
-            spinner.set_message(format!("{count} messages"));
-        }
         let id = msg.header.channel_id;
         if last != Some(id) && !channels.contains_key(&id) {
             let channel = stream
@@ -402,7 +396,6 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         ch.samples.push(v);
         ch.time_ns.push(msg.header.log_time as i64);
     }
-    spinner.finish_and_clear();
     if let Some(e) = undecodable {
         bail!(e);
     }

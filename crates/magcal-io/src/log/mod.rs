@@ -56,8 +56,6 @@ pub struct Selection {
     pub json_pointers: Option<String>,
     /// The units declared by the user for a log that does not say them.
     pub units: Option<String>,
-    /// Show a spinner on a terminal while reading.
-    pub progress: bool,
     /// Use the complete records (MCAP) or lines (text) of a file cut short, and say what was
     /// dropped ([`Log::salvaged`]), instead of refusing it.
     pub salvage: bool,
@@ -88,7 +86,6 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
 }
 
 fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
-    crate::output::register_input(path);
     let stdin = path.as_os_str() == "-";
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {

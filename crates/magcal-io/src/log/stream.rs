@@ -155,6 +155,13 @@ fn read_source(source: &Source, selection: &super::Selection, stop: &AtomicBool,
     let name = source.name();
     match source {
         Source::Stdin => pump(std::io::stdin().lock(), &name, AtEnd::Finish, selection, stop, events, None),
+        #[cfg(not(feature = "serial"))]
+        Source::Serial { baud, .. } => {
+            bail!(
+                "cannot open {name} at {baud} baud: this build of magcal-io has no serial ports (its `serial` feature)"
+            )
+        }
+        #[cfg(feature = "serial")]
         Source::Serial { path, baud } => {
             let port = serialport::new(path.to_string_lossy(), *baud)
                 .timeout(Duration::from_millis(100))

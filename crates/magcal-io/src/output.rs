@@ -5,18 +5,20 @@
 //! inode, so hard links and other spellings of the path count), and if it exists it must be a
 //! regular file, whose permissions the new file keeps. A symbolic link is followed: the file it
 //! points to is replaced and the link stays. The temporary file is removed on every error, and on
-//! SIGINT and SIGTERM (the handler removes every temporary file still open, then exits with 130).
+//! a signal when the front end's handler calls [`remove_temporaries`].
+//!
+//! The inputs are the ones a front end registers ([`register_input`]); reading a log does not
+//! register it (a library reads many files in one process and writes none of them).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 
-/// The files this run reads, by (device, inode): an output may not replace one of them.
-static INPUTS: Mutex<Vec<(u64, u64, PathBuf)>> = Mutex::new(Vec::new());
+/// The files this run reads, by identity ([`identity`]): an output may not replace one of them.
+static INPUTS: Mutex<Vec<(FileId, PathBuf)>> = Mutex::new(Vec::new());
 /// The temporary files not yet committed, removed if the process is interrupted.
 static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
@@ -26,43 +28,37 @@ fn locked<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// What makes two paths the same file: (device, inode) on Unix, so that hard links and other
+/// spellings count; elsewhere the canonical path (hard links then do not).
+#[cfg(unix)]
+type FileId = (u64, u64);
+#[cfg(not(unix))]
+type FileId = PathBuf;
+
+#[cfg(unix)]
+fn identity(_path: &Path, meta: &std::fs::Metadata) -> Option<FileId> {
+    use std::os::unix::fs::MetadataExt;
+    Some((meta.dev(), meta.ino()))
+}
+
+#[cfg(not(unix))]
+fn identity(path: &Path, _meta: &std::fs::Metadata) -> Option<FileId> {
+    std::fs::canonicalize(path).ok()
+}
+
 /// Records that this run reads `path`, so that no output replaces it.
 pub fn register_input(path: &Path) {
-    use std::os::unix::fs::MetadataExt;
-    if let Ok(meta) = std::fs::metadata(path) {
-        locked(&INPUTS).push((meta.dev(), meta.ino(), path.to_owned()));
+    if let Some(id) = std::fs::metadata(path).ok().and_then(|meta| identity(path, &meta)) {
+        locked(&INPUTS).push((id, path.to_owned()));
     }
 }
 
-/// Set by [`stop_on_first_signal`]: the first SIGINT or SIGTERM asks to stop instead of exiting.
-static GRACEFUL: AtomicBool = AtomicBool::new(false);
-/// Set when a signal has asked to stop (see [`interrupted`]).
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-/// Makes the first SIGINT or SIGTERM only ask to stop ([`interrupted`] turns true), for a
-/// command that then finishes what it has; a second one exits as usual.
-pub fn stop_on_first_signal() {
-    GRACEFUL.store(true, Ordering::SeqCst);
-}
-
-/// True once a signal has asked to stop (after [`stop_on_first_signal`]).
-pub fn interrupted() -> bool {
-    INTERRUPTED.load(Ordering::SeqCst)
-}
-
-/// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM (the first
-/// one only asks to stop after [`stop_on_first_signal`]).
-pub fn remove_temporaries_on_signal() {
-    let _ = ctrlc::set_handler(|| {
-        if GRACEFUL.load(Ordering::SeqCst) && !INTERRUPTED.swap(true, Ordering::SeqCst) {
-            return;
-        }
-        for tmp in locked(&TEMPORARIES).drain(..) {
-            let _ = std::fs::remove_file(tmp);
-        }
-        let _ = writeln!(std::io::stderr(), "magcal-cli: interrupted: no output written");
-        std::process::exit(130);
-    });
+/// Removes every temporary file not yet committed: for a front end's signal handler, which
+/// then exits (a drop would not run).
+pub fn remove_temporaries() {
+    for tmp in locked(&TEMPORARIES).drain(..) {
+        let _ = std::fs::remove_file(tmp);
+    }
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same directory.
@@ -75,7 +71,6 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 /// The file an output at `path` replaces: `path`, or the file a symbolic link at `path` points
 /// to; checked as the module documentation says.
 fn target_of(path: &Path) -> Result<PathBuf> {
-    use std::os::unix::fs::MetadataExt;
     let name = path.display();
     let target = match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_symlink() => std::fs::canonicalize(path)
@@ -88,7 +83,8 @@ fn target_of(path: &Path) -> Result<PathBuf> {
                 bail!("{name}: exists and is not a regular file: expected a new or regular output file");
             }
             let inputs = locked(&INPUTS);
-            if let Some((_, _, input)) = inputs.iter().find(|(dev, ino, _)| (*dev, *ino) == (meta.dev(), meta.ino())) {
+            let id = identity(&target, &meta);
+            if let Some((_, input)) = inputs.iter().find(|(other, _)| Some(other) == id.as_ref()) {
                 bail!(
                     "{name}: is the input {}: expected an output file that is not read by this command",
                     input.display()

@@ -1,0 +1,14 @@
+//! Magnetometer logs in and outputs out, for every front end of magcal: the command line, the
+//! Python package, the live view and the fuzz targets.
+//!
+//! - [`log`]: logs read whole (delimited text, MCAP) or as they arrive ([`log::stream`]), and
+//!   the MCAP writer of calibrated logs;
+//! - [`output`]: output files that appear whole or not at all, and never replace an input;
+//! - [`geomag`]: B at a place and date from the World Magnetic Model.
+//!
+//! Portable: the Unix-only parts (file identity by device and inode) have a fallback elsewhere;
+//! serial ports come with the `serial` feature.
+
+pub mod geomag;
+pub mod log;
+pub mod output;
