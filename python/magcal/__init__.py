@@ -20,12 +20,13 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
-from ._magcal import Calibration, CalibrationError, __version__
+from ._magcal import Calibration, CalibrationError, LogError, __version__
 from . import _magcal
 
 __all__ = [
     "Calibration",
     "CalibrationError",
+    "LogError",
     "Calibrator",
     "LiveCalibrator",
     "Log",
@@ -210,22 +211,15 @@ def read_log(
     channels) or delimited text with header detection. ``columns="mx,my,mz"`` (names or 0-based
     numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
     options; ``salvage=True`` uses the complete records or lines of a file cut short (a crashed
-    recording) and says in ``Log.salvaged`` what was dropped. Bad or cut files raise
-    `CalibrationError` with the CLI's message."""
-    try:
-        s, t, u, c, topic_read, salvaged, rate = _magcal._read_log(
-            os.fspath(path), columns, topic, json_pointers, units, salvage)
-    except CalibrationError as e:
-        # The readers' messages name the CLI's options; here they are keyword arguments.
-        message = str(e)
-        for flag, keyword in _READ_OPTIONS:
-            message = message.replace(flag, keyword)
-        raise CalibrationError(message) from None
+    recording) and says in ``Log.salvaged`` what was dropped.
+
+    Raises `FileNotFoundError`, `PermissionError` or another `OSError` for a file that cannot
+    be read, `ValueError` for a keyword's bad value, and `LogError` (a `CalibrationError`) for a
+    file that is not a usable log: what, where in it (line, record, message) and what was
+    expected, naming these keyword arguments."""
+    s, t, u, c, topic_read, salvaged, rate = _magcal._read_log(
+        os.fspath(path), columns, topic, json_pointers, units, salvage)
     return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate)
-
-
-_READ_OPTIONS = [("--salvage", "salvage=True"), ("--columns", "columns="), ("--topic", "topic="),
-                 ("--json-pointers", "json_pointers="), ("--units", "units=")]
 
 
 class Simulation(NamedTuple):

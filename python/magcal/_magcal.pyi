@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "__version__", "CalibrationError", "Calibration", "_LiveCalibrator", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
+    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
     "_moving_average", "_simulate", "_read_log",
 ]
 
@@ -14,6 +14,9 @@ __version__: str
 
 class CalibrationError(ValueError):
     """Unfit or bad data, or an unusable calibration: the core's message."""
+
+class LogError(CalibrationError):
+    """A log that cannot be read as one: what, where in it, and what was expected."""
 
 @final
 class Calibration:

@@ -39,11 +39,19 @@ def test_a_cut_file_is_refused_or_salvaged(root, tmp_path):
 
 
 def test_bad_input_is_one_clear_error(tmp_path):
-    with pytest.raises(magcal.CalibrationError, match="cannot read"):
+    with pytest.raises(FileNotFoundError, match="cannot read .*missing.csv"):
         magcal.read_log(tmp_path / "missing.csv")
+    with pytest.raises(IsADirectoryError, match="cannot read"):
+        magcal.read_log(tmp_path)
     (tmp_path / "two.csv").write_text("a,b\n1,2\n3,4\n")
-    with pytest.raises(magcal.CalibrationError, match="no numeric rows"):
+    with pytest.raises(magcal.LogError, match="no numeric rows"):
         magcal.read_log(tmp_path / "two.csv")
     (tmp_path / "four.csv").write_text("a,b,c,d\n1,2,3,4\n5,6,7,8\n9,1,2,3\n")
-    with pytest.raises(magcal.CalibrationError, match="columns= \"a,b\": expected three"):
+    with pytest.raises(magcal.LogError, match="columns= \"a,b\": expected three"):
         magcal.read_log(tmp_path / "four.csv", columns="a,b")
+    # A table without magnetometer names asks for the keyword, never for a command-line flag.
+    with pytest.raises(magcal.LogError, match="choose with columns=") as no_names:
+        magcal.read_log(tmp_path / "four.csv")
+    assert "--" not in str(no_names.value)
+    # A LogError is a CalibrationError and a ValueError: what callers caught before still works.
+    assert issubclass(magcal.LogError, magcal.CalibrationError) and issubclass(magcal.LogError, ValueError)

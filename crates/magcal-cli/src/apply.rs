@@ -140,7 +140,7 @@ fn write_csv(path: &Path, log: &Log, calibrated: &[[f64; 3]]) -> Result<()> {
         }
         w.flush()?;
     }
-    file.commit()
+    Ok(file.commit()?)
 }
 
 fn write_mcap(
@@ -171,5 +171,5 @@ fn write_mcap(
     };
     let frame = log.frame_id.clone().unwrap_or_else(|| "magcal".into());
     let tesla: Vec<[f64; 3]> = calibrated.iter().map(|v| v.map(|c| c * scale)).collect();
-    mcap::write(path, &stamps, &frame, &tesla, "/magcal/magnetic_field", Some("/magcal/field_magnitude"))
+    Ok(mcap::write(path, &stamps, &frame, &tesla, "/magcal/magnetic_field", Some("/magcal/field_magnitude"))?)
 }

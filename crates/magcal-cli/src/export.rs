@@ -109,7 +109,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
     }
     match &args.output {
-        Some(p) => magcal_io::output::write_atomically(p, text.as_bytes()),
+        Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
         None => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }
 }

@@ -237,6 +237,12 @@ impl SelectArgs {
     }
 }
 
+/// A setting of the log library as this command line spells it: its name as a flag
+/// (`json_pointers` is `--json-pointers`).
+fn flag(setting: magcal_io::Setting) -> String {
+    format!("--{}", setting.name().replace('_', "-"))
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     signals::remove_temporaries_on_signal();
@@ -255,8 +261,11 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the context chain, outermost first.
-            let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            // One line: the context chain, outermost first; the log library's settings as flags.
+            let msg: Vec<String> = e
+                .chain()
+                .map(|c| c.downcast_ref::<magcal_io::Error>().map_or_else(|| c.to_string(), |io| io.render(&flag)))
+                .collect();
             let _ = writeln!(std::io::stderr(), "magcal-cli: error: {}", msg.join(": "));
             ExitCode::FAILURE
         }

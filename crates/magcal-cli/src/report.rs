@@ -95,7 +95,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     register_font()?;
     let html = page(&name, &source, refusal.as_deref(), &log, &cal)
         .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
-    magcal_io::output::write_atomically(&args.output, html.as_bytes())
+    Ok(magcal_io::output::write_atomically(&args.output, html.as_bytes())?)
 }
 
 fn norm(v: [f64; 3]) -> f64 {

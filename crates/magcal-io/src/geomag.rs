@@ -1,9 +1,9 @@
-//! B from a geomagnetic model for a place and date (`--location LAT,LON[,ALT] --date
-//! YYYY-MM-DD`): the NOAA World Magnetic Model (WMM2025, valid 2025–2029, through the
+//! B from a geomagnetic model for a place (`LAT,LON[,ALT]`) and a date (`YYYY-MM-DD`): the NOAA World Magnetic Model (WMM2025, valid 2025–2029, through the
 //! `world_magnetic_model` crate), so that |h_c| is the total field a survey reports and an
 //! autopilot's own model expects.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result, Setting};
+use crate::message;
 use world_magnetic_model::GeomagneticField;
 use world_magnetic_model::time::{Date, Month};
 use world_magnetic_model::uom::si::angle::degree;
@@ -23,16 +23,17 @@ pub struct ModelField {
 /// `YYYY-MM-DD` (today, UTC, when `None`) and evaluates the model.
 pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
     let parts: Vec<&str> = location.split(',').map(str::trim).collect();
+    let bad = |why: String| Error::Setting { setting: Setting::Location, message: message![Setting::Location, why] };
     let number = |s: &str, what: &str| -> Result<f64> {
         s.parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
-            .with_context(|| format!("--location {location}: {what} {s:?} is not a number"))
+            .ok_or_else(|| bad(format!(" {location}: {what} {s:?} is not a number")))
     };
     let (lat, lon, alt) = match parts.as_slice() {
         [lat, lon] => (number(lat, "latitude")?, number(lon, "longitude")?, 0.0),
         [lat, lon, alt] => (number(lat, "latitude")?, number(lon, "longitude")?, number(alt, "altitude")?),
-        _ => bail!("--location {location}: expected LAT,LON or LAT,LON,ALT (degrees, degrees, metres)"),
+        _ => return Err(bad(format!(" {location}: expected LAT,LON or LAT,LON,ALT (degrees, degrees, metres)"))),
     };
     let date = match date {
         Some(text) => parse_date(text)?,
@@ -44,8 +45,11 @@ pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
         Angle::new::<degree>(lon as f32),
         date,
     )
-    .map_err(|e| {
-        anyhow::anyhow!("--location {location} on {date}: the World Magnetic Model cannot be evaluated: {e}")
+    .map_err(|e| Error::Model {
+        message: message![
+            Setting::Location,
+            format!(" {location} on {date}: the World Magnetic Model cannot be evaluated: {e}")
+        ],
     })?;
     let (f, sigma) = (field.f().get::<nanotesla>() as f64, field.f_uncertainty().get::<nanotesla>() as f64);
     Ok(ModelField {
@@ -57,21 +61,26 @@ pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
 }
 
 fn parse_date(text: &str) -> Result<Date> {
-    let bad = || format!("--date {text}: expected YYYY-MM-DD");
+    let bad = || Error::Setting {
+        setting: Setting::Date,
+        message: message![Setting::Date, format!(" {text}: expected YYYY-MM-DD")],
+    };
     let parts: Vec<&str> = text.trim().split('-').collect();
-    let [y, m, d] = parts.as_slice() else { bail!(bad()) };
+    let [y, m, d] = parts.as_slice() else { return Err(bad()) };
     let (y, m, d): (i32, u8, u8) =
-        (y.parse().with_context(bad)?, m.parse().with_context(bad)?, d.parse().with_context(bad)?);
-    let month = Month::try_from(m).ok().with_context(bad)?;
-    Date::from_calendar_date(y, month, d).ok().with_context(bad)
+        (y.parse().map_err(|_| bad())?, m.parse().map_err(|_| bad())?, d.parse().map_err(|_| bad())?);
+    let month = Month::try_from(m).map_err(|_| bad())?;
+    Date::from_calendar_date(y, month, d).map_err(|_| bad())
 }
 
 fn today() -> Result<Date> {
+    let clock = || Error::Model {
+        message: message!["the system clock gives no date after 1970: expected one, or a ", Setting::Date, " given"],
+    };
     let days =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).context("the system clock")?.as_secs()
-            / 86_400;
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_err(|_| clock())?.as_secs() / 86_400;
     // The Julian day number of 1970-01-01 is 2,440,588.
-    Date::from_julian_day(2_440_588 + days as i32).ok().context("today's date")
+    Date::from_julian_day(2_440_588 + days as i32).map_err(|_| clock())
 }
 
 #[cfg(test)]

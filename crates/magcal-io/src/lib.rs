@@ -4,11 +4,15 @@
 //! - [`log`]: logs read whole (delimited text, MCAP) or as they arrive ([`log::stream`]), and
 //!   the MCAP writer of calibrated logs;
 //! - [`output`]: output files that appear whole or not at all, and never replace an input;
-//! - [`geomag`]: B at a place and date from the World Magnetic Model.
+//! - [`geomag`]: B at a place and date from the World Magnetic Model;
+//! - [`error`]: what can go wrong, typed, with the settings named for each front end to spell.
 //!
 //! Portable: the Unix-only parts (file identity by device and inode) have a fallback elsewhere;
 //! serial ports come with the `serial` feature.
 
+pub mod error;
 pub mod geomag;
 pub mod log;
 pub mod output;
+
+pub use error::{Error, Result, Setting};

@@ -15,7 +15,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result};
 
 /// The files this run reads, by identity ([`identity`]): an output may not replace one of them.
 static INPUTS: Mutex<Vec<(FileId, PathBuf)>> = Mutex::new(Vec::new());
@@ -64,35 +64,36 @@ pub fn remove_temporaries() {
 /// Writes `bytes` to `path` through a temporary file in the same directory.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut file = AtomicFile::create(path)?;
-    file.write_all(bytes)?;
+    file.write_all(bytes).map_err(|e| write_error(path, e))?;
     file.commit()
 }
 
 /// The file an output at `path` replaces: `path`, or the file a symbolic link at `path` points
 /// to; checked as the module documentation says.
 fn target_of(path: &Path) -> Result<PathBuf> {
-    let name = path.display();
+    let name = path.display().to_string();
+    let refuse = |why: String| Error::Output { name: name.clone(), message: why.into() };
     let target = match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_symlink() => std::fs::canonicalize(path)
-            .with_context(|| format!("{name}: a symbolic link to a missing file: expected an output file"))?,
+            .map_err(|_| refuse("a symbolic link to a missing file: expected an output file".into()))?,
         _ => path.to_owned(),
     };
     match std::fs::metadata(&target) {
         Ok(meta) => {
             if !meta.is_file() {
-                bail!("{name}: exists and is not a regular file: expected a new or regular output file");
+                return Err(refuse("exists and is not a regular file: expected a new or regular output file".into()));
             }
             let inputs = locked(&INPUTS);
             let id = identity(&target, &meta);
             if let Some((_, input)) = inputs.iter().find(|(other, _)| Some(other) == id.as_ref()) {
-                bail!(
-                    "{name}: is the input {}: expected an output file that is not read by this command",
+                return Err(refuse(format!(
+                    "is the input {}: expected an output file that is not read by this command",
                     input.display()
-                );
+                )));
             }
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => return Err(e).with_context(|| format!("cannot write {name}")),
+        Err(e) => return Err(Error::writing(name, e)),
     }
     Ok(target)
 }
@@ -113,9 +114,12 @@ impl AtomicFile {
     pub fn create(path: &Path) -> Result<Self> {
         let target = target_of(path)?;
         let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let name = target.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
+        let shown = path.display().to_string();
+        let name = target
+            .file_name()
+            .ok_or_else(|| Error::Output { name: shown.clone(), message: "not a file name: expected one".into() })?;
         let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-        let file = File::create(&tmp).with_context(|| format!("cannot write {}", path.display()))?;
+        let file = File::create(&tmp).map_err(|e| Error::writing(shown, e))?;
         locked(&TEMPORARIES).push(tmp.clone());
         Ok(Self { path: path.to_owned(), target, tmp, out: Some(BufWriter::new(file)) })
     }
@@ -136,7 +140,7 @@ impl AtomicFile {
         if result.is_err() {
             let _ = std::fs::remove_file(&self.tmp);
         }
-        result.with_context(|| format!("cannot write {}", self.path.display()))
+        result.map_err(|e| Error::writing(self.path.display().to_string(), e))
     }
 
     fn forget_temporary(&self) {
@@ -147,7 +151,38 @@ impl AtomicFile {
 /// A write error that names the output (a full disk says which file it could not write, whichever
 /// writer, csv, mcap or plain, passes the error on).
 fn naming(path: &Path) -> impl Fn(std::io::Error) -> std::io::Error + '_ {
-    move |e| std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display()))
+    move |e| std::io::Error::new(e.kind(), Named { path: path.to_owned(), source: e })
+}
+
+/// A write error of an [`AtomicFile`], with the output's name.
+#[derive(Debug)]
+struct Named {
+    path: PathBuf,
+    source: std::io::Error,
+}
+
+impl std::fmt::Display for Named {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cannot write {}: {}", self.path.display(), self.source)
+    }
+}
+
+impl std::error::Error for Named {}
+
+/// A write error of an output at `path` as this library's [`Error`]: named once, whether or not
+/// the [`AtomicFile`] it passed through already named it.
+pub fn write_error(path: &Path, e: std::io::Error) -> Error {
+    let e = if e.get_ref().is_some_and(|inner| inner.is::<Named>()) {
+        let kind = e.kind();
+        match e.into_inner().map(|inner| inner.downcast::<Named>()) {
+            Some(Ok(named)) => named.source,
+            Some(Err(other)) => std::io::Error::new(kind, other),
+            None => std::io::Error::from(kind),
+        }
+    } else {
+        e
+    };
+    Error::writing(path.display().to_string(), e)
 }
 
 impl Write for AtomicFile {

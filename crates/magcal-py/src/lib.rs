@@ -2,8 +2,9 @@
 //!
 //! This module is thin on purpose: the pure-Python layer (`python/magcal/__init__.py`) checks
 //! shapes and converts dtypes; here arrays are copied while the GIL is held (another thread may
-//! resize them once it is released), the GIL is released while the core works, and core errors
-//! become `magcal.CalibrationError`.
+//! resize them once it is released), the GIL is released while the core works, core errors
+//! become `magcal.CalibrationError`, and the log library's errors the exceptions Python users
+//! expect ([`log_err`]), its settings named as keyword arguments.
 
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::live::LiveCalibrator;
@@ -17,7 +18,9 @@ use magcal_core::{
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{
+    PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError, PyTypeError, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -28,8 +31,39 @@ create_exception!(
     "Unfit or bad data, or an unusable calibration: the core's message."
 );
 
+create_exception!(
+    magcal,
+    LogError,
+    CalibrationError,
+    "A log that cannot be read as one: what, where in it, and what was expected."
+);
+
 fn core_err(e: magcal_core::Error) -> PyErr {
     CalibrationError::new_err(e.to_string())
+}
+
+/// A setting of the log library as this package spells it: its keyword argument.
+fn keyword(setting: magcal_io::Setting) -> String {
+    match setting {
+        magcal_io::Setting::Salvage => "salvage=True".to_owned(),
+        s => format!("{}=", s.name()),
+    }
+}
+
+/// A log library error as the exception a Python user expects: `FileNotFoundError`,
+/// `PermissionError`, `IsADirectoryError` or another `OSError` for a file that cannot be read or
+/// written; `ValueError` for a setting's value; `LogError` (a `CalibrationError`, so a
+/// `ValueError`) for a file that is not a usable log. The words name keyword arguments.
+fn log_err(e: magcal_io::Error) -> PyErr {
+    let message = e.render(&keyword);
+    match (e.io_kind(), &e) {
+        (Some(std::io::ErrorKind::NotFound), _) => PyFileNotFoundError::new_err(message),
+        (Some(std::io::ErrorKind::PermissionDenied), _) => PyPermissionError::new_err(message),
+        (Some(std::io::ErrorKind::IsADirectory), _) => PyIsADirectoryError::new_err(message),
+        (Some(_), _) => PyOSError::new_err(message),
+        (None, magcal_io::Error::Setting { .. } | magcal_io::Error::Model { .. }) => PyValueError::new_err(message),
+        (None, _) => LogError::new_err(message),
+    }
 }
 
 /// The samples of an (N, 3) float64 array (any strides), copied while the GIL is held, row after
@@ -375,10 +409,7 @@ fn model_field(
             Err(PyValueError::new_err("field= and location= both give B: expected one of them"))
         }
         Some(location) => {
-            let named = |e: anyhow::Error| {
-                PyValueError::new_err(format!("{e:#}").replace("--location", "location=").replace("--date", "date="))
-            };
-            let m = magcal_io::geomag::total_field(&location, date.as_deref()).map_err(named)?;
+            let m = magcal_io::geomag::total_field(&location, date.as_deref()).map_err(log_err)?;
             let tesla = units.and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
                 PyValueError::new_err(format!(
                     "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
@@ -680,7 +711,7 @@ type LogParts<'py> = (
     Option<f64>,
 );
 
-/// A magnetometer log read from a file by the CLI's readers (see `magcal.read_log`).
+/// A magnetometer log read from a file by the log library's readers (see `magcal.read_log`).
 #[pyfunction]
 #[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false))]
 fn _read_log<'py>(
@@ -693,9 +724,7 @@ fn _read_log<'py>(
     salvage: bool,
 ) -> PyResult<LogParts<'py>> {
     let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage };
-    let log = py
-        .detach(|| magcal_io::log::read(&path, &selection))
-        .map_err(|e: anyhow::Error| CalibrationError::new_err(format!("{e:#}")))?;
+    let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
@@ -750,6 +779,7 @@ fn _simulate<'py>(
 fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("CalibrationError", m.py().get_type::<CalibrationError>())?;
+    m.add("LogError", m.py().get_type::<LogError>())?;
     m.add_class::<PyCalibration>()?;
     m.add_class::<PyLiveCalibrator>()?;
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;

@@ -74,7 +74,7 @@ enum Ending {
     /// ended.
     Interrupted,
     /// The source failed.
-    Failed(anyhow::Error),
+    Failed(magcal_io::Error),
 }
 
 /// The samples so far and what is known of them.
@@ -256,8 +256,8 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         None => String::new(),
     };
     let why = match ending {
-        Ending::Failed(e) if n == 0 => return Err(e),
-        Ending::Failed(e) => bail!("{e:#}; {n} readings read before{recorded}"),
+        Ending::Failed(e) if n == 0 => return Err(e.into()),
+        Ending::Failed(e) => bail!("{}; {n} readings read before{recorded}", e.render(&crate::flag)),
         Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
@@ -450,7 +450,7 @@ fn write_record(path: &Path, mcap_record: bool, session: &Session) -> Result<()>
             w.write_to_known_channel(&header, &message).map_err(context)?;
         }
         w.finish().map_err(context)?;
-        w.into_inner().commit()
+        Ok(w.into_inner().commit()?)
     } else {
         let (header, kept) = text::header(session.units.as_deref());
         if !kept {
@@ -467,6 +467,6 @@ fn write_record(path: &Path, mcap_record: bool, session: &Session) -> Result<()>
             // Debug formatting is the shortest text that reads back as the same f64.
             out.write_record(v.map(|c| format!("{c:?}")))?;
         }
-        out.into_inner().map_err(|e| e.into_error())?.commit()
+        Ok(out.into_inner().map_err(|e| e.into_error())?.commit()?)
     }
 }

@@ -5,7 +5,8 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result, Setting};
+use crate::message;
 use mcap::McapError;
 use mcap::read::{Options, RawMessageStream};
 
@@ -62,11 +63,17 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
         };
         if let Some((kind, present, declared)) = cut {
             if !salvage {
-                bail!(
-                    "{name}: the file is truncated (it ends inside a record): the {kind} at byte {at} declares {declared} bytes \
-                     where {present} remain (or its length is corrupt); expected a complete MCAP recording \
-                     (--salvage reads the complete records before it)"
-                );
+                return Err(Error::format(
+                    name,
+                    message![
+                        format!(
+                            "the file is truncated (it ends inside a record): the {kind} at byte {at} declares {declared} bytes \
+                             where {present} remain (or its length is corrupt); expected a complete MCAP recording ("
+                        ),
+                        Setting::Salvage,
+                        " reads the complete records before it)"
+                    ],
+                ));
             }
             let with = if kind == "chunk" { ", with the messages in it" } else { "" };
             end = (
@@ -81,7 +88,10 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
         let (op, len) = (rest[0], u64_at(rest, 1));
         let body = &rest[9..9 + len as usize];
         if let Err(what) = check_fields(op, body) {
-            bail!("{name}: a record is corrupt ({what}, the record at byte {at}); expected a complete MCAP recording");
+            return Err(Error::format(
+                name,
+                format!("a record is corrupt ({what}, the record at byte {at}); expected a complete MCAP recording"),
+            ));
         }
         if op == 0x06 {
             chunks.push((at, body));
@@ -92,14 +102,18 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
     // (in file order) reported.
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
     let per_thread = chunks.len().div_ceil(threads).max(1);
-    let failures: Vec<Option<anyhow::Error>> = std::thread::scope(|scope| {
+    let failures: Vec<Option<Error>> = std::thread::scope(|scope| {
         let workers: Vec<_> = chunks
             .chunks(per_thread)
             .map(|part| scope.spawn(move || part.iter().find_map(|&(at, body)| check_chunk(body, at, name).err())))
             .collect();
         workers
             .into_iter()
-            .map(|w| w.join().unwrap_or_else(|_| Some(anyhow::anyhow!("{name}: corrupt MCAP"))))
+            .map(|w| {
+                w.join().unwrap_or_else(|_| {
+                    Some(Error::format(name, "corrupt MCAP (a chunk check failed): expected a complete MCAP recording"))
+                })
+            })
             .collect()
     });
     match failures.into_iter().flatten().next() {
@@ -111,8 +125,9 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
 /// A chunk's fields: start and end time, uncompressed size and CRC, compression, records.
 fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
     let corrupt = |what: String| {
-        anyhow::anyhow!(
-            "{name}: a chunk is corrupt ({what}, the chunk at byte {at}); expected a complete MCAP recording"
+        Error::format(
+            name,
+            format!("a chunk is corrupt ({what}, the chunk at byte {at}); expected a complete MCAP recording"),
         )
     };
     if body.len() < 32 {
@@ -289,7 +304,7 @@ pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> 
             .cloned()
             .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
             .unwrap_or_default();
-        bail!("{name}: corrupt MCAP (the reader failed: {why}); expected a complete MCAP recording")
+        Err(Error::format(name, format!("corrupt MCAP (the reader failed: {why}); expected a complete MCAP recording")))
     })
 }
 
@@ -298,7 +313,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     // Ending at the data end record keeps a file without summary or footer readable.
     // Chunk CRCs (when the writer stored them) catch corruption that still decompresses.
     let mut stream = RawMessageStream::new_with_options(map, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
-        .map_err(|e| anyhow::anyhow!("{name}: not a readable MCAP file: {e}"))?;
+        .map_err(|e| Error::format(name, format!("not a readable MCAP file: {e}")))?;
     let mut channels: HashMap<u16, ChannelData> = HashMap::new();
     let mut count: u64 = 0;
     let mut last: Option<u16> = None;
@@ -322,7 +337,10 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
                     }
                     other => format!("corrupt MCAP ({other})"),
                 };
-                bail!("{name}: {what}, after {count} messages; expected a complete MCAP recording");
+                return Err(Error::format(
+                    name,
+                    format!("{what}, after {count} messages; expected a complete MCAP recording"),
+                ));
             }
         };
         count += 1;
@@ -330,7 +348,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         if last != Some(id) && !channels.contains_key(&id) {
             let channel = stream
                 .get_channel(id)
-                .with_context(|| format!("{name}: message {count} refers to unknown channel {id}"))?;
+                .ok_or_else(|| Error::format(name, format!("message {count} refers to unknown channel {id}")))?;
             let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
             let describe = format!(
                 "{} ({}, {})",
@@ -345,10 +363,13 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
                 _ => None,
             };
             if wanted && selection.topic.is_some() && decoder.is_none() {
-                bail!(
-                    "{name}: topic {} holds {describe} messages; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
-                    channel.topic
-                );
+                return Err(Error::format(
+                    name,
+                    format!(
+                        "topic {} holds {describe} messages; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
+                        channel.topic
+                    ),
+                ));
             }
             channels.insert(
                 id,
@@ -381,15 +402,12 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         let v = match decoded {
             Ok(v) if v.iter().all(|c| c.is_finite()) => v,
             Ok(v) => {
-                undecodable = Some(format!(
-                    "{name}: message {} on {}: field {v:?} is not finite",
-                    ch.samples.len() + 1,
-                    ch.topic
-                ));
+                undecodable =
+                    Some(format!("message {} on {}: field {v:?} is not finite", ch.samples.len() + 1, ch.topic));
                 continue;
             }
             Err(e) => {
-                undecodable = Some(format!("{name}: message {} on {}: {e}", ch.samples.len() + 1, ch.topic));
+                undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic));
                 continue;
             }
         };
@@ -397,7 +415,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         ch.time_ns.push(msg.header.log_time as i64);
     }
     if let Some(e) = undecodable {
-        bail!(e);
+        return Err(Error::format(name, e));
     }
 
     let mut all: Vec<&ChannelData> = channels.values().collect();
@@ -406,19 +424,28 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     if let Some(t) = &selection.topic
         && !all.iter().any(|c| &c.topic == t)
     {
-        bail!("{name}: no topic {t}; the file has: {}", if all.is_empty() { "no messages".into() } else { list() });
+        let has = if all.is_empty() { "no messages".into() } else { list() };
+        return Err(Error::format(name, format!("no topic {t}; the file has: {has}")));
     }
     let found: Vec<&&ChannelData> = all.iter().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
     let chosen = match found.as_slice() {
         [one] => *one,
-        [] => bail!(
-            "{name}: no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
-            if all.is_empty() { "no messages".into() } else { list() }
-        ),
-        many => bail!(
-            "{name}: several magnetometer channels: {}; choose one with --topic",
-            many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ")
-        ),
+        [] => {
+            return Err(Error::format(
+                name,
+                format!(
+                    "no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
+                    if all.is_empty() { "no messages".into() } else { list() }
+                ),
+            ));
+        }
+        many => {
+            let topics = many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ");
+            return Err(Error::format(
+                name,
+                message![format!("several magnetometer channels: {topics}; choose one with "), Setting::Topic],
+            ));
+        }
     };
     let fields = match &chosen.decoder {
         Some(Decoder::Json(p)) => p.clone(),
@@ -440,15 +467,19 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     })
 }
 
-/// The three JSON pointers of `--json-pointers`.
+/// The three JSON pointers of the json_pointers setting.
 pub(super) fn json_pointers(spec: Option<&str>) -> Result<Option<[String; 3]>> {
     let Some(spec) = spec else { return Ok(None) };
     let p: Vec<String> = spec.split(',').map(|s| s.trim().to_owned()).collect();
     match <[String; 3]>::try_from(p) {
         Ok(p) if p.iter().all(|s| s.starts_with('/')) => Ok(Some(p)),
-        _ => bail!(
-            "--json-pointers {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z"
-        ),
+        _ => Err(Error::Setting {
+            setting: Setting::JsonPointers,
+            message: message![
+                Setting::JsonPointers,
+                format!(" {spec:?}: expected three JSON pointers separated by commas, e.g. /mag/x,/mag/y,/mag/z")
+            ],
+        }),
     }
 }
 
@@ -564,8 +595,8 @@ pub fn write(
     let file = crate::output::AtomicFile::create(path)?;
     // The output's own write errors already name it (see `AtomicFile`); the writer's others do not.
     let context = |e: mcap::McapError| match e {
-        mcap::McapError::Io(e) => anyhow::Error::new(e),
-        e => anyhow::Error::new(e).context(format!("cannot write {}", path.display())),
+        mcap::McapError::Io(e) => crate::output::write_error(path, e),
+        e => crate::output::write_error(path, std::io::Error::other(e)),
     };
     let mut w = mcap::Writer::with_options(
         file,

@@ -8,7 +8,8 @@ pub mod text;
 use std::io::Read;
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result, Setting};
+use crate::message;
 
 /// A magnetometer log read from a file, whatever its format.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,10 +76,18 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let mut log = read_log(path, selection)?;
     if let Some(declared) = &selection.units {
         match &log.units {
-            Some(own) if own != declared => bail!(
-                "{}: the log says its units are {own}, --units says {declared}: expected --units only for a log that does not say",
-                path.display()
-            ),
+            Some(own) if own != declared => {
+                return Err(Error::Setting {
+                    setting: Setting::Units,
+                    message: message![
+                        format!("{}: the log says its units are {own}, ", path.display()),
+                        Setting::Units,
+                        format!(" says {declared}: expected "),
+                        Setting::Units,
+                        " only for a log that does not say"
+                    ],
+                });
+            }
             _ => log.units = Some(declared.clone()),
         }
     }
@@ -91,9 +100,9 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
     let bytes = if stdin {
         read_bounded(std::io::stdin().lock(), &name)?
     } else if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
-        std::fs::read(path).with_context(|| format!("cannot read {name}"))?
+        std::fs::read(path).map_err(|e| Error::reading(&name, e))?
     } else {
-        read_bounded(std::fs::File::open(path).with_context(|| format!("cannot read {name}"))?, &name)?
+        read_bounded(std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?, &name)?
     };
     if bytes.starts_with(::mcap::MAGIC) {
         mcap::read_bytes(&bytes, &name, selection)
@@ -105,12 +114,15 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
 /// Everything `source` holds, refused beyond [`MAX_STREAM_BYTES`].
 fn read_bounded(source: impl Read, name: &str) -> Result<Vec<u8>> {
     let mut bytes = Vec::new();
-    source.take(MAX_STREAM_BYTES + 1).read_to_end(&mut bytes).with_context(|| format!("cannot read {name}"))?;
+    source.take(MAX_STREAM_BYTES + 1).read_to_end(&mut bytes).map_err(|e| Error::reading(name, e))?;
     if bytes.len() as u64 > MAX_STREAM_BYTES {
-        bail!(
-            "{name}: more than {} MiB without an end: expected a log of at most that size from a stream (save a larger one to a file)",
-            MAX_STREAM_BYTES >> 20
-        );
+        return Err(Error::format(
+            name,
+            format!(
+                "more than {} MiB without an end: expected a log of at most that size from a stream (save a larger one to a file)",
+                MAX_STREAM_BYTES >> 20
+            ),
+        ));
     }
     Ok(bytes)
 }

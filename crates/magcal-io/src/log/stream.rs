@@ -20,7 +20,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Sender;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result, Setting};
+use crate::message;
 use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
@@ -68,7 +69,7 @@ pub enum Event {
     End,
     /// The source failed (a serial port that disappeared, a file cut while followed, a stream
     /// whose first lines hold no readings).
-    Failed(anyhow::Error),
+    Failed(Error),
 }
 
 /// The layout of a stream.
@@ -129,13 +130,16 @@ pub fn spawn(
         let outcome = match std::panic::catch_unwind(run) {
             Ok(Ok(())) => Event::End,
             Ok(Err(e)) => Event::Failed(e),
-            Err(panic) => Event::Failed(anyhow::anyhow!(
-                "{name}: the reader failed ({})",
-                panic
-                    .downcast_ref::<&str>()
-                    .copied()
-                    .or(panic.downcast_ref::<String>().map(String::as_str))
-                    .unwrap_or("")
+            Err(panic) => Event::Failed(Error::format(
+                name,
+                format!(
+                    "the reader failed ({})",
+                    panic
+                        .downcast_ref::<&str>()
+                        .copied()
+                        .or(panic.downcast_ref::<String>().map(String::as_str))
+                        .unwrap_or("")
+                ),
             )),
         };
         let _ = events.send(outcome);
@@ -156,26 +160,29 @@ fn read_source(source: &Source, selection: &super::Selection, stop: &AtomicBool,
     match source {
         Source::Stdin => pump(std::io::stdin().lock(), &name, AtEnd::Finish, selection, stop, events, None),
         #[cfg(not(feature = "serial"))]
-        Source::Serial { baud, .. } => {
-            bail!(
-                "cannot open {name} at {baud} baud: this build of magcal-io has no serial ports (its `serial` feature)"
-            )
-        }
+        Source::Serial { baud, .. } => Err(Error::opening(
+            format!("{name} at {baud} baud"),
+            std::io::Error::new(
+                std::io::ErrorKind::Unsupported,
+                "this build of magcal-io has no serial ports (its `serial` feature)",
+            ),
+        )),
         #[cfg(feature = "serial")]
         Source::Serial { path, baud } => {
             let port = serialport::new(path.to_string_lossy(), *baud)
                 .timeout(Duration::from_millis(100))
                 .open()
-                .with_context(|| format!("cannot open {name} at {baud} baud"))?;
-            pump(port, &name, AtEnd::Wait, selection, stop, events, None).map_err(|e| {
-                match e.root_cause().downcast_ref::<std::io::Error>() {
-                    Some(io) => anyhow::anyhow!("{name} vanished (unplugged?): {io}"),
-                    None => e,
-                }
+                .map_err(|e| Error::opening(format!("{name} at {baud} baud"), std::io::Error::from(e)))?;
+            pump(port, &name, AtEnd::Wait, selection, stop, events, None).map_err(|e| match e {
+                Error::Io { source, .. } => Error::reading(
+                    &name,
+                    std::io::Error::new(source.kind(), format!("vanished (unplugged?): {source}")),
+                ),
+                e => e,
             })
         }
         Source::File(path) => {
-            let file = std::fs::File::open(path).with_context(|| format!("cannot read {name}"))?;
+            let file = std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?;
             let regular = file.metadata().is_ok_and(|m| m.is_file());
             let at_end = if regular { AtEnd::Wait } else { AtEnd::Finish };
             pump(file, &name, at_end, selection, stop, events, regular.then_some(path))
@@ -210,16 +217,23 @@ fn pump(
                 std::thread::sleep(POLL);
                 continue;
             }
-            Err(e) => return Err(e).with_context(|| format!("cannot read {name}")),
+            Err(e) => return Err(Error::reading(name, e)),
         };
         if n == 0 {
             if at_end == AtEnd::Finish {
                 break;
             }
             if let Some(path) = followed {
-                let len = std::fs::metadata(path).with_context(|| format!("{name}: vanished while followed"))?.len();
+                let len = std::fs::metadata(path)
+                    .map_err(|e| {
+                        Error::reading(name, std::io::Error::new(e.kind(), format!("vanished while followed: {e}")))
+                    })?
+                    .len();
                 if len < position {
-                    bail!("{name}: cut from {position} to {len} bytes while followed: expected a file that only grows");
+                    return Err(Error::format(
+                        name,
+                        format!("cut from {position} to {len} bytes while followed: expected a file that only grows"),
+                    ));
                 }
             }
             std::thread::sleep(POLL);
@@ -261,7 +275,7 @@ fn pump(
     let mut batch = Batch::default();
     let found = match &mut decoder {
         None if pending.is_empty() => {
-            bail!("{name}: ended without any data: expected lines of readings or an MCAP file")
+            return Err(Error::format(name, "ended without any data: expected lines of readings or an MCAP file"));
         }
         None => {
             let mut d = LineDecoder::new(selection.columns.clone(), name);
@@ -453,8 +467,11 @@ impl LineDecoder {
 
     /// Tries to find the layout in the head; once found, reads the head's rows.
     fn decide(&mut self, batch: &mut Batch, complete: bool) -> Result<Option<Found>> {
-        let found = Layout::from_head(&self.head, self.columns.as_deref(), complete)
-            .with_context(|| format!("{}: the first {} lines hold no table of readings", self.name, self.head_lines))?;
+        let found = Layout::from_head(&self.head, self.columns.as_deref(), complete).map_err(|m| {
+            let mut message = message![format!("the first {} lines hold no table of readings: ", self.head_lines)];
+            message.0.extend(m.0);
+            Error::format(&self.name, message)
+        })?;
         let Some((layout, before)) = found else { return Ok(None) };
         let first = self.lines - self.head_lines;
         let head = std::mem::take(&mut self.head);
@@ -574,7 +591,7 @@ impl McapFollower {
         loop {
             let event = match self.reader.next_event() {
                 None => return Ok((found, true)),
-                Some(e) => e.map_err(|e| anyhow::anyhow!("{}: corrupt MCAP ({e})", self.records.name))?,
+                Some(e) => e.map_err(|e| Error::format(&self.records.name, format!("corrupt MCAP ({e})")))?,
             };
             match event {
                 LinearReadEvent::ReadRequest(need) => {
@@ -591,9 +608,9 @@ impl McapFollower {
                         return Ok((found, true));
                     }
                     let name = &self.records.name;
-                    check_fields(opcode, data).map_err(|e| anyhow::anyhow!("{name}: corrupt MCAP: {e}"))?;
-                    let record =
-                        mcap::parse_record(opcode, data).map_err(|e| anyhow::anyhow!("{name}: corrupt MCAP ({e})"))?;
+                    check_fields(opcode, data).map_err(|e| Error::format(name, format!("corrupt MCAP: {e}")))?;
+                    let record = mcap::parse_record(opcode, data)
+                        .map_err(|e| Error::format(name, format!("corrupt MCAP ({e})")))?;
                     found = found.or(self.records.record(record, batch)?);
                 }
             }
@@ -608,7 +625,7 @@ impl McapFollower {
             None | Some(Ok(LinearReadEvent::ReadRequest(_))) => Ok(()),
             Some(Ok(LinearReadEvent::Record { .. })) => Ok(()),
             Some(Err(mcap::McapError::UnexpectedEof)) => Ok(()),
-            Some(Err(e)) => bail!("{}: corrupt MCAP ({e})", self.records.name),
+            Some(Err(e)) => Err(Error::format(&self.records.name, format!("corrupt MCAP ({e})"))),
         }
     }
 }
@@ -638,7 +655,10 @@ impl Records {
             Record::Message { header, data } => {
                 let chosen_topic = chosen.and_then(|id| channels.get(&id)).map(|c| c.topic.clone());
                 let Some(ch) = channels.get_mut(&header.channel_id) else {
-                    bail!("{name}: a message refers to unknown channel {}", header.channel_id)
+                    return Err(Error::format(
+                        name.as_str(),
+                        format!("a message refers to unknown channel {}", header.channel_id),
+                    ));
                 };
                 let decoder = ch.decoder.get_or_insert_with(|| {
                     let wanted = topic.as_ref().is_none_or(|t| *t == ch.topic);
@@ -650,12 +670,15 @@ impl Records {
                 });
                 let Some(decoder) = decoder else {
                     if topic.as_ref() == Some(&ch.topic) {
-                        bail!(
-                            "{name}: topic {} holds {} messages in {}; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
-                            ch.topic,
-                            if ch.schema.is_empty() { "schemaless" } else { &ch.schema },
-                            ch.encoding
-                        );
+                        return Err(Error::format(
+                            name.as_str(),
+                            format!(
+                                "topic {} holds {} messages in {}; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
+                                ch.topic,
+                                if ch.schema.is_empty() { "schemaless" } else { &ch.schema },
+                                ch.encoding
+                            ),
+                        ));
                     }
                     return Ok(None);
                 };
@@ -676,11 +699,19 @@ impl Records {
                         };
                         found = Some(Found { units, columns, topic: Some(ch.topic.clone()) });
                     }
-                    Some(id) if id != header.channel_id => bail!(
-                        "{name}: several magnetometer channels: {}, {}; choose one with --topic",
-                        chosen_topic.unwrap_or_default(),
-                        ch.topic
-                    ),
+                    Some(id) if id != header.channel_id => {
+                        return Err(Error::format(
+                            name.as_str(),
+                            message![
+                                format!(
+                                    "several magnetometer channels: {}, {}; choose one with ",
+                                    chosen_topic.unwrap_or_default(),
+                                    ch.topic
+                                ),
+                                Setting::Topic
+                            ],
+                        ));
+                    }
                     Some(_) => {}
                 }
                 *messages += 1;

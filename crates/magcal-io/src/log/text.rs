@@ -1,7 +1,8 @@
 //! Reading magnetometer logs from delimited text: CSV, semicolon, tab or whitespace separated,
 //! with or without a header, with metadata lines before the table.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Message, Result, Setting};
+use crate::message;
 
 use super::{Log, Selection};
 
@@ -141,7 +142,7 @@ fn time_scale(name: &str) -> Option<f64> {
 /// Picks the three magnetometer columns of a header: the best-scoring name for each axis.
 /// `Ok(None)` when no score names all three axes; an error naming the candidates when the best
 /// score names an axis twice (two x,y,z groups: which is the magnetometer is not for us to guess).
-fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
+fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>, Message> {
     for score in [3u8, 2, 1] {
         let candidates: Vec<Vec<usize>> = ['x', 'y', 'z']
             .iter()
@@ -156,10 +157,13 @@ fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
                 .zip(["x", "y", "z"])
                 .map(|(c, a)| format!("{a}: {}", c.iter().map(|&i| header[i]).collect::<Vec<_>>().join(" or ")))
                 .collect();
-            bail!(
-                "the header names more than one column for an axis ({}): choose the magnetometer with --columns",
-                groups.join("; ")
-            );
+            return Err(message![
+                format!(
+                    "the header names more than one column for an axis ({}): choose the magnetometer with ",
+                    groups.join("; ")
+                ),
+                Setting::Columns
+            ]);
         }
         return Ok(Some([candidates[0][0], candidates[1][0], candidates[2][0]]));
     }
@@ -168,7 +172,7 @@ fn find_columns(header: &[&str]) -> Result<Option<[usize; 3]>> {
 
 /// The header of an `x,y,z` table as magcal writes one (`live --record`): the units in each
 /// column's name ("x (uT)") when they read back as those units, and whether they do (other
-/// units must be given again with `--units`).
+/// units must be given again as the units setting).
 pub fn header(units: Option<&str>) -> (String, bool) {
     let Some(u) = units else { return ("x,y,z".to_string(), true) };
     // The units as written, else a name the reader knows them by ("gauss": a bare "g" is not
@@ -186,14 +190,17 @@ pub fn header(units: Option<&str>) -> (String, bool) {
 /// mid-line).
 pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
     let mut text = String::from_utf8(bytes).map_err(|e| {
-        anyhow::anyhow!("{name}: not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())
+        Error::format(name, format!("not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to()))
     })?;
     let mut salvaged = None;
     if selection.salvage && !text.is_empty() && !text.ends_with('\n') {
         // Whatever follows the last line end may be cut anywhere, even inside a number that still
         // parses ("4812" cut to "48"), so it goes whole.
         let Some(end) = text.rfind('\n') else {
-            bail!("{name}: --salvage: the file is one line without a line end: nothing complete to salvage")
+            return Err(Error::format(
+                name,
+                message![Setting::Salvage, ": the file is one line without a line end: nothing complete to salvage"],
+            ));
         };
         let line = text[..end].lines().count() + 1;
         let bytes = text.len() - end - 1;
@@ -205,14 +212,15 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<
     }
     // A byte-order mark (spreadsheet exports write one) is not part of the first field.
     let mut log = parse(text.strip_prefix('\u{feff}').unwrap_or(&text), selection.columns.as_deref())
-        .with_context(|| name.to_string())?;
+        .map_err(|m| Error::format(name, m))?;
     log.salvaged = salvaged;
     Ok(log)
 }
 
 /// Parses the text of a log (see [`parse_bytes`]): the layout from its first lines, then every
-/// line by that layout, one at a time (nothing held per line but the reading).
-pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
+/// line by that layout, one at a time (nothing held per line but the reading). The error says
+/// what and where, not in which file.
+pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
     let sep = detect_separator(text);
     let (layout, before) = Layout::find(text, sep, columns)?;
     let lines = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
@@ -228,14 +236,20 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log> {
                 }
             }
             Err(LineError::Width(found)) => {
-                let cut = if line.ends_with('\n') {
-                    ""
+                let what =
+                    format!("line {}: expected {} fields like the rows before, found {found}", i + 1, layout.width);
+                return Err(if line.ends_with('\n') {
+                    message![what]
                 } else {
-                    " (the last line, without a line end: a cut recording? --salvage drops it)"
-                };
-                bail!("line {}: expected {} fields like the rows before, found {found}{cut}", i + 1, layout.width);
+                    message![
+                        what,
+                        " (the last line, without a line end: a cut recording? ",
+                        Setting::Salvage,
+                        " drops it)"
+                    ]
+                });
             }
-            Err(LineError::Cell(e)) => bail!("line {}, {e}", i + 1),
+            Err(LineError::Cell(e)) => return Err(message![format!("line {}, {e}", i + 1)]),
         }
     }
     Ok(Log {
@@ -286,14 +300,14 @@ impl Layout {
     /// many of those lines come before the table's first row (metadata, the header); `None`
     /// while the head is too short to tell (fewer than four rows of the table's width after its
     /// start, unless `complete`).
-    pub fn from_head(head: &str, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>> {
+    pub fn from_head(head: &str, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>, Message> {
         Self::in_prefix(head, detect_separator(head), columns, complete)
     }
 
     /// The layout of a whole text, found in as few of its first lines as tell it (64, then 4,096,
     /// then all of them), the same as from all of them: a start is taken once the four rows it
     /// is judged on are in the prefix.
-    fn find(text: &str, sep: Separator, columns: Option<&str>) -> Result<(Self, usize)> {
+    fn find(text: &str, sep: Separator, columns: Option<&str>) -> Result<(Self, usize), Message> {
         for lines in [64, 4096] {
             let Some(end) = memchr::memchr_iter(b'\n', text.as_bytes()).nth(lines - 1) else { break };
             if let Ok(Some(found)) = Self::in_prefix(&text[..=end], sep, columns, false) {
@@ -304,7 +318,12 @@ impl Layout {
     }
 
     /// [`from_head`](Self::from_head) with the separator known.
-    fn in_prefix(prefix: &str, sep: Separator, columns: Option<&str>, complete: bool) -> Result<Option<(Self, usize)>> {
+    fn in_prefix(
+        prefix: &str,
+        sep: Separator,
+        columns: Option<&str>,
+        complete: bool,
+    ) -> Result<Option<(Self, usize)>, Message> {
         let rows = split_rows(prefix, sep);
         let (layout, start) = match Layout::detect(&rows, sep, columns) {
             Ok(found) => found,
@@ -396,9 +415,9 @@ impl Layout {
     }
 
     /// The layout of the table in `rows`, and the index of its first row.
-    fn detect(rows: &[Row], sep: Separator, columns: Option<&str>) -> Result<(Self, usize)> {
+    fn detect(rows: &[Row], sep: Separator, columns: Option<&str>) -> Result<(Self, usize), Message> {
         if rows.is_empty() {
-            bail!("the file is empty: expected rows of magnetometer readings x, y, z");
+            return Err("the file is empty: expected rows of magnetometer readings x, y, z".into());
         }
         let decimal_comma = sep == Separator::Byte(b';');
         let numeric = |r: &Row| r.fields.iter().filter(|f| parse_number(f, decimal_comma).is_some()).count();
@@ -410,9 +429,7 @@ impl Layout {
                 let w = rows[i].fields.len();
                 numeric(&rows[i]) >= 3 && rows[i..].iter().take(4).all(|r| r.fields.len() == w)
             })
-            .ok_or_else(|| {
-                anyhow::anyhow!("no numeric rows: expected at least one row with three numbers (x, y, z)")
-            })?;
+            .ok_or_else(|| Message::from("no numeric rows: expected at least one row with three numbers (x, y, z)"))?;
         let width = rows[start].fields.len();
         let header =
             (start > 0).then(|| &rows[start - 1]).filter(|h| h.fields.len() == width && numeric(h) < h.fields.len());
@@ -434,17 +451,23 @@ impl Layout {
             Some(spec) => {
                 let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
                 if parts.len() != 3 {
-                    bail!("--columns {spec:?}: expected three column names or numbers separated by commas");
+                    return Err(message![
+                        Setting::Columns,
+                        format!(" {spec:?}: expected three column names or numbers separated by commas")
+                    ]);
                 }
                 let mut out = [0; 3];
                 for (o, p) in out.iter_mut().zip(&parts) {
                     *o = match p.parse::<usize>() {
                         Ok(i) if i < width => i,
-                        Ok(i) => bail!(
-                            "--columns: column {i} does not exist (the table has {width} columns, numbered from 0)"
-                        ),
+                        Ok(i) => {
+                            return Err(message![
+                                Setting::Columns,
+                                format!(": column {i} does not exist (the table has {width} columns, numbered from 0)")
+                            ]);
+                        }
                         Err(_) => names.iter().position(|n| n.eq_ignore_ascii_case(p)).ok_or_else(|| {
-                            anyhow::anyhow!("--columns: no column named {p:?} (columns: {})", names.join(", "))
+                            message![Setting::Columns, format!(": no column named {p:?} (columns: {})", names.join(", "))]
                         })?,
                     };
                 }
@@ -452,15 +475,22 @@ impl Layout {
             }
             None => match header {
                 Some(h) => find_columns(&h.fields)?.ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with --columns",
-                        names.join(", ")
-                    )
+                    message![
+                        format!(
+                            "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with ",
+                            names.join(", ")
+                        ),
+                        Setting::Columns
+                    ]
                 })?,
                 None if width == 3 => [0, 1, 2],
-                None => bail!(
-                    "{width} columns and no header: choose the magnetometer columns with --columns (0-based numbers, e.g. --columns 1,2,3)"
-                ),
+                None => {
+                    return Err(message![
+                        format!("{width} columns and no header: choose the magnetometer columns with "),
+                        Setting::Columns,
+                        " (0-based numbers, e.g. 1,2,3)"
+                    ]);
+                }
             },
         };
         let time = header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_scale(n).map(|s| (i, s))));
@@ -507,7 +537,8 @@ mod tests {
         let text = "a,b,c,d\n1,2,3,4\n5,6,7,8\n";
         assert_eq!(parse(text, Some("1,2,3")).unwrap().samples[0], [2.0, 3.0, 4.0]);
         assert_eq!(parse(text, Some("d,c,b")).unwrap().samples[1], [8.0, 7.0, 6.0]);
-        assert!(parse(text, None).unwrap_err().to_string().contains("--columns"));
+        // No magnetometer names: the error asks for the columns setting, in whatever spelling.
+        assert!(parse(text, None).unwrap_err().settings().any(|s| s == Setting::Columns));
         assert!(parse(text, Some("a,b,q")).unwrap_err().to_string().contains("no column named \"q\""));
     }
 
