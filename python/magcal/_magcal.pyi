@@ -7,7 +7,7 @@ import numpy.typing as npt
 
 __all__ = [
     "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
-    "_moving_average", "_simulate", "_read_log",
+    "_moving_average", "_simulate", "_read_log", "_request_options",
 ]
 
 __version__: str
@@ -131,6 +131,7 @@ def _calibrate(
     units: Optional[str] = None, force: bool = False, validate: bool = False, location: Optional[str] = None,
     date: Optional[str] = None,
 ) -> Calibration: ...
+def _request_options(which: Optional[str] = None) -> List[str]: ...
 def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...
 def _coverage_cells(

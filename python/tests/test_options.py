@@ -107,9 +107,9 @@ def test_window_lengths_agree_at_a_half_sample(cli, tmp_path):
 
 def test_an_option_of_the_other_method_is_an_error(cli, log):
     path, x = log
-    with pytest.raises(ValueError, match="fit applies to method=\"ellipsoid\" only"):
+    with pytest.raises(ValueError, match="fit= applies to method=\"ellipsoid\" only, not to method=\"network\""):
         magcal.calibrate(x, method="network", fit="diagonal")
-    with pytest.raises(ValueError, match="epochs applies to method=\"network\" only"):
+    with pytest.raises(ValueError, match="epochs= applies to method=\"network\" only"):
         magcal.calibrate(x, epochs=3)
     with pytest.raises(ValueError, match="unknown fit: expected one of auto, offset, diagonal, full"):
         magcal.calibrate(x, fit="ful")

@@ -9,7 +9,8 @@ mod report;
 mod signals;
 mod simulate;
 
-use magcal_io::{geomag, log, output};
+use magcal_io::request::{Request, Resolved, Settings};
+use magcal_io::{Setting, log, output};
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -20,9 +21,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
-use magcal_core::{
-    Calibration, Choice, FieldReference, FitChoice, MatrixForm, Method, Options, Refinement, Tolerance, filter,
-};
+use magcal_core::{Calibration, Choice, FieldReference, FitChoice, MatrixForm, Method, Options, Refinement, Tolerance};
 
 #[derive(Parser)]
 #[command(name = "magcal-cli", version, about = "In-situ calibration of three-axis magnetometers: h_c = M (h_r - b)")]
@@ -237,10 +236,22 @@ impl SelectArgs {
     }
 }
 
-/// A setting of the log library as this command line spells it: its name as a flag
-/// (`json_pointers` is `--json-pointers`).
-fn flag(setting: magcal_io::Setting) -> String {
-    format!("--{}", setting.name().replace('_', "-"))
+/// This command line's spelling of the log library's settings: each its name as a flag
+/// (`json_pointers` is `--json-pointers`), the two the command line turns off by their flags
+/// (`--keep-outliers`, `--keep-repeats`).
+pub struct Flags;
+
+impl magcal_io::error::Spelling for Flags {
+    fn setting(&self, setting: Setting) -> String {
+        match setting {
+            Setting::RejectOutliers => "--keep-outliers".to_owned(),
+            Setting::SkipRepeats => "--keep-repeats".to_owned(),
+            s => format!("--{}", s.name().replace('_', "-")),
+        }
+    }
+    fn given(&self, setting: Setting, value: &str) -> String {
+        format!("{} {value}", self.setting(setting))
+    }
 }
 
 fn main() -> ExitCode {
@@ -264,7 +275,7 @@ fn main() -> ExitCode {
             // One line: the context chain, outermost first; the log library's settings as flags.
             let msg: Vec<String> = e
                 .chain()
-                .map(|c| c.downcast_ref::<magcal_io::Error>().map_or_else(|| c.to_string(), |io| io.render(&flag)))
+                .map(|c| c.downcast_ref::<magcal_io::Error>().map_or_else(|| c.to_string(), |io| io.render(&Flags)))
                 .collect();
             let _ = writeln!(std::io::stderr(), "magcal-cli: error: {}", msg.join(": "));
             ExitCode::FAILURE
@@ -272,88 +283,43 @@ fn main() -> ExitCode {
     }
 }
 
-/// The calibration a method finds, with the settings it was found with.
-enum Settings {
-    Geometric(Options),
-    Network(NetworkOptions),
-}
-
 impl FitArgs {
-    /// The core's options for this method: its defaults, with what was given on the command
-    /// line; an option of the other method only is an error.
-    fn settings(&self, window: usize, units: Option<&str>, model: Option<f64>) -> Result<Settings> {
-        let method = self.method.unwrap_or_default();
-        let tolerance = match &self.tolerance {
-            Some(t) => Tolerance::parse(t, units).with_context(|| format!("--tolerance {t}"))?,
-            None => GEOMETRIC.tolerance,
-        };
-        let given = |name: &'static str, set: bool| set.then_some(name);
-        let geometric_only = [
-            given("--fit", self.fit.is_some()),
-            given("--matrix", self.matrix.is_some()),
-            given("--refine", self.refine.is_some()),
-            given("--validate", self.validate),
-        ];
-        let network_only = [
-            given("--targets", self.targets.is_some()),
-            given("--epochs", self.epochs.is_some()),
-            given("--dropout", self.dropout.is_some()),
-            given("--optimizer", self.optimizer.is_some()),
-            given("--seed", self.seed.is_some()),
-            given("--batch-size", self.batch_size.is_some()),
-            given("--learning-rate", self.learning_rate.is_some()),
-            given("--validation", self.validation.is_some()),
-            given("--patience", self.patience.is_some()),
-            given("--rounds", self.rounds.is_some()),
-        ];
-        let (foreign, which) = match method {
-            Method::Ellipsoid => (network_only.iter().flatten().next(), "network"),
-            Method::Network => (geometric_only.iter().flatten().next(), "ellipsoid"),
-            Method::Truth => bail!(
-                "--method truth is the true calibration of a simulated sensor, not a way to find one: expected ellipsoid or network"
-            ),
-        };
-        if let Some(flag) = foreign {
-            bail!("{flag} applies to --method {which} only, not to --method {method}");
+    /// The calibration request these flags make; the log library resolves it
+    /// ([`Request::resolve`]), as it does Python's.
+    fn request(&self) -> Request {
+        Request {
+            method: self.method,
+            fit: self.fit,
+            matrix: self.matrix,
+            refine: self.refine,
+            validate: self.validate,
+            field: self.field,
+            location: self.location.clone(),
+            date: self.date.clone(),
+            tolerance: self.tolerance.clone(),
+            window: self.window,
+            rate: self.rate,
+            min_coverage: self.min_coverage,
+            reject_outliers: self.keep_outliers.then_some(false),
+            skip_repeats: self.keep_repeats.then_some(false),
+            force: self.force,
+            targets: self.targets,
+            epochs: self.epochs,
+            dropout: self.dropout,
+            optimizer: self.optimizer,
+            seed: self.seed,
+            batch_size: self.batch_size,
+            learning_rate: self.learning_rate,
+            validation: self.validation,
+            patience: self.patience,
+            rounds: self.rounds,
         }
-        Ok(match method {
-            Method::Network => {
-                let d = NETWORK;
-                Settings::Network(NetworkOptions {
-                    targets: self.targets.unwrap_or(d.targets),
-                    optimizer: self.optimizer.unwrap_or(d.optimizer),
-                    epochs: self.epochs.unwrap_or(d.epochs),
-                    batch_size: self.batch_size.unwrap_or(d.batch_size),
-                    learning_rate: self.learning_rate.or(d.learning_rate),
-                    dropout_count: self.dropout.unwrap_or(d.dropout_count),
-                    validation: self.validation.unwrap_or(d.validation),
-                    patience: self.patience.unwrap_or(d.patience),
-                    rounds: self.rounds.unwrap_or(d.rounds),
-                    field: model.map(FieldReference::Value).or(self.field).unwrap_or(d.field),
-                    window,
-                    seed: self.seed.unwrap_or(d.seed),
-                    reject_outliers: d.reject_outliers && !self.keep_outliers,
-                    skip_repeats: d.skip_repeats && !self.keep_repeats,
-                    min_coverage: self.min_coverage.or(d.min_coverage),
-                    tolerance,
-                    ..d
-                })
-            }
-            _ => {
-                let d = GEOMETRIC;
-                Settings::Geometric(Options {
-                    fit: self.fit.unwrap_or(d.fit),
-                    matrix: self.matrix.unwrap_or(d.matrix),
-                    field: model.map(FieldReference::Value).or(self.field).unwrap_or(d.field),
-                    window,
-                    skip_repeats: d.skip_repeats && !self.keep_repeats,
-                    min_coverage: self.min_coverage.or(d.min_coverage),
-                    tolerance,
-                    reject_outliers: d.reject_outliers && !self.keep_outliers,
-                    refine: self.refine.unwrap_or(d.refine),
-                })
-            }
-        })
+    }
+
+    /// The request resolved for a log called `name` in `units`, whose sample rate `rate` gives
+    /// when known (asked for only when `--window` needs one and `--rate` does not give it).
+    fn resolve(&self, name: &str, units: Option<&str>, rate: impl FnOnce() -> Option<f64>) -> Result<Resolved> {
+        Ok(self.request().resolve(name, units, rate)?)
     }
 }
 
@@ -362,51 +328,12 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     calibrate_log(&args.fit, &args.log.display().to_string(), &log, args.fit.force)
 }
 
-/// What calibrating a log takes, found from the options and the log's units and rate.
-struct Setup {
-    settings: Settings,
-    /// B from `--location`, in the log's units, and its source.
-    model: Option<(f64, String)>,
-    /// The moving-average window, samples.
-    window: usize,
-}
-
-/// The [`Setup`] for a log with `units` and, when known, a sample rate (asked for only when
-/// `--window` needs one and `--rate` does not give it: a pass over the log's times).
-fn settings_for(args: &FitArgs, name: &str, units: Option<&str>, rate: impl FnOnce() -> Option<f64>) -> Result<Setup> {
-    let window = match args.window {
-        None => 0,
-        Some(seconds) => {
-            let rate = args.rate.or_else(rate).with_context(|| {
-                format!("{name}: --window needs a sample rate: the log has no time column, give --rate HZ")
-            })?;
-            filter::window_samples(seconds, rate)?
-        }
-    };
-    // B from the geomagnetic model, in the log's units.
-    let model = match &args.location {
-        None => None,
-        Some(_) if args.field.is_some() => bail!("--field and --location both give B: expected one of them"),
-        Some(location) => {
-            let m = geomag::total_field(location, args.date.as_deref())?;
-            let tesla = units.and_then(magcal_core::choice::tesla_per).with_context(|| {
-                format!(
-                    "{name}: --location gives B in nT, but the log's units ({}) are not a field unit: give --units",
-                    units.unwrap_or("not declared")
-                )
-            })?;
-            Some((m.nanotesla * 1e-9 / tesla, m.source))
-        }
-    };
-    let settings = args.settings(window, units, model.as_ref().map(|m| m.0))?;
-    Ok(Setup { settings, model, window })
-}
-
 /// Calibrates a log read by `calibrate` or recorded by `live` (`name` for messages): the
 /// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
 /// the tolerance or unknown, unless `force`.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
-    let Setup { settings, model, window } = settings_for(args, name, log.units.as_deref(), || log.rate())?;
+    let Resolved { settings, field_source, window, folds, .. } =
+        args.resolve(name, log.units.as_deref(), || log.rate())?;
     let mut cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),
@@ -414,8 +341,8 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     .with_context(|| format!("{name}: cannot calibrate"))?;
     // The validation can add the refusal that regions held out and missed give.
     let validation = match &settings {
-        Settings::Geometric(o) if args.validate => Some(
-            magcal_core::fit::validate(&log.samples, o, VALIDATION_FOLDS, &mut cal)
+        Settings::Geometric(o) if let Some(folds) = folds => Some(
+            magcal_core::fit::validate(&log.samples, o, folds, &mut cal)
                 .with_context(|| format!("{name}: cannot cross-validate"))?,
         ),
         _ => None,
@@ -456,7 +383,7 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
     doc.warnings.extend(log.salvaged.clone());
     doc.validation = validation;
-    doc.field_source = model.map(|m| m.1);
+    doc.field_source = field_source;
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }
@@ -467,9 +394,6 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     }
     Ok(())
 }
-
-/// Blocks of the cross-validation (`--validate`).
-const VALIDATION_FOLDS: usize = 5;
 
 /// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an
 /// inclination of `inclination` degrees (the horizontal field is B cos I).
@@ -668,5 +592,47 @@ mod generated {
             stale.is_empty(),
             "stale generated files (run MAGCAL_BLESS=1 cargo test -p magcal-cli generated): {stale:?}"
         );
+    }
+}
+
+#[cfg(test)]
+mod options {
+    //! The command line offers every option of a calibration request, and no other calibration
+    //! option: the list is the log library's (`request::OPTIONS`), which Python is checked
+    //! against too (python/tests/test_option_list.py).
+
+    use super::*;
+    use magcal_io::error::Spelling;
+    use std::collections::BTreeSet;
+
+    fn flags(command: &str) -> BTreeSet<String> {
+        let cli = Cli::command();
+        let sub = cli.find_subcommand(command).expect("the command exists");
+        sub.get_arguments().filter_map(|a| a.get_long().map(|l| format!("--{l}"))).collect()
+    }
+
+    #[test]
+    fn calibrate_and_live_take_every_option_of_a_request() {
+        for command in ["calibrate", "live"] {
+            let flags = flags(command);
+            for setting in magcal_io::request::OPTIONS {
+                let flag = Flags.setting(setting);
+                assert!(flags.contains(&flag), "`{command}` has no {flag} for the request's {}", setting.name());
+            }
+        }
+    }
+
+    #[test]
+    fn calibrate_has_no_option_that_the_request_lacks() {
+        let request: BTreeSet<String> = magcal_io::request::OPTIONS.iter().map(|&s| Flags.setting(s)).collect();
+        // Which magnetometer of the log, and where the JSON goes: the reader's and the command's own.
+        let reader =
+            [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage].map(|s| Flags.setting(s));
+        let own = ["--output", "--quiet"].map(String::from);
+        let extra: Vec<String> = flags("calibrate")
+            .into_iter()
+            .filter(|f| !request.contains(f) && !reader.contains(f) && !own.contains(f))
+            .collect();
+        assert!(extra.is_empty(), "calibrate options outside the request (add them to request::OPTIONS): {extra:?}");
     }
 }

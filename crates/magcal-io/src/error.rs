@@ -5,8 +5,9 @@
 
 use std::fmt;
 
-/// A setting of the readers or of the field model, which each front end spells its own way
-/// (`--columns` on the command line, `columns=` in Python).
+/// A setting a user gives (a flag on the command line, a keyword argument in Python): those
+/// of the readers, of the field model, and of a calibration request ([`crate::request`]). Each
+/// front end spells them its own way ([`Spelling`]); [`Setting::name`] is the library's name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum Setting {
@@ -24,11 +25,57 @@ pub enum Setting {
     Location,
     /// The date, for the geomagnetic model.
     Date,
+    /// The calibration method.
+    Method,
+    /// The ellipsoid kind.
+    Fit,
+    /// The form of M.
+    Matrix,
+    /// The maximum-likelihood refinement.
+    Refine,
+    /// Validation in time order and by regions of directions.
+    Validate,
+    /// The reference field B.
+    Field,
+    /// The largest predicted error accepted.
+    Tolerance,
+    /// The moving-average window, seconds.
+    Window,
+    /// The sample rate, Hz.
+    Rate,
+    /// The coverage below which a warning is given.
+    MinCoverage,
+    /// Leaving outliers out of the fit.
+    RejectOutliers,
+    /// Leaving repeated samples out of the fit.
+    SkipRepeats,
+    /// Calibrating in spite of a refusal.
+    Force,
+    /// Network: what it is trained on.
+    Targets,
+    /// Network: epochs per round.
+    Epochs,
+    /// Network: neurons dropped per dropout epoch.
+    Dropout,
+    /// Network: the gradient step rule.
+    Optimizer,
+    /// Network: the seed.
+    Seed,
+    /// Network: samples per gradient step.
+    BatchSize,
+    /// Network: the initial step size.
+    LearningRate,
+    /// Network: the fraction held out for early stopping.
+    Validation,
+    /// Network: epochs without improvement before a round stops.
+    Patience,
+    /// Network: re-projection rounds.
+    Rounds,
 }
 
 impl Setting {
     /// Every setting, in the order above.
-    pub const ALL: [Setting; 7] = [
+    pub const ALL: [Setting; 30] = [
         Setting::Columns,
         Setting::Topic,
         Setting::JsonPointers,
@@ -36,10 +83,33 @@ impl Setting {
         Setting::Salvage,
         Setting::Location,
         Setting::Date,
+        Setting::Method,
+        Setting::Fit,
+        Setting::Matrix,
+        Setting::Refine,
+        Setting::Validate,
+        Setting::Field,
+        Setting::Tolerance,
+        Setting::Window,
+        Setting::Rate,
+        Setting::MinCoverage,
+        Setting::RejectOutliers,
+        Setting::SkipRepeats,
+        Setting::Force,
+        Setting::Targets,
+        Setting::Epochs,
+        Setting::Dropout,
+        Setting::Optimizer,
+        Setting::Seed,
+        Setting::BatchSize,
+        Setting::LearningRate,
+        Setting::Validation,
+        Setting::Patience,
+        Setting::Rounds,
     ];
 
-    /// The library's own name of the setting: `columns`, `topic`, `json_pointers`, `units`,
-    /// `salvage`, `location`, `date`.
+    /// The library's own name of the setting, in snake case: `columns`, `json_pointers`,
+    /// `min_coverage`, `reject_outliers`, …
     pub fn name(self) -> &'static str {
         match self {
             Setting::Columns => "columns",
@@ -49,7 +119,51 @@ impl Setting {
             Setting::Salvage => "salvage",
             Setting::Location => "location",
             Setting::Date => "date",
+            Setting::Method => "method",
+            Setting::Fit => "fit",
+            Setting::Matrix => "matrix",
+            Setting::Refine => "refine",
+            Setting::Validate => "validate",
+            Setting::Field => "field",
+            Setting::Tolerance => "tolerance",
+            Setting::Window => "window",
+            Setting::Rate => "rate",
+            Setting::MinCoverage => "min_coverage",
+            Setting::RejectOutliers => "reject_outliers",
+            Setting::SkipRepeats => "skip_repeats",
+            Setting::Force => "force",
+            Setting::Targets => "targets",
+            Setting::Epochs => "epochs",
+            Setting::Dropout => "dropout",
+            Setting::Optimizer => "optimizer",
+            Setting::Seed => "seed",
+            Setting::BatchSize => "batch_size",
+            Setting::LearningRate => "learning_rate",
+            Setting::Validation => "validation",
+            Setting::Patience => "patience",
+            Setting::Rounds => "rounds",
         }
+    }
+}
+
+/// How a front end spells settings in the words of an error.
+pub trait Spelling {
+    /// A setting named alone: `--columns`, `columns=`.
+    fn setting(&self, setting: Setting) -> String;
+    /// A setting with the value it was given: `--method network`, `method="network"`.
+    fn given(&self, setting: Setting, value: &str) -> String;
+}
+
+/// The library's own spelling: the names (`columns`, `method network`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Names;
+
+impl Spelling for Names {
+    fn setting(&self, setting: Setting) -> String {
+        setting.name().to_owned()
+    }
+    fn given(&self, setting: Setting, value: &str) -> String {
+        format!("{} {value}", setting.name())
     }
 }
 
@@ -60,6 +174,8 @@ pub enum Part {
     Text(String),
     /// A setting, spelled by whoever renders the message.
     Setting(Setting),
+    /// A setting with the value it was given.
+    Given(Setting, String),
 }
 
 impl From<&str> for Part {
@@ -94,12 +210,13 @@ macro_rules! message {
 
 impl Message {
     /// The words, each setting spelled by `spell`.
-    pub fn render(&self, spell: &dyn Fn(Setting) -> String) -> String {
+    pub fn render(&self, spell: &dyn Spelling) -> String {
         self.0
             .iter()
             .map(|p| match p {
                 Part::Text(t) => t.clone(),
-                Part::Setting(s) => spell(*s),
+                Part::Setting(s) => spell.setting(*s),
+                Part::Given(s, v) => spell.given(*s, v),
             })
             .collect()
     }
@@ -107,7 +224,7 @@ impl Message {
     /// The settings named.
     pub fn settings(&self) -> impl Iterator<Item = Setting> + '_ {
         self.0.iter().filter_map(|p| match p {
-            Part::Setting(s) => Some(*s),
+            Part::Setting(s) | Part::Given(s, _) => Some(*s),
             Part::Text(_) => None,
         })
     }
@@ -116,7 +233,7 @@ impl Message {
 impl fmt::Display for Message {
     /// The library's own words: each setting by its [`Setting::name`].
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.render(&|s| s.name().to_owned()))
+        f.write_str(&self.render(&Names))
     }
 }
 
@@ -213,7 +330,7 @@ impl Error {
 
     /// The words of the error, each setting spelled by `spell` (`--columns` for a command line,
     /// `columns=` for Python).
-    pub fn render(&self, spell: &dyn Fn(Setting) -> String) -> String {
+    pub fn render(&self, spell: &dyn Spelling) -> String {
         match self {
             Error::Io { name, access, source } => {
                 let verb = match access {
@@ -242,7 +359,7 @@ impl Error {
 impl fmt::Display for Error {
     /// The library's own words: each setting by its [`Setting::name`].
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.render(&|s| s.name().to_owned()))
+        f.write_str(&self.render(&Names))
     }
 }
 
@@ -254,16 +371,32 @@ impl std::error::Error for Error {}
 mod tests {
     use super::*;
 
+    /// A command line's spelling, as the CLI's.
+    struct Flags;
+    impl Spelling for Flags {
+        fn setting(&self, s: Setting) -> String {
+            format!("--{}", s.name().replace('_', "-"))
+        }
+        fn given(&self, s: Setting, value: &str) -> String {
+            format!("{} {value}", self.setting(s))
+        }
+    }
+
     #[test]
     fn a_message_names_each_setting_in_the_spelling_asked_for() {
         let e = Error::format("log.csv", message!["3 columns and no header: choose them with ", Setting::Columns]);
         assert_eq!(e.to_string(), "log.csv: 3 columns and no header: choose them with columns");
-        let flag = |s: Setting| format!("--{}", s.name().replace('_', "-"));
-        assert_eq!(e.render(&flag), "log.csv: 3 columns and no header: choose them with --columns");
+        assert_eq!(e.render(&Flags), "log.csv: 3 columns and no header: choose them with --columns");
         let pointers =
             Error::Setting { setting: Setting::JsonPointers, message: message![Setting::JsonPointers, " x"] };
-        assert_eq!(pointers.render(&flag), "--json-pointers x");
+        assert_eq!(pointers.render(&Flags), "--json-pointers x");
         assert_eq!(pointers.io_kind(), None);
+        let given = Error::Setting {
+            setting: Setting::Fit,
+            message: message![Setting::Fit, " applies to ", Part::Given(Setting::Method, "ellipsoid".into())],
+        };
+        assert_eq!(given.render(&Flags), "--fit applies to --method ellipsoid");
+        assert_eq!(given.to_string(), "fit applies to method ellipsoid");
     }
 
     #[test]
@@ -273,5 +406,11 @@ mod tests {
         assert!(e.to_string().starts_with("cannot read missing.csv: "), "{e}");
         // The system's error is in the message once, not again as a source.
         assert!(std::error::Error::source(&e).is_none());
+    }
+
+    #[test]
+    fn every_setting_has_its_own_name() {
+        let names: std::collections::BTreeSet<&str> = Setting::ALL.iter().map(|s| s.name()).collect();
+        assert_eq!(names.len(), Setting::ALL.len());
     }
 }

@@ -5,6 +5,7 @@
 //!   the MCAP writer of calibrated logs;
 //! - [`output`]: output files that appear whole or not at all, and never replace an input;
 //! - [`geomag`]: B at a place and date from the World Magnetic Model;
+//! - [`request`]: a calibration request resolved once for every front end;
 //! - [`error`]: what can go wrong, typed, with the settings named for each front end to spell.
 //!
 //! Portable: the Unix-only parts (file identity by device and inode) have a fallback elsewhere;
@@ -14,5 +15,6 @@ pub mod error;
 pub mod geomag;
 pub mod log;
 pub mod output;
+pub mod request;
 
 pub use error::{Error, Result, Setting};

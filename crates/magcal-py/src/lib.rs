@@ -9,12 +9,14 @@
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::live::LiveCalibrator;
 use magcal_core::metrics::COVERAGE_CELLS;
-use magcal_core::network::{self, NetworkOptions};
+use magcal_core::network;
 use magcal_core::simulation::{self, Scenario};
 use magcal_core::{
     Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    Tolerance, filter,
+    filter,
 };
+use magcal_io::Setting;
+use magcal_io::request::{self, Request, Settings};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
@@ -42,20 +44,12 @@ fn core_err(e: magcal_core::Error) -> PyErr {
     CalibrationError::new_err(e.to_string())
 }
 
-/// A setting of the log library as this package spells it: its keyword argument.
-fn keyword(setting: magcal_io::Setting) -> String {
-    match setting {
-        magcal_io::Setting::Salvage => "salvage=True".to_owned(),
-        s => format!("{}=", s.name()),
-    }
-}
-
 /// A log library error as the exception a Python user expects: `FileNotFoundError`,
 /// `PermissionError`, `IsADirectoryError` or another `OSError` for a file that cannot be read or
 /// written; `ValueError` for a setting's value; `LogError` (a `CalibrationError`, so a
 /// `ValueError`) for a file that is not a usable log. The words name keyword arguments.
 fn log_err(e: magcal_io::Error) -> PyErr {
-    let message = e.render(&keyword);
+    let message = e.render(&Keywords);
     match (e.io_kind(), &e) {
         (Some(std::io::ErrorKind::NotFound), _) => PyFileNotFoundError::new_err(message),
         (Some(std::io::ErrorKind::PermissionDenied), _) => PyPermissionError::new_err(message),
@@ -90,12 +84,16 @@ fn json_value<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<
 }
 
 /// A tolerance from Python: a number (the samples' units) or a string as the CLI takes it.
-fn tolerance(value: &Bound<'_, PyAny>, units: Option<&str>) -> PyResult<Tolerance> {
+/// `tolerance`: a number in the samples' units, or a string with a unit or a percentage, as
+/// the request takes it (text; a number written to read back as itself).
+fn tolerance_text(value: &Bound<'_, PyAny>) -> PyResult<String> {
     if let Ok(text) = value.extract::<String>() {
-        return Tolerance::parse(&text, units).map_err(|e| PyValueError::new_err(e.to_string()));
+        return Ok(text);
     }
-    let t: f64 = value.extract()?;
-    Tolerance::parse(&format!("{t:e}"), None).map_err(|e| PyValueError::new_err(e.to_string()))
+    let t: f64 = value
+        .extract()
+        .map_err(|_| PyTypeError::new_err("tolerance: expected a number or a string such as \"0.5%\""))?;
+    Ok(format!("{t:e}"))
 }
 
 fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict>> {
@@ -315,110 +313,80 @@ fn refinement(value: &Bound<'_, PyAny>) -> PyResult<Refinement> {
     }
 }
 
-/// One value for an option both methods share.
-fn shared<T: Copy>(value: T) -> (T, T) {
-    (value, value)
+/// This package's spelling of the log library's settings: keyword arguments (`columns=`,
+/// `method="network"`, `salvage=True`).
+struct Keywords;
+
+impl magcal_io::error::Spelling for Keywords {
+    fn setting(&self, setting: Setting) -> String {
+        match setting {
+            Setting::Salvage | Setting::Force | Setting::Validate => format!("{}=True", setting.name()),
+            s => format!("{}=", s.name()),
+        }
+    }
+    fn given(&self, setting: Setting, value: &str) -> String {
+        format!("{}={value:?}", setting.name())
+    }
 }
 
-/// The options of the geometric method only, and of the network only (the rest are shared).
-const GEOMETRIC_ONLY: &[&str] = &["fit", "matrix", "refine"];
-const NETWORK_ONLY: &[&str] = &[
-    "epochs",
-    "seed",
-    "targets",
-    "dropout",
-    "optimizer",
-    "batch_size",
-    "learning_rate",
-    "validation",
-    "patience",
-    "rounds",
-];
-const SHARED: &[&str] = &["field", "window", "rate", "min_coverage", "tolerance", "skip_repeats", "reject_outliers"];
-
-/// The core's options for `method`: its defaults, with the keyword arguments given (named as the
-/// CLI's flags); an option of the other method only is an error, as on the command line.
-fn settings(
-    method: Method,
+/// The calibration request of `calibrate`'s and `LiveCalibrator`'s keyword arguments, the
+/// options among them in `options` (by their names, [`request::OPTIONS`]); the log library
+/// resolves it, as it does the command line's.
+fn request(
+    method: Option<Method>,
     options: Option<&Bound<'_, PyDict>>,
-    units: Option<&str>,
-) -> PyResult<(Options, NetworkOptions)> {
-    let (mut geo, mut net) = (Options::DEFAULT, NetworkOptions::DEFAULT);
-    let (mut window, mut rate) = (None, None);
+    force: bool,
+    validate: bool,
+    location: Option<String>,
+    date: Option<String>,
+) -> PyResult<Request> {
+    let mut r = Request { method, force, validate, location, date, ..Request::default() };
     for (key, value) in options.into_iter().flat_map(|d| d.iter()) {
         let key: String = key.extract()?;
-        let foreign = match method {
-            Method::Network => GEOMETRIC_ONLY.contains(&key.as_str()).then_some("ellipsoid"),
-            _ => NETWORK_ONLY.contains(&key.as_str()).then_some("network"),
-        };
-        if let Some(other) = foreign {
-            return Err(PyValueError::new_err(format!(
-                "{key} applies to method={other:?} only, not to method={:?}",
-                method.name()
-            )));
-        }
         match key.as_str() {
-            "fit" => geo.fit = parse("fit", &value)?,
-            "matrix" => geo.matrix = parse("matrix", &value)?,
-            "refine" => geo.refine = refinement(&value)?,
-            "field" => (geo.field, net.field) = shared(field_reference(&value)?),
-            "window" => window = Some(value.extract::<f64>()?),
-            "rate" => rate = Some(value.extract::<f64>()?),
-            "min_coverage" => (geo.min_coverage, net.min_coverage) = shared(Some(value.extract()?)),
-            "tolerance" => (geo.tolerance, net.tolerance) = shared(tolerance(&value, units)?),
-            "skip_repeats" => (geo.skip_repeats, net.skip_repeats) = shared(value.extract()?),
-            "reject_outliers" => (geo.reject_outliers, net.reject_outliers) = shared(value.extract()?),
-            "epochs" => net.epochs = value.extract()?,
-            "seed" => net.seed = value.extract()?,
-            "targets" => net.targets = parse("targets", &value)?,
-            "dropout" => net.dropout_count = value.extract()?,
-            "optimizer" => net.optimizer = parse("optimizer", &value)?,
-            "batch_size" => net.batch_size = value.extract()?,
-            "learning_rate" => net.learning_rate = Some(value.extract()?),
-            "validation" => net.validation = value.extract()?,
-            "patience" => net.patience = value.extract()?,
-            "rounds" => net.rounds = value.extract()?,
+            "fit" => r.fit = Some(parse("fit", &value)?),
+            "matrix" => r.matrix = Some(parse("matrix", &value)?),
+            "refine" => r.refine = Some(refinement(&value)?),
+            "field" => r.field = Some(field_reference(&value)?),
+            "window" => r.window = Some(value.extract()?),
+            "rate" => r.rate = Some(value.extract()?),
+            "min_coverage" => r.min_coverage = Some(value.extract()?),
+            "tolerance" => r.tolerance = Some(tolerance_text(&value)?),
+            "skip_repeats" => r.skip_repeats = Some(value.extract()?),
+            "reject_outliers" => r.reject_outliers = Some(value.extract()?),
+            "epochs" => r.epochs = Some(value.extract()?),
+            "seed" => r.seed = Some(value.extract()?),
+            "targets" => r.targets = Some(parse("targets", &value)?),
+            "dropout" => r.dropout = Some(value.extract()?),
+            "optimizer" => r.optimizer = Some(parse("optimizer", &value)?),
+            "batch_size" => r.batch_size = Some(value.extract()?),
+            "learning_rate" => r.learning_rate = Some(value.extract()?),
+            "validation" => r.validation = Some(value.extract()?),
+            "patience" => r.patience = Some(value.extract()?),
+            "rounds" => r.rounds = Some(value.extract()?),
             other => {
-                let known = [GEOMETRIC_ONLY, NETWORK_ONLY, SHARED].concat().join(", ");
+                let known: Vec<&str> = request::OPTIONS.iter().map(|s| s.name()).collect();
                 return Err(PyTypeError::new_err(format!(
-                    "calibrate() got an unknown option {other:?}; known: {known}"
+                    "calibrate() got an unknown option {other:?}; known: {}",
+                    known.join(", ")
                 )));
             }
         }
     }
-    if let Some(seconds) = window {
-        let rate = rate.ok_or_else(|| PyValueError::new_err("window (seconds) needs rate (Hz)"))?;
-        let samples = filter::window_samples(seconds, rate).map_err(core_err)?;
-        (geo.window, net.window) = (samples, samples);
-    }
-    Ok((geo, net))
+    Ok(r)
 }
 
-/// B from the World Magnetic Model at `location` on `date`, in `units`, and its source, as the
-/// CLI's --location; `None` without a location.
-fn model_field(
-    options: Option<&Bound<'_, PyDict>>,
-    units: Option<&str>,
-    location: Option<String>,
-    date: Option<String>,
-) -> PyResult<Option<(f64, String)>> {
-    match location {
-        None if date.is_some() => Err(PyValueError::new_err("date= is the date for location=: give location= too")),
-        None => Ok(None),
-        Some(_) if options.is_some_and(|o| o.contains("field").unwrap_or(false)) => {
-            Err(PyValueError::new_err("field= and location= both give B: expected one of them"))
-        }
-        Some(location) => {
-            let m = magcal_io::geomag::total_field(&location, date.as_deref()).map_err(log_err)?;
-            let tesla = units.and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "location= gives B in nT, but the samples' units ({}) are not a field unit: give units=",
-                    units.unwrap_or("not given")
-                ))
-            })?;
-            Ok(Some((m.nanotesla * 1e-9 / tesla, m.source)))
-        }
-    }
+/// The library's name of every option of a calibration request (`request::OPTIONS`), or of
+/// the network's only with `which="network"`: what the tests check the signatures against.
+#[pyfunction]
+#[pyo3(signature = (which=None))]
+fn _request_options(which: Option<&str>) -> PyResult<Vec<&'static str>> {
+    let list: &[Setting] = match which {
+        None => &request::OPTIONS,
+        Some("network") => &request::NETWORK_OPTIONS,
+        Some(other) => return Err(PyValueError::new_err(format!("which={other:?}: expected None or \"network\""))),
+    };
+    Ok(list.iter().map(|s| s.name()).collect())
 }
 
 /// The geometric or network calibration of an (N, 3) float64 array (see `magcal.calibrate`).
@@ -436,43 +404,29 @@ fn _calibrate(
     location: Option<String>,
     date: Option<String>,
 ) -> PyResult<PyCalibration> {
-    let method = match method {
-        Some(m) => parse::<Method>("method", m)?,
-        None => Method::default(),
-    };
-    let (mut geo, mut net) = settings(method, options, units.as_deref())?;
-    let field_source = match model_field(options, units.as_deref(), location, date)? {
-        Some((field, source)) => {
-            (geo.field, net.field) = shared(FieldReference::Value(field));
-            Some(source)
-        }
-        None => None,
-    };
+    let method = method.map(|m| parse::<Method>("method", m)).transpose()?;
+    let resolved = request(method, options, force, validate, location, date)?
+        .resolve("the samples", units.as_deref(), || None)
+        .map_err(log_err)?;
     let flat = copied(samples)?;
     let samples = flat.as_chunks::<3>().0;
-    let mut cal = match method {
-        Method::Ellipsoid => py.detach(|| magcal_core::calibrate(samples, &geo)).map_err(core_err)?,
-        Method::Network => py.detach(|| network::calibrate(samples, &net, &mut |_| {})).map_err(core_err)?,
-        Method::Truth => {
-            return Err(PyValueError::new_err(
-                "method=\"truth\" is the true calibration of a simulated sensor: expected \"ellipsoid\" or \"network\"",
-            ));
-        }
+    let mut cal = match &resolved.settings {
+        Settings::Geometric(geo) => py.detach(|| magcal_core::calibrate(samples, geo)).map_err(core_err)?,
+        Settings::Network(net) => py.detach(|| network::calibrate(samples, net, &mut |_| {})).map_err(core_err)?,
     };
-    if validate && method == Method::Network {
-        return Err(PyValueError::new_err("validate applies to method=\"ellipsoid\" only, not to method=\"network\""));
-    }
     // The validation can add the refusal that regions held out and missed give.
-    let validation = match validate {
-        true => Some(py.detach(|| magcal_core::fit::validate(samples, &geo, 5, &mut cal)).map_err(core_err)?),
-        false => None,
+    let validation = match (&resolved.settings, resolved.folds) {
+        (Settings::Geometric(geo), Some(folds)) => {
+            Some(py.detach(|| magcal_core::fit::validate(samples, geo, folds, &mut cal)).map_err(core_err)?)
+        }
+        _ => None,
     };
-    refuse_unless(&cal, force)?;
+    refuse_unless(&cal, resolved.force)?;
     let mut doc = CalibrationDocument::new(&cal, units);
-    doc.field_source = field_source;
+    doc.field_source = resolved.field_source;
     doc.validation = validation;
-    if method == Method::Network {
-        doc.network = Some(NetworkSettings::new(&net));
+    if let Settings::Network(net) = &resolved.settings {
+        doc.network = Some(NetworkSettings::new(net));
     }
     Ok(PyCalibration { cal, doc })
 }
@@ -519,14 +473,13 @@ impl PyLiveCalibrator {
         location: Option<String>,
         date: Option<String>,
     ) -> PyResult<Self> {
-        let (mut geo, _) = settings(Method::Ellipsoid, options, units.as_deref())?;
-        let field_source = match model_field(options, units.as_deref(), location, date)? {
-            Some((field, source)) => {
-                geo.field = FieldReference::Value(field);
-                Some(source)
-            }
-            None => None,
+        let resolved = request(None, options, false, false, location, date)?
+            .resolve("the samples", units.as_deref(), || None)
+            .map_err(log_err)?;
+        let Settings::Geometric(geo) = resolved.settings else {
+            return Err(PyValueError::new_err("a live session fits the ellipsoid: expected no network option"));
         };
+        let field_source = resolved.field_source;
         Ok(Self { session: LiveCalibrator::new(geo).map_err(core_err)?, units, field_source })
     }
 
@@ -783,6 +736,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCalibration>()?;
     m.add_class::<PyLiveCalibrator>()?;
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;
+    m.add_function(wrap_pyfunction!(_request_options, m)?)?;
     m.add_function(wrap_pyfunction!(_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage_cells, m)?)?;

@@ -257,7 +257,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     };
     let why = match ending {
         Ending::Failed(e) if n == 0 => return Err(e.into()),
-        Ending::Failed(e) => bail!("{}; {n} readings read before{recorded}", e.render(&crate::flag)),
+        Ending::Failed(e) => bail!("{}; {n} readings read before{recorded}", e.render(&crate::Flags)),
         Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
@@ -385,7 +385,7 @@ fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Re
         ),
         (own, declared) => declared.clone().or(own.clone()),
     };
-    let setup = crate::settings_for(&args.fit, name, units.as_deref(), || None)?;
+    let setup = args.fit.resolve(name, units.as_deref(), || None)?;
     // The network is trained once, at the end; the stop is judged by the ellipsoid fit.
     let options = match setup.settings {
         Settings::Geometric(o) => o,
