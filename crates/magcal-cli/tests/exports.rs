@@ -111,11 +111,9 @@ fn param(text: &str, name: &str) -> f64 {
 }
 
 #[test]
+#[ignore = "needs a C compiler (cc): scripts/test runs it where cc is found"]
 fn the_c_header_compiles_and_gives_m_times_h_minus_b() {
-    let Ok(cc) = Command::new("cc").arg("--version").output() else {
-        eprintln!("no C compiler (cc) here: the C header is checked by text only");
-        return;
-    };
+    let cc = Command::new("cc").arg("--version").output().expect("a C compiler (cc) on the PATH");
     assert!(cc.status.success());
     let (cal, m, b, field) = calibration();
     let cases = readings(&m, &b, field);

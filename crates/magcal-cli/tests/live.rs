@@ -80,13 +80,10 @@ fn rows(csv: &Path) -> usize {
     std::fs::read_to_string(csv).unwrap().lines().count() - 1
 }
 
-/// Whether `tool` can be run; says so when it cannot.
-fn have(tool: &str) -> bool {
-    let ok = Command::new(tool).arg("-V").output().is_ok();
-    if !ok {
-        eprintln!("skipped: {tool} is not installed (scripts/test installs it from Debian's packages when it can)");
-    }
-    ok
+/// Fails, naming it, when `tool` cannot be run: the tests that need one are ignored by default
+/// and run by scripts/test only where the tool is found.
+fn need(tool: &str) {
+    assert!(Command::new(tool).arg("-V").output().is_ok(), "{tool} is not installed: this test needs it");
 }
 
 #[test]
@@ -159,10 +156,9 @@ fn a_stream_that_ends_first_is_calibrated_or_refused_as_calibrate_would() {
 }
 
 #[test]
+#[ignore = "needs socat: scripts/test runs it where socat is found"]
 fn a_serial_port_read_through_socat_and_its_vanishing() {
-    if !have("socat") {
-        return;
-    }
+    need("socat");
     let dir = scratch("serial");
     std::fs::create_dir_all(&dir).unwrap();
     let (port, board) = (dir.join("ttyACM0"), dir.join("board"));
@@ -293,10 +289,9 @@ fn screen(session: &str) -> String {
 }
 
 #[test]
+#[ignore = "needs tmux: scripts/test runs it where tmux is found"]
 fn the_terminal_view_at_80_by_24_in_tmux() {
-    if !have("tmux") {
-        return;
-    }
+    need("tmux");
     let (header, lines) = tumbling("tmux", 60, 8);
     let dir = scratch("tmux");
     std::fs::create_dir_all(&dir).unwrap();

@@ -1,6 +1,6 @@
-//! The report of a refused log, opened in a browser: the refusal at the top, the coverage map,
-//! the predicted-error map and the 3-D view, the page's script run without errors (headless
-//! Chromium, when installed; scripts/test installs it where it can).
+//! The report of a refused log: the refusal at the top, the coverage map, the predicted-error
+//! map and the 3-D view; then opened in headless Chromium, the page's script run without errors
+//! (a test ignored by default, run by scripts/test where Chromium is found).
 
 mod common;
 
@@ -13,12 +13,12 @@ fn chromium() -> Option<&'static str> {
         .find(|b| Command::new(b).arg("--version").output().is_ok_and(|o| o.status.success()))
 }
 
-#[test]
-fn the_report_of_a_refused_log_opens_in_a_browser_with_its_maps_and_3d_view() {
-    // x-io's Fusion log covers about a sixth of the sphere: no full fit there can be trusted, and
-    // the sphere that fits it as well is an assumption the samples cannot check.
+/// The report of x-io's Fusion log, written to `name` in the scratch folder. The log covers
+/// about a sixth of the sphere: no full fit there can be trusted, and the sphere that fits it
+/// as well is an assumption the samples cannot check.
+fn refused_report(name: &str) -> std::path::PathBuf {
     let log = repo().join("tests/data/real/xio-fusion/sensor_data.csv");
-    let out = scratch("refused.html");
+    let out = scratch(name);
     let r = run(&["report", log.to_str().unwrap(), "--columns", "7,8,9", "-o", out.to_str().unwrap(), "-q"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let html = std::fs::read_to_string(&out).unwrap();
@@ -30,11 +30,19 @@ fn the_report_of_a_refused_log_opens_in_a_browser_with_its_maps_and_3d_view() {
     }
     assert!(html.contains("(µT)") && !html.contains("e-17"), "SI-prefixed axes");
     assert!(!html.contains("src=\"http") && !html.contains("<script src"), "self-contained");
+    out
+}
 
-    let Some(browser) = chromium() else {
-        eprintln!("skipped the browser check: no chromium (apt-get install chromium)");
-        return;
-    };
+#[test]
+fn the_report_of_a_refused_log_has_its_refusal_maps_and_3d_view() {
+    refused_report("refused.html");
+}
+
+#[test]
+#[ignore = "needs Chromium: scripts/test runs it where chromium is found"]
+fn the_report_opens_in_a_browser_and_draws_its_3d_view() {
+    let out = refused_report("refused-browser.html");
+    let browser = chromium().expect("chromium, chromium-browser or google-chrome on the PATH");
     let headless = |extra: &[&str]| {
         Command::new(browser)
             .args(["--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1300,4300"])
