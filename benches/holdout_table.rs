@@ -1,6 +1,6 @@
 //! The real-log hold-out study (tests/lib.rs `holdout`): every whole-sphere real log cut into
 //! caps, each calibrated alone and judged against the whole log's calibration. Prints the
-//! summary per log, per cap size and overall (the README's table), and one row per cap with
+//! summary per log, per cap size and overall (docs/trust.md's table), and one row per cap with
 //! `--caps`.
 //!
 //! `cargo run --release -p magcal-bench --bin holdout-table [-- --caps]`

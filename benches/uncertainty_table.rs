@@ -1,7 +1,7 @@
 //! The trust study: predicted against true RMS error of |h_c| over the whole sphere on simulated
 //! calibrations (three sensor kinds, coverage 10–100 %, 200–50,000 samples, white and correlated
 //! noise), with the automatic fit kind against each fixed kind. Prints one row per case with
-//! `--cases`, and the summary table (the README's).
+//! `--cases`, and the summary table (docs/trust.md's).
 //!
 //! `cargo run --release -p magcal-bench --bin uncertainty-table [-- --seeds N] [--cases]`
 

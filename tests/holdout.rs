@@ -2,7 +2,7 @@
 //! real log cut into caps of 60, 40, 26 and 15 % of the sphere, each calibrated alone with the
 //! defaults and judged against the whole log's calibration. `cargo run --release -p magcal-bench
 //! --bin holdout-table` prints the same study with the validation of each cap and the whole-log
-//! verdicts (the README's tables).
+//! verdicts (docs/trust.md's tables).
 
 use magcal_testsuite::holdout::{self, HEADER};
 use magcal_testsuite::real;

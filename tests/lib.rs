@@ -142,6 +142,11 @@ pub mod real {
 #[cfg(doctest)]
 pub struct ReadmeSnippets;
 
+/// The Rust snippets of docs/rust.md, likewise.
+#[doc = include_str!("../docs/rust.md")]
+#[cfg(doctest)]
+pub struct RustPageSnippets;
+
 /// The trust study: simulated calibrations whose predicted error over the whole sphere is
 /// compared with the true one (tests/uncertainty.rs and `cargo run -p magcal-bench --bin
 /// uncertainty-table`).
@@ -185,7 +190,7 @@ pub mod trust {
         /// Every kind.
         pub const ALL: [Kind; 5] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron, Kind::RealMems];
         /// The kinds whose figures tests/uncertainty.rs holds: the prediction does not yet hold
-        /// on [`Kind::RealMems`] (the README's table says by how much).
+        /// on [`Kind::RealMems`] (docs/trust.md's table says by how much).
         pub const HELD: [Kind; 4] = [Kind::Fluxgate, Kind::RawFluxgate, Kind::Mems, Kind::HardIron];
 
         /// The field magnitude in the sensor's units.

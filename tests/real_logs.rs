@@ -25,7 +25,7 @@ fn calibrate_files_reach_the_reference_cv() {
         // The reference is rounded to 0.01 %: allow that rounding on top of the 2 %. A log whose
         // rests were thinned (the balance of directions) is fitted without them, so its cv over
         // every sample, rests included, is not the least-squares one the reference is: the
-        // README's table says by how much.
+        // table in docs/trust.md says by how much.
         if q.thinned == 0 {
             assert!(cv <= cv_ref * 1.02 + 0.00005, "{}: cv {cv} against {cv_ref}", log.file);
         }

@@ -1,12 +1,15 @@
-"""The README's Python example runs as written."""
+"""The Python examples of the README and of docs/python.md run as written."""
 
 import re
 
+import pytest
 
-def test_readme_python_example(root, monkeypatch):
-    text = (root / "README.md").read_text()
+
+@pytest.mark.parametrize("page", ["README.md", "docs/python.md"])
+def test_the_python_examples_run(root, monkeypatch, page):
+    text = (root / page).read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert blocks, "the README has a Python example"
+    assert blocks, f"{page} has a Python example"
     monkeypatch.chdir(root)
     for block in blocks:
-        exec(compile(block, "README.md", "exec"), {})
+        exec(compile(block, page, "exec"), {})

@@ -65,7 +65,7 @@ fn log_err(e: magcal_io::Error) -> PyErr {
 /// another thread may resize the array: numpy's `resize(refcheck=False)` frees its buffer under
 /// any reader, a buffer export included, so only a copy is safe (and the copy registers no
 /// borrow, which rust-numpy would fail to release once the buffer moved). It costs one pass over
-/// the samples (see the README's Python figures).
+/// the samples (see docs/performance.md).
 fn copied(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<f64>> {
     let shape = samples.shape();
     if shape[1] != 3 {
