@@ -4,6 +4,8 @@ CLI's definition is checked against too (crates/magcal-cli/src/main.rs, `mod opt
 
 import inspect
 
+import pytest
+
 import magcal
 from magcal import _magcal
 
@@ -21,3 +23,25 @@ def test_the_live_calibrator_takes_every_option_of_an_ellipsoid_session():
     every, network = set(_magcal._request_options()), set(_magcal._request_options("network"))
     assert keywords(magcal.LiveCalibrator.__init__) == every - network - {"method", "validate", "force"}
     assert "force" in keywords(magcal.LiveCalibrator.calibration)
+
+
+def test_no_message_names_a_command_line_flag(tmp_path):
+    """The package's errors name its keyword arguments, never the CLI's flags."""
+    x = magcal.simulate(coverage=1.0, samples=2000, seed=3).samples
+    (tmp_path / "four.csv").write_text("a,b,c,d\n1,2,3,4\n5,6,7,8\n9,1,2,3\n")
+    (tmp_path / "cut.csv").write_text("x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2")
+    calls = [
+        (lambda: magcal.read_log(tmp_path / "four.csv"), "columns="),
+        (lambda: magcal.read_log(tmp_path / "cut.csv"), "salvage=True"),
+        (lambda: magcal.calibrate(x, method="network", fit="full"), "fit="),
+        (lambda: magcal.calibrate(x, window=0.1), "rate="),
+        (lambda: magcal.calibrate(x, location="somewhere"), "location="),
+        (lambda: magcal.calibrate(x, tolerance="lots"), "tolerance="),
+        (lambda: magcal.calibrate(x, date="2026-01-01"), "date="),
+        (lambda: magcal.LiveCalibrator(location="91,0", units="nT"), "location="),
+    ]
+    for call, keyword in calls:
+        with pytest.raises(ValueError) as error:
+            call()
+        message = str(error.value)
+        assert keyword in message and "--" not in message, message

@@ -116,154 +116,215 @@ pub fn run(args: &ExportArgs) -> Result<()> {
 
 fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str, target: Target) -> Result<String> {
     let units = doc.units.as_deref();
-    let (m, b, field) = (&cal.matrix, cal.offset, cal.field);
-    let u = units.unwrap_or("the log's units");
-    let convention =
-        "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
+    let e = Export { m: &cal.matrix, b: cal.offset, field: cal.field, u: units.unwrap_or("the log's units"), source };
     Ok(match form {
-        Form::CHeader => format!(
+        Form::CHeader => e.c_header(),
+        Form::Rust => e.rust(),
+        // The document as read (figures, warnings and settings kept), checked, in the one layout.
+        Form::Json => doc.to_json()?,
+        Form::Ardupilot => e.ardupilot(&Firmware::of(&e, units)?, target),
+        Form::Px4 => e.px4(&Firmware::of(&e, units)?, target),
+        Form::Matlab => e.matlab(),
+    })
+}
+
+/// What an export is made of: the calibration and where it came from.
+struct Export<'a> {
+    m: &'a [[f64; 3]; 3],
+    b: [f64; 3],
+    field: f64,
+    /// The units, in words.
+    u: &'a str,
+    source: &'a str,
+}
+
+/// The convention every export states.
+const CONVENTION: &str =
+    "h_c = M (h_r - b): subtract the offset b from the raw column vector, then multiply by M (row-major)";
+
+/// What ArduPilot's and PX4's parameters share: M as a symmetric matrix of determinant 1 and
+/// its scale, the offset in gauss, and whether the vectors are M's.
+struct Firmware {
+    /// Gauss per unit of the log.
+    k: f64,
+    /// The symmetric form of M over `det`.
+    n: [[f64; 3]; 3],
+    /// det(M)^(1/3).
+    det: f64,
+    /// The offset in milligauss.
+    scaled: [f64; 3],
+    /// What these parameters give against magcal's M, in words.
+    frame: &'static str,
+}
+
+impl Firmware {
+    fn of(e: &Export<'_>, units: Option<&str>) -> Result<Self> {
+        let (m, b, source) = (e.m, e.b, e.source);
+
+        let Some(k) = to_gauss(units) else {
+            match units {
+                None => bail!(
+                    "{source}: the calibration has no units (its log did not say them), so it cannot be converted to \
+                     gauss for the firmware: calibrate again with --units (T, uT, nT, G or mG) or from a log whose header names them"
+                ),
+                Some(u) => bail!(
+                    "{source}: units {u:?} cannot be converted to gauss for the firmware: expected a field unit \
+                     (T, uT, nT, G or mG); counts need the sensor's scale first"
+                ),
+            }
+        };
+        let s = symmetric(m);
+        // The firmware's symmetric S is M itself when M is symmetric (the default form):
+        // then the vectors are the same, else only the magnitudes (the frames differ by a rotation).
+        let same_frame =
+            (0..3).all(|i| (0..3).all(|j| (s[i][j] - m[i][j]).abs() <= 1e-12 * s[i][i].abs().max(s[j][j].abs())));
+        let frame = if same_frame {
+            "M is symmetric, so these parameters give the same vectors"
+        } else {
+            "M is not symmetric (--matrix cholesky, or the network): these parameters give the same magnitudes, \
+             but vectors turned by a rotation of the frame; calibrate with --matrix symmetric for the same vectors"
+        };
+        // The parameters take a matrix near identity: move its scale into COMPASS_SCALE (ArduPilot)
+        // or leave the sensor's average gain (PX4 has no scale), |det| = 1.
+        let det = Matrix3::from_fn(|i, j| s[i][j]).determinant().cbrt();
+        let n: [[f64; 3]; 3] = s.map(|r| r.map(|v| v / det));
+        let scaled = b.map(|v| v * k * 1000.0);
+        if !(det.is_finite() && det != 0.0 && n.iter().flatten().chain(&scaled).all(|v| v.is_finite())) {
+            bail!(
+                "{source}: the firmware parameters of this calibration are not finite numbers (det(M)^(1/3) = {det:e}): \
+                 expected a calibration whose matrix and offset the firmware can hold"
+            );
+        }
+        Ok(Self { k, n, det, scaled, frame })
+    }
+}
+
+impl Export<'_> {
+    fn c_header(&self) -> String {
+        let (m, b, field, u, source, convention) = (self.m, self.b, self.field, self.u, self.source, CONVENTION);
+        format!(
             "/* magcal calibration from {source}.\n * {convention}.\n * Offset and field in {u}; |h_c| = MAGCAL_FIELD in every orientation. */\n\
-             #ifndef MAGCAL_CALIBRATION_H\n#define MAGCAL_CALIBRATION_H\n\n\
-             static const double MAGCAL_MATRIX[3][3] = {{\n    {}\n}};\n\
-             static const double MAGCAL_OFFSET[3] = {{{}}};\n\
-             static const double MAGCAL_FIELD = {};\n\n\
-             /* out = M (raw - b) */\n\
-             static inline void magcal_apply(const double raw[3], double out[3]) {{\n\
-             \x20   const double y[3] = {{raw[0] - MAGCAL_OFFSET[0], raw[1] - MAGCAL_OFFSET[1], raw[2] - MAGCAL_OFFSET[2]}};\n\
-             \x20   for (int i = 0; i < 3; i++) {{\n\
-             \x20       out[i] = MAGCAL_MATRIX[i][0] * y[0] + MAGCAL_MATRIX[i][1] * y[1] + MAGCAL_MATRIX[i][2] * y[2];\n\
-             \x20   }}\n}}\n\n#endif\n",
+         #ifndef MAGCAL_CALIBRATION_H\n#define MAGCAL_CALIBRATION_H\n\n\
+         static const double MAGCAL_MATRIX[3][3] = {{\n    {}\n}};\n\
+         static const double MAGCAL_OFFSET[3] = {{{}}};\n\
+         static const double MAGCAL_FIELD = {};\n\n\
+         /* out = M (raw - b) */\n\
+         static inline void magcal_apply(const double raw[3], double out[3]) {{\n\
+         \x20   const double y[3] = {{raw[0] - MAGCAL_OFFSET[0], raw[1] - MAGCAL_OFFSET[1], raw[2] - MAGCAL_OFFSET[2]}};\n\
+         \x20   for (int i = 0; i < 3; i++) {{\n\
+         \x20       out[i] = MAGCAL_MATRIX[i][0] * y[0] + MAGCAL_MATRIX[i][1] * y[1] + MAGCAL_MATRIX[i][2] * y[2];\n\
+         \x20   }}\n}}\n\n#endif\n",
             rows(m, "{", "}", ",\n    "),
             b.map(fmt).join(", "),
             fmt(field)
-        ),
-        Form::Rust => format!(
+        )
+    }
+
+    fn rust(&self) -> String {
+        let (m, b, field, u, source, convention) = (self.m, self.b, self.field, self.u, self.source, CONVENTION);
+        format!(
             "// magcal calibration from {source}.\n// {convention}.\n// Offset and field in {u}.\n\n\
-             /// M, row-major: h_c[i] = sum_j MATRIX[i][j] * (h_r[j] - OFFSET[j]).\n\
-             pub const MATRIX: [[f64; 3]; 3] = [\n    {},\n];\n\
-             /// b, subtracted before M.\npub const OFFSET: [f64; 3] = [{}];\n\
-             /// |h_c| in every orientation.\npub const FIELD: f64 = {};\n\n\
-             /// h_c = M (h_r - b)\npub fn apply(raw: [f64; 3]) -> [f64; 3] {{\n\
-             \x20   let y = [raw[0] - OFFSET[0], raw[1] - OFFSET[1], raw[2] - OFFSET[2]];\n\
-             \x20   core::array::from_fn(|i| MATRIX[i][0] * y[0] + MATRIX[i][1] * y[1] + MATRIX[i][2] * y[2])\n}}\n",
+         /// M, row-major: h_c[i] = sum_j MATRIX[i][j] * (h_r[j] - OFFSET[j]).\n\
+         pub const MATRIX: [[f64; 3]; 3] = [\n    {},\n];\n\
+         /// b, subtracted before M.\npub const OFFSET: [f64; 3] = [{}];\n\
+         /// |h_c| in every orientation.\npub const FIELD: f64 = {};\n\n\
+         /// h_c = M (h_r - b)\npub fn apply(raw: [f64; 3]) -> [f64; 3] {{\n\
+         \x20   let y = [raw[0] - OFFSET[0], raw[1] - OFFSET[1], raw[2] - OFFSET[2]];\n\
+         \x20   core::array::from_fn(|i| MATRIX[i][0] * y[0] + MATRIX[i][1] * y[1] + MATRIX[i][2] * y[2])\n}}\n",
             rows(m, "[", "]", ",\n    "),
             b.map(fmt).join(", "),
             fmt(field)
-        ),
-        // The document as read (figures, warnings and settings kept), checked, in the one layout.
-        Form::Json => doc.to_json()?,
-        Form::Ardupilot | Form::Px4 => {
-            let Some(k) = to_gauss(units) else {
-                match units {
-                    None => bail!(
-                        "{source}: the calibration has no units (its log did not say them), so it cannot be converted to \
-                         gauss for the firmware: calibrate again with --units (T, uT, nT, G or mG) or from a log whose header names them"
-                    ),
-                    Some(u) => bail!(
-                        "{source}: units {u:?} cannot be converted to gauss for the firmware: expected a field unit \
-                         (T, uT, nT, G or mG); counts need the sensor's scale first"
-                    ),
-                }
-            };
-            let s = symmetric(m);
-            // The firmware's symmetric S is M itself when M is symmetric (the default form):
-            // then the vectors are the same, else only the magnitudes (the frames differ by a rotation).
-            let same_frame =
-                (0..3).all(|i| (0..3).all(|j| (s[i][j] - m[i][j]).abs() <= 1e-12 * s[i][i].abs().max(s[j][j].abs())));
-            let frame = if same_frame {
-                "M is symmetric, so these parameters give the same vectors"
-            } else {
-                "M is not symmetric (--matrix cholesky, or the network): these parameters give the same magnitudes, \
-                 but vectors turned by a rotation of the frame; calibrate with --matrix symmetric for the same vectors"
-            };
-            // The parameters take a matrix near identity: move its scale into COMPASS_SCALE (ArduPilot)
-            // or leave the sensor's average gain (PX4 has no scale), |det| = 1.
-            let det = Matrix3::from_fn(|i, j| s[i][j]).determinant().cbrt();
-            let n: [[f64; 3]; 3] = s.map(|r| r.map(|v| v / det));
-            let scaled = b.map(|v| v * k * 1000.0);
-            if !(det.is_finite() && det != 0.0 && n.iter().flatten().chain(&scaled).all(|v| v.is_finite())) {
-                bail!(
-                    "{source}: the firmware parameters of this calibration are not finite numbers (det(M)^(1/3) = {det:e}): \
-                     expected a calibration whose matrix and offset the firmware can hold"
-                );
-            }
-            let mut warnings = String::new();
-            let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
-            if let Form::Ardupilot = form {
-                let ofs = scaled.map(|v| -v);
-                for (axis, v) in ["X", "Y", "Z"].iter().zip(ofs) {
-                    if !(v.abs() <= ARDUPILOT_OFFSET_MAX_MG) {
-                        warn(format!(
-                            "COMPASS_OFS_{axis} = {v:.0} mG is beyond ArduPilot's COMPASS_OFFS_MAX ({ARDUPILOT_OFFSET_MAX_MG:.0} mG by default): \
-                             the firmware refuses it; raise COMPASS_OFFS_MAX or mount the compass away from iron and current"
-                        ));
-                    }
-                }
-                for (name, v) in [("DIA_X", n[0][0]), ("DIA_Y", n[1][1]), ("DIA_Z", n[2][2])] {
-                    if !(0.2..=5.0).contains(&v) {
-                        warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted 0.2 to 5"));
-                    }
-                }
-                for (name, v) in [("ODI_X", n[0][1]), ("ODI_Y", n[0][2]), ("ODI_Z", n[1][2])] {
-                    if !(v.abs() < 1.0) {
-                        warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted -1 to 1"));
-                    }
-                }
-                let id = target.device_id.map_or(String::new(), |id| format!("COMPASS_DEV_ID {id}\n"));
-                format!(
-                    "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
-                     # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\
-                     # so OFS = -b (in milligauss), S = the symmetric form of M with det 1, SCALE = det(M)^(1/3).\n\
-                     # Against {convention}: {frame}.\n\
-                     # ArduPilot applies these in the vehicle's body frame (after COMPASS_ORIENT): the log must hold\n\
-                     # the compass readings rotated as ArduPilot reports them (e.g. its MAG messages), not raw sensor axes.\n\
-                     {warnings}{id}\
-                     COMPASS_OFS_X {}\nCOMPASS_OFS_Y {}\nCOMPASS_OFS_Z {}\n\
-                     COMPASS_DIA_X {}\nCOMPASS_DIA_Y {}\nCOMPASS_DIA_Z {}\n\
-                     COMPASS_ODI_X {}\nCOMPASS_ODI_Y {}\nCOMPASS_ODI_Z {}\nCOMPASS_SCALE {}\n",
-                    ofs[0], ofs[1], ofs[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2], det
-                )
-            } else {
-                let off = b.map(|v| v * k);
-                for (axis, v) in ["X", "Y", "Z"].iter().zip(off) {
-                    if !(v.abs() <= PX4_OFFSET_WARN_G) {
-                        warn(format!(
-                            "CAL_MAG0_{axis}OFF = {v:.3} G is beyond the {PX4_OFFSET_WARN_G} G PX4 warns of: mount the compass away from iron and current"
-                        ));
-                    }
-                }
-                let (sys, comp) = (target.system_id, target.component_id);
-                let id = target.device_id.map_or(String::new(), |id| format!("{sys}\t{comp}\tCAL_MAG0_ID\t{id}\t6\n"));
-                format!(
-                    "# magcal calibration from {source}, for PX4 (QGroundControl parameter file: vehicle, component, name, value, type).\n\
-                     # PX4 SUBTRACTS its offsets and applies a symmetric matrix: corrected = S (raw - OFF),\n\
-                     # so OFF = b (in gauss) and S = the symmetric form of M scaled to det 1: PX4 keeps the\n\
-                     # sensor's average gain, so its |h_c| is magcal's divided by det(M)^(1/3) = {}.\n\
-                     # Against {convention}: {frame}, up to that factor.\n\
-                     # PX4 applies these in the sensor's own frame, before CAL_MAG0_ROT: the log must hold the\n\
-                     # sensor's raw axes (e.g. sensor_mag, not vehicle_magnetometer). System id {sys}, component id {comp}\n\
-                     # (--system-id, --component-id: QGroundControl refuses a file whose system id is not the vehicle's).\n\
-                     {warnings}{id}\
-                     {sys}\t{comp}\tCAL_MAG0_XOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZOFF\t{}\t9\n\
-                     {sys}\t{comp}\tCAL_MAG0_XSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZSCALE\t{}\t9\n\
-                     {sys}\t{comp}\tCAL_MAG0_XODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZODIAG\t{}\t9\n",
-                    det, off[0], off[1], off[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2]
-                )
+        )
+    }
+
+    fn ardupilot(&self, f: &Firmware, target: Target) -> String {
+        let (source, convention) = (self.source, CONVENTION);
+        let (n, det, scaled, frame) = (f.n, f.det, f.scaled, f.frame);
+        let mut warnings = String::new();
+        let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
+
+        let ofs = scaled.map(|v| -v);
+        for (axis, v) in ["X", "Y", "Z"].iter().zip(ofs) {
+            if !(v.abs() <= ARDUPILOT_OFFSET_MAX_MG) {
+                warn(format!(
+                    "COMPASS_OFS_{axis} = {v:.0} mG is beyond ArduPilot's COMPASS_OFFS_MAX ({ARDUPILOT_OFFSET_MAX_MG:.0} mG by default): \
+                     the firmware refuses it; raise COMPASS_OFFS_MAX or mount the compass away from iron and current"
+                ));
             }
         }
-        Form::Matlab => {
-            let a: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]));
-            format!(
-                "% magcal calibration from {source}, in MATLAB magcal's row-vector convention:\n\
-                 % C = (D - b) * A, with D an N-by-3 matrix of raw samples (one per row).\n\
-                 % A = M' (the transpose of magcal's M), b = magcal's offset as a row. Units: {u}.\n\
-                 A = [{}];\nb = [{}];\nexpmfs = {};\n",
-                rows(&a, "", "", "; "),
-                b.map(fmt).join(" "),
-                fmt(field)
-            )
+        for (name, v) in [("DIA_X", n[0][0]), ("DIA_Y", n[1][1]), ("DIA_Z", n[2][2])] {
+            if !(0.2..=5.0).contains(&v) {
+                warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted 0.2 to 5"));
+            }
         }
-    })
+        for (name, v) in [("ODI_X", n[0][1]), ("ODI_Y", n[0][2]), ("ODI_Z", n[1][2])] {
+            if !(v.abs() < 1.0) {
+                warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted -1 to 1"));
+            }
+        }
+        let id = target.device_id.map_or(String::new(), |id| format!("COMPASS_DEV_ID {id}\n"));
+        format!(
+            "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
+             # ArduPilot ADDS its offsets and applies a symmetric matrix: corrected = SCALE * S (raw + OFS),\n\
+             # so OFS = -b (in milligauss), S = the symmetric form of M with det 1, SCALE = det(M)^(1/3).\n\
+             # Against {convention}: {frame}.\n\
+             # ArduPilot applies these in the vehicle's body frame (after COMPASS_ORIENT): the log must hold\n\
+             # the compass readings rotated as ArduPilot reports them (e.g. its MAG messages), not raw sensor axes.\n\
+             {warnings}{id}\
+             COMPASS_OFS_X {}\nCOMPASS_OFS_Y {}\nCOMPASS_OFS_Z {}\n\
+             COMPASS_DIA_X {}\nCOMPASS_DIA_Y {}\nCOMPASS_DIA_Z {}\n\
+             COMPASS_ODI_X {}\nCOMPASS_ODI_Y {}\nCOMPASS_ODI_Z {}\nCOMPASS_SCALE {}\n",
+            ofs[0], ofs[1], ofs[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2], det
+        )
+    }
+
+    fn px4(&self, f: &Firmware, target: Target) -> String {
+        let (b, source, convention) = (self.b, self.source, CONVENTION);
+        let (k, n, det, frame) = (f.k, f.n, f.det, f.frame);
+        let mut warnings = String::new();
+        let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
+
+        let off = b.map(|v| v * k);
+        for (axis, v) in ["X", "Y", "Z"].iter().zip(off) {
+            if !(v.abs() <= PX4_OFFSET_WARN_G) {
+                warn(format!(
+                    "CAL_MAG0_{axis}OFF = {v:.3} G is beyond the {PX4_OFFSET_WARN_G} G PX4 warns of: mount the compass away from iron and current"
+                ));
+            }
+        }
+        let (sys, comp) = (target.system_id, target.component_id);
+        let id = target.device_id.map_or(String::new(), |id| format!("{sys}\t{comp}\tCAL_MAG0_ID\t{id}\t6\n"));
+        format!(
+            "# magcal calibration from {source}, for PX4 (QGroundControl parameter file: vehicle, component, name, value, type).\n\
+             # PX4 SUBTRACTS its offsets and applies a symmetric matrix: corrected = S (raw - OFF),\n\
+             # so OFF = b (in gauss) and S = the symmetric form of M scaled to det 1: PX4 keeps the\n\
+             # sensor's average gain, so its |h_c| is magcal's divided by det(M)^(1/3) = {}.\n\
+             # Against {convention}: {frame}, up to that factor.\n\
+             # PX4 applies these in the sensor's own frame, before CAL_MAG0_ROT: the log must hold the\n\
+             # sensor's raw axes (e.g. sensor_mag, not vehicle_magnetometer). System id {sys}, component id {comp}\n\
+             # (--system-id, --component-id: QGroundControl refuses a file whose system id is not the vehicle's).\n\
+             {warnings}{id}\
+             {sys}\t{comp}\tCAL_MAG0_XOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YOFF\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZOFF\t{}\t9\n\
+             {sys}\t{comp}\tCAL_MAG0_XSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YSCALE\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZSCALE\t{}\t9\n\
+             {sys}\t{comp}\tCAL_MAG0_XODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_YODIAG\t{}\t9\n{sys}\t{comp}\tCAL_MAG0_ZODIAG\t{}\t9\n",
+            det, off[0], off[1], off[2], n[0][0], n[1][1], n[2][2], n[0][1], n[0][2], n[1][2]
+        )
+    }
+
+    fn matlab(&self) -> String {
+        let (m, b, field, u, source) = (self.m, self.b, self.field, self.u, self.source);
+
+        let a: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]));
+        format!(
+            "% magcal calibration from {source}, in MATLAB magcal's row-vector convention:\n\
+             % C = (D - b) * A, with D an N-by-3 matrix of raw samples (one per row).\n\
+             % A = M' (the transpose of magcal's M), b = magcal's offset as a row. Units: {u}.\n\
+             A = [{}];\nb = [{}];\nexpmfs = {};\n",
+            rows(&a, "", "", "; "),
+            b.map(fmt).join(" "),
+            fmt(field)
+        )
+    }
 }
 
 #[cfg(test)]

@@ -499,48 +499,53 @@ fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
         );
     }
     if let Some(u) = &q.uncertainty {
-        let _ = writeln!(
-            err,
-            "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {} {units}{} (from {:.0} effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
-            sig(u.rms),
-            sig(u.upper),
-            sig(u.p95),
-            if u.trusted() { "" } else { " (not to be trusted)" },
-            u.effective_samples,
-            u.samples,
-            heading_degrees(Tolerance::Relative(u.upper / cal.field), 0.0),
-            heading_degrees(Tolerance::Relative(u.upper / cal.field), 60.0),
-        );
-        let _ = writeln!(
-            err,
-            "  1-sigma: offset {} {} {} {units}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
-            sig(u.offset[0]),
-            sig(u.offset[1]),
-            sig(u.offset[2]),
-            u.gains[0],
-            u.gains[1],
-            u.gains[2],
-            u.nonorthogonality[0],
-            u.nonorthogonality[1],
-            u.nonorthogonality[2],
-            u.field.map(|f| format!("; B {} {units}", sig(f))).unwrap_or_default()
-        );
-        for (i, t) in u.guidance.turns.iter().flatten().enumerate() {
-            let d = t.direction;
-            let _ = writeln!(
-                err,
-                "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {units}",
-                ["next", "then", "then"][i],
-                t,
-                d[0],
-                d[1],
-                d[2],
-                sig(t.predicted_after)
-            );
-        }
+        predicted_error(&mut err, u, cal.field, units);
     }
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {w}");
+    }
+}
+
+/// The summary's lines of the predicted error, the parameters' 1σ and what to turn next.
+fn predicted_error(err: &mut impl Write, u: &magcal_core::Uncertainty, field: f64, units: &str) {
+    let _ = writeln!(
+        err,
+        "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {} {units}{} (from {:.0} effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
+        sig(u.rms),
+        sig(u.upper),
+        sig(u.p95),
+        if u.trusted() { "" } else { " (not to be trusted)" },
+        u.effective_samples,
+        u.samples,
+        heading_degrees(Tolerance::Relative(u.upper / field), 0.0),
+        heading_degrees(Tolerance::Relative(u.upper / field), 60.0),
+    );
+    let _ = writeln!(
+        err,
+        "  1-sigma: offset {} {} {} {units}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
+        sig(u.offset[0]),
+        sig(u.offset[1]),
+        sig(u.offset[2]),
+        u.gains[0],
+        u.gains[1],
+        u.gains[2],
+        u.nonorthogonality[0],
+        u.nonorthogonality[1],
+        u.nonorthogonality[2],
+        u.field.map(|f| format!("; B {} {units}", sig(f))).unwrap_or_default()
+    );
+    for (i, t) in u.guidance.turns.iter().flatten().enumerate() {
+        let d = t.direction;
+        let _ = writeln!(
+            err,
+            "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {units}",
+            ["next", "then", "then"][i],
+            t,
+            d[0],
+            d[1],
+            d[2],
+            sig(t.predicted_after)
+        );
     }
 }
 

@@ -117,15 +117,37 @@ fn page(
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     let scale = Scale::of(log.units.as_deref(), cal.field);
     let units = scale.label.clone();
-    let (time, time_label): (Vec<f64>, &str) = match (&log.time_ns, log.declared_rate) {
-        (Some(t), _) => (t.iter().map(|&v| (v - t[0]) as f64 * 1e-9).collect(), "time (s)"),
-        (None, Some(rate)) => ((0..log.samples.len()).map(|i| i as f64 / rate).collect(), "time (s)"),
-        (None, None) => ((0..log.samples.len()).map(|i| i as f64).collect(), "sample"),
-    };
-    let raw_norm: Vec<(f64, f64)> = time.iter().zip(&log.samples).map(|(&t, &x)| (t, norm(x))).collect();
-    let cal_norm: Vec<(f64, f64)> = time.iter().zip(&calibrated).map(|(&t, &x)| (t, norm(x))).collect();
-
     let mut h = String::new();
+    heading(&mut h, name, source, refusal, log, cal, &units)?;
+    figures(&mut h, &q, cal, &scale)?;
+    if let Some(u) = &q.uncertainty {
+        prediction(&mut h, u, &scale)?;
+    }
+    for w in q.warnings.iter() {
+        writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
+    }
+    plots(&mut h, log, &calibrated, cal, &scale)?;
+    let map = coverage(&mut h, &calibrated)?;
+    if let Some(u) = &q.uncertainty {
+        error_map(&mut h, u, cal, &map, &scale)?;
+    }
+    h += "</body></html>\n";
+    Ok(h)
+}
+
+/// What a section of the page may fail with.
+type Section = Result<(), Box<dyn std::error::Error>>;
+
+/// The page's head, the refusal when there is one, the log, the calibration and the model.
+fn heading(
+    h: &mut String,
+    name: &str,
+    source: &str,
+    refusal: Option<&str>,
+    log: &Log,
+    cal: &Calibration,
+    units: &str,
+) -> Section {
     write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\
@@ -142,15 +164,21 @@ fn page(
         )),
         n = escape(name),
         count = log.samples.len(),
-        units = escape(&units),
+        units = escape(units),
         s = escape(source),
         m = cal.method.name(),
         f = cal.fit.name(),
     )?;
+    Ok(())
+}
+
+/// |h| before and after, B and the coverage.
+fn figures(h: &mut String, q: &magcal_core::Quality, cal: &Calibration, scale: &Scale) -> Section {
+    let units = &scale.label;
     writeln!(
         h,
         "<table><tr><th></th><th>mean ({u})</th><th>std ({u})</th><th>PTP ({u})</th><th>variance ({u}²)</th><th>cv</th></tr>",
-        u = escape(&units)
+        u = escape(units)
     )?;
     for (label, m) in [("|h_r| before", &q.before), ("|h_c| after", &q.after)] {
         writeln!(
@@ -167,59 +195,77 @@ fn page(
         h,
         "</table>\n<p><b>Field B:</b> {} {}; <b>coverage:</b> {:.0} % of the sphere of directions.</p>",
         scale.show(cal.field),
-        escape(&units),
+        escape(units),
         100.0 * q.coverage
     )?;
-    if let Some(u) = &q.uncertainty {
-        writeln!(
-            h,
-            "<p><b>Predicted error of |h_c| over the whole sphere:</b> RMS {} {units}, 95th percentile {} {units}{} \
-             (first order, from {:.0} effective samples of {}).</p>",
-            scale.show(u.rms),
-            scale.show(u.p95),
-            if u.trusted() {
-                String::new()
-            } else {
-                format!(" — <b>not to be trusted</b>: {}", escape(&u.doubt.map(|d| d.to_string()).unwrap_or_default()))
-            },
-            u.effective_samples,
-            u.samples,
-            units = escape(&units)
-        )?;
-        let turns: Vec<_> = u.guidance.turns.iter().flatten().collect();
-        if !turns.is_empty() {
-            h +=
-                "<p><b>What to turn next</b> (the orientations whose visit most lowers the predicted error):</p><ol>\n";
-            for t in turns {
-                let d = t.direction;
-                writeln!(
-                    h,
-                    "<li>{} (the field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {}</li>",
-                    escape(&t.to_string()),
-                    d[0],
-                    d[1],
-                    d[2],
-                    scale.show(t.predicted_after),
-                    escape(&units)
-                )?;
-            }
-            h += "</ol>\n";
+    Ok(())
+}
+
+/// The predicted error over the whole sphere, and what to turn next.
+fn prediction(h: &mut String, u: &magcal_core::Uncertainty, scale: &Scale) -> Section {
+    let units = &scale.label;
+    writeln!(
+        h,
+        "<p><b>Predicted error of |h_c| over the whole sphere:</b> RMS {} {units}, 95th percentile {} {units}{} \
+         (first order, from {:.0} effective samples of {}).</p>",
+        scale.show(u.rms),
+        scale.show(u.p95),
+        if u.trusted() {
+            String::new()
+        } else {
+            format!(" — <b>not to be trusted</b>: {}", escape(&u.doubt.map(|d| d.to_string()).unwrap_or_default()))
+        },
+        u.effective_samples,
+        u.samples,
+        units = escape(units)
+    )?;
+    let turns: Vec<_> = u.guidance.turns.iter().flatten().collect();
+    if !turns.is_empty() {
+        *h += "<p><b>What to turn next</b> (the orientations whose visit most lowers the predicted error):</p><ol>\n";
+        for t in turns {
+            let d = t.direction;
+            writeln!(
+                h,
+                "<li>{} (the field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {}</li>",
+                escape(&t.to_string()),
+                d[0],
+                d[1],
+                d[2],
+                scale.show(t.predicted_after),
+                escape(units)
+            )?;
         }
+        *h += "</ol>\n";
     }
-    for w in q.warnings.iter() {
-        writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
-    }
-    h += "<h2>|h| over time</h2>\n";
+    Ok(())
+}
+
+/// |h| over time and the point clouds, raw and calibrated, with the 3-D view.
+fn plots(h: &mut String, log: &Log, calibrated: &[[f64; 3]], cal: &Calibration, scale: &Scale) -> Section {
+    let units = &scale.label;
+    let (time, time_label): (Vec<f64>, &str) = match (&log.time_ns, log.declared_rate) {
+        (Some(t), _) => (t.iter().map(|&v| (v - t[0]) as f64 * 1e-9).collect(), "time (s)"),
+        (None, Some(rate)) => ((0..log.samples.len()).map(|i| i as f64 / rate).collect(), "time (s)"),
+        (None, None) => ((0..log.samples.len()).map(|i| i as f64).collect(), "sample"),
+    };
+    let raw_norm: Vec<(f64, f64)> = time.iter().zip(&log.samples).map(|(&t, &x)| (t, norm(x))).collect();
+    let cal_norm: Vec<(f64, f64)> = time.iter().zip(calibrated).map(|(&t, &x)| (t, norm(x))).collect();
+    *h += "<h2>|h| over time</h2>\n";
     let f = scale.factor;
     let scaled = |v: &[(f64, f64)]| v.iter().map(|&(t, y)| (t, y * f)).collect::<Vec<_>>();
-    h += &series(&format!("|h_r| raw ({units})"), time_label, &scaled(&raw_norm), RGBColor(120, 120, 120))?;
-    h += &series(&format!("|h_c| calibrated ({units})"), time_label, &scaled(&cal_norm), RGBColor(31, 119, 180))?;
-    h += "<h2>Point cloud: raw (top) and calibrated (bottom)</h2>\n";
+    *h += &series(&format!("|h_r| raw ({units})"), time_label, &scaled(&raw_norm), RGBColor(120, 120, 120))?;
+    *h += &series(&format!("|h_c| calibrated ({units})"), time_label, &scaled(&cal_norm), RGBColor(31, 119, 180))?;
+    *h += "<h2>Point cloud: raw (top) and calibrated (bottom)</h2>\n";
     let times = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| c * f)).collect::<Vec<_>>();
-    h += &projections(&times(&log.samples), None, &units, RGBColor(120, 120, 120))?;
-    h += &projections(&times(&calibrated), Some(cal.field * f), &units, RGBColor(31, 119, 180))?;
-    h += &view3d(&log.samples, cal);
-    h += "<h2>Coverage of the sphere of directions</h2>\n<p>100 cells of equal area, the two hemispheres of \
+    *h += &projections(&times(&log.samples), None, units, RGBColor(120, 120, 120))?;
+    *h += &projections(&times(calibrated), Some(cal.field * f), units, RGBColor(31, 119, 180))?;
+    *h += &view3d(&log.samples, cal);
+    Ok(())
+}
+
+/// The coverage map; the map itself, for the map of the predicted error.
+fn coverage(h: &mut String, calibrated: &[[f64; 3]]) -> Result<CoverageMap, Box<dyn std::error::Error>> {
+    *h += "<h2>Coverage of the sphere of directions</h2>\n<p>100 cells of equal area, the two hemispheres of \
           calibrated directions in the Lambert azimuthal equal-area projection (seen from +z, x to the right, y up; \
           equal areas on the sphere are equal areas here, the poles at the centres). Red cells hold no sample: \
           orientations the rotation missed.</p>\n";
@@ -233,23 +279,31 @@ fn page(
         (hits_colour((most as f64).sqrt() as u32, most), format!("{} samples", (most as f64).sqrt() as u32)),
         (hits_colour(most, most), format!("{most} samples (most)")),
     ];
-    h += &hemispheres(&map, &colours, &format!("coverage {:.0} %", 100.0 * map.fraction()), &legend)?;
-    if let Some(u) = &q.uncertainty {
-        let errors: Vec<f64> =
-            (0..COVERAGE_CELLS).map(|i| u.error_at(&cal.affine(), cell_centre(&map, i)) * f).collect();
-        if errors.iter().all(|e| e.is_finite()) {
-            h += "<h2>Predicted error over the sphere</h2>\n<p>The predicted standard deviation of the error of |h_c| \
-                  at the centre of each cell (same projection), first order: where the samples did not go it is \
-                  largest.</p>\n";
-            let top = errors.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-            let colours: Vec<RGBColor> = errors.iter().map(|&e| error_colour(e / top)).collect();
-            let legend =
-                [0.0, 0.25, 0.5, 0.75, 1.0].map(|x| (error_colour(x), format!("{} {units}", scale.show(x * top / f))));
-            h += &hemispheres(&map, &colours, "predicted error of |h_c|", &legend)?;
-        }
+    *h += &hemispheres(&map, &colours, &format!("coverage {:.0} %", 100.0 * map.fraction()), &legend)?;
+    Ok(map)
+}
+
+/// The map of the predicted error over the sphere, in the coverage map's cells.
+fn error_map(
+    h: &mut String,
+    u: &magcal_core::Uncertainty,
+    cal: &Calibration,
+    map: &CoverageMap,
+    scale: &Scale,
+) -> Section {
+    let (f, units) = (scale.factor, &scale.label);
+    let errors: Vec<f64> = (0..COVERAGE_CELLS).map(|i| u.error_at(&cal.affine(), cell_centre(map, i)) * f).collect();
+    if errors.iter().all(|e| e.is_finite()) {
+        *h += "<h2>Predicted error over the sphere</h2>\n<p>The predicted standard deviation of the error of |h_c| \
+              at the centre of each cell (same projection), first order: where the samples did not go it is \
+              largest.</p>\n";
+        let top = errors.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        let colours: Vec<RGBColor> = errors.iter().map(|&e| error_colour(e / top)).collect();
+        let legend =
+            [0.0, 0.25, 0.5, 0.75, 1.0].map(|x| (error_colour(x), format!("{} {units}", scale.show(x * top / f))));
+        *h += &hemispheres(map, &colours, "predicted error of |h_c|", &legend)?;
     }
-    h += "</body></html>\n";
-    Ok(h)
+    Ok(())
 }
 
 fn series(title: &str, xlabel: &str, points: &[(f64, f64)], colour: RGBColor) -> Svg {

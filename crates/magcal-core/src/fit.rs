@@ -559,6 +559,44 @@ pub(crate) fn warn_of_predicted_error(q: &mut quality::Quality, tolerance: f64) 
     }
 }
 
+/// A fitted kind as a candidate of the automatic choice, and how far it departs from the full
+/// fit over the whole sphere. Its lack of fit is none when it fits its samples as well as the
+/// full fit (the likelihood ratio), else its departure beyond the full fit's own error
+/// (`reference`: the full fit and its RMS, when trusted), at least what its wider spread shows.
+fn judge_kind(
+    kind: FitKind,
+    cal: &Calibration,
+    u: &Uncertainty,
+    full: &Calibration,
+    reference: Option<&(Calibration, f64)>,
+) -> (quality::Candidate, f64) {
+    let predicted = |cal: &Calibration| cal.quality.and_then(|q| q.uncertainty);
+    let adequate =
+        predicted(full).is_some_and(|f| nested_fit_is_adequate(u, &f, kind.unknowns(), FitKind::Full.unknowns()));
+    let departure = match reference {
+        _ if kind == FitKind::Full => 0.0,
+        Some((r, _)) => uncertainty::sphere_difference(&cal.affine(), &r.affine()),
+        None => f64::INFINITY,
+    };
+    let lack = match reference {
+        _ if kind == FitKind::Full || adequate => 0.0,
+        Some((r, own)) => {
+            let (q, rq) = (cal.quality.expect("measured"), r.quality.expect("measured"));
+            let spread = q.after.std * q.after.std - rq.after.std * rq.after.std;
+            crate::math::sqrt((departure * departure - own * own).max(spread).max(0.0))
+        }
+        None => f64::INFINITY,
+    };
+    let candidate = quality::Candidate {
+        fit: kind,
+        statistical: Some(u.rms),
+        lack_of_fit: Some(lack),
+        predicted: Some(crate::math::sqrt(u.rms * u.rms + lack * lack)),
+        trusted: u.trusted(),
+    };
+    (candidate, departure)
+}
+
 /// The automatic fit kind: the full fit, or a poorer kind (offset, diagonal) whose predicted
 /// error over the whole sphere is smaller.
 ///
@@ -616,31 +654,9 @@ fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
             }),
             Some(None) => None,
             Some(Some((cal, _))) => predicted(cal).map(|u| {
-                // Not significantly worse in-sample than the full fit: no lack of fit to show.
-                let adequate = predicted(&full.0)
-                    .is_some_and(|f| nested_fit_is_adequate(&u, &f, kind.unknowns(), FitKind::Full.unknowns()));
-                departures[i] = match reference {
-                    _ if kind == FitKind::Full => 0.0,
-                    Some((r, _)) => crate::uncertainty::sphere_difference(&cal.affine(), &r.affine()),
-                    None => f64::INFINITY,
-                };
-                let lack = match reference {
-                    _ if kind == FitKind::Full || adequate => 0.0,
-                    Some((r, own)) => {
-                        let d = departures[i];
-                        let (q, rq) = (cal.quality.expect("measured"), r.quality.expect("measured"));
-                        let spread = q.after.std * q.after.std - rq.after.std * rq.after.std;
-                        crate::math::sqrt((d * d - own * own).max(spread).max(0.0))
-                    }
-                    None => f64::INFINITY,
-                };
-                quality::Candidate {
-                    fit: kind,
-                    statistical: Some(u.rms),
-                    lack_of_fit: Some(lack),
-                    predicted: Some(crate::math::sqrt(u.rms * u.rms + lack * lack)),
-                    trusted: u.trusted(),
-                }
+                let (candidate, departure) = judge_kind(kind, cal, &u, &full.0, reference.as_ref());
+                departures[i] = departure;
+                candidate
             }),
         };
     }
@@ -705,6 +721,52 @@ fn nested_fit_is_adequate(poorer: &Uncertainty, richer: &Uncertainty, p: usize, 
 /// A calibration and its outlier rule, or why there is none.
 type Fitted = Result<(Calibration, Option<Rule>), Error>;
 
+/// Refuses a calibration that the numbers cannot hold (M, b or B not finite, the figures
+/// overflowing) or that explains nothing: whatever the fit kind, magnitudes that spread as much as
+/// a solid ball's mean the samples fill a volume (a sensor at rest, noise about one reading).
+fn check_representable(cal: &Calibration, q: &quality::Quality) -> Result<(), Error> {
+    let model = cal.matrix.iter().flatten().chain(&cal.offset).chain([&cal.field]);
+    if !model.copied().all(f64::is_finite) {
+        return Err(Error::SolverFailed {
+            step: "the calibration (M, b or B is not finite: the samples' magnitude is beyond what the fit represents; rescale them)",
+        });
+    }
+    if !(q.after.mean.is_finite() && q.after.std.is_finite()) {
+        return Err(Error::SolverFailed {
+            step: "the figures (the calibrated magnitudes overflow: the samples or the field are too large; rescale them)",
+        });
+    }
+    if !(q.after.cv() < SOLID_BALL_CV) {
+        return Err(Error::NotAShell { coverage: q.coverage, spread: q.after.cv() });
+    }
+    Ok(())
+}
+
+/// B as `field` asks, for a calibration of `ellipsoid`: its mean radius, a value, or the median
+/// of |h| over the samples that `kept` selects (a rule and the calibration it was measured with,
+/// or all of them).
+fn field_of<I: Iterator<Item = [f64; 3]>>(
+    ellipsoid: &Ellipsoid,
+    field: FieldReference,
+    samples: &impl Fn() -> I,
+    kept: Option<(Rule, &Calibration)>,
+) -> f64 {
+    match field {
+        FieldReference::MeanRadius => ellipsoid.mean_radius(),
+        FieldReference::Value(b) => b,
+        #[cfg(feature = "alloc")]
+        FieldReference::Median => match kept {
+            Some((rule, selector)) => crate::metrics::median_norm(outliers::kept(samples(), selector, Some(&rule))),
+            None => crate::metrics::median_norm(samples()),
+        },
+        #[cfg(not(feature = "alloc"))]
+        FieldReference::Median => {
+            let _ = (kept, samples);
+            unreachable!("validate() refuses the median without alloc")
+        }
+    }
+}
+
 /// Fit of one kind, M, B, outliers, refinement, quality.
 fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     acc: EllipsoidAccumulator,
@@ -717,25 +779,11 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
 ) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
-    let calibrate_from = |ellipsoid: Ellipsoid,
-                          kept: Option<(Rule, &Calibration)>|
-     -> Result<(Calibration, Ellipsoid), Error> {
-        let field = match options.field {
-            FieldReference::MeanRadius => ellipsoid.mean_radius(),
-            FieldReference::Value(b) => b,
-            #[cfg(feature = "alloc")]
-            FieldReference::Median => match kept {
-                Some((rule, selector)) => crate::metrics::median_norm(outliers::kept(samples(), selector, Some(&rule))),
-                None => crate::metrics::median_norm(samples()),
-            },
-            #[cfg(not(feature = "alloc"))]
-            FieldReference::Median => {
-                let _ = kept;
-                unreachable!("validate() refuses the median without alloc")
-            }
+    let calibrate_from =
+        |ellipsoid: Ellipsoid, kept: Option<(Rule, &Calibration)>| -> Result<(Calibration, Ellipsoid), Error> {
+            let field = field_of(&ellipsoid, options.field, samples, kept);
+            Ok((Calibration::from_ellipsoid(&ellipsoid, kind, options.matrix, field)?, ellipsoid))
         };
-        Ok((Calibration::from_ellipsoid(&ellipsoid, kind, options.matrix, field)?, ellipsoid))
-    };
     let make = |acc: &EllipsoidAccumulator, kept: Option<(Rule, &Calibration)>| calibrate_from(acc.fit(kind)?, kept);
     let first = match make(&acc, None) {
         // A few samples far out can own the power sums (or overflow them): set them aside and
@@ -787,6 +835,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     let after = a.after.finish(cal.field);
     let refine = match options.refine {
         Refinement::Always => true,
+        // A poorer kind's start is no optimum of this kind.
         Refinement::Auto if from_poorer => true,
         Refinement::Auto => refine::worth_refining(a.map.fraction(), after.std / after.mean, after.count),
         Refinement::Off => false,
@@ -803,22 +852,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     }
     let mean_radius = ellipsoid.mean_radius();
     let mut quality = a.quality(cal.fit, cal.field, options.min_coverage);
-    let model = cal.matrix.iter().flatten().chain(&cal.offset).chain([&cal.field]);
-    if !model.copied().all(f64::is_finite) {
-        return Err(Error::SolverFailed {
-            step: "the calibration (M, b or B is not finite: the samples' magnitude is beyond what the fit represents; rescale them)",
-        });
-    }
-    if !(quality.after.mean.is_finite() && quality.after.std.is_finite()) {
-        return Err(Error::SolverFailed {
-            step: "the figures (the calibrated magnitudes overflow: the samples or the field are too large; rescale them)",
-        });
-    }
-    // Whatever the fit kind, a calibration whose magnitudes spread as much as a solid ball's
-    // explains nothing: the samples fill a volume (a sensor at rest, noise about one reading).
-    if !(quality.after.cv() < SOLID_BALL_CV) {
-        return Err(Error::NotAShell { coverage: quality.coverage, spread: quality.after.cv() });
-    }
+    check_representable(&cal, &quality)?;
     quality.repeats = repeats;
     quality.refined = refine;
     quality.uncertainty = predict(&cal, rule, quality.coverage);

@@ -52,6 +52,7 @@ use crate::math;
 use crate::metrics::median_norm;
 use crate::model::Calibration;
 use crate::outliers;
+use crate::outliers::Rule;
 use crate::refine::Refinement;
 
 /// What the network learns to produce.
@@ -432,30 +433,8 @@ pub fn calibrate(
     } else {
         samples
     };
-    // Outliers: the geometric method finds them (when it can calibrate at all); the network
-    // is trained on the rest, and its figures are measured without them. Repeats of the sample
-    // before are left out of training, as out of the geometric fit.
     let all = samples;
-    let pre_pass = Options {
-        fit: FitKind::Full.into(),
-        skip_repeats: options.skip_repeats,
-        refine: Refinement::Off,
-        ..Options::default()
-    };
-    let rule = match options.reject_outliers {
-        true => {
-            fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?)))
-        }
-        false => None,
-    };
-    let repeat = |i: usize, h: [f64; 3]| options.skip_repeats && i > 0 && all[i - 1] == h;
-    let training: Vec<[f64; 3]> = match &rule {
-        Some((geometric, rule)) => outliers::kept_indexed(all.iter().copied(), geometric, Some(rule))
-            .filter(|&(i, h)| !repeat(i, h))
-            .map(|(_, h)| h)
-            .collect(),
-        None => all.iter().enumerate().filter(|&(i, &h)| !repeat(i, h)).map(|(_, &h)| h).collect(),
-    };
+    let (training, rule) = training_samples(all, options);
     let samples = &training[..];
     // The network has 36 weights but its map only 12 unknowns; a general ellipsoid needs 9.
     let need = FitKind::Full.unknowns();
@@ -476,11 +455,7 @@ pub fn calibrate(
     };
 
     let n = samples.len();
-    let mean: [f64; 3] = core::array::from_fn(|k| samples.iter().map(|x| x[k]).sum::<f64>() / n as f64);
-    let spread = math::sqrt(
-        samples.iter().map(|x| (0..3).map(|k| (x[k] - mean[k]) * (x[k] - mean[k])).sum::<f64>()).sum::<f64>()
-            / n as f64,
-    );
+    let (mean, spread) = centre_and_spread(samples);
     let x: Vec<[f64; 3]> = samples.iter().map(|s| core::array::from_fn(|k| (s[k] - mean[k]) / spread)).collect();
 
     let mut rng = StdRng::seed_from_u64(options.seed);
@@ -493,14 +468,7 @@ pub fn calibrate(
     // Output units: y_phys = B ỹ (+ target mean for per-sample targets).
     let (mut p, mut out_mean, mut out_scale) = match options.targets {
         Targets::Magnitude => {
-            // ỹ = y / B starts as the sphere fit: y = (B / r)(x − c), i.e. ỹ = (s/r) x̃ + (mean − c)/r.
-            let mut p = identity_params();
-            let k = spread / sphere_radius;
-            for i in 0..3 {
-                p[24 + 4 * i] = k;
-                p[33 + i] = (mean[i] - sphere.center[i]) / sphere_radius;
-            }
-            (p, [0.0; 3], field)
+            (sphere_start(spread / sphere_radius, mean, sphere.center, sphere_radius), [0.0; 3], field)
         }
         _ => (random_params(&mut rng), [0.0; 3], 1.0),
     };
@@ -523,22 +491,12 @@ pub fn calibrate(
                     })
                     .collect()
             };
-            let t: Vec<[f64; 3]> = directions
-                .iter()
-                .map(|d| {
-                    let r = math::norm(*d);
-                    d.map(|v| field * v / r)
-                })
-                .collect();
-            let tm: [f64; 3] = core::array::from_fn(|k| t.iter().map(|v| v[k]).sum::<f64>() / n as f64);
-            let ts = math::sqrt(
-                t.iter().map(|v| (0..3).map(|k| (v[k] - tm[k]) * (v[k] - tm[k])).sum::<f64>()).sum::<f64>() / n as f64,
-            );
+            let (t, tm, ts) = sphere_targets(&directions, field);
             if round > 1 {
                 // Keep the map while the output normalisation changes: ỹ' = (s ỹ + μ − μ') / s'.
                 rescale_output(&mut p, out_scale, out_mean, ts, tm);
             }
-            prob.t = t.iter().map(|v| core::array::from_fn(|k| (v[k] - tm[k]) / ts)).collect();
+            prob.t = t;
             out_mean = tm;
             out_scale = ts;
         }
@@ -553,7 +511,83 @@ pub fn calibrate(
     let inv = m_net.try_inverse().ok_or(Error::SolverFailed { step: "inverting the trained network's matrix" })?;
     let offset = core::array::from_fn(|k| -(inv * nalgebra::Vector3::from(b_net))[k]);
     let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m_net[(i, j)]));
-    let mut cal = Calibration { method: Method::Network, ..Calibration::new(matrix, offset, field) };
+    let cal = Calibration { method: Method::Network, ..Calibration::new(matrix, offset, field) };
+    measured(cal, all, rule, options)
+}
+
+/// The samples the network trains on, and the geometric calibration and outlier rule that chose
+/// them. Outliers: the geometric method finds them (when it can calibrate at all); the network
+/// is trained on the rest, and its figures are measured without them. Repeats of the sample
+/// before are left out of training, as out of the geometric fit.
+fn training_samples(all: &[[f64; 3]], options: &NetworkOptions) -> (Vec<[f64; 3]>, Option<Screen>) {
+    let pre_pass = Options {
+        fit: FitKind::Full.into(),
+        skip_repeats: options.skip_repeats,
+        refine: Refinement::Off,
+        ..Options::default()
+    };
+    let rule = match options.reject_outliers {
+        true => {
+            fit::calibrate_with_outliers(all, &pre_pass).ok().and_then(|(geometric, rule)| Some((geometric, rule?)))
+        }
+        false => None,
+    };
+    let repeat = |i: usize, h: [f64; 3]| options.skip_repeats && i > 0 && all[i - 1] == h;
+    let training = match &rule {
+        Some((geometric, rule)) => outliers::kept_indexed(all.iter().copied(), geometric, Some(rule))
+            .filter(|&(i, h)| !repeat(i, h))
+            .map(|(_, h)| h)
+            .collect(),
+        None => all.iter().enumerate().filter(|&(i, &h)| !repeat(i, h)).map(|(_, &h)| h).collect(),
+    };
+    (training, rule)
+}
+
+/// The geometric calibration that screened the samples, and the outlier rule it settled on.
+type Screen = (Calibration, Rule);
+
+/// The targets on the origin-centred sphere of radius `field` along `directions`, normalised
+/// (less their mean, over their spread), with that mean and spread.
+fn sphere_targets(directions: &[[f64; 3]], field: f64) -> (Vec<[f64; 3]>, [f64; 3], f64) {
+    let t: Vec<[f64; 3]> = directions
+        .iter()
+        .map(|d| {
+            let r = math::norm(*d);
+            d.map(|v| field * v / r)
+        })
+        .collect();
+    let (tm, ts) = centre_and_spread(&t);
+    (t.iter().map(|v| core::array::from_fn(|k| (v[k] - tm[k]) / ts)).collect(), tm, ts)
+}
+
+/// The weights that start the magnitude loss as the sphere fit (centre `centre`, radius
+/// `radius`): ỹ = y / B with y = (B / r)(x − c), i.e. ỹ = (s / r) x̃ + (mean − c) / r, `scale` = s / r.
+fn sphere_start(scale: f64, mean: [f64; 3], centre: [f64; 3], radius: f64) -> Params {
+    let mut p = identity_params();
+    for i in 0..3 {
+        p[24 + 4 * i] = scale;
+        p[33 + i] = (mean[i] - centre[i]) / radius;
+    }
+    p
+}
+
+/// The mean of `v` and its RMS distance from it.
+fn centre_and_spread(v: &[[f64; 3]]) -> ([f64; 3], f64) {
+    let n = v.len() as f64;
+    let mean: [f64; 3] = core::array::from_fn(|k| v.iter().map(|x| x[k]).sum::<f64>() / n);
+    let spread =
+        math::sqrt(v.iter().map(|x| (0..3).map(|k| (x[k] - mean[k]) * (x[k] - mean[k])).sum::<f64>()).sum::<f64>() / n);
+    (mean, spread)
+}
+
+/// The trained calibration with its figures and prediction over every sample, `all` (the
+/// outliers that `rule` found left out, found again in this calibration's |h_c|).
+fn measured(
+    mut cal: Calibration,
+    all: &[[f64; 3]],
+    rule: Option<Screen>,
+    options: &NetworkOptions,
+) -> Result<Calibration, Error> {
     let (rule, mut quality) = match rule {
         // The outliers again, in this calibration's |h_c|.
         Some(_) => outliers::assess_without_outliers(&cal, all, options.min_coverage),

@@ -529,6 +529,34 @@ struct Scatter {
 }
 
 impl Scatter {
+    /// The two-way clustered sum of the scores (time batches and direction cells, less what
+    /// both count) and the time batches' sum alone: (time, two-way). Each clustering's sum of G
+    /// residual scores is short by about k/G of its expectation (the fit absorbs k degrees of
+    /// freedom), so it is scaled back by G / (G − k); with too few cells the direction clustering
+    /// says nothing, and the batches alone are used. Closes the batches.
+    fn clustered(&mut self, a: &SMatrix<f64, 9, 9>, k: usize, n: usize, level: u32) -> (f64, f64) {
+        let batches = core::mem::replace(&mut self.batches, BatchScores::new(*a, level));
+        let (last, last_both, last_cells) = batches.finish();
+        let (in_time, both) = (self.variance + last, self.both + last_both);
+        let (mut in_direction, mut cells) = (0.0, 0usize);
+        for (total, last) in self.cells.iter().zip(&last_cells) {
+            let s = SVector::<f64, 9>::from(*total) + SVector::<f64, 9>::from(*last);
+            if s.iter().all(|&x| x == 0.0) {
+                continue;
+            }
+            in_direction += (s.transpose() * a * s)[(0, 0)];
+            cells += 1;
+        }
+        let corrected = |sum: f64, clusters: usize| sum * clusters as f64 / (clusters - k) as f64;
+        let batches = n.div_ceil(1 << level);
+        let in_time = if batches > k { corrected(in_time, batches) } else { in_time };
+        // The two-way sum is a difference of three noisy sums: it may not fall below what the
+        // time batches alone show.
+        let scattered =
+            if cells > k + 1 { (in_time + corrected(in_direction, cells) - both).max(in_time) } else { in_time };
+        (in_time, scattered)
+    }
+
     fn flush(&mut self) {
         let n = self.lanes.len;
         if n == 0 {
@@ -774,9 +802,120 @@ pub fn estimate(
     // of the batch sums.
     let mean_score = jtr.map(|x| x / n as f64);
 
-    // The kind's normal matrix scaled to unit diagonal, and its inverse by eigenvectors (the
-    // inactive block is the identity; its eigenvectors have no active components).
-    let (scaled, scale) = refine::scaled_normal(&refine::symmetric(&jtj), &basis, k);
+    let Inverted { sigma0, least, least_eigenvalue: lo, doubt } = invert(&jtj, &basis, k);
+    let mut doubt = doubt;
+
+    // W, the mean over the directions of g gᵀ (g = B ∂|U (h − c)|/∂θ).
+    let w = refine::sphere_weights(&p) * (cal.field * cal.field);
+    let independent = s2 * (w * sigma0).trace();
+
+    // Pass 2: the batch sums of the scores, and the cost two standard deviations either way
+    // along the least determined direction (the linearisation check).
+    let (a, level) = (sigma0 * w * sigma0, BatchScores::level(n));
+    let check = doubt.is_none().then(|| probes(&p, &(least * (2.0 * math::sqrt(s2 / lo)))));
+    let mut second = samples.visit(&|| Scatter {
+        u: triangle(&u),
+        c,
+        lanes: Lanes::new(),
+        mean_score,
+        batches: BatchScores::new(a, level),
+        variance: 0.0,
+        both: 0.0,
+        cells: [[0.0; 9]; COVERAGE_CELLS],
+        shape: [CellSums::default(); COVERAGE_CELLS],
+        grid: SphereGrid::new(),
+        check,
+        costs: [0.0; 2],
+    });
+    second.flush();
+    let (in_time, scattered) = second.clustered(&a, k, n, level);
+    // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
+    // (about 25 % with 32 batches), and n / τ must not exceed n.
+    let tau = if independent > 0.0 { (scattered / independent).max(1.0) } else { 1.0 };
+    if doubt.is_none() {
+        doubt = nonlinearity(second.costs, rss, s2, extent);
+    }
+    // The noise in the misfit's explained sum of squares: white, or correlated in time (the
+    // direction clusters would count the misfit itself as noise).
+    let tau_time = if independent > 0.0 { (in_time / independent).max(1.0) } else { 1.0 };
+    let (misfit_variance, misfit_covariance) = misfit(&second.shape, &sigma0, &w, s2 * tau_time);
+    let sigma = sigma0 * (s2 * tau) + misfit_covariance;
+    // A visit: as many samples as the log has per cell of the coverage grid it reached.
+    let cells = libm::round(coverage * crate::metrics::COVERAGE_CELLS as f64).max(1.0);
+    let visit = n as f64 / cells;
+    let guidance = guide(&u, &u_inv, c, sigma0, w, s2 * tau, visit);
+
+    let sd = |a: usize| math::sqrt(sigma[(a, a)].max(0.0));
+    // A ratio x/y: its variance to first order from the covariance of x and y.
+    let ratio_sd = |x: usize, y: usize| {
+        let (px, py) = (p[x], p[y]);
+        let (gx, gy) = (1.0 / py, -px / (py * py));
+        math::sqrt((gx * gx * sigma[(x, x)] + 2.0 * gx * gy * sigma[(x, y)] + gy * gy * sigma[(y, y)]).max(0.0))
+    };
+    Ok(Uncertainty {
+        upper: upper_bound(&w, &sigma),
+        rms: math::sqrt((independent * tau + misfit_variance).max(0.0)),
+        p95: p95_over_sphere(&u, &u_inv, &sigma, cal.field),
+        offset: [sd(6), sd(7), sd(8)],
+        gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
+        nonorthogonality: [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
+        field: field_sd(field, &p, &sigma, cal.field),
+        lack_of_fit: 0.0,
+        noise: math::sqrt(rss / n as f64),
+        samples: n,
+        effective_samples: n as f64 / tau,
+        doubt,
+        guidance,
+        covariance: core::array::from_fn(|i| core::array::from_fn(|j| sigma[(i, j)])),
+    })
+}
+
+/// U's triangle and c at θ + step and θ − step: where pass 2 evaluates the cost.
+fn probes(p: &Params, step: &Params) -> [([f64; 6], [f64; 3]); 2] {
+    [p + step, p - step].map(|q| (triangle(&refine::upper(&q)), [q[6], q[7], q[8]]))
+}
+
+/// The linearisation check: at ±2σ along the least determined direction the cost rises 4 s²
+/// above its minimum `rss` if it is quadratic there; far from that, the prediction is doubted.
+/// Residuals at the rounding level of the samples (noise-free data, `extent` their size) have
+/// nothing to check: the cost's rise is rounding too.
+fn nonlinearity(costs: [f64; 2], rss: f64, s2: f64, extent: f64) -> Option<Doubt> {
+    let rounding = 1e4 * f64::EPSILON * extent;
+    if !(s2 > rounding * rounding) {
+        return None;
+    }
+    let ratio = 0.5 * (costs[0] + costs[1] - 2.0 * rss) / (4.0 * s2);
+    (!(1.0 / MAX_CURVATURE_RATIO..=MAX_CURVATURE_RATIO).contains(&ratio)).then_some(Doubt::Nonlinear { ratio })
+}
+
+/// The 1σ of B when B is the fitted ellipsoid's mean radius, `b`: (u00 u11 u22)^(−1/3) in the
+/// units of U; `None` when B was given or is the median.
+fn field_sd(field: FieldReference, p: &Params, sigma: &SMatrix<f64, 9, 9>, b: f64) -> Option<f64> {
+    match field {
+        FieldReference::MeanRadius => {
+            let grad = Params::from_fn(|a, _| if [0, 3, 5].contains(&a) { -b / (3.0 * p[a]) } else { 0.0 });
+            Some(math::sqrt((grad.transpose() * sigma * grad)[(0, 0)].max(0.0)))
+        }
+        _ => None,
+    }
+}
+
+/// The inverse of a kind's normal matrix JᵀJ, and what the estimate needs of it.
+struct Inverted {
+    /// Σ₀ = (JᵀJ)⁻¹ in θ, zero outside the kind's parameters (all zero when ill-conditioned).
+    sigma0: SMatrix<f64, 9, 9>,
+    /// The least determined direction in θ, scaled so that its variance is 1 / `least_eigenvalue`.
+    least: Params,
+    /// Its eigenvalue in the scaled normal matrix.
+    least_eigenvalue: f64,
+    /// Set when the matrix is too ill-conditioned to invert.
+    doubt: Option<Doubt>,
+}
+
+/// The kind's normal matrix scaled to unit diagonal, and its inverse by eigenvectors (the
+/// inactive block is the identity; its eigenvectors have no active components).
+fn invert(jtj: &[[f64; 9]; 9], basis: &SMatrix<f64, 9, 9>, k: usize) -> Inverted {
+    let (scaled, scale) = refine::scaled_normal(&refine::symmetric(jtj), basis, k);
     let eig = SymmetricEigen::new(scaled);
     let active = |i: usize| eig.eigenvectors.column(i).iter().take(k).map(|v| v * v).sum::<f64>() >= 0.5;
     let (mut lo, mut lo_at, mut hi) = (f64::INFINITY, 0, 0.0f64);
@@ -793,134 +932,39 @@ pub fn estimate(
         inverse += v * v.transpose() / l;
     }
     let condition = if lo > 0.0 { hi / lo } else { f64::INFINITY };
-    let mut doubt = (!(condition <= MAX_CONDITION) || scale.iter().take(k).any(|&s| !(s > 0.0)))
+    let doubt = (!(condition <= MAX_CONDITION) || scale.iter().take(k).any(|&s| !(s > 0.0)))
         .then_some(Doubt::IllConditioned { condition });
     if doubt.is_some() {
         inverse.fill(0.0);
     }
-    // Σ₀ = (JᵀJ)⁻¹ in θ, zero outside the kind's parameters.
     let d = SMatrix::<f64, 9, 9>::from_diagonal(&scale);
-    let sigma0 = basis * d * inverse * d * basis.transpose();
-
-    // W, the mean over the directions of g gᵀ (g = B ∂|U (h − c)|/∂θ).
-    let w = refine::sphere_weights(&p) * (cal.field * cal.field);
-    let independent = s2 * (w * sigma0).trace();
-
-    // Pass 2: the batch sums of the scores, and the cost two standard deviations either way
-    // along the least determined direction (the linearisation check).
-    let step = basis * d * eig.eigenvectors.column(lo_at).into_owned() * (2.0 * math::sqrt(s2 / lo));
-    let (plus, minus) = (p + step, p - step);
-    let (u_plus, u_minus) = (refine::upper(&plus), refine::upper(&minus));
-    let (c_plus, c_minus) = ([plus[6], plus[7], plus[8]], [minus[6], minus[7], minus[8]]);
-    let (a, level) = (sigma0 * w * sigma0, BatchScores::level(n));
-    let check = doubt.is_none().then_some([(triangle(&u_plus), c_plus), (triangle(&u_minus), c_minus)]);
-    let mut second = samples.visit(&|| Scatter {
-        u: triangle(&u),
-        c,
-        lanes: Lanes::new(),
-        mean_score,
-        batches: BatchScores::new(a, level),
-        variance: 0.0,
-        both: 0.0,
-        cells: [[0.0; 9]; COVERAGE_CELLS],
-        shape: [CellSums::default(); COVERAGE_CELLS],
-        grid: SphereGrid::new(),
-        check,
-        costs: [0.0; 2],
-    });
-    second.flush();
-    let [cost_plus, cost_minus] = second.costs;
-    let (last, last_both, last_cells) = second.batches.finish();
-    let (in_time, both) = (second.variance + last, second.both + last_both);
-    let (mut in_direction, mut cells) = (0.0, 0usize);
-    for (total, last) in second.cells.iter().zip(&last_cells) {
-        let s = SVector::<f64, 9>::from(*total) + SVector::<f64, 9>::from(*last);
-        if s.iter().all(|&x| x == 0.0) {
-            continue;
-        }
-        in_direction += (s.transpose() * a * s)[(0, 0)];
-        cells += 1;
+    Inverted {
+        sigma0: basis * d * inverse * d * basis.transpose(),
+        least: basis * d * eig.eigenvectors.column(lo_at).into_owned(),
+        least_eigenvalue: lo,
+        doubt,
     }
-    // Each clustering's sum of G residual scores is short by about k/G of its expectation (the fit
-    // absorbs k degrees of freedom): scaled back by G / (G − k). With too few cells the direction
-    // clustering says nothing, and the batches alone are used.
-    let corrected = |sum: f64, clusters: usize| sum * clusters as f64 / (clusters - k) as f64;
-    let batches = n.div_ceil(1 << level);
-    let in_time = if batches > k { corrected(in_time, batches) } else { in_time };
-    // The two-way sum is a difference of three noisy sums: it may not fall below what the time
-    // batches alone show.
-    let scattered =
-        if cells > k + 1 { (in_time + corrected(in_direction, cells) - both).max(in_time) } else { in_time };
-    // At least 1: batch sums smaller than independent ones are within the estimate's own scatter
-    // (about 25 % with 32 batches), and n / τ must not exceed n.
-    let tau = if independent > 0.0 { (scattered / independent).max(1.0) } else { 1.0 };
-    // Residuals at the rounding level of the samples (noise-free data): nothing to check, the
-    // cost's rise is rounding too, and the error predicted is as small as it is.
-    let rounding = 1e4 * f64::EPSILON * extent;
-    if doubt.is_none() && s2 > rounding * rounding {
-        // At ±2σ the cost rises 4 s² above its minimum if it is quadratic there.
-        let ratio = 0.5 * (cost_plus + cost_minus - 2.0 * rss) / (4.0 * s2);
-        if !(1.0 / MAX_CURVATURE_RATIO..=MAX_CURVATURE_RATIO).contains(&ratio) {
-            doubt = Some(Doubt::Nonlinear { ratio });
-        }
-    }
-    // The noise in the misfit's explained sum of squares: white, or correlated in time (the
-    // direction clusters would count the misfit itself as noise).
-    let tau_time = if independent > 0.0 { (in_time / independent).max(1.0) } else { 1.0 };
-    let (misfit_variance, misfit_covariance) = misfit(&second.shape, &sigma0, &w, s2 * tau_time);
-    let sigma = sigma0 * (s2 * tau) + misfit_covariance;
-    // A visit: as many samples as the log has per cell of the coverage grid it reached.
-    let cells = libm::round(coverage * crate::metrics::COVERAGE_CELLS as f64).max(1.0);
-    let visit = n as f64 / cells;
-    let guidance = guide(&u, &u_inv, c, sigma0, w, s2 * tau, visit);
+}
 
-    // The predicted error of |h_c| over the whole sphere.
+/// The 95th percentile over the whole sphere of the standard deviation of |h_c| − B.
+fn p95_over_sphere(u: &Matrix3<f64>, u_inv: &Matrix3<f64>, sigma: &SMatrix<f64, 9, 9>, field: f64) -> f64 {
     let mut spread = [0.0f64; DIRECTIONS];
     for (i, s) in spread.iter_mut().enumerate() {
-        let grad = refine::magnitude_gradient(&u, &u_inv, fibonacci_direction(i, DIRECTIONS)) * cal.field;
+        let grad = refine::magnitude_gradient(u, u_inv, fibonacci_direction(i, DIRECTIONS)) * field;
         *s = math::sqrt((grad.transpose() * sigma * grad)[(0, 0)].max(0.0));
     }
     spread.sort_unstable_by(f64::total_cmp);
-    let p95 = spread[(DIRECTIONS * 95).div_ceil(100) - 1];
+    spread[(DIRECTIONS * 95).div_ceil(100) - 1]
+}
 
-    let sd = |a: usize| math::sqrt(sigma[(a, a)].max(0.0));
-    // A ratio x/y: its variance to first order from the covariance of x and y.
-    let ratio_sd = |x: usize, y: usize| {
-        let (px, py) = (p[x], p[y]);
-        let (gx, gy) = (1.0 / py, -px / (py * py));
-        math::sqrt((gx * gx * sigma[(x, x)] + 2.0 * gx * gy * sigma[(x, y)] + gy * gy * sigma[(y, y)]).max(0.0))
-    };
-    let field_sd = match field {
-        // B = (u00 u11 u22)^(−1/3) in the units of U.
-        FieldReference::MeanRadius => {
-            let grad = Params::from_fn(|a, _| if [0, 3, 5].contains(&a) { -cal.field / (3.0 * p[a]) } else { 0.0 });
-            Some(math::sqrt((grad.transpose() * sigma * grad)[(0, 0)].max(0.0)))
-        }
-        _ => None,
-    };
-    // The mean square error over the sphere is δθᵀ W δθ, a sum of modes λ_i z_i² (λ the
-    // eigenvalues of W Σ): Σλ = tr(W Σ), Σλ² = tr((W Σ)²), matched by a scaled χ²_ν
-    // (Welch–Satterthwaite, ν = (Σλ)² / Σλ²).
+/// The 90 % upper bound of the RMS error over the sphere. Its mean square is δθᵀ W δθ, a sum of
+/// modes λ_i z_i² (λ the eigenvalues of W Σ): Σλ = tr(W Σ), Σλ² = tr((W Σ)²), matched by a
+/// scaled χ²_ν (Welch–Satterthwaite, ν = (Σλ)² / Σλ²).
+fn upper_bound(w: &SMatrix<f64, 9, 9>, sigma: &SMatrix<f64, 9, 9>) -> f64 {
     let ws = w * sigma;
     let (mean_square, spread_square) = (ws.trace().max(0.0), (ws * ws).trace());
     let nu = if spread_square > 0.0 { (mean_square * mean_square / spread_square).max(1.0) } else { 1.0 };
-    let upper = math::sqrt(mean_square * chi_square_quantile_per_degree(nu));
-    Ok(Uncertainty {
-        upper,
-        rms: math::sqrt((independent * tau + misfit_variance).max(0.0)),
-        p95,
-        offset: [sd(6), sd(7), sd(8)],
-        gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
-        nonorthogonality: [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
-        field: field_sd,
-        lack_of_fit: 0.0,
-        noise: math::sqrt(rss / n as f64),
-        samples: n,
-        effective_samples: n as f64 / tau,
-        doubt,
-        guidance,
-        covariance: core::array::from_fn(|i| core::array::from_fn(|j| sigma[(i, j)])),
-    })
+    math::sqrt(mean_square * chi_square_quantile_per_degree(nu))
 }
 
 /// The orientations to visit next: greedily, the field direction (a unit vector in the sensor's

@@ -212,7 +212,7 @@ impl Request {
             message: message![
                 format!("{name}: "),
                 Setting::Window,
-                " needs a sample rate: the log has no time column, give ",
+                " needs a sample rate, and neither its times nor its metadata give one: give ",
                 Setting::Rate
             ],
         })?;

@@ -320,133 +320,35 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     // A message that does not decode may sit in a corrupt chunk whose CRC is only checked at the
     // chunk's end: hold the first such error and read on, so corruption is named as such.
     let mut undecodable: Option<String> = None;
-    loop {
-        let msg = match stream.next() {
-            None => break,
-            Some(Ok(m)) => m,
-            Some(Err(e)) => {
-                let what = match e {
-                    McapError::UnexpectedEof | McapError::UnexpectedEoc => {
-                        "the file is truncated (it ends inside a record)".to_string()
-                    }
-                    McapError::BadChunkCrc { .. } | McapError::DecompressionError(_) => {
-                        format!("a chunk is corrupt ({e})")
-                    }
-                    McapError::UnsupportedCompression(c) => {
-                        format!("chunks use compression {c:?}; expected zstd, lz4 or none")
-                    }
-                    other => format!("corrupt MCAP ({other})"),
-                };
-                return Err(Error::format(
-                    name,
-                    format!("{what}, after {count} messages; expected a complete MCAP recording"),
-                ));
-            }
-        };
+    while let Some(msg) = stream.next() {
+        let msg = msg.map_err(|e| {
+            Error::format(name, format!("{}, after {count} messages; expected a complete MCAP recording", damage(e)))
+        })?;
         count += 1;
         let id = msg.header.channel_id;
         if last != Some(id) && !channels.contains_key(&id) {
             let channel = stream
                 .get_channel(id)
                 .ok_or_else(|| Error::format(name, format!("message {count} refers to unknown channel {id}")))?;
-            let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-            let describe = format!(
-                "{} ({}, {})",
-                channel.topic,
-                if schema.is_empty() { "no schema" } else { &schema },
-                channel.message_encoding
-            );
-            let wanted = selection.topic.as_ref().is_none_or(|t| *t == channel.topic);
-            let decoder = match channel.message_encoding.as_str() {
-                "cdr" if wanted && MAGNETIC_FIELD.contains(&schema.as_str()) => Some(Decoder::Cdr),
-                "json" if wanted => json_decoder(&msg.data, pointers.as_ref()),
-                _ => None,
-            };
-            if wanted && selection.topic.is_some() && decoder.is_none() {
-                return Err(Error::format(
-                    name,
-                    format!(
-                        "topic {} holds {describe} messages; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
-                        channel.topic
-                    ),
-                ));
-            }
-            channels.insert(
-                id,
-                ChannelData {
-                    topic: channel.topic.clone(),
-                    describe,
-                    decoder,
-                    samples: Vec::new(),
-                    time_ns: Vec::new(),
-                    frame_id: None,
-                    units: channel.metadata.get("units").cloned(),
-                },
-            );
+            channels.insert(id, ChannelData::new(&channel, &msg.data, selection, pointers.as_ref(), name)?);
         }
         last = Some(id);
         let ch = channels.get_mut(&id).expect("inserted above");
-        let Some(decoder) = &ch.decoder else { continue };
-        if undecodable.is_some() {
+        if ch.decoder.is_none() || undecodable.is_some() {
             continue;
         }
-        let decoded = match decoder {
-            Decoder::Cdr => decode_magnetic_field(&msg.data, ch.frame_id.is_none()).map(|(v, frame)| {
-                if frame.is_some() {
-                    ch.frame_id = frame;
-                }
-                v
-            }),
-            Decoder::Json(p) => decode_json(&msg.data, p),
-        };
-        let v = match decoded {
-            Ok(v) if v.iter().all(|c| c.is_finite()) => v,
+        match ch.decode(&msg.data) {
             Ok(v) => {
-                undecodable =
-                    Some(format!("message {} on {}: field {v:?} is not finite", ch.samples.len() + 1, ch.topic));
-                continue;
+                ch.samples.push(v);
+                ch.time_ns.push(msg.header.log_time as i64);
             }
-            Err(e) => {
-                undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic));
-                continue;
-            }
-        };
-        ch.samples.push(v);
-        ch.time_ns.push(msg.header.log_time as i64);
+            Err(e) => undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic)),
+        }
     }
     if let Some(e) = undecodable {
         return Err(Error::format(name, e));
     }
-
-    let mut all: Vec<&ChannelData> = channels.values().collect();
-    all.sort_by(|a, b| a.topic.cmp(&b.topic));
-    let list = || all.iter().map(|c| c.describe.as_str()).collect::<Vec<_>>().join(", ");
-    if let Some(t) = &selection.topic
-        && !all.iter().any(|c| &c.topic == t)
-    {
-        let has = if all.is_empty() { "no messages".into() } else { list() };
-        return Err(Error::format(name, format!("no topic {t}; the file has: {has}")));
-    }
-    let found: Vec<&&ChannelData> = all.iter().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
-    let chosen = match found.as_slice() {
-        [one] => *one,
-        [] => {
-            return Err(Error::format(
-                name,
-                format!(
-                    "no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
-                    if all.is_empty() { "no messages".into() } else { list() }
-                ),
-            ));
-        }
-        many => {
-            let topics = many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ");
-            return Err(Error::format(
-                name,
-                message![format!("several magnetometer channels: {topics}; choose one with "), Setting::Topic],
-            ));
-        }
-    };
+    let chosen = choose_channel(&channels, selection, name)?;
     let fields = match &chosen.decoder {
         Some(Decoder::Json(p)) => p.clone(),
         _ => ["magnetic_field.x", "magnetic_field.y", "magnetic_field.z"].map(String::from),
@@ -465,6 +367,119 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),
     })
+}
+
+/// What the mcap reader's error says of the file, in words.
+fn damage(e: McapError) -> String {
+    match e {
+        McapError::UnexpectedEof | McapError::UnexpectedEoc => "the file is truncated (it ends inside a record)".into(),
+        McapError::BadChunkCrc { .. } | McapError::DecompressionError(_) => format!("a chunk is corrupt ({e})"),
+        McapError::UnsupportedCompression(c) => format!("chunks use compression {c:?}; expected zstd, lz4 or none"),
+        other => format!("corrupt MCAP ({other})"),
+    }
+}
+
+impl ChannelData {
+    /// A channel met for the first time, with its first message's `data`: its decoder when it
+    /// carries a magnetometer and is wanted; refused when it is the topic asked for and carries
+    /// none.
+    fn new(
+        channel: &mcap::Channel<'_>,
+        data: &[u8],
+        selection: &Selection,
+        pointers: Option<&[String; 3]>,
+        name: &str,
+    ) -> Result<Self> {
+        let schema = channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        let describe = format!(
+            "{} ({}, {})",
+            channel.topic,
+            if schema.is_empty() { "no schema" } else { &schema },
+            channel.message_encoding
+        );
+        let wanted = selection.topic.as_ref().is_none_or(|t| *t == channel.topic);
+        let decoder = match channel.message_encoding.as_str() {
+            "cdr" if wanted && MAGNETIC_FIELD.contains(&schema.as_str()) => Some(Decoder::Cdr),
+            "json" if wanted => json_decoder(data, pointers),
+            _ => None,
+        };
+        if wanted && selection.topic.is_some() && decoder.is_none() {
+            return Err(Error::format(
+                name,
+                format!(
+                    "topic {} holds {describe} messages; expected sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z fields",
+                    channel.topic
+                ),
+            ));
+        }
+        Ok(ChannelData {
+            topic: channel.topic.clone(),
+            describe,
+            decoder,
+            samples: Vec::new(),
+            time_ns: Vec::new(),
+            frame_id: None,
+            units: channel.metadata.get("units").cloned(),
+        })
+    }
+
+    /// The reading of one message of this channel (its frame id kept from the first that has
+    /// one); an error for one that does not decode or holds a value that is not finite.
+    fn decode(&mut self, data: &[u8]) -> Result<[f64; 3], String> {
+        let decoded = match &self.decoder {
+            Some(Decoder::Cdr) => decode_magnetic_field(data, self.frame_id.is_none()).map(|(v, frame)| {
+                if frame.is_some() {
+                    self.frame_id = frame;
+                }
+                v
+            }),
+            Some(Decoder::Json(p)) => decode_json(data, p),
+            None => Err("not a magnetometer channel".into()),
+        }?;
+        match decoded.iter().all(|c| c.is_finite()) {
+            true => Ok(decoded),
+            false => Err(format!("field {decoded:?} is not finite")),
+        }
+    }
+}
+
+/// The one magnetometer channel of the file: the topic asked for, or the only channel that
+/// decodes; an error listing what the file has when there is none or several.
+fn choose_channel<'a>(
+    channels: &'a HashMap<u16, ChannelData>,
+    selection: &Selection,
+    name: &str,
+) -> Result<&'a ChannelData> {
+    let mut all: Vec<&ChannelData> = channels.values().collect();
+    all.sort_by(|a, b| a.topic.cmp(&b.topic));
+    let has = || match all.is_empty() {
+        true => "no messages".to_string(),
+        false => all.iter().map(|c| c.describe.as_str()).collect::<Vec<_>>().join(", "),
+    };
+    if let Some(t) = &selection.topic
+        && !all.iter().any(|c| &c.topic == t)
+    {
+        return Err(Error::format(name, format!("no topic {t}; the file has: {}", has())));
+    }
+    let found: Vec<&ChannelData> =
+        all.iter().copied().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
+    match found.as_slice() {
+        [one] => Ok(one),
+        [] => Err(Error::format(
+            name,
+            format!(
+                "no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
+                has()
+            ),
+        )),
+        many => {
+            let topics = many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ");
+            Err(Error::format(
+                name,
+                message![format!("several magnetometer channels: {topics}; choose one with "), Setting::Topic],
+            ))
+        }
+    }
 }
 
 /// The three JSON pointers of the json_pointers setting.

@@ -224,17 +224,7 @@ fn pump(
                 break;
             }
             if let Some(path) = followed {
-                let len = std::fs::metadata(path)
-                    .map_err(|e| {
-                        Error::reading(name, std::io::Error::new(e.kind(), format!("vanished while followed: {e}")))
-                    })?
-                    .len();
-                if len < position {
-                    return Err(Error::format(
-                        name,
-                        format!("cut from {position} to {len} bytes while followed: expected a file that only grows"),
-                    ));
-                }
+                check_still_growing(path, name, position)?;
             }
             std::thread::sleep(POLL);
             continue;
@@ -244,57 +234,85 @@ fn pump(
         let d = match &mut decoder {
             Some(d) => d,
             None => {
-                // The first bytes tell MCAP from text.
                 pending.extend_from_slice(bytes);
-                if pending.len() < mcap::MAGIC.len() && mcap::MAGIC.starts_with(&pending) {
-                    continue;
+                match sniff(&pending, selection, name)? {
+                    Some(d) => decoder.insert(d),
+                    None => continue,
                 }
-                let d = if pending.starts_with(mcap::MAGIC) {
-                    StreamDecoder::Mcap(Box::new(McapFollower::new(selection, name)?))
-                } else {
-                    StreamDecoder::Text(Box::new(LineDecoder::new(selection.columns.clone(), name)))
-                };
-                decoder.insert(d)
             }
         };
         let chunk = if pending.is_empty() { bytes } else { &pending[..] };
         let mut batch = Batch::default();
         let (found, ended) = d.feed(chunk, &mut batch)?;
         pending.clear();
-        if let Some(f) = found {
-            let _ = events.send(Event::Layout(f));
-        }
-        if (!batch.samples.is_empty() || batch.bad > 0) && events.send(Event::Batch(batch)).is_err() {
-            return Ok(());
-        }
-        if ended {
+        if !send(events, found, batch) || ended {
             return Ok(());
         }
     }
-    // The end: what is still held.
+    finish_stream(decoder, &pending, selection, name, events)
+}
+
+/// A followed file is `position` bytes long at least, or it was cut (or removed) meanwhile.
+fn check_still_growing(path: &PathBuf, name: &str, position: u64) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::reading(name, std::io::Error::new(e.kind(), format!("vanished while followed: {e}"))))?
+        .len();
+    if len < position {
+        return Err(Error::format(
+            name,
+            format!("cut from {position} to {len} bytes while followed: expected a file that only grows"),
+        ));
+    }
+    Ok(())
+}
+
+/// The decoder the first bytes of a stream call for: MCAP after its magic, else text; `None`
+/// while they could still begin the magic.
+fn sniff(first: &[u8], selection: &super::Selection, name: &str) -> Result<Option<StreamDecoder>> {
+    if first.len() < mcap::MAGIC.len() && mcap::MAGIC.starts_with(first) {
+        return Ok(None);
+    }
+    Ok(Some(if first.starts_with(mcap::MAGIC) {
+        StreamDecoder::Mcap(Box::new(McapFollower::new(selection, name)?))
+    } else {
+        StreamDecoder::Text(Box::new(LineDecoder::new(selection.columns.clone(), name)))
+    }))
+}
+
+/// Sends the layout once found and a batch that holds anything; false once nobody listens.
+fn send(events: &Sender<Event>, found: Option<Found>, batch: Batch) -> bool {
+    if let Some(f) = found {
+        let _ = events.send(Event::Layout(f));
+    }
+    (batch.samples.is_empty() && batch.bad == 0) || events.send(Event::Batch(batch)).is_ok()
+}
+
+/// The end of a stream: what the decoder still holds (a last line, a head too short to have
+/// told the layout before), or the bytes too few to tell MCAP from text.
+fn finish_stream(
+    decoder: Option<StreamDecoder>,
+    pending: &[u8],
+    selection: &super::Selection,
+    name: &str,
+    events: &Sender<Event>,
+) -> Result<()> {
     let mut batch = Batch::default();
-    let found = match &mut decoder {
+    let found = match decoder {
         None if pending.is_empty() => {
             return Err(Error::format(name, "ended without any data: expected lines of readings or an MCAP file"));
         }
         None => {
             let mut d = LineDecoder::new(selection.columns.clone(), name);
-            let mut found = d.feed(&pending, &mut batch)?;
-            found = found.or(d.finish(&mut batch)?);
-            found
+            let found = d.feed(pending, &mut batch)?;
+            found.or(d.finish(&mut batch)?)
         }
-        Some(StreamDecoder::Text(d)) => d.finish(&mut batch)?,
-        Some(StreamDecoder::Mcap(m)) => {
+        Some(StreamDecoder::Text(mut d)) => d.finish(&mut batch)?,
+        Some(StreamDecoder::Mcap(mut m)) => {
             m.finish()?;
             None
         }
     };
-    if let Some(f) = found {
-        let _ = events.send(Event::Layout(f));
-    }
-    if !batch.samples.is_empty() || batch.bad > 0 {
-        let _ = events.send(Event::Batch(batch));
-    }
+    send(events, found, batch);
     Ok(())
 }
 
