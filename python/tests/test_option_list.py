@@ -29,7 +29,7 @@ def test_no_message_names_a_command_line_flag(tmp_path):
     """The package's errors name its keyword arguments, never the CLI's flags."""
     x = magcal.simulate(coverage=1.0, samples=2000, seed=3).samples
     (tmp_path / "four.csv").write_text("a,b,c,d\n1,2,3,4\n5,6,7,8\n9,1,2,3\n")
-    (tmp_path / "cut.csv").write_text("x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,2")
+    (tmp_path / "cut.csv").write_text("x,y,z\n" + "1,2,3\n4,5,6\n7,8,9\n" * 3 + "1,2")
     calls = [
         (lambda: magcal.read_log(tmp_path / "four.csv"), "columns="),
         (lambda: magcal.read_log(tmp_path / "cut.csv"), "salvage=True"),
