@@ -3,8 +3,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
-use magcal_core::Calibration;
+use anyhow::{Result, bail};
 use magcal_core::document::CalibrationDocument;
 
 use magcal_io::log::{Log, mcap};
@@ -31,20 +30,9 @@ pub struct ApplyArgs {
     quiet: bool,
 }
 
-/// Reads and checks a calibration JSON file: the model, and the document it came from.
-pub fn read_calibration(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
-    let name = path.display();
-    magcal_io::output::register_input(path);
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
-    let doc = CalibrationDocument::from_json(&text)
-        .map_err(|e| anyhow::anyhow!("{name}: not a magcal calibration JSON ({e})"))?;
-    let cal = doc.calibration().with_context(|| format!("{name}: unusable calibration"))?;
-    Ok((cal, doc))
-}
-
 /// Runs `apply`.
 pub fn run(args: &ApplyArgs) -> Result<()> {
-    let (cal, doc) = read_calibration(&args.calibration)?;
+    let (cal, doc) = crate::read_calibration(&args.calibration)?;
     let cal_units = doc.units.clone();
     let log = args.select.read(&args.log, args.quiet)?;
     if let (Some(a), Some(b)) = (&cal_units, &log.units)

@@ -90,7 +90,7 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 
 /// Runs `export`.
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let (cal, doc) = crate::apply::read_calibration(&args.calibration)?;
+    let (cal, doc) = crate::read_calibration(&args.calibration)?;
     // A firmware option given for a form that has no use for it is an error, not ignored.
     let firmware = matches!(args.form, Form::Ardupilot | Form::Px4);
     if args.device_id.is_some() && !firmware {

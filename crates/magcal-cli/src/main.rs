@@ -323,6 +323,13 @@ impl FitArgs {
     }
 }
 
+/// Reads and checks a calibration JSON file (the log library's reader, for apply, export and
+/// report), registered as an input that no output may replace.
+fn read_calibration(path: &std::path::Path) -> Result<(Calibration, CalibrationDocument)> {
+    output::register_input(path);
+    Ok(magcal_io::calibration::read(path)?)
+}
+
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let log = args.fit.select.read(&args.log, args.fit.quiet)?;
     calibrate_log(&args.fit, &args.log.display().to_string(), &log, args.fit.force)

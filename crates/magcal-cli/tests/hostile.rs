@@ -348,3 +348,18 @@ fn salvage_uses_the_complete_part_of_a_cut_file() {
     std::fs::write(&path, b"1,2,3").unwrap();
     assert_one_line_error(&cli().arg("calibrate").arg(&path).arg("--salvage").output().unwrap(), "nothing complete");
 }
+
+#[test]
+fn a_calibration_file_that_never_ends_is_refused_at_its_bound() {
+    // A device given where the calibration JSON goes is read up to 16 MiB, then refused.
+    for command in
+        [&["export", "/dev/zero", "--as", "json"][..], &["apply", "/dev/zero", "data/sample.csv", "-o", "x.csv"]]
+    {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+            .current_dir(repo())
+            .args(command)
+            .output()
+            .unwrap();
+        assert_one_line_error(&out, "/dev/zero: more than 16 MiB: expected a magcal calibration JSON");
+    }
+}

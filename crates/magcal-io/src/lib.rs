@@ -5,12 +5,14 @@
 //!   the MCAP writer of calibrated logs;
 //! - [`output`]: output files that appear whole or not at all, and never replace an input;
 //! - [`geomag`]: B at a place and date from the World Magnetic Model;
+//! - [`calibration`]: calibration files in, read with a bound and checked;
 //! - [`request`]: a calibration request resolved once for every front end;
 //! - [`error`]: what can go wrong, typed, with the settings named for each front end to spell.
 //!
 //! Portable: the Unix-only parts (file identity by device and inode) have a fallback elsewhere;
 //! serial ports come with the `serial` feature.
 
+pub mod calibration;
 pub mod error;
 pub mod geomag;
 pub mod log;
