@@ -4,7 +4,7 @@
 //! shapes and converts dtypes; here arrays are copied while the GIL is held (another thread may
 //! resize them once it is released), the GIL is released while the core works, core errors
 //! become `magcal.CalibrationError`, and the log library's errors the exceptions Python users
-//! expect ([`log_err`]), its settings named as keyword arguments.
+//! expect (`log_err`), its settings named as keyword arguments.
 
 use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
 use magcal_core::live::LiveCalibrator;
