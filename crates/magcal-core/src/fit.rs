@@ -7,7 +7,8 @@
 //! 5. the maximum-likelihood refinement when it can matter ([`crate::refine`]);
 //! 6. the figures and warnings over every sample ([`crate::quality`]);
 //! 7. the balance of directions: when a direction holds far more samples than the others (a
-//!    rest), it is thinned and steps 2–6 are made again ([`BALANCE`]).
+//!    rest), it is thinned and steps 2–6 are made again ([`BALANCE`]); the thinned fit is kept
+//!    only when it departs from the fit of every sample by more than chance would.
 //!
 //! With `std` the passes over random-access samples run on all cores; the results are the same
 //! to the bit as the serial passes over an iterator.
@@ -274,7 +275,9 @@ fn calibrate_iter_all<I: Iterator<Item = [f64; 3]> + Clone>(
 /// the samples' directions, a cell holding more than `BALANCE` times the mean count of the visited
 /// cells keeps only that many of its samples, evenly spaced in time, and the fit is made again on
 /// the samples kept; the figures still count every sample (`Quality::thinned` says how many were
-/// left out of the fit). A log turned evenly is left as it is.
+/// left out of the fit). The thinned fit is kept only when it departs from the fit of every
+/// sample by more than chance would part a fit from one of its subsets (`Balance::is_needless`);
+/// otherwise every sample stands. A log turned evenly is left as it is.
 pub const BALANCE: f64 = 2.0;
 
 /// The thinning that [`BALANCE`] calls for.
