@@ -58,6 +58,23 @@ fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
 }
 
 #[test]
+fn standard_input_redirected_from_a_file_is_that_input() {
+    let (dir, log, cal) = workspace("stdin");
+    let before = std::fs::read(&log).unwrap();
+    let (l, c) = (log.to_str().unwrap(), cal.to_str().unwrap());
+    for args in [vec!["apply", c, "-", "-q", "-o", l], vec!["calibrate", "-", "-q", "-o", l]] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+            .args(&args)
+            .stdin(std::fs::File::open(&log).unwrap())
+            .output()
+            .unwrap();
+        assert_one_line_error(&out, "is the input");
+        assert_eq!(std::fs::read(&log).unwrap(), before, "{args:?}");
+    }
+    assert!(leftovers(&dir).is_empty());
+}
+
+#[test]
 fn an_output_that_is_not_a_regular_file_is_refused() {
     let (dir, log, _) = workspace("special");
     let l = log.to_str().unwrap();

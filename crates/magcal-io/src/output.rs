@@ -47,8 +47,14 @@ fn identity(path: &Path, _meta: &std::fs::Metadata) -> Option<FileId> {
 }
 
 /// Records that this run reads `path`, so that no output replaces it.
+/// `-` is standard input: the file it was redirected from, where the system can say (on Unix,
+/// `/dev/stdin` leads to it), so that `… - -o log.csv < log.csv` cannot replace the log.
 pub fn register_input(path: &Path) {
-    if let Some(id) = std::fs::metadata(path).ok().and_then(|meta| identity(path, &meta)) {
+    let file = match path.as_os_str() == "-" {
+        true if cfg!(unix) => Path::new("/dev/stdin"),
+        _ => path,
+    };
+    if let Some(id) = std::fs::metadata(file).ok().and_then(|meta| identity(file, &meta)) {
         locked(&INPUTS).push((id, path.to_owned()));
     }
 }
