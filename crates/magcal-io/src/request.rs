@@ -99,6 +99,9 @@ pub const OPTIONS: [Setting; 26] = [
     Setting::Rounds,
 ];
 
+/// The options of the ellipsoid fit only ([`OPTIONS`]).
+pub const ELLIPSOID_OPTIONS: [Setting; 4] = [Setting::Fit, Setting::Matrix, Setting::Refine, Setting::Validate];
+
 /// The options of the network only ([`OPTIONS`]).
 pub const NETWORK_OPTIONS: [Setting; 10] = [
     Setting::Targets,
@@ -141,43 +144,37 @@ pub struct Resolved {
     pub force: bool,
 }
 
-/// Options of one method, each with whether it was given.
-type Given<const N: usize> = [(Setting, bool); N];
-
 impl Request {
-    /// The options given that belong to one method only: (the ellipsoid's, the network's).
-    fn method_only(&self) -> (Given<4>, Given<10>) {
-        (
-            [
-                (Setting::Fit, self.fit.is_some()),
-                (Setting::Matrix, self.matrix.is_some()),
-                (Setting::Refine, self.refine.is_some()),
-                (Setting::Validate, self.validate),
-            ],
-            // In the order of NETWORK_OPTIONS.
-            [
-                (Setting::Targets, self.targets.is_some()),
-                (Setting::Epochs, self.epochs.is_some()),
-                (Setting::Dropout, self.dropout.is_some()),
-                (Setting::Optimizer, self.optimizer.is_some()),
-                (Setting::Seed, self.seed.is_some()),
-                (Setting::BatchSize, self.batch_size.is_some()),
-                (Setting::LearningRate, self.learning_rate.is_some()),
-                (Setting::Validation, self.validation.is_some()),
-                (Setting::Patience, self.patience.is_some()),
-                (Setting::Rounds, self.rounds.is_some()),
-            ],
-        )
+    /// Whether the option `setting` of one method only was given ([`ELLIPSOID_OPTIONS`],
+    /// [`NETWORK_OPTIONS`]); false for the shared ones.
+    fn given(&self, setting: Setting) -> bool {
+        match setting {
+            Setting::Fit => self.fit.is_some(),
+            Setting::Matrix => self.matrix.is_some(),
+            Setting::Refine => self.refine.is_some(),
+            Setting::Validate => self.validate,
+            Setting::Targets => self.targets.is_some(),
+            Setting::Epochs => self.epochs.is_some(),
+            Setting::Dropout => self.dropout.is_some(),
+            Setting::Optimizer => self.optimizer.is_some(),
+            Setting::Seed => self.seed.is_some(),
+            Setting::BatchSize => self.batch_size.is_some(),
+            Setting::LearningRate => self.learning_rate.is_some(),
+            Setting::Validation => self.validation.is_some(),
+            Setting::Patience => self.patience.is_some(),
+            Setting::Rounds => self.rounds.is_some(),
+            _ => false,
+        }
     }
 
     /// The method asked for, refused where it cannot find a calibration or where an option of
     /// the other method was given.
     fn checked_method(&self) -> Result<Method> {
         let method = self.method.unwrap_or_default();
-        let (ellipsoid, network) = self.method_only();
+        let first_given = |list: &[Setting]| list.iter().copied().find(|&s| self.given(s));
         let (foreign, other) = match method {
-            Method::Ellipsoid => (network.iter().find(|(_, given)| *given), Method::Network),
-            Method::Network => (ellipsoid.iter().find(|(_, given)| *given), Method::Ellipsoid),
+            Method::Ellipsoid => (first_given(&NETWORK_OPTIONS), Method::Network),
+            Method::Network => (first_given(&ELLIPSOID_OPTIONS), Method::Ellipsoid),
             Method::Truth => {
                 return Err(Error::Setting {
                     setting: Setting::Method,
@@ -189,7 +186,7 @@ impl Request {
             }
         };
         match foreign {
-            Some(&(setting, _)) => Err(Error::Setting {
+            Some(setting) => Err(Error::Setting {
                 setting,
                 message: message![
                     setting,
@@ -333,10 +330,28 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_network_options_are_the_ones_it_checks() {
-        let (_, network) = Request::default().method_only();
-        assert_eq!(network.map(|(s, _)| s), NETWORK_OPTIONS);
-        assert!(NETWORK_OPTIONS.iter().all(|s| OPTIONS.contains(s)));
+    fn each_method_only_option_is_one_of_the_requests_and_given_when_set() {
+        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|s| OPTIONS.contains(s)));
+        let none = Request::default();
+        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|&s| !none.given(s)));
+        let all = Request {
+            fit: Some(FitChoice::Auto),
+            matrix: Some(MatrixForm::Symmetric),
+            refine: Some(Refinement::Auto),
+            validate: true,
+            targets: Some(Targets::Magnitude),
+            epochs: Some(1),
+            dropout: Some(0),
+            optimizer: Some(Optimizer::Adam),
+            seed: Some(1),
+            batch_size: Some(1),
+            learning_rate: Some(0.1),
+            validation: Some(0.1),
+            patience: Some(1),
+            rounds: Some(1),
+            ..Request::default()
+        };
+        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|&s| all.given(s)));
     }
 
     #[test]
