@@ -379,12 +379,7 @@ fn watch(
 
 /// The layout is known: the units settle, and with them the options.
 fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Result<()> {
-    let units = match (&found.units, &args.fit.select.units) {
-        (Some(own), Some(declared)) if own != declared => bail!(
-            "{name}: the stream says its units are {own}, --units says {declared}: expected --units only for a stream that does not say"
-        ),
-        (own, declared) => declared.clone().or(own.clone()),
-    };
+    let units = log::units(name, found.units.as_deref(), args.fit.select.units.as_deref())?;
     let setup = args.fit.resolve(name, units.as_deref(), || None)?;
     // The network is trained once, at the end; the stop is judged by the ellipsoid fit.
     let options = match setup.settings {

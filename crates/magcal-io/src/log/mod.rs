@@ -74,24 +74,26 @@ pub const MAX_STREAM_BYTES: u64 = 1 << 30;
 /// through one handle, up to [`MAX_STREAM_BYTES`].
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     let mut log = read_log(path, selection)?;
-    if let Some(declared) = &selection.units {
-        match &log.units {
-            Some(own) if own != declared => {
-                return Err(Error::Setting {
-                    setting: Setting::Units,
-                    message: message![
-                        format!("{}: the log says its units are {own}, ", path.display()),
-                        Setting::Units,
-                        format!(" says {declared}: expected "),
-                        Setting::Units,
-                        " only for a log that does not say"
-                    ],
-                });
-            }
-            _ => log.units = Some(declared.clone()),
-        }
-    }
+    log.units = units(&path.display().to_string(), log.units.as_deref(), selection.units.as_deref())?;
     Ok(log)
+}
+
+/// The units of a log (or stream) called `name`: those `declared` for a log that does not say
+/// its own (`own`), refused when both are given and differ.
+pub fn units(name: &str, own: Option<&str>, declared: Option<&str>) -> Result<Option<String>> {
+    match (own, declared) {
+        (Some(own), Some(declared)) if own != declared => Err(Error::Setting {
+            setting: Setting::Units,
+            message: message![
+                format!("{name}: the log says its units are {own}, "),
+                Setting::Units,
+                format!(" says {declared}: expected "),
+                Setting::Units,
+                " only for a log that does not say"
+            ],
+        }),
+        (own, declared) => Ok(declared.or(own).map(str::to_owned)),
+    }
 }
 
 fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
