@@ -266,7 +266,7 @@ impl BatchScores {
     }
 
     /// The sums from the batches: over batches, over the batches' cells, and each cell's total.
-    fn finish(mut self) -> (f64, f64, [[f64; 9]; COVERAGE_CELLS]) {
+    fn finish(&mut self) -> (f64, f64, [[f64; 9]; COVERAGE_CELLS]) {
         self.close();
         (self.variance, self.both, self.cells)
     }
@@ -535,8 +535,7 @@ impl Scatter {
     /// freedom), so it is scaled back by G / (G − k); with too few cells the direction clustering
     /// says nothing, and the batches alone are used. Closes the batches.
     fn clustered(&mut self, a: &SMatrix<f64, 9, 9>, k: usize, n: usize, level: u32) -> (f64, f64) {
-        let batches = core::mem::replace(&mut self.batches, BatchScores::new(*a, level));
-        let (last, last_both, last_cells) = batches.finish();
+        let (last, last_both, last_cells) = self.batches.finish();
         let (in_time, both) = (self.variance + last, self.both + last_both);
         let (mut in_direction, mut cells) = (0.0, 0usize);
         for (total, last) in self.cells.iter().zip(&last_cells) {

@@ -50,10 +50,7 @@ fn identity(path: &Path, _meta: &std::fs::Metadata) -> Option<FileId> {
 /// `-` is standard input: the file it was redirected from, where the system can say (on Unix,
 /// `/dev/stdin` leads to it), so that `… - -o log.csv < log.csv` cannot replace the log.
 pub fn register_input(path: &Path) {
-    let file = match path.as_os_str() == "-" {
-        true if cfg!(unix) => Path::new("/dev/stdin"),
-        _ => path,
-    };
+    let file = if cfg!(unix) && path.as_os_str() == "-" { Path::new("/dev/stdin") } else { path };
     if let Some(id) = std::fs::metadata(file).ok().and_then(|meta| identity(file, &meta)) {
         locked(&INPUTS).push((id, path.to_owned()));
     }
