@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use magcal_core::{EllipsoidAccumulator, FitKind, Options, calibrate};
+use magcal_core::{EllipsoidAccumulator, FitKind, Options, Refinement, calibrate};
 use magcal_testsuite::fluxgate_run;
 use nalgebra::DMatrix;
 
@@ -63,4 +63,12 @@ fn main() {
         println!("  {name:<40} {:>8.1} ms   {:>7.1} M samples/s", t * 1e3, N as f64 / t / 1e6);
     }
     println!("  calibrate is {:.1}x the reference's throughput", reference / full);
+
+    // On a partial sphere the default refines (a pass per step, in series): what that costs.
+    let half = fluxgate_run(1, 0.1, 0.5, N).1.samples;
+    let refined = time(3, || calibrate(&half, &Options::default()).unwrap());
+    let algebraic = time(3, || calibrate(&half, &Options { refine: Refinement::Off, ..Options::default() }).unwrap());
+    println!("half the sphere, {N} samples, median of 3 runs");
+    println!("  {:<40} {:>8.1} ms", "calibrate (refined, the default)", refined * 1e3);
+    println!("  {:<40} {:>8.1} ms", "  with --refine off", algebraic * 1e3);
 }
