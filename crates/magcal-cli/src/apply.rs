@@ -31,6 +31,12 @@ pub struct ApplyArgs {
 }
 
 /// Runs `apply`.
+impl ApplyArgs {
+    pub(crate) fn files(&self) -> crate::Files {
+        crate::Files { inputs: vec![self.calibration.clone(), self.log.clone()], outputs: vec![self.output.clone()] }
+    }
+}
+
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, doc) = crate::read_calibration(&args.calibration)?;
     let cal_units = doc.units.clone();

@@ -89,6 +89,12 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 }
 
 /// Runs `export`.
+impl ExportArgs {
+    pub(crate) fn files(&self) -> crate::Files {
+        crate::Files { inputs: vec![self.calibration.clone()], outputs: self.output.iter().cloned().collect() }
+    }
+}
+
 pub fn run(args: &ExportArgs) -> Result<()> {
     let (cal, doc) = crate::read_calibration(&args.calibration)?;
     // A firmware option given for a form that has no use for it is an error, not ignored.

@@ -257,7 +257,7 @@ impl magcal_io::error::Spelling for Flags {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     signals::remove_temporaries_on_signal();
-    let result = match cli.command {
+    let result = cli.command.files().claim().and_then(|()| match cli.command {
         Command::Calibrate(args) => calibrate(&args),
         Command::Live(args) => live::run(&args),
         Command::Apply(args) => apply::run(&args),
@@ -268,7 +268,7 @@ fn main() -> ExitCode {
             clap_complete::generate(shell, &mut Cli::command(), "magcal-cli", &mut std::io::stdout());
             Ok(())
         }
-    };
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -279,6 +279,43 @@ fn main() -> ExitCode {
                 .collect();
             let _ = writeln!(std::io::stderr(), "magcal-cli: error: {}", msg.join(": "));
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// The files a command reads and writes, known from its arguments before any work.
+#[derive(Default)]
+struct Files {
+    inputs: Vec<PathBuf>,
+    outputs: Vec<PathBuf>,
+}
+
+impl Files {
+    /// Registers the inputs, then claims every output ([`output::claim_output`]): a run that
+    /// could not write its result, or would replace what it reads, is refused before it starts.
+    fn claim(&self) -> Result<()> {
+        for input in &self.inputs {
+            output::register_input(input);
+        }
+        for path in &self.outputs {
+            output::claim_output(path)?;
+        }
+        Ok(())
+    }
+}
+
+impl Command {
+    fn files(&self) -> Files {
+        match self {
+            Command::Calibrate(args) => {
+                Files { inputs: vec![args.log.clone()], outputs: args.fit.output.iter().cloned().collect() }
+            }
+            Command::Live(args) => args.files(),
+            Command::Apply(args) => args.files(),
+            Command::Export(args) => args.files(),
+            Command::Report(args) => args.files(),
+            Command::Simulate(args) => args.files(),
+            Command::Completions { .. } => Files::default(),
         }
     }
 }

@@ -52,6 +52,13 @@ fn register_font() -> Result<()> {
 }
 
 /// Runs `report`.
+impl ReportArgs {
+    pub(crate) fn files(&self) -> crate::Files {
+        let inputs = std::iter::once(&self.log).chain(&self.calibration).cloned().collect();
+        crate::Files { inputs, outputs: vec![self.output.clone()] }
+    }
+}
+
 pub fn run(args: &ReportArgs) -> Result<()> {
     if args.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() != Some("html") {
         bail!("{}: expected an .html output file", args.output.display());

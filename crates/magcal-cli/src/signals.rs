@@ -1,5 +1,12 @@
-//! What SIGINT and SIGTERM do: remove every output's temporary file and exit with 130, or, for
-//! a command that finishes what it has ([`stop_on_first_signal`]), ask it to stop the first time.
+//! What a signal that would end the process does: remove every output's temporary file first
+//! and exit with 128 + the signal's number (130 for SIGINT), or, for a command that finishes what
+//! it has ([`stop_on_first_signal`]), ask it to stop the first time SIGINT or SIGTERM comes.
+//!
+//! On Unix every signal whose default is to terminate is caught (SIGHUP, SIGQUIT, SIGALRM,
+//! SIGUSR1, SIGUSR2, SIGXCPU, SIGVTALRM and SIGPROF beside SIGINT and SIGTERM), except SIGXFSZ:
+//! that one is absorbed, so that a write past `ulimit -f` fails with "File too large" and the
+//! output's error path removes its temporary file and says which file. Elsewhere Ctrl-C and
+//! termination are.
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,15 +27,33 @@ pub fn interrupted() -> bool {
     INTERRUPTED.load(Ordering::SeqCst)
 }
 
-/// Removes every uncommitted temporary file and exits with 130 on SIGINT or SIGTERM (the first
-/// one only asks to stop after [`stop_on_first_signal`]).
+/// What a caught signal does: nothing more than note it (the first stop request of a graceful
+/// command), or remove the temporaries and exit with `code`.
+fn on_signal(stop_request: bool, code: i32) {
+    if stop_request && GRACEFUL.load(Ordering::SeqCst) && !INTERRUPTED.swap(true, Ordering::SeqCst) {
+        return;
+    }
+    magcal_io::output::remove_temporaries();
+    let _ = writeln!(std::io::stderr(), "magcal-cli: interrupted: no output written");
+    std::process::exit(code);
+}
+
+/// Installs the handling the module documentation describes.
+#[cfg(unix)]
 pub fn remove_temporaries_on_signal() {
-    let _ = ctrlc::set_handler(|| {
-        if GRACEFUL.load(Ordering::SeqCst) && !INTERRUPTED.swap(true, Ordering::SeqCst) {
-            return;
+    use signal_hook::consts::signal::*;
+    let _ = signal_hook::flag::register(SIGXFSZ, std::sync::Arc::new(AtomicBool::new(false)));
+    let ending = [SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGALRM, SIGUSR1, SIGUSR2, SIGXCPU, SIGVTALRM, SIGPROF];
+    let Ok(mut signals) = signal_hook::iterator::Signals::new(ending) else { return };
+    std::thread::spawn(move || {
+        for signal in signals.forever() {
+            on_signal(signal == SIGINT || signal == SIGTERM, 128 + signal);
         }
-        magcal_io::output::remove_temporaries();
-        let _ = writeln!(std::io::stderr(), "magcal-cli: interrupted: no output written");
-        std::process::exit(130);
     });
+}
+
+/// Installs the handling the module documentation describes.
+#[cfg(not(unix))]
+pub fn remove_temporaries_on_signal() {
+    let _ = ctrlc::set_handler(|| on_signal(true, 130));
 }

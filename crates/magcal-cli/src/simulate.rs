@@ -45,6 +45,13 @@ pub struct SimulateArgs {
 const D: Scenario = Scenario::DEFAULT;
 
 /// Runs the simulation and writes the log and its truth.
+impl SimulateArgs {
+    /// The log and its truth beside it: both claimed before either is written.
+    pub(crate) fn files(&self) -> crate::Files {
+        crate::Files { inputs: Vec::new(), outputs: vec![self.output.clone(), truth_path(&self.output)] }
+    }
+}
+
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let ext = args.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     if ext != "csv" && ext != "mcap" {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use std::os::unix::fs::{PermissionsExt, symlink};
+use std::os::unix::fs::{MetadataExt, PermissionsExt, symlink};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -127,7 +127,10 @@ fn an_interrupted_apply_leaves_the_old_output_and_no_temporary_file() {
     }
     std::fs::write(&big, text).unwrap();
     let output = dir.join("calibrated.csv");
-    for signal in ["-INT", "-TERM"] {
+    // SIGINT and SIGTERM, and the signals whose default would end the process without a word
+    // (a timeout's SIGALRM, a CPU limit's SIGXCPU, a hang-up, a user's signal): 128 + the number.
+    for (signal, code) in [("-INT", 130), ("-TERM", 143), ("-HUP", 129), ("-USR1", 138), ("-ALRM", 142), ("-XCPU", 152)]
+    {
         std::fs::write(&output, "the old output\n").unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
             .args(["apply", cal.to_str().unwrap(), big.to_str().unwrap(), "-q", "-o", output.to_str().unwrap()])
@@ -143,7 +146,7 @@ fn an_interrupted_apply_leaves_the_old_output_and_no_temporary_file() {
         let status = Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap();
         assert!(status.success());
         let exit = child.wait().unwrap();
-        assert_eq!(exit.code(), Some(130), "{signal}: {exit:?}");
+        assert_eq!(exit.code(), Some(code), "{signal}: {exit:?}");
         assert_eq!(std::fs::read_to_string(&output).unwrap(), "the old output\n", "{signal}");
         assert!(leftovers(&dir).is_empty(), "{signal}: {:?}", leftovers(&dir));
     }
@@ -188,4 +191,82 @@ fn a_write_that_does_not_fit_names_the_file() {
         assert!(!out_path.exists(), "{name}: a partial output was left");
         assert!(leftovers(&dir).is_empty(), "{name}: {:?}", leftovers(&dir));
     }
+}
+
+/// Every output a command names is checked before it reads, fits or records anything: a run that
+/// could not keep its result is refused at once, in one line, and writes nothing.
+#[test]
+fn every_output_is_checked_before_any_work() {
+    let (dir, log, _) = workspace("claimed");
+    let l = log.to_str().unwrap();
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    // live's --record is an output like -o: not the same file, not in a missing directory.
+    let same = at("s.csv");
+    assert_one_line_error(&run(&["live", l, "--record", &same, "-o", &same]), "is also the output");
+    assert!(!Path::new(&same).exists());
+    let start = Instant::now();
+    assert_one_line_error(&run(&["live", l, "--record", &at("nodir/raw.csv"), "-o", &at("x.json")]), "nodir/raw.csv");
+    assert!(start.elapsed() < Duration::from_secs(5), "refused only after the session");
+    // Refused before the summary is printed: one line, no calibration on the way.
+    assert_one_line_error(&run(&["calibrate", l, "-o", "/dev/null"]), "not a regular file");
+    assert_one_line_error(&run(&["calibrate", l, "-o", l]), "is the input");
+    assert_one_line_error(&run(&["calibrate", l, "-o", &at("missing/cal.json")]), "missing/cal.json");
+    // simulate's truth is claimed with its log: neither is written when one cannot be.
+    let truth = dir.join("sim.truth.json");
+    std::fs::write(&truth, "kept").unwrap();
+    std::fs::set_permissions(&truth, std::fs::Permissions::from_mode(0o444)).unwrap();
+    assert_one_line_error(&run(&["simulate", "-o", &at("sim.csv")]), "read-only");
+    assert!(!dir.join("sim.csv").exists(), "half an output: the log without its truth");
+    assert!(leftovers(&dir).is_empty());
+}
+
+#[test]
+fn live_from_standard_input_may_not_record_onto_it() {
+    let (dir, log, _) = workspace("live-stdin");
+    let before = std::fs::read(&log).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+        .args(["live", "-", "--record", log.to_str().unwrap(), "-q"])
+        .stdin(std::fs::File::open(&log).unwrap())
+        .output()
+        .unwrap();
+    assert_one_line_error(&out, "is the input");
+    assert_eq!(std::fs::read(&log).unwrap(), before);
+    assert!(leftovers(&dir).is_empty());
+}
+
+/// A read-only file is refused as the shell refuses it, for root too; a file this user may write
+/// keeps its owner (root writing a user's output leaves it the user's).
+#[test]
+fn a_read_only_output_is_refused_and_an_owner_kept() {
+    let (dir, log, _) = workspace("owner");
+    let l = log.to_str().unwrap();
+    let locked = dir.join("locked.json");
+    std::fs::write(&locked, "kept").unwrap();
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o444)).unwrap();
+    assert_one_line_error(&run(&["calibrate", l, "-q", "-o", locked.to_str().unwrap()]), "read-only");
+    assert_eq!(std::fs::read_to_string(&locked).unwrap(), "kept");
+    if std::fs::metadata(&log).unwrap().uid() == 0 {
+        let theirs = dir.join("theirs.json");
+        std::fs::write(&theirs, "old").unwrap();
+        let chown = Command::new("chown").args(["65534:65534", theirs.to_str().unwrap()]).status().unwrap();
+        assert!(chown.success());
+        let out = run(&["calibrate", l, "-q", "-o", theirs.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let meta = std::fs::metadata(&theirs).unwrap();
+        assert_eq!((meta.uid(), meta.gid()), (65534, 65534), "the output changed hands");
+    }
+}
+
+/// The longest name a file system takes (255 bytes) is a legal output: the temporary name beside
+/// it is shortened, not refused.
+#[test]
+fn an_output_with_the_longest_legal_name_is_written() {
+    let (dir, log, _) = workspace("long-name");
+    for name in ["a".repeat(250) + ".json", "é".repeat(125) + ".json"] {
+        let path = dir.join(&name);
+        let out = run(&["calibrate", log.to_str().unwrap(), "-q", "-o", path.to_str().unwrap()]);
+        assert!(out.status.success(), "{} bytes: {}", name.len(), String::from_utf8_lossy(&out.stderr));
+        assert!(std::fs::read_to_string(&path).unwrap().contains("magcal/1"));
+    }
+    assert!(leftovers(&dir).is_empty());
 }

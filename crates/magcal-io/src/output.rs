@@ -8,7 +8,10 @@
 //! a signal when the front end's handler calls [`remove_temporaries`].
 //!
 //! The inputs are the ones a front end registers ([`register_input`]); reading a log does not
-//! register it (a library reads many files in one process and writes none of them).
+//! register it (a library reads many files in one process and writes none of them). A front end
+//! claims every output before any work ([`claim_output`]), so that a run that cannot write its
+//! result (a missing or read-only directory, a read-only file, a device, an input, two outputs
+//! on one file) is refused before it reads, fits or records anything.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -19,6 +22,8 @@ use crate::error::{Error, Result};
 
 /// The files this run reads, by identity ([`identity`]): an output may not replace one of them.
 static INPUTS: Mutex<Vec<(FileId, PathBuf)>> = Mutex::new(Vec::new());
+/// The outputs this run has claimed: the file each replaces ([`output_key`]) and its name as given.
+static OUTPUTS: Mutex<Vec<(PathBuf, PathBuf)>> = Mutex::new(Vec::new());
 /// The temporary files not yet committed, removed if the process is interrupted.
 static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
@@ -101,6 +106,68 @@ fn target_of(path: &Path) -> Result<PathBuf> {
     Ok(target)
 }
 
+/// Checks now that an output can be written at `path` and that no other output of this run
+/// writes the same file: the checks [`AtomicFile::create`] makes, a read-only file refused (as
+/// the shell would refuse it, also to root), and the directory shown writable by creating and
+/// removing the temporary file there.
+pub fn claim_output(path: &Path) -> Result<()> {
+    let target = target_of(path)?;
+    let refuse = |why: String| Error::Output { name: path.display().to_string(), message: why.into() };
+    if let Ok(meta) = std::fs::metadata(&target)
+        && (meta.permissions().readonly()
+            || std::fs::OpenOptions::new()
+                .write(true)
+                .open(&target)
+                .is_err_and(|e| e.kind() == std::io::ErrorKind::PermissionDenied))
+    {
+        return Err(refuse("is read-only: expected a file this user may write (chmod u+w, or another name)".into()));
+    }
+    let tmp = temporary_path(path, &target)?;
+    File::create(&tmp).map_err(|e| Error::writing(path.display().to_string(), e))?;
+    let _ = std::fs::remove_file(&tmp);
+    let key = output_key(&target);
+    let mut outputs = locked(&OUTPUTS);
+    if let Some((_, other)) = outputs.iter().find(|(k, _)| *k == key) {
+        return Err(refuse(format!(
+            "is also the output {}: expected a different file for each output",
+            other.display()
+        )));
+    }
+    outputs.push((key, path.to_owned()));
+    Ok(())
+}
+
+/// What makes two outputs the same file: the target in its canonical directory (the file may
+/// not exist yet).
+fn output_key(target: &Path) -> PathBuf {
+    let dir = directory_of(target);
+    let dir = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_owned());
+    target.file_name().map_or(dir.clone(), |name| dir.join(name))
+}
+
+fn directory_of(target: &Path) -> &Path {
+    target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."))
+}
+
+/// The longest file name most file systems take, in bytes.
+const NAME_MAX: usize = 255;
+
+/// The temporary file beside `target`: `.NAME.PID.tmp`, NAME shortened so that a legal name of
+/// the target gives a legal temporary name.
+fn temporary_path(path: &Path, target: &Path) -> Result<PathBuf> {
+    let name = target.file_name().ok_or_else(|| Error::Output {
+        name: path.display().to_string(),
+        message: "not a file name: expected one".into(),
+    })?;
+    let name = name.to_string_lossy();
+    let suffix = format!(".{}.tmp", std::process::id());
+    let mut keep = name.len().min(NAME_MAX - 1 - suffix.len());
+    while !name.is_char_boundary(keep) {
+        keep -= 1;
+    }
+    Ok(directory_of(target).join(format!(".{}{suffix}", &name[..keep])))
+}
+
 /// A file that appears at its path only on [`commit`](Self::commit); dropped uncommitted, it
 /// leaves nothing behind.
 pub struct AtomicFile {
@@ -116,24 +183,21 @@ impl AtomicFile {
     /// Opens a temporary file beside the output's target.
     pub fn create(path: &Path) -> Result<Self> {
         let target = target_of(path)?;
-        let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let shown = path.display().to_string();
-        let name = target
-            .file_name()
-            .ok_or_else(|| Error::Output { name: shown.clone(), message: "not a file name: expected one".into() })?;
-        let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-        let file = File::create(&tmp).map_err(|e| Error::writing(shown, e))?;
+        let tmp = temporary_path(path, &target)?;
+        let file = File::create(&tmp).map_err(|e| Error::writing(path.display().to_string(), e))?;
         locked(&TEMPORARIES).push(tmp.clone());
         Ok(Self { path: path.to_owned(), target, tmp, out: Some(BufWriter::new(file)) })
     }
 
-    /// Flushes, gives the file the permissions of the one it replaces, and moves it into place.
+    /// Flushes, gives the file the permissions and (where this user may) the owner of the one it
+    /// replaces, and moves it into place.
     pub fn commit(mut self) -> Result<()> {
         let out = self.out.take().expect("not yet committed");
         let file = out.into_inner().map_err(|e| e.into_error());
         let result = file
             .and_then(|f| {
                 if let Ok(existing) = std::fs::metadata(&self.target) {
+                    keep_owner(&f, &existing);
                     f.set_permissions(existing.permissions())?;
                 }
                 f.sync_all()
@@ -150,6 +214,17 @@ impl AtomicFile {
         locked(&TEMPORARIES).retain(|t| t != &self.tmp);
     }
 }
+
+/// Gives `file` the owner and group of the file it replaces, so that root writing a user's
+/// output leaves it the user's; where this user may not, the new file stays this user's.
+#[cfg(unix)]
+fn keep_owner(file: &File, existing: &std::fs::Metadata) {
+    use std::os::unix::fs::MetadataExt;
+    let _ = std::os::unix::fs::fchown(file, Some(existing.uid()), Some(existing.gid()));
+}
+
+#[cfg(not(unix))]
+fn keep_owner(_file: &File, _existing: &std::fs::Metadata) {}
 
 /// A write error that names the output (a full disk says which file it could not write, whichever
 /// writer, csv, mcap or plain, passes the error on).

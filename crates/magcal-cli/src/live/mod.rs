@@ -190,6 +190,15 @@ impl Session {
     }
 }
 
+impl LiveArgs {
+    /// The source (standard input as the file it was redirected from), the record and `-o`.
+    pub(crate) fn files(&self) -> crate::Files {
+        let inputs = self.source.iter().chain(&self.serial).cloned().collect();
+        let outputs = self.record.iter().chain(&self.fit.output).cloned().collect();
+        crate::Files { inputs, outputs }
+    }
+}
+
 pub fn run(args: &LiveArgs) -> Result<()> {
     if args.fit.select.salvage {
         bail!(
