@@ -134,3 +134,36 @@ def test_apply_refuses_what_calibrate_refuses(bad):
             magcal.calibrate(x)
         with pytest.raises(TypeError):
             cal.apply(x)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 1e200])
+def test_a_row_out_of_range_is_refused_by_every_function_that_takes_samples(value):
+    """As the CLI refuses such a log: apply, metrics and a live session name the row instead of
+    passing NaN through, giving a std of 0, or failing every later fit."""
+    cal = magcal.calibrate(SHELL)
+    bad = SHELL.copy()
+    bad[7, 2] = value
+    for call in (cal.apply, magcal.metrics, magcal.calibrate, magcal.coverage, lambda x: magcal.moving_average(x, 3)):
+        with pytest.raises(ValueError, match="sample 7 "):
+            call(bad)
+    live = magcal.LiveCalibrator()
+    with pytest.raises(ValueError, match="sample 7 "):
+        live.push(bad)
+    assert len(live) == 0, "a refused push leaves nothing behind"
+    live.push(SHELL)
+    live.refit()
+    assert live.latest is not None and live.error is None, live.error
+
+
+def test_more_rows_than_memory_holds_is_a_memory_error():
+    """A broadcast view stands for 24 GB it does not hold; a simulation asked for more than the
+    machine has: MemoryError before the allocation, never an abort or the kernel's kill."""
+    huge = np.broadcast_to(np.ones(3), (10**12, 3))
+    for call in (magcal.metrics, magcal.calibrate, magcal.calibrate(SHELL).apply):
+        with pytest.raises(MemoryError):
+            call(huge)
+    # 10^8 samples need about 11 GB: under a 4 GB address-space limit, a MemoryError.
+    script = "import magcal\ntry:\n    magcal.simulate(samples=10**8)\nexcept MemoryError as e:\n    print('refused:', e)\n"
+    out = subprocess.run(["sh", "-c", f'ulimit -v 4000000 && exec "{sys.executable}" -c "$0"', script],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "refused: simulate: about" in out.stdout, out.stderr[-2000:]

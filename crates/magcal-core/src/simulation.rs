@@ -253,6 +253,17 @@ impl Settings {
             }
             Trajectory::Tumble { rev_per_s, duration } => {
                 ok(rev_per_s.is_finite() && rev_per_s > 0.0, "rotation rate", "a rate > 0 rev/s")?;
+                // Beyond half a turn between samples the samples cannot follow the rotation.
+                ok(
+                    rev_per_s <= self.rate / 2.0,
+                    "rotation rate",
+                    "at most half a revolution per sample (rate / 2 rev/s)",
+                )?;
+                ok(
+                    duration * self.rate * tumble_substeps(rev_per_s, self.rate) as f64 <= MAX_STEPS as f64,
+                    "duration",
+                    "at most 1,000,000,000 steps of 0.1° (a shorter duration or a slower rotation)",
+                )?;
                 ok(
                     duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0,
                     "duration",
@@ -318,6 +329,15 @@ pub fn cap_directions(coverage: f64, n: usize, seed: u64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// The most steps a tumbling simulation takes (samples × substeps): 10⁹, about a minute.
+const MAX_STEPS: u64 = 1_000_000_000;
+
+/// Steps per sample that keep the rotation between two field evaluations below 0.1°.
+fn tumble_substeps(rev_per_s: f64, rate: f64) -> usize {
+    let per_sample = 2.0 * core::f64::consts::PI * rev_per_s / rate;
+    libm::ceil(per_sample / 0.1f64.to_radians()).max(1.0) as usize
+}
+
 /// Hand-like tumbling: returns times, true directions and filtered noise-free readings.
 fn tumble(settings: &Settings, rev_per_s: f64, duration: f64) -> (Vec<f64>, Vec<[f64; 3]>, Vec<[f64; 3]>) {
     let sensor = &settings.sensor;
@@ -328,7 +348,7 @@ fn tumble(settings: &Settings, rev_per_s: f64, duration: f64) -> (Vec<f64>, Vec<
     let omega = 2.0 * core::f64::consts::PI * rev_per_s;
     // Substeps keep the rotation between two field evaluations below 0.1°, so the
     // piecewise-linear filter input is exact to ~1e-7 of the field.
-    let substeps = libm::ceil(omega * dt_sample / 0.1f64.to_radians()).max(1.0) as usize;
+    let substeps = tumble_substeps(rev_per_s, settings.rate);
     let dt = dt_sample / substeps as f64;
     let tau = if sensor.bandwidth.is_finite() { 1.0 / (2.0 * core::f64::consts::PI * sensor.bandwidth) } else { 0.0 };
     let decay = if tau > 0.0 { libm::exp(-dt / tau) } else { 0.0 };

@@ -21,7 +21,7 @@ use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{
-    PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError, PyTypeError, PyValueError,
+    PyFileNotFoundError, PyIsADirectoryError, PyMemoryError, PyOSError, PyPermissionError, PyTypeError, PyValueError,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -71,10 +71,68 @@ fn copied(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<f64>> {
     if shape[1] != 3 {
         return Err(PyValueError::new_err(format!("samples: expected shape (N, 3), got ({}, {})", shape[0], shape[1])));
     }
-    if samples.is_c_contiguous() {
-        return Ok(samples.to_vec()?);
+    // A view (np.broadcast_to) can stand for more rows than memory holds: refused before the copy.
+    let copies = if samples.is_c_contiguous() { 1.0 } else { 2.0 };
+    affordable("samples", shape[0] as f64 * 24.0 * copies)?;
+    let flat = if samples.is_c_contiguous() {
+        samples.to_vec()?
+    } else {
+        samples.to_owned_array().rows().into_iter().flat_map(|r| [r[0], r[1], r[2]]).collect()
+    };
+    within_range(&flat)?;
+    Ok(flat)
+}
+
+/// The largest value a sample may hold: 1e153, so that |h|² and its sums stay finite.
+const LARGEST_VALUE: f64 = 1e153;
+
+/// [`CalibrationError`] (a `ValueError`) naming the first sample that is not finite or beyond [`LARGEST_VALUE`] (as the CLI
+/// refuses a log with one): nothing computed from such a row would mean anything, and a NaN
+/// pushed into a live session would spoil every later fit.
+fn within_range(flat: &[f64]) -> PyResult<()> {
+    let Some(i) = flat.iter().position(|v| !(v.abs() <= LARGEST_VALUE)) else { return Ok(()) };
+    let (row, value) = (i / 3, flat[i]);
+    Err(CalibrationError::new_err(if value.is_finite() {
+        format!(
+            "sample {row} holds {value:e}: expected values of at most {LARGEST_VALUE:e} in magnitude (whose squares are finite)"
+        )
+    } else {
+        format!("sample {row} is not finite ({value}): expected finite numbers")
+    }))
+}
+
+/// `MemoryError` when `bytes` are more than this process can have now, before they are asked for
+/// (an allocation the system over-commits is not refused but killed later, without a word; one
+/// beyond `ulimit -v` aborts). On Linux: the kernel's MemAvailable, and the address-space limit
+/// less what the process maps; elsewhere no bound is known and none is applied.
+fn affordable(what: &str, bytes: f64) -> PyResult<()> {
+    let available = available_memory().unwrap_or(f64::INFINITY);
+    if bytes > available {
+        return Err(PyMemoryError::new_err(format!(
+            "{what}: about {:.1} GB needed, {:.1} GB available: expected less data (fewer samples)",
+            bytes / 1e9,
+            available / 1e9
+        )));
     }
-    Ok(samples.to_owned_array().rows().into_iter().flat_map(|r| [r[0], r[1], r[2]]).collect())
+    Ok(())
+}
+
+/// The bytes this process may still allocate, where Linux says (see [`affordable`]).
+fn available_memory() -> Option<f64> {
+    let field = |file: &str, key: &str, at: usize| -> Option<f64> {
+        let text = std::fs::read_to_string(file).ok()?;
+        let line = text.lines().find(|l| l.starts_with(key))?;
+        line[key.len()..].split_whitespace().nth(at)?.parse::<f64>().ok()
+    };
+    let system = field("/proc/meminfo", "MemAvailable:", 0).map(|kib| kib * 1024.0);
+    // "Max address space  LIMIT  HARD  bytes": a number, or "unlimited" (which does not parse).
+    let limit = field("/proc/self/limits", "Max address space", 0);
+    let mapped = field("/proc/self/status", "VmSize:", 0).map(|kib| kib * 1024.0);
+    let process = limit.map(|l| l - mapped.unwrap_or(0.0));
+    match (system, process) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
 }
 
 /// A value as Python objects, through its JSON form (the same numbers as the JSON, to the bit).
@@ -711,6 +769,13 @@ fn _simulate<'py>(
         }
     }
     let settings = s.settings();
+    settings.validate().map_err(core_err)?;
+    // Time, samples and directions, each made once in Rust and copied once into numpy.
+    let n = match settings.trajectory {
+        simulation::Trajectory::Coverage { samples, .. } => samples as f64,
+        simulation::Trajectory::Tumble { duration, .. } => duration * settings.rate,
+    };
+    affordable("simulate", n * 2.0 * (8.0 + 24.0 + 24.0))?;
     let sim = py.detach(|| simulation::simulate(&settings)).map_err(core_err)?;
     let truth = CalibrationDocument::new(&sim.truth, Some("nT".into()));
     let rows = |v: &[[f64; 3]]| {

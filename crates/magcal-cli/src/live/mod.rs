@@ -60,12 +60,22 @@ const DRAW_EVERY: Duration = Duration::from_millis(200);
 /// The plain progress lines: at most one a second.
 const PRINT_EVERY: Duration = Duration::from_secs(1);
 
+/// Batches of readings the reader may have sent and the session not yet taken: 64 (each one
+/// read of the source, at most 64 KiB).
+const QUEUED_BATCHES: usize = 64;
+/// The most readings a session keeps: as many as 1 GiB holds, the bound `calibrate` puts on a
+/// log from a stream ([`log::MAX_STREAM_BYTES`]). A source still sending then (`yes 1,2,3 |
+/// magcal-cli live -`) ends the session as if it had ended, with the reason said.
+const MAX_READINGS: usize = (log::MAX_STREAM_BYTES as usize) / std::mem::size_of::<[f64; 3]>();
+
 /// Why the session ended.
 enum Ending {
     /// The predicted error is within the tolerance (on two successive fits).
     Done,
     /// The source ended (standard input closed, an MCAP footer).
     SourceEnded,
+    /// The session holds [`MAX_READINGS`].
+    Full,
     /// Stopped by a key, keeping the calibration (as `--force` would).
     Kept,
     /// Stopped by a key, writing no calibration.
@@ -221,7 +231,8 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         && !(matches!(source, Source::Stdin) && std::io::stdin().is_terminal());
     crate::signals::stop_on_first_signal();
     let stop = Arc::new(AtomicBool::new(false));
-    let (events, received) = mpsc::channel();
+    // A bounded queue: a source faster than the session waits for it instead of piling up.
+    let (events, received) = mpsc::sync_channel(QUEUED_BATCHES);
     stream::spawn(source, &args.fit.select.selection(), stop.clone(), events);
     // A terminal that cannot be set up (no controlling terminal for the keys) gets the plain lines.
     let mut view = match terminal.then(Tui::open) {
@@ -270,6 +281,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
+        Ending::Full => "the session reached its bound of readings (as many as 1 GiB holds), the source still sending",
         Ending::Kept => "stopped by a key, the calibration kept",
         Ending::Interrupted => "interrupted",
     };
@@ -332,6 +344,13 @@ fn watch(
                     session.bad += batch.bad;
                     if session.first_bad.is_none() {
                         session.first_bad = batch.first_bad;
+                    }
+                    if session.samples.len() >= MAX_READINGS {
+                        Arc::make_mut(&mut session.samples).truncate(MAX_READINGS);
+                        if let Some(times) = session.arrived_ns.as_mut() {
+                            times.truncate(MAX_READINGS);
+                        }
+                        return Ok(Ending::Full);
                     }
                 }
                 Event::End => return Ok(Ending::SourceEnded),

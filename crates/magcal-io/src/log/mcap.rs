@@ -34,8 +34,17 @@ struct ChannelData {
     units: Option<String>,
 }
 
-/// The most uncompressed bytes a chunk may declare: 1 GiB (recorders write chunks of megabytes).
-pub(super) const MAX_CHUNK_BYTES: u64 = 1 << 30;
+/// The most uncompressed bytes a chunk may declare: 256 MiB (recorders write chunks of
+/// megabytes; ROS 2's default is under one).
+pub(super) const MAX_CHUNK_BYTES: u64 = 256 << 20;
+/// The most a chunk may inflate, as a multiple of its compressed bytes (beyond a first MiB, which
+/// any chunk may declare): readings with time stamps compress about tenfold (the shipped sample
+/// 10.2×); only a run of repeated bytes, which no recording of a sensor is, comes near zstd's
+/// limit of about 32,000. Bounds the work a small file can ask for.
+pub(super) const MAX_INFLATION: u64 = 1024;
+/// The most the chunks being decompressed at once may declare together: 1 GiB (fewer cores
+/// check chunks in parallel when they are large).
+const MAX_INFLATED_AT_ONCE: u64 = 1 << 30;
 
 /// Walks the top-level records and checks what the reader would allocate for before it does:
 /// each record's length against the bytes that remain, and each chunk's declared sizes, CRC and
@@ -100,7 +109,10 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
     }
     // The chunks are independent: decompressed and checked on every core, the first damaged one
     // (in file order) reported.
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
+    let largest = chunks.iter().filter(|(_, b)| b.len() >= 24).map(|(_, b)| u64_at(b, 16).min(MAX_CHUNK_BYTES)).max();
+    let affordable = (MAX_INFLATED_AT_ONCE / largest.unwrap_or(1).max(1)).max(1) as usize;
+    let threads =
+        std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1)).min(affordable);
     let per_thread = chunks.len().div_ceil(threads).max(1);
     let failures: Vec<Option<Error>> = std::thread::scope(|scope| {
         let workers: Vec<_> = chunks
@@ -147,9 +159,10 @@ fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
             body.len() - records_at - 8
         )));
     }
-    if uncompressed > MAX_CHUNK_BYTES {
+    if uncompressed > MAX_CHUNK_BYTES || uncompressed > (records.saturating_mul(MAX_INFLATION)).max(1 << 20) {
         return Err(corrupt(format!(
-            "it declares {uncompressed} uncompressed bytes, more than the {} MiB limit",
+            "it declares {uncompressed} uncompressed bytes from {records} compressed, more than the {} MiB and \
+             {MAX_INFLATION}-fold inflation a chunk may have",
             MAX_CHUNK_BYTES >> 20
         )));
     }
@@ -157,14 +170,25 @@ fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
         return Err(corrupt(format!("uncompressed, yet it declares {uncompressed} bytes of its {records}")));
     }
     let data = &body[records_at + 8..records_at + 8 + records as usize];
+    // Memory that cannot be had is an error, not an abort.
+    let room = |out: &mut Vec<u8>| {
+        out.try_reserve_exact(uncompressed as usize + 1)
+            .map_err(|_| corrupt(format!("{uncompressed} bytes to decompress it are more than the memory there is")))
+    };
     let inflated: std::borrow::Cow<'_, [u8]> = match compression {
         b"" => data.into(),
         b"zstd" => {
-            zstd::bulk::decompress(data, uncompressed as usize).map_err(|e| corrupt(format!("zstd: {e}")))?.into()
+            let mut out = Vec::new();
+            room(&mut out)?;
+            zstd::bulk::Decompressor::new()
+                .and_then(|mut z| z.decompress_to_buffer(data, &mut out))
+                .map_err(|e| corrupt(format!("zstd: {e}")))?;
+            out.into()
         }
         b"lz4" => {
             use std::io::Read;
             let mut out = Vec::new();
+            room(&mut out)?;
             lz4::Decoder::new(data)
                 .and_then(|d| d.take(uncompressed + 1).read_to_end(&mut out))
                 .map_err(|e| corrupt(format!("lz4: {e}")))?;
@@ -716,5 +740,52 @@ mod tests {
         // Padding to 8 bytes at the end is accepted.
         buf.extend_from_slice(&[0; 4]);
         assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, [1.0, 2.0, 3.0]);
+    }
+}
+
+/// A small file may not ask for unbounded work: a chunk that would inflate far beyond what
+/// readings compress to, or beyond the per-chunk bound, is refused before it is decompressed.
+#[cfg(test)]
+mod bounds {
+    use super::*;
+
+    /// An MCAP of one zstd chunk holding `inflated` bytes of zeros, declared as such.
+    fn zip_bomb(inflated: usize) -> Vec<u8> {
+        let records = zstd::bulk::compress(&vec![0u8; inflated], 19).unwrap();
+        let mut chunk = Vec::new();
+        chunk.extend_from_slice(&0u64.to_le_bytes()); // start time
+        chunk.extend_from_slice(&0u64.to_le_bytes()); // end time
+        chunk.extend_from_slice(&(inflated as u64).to_le_bytes());
+        chunk.extend_from_slice(&0u32.to_le_bytes()); // no CRC
+        chunk.extend_from_slice(&4u32.to_le_bytes());
+        chunk.extend_from_slice(b"zstd");
+        chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+        chunk.extend_from_slice(&records);
+        let mut file = mcap::MAGIC.to_vec();
+        let header = [0u8; 8]; // profile and library: two empty strings
+        file.push(0x01);
+        file.extend_from_slice(&(header.len() as u64).to_le_bytes());
+        file.extend_from_slice(&header);
+        file.push(0x06);
+        file.extend_from_slice(&(chunk.len() as u64).to_le_bytes());
+        file.extend_from_slice(&chunk);
+        file
+    }
+
+    #[test]
+    fn a_chunk_that_inflates_a_thousandfold_is_refused_unread() {
+        for inflated in [64 << 20, 300 << 20] {
+            let file = zip_bomb(inflated);
+            assert!(file.len() < inflated / 2000, "{} bytes", file.len());
+            let e = read_bytes(&file, "bomb.mcap", &Selection::default()).unwrap_err().to_string();
+            assert!(e.contains(&format!("declares {inflated} uncompressed bytes")) && e.contains("inflation"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_chunk_within_its_inflation_bound_is_read() {
+        // A MiB of zeros compresses far beyond 1024-fold, but any chunk may declare a first MiB.
+        let e = read_bytes(&zip_bomb(1 << 20), "small.mcap", &Selection::default()).unwrap_err().to_string();
+        assert!(!e.contains("inflation"), "{e}");
     }
 }

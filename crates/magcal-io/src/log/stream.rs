@@ -17,7 +17,7 @@ use std::io::Read;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::Sender;
+use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
 use crate::error::{Error, Result, Setting};
@@ -121,7 +121,7 @@ pub fn spawn(
     source: Source,
     selection: &super::Selection,
     stop: Arc<AtomicBool>,
-    events: Sender<Event>,
+    events: SyncSender<Event>,
 ) -> std::thread::JoinHandle<()> {
     let selection = selection.clone();
     std::thread::spawn(move || {
@@ -155,7 +155,12 @@ enum AtEnd {
     Wait,
 }
 
-fn read_source(source: &Source, selection: &super::Selection, stop: &AtomicBool, events: &Sender<Event>) -> Result<()> {
+fn read_source(
+    source: &Source,
+    selection: &super::Selection,
+    stop: &AtomicBool,
+    events: &SyncSender<Event>,
+) -> Result<()> {
     let name = source.name();
     match source {
         Source::Stdin => pump(std::io::stdin().lock(), &name, AtEnd::Finish, selection, stop, events, None),
@@ -199,7 +204,7 @@ fn pump(
     at_end: AtEnd,
     selection: &super::Selection,
     stop: &AtomicBool,
-    events: &Sender<Event>,
+    events: &SyncSender<Event>,
     followed: Option<&PathBuf>,
 ) -> Result<()> {
     let mut buffer = vec![0u8; READ_BYTES];
@@ -280,7 +285,7 @@ fn sniff(first: &[u8], selection: &super::Selection, name: &str) -> Result<Optio
 }
 
 /// Sends the layout once found and a batch that holds anything; false once nobody listens.
-fn send(events: &Sender<Event>, found: Option<Found>, batch: Batch) -> bool {
+fn send(events: &SyncSender<Event>, found: Option<Found>, batch: Batch) -> bool {
     if let Some(f) = found {
         let _ = events.send(Event::Layout(f));
     }
@@ -294,7 +299,7 @@ fn finish_stream(
     pending: &[u8],
     selection: &super::Selection,
     name: &str,
-    events: &Sender<Event>,
+    events: &SyncSender<Event>,
 ) -> Result<()> {
     let mut batch = Batch::default();
     let found = match decoder {

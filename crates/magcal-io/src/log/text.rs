@@ -221,10 +221,13 @@ pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<
 /// line by that layout, one at a time (nothing held per line but the reading). The error says
 /// what and where, not in which file.
 pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
+    let lines = count_lines(text)?;
     let sep = detect_separator(text);
     let (layout, before) = Layout::find(text, sep, columns)?;
-    let lines = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
-    let mut samples = Vec::with_capacity(lines - before.min(lines));
+    // Room for the rows there can be: no more than the lines, nor than the text makes at the first
+    // row's length (a file padded with blank lines reserves nothing for them).
+    let row_bytes = lines_with_ends(text).nth(before).map_or(1, str::len).max(2 * layout.width);
+    let mut samples = Vec::with_capacity((lines - before.min(lines)).min(text.len() / row_bytes + 1));
     let mut time_ns = layout.time.map(|_| Vec::with_capacity(samples.capacity()));
     for (i, line) in lines_with_ends(text).enumerate().skip(before) {
         match layout.line_checked(line) {
@@ -262,6 +265,37 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
         frame_id: None,
         salvaged: None,
     })
+}
+
+/// The longest line a text log may have, in bytes: the stream's bound
+/// ([`super::stream::MAX_LINE_BYTES`], 64 KiB), hundreds of columns of numbers; a longer
+/// line is not a row of readings and would cost the layout search its length squared.
+const MAX_LINE_BYTES: usize = super::stream::MAX_LINE_BYTES;
+
+/// The lines of `text`, refused at the first one longer than [`MAX_LINE_BYTES`].
+fn count_lines(text: &str) -> Result<usize, Message> {
+    let (mut lines, mut start) = (0, 0);
+    for end in memchr::memchr_iter(b'\n', text.as_bytes()).chain([text.len()]) {
+        lines += 1;
+        if end - start > MAX_LINE_BYTES {
+            return Err(message![format!(
+                "line {lines} is {} bytes long: expected lines of at most {MAX_LINE_BYTES} bytes (a row of readings)",
+                end - start
+            )]);
+        }
+        start = end + 1;
+    }
+    Ok(lines)
+}
+
+/// At most `most` of `names`, joined by ", ", with how many more there are (an error line stays a
+/// line).
+fn some_of(names: &[String], most: usize) -> String {
+    let shown = names.iter().take(most).map(String::as_str).collect::<Vec<_>>().join(", ");
+    match names.len().saturating_sub(most) {
+        0 => shown,
+        more => format!("{shown} and {more} more"),
+    }
 }
 
 /// Why a line of a table does not read.
@@ -308,7 +342,9 @@ impl Layout {
     /// then all of them), the same as from all of them: a start is taken once the four rows it
     /// is judged on are in the prefix.
     fn find(text: &str, sep: Separator, columns: Option<&str>) -> Result<(Self, usize), Message> {
-        for lines in [64, 4096] {
+        // Eightfold each time: a long preamble (thousands of comment lines) costs a few tries, not
+        // the rows of the whole file held at once.
+        for lines in std::iter::successors(Some(64usize), |n| n.checked_mul(8)) {
             let Some(end) = memchr::memchr_iter(b'\n', text.as_bytes()).nth(lines - 1) else { break };
             if let Ok(Some(found)) = Self::in_prefix(&text[..=end], sep, columns, false) {
                 return Ok(found);
@@ -467,7 +503,7 @@ impl Layout {
                             ]);
                         }
                         Err(_) => names.iter().position(|n| n.eq_ignore_ascii_case(p)).ok_or_else(|| {
-                            message![Setting::Columns, format!(": no column named {p:?} (columns: {})", names.join(", "))]
+                            message![Setting::Columns, format!(": no column named {p:?} (columns: {})", some_of(&names, 20))]
                         })?,
                     };
                 }
@@ -478,7 +514,7 @@ impl Layout {
                     message![
                         format!(
                             "no magnetometer columns found in the header ({}); expected names like x/y/z, mx/my/mz or mag_x; choose with ",
-                            names.join(", ")
+                            some_of(&names, 20)
                         ),
                         Setting::Columns
                     ]
