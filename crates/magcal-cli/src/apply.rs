@@ -19,7 +19,7 @@ pub struct ApplyArgs {
     #[command(flatten)]
     select: crate::SelectArgs,
     /// Sample rate in Hz, for MCAP time stamps when the log has no times.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive_number, allow_hyphen_values = true)]
     rate: Option<f64>,
     /// Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on
     /// /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude).
@@ -39,27 +39,19 @@ impl ApplyArgs {
 
 pub fn run(args: &ApplyArgs) -> Result<()> {
     let (cal, doc) = crate::read_calibration(&args.calibration)?;
-    let cal_units = doc.units.clone();
     let log = args.select.read(&args.log, args.quiet)?;
-    if let (Some(a), Some(b)) = (&cal_units, &log.units)
-        && a != b
-    {
-        bail!(
-            "{}: the calibration is in {a} but {} is in {b}; calibrate this log's units",
-            args.calibration.display(),
-            args.log.display()
-        );
-    }
+    let cal = crate::in_log_units(&cal, &doc, &args.calibration, &args.log, &log, args.quiet)?;
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
-    if let Some(i) = calibrated.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+    // Every value written must be finite: the vector and its magnitude (1e300 squared is not).
+    if let Some(i) = calibrated.iter().position(|&v| !norm(v).is_finite()) {
         bail!(
-            "{}: sample {i} calibrates to a non-finite vector (the raw sample is {:?}): expected readings the calibration maps to finite values",
+            "{}: sample {i} calibrates to a vector or magnitude that is not finite (the raw sample is {:?}): expected readings the calibration maps to finite values",
             args.log.display(),
             log.samples[i]
         );
     }
     if !args.quiet
-        && let Some(w) = mismatch(&doc, &calibrated)
+        && let Some(w) = mismatch(&doc, cal.field, &calibrated)
     {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.log.display());
     }
@@ -79,19 +71,20 @@ pub fn run(args: &ApplyArgs) -> Result<()> {
 /// than five times the spread of |h_c| the calibration had on its own data: either the field
 /// here differs from where the calibration was made, or the calibration does not belong to this
 /// log (another sensor, other units, a mistyped matrix).
-fn mismatch(doc: &CalibrationDocument, calibrated: &[[f64; 3]]) -> Option<String> {
-    let spread = doc.after.as_ref()?.std;
+fn mismatch(doc: &CalibrationDocument, field: f64, calibrated: &[[f64; 3]]) -> Option<String> {
+    // In the log's units (the calibration's field `field`, converted from the document's).
+    let spread = doc.after.as_ref()?.std * field / doc.field;
     if calibrated.is_empty() || !(spread > 0.0) {
         return None;
     }
     let mean = calibrated.iter().map(|&v| norm(v)).sum::<f64>() / calibrated.len() as f64;
-    let off = (mean - doc.field).abs();
+    let off = (mean - field).abs();
     (off > 5.0 * spread).then(|| {
         format!(
             "the mean calibrated magnitude {mean:.6e} differs from the calibration's field {:.6e} by {:.1} times the spread \
              of |h_c| on the calibration data ({spread:.3e}): the field here differs from where the calibration was made, \
              or the calibration does not belong to this log (another sensor, other units, a mistyped matrix)",
-            doc.field,
+            field,
             off / spread
         )
     })

@@ -8,6 +8,7 @@ mod live;
 mod report;
 mod signals;
 mod simulate;
+mod summary;
 
 use magcal_io::request::{Request, Resolved, Settings};
 use magcal_io::{Setting, log, output};
@@ -88,7 +89,7 @@ pub struct FitArgs {
     /// B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in
     /// degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the
     /// total field; needs the log's units (T, uT, nT, G, ...). Instead of --field.
-    #[arg(long, value_name = "LAT,LON[,ALT]")]
+    #[arg(long, value_name = "LAT,LON[,ALT]", allow_hyphen_values = true)]
     location: Option<String>,
     /// The date for --location, YYYY-MM-DD (default: today, UTC).
     #[arg(long, value_name = "YYYY-MM-DD", requires = "location")]
@@ -96,11 +97,11 @@ pub struct FitArgs {
     #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: symmetric (minimal rotation: the sensor's frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|)", GEOMETRIC.matrix))]
     matrix: Option<MatrixForm>,
     /// Sample rate in Hz (default: from the log's time column or metadata).
-    #[arg(long)]
+    #[arg(long, value_parser = positive_number, allow_hyphen_values = true)]
     rate: Option<f64>,
     /// Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to
     /// the nearest whole number of samples (at least 1). Needs a rate. Default: none.
-    #[arg(long)]
+    #[arg(long, value_parser = positive_number, allow_hyphen_values = true)]
     window: Option<f64>,
     #[command(flatten)]
     select: SelectArgs,
@@ -227,10 +228,10 @@ impl SelectArgs {
         let log = log::read(path, &self.selection());
         spinner.finish_and_clear();
         let log = log?;
-        if let Some(what) = &log.salvaged
-            && !quiet
-        {
-            let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {what}", path.display());
+        if !quiet {
+            for what in log.salvaged.iter().chain(&log.assumed) {
+                let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {what}", path.display());
+            }
         }
         Ok(log)
     }
@@ -280,6 +281,16 @@ fn main() -> ExitCode {
             let _ = writeln!(std::io::stderr(), "magcal-cli: error: {}", msg.join(": "));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// A flag's number that must be finite and above zero (a rate, a duration): refused by clap with
+/// its flag named, instead of a time base of 0 or infinity.
+pub fn positive_number(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number above 0")),
+        Err(_) => Err(format!("{text:?} is not a number")),
     }
 }
 
@@ -367,6 +378,27 @@ fn read_calibration(path: &std::path::Path) -> Result<(Calibration, CalibrationD
     Ok(magcal_io::calibration::read(path)?)
 }
 
+/// A calibration read from `cal_path` for the log read from `log_path`, in the log's units
+/// ([`magcal_io::calibration::in_log_units`]); a conversion is said on stderr unless quiet.
+fn in_log_units(
+    cal: &Calibration,
+    doc: &CalibrationDocument,
+    cal_path: &std::path::Path,
+    log_path: &std::path::Path,
+    log: &log::Log,
+    quiet: bool,
+) -> Result<Calibration> {
+    let (cal_name, log_name) = (cal_path.display().to_string(), log_path.display().to_string());
+    let (cal, note) =
+        magcal_io::calibration::in_log_units(cal, doc.units.as_deref(), log.units.as_deref(), &cal_name, &log_name)?;
+    if let Some(note) = note
+        && !quiet
+    {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: {cal_name}: {note}");
+    }
+    Ok(cal)
+}
+
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let log = args.fit.select.read(&args.log, args.fit.quiet)?;
     calibrate_log(&args.fit, &args.log.display().to_string(), &log, args.fit.force)
@@ -392,37 +424,14 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
         _ => None,
     };
     let quality = cal.quality.expect("calibrate() always measures quality");
+    let unit = summary::Unit::of(log.units.as_deref(), cal.field);
     if !args.quiet {
-        summary(name, log, &cal, window);
-        if let Some(v) = &validation {
-            let units = log.units.as_deref().unwrap_or("units");
-            let _ = writeln!(
-                std::io::stderr(),
-                "  cross-validated ({} contiguous blocks, each judged by the fit on the others, {} fitted): |h| - B RMS {} {units}, cv {:.3}% (in-sample: RMS {} {units}, cv {:.3}%)",
-                v.folds,
-                v.fitted,
-                sig(v.rms_error),
-                100.0 * v.cv,
-                sig(quality.after.rms_error),
-                100.0 * quality.after.cv()
-            );
-            if let Some(r) = &v.regions {
-                let _ = writeln!(
-                    std::io::stderr(),
-                    "  regions held out ({} halves of the directions, each judged by the fit on the other half): error {} {units} against {} predicted there ({:.2}x; flagged above {}x)",
-                    r.regions,
-                    sig(r.observed),
-                    sig(r.predicted),
-                    r.ratio,
-                    magcal_core::fit::MISSED_BY
-                );
-            }
-        }
+        summary::print(name, log, &cal, window, validation.as_ref(), force);
     }
     if let Some(w) = quality.warnings.refusal()
         && !force
     {
-        bail!("{name}: refused: {w} (--force calibrates anyway)");
+        bail!("{name}: refused: {} (--force calibrates anyway)", summary::warning(w, &unit));
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
     doc.warnings.extend(log.salvaged.clone());
@@ -443,18 +452,6 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
 /// inclination of `inclination` degrees (the horizontal field is B cos I).
 fn heading_degrees(tolerance: Tolerance, inclination: f64) -> f64 {
     tolerance.of(1.0).to_degrees() / inclination.to_radians().cos()
-}
-
-/// Seven significant digits, in plain notation for ordinary sizes and exponent notation for
-/// very small or large ones (tesla, counts and nT all read well).
-fn sig(v: f64) -> String {
-    let a = v.abs();
-    if a != 0.0 && !(1e-3..1e7).contains(&a) {
-        format!("{v:.6e}")
-    } else {
-        let digits = if a == 0.0 { 0 } else { (6 - a.log10().floor() as i32).max(0) as usize };
-        format!("{v:.digits$}")
-    }
 }
 
 /// Trains the network with a progress bar on stderr when it is a terminal (indicatif draws
@@ -482,115 +479,6 @@ fn train_with_progress(
     });
     bar.finish_and_clear();
     result
-}
-
-fn summary(name: &str, log: &log::Log, cal: &Calibration, window: usize) {
-    let q = cal.quality.as_ref().unwrap();
-    let units = log.units.as_deref().unwrap_or("units");
-    let mut err = std::io::stderr().lock();
-    let source = match &log.topic {
-        Some(t) => format!("topic {t}, fields {}", log.columns.join(",")),
-        None => format!("columns {}", log.columns.join(",")),
-    };
-    let _ = writeln!(
-        err,
-        "{name}: {} samples, {source}{}; {}",
-        log.samples.len(),
-        if window > 1 { format!(", moving average over {window} samples") } else { String::new() },
-        match cal.method {
-            Method::Network => "linear network".to_string(),
-            _ => format!(
-                "{} ellipsoid fit{}, {} repeated samples{}{} left out of the fit",
-                cal.fit,
-                if q.refined { " (maximum-likelihood refined)" } else { "" },
-                q.repeats,
-                if q.thinned > 0 {
-                    format!(", {} of over-represented directions (the sensor at rest)", q.thinned)
-                } else {
-                    String::new()
-                },
-                if q.outliers > 0 { format!(" and {} outliers", q.outliers) } else { String::new() }
-            ),
-        }
-    );
-    for (label, m) in [("before", &q.before), ("after ", &q.after)] {
-        let _ = writeln!(
-            err,
-            "  |h| {label}: mean {} {units}, PTP {}, variance {:.4e}, std {} (cv {:.3}%)",
-            sig(m.mean),
-            sig(m.ptp),
-            m.variance,
-            sig(m.std),
-            100.0 * m.cv()
-        );
-    }
-    let _ = writeln!(err, "  field B = {} {units}; coverage {:.0}% of the sphere", sig(cal.field), 100.0 * q.coverage);
-    if let Some(sel) = &q.selection {
-        let list: Vec<String> = sel
-            .candidates
-            .iter()
-            .flatten()
-            .map(|c| match c.predicted {
-                Some(p) => format!("{} {}{}", c.fit, sig(p), if c.trusted { "" } else { " (unknown)" }),
-                None => format!("{} not fitted (its lack of fit alone is larger)", c.fit),
-            })
-            .collect();
-        let _ = writeln!(
-            err,
-            "  fit auto: {} chosen, the smallest predicted error over the whole sphere ({} {units})",
-            cal.fit,
-            list.join(", ")
-        );
-    }
-    if let Some(u) = &q.uncertainty {
-        predicted_error(&mut err, u, cal.field, units);
-    }
-    for w in q.warnings.iter() {
-        let _ = writeln!(err, "  warning: {w}");
-    }
-}
-
-/// The summary's lines of the predicted error, the parameters' 1σ and what to turn next.
-fn predicted_error(err: &mut impl Write, u: &magcal_core::Uncertainty, field: f64, units: &str) {
-    let _ = writeln!(
-        err,
-        "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {} {units}{} (from {:.0} effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
-        sig(u.rms),
-        sig(u.upper),
-        sig(u.p95),
-        if u.trusted() { "" } else { " (not to be trusted)" },
-        u.effective_samples,
-        u.samples,
-        heading_degrees(Tolerance::Relative(u.upper / field), 0.0),
-        heading_degrees(Tolerance::Relative(u.upper / field), 60.0),
-    );
-    let _ = writeln!(
-        err,
-        "  1-sigma: offset {} {} {} {units}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
-        sig(u.offset[0]),
-        sig(u.offset[1]),
-        sig(u.offset[2]),
-        u.gains[0],
-        u.gains[1],
-        u.gains[2],
-        u.nonorthogonality[0],
-        u.nonorthogonality[1],
-        u.nonorthogonality[2],
-        u.field.map(|f| format!("; B {} {units}", sig(f))).unwrap_or_default()
-    );
-    for (i, t) in u.guidance.turns.iter().flatten().enumerate() {
-        let d = t.direction;
-        let _ = writeln!(
-            err,
-            "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {} {units}",
-            ["next", "then", "then"][i],
-            t,
-            d[0],
-            d[1],
-            d[2],
-            sig(t.predicted_after)
-        );
-    }
 }
 
 #[cfg(test)]

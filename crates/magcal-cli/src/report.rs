@@ -69,7 +69,8 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).
     let (cal, source, refusal) = match &args.calibration {
         Some(p) => {
-            let (mut cal, _) = crate::read_calibration(p)?;
+            let (cal, doc) = crate::read_calibration(p)?;
+            let mut cal = crate::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
             let mut q = cal.assess(log.samples.iter().copied(), None);
             q.uncertainty = cal
                 .uncertainty(FieldReference::Value(cal.field), q.coverage, || log.samples.iter().copied().enumerate())

@@ -151,8 +151,10 @@ fn options_field_window_and_columns() {
     let no_rate = run(&["calibrate", p, "--window", "0.1"]);
     assert_one_line_error(&no_rate, "--window needs a sample rate");
     let windowed: serde_json::Value =
-        serde_json::from_slice(&run(&["calibrate", p, "--window", "0.1", "--rate", "10", "-q"]).stdout).unwrap();
-    assert_eq!(windowed["samples"], 2000);
+        serde_json::from_slice(&run(&["calibrate", p, "--window", "0.2", "--rate", "10", "-q"]).stdout).unwrap();
+    assert_eq!(windowed["samples"], 1999, "a two-sample average of 2,000 samples");
+    // A window of one sample averages nothing (a time column read in the wrong unit looks so).
+    assert_one_line_error(&run(&["calibrate", p, "--window", "0.1", "--rate", "10"]), "at least two samples");
     let swapped: serde_json::Value =
         serde_json::from_slice(&run(&["calibrate", p, "--columns", "z,y,x", "-q"]).stdout).unwrap();
     assert!((swapped["offset"][0].as_f64().unwrap() - 3.0).abs() < 1e-6, "{}", swapped["offset"]);

@@ -236,8 +236,9 @@ fn a_byte_order_mark_is_not_part_of_the_first_field() {
     let sample = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
     let rows: Vec<&str> = sample.lines().skip(3).collect();
     let plain = scratch("plain.csv");
-    std::fs::write(&plain, rows.join("\n")).unwrap();
-    for text in [format!("\u{feff}{}", rows.join("\n")), format!("\u{feff}mx,my,mz\n{}", rows.join("\n"))] {
+    let body = rows.join("\n") + "\n";
+    std::fs::write(&plain, &body).unwrap();
+    for text in [format!("\u{feff}{body}"), format!("\u{feff}mx,my,mz\n{body}")] {
         let marked = scratch("bom.csv");
         std::fs::write(&marked, text).unwrap();
         let out = run(&["calibrate", marked.to_str().unwrap(), "-q"]);
@@ -254,7 +255,7 @@ fn a_field_too_large_for_its_square_is_refused_as_such() {
     let log = repo().join("data/sample.csv");
     assert_one_line_error(
         &run(&["calibrate", log.to_str().unwrap(), "-q", "--field", "1e308"]),
-        "whose square is finite",
+        "whose square is a normal number",
     );
     let fine = run(&["calibrate", log.to_str().unwrap(), "-q", "--field", "1e150"]);
     assert!(fine.status.success(), "{}", String::from_utf8_lossy(&fine.stderr));

@@ -158,14 +158,15 @@ fn apply_writes_csv_and_mcap_that_read_back() {
         &run(&["apply", "no/such.json", &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]),
         "cannot read no/such.json",
     );
-    // A calibration in other units than the log is refused.
+    // A calibration in other field units than the log is converted to the log's (exactly: b and
+    // B scale); one mislabelled so is then far from the log's field, and said to be.
     let ut = scratch("ut.json");
     std::fs::write(&ut, std::fs::read_to_string(&cal).unwrap().replace("\"units\": \"T\"", "\"units\": \"uT\""))
         .unwrap();
-    assert_one_line_error(
-        &run(&["apply", ut.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]),
-        "the calibration is in uT but",
-    );
+    let out = run(&["apply", ut.to_str().unwrap(), &fixture("zstd.mcap"), "-o", bad_out.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("the calibration is in uT and the log in T: its offset and field converted to T"), "{err}");
+    assert!(err.contains("does not belong to this log"), "{err}");
 }
 
 #[test]

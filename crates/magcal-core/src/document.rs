@@ -301,6 +301,11 @@ impl CalibrationDocument {
         if !(m.determinant().abs() > 0.0) {
             return invalid("matrix", "an invertible 3x3 matrix");
         }
+        // A reflection turns headings the wrong way round; no fit gives one (a sign mistyped?),
+        // and ArduPilot's and PX4's parameters could not keep it.
+        if m.determinant() < 0.0 {
+            return invalid("matrix", "a matrix with a positive determinant (this one reflects: a sign mistyped?)");
+        }
         let Ok(method) = self.method.parse::<Method>() else { return invalid("method", "ellipsoid, network or truth") };
         let Ok(fit) = self.fit.parse::<FitKind>() else { return invalid("fit", "offset, diagonal or full") };
         Ok(Calibration { method, fit, ..Calibration::new(self.matrix, self.offset, self.field) })

@@ -470,6 +470,10 @@ impl EllipsoidAccumulator {
         spread.as_mut_slice().sort_unstable_by(f64::total_cmp);
         let largest = spread[2].max(0.0);
         let size = math::norm(mean).max(math::sqrt(largest));
+        // Samples so small that their squares underflow look still: say what they are.
+        if size > 0.0 && size < SPREAD_RANGE[0] {
+            return Err(Error::OutOfRange { spread: size, range: SPREAD_RANGE });
+        }
         // Nothing but rounding noise around the mean: the sensor did not move.
         if !(largest > (size * 1e-12) * (size * 1e-12)) {
             return Err(Error::Degenerate { shape: Degeneracy::Stationary, ratio: 0.0, limit: FLATNESS_LIMIT });

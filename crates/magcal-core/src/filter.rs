@@ -19,7 +19,8 @@ pub struct MovingAverage<B> {
 }
 
 /// Window length in samples for a window of `seconds` at `rate_hz`, rounded to the nearest
-/// sample (at least 1).
+/// sample; refused below two samples (a window of one averages nothing, and a time base read in
+/// the wrong unit would pass unseen).
 pub fn window_samples(seconds: f64, rate_hz: f64) -> Result<usize, Error> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(Error::InvalidOption { name: "window", expected: "a duration > 0 s" });
@@ -27,7 +28,14 @@ pub fn window_samples(seconds: f64, rate_hz: f64) -> Result<usize, Error> {
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(Error::InvalidOption { name: "rate", expected: "a sample rate > 0 Hz" });
     }
-    Ok((libm::round(seconds * rate_hz) as usize).max(1))
+    let samples = libm::round(seconds * rate_hz);
+    if samples < 2.0 {
+        return Err(Error::InvalidOption {
+            name: "window",
+            expected: "a window of at least two samples at the sample rate (a longer window, or check the log's time unit)",
+        });
+    }
+    Ok(samples as usize)
 }
 
 impl<B: AsRef<[[f64; 3]]> + AsMut<[[f64; 3]]>> MovingAverage<B> {
@@ -145,7 +153,7 @@ mod tests {
     #[test]
     fn window_from_duration() {
         assert_eq!(window_samples(0.1, 3000.0).unwrap(), 300);
-        assert_eq!(window_samples(0.001, 10.0).unwrap(), 1);
+        assert!(window_samples(0.001, 10.0).is_err(), "one sample would average nothing");
         assert!(window_samples(0.0, 10.0).is_err());
         assert!(window_samples(0.1, f64::NAN).is_err());
     }

@@ -94,13 +94,13 @@ impl Options {
 
 /// Checks a reference field (shared with the network's options).
 pub(crate) fn validate_field(field: FieldReference) -> Result<(), Error> {
-    // |h_c|² must be representable for the figures: B below about 1.3e154.
+    // |h_c|² must be representable for the figures: B between about 1e-154 and 1.3e154.
     if let FieldReference::Value(b) = field
-        && !(b > 0.0 && (b * b).is_finite())
+        && !(b > 0.0 && (b * b).is_finite() && b * b >= f64::MIN_POSITIVE)
     {
         return Err(Error::InvalidOption {
             name: "field",
-            expected: "a field magnitude > 0 whose square is finite (below 1e154)",
+            expected: "a field magnitude whose square is a normal number (between 1e-154 and 1e154)",
         });
     }
     #[cfg(not(feature = "alloc"))]
@@ -494,7 +494,13 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
 ) -> Result<(Calibration, Option<Rule>), Error> {
     let (samples, assess, predict) = (&samples, &assess, &predict);
     let (mut cal, rule) = match options.fit.kind() {
-        Some(kind) => finish_kind(acc, repeats, options, kind, samples, assess, predict)?,
+        Some(FitKind::Full) => finish_kind(acc, repeats, options, FitKind::Full, samples, assess, predict)?,
+        // A poorer kind chosen by the user is judged as auto judges it: its prediction carries
+        // its lack of fit against the full fit, which its statistical error alone leaves out.
+        Some(kind) => {
+            let chosen = finish_kind(acc.clone(), repeats, options, kind, samples, assess, predict);
+            with_lack_of_fit(chosen?, finish_kind(acc, repeats, options, FitKind::Full, samples, assess, predict))
+        }
         None => {
             let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, samples, assess, predict);
             let fit = |kind| match &full {
@@ -690,17 +696,42 @@ fn choose_fit(fits: [Option<Fitted>; 3]) -> Fitted {
         if unchecked {
             q.warnings.push(Warning::Unchecked { fit: cal.fit, coverage: q.coverage });
         }
-        if let (Some(u), Some(c)) = (q.uncertainty.as_mut(), chosen)
-            && let (Some(lack), Some(total)) = (c.lack_of_fit, c.predicted)
-        {
-            u.lack_of_fit = lack;
-            u.rms = total;
-            u.p95 = crate::math::sqrt(u.p95 * u.p95 + lack * lack);
-            let bound = lack.max(departures[best]);
-            u.upper = crate::math::sqrt(u.upper * u.upper + bound * bound);
+        if let (Some(u), Some(c)) = (q.uncertainty.as_mut(), chosen) {
+            include_lack_of_fit(u, &c, departures[best]);
         }
     }
     Ok((cal, rule))
+}
+
+/// Adds a candidate's lack of fit to its prediction ([`add_lack_of_fit`]).
+fn include_lack_of_fit(u: &mut Uncertainty, c: &quality::Candidate, departure: f64) {
+    if let (Some(lack), Some(_)) = (c.lack_of_fit, c.predicted) {
+        add_lack_of_fit(u, lack, departure);
+    }
+}
+
+/// Adds a lack of fit `lack` (sample units) to a prediction made of the statistical error alone:
+/// to the RMS and the 95th percentile, and `lack` or the `departure` from the full fit, the
+/// larger, to the upper bound.
+pub(crate) fn add_lack_of_fit(u: &mut Uncertainty, lack: f64, departure: f64) {
+    u.lack_of_fit = lack;
+    u.rms = crate::math::sqrt(u.rms * u.rms + lack * lack);
+    u.p95 = crate::math::sqrt(u.p95 * u.p95 + lack * lack);
+    let bound = lack.max(departure);
+    u.upper = crate::math::sqrt(u.upper * u.upper + bound * bound);
+}
+
+/// A poorer kind the user chose, its prediction with its lack of fit against the `full` fit
+/// (when that fit's prediction is trusted; else as it is: nothing can show the lack).
+fn with_lack_of_fit((mut cal, rule): (Calibration, Option<Rule>), full: Fitted) -> (Calibration, Option<Rule>) {
+    let predicted = |c: &Calibration| c.quality.and_then(|q| q.uncertainty);
+    let Ok((full, _)) = full else { return (cal, rule) };
+    let (Some(u), Some(own)) = (predicted(&cal), predicted(&full).filter(|u| u.trusted())) else { return (cal, rule) };
+    let (candidate, departure) = judge_kind(cal.fit, &cal, &u, &full, Some(&(full, own.rms)));
+    if let Some(u) = cal.quality.as_mut().and_then(|q| q.uncertainty.as_mut()) {
+        include_lack_of_fit(u, &candidate, departure);
+    }
+    (cal, rule)
 }
 
 /// Whether a kind with `p` unknowns fits its samples as well as a richer one with `q` does: the

@@ -602,6 +602,18 @@ fn measured(
             outliers::kept_indexed(all.iter().copied(), &cal, rule.as_ref())
         })
         .ok();
+    // That prediction is the statistical error of the ellipsoid the network is equivalent to; a
+    // network that stopped short of it, or diverged, spreads |h_c| more than the full ellipsoid
+    // fit of the same samples does, and that excess is a lack of fit the prediction must carry.
+    if let Some(u) = quality.uncertainty.as_mut() {
+        let full = Options { fit: FitKind::Full.into(), field: options.field, ..Options::default() };
+        if let Ok(reference) = fit::calibrate(all, &full)
+            && let Some(q) = reference.quality
+        {
+            let excess = quality.after.std * quality.after.std - q.after.std * q.after.std;
+            fit::add_lack_of_fit(u, math::sqrt(excess.max(0.0)), 0.0);
+        }
+    }
     fit::warn_of_predicted_error(&mut quality, options.tolerance.of(cal.field));
     cal.quality = Some(quality);
     Ok(cal)

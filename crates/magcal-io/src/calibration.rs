@@ -34,10 +34,46 @@ pub fn read(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
             format!("not a magcal calibration JSON (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to()),
         )
     })?;
-    let doc = CalibrationDocument::from_json(&text)
+    // A byte-order mark (an editor on Windows may write one) is not JSON, and says nothing.
+    let doc = CalibrationDocument::from_json(text.strip_prefix('\u{feff}').unwrap_or(&text))
         .map_err(|e| Error::format(&name, format!("not a magcal calibration JSON ({e})")))?;
     let cal = doc.calibration().map_err(|e| Error::format(&name, format!("unusable calibration: {e}")))?;
     Ok((cal, doc))
+}
+
+/// The calibration `cal`, in `cal_units`, for a log in `log_units`: the same when the units are
+/// the same (µT and uT are) or either is unknown; converted exactly when both are field units
+/// (b and B scale, M does not: h_c = M (h_r − b) holds in any unit), with a note saying so;
+/// refused when one is a field unit and the other is not (counts against tesla).
+pub fn in_log_units(
+    cal: &Calibration,
+    cal_units: Option<&str>,
+    log_units: Option<&str>,
+    cal_name: &str,
+    log_name: &str,
+) -> Result<(Calibration, Option<String>)> {
+    let (Some(from), Some(to)) = (cal_units, log_units) else { return Ok((*cal, None)) };
+    let tesla_per = magcal_core::choice::tesla_per;
+    let same = |a: &str, b: &str| a == b || (tesla_per(a).is_some() && tesla_per(a) == tesla_per(b));
+    if same(from, to) {
+        return Ok((*cal, None));
+    }
+    let (Some(t_from), Some(t_to)) = (tesla_per(from), tesla_per(to)) else {
+        return Err(Error::Model {
+            message: format!(
+                "{cal_name}: the calibration is in {from} but {log_name} is in {to}, and one is not a unit of field: \
+                 expected a calibration of this log's units"
+            )
+            .into(),
+        });
+    };
+    // A reading of k log units is k·t_to/t_from calibration units.
+    let per = t_to / t_from;
+    let mut converted = *cal;
+    converted.offset = cal.offset.map(|b| b / per);
+    converted.field = cal.field / per;
+    let note = format!("the calibration is in {from} and the log in {to}: its offset and field converted to {to}");
+    Ok((converted, Some(note)))
 }
 
 #[cfg(test)]

@@ -215,7 +215,7 @@ impl Request {
         })?;
         magcal_core::filter::window_samples(seconds, rate).map_err(|e| Error::Setting {
             setting: Setting::Window,
-            message: message![Setting::Window, format!(": {e}")],
+            message: message![Setting::Window, format!(" {seconds} s at {rate:.4} Hz: {e}")],
         })
     }
 

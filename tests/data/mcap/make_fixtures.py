@@ -108,6 +108,22 @@ def raw_file(path, channels, **writer_options):
         w.finish()
 
 
+def channel_kinds(data):
+    """JSON x, y, z channels whose names say what they carry, or do not."""
+    vector = ("Vector3", "jsonschema", b"{}")
+    xyz = [(t, json.dumps({"x": v[0], "y": v[1], "z": v[2]}).encode()) for t, v in data]
+    # An accelerometer alone: not a magnetometer, whatever its x, y, z.
+    raw_file(os.path.join(HERE, "accel_json.mcap"), [("/imu/accel", *vector, "json", xyz)])
+    # A magnetometer in an encoding the reader does not decode, beside a JSON accelerometer.
+    magschema = ("sensor_msgs/msg/MagneticField", "protobuf", b"")
+    raw_file(os.path.join(HERE, "accel_beside_mag.mcap"), [
+        ("/imu/mag", *magschema, "protobuf", [(t, b"\x0a\x00") for t, _ in data]),
+        ("/imu/accel", *vector, "json", xyz),
+    ])
+    # x, y, z on a channel whose names say nothing: read as the magnetometer, and said so.
+    raw_file(os.path.join(HERE, "unsaid_json.mcap"), [("/sensor/vector", *vector, "json", xyz)])
+
+
 def main():
     # The sample: a real rotation.
     rows = []
@@ -133,6 +149,7 @@ def main():
     raw_file(os.path.join(HERE, "no_summary.mcap"), [("/imu/mag", *magschema, "cdr", [(t, cdr_big_endian(t, v)) for t, v in data])],
              index_types=IndexType.NONE, repeat_channels=False, repeat_schemas=False, use_statistics=False, use_summary_offsets=False)
     raw_file(os.path.join(HERE, "imu_only.mcap"), [("/imu/data", "sensor_msgs/msg/Imu", "ros2msg", IMU_STUB.encode(), "cdr", [(0, b"\x00\x01\x00\x00" + bytes(24))])])
+    channel_kinds(data)
     xcdr2 = [(t, b"\x00\x07\x00\x00" + cdr_big_endian(t, v)[4:]) for t, v in data[:20]]
     raw_file(os.path.join(HERE, "xcdr2.mcap"), [("/imu/mag", *magschema, "cdr", xcdr2)])
 

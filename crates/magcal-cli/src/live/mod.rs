@@ -308,6 +308,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         topic: found.topic,
         frame_id: None,
         salvaged: None,
+        assumed: None,
     };
     crate::calibrate_log(&args.fit, &name, &log, args.fit.force || matches!(ending, Ending::Kept))
 }

@@ -22,11 +22,44 @@ pub(super) enum Decoder {
     Json([String; 3]),
 }
 
+/// What a channel's names say it carries.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    /// A magnetometer: a MagneticField schema, or a topic, schema or unit that says so.
+    Magnetometer,
+    /// Something else with x, y, z (an accelerometer, a gyroscope, a position).
+    Other,
+    /// Nothing says: read as the magnetometer only when no channel says it is one, and said so.
+    Unsaid,
+}
+
+/// The kind of a channel from its topic, schema name and `units` metadata.
+fn channel_kind(topic: &str, schema: &str, units: Option<&str>) -> Kind {
+    let names = format!("{topic} {schema}").to_lowercase();
+    let has = |words: &[&str]| words.iter().any(|w| names.contains(w));
+    let field_units = ["t", "mt", "ut", "µt", "μt", "nt", "g", "mg", "gauss", "tesla", "counts"];
+    let other_units = ["m/s^2", "m/s²", "m/s2", "rad/s", "deg/s", "dps", "m", "m/s"];
+    match units.map(str::to_lowercase) {
+        Some(u) if field_units.contains(&u.as_str()) => return Kind::Magnetometer,
+        Some(u) if other_units.contains(&u.as_str()) => return Kind::Other,
+        _ => {}
+    }
+    if has(&["mag", "compass", "magnetic"]) {
+        Kind::Magnetometer
+    } else if has(&["acc", "gyro", "angular", "linear", "velocity", "pose", "position", "gps", "odom", "euler", "quat"])
+    {
+        Kind::Other
+    } else {
+        Kind::Unsaid
+    }
+}
+
 /// What we know of one channel.
 struct ChannelData {
     topic: String,
     describe: String,
     decoder: Option<Decoder>,
+    kind: Kind,
     samples: Vec<[f64; 3]>,
     time_ns: Vec<i64>,
     frame_id: Option<String>,
@@ -60,6 +93,32 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
     while at < map.len() {
         let rest = &map[at..];
         if rest == mcap::MAGIC {
+            break;
+        }
+        // What follows the end is not this recording's: another one (files concatenated), or
+        // padding (a file pre-allocated and never filled).
+        let after_end = rest.starts_with(mcap::MAGIC);
+        let tail = if after_end { &rest[mcap::MAGIC.len()..] } else { rest };
+        let zeros = tail.len() >= 9 && tail.iter().all(|&b| b == 0);
+        if after_end || zeros {
+            let from = at + (map.len() - at - tail.len());
+            let what = if zeros {
+                format!(
+                    "the file ends in {} zero bytes from byte {from} (padding?); expected nothing after its records",
+                    tail.len()
+                )
+            } else {
+                format!(
+                    "the file goes on after its end at byte {at} (recordings joined?); expected one recording per file"
+                )
+            };
+            if !salvage {
+                return Err(Error::format(
+                    name,
+                    message![format!("{what} ("), Setting::Salvage, " reads what comes before)"],
+                ));
+            }
+            end = (at, Some(format!("salvaged: {what}; that part is dropped")));
             break;
         }
         // A record that does not fit: its kind, and the bytes present of the bytes it declares.
@@ -372,7 +431,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     if let Some(e) = undecodable {
         return Err(Error::format(name, e));
     }
-    let chosen = choose_channel(&channels, selection, name)?;
+    let (chosen, assumed) = choose_channel(&channels, selection, name)?;
     let fields = match &chosen.decoder {
         Some(Decoder::Json(p)) => p.clone(),
         _ => ["magnetic_field.x", "magnetic_field.y", "magnetic_field.z"].map(String::from),
@@ -388,6 +447,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         },
         columns: fields,
         salvaged: None,
+        assumed,
         topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),
     })
@@ -436,14 +496,20 @@ impl ChannelData {
                 ),
             ));
         }
+        let units = channel.metadata.get("units").cloned();
+        let kind = match decoder {
+            Some(Decoder::Cdr) => Kind::Magnetometer,
+            _ => channel_kind(&channel.topic, &schema, units.as_deref()),
+        };
         Ok(ChannelData {
             topic: channel.topic.clone(),
             describe,
             decoder,
+            kind,
             samples: Vec::new(),
             time_ns: Vec::new(),
             frame_id: None,
-            units: channel.metadata.get("units").cloned(),
+            units,
         })
     }
 
@@ -473,7 +539,7 @@ fn choose_channel<'a>(
     channels: &'a HashMap<u16, ChannelData>,
     selection: &Selection,
     name: &str,
-) -> Result<&'a ChannelData> {
+) -> Result<(&'a ChannelData, Option<String>)> {
     let mut all: Vec<&ChannelData> = channels.values().collect();
     all.sort_by(|a, b| a.topic.cmp(&b.topic));
     let has = || match all.is_empty() {
@@ -485,17 +551,41 @@ fn choose_channel<'a>(
     {
         return Err(Error::format(name, format!("no topic {t}; the file has: {}", has())));
     }
-    let found: Vec<&ChannelData> =
-        all.iter().copied().filter(|c| c.decoder.is_some() && !c.samples.is_empty()).collect();
+    // A channel named as the topic is read whatever it says it is; otherwise the channels that
+    // say they are a magnetometer, else those that say nothing, never one that says it is not.
+    let readable = |c: &&ChannelData| c.decoder.is_some() && !c.samples.is_empty();
+    let of = |kind| all.iter().copied().filter(readable).filter(move |c| selection.topic.is_some() || c.kind == kind);
+    let mut found: Vec<&ChannelData> = of(Kind::Magnetometer).collect();
+    if found.is_empty() {
+        found = of(Kind::Unsaid).collect();
+    }
     match found.as_slice() {
-        [one] => Ok(one),
-        [] => Err(Error::format(
-            name,
-            format!(
+        [one] if one.kind == Kind::Unsaid && selection.topic.is_none() => {
+            let why = format!("the channel {} does not say what it carries: read as the magnetometer", one.topic);
+            Ok((one, Some(why)))
+        }
+        [one] => Ok((one, None)),
+        [] => {
+            let others: Vec<&str> = all.iter().filter(|c| readable(c)).map(|c| c.topic.as_str()).collect();
+            let none = format!(
                 "no magnetometer channel (sensor_msgs/msg/MagneticField in CDR, or JSON with x/y/z); the file has: {}",
                 has()
-            ),
-        )),
+            );
+            Err(Error::format(
+                name,
+                match others.as_slice() {
+                    [] => message![none],
+                    topics => message![
+                        format!(
+                            "{none} ({} has x, y, z but says it is another sensor's; choose it with ",
+                            topics.join(", ")
+                        ),
+                        Setting::Topic,
+                        " if it is the magnetometer)"
+                    ],
+                },
+            ))
+        }
         many => {
             let topics = many.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>().join(", ");
             Err(Error::format(

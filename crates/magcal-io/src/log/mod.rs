@@ -30,6 +30,10 @@ pub struct Log {
     pub frame_id: Option<String>,
     /// What `--salvage` dropped from a cut file, as a warning to show (None: nothing dropped).
     pub salvaged: Option<String>,
+    /// What the reader assumed that the file does not say (the unit of a time column whose name
+    /// gives none, the kind of an MCAP channel that names none), as a warning to show (None:
+    /// nothing assumed).
+    pub assumed: Option<String>,
 }
 
 impl Log {

@@ -56,8 +56,28 @@ fn lines_with_ends(text: &str) -> impl Iterator<Item = &str> {
 fn split_line(line: &str, sep: Separator) -> Vec<&str> {
     match sep {
         Separator::Whitespace => line.split_whitespace().collect(),
+        // A quoted field may hold the separator ("Magnetometer X (uT, raw)").
+        Separator::Byte(b) if line.contains('"') => split_quoted(line, b).map(clean).collect(),
         Separator::Byte(b) => line.split(b as char).map(clean).collect(),
     }
+}
+
+/// The fields of a line split at `sep` outside double quotes.
+fn split_quoted(line: &str, sep: u8) -> impl Iterator<Item = &str> {
+    let (mut start, mut quoted) = (0, false);
+    let mut ends = line.bytes().enumerate().filter_map(move |(i, b)| {
+        quoted ^= b == b'"';
+        (b == sep && !quoted).then_some(i)
+    });
+    std::iter::from_fn(move || {
+        let from = start;
+        if from > line.len() {
+            return None;
+        }
+        let end = ends.next().unwrap_or(line.len());
+        start = end + 1;
+        Some(&line[from..end])
+    })
 }
 
 /// The separator used by the table: the one present on every one of the last sampled lines.
@@ -109,11 +129,46 @@ const FIELD_UNITS: [(&str, &str); 12] = [
 const TIME_UNITS: [(&str, f64); 7] =
     [("s", 1.0), ("sec", 1.0), ("seconds", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6), ("ns", 1e-9)];
 
+/// The unit a word of a column name stands for, case kept: `G` is gauss where a lower-case `g`
+/// is an accelerometer's g; the other units by their lower-case spelling ([`FIELD_UNITS`]).
+fn field_unit(word: &str) -> Option<&'static str> {
+    if word == "G" {
+        return Some("G");
+    }
+    let lower = word.to_lowercase();
+    FIELD_UNITS.iter().find(|(u, _)| *u == lower).map(|(_, c)| *c)
+}
+
+/// The words of a column name as written (case kept), punctuation split off.
+fn raw_words(name: &str) -> impl Iterator<Item = &str> {
+    name.split(|c: char| !(c.is_alphanumeric() || c == 'µ' || c == 'μ')).filter(|w| !w.is_empty())
+}
+
+/// A column name without what its round or square brackets hold.
+fn outside_brackets(name: &str) -> String {
+    let mut depth = 0usize;
+    name.chars()
+        .filter(|&c| match c {
+            '(' | '[' => {
+                depth += 1;
+                false
+            }
+            ')' | ']' => {
+                depth = depth.saturating_sub(1);
+                false
+            }
+            _ => depth == 0,
+        })
+        .collect()
+}
+
 /// How strongly a column name says "magnetometer axis `axis`": 3 = a magnetometer name,
 /// 2 = a name ending in one, 1 = the bare axis letter (alone or numbered: `x`, `x.1`, `x2`), 0 = no.
 fn axis_score(name: &str, axis: char) -> u8 {
-    let w: Vec<String> = words(name).into_iter().filter(|w| !FIELD_UNITS.iter().any(|(u, _)| u == w)).collect();
-    let key: String = w.concat();
+    // What brackets hold is a unit or a note ("Magnetometer X (uT, raw)"), not the name.
+    let bare = outside_brackets(name);
+    let name = if bare.trim().is_empty() { name } else { &bare };
+    let key: String = raw_words(name).filter(|w| field_unit(w).is_none()).map(str::to_lowercase).collect();
     let a = axis.to_string();
     let prefixes = ["m", "mag", "magnetometer", "magnetic", "magneticfield", "magfield", "compass", "b", "h"];
     if prefixes.iter().any(|p| key == format!("{p}{a}")) || key == format!("{a}mag") {
@@ -128,15 +183,118 @@ fn axis_score(name: &str, axis: char) -> u8 {
 }
 
 fn units_of(name: &str) -> Option<String> {
-    words(name).iter().find_map(|w| FIELD_UNITS.iter().find(|(u, _)| u == w).map(|(_, c)| (*c).to_owned()))
+    raw_words(name).find_map(field_unit).map(str::to_owned)
 }
 
-/// Seconds per unit of a time column, or None when the name is not a time.
-fn time_scale(name: &str) -> Option<f64> {
+/// The units of the three magnetometer columns: the one they name (all that name one must name
+/// the same), refused when they differ (a column in µT beside one in nT would be read as one
+/// field and give a wrong shape).
+fn units_of_columns(names: [&str; 3]) -> Result<Option<String>, Message> {
+    let units = names.map(units_of);
+    let mut named = units.iter().flatten();
+    let first = named.next().cloned();
+    if named.any(|u| Some(u) != first.as_ref()) {
+        return Err(message![format!(
+            "the magnetometer columns {}, {}, {} are in different units: expected one unit for all three \
+             (convert the columns to one)",
+            names[0], names[1], names[2]
+        )]);
+    }
+    Ok(first)
+}
+
+/// Whether a column is a time: `Some(seconds per unit)`, `Some(None)` when its name says no
+/// unit; None when the name is not a time.
+fn time_unit(name: &str) -> Option<Option<f64>> {
     let w = words(name);
-    let scale = w.iter().find_map(|x| TIME_UNITS.iter().find(|(u, _)| u == x).map(|(_, s)| *s)).unwrap_or(1.0);
+    let scale = w.iter().find_map(|x| TIME_UNITS.iter().find(|(u, _)| u == x).map(|(_, s)| *s));
     let key: String = w.iter().filter(|x| !TIME_UNITS.iter().any(|(u, _)| u == *x)).map(String::as_str).collect();
     ["t", "time", "timestamp", "ts", "logtime", "elapsed"].contains(&key.as_str()).then_some(scale)
+}
+
+/// The largest time in seconds a nanosecond count holds (i64): about 292 years.
+const LARGEST_SECONDS: f64 = i64::MAX as f64 * 1e-9;
+
+/// The unit a time column whose name says none is read in, and what is said of it: seconds,
+/// unless its first value `first` would then not fit a nanosecond count (an epoch in ms, µs or
+/// ns), then the first of ms, µs, ns that fits.
+fn assumed_time_unit(name: &str, first: Option<f64>) -> (f64, String) {
+    let v = first.unwrap_or(0.0).abs();
+    let (scale, unit) = [(1.0, "seconds"), (1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds")]
+        .into_iter()
+        .find(|(scale, _)| v * scale <= LARGEST_SECONDS)
+        .unwrap_or((1e-9, "nanoseconds"));
+    let why = if scale == 1.0 {
+        format!(
+            "the time column {name:?} does not say its unit: read as seconds (\"{name} (ms)\" in the header if it counts milliseconds, as Arduino's millis() does)"
+        )
+    } else {
+        format!(
+            "the time column {name:?} does not say its unit: read as {unit} (its first value, {v:e}, is too large for seconds)"
+        )
+    };
+    (scale, why)
+}
+
+/// A time written as a clock, in ns: `hh:mm:ss[.fff]` (since midnight) or an ISO 8601 date and
+/// time `YYYY-MM-DD[T ]hh:mm:ss[.fff][Z|±hh:mm]` (since the Unix epoch, UTC; without a zone, as
+/// if UTC: only the differences are used).
+fn parse_clock(cell: &str) -> Option<i64> {
+    let (date, clock) = match cell.find(['T', ' ']) {
+        Some(at) if cell[..at].contains('-') => (Some(&cell[..at]), &cell[at + 1..]),
+        _ => (None, cell),
+    };
+    let (clock, zone) = match clock.find(['Z', '+', '-']) {
+        Some(at) => (&clock[..at], Some(&clock[at..])),
+        None => (clock, None),
+    };
+    let mut parts = clock.split(':');
+    let (h, m, sec) = (parts.next()?, parts.next()?, parts.next()?);
+    if parts.next().is_some()
+        || !(1..=2).contains(&h.len())
+        || m.len() != 2
+        || !sec.starts_with(|c: char| c.is_ascii_digit())
+    {
+        return None;
+    }
+    let (h, m, sec): (i64, i64, f64) = (h.parse().ok()?, m.parse().ok()?, sec.parse().ok()?);
+    if h > 23 || m > 59 || !(0.0..61.0).contains(&sec) {
+        return None;
+    }
+    let mut seconds = (h * 3600 + m * 60) as f64 + sec;
+    if let Some(date) = date {
+        let mut d = date.split('-');
+        let (y, mo, day): (i64, i64, i64) = (d.next()?.parse().ok()?, d.next()?.parse().ok()?, d.next()?.parse().ok()?);
+        if d.next().is_some() || !(1..=12).contains(&mo) || !(1..=31).contains(&day) {
+            return None;
+        }
+        seconds += (days_from_civil(y, mo, day) * 86_400) as f64;
+    }
+    match zone {
+        None | Some("Z") => {}
+        Some(z) => {
+            let sign = if z.starts_with('-') { -1.0 } else { 1.0 };
+            let digits: String = z[1..].chars().filter(|c| *c != ':').collect();
+            if digits.len() != 4 && digits.len() != 2 {
+                return None;
+            }
+            let hours: f64 = digits[..2].parse().ok()?;
+            let minutes: f64 = if digits.len() == 4 { digits[2..].parse().ok()? } else { 0.0 };
+            seconds -= sign * (hours * 3600.0 + minutes * 60.0);
+        }
+    }
+    Some((seconds * 1e9).round() as i64)
+}
+
+/// Days from 1970-01-01 to a date of the proleptic Gregorian calendar (Howard Hinnant's
+/// algorithm).
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (if m > 2 { m - 3 } else { m + 9 }) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
 }
 
 /// Picks the three magnetometer columns of a header: the best-scoring name for each axis.
@@ -188,10 +346,48 @@ pub fn header(units: Option<&str>) -> (String, bool) {
 /// the three magnetometer columns by header name or 0-based number, comma-separated ("mx,my,mz"
 /// or "3,4,5"); `selection.salvage` drops a last line the file does not end (a recording cut
 /// mid-line).
-pub fn parse_bytes(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
+pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
+    // A file cut inside a character ends in an incomplete UTF-8 sequence: with salvage, cut it
+    // back to the last whole character (the line it is in goes below, as any cut last line).
+    if selection.salvage
+        && let Err(e) = std::str::from_utf8(&bytes)
+        && e.error_len().is_none()
+    {
+        bytes.truncate(e.valid_up_to());
+    }
     let mut text = String::from_utf8(bytes).map_err(|e| {
-        Error::format(name, format!("not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to()))
+        let at = e.utf8_error().valid_up_to();
+        let cut = e.utf8_error().error_len().is_none();
+        Error::format(
+            name,
+            if cut {
+                message![
+                    format!("the file ends inside a UTF-8 character (at byte {at}): a cut recording? "),
+                    Setting::Salvage,
+                    " drops its last line"
+                ]
+            } else {
+                message![format!("not a text file (invalid UTF-8 at byte {at})")]
+            },
+        )
     })?;
+    if !selection.salvage
+        && let Some(last) = text.rsplit('\n').next().filter(|l| !l.trim().is_empty())
+    {
+        // The last line may be cut anywhere, even inside a number that still parses.
+        let line = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
+        return Err(Error::format(
+            name,
+            message![
+                format!(
+                    "the file ends inside line {line} (no line end after its {} bytes): a cut recording? ",
+                    last.len()
+                ),
+                Setting::Salvage,
+                " drops that line (or end the file with a line end if it is whole)"
+            ],
+        ));
+    }
     let mut salvaged = None;
     if selection.salvage && !text.is_empty() && !text.ends_with('\n') {
         // Whatever follows the last line end may be cut anywhere, even inside a number that still
@@ -264,6 +460,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
         topic: None,
         frame_id: None,
         salvaged: None,
+        assumed: layout.assumed.clone(),
     })
 }
 
@@ -298,6 +495,15 @@ fn some_of(names: &[String], most: usize) -> String {
     }
 }
 
+/// How a time column's cells become nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum TimeBase {
+    /// Numbers, this many seconds each.
+    Seconds(f64),
+    /// Clock times ([`parse_clock`]).
+    Clock,
+}
+
 /// Why a line of a table does not read.
 enum LineError {
     /// It has this many fields, not the table's width.
@@ -321,8 +527,10 @@ pub struct Layout {
     names: Vec<String>,
     /// The x, y, z columns.
     chosen: [usize; 3],
-    /// The time column and its seconds per unit.
-    time: Option<(usize, f64)>,
+    /// The time column and how its cells read.
+    time: Option<(usize, TimeBase)>,
+    /// What was assumed of the time column, when its name says no unit.
+    pub assumed: Option<String>,
     /// Units of the readings, from the header.
     pub units: Option<String>,
     /// Sample rate (Hz) declared by a metadata line before the table.
@@ -439,12 +647,24 @@ impl Layout {
             *o = x;
         }
         let time = match (self.time, time) {
-            (Some((i, scale)), Some(cell)) => {
+            (Some((i, TimeBase::Seconds(scale))), Some(cell)) => {
                 let x = parse_number(cell, self.decimal_comma)
                     .filter(|x| x.is_finite())
                     .ok_or_else(|| format!("column {}: time {cell:?} is not a number", self.names[i]))?;
+                if (x * scale).abs() > LARGEST_SECONDS {
+                    return Err(format!(
+                        "column {}: time {cell:?} is beyond the {LARGEST_SECONDS:.3e} s a time may have in this unit",
+                        self.names[i]
+                    ));
+                }
                 Some((x * scale * 1e9).round() as i64)
             }
+            (Some((i, TimeBase::Clock)), Some(cell)) => Some(parse_clock(cell).ok_or_else(|| {
+                format!(
+                    "column {}: time {cell:?} is not a clock time like the rows before (hh:mm:ss.sss)",
+                    self.names[i]
+                )
+            })?),
             _ => None,
         };
         Ok((v, time))
@@ -529,9 +749,28 @@ impl Layout {
                 }
             },
         };
-        let time = header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_scale(n).map(|s| (i, s))));
-        let units = header.and_then(|h| units_of(h.fields[chosen[0]]));
-        Ok((Self { separator: sep, decimal_comma, width, names, chosen, time, units, declared_rate }, start))
+        let (time, assumed) =
+            match header.and_then(|h| h.fields.iter().enumerate().find_map(|(i, n)| time_unit(n).map(|u| (i, u)))) {
+                None => (None, None),
+                Some((i, unit)) => {
+                    let first = rows[start].fields[i];
+                    let number = parse_number(first, decimal_comma);
+                    match unit {
+                        _ if number.is_none() && parse_clock(first).is_some() => (Some((i, TimeBase::Clock)), None),
+                        Some(scale) => (Some((i, TimeBase::Seconds(scale))), None),
+                        None => {
+                            let (scale, why) = assumed_time_unit(&names[i], number);
+                            (Some((i, TimeBase::Seconds(scale))), Some(why))
+                        }
+                    }
+                }
+            };
+        let units = match header {
+            Some(h) => units_of_columns(chosen.map(|c| h.fields[c]))?,
+            None => None,
+        };
+        let layout = Self { separator: sep, decimal_comma, width, names, chosen, time, assumed, units, declared_rate };
+        Ok((layout, start))
     }
 }
 

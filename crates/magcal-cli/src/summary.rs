@@ -1,0 +1,278 @@
+//! The summary `calibrate` (and `live`, at its end) writes on stderr: what was read and fitted,
+//! |h| before and after, the predicted error over the whole sphere against the tolerance, what to
+//! turn next, and the verdict. Every figure in the log's units, tesla with an SI prefix.
+
+use std::io::Write;
+
+use magcal_core::fit::Validation;
+use magcal_core::quality::Warning;
+use magcal_core::{Calibration, Method, Tolerance};
+use magcal_io::log;
+
+/// How the summary writes a figure of the log: in its units, tesla with the SI prefix that suits
+/// the field (a log in T shows 75.33589 nT, not 7.533589e-8 T); no unit word for a log that does
+/// not say its units (the first line says so).
+pub struct Unit {
+    /// Log units per unit shown.
+    factor: f64,
+    /// The unit shown ("" when unknown).
+    name: String,
+}
+
+impl Unit {
+    /// The display for a log in `units` whose field is about `field` of them.
+    pub fn of(units: Option<&str>, field: f64) -> Self {
+        match units {
+            Some("T") => {
+                let prefixes = [(1.0, "T"), (1e-3, "mT"), (1e-6, "µT"), (1e-9, "nT"), (1e-12, "pT")];
+                let (factor, name) = prefixes.into_iter().find(|(f, _)| field.abs() >= *f).unwrap_or((1e-12, "pT"));
+                Self { factor, name: name.into() }
+            }
+            Some(u) => Self { factor: 1.0, name: u.into() },
+            None => Self { factor: 1.0, name: String::new() },
+        }
+    }
+
+    /// A figure as a number in the unit shown, without the unit.
+    pub fn number(&self, v: f64) -> String {
+        sig(v / self.factor)
+    }
+
+    /// A figure with its unit.
+    pub fn show(&self, v: f64) -> String {
+        if self.name.is_empty() { self.number(v) } else { format!("{} {}", self.number(v), self.name) }
+    }
+
+    /// A variance (units squared) with its unit.
+    fn variance(&self, v: f64) -> String {
+        let number = format!("{:.4e}", v / (self.factor * self.factor));
+        if self.name.is_empty() { number } else { format!("{number} {}²", self.name) }
+    }
+
+    /// " UNIT" after a list of numbers, or nothing.
+    fn suffix(&self) -> String {
+        if self.name.is_empty() { String::new() } else { format!(" {}", self.name) }
+    }
+}
+
+/// Seven significant digits, in plain notation for ordinary sizes and exponent notation for
+/// very small or large ones.
+fn sig(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e7).contains(&a) {
+        format!("{v:.6e}")
+    } else {
+        let digits = if a == 0.0 { 0 } else { (6 - a.log10().floor() as i32).max(0) as usize };
+        format!("{v:.digits$}")
+    }
+}
+
+/// A warning in words, its figures in the unit shown (the core's text has none: it does not know
+/// the log's units).
+pub fn warning(w: &Warning, unit: &Unit) -> String {
+    match *w {
+        Warning::AboveTolerance { predicted, upper, tolerance, coverage } => format!(
+            "predicted error too large: {} RMS over the whole sphere, up to {} (90% bound), above the tolerance of {} \
+             (the samples cover {:.0}% of the sphere: rotate the sensor through the orientations not visited, record \
+             more samples, or fit fewer parameters)",
+            unit.number(predicted),
+            unit.number(upper),
+            unit.show(tolerance),
+            coverage * 100.0
+        ),
+        ref other => other.to_string(),
+    }
+}
+
+/// Writes the summary of `cal`, fitted to `log` (`name`), with the validation when one was run;
+/// `forced`: a refusal is overridden.
+pub fn print(
+    name: &str,
+    log: &log::Log,
+    cal: &Calibration,
+    window: usize,
+    validation: Option<&Validation>,
+    forced: bool,
+) {
+    let q = cal.quality.as_ref().expect("calibrate() always measures quality");
+    let unit = Unit::of(log.units.as_deref(), cal.field);
+    let mut err = std::io::stderr().lock();
+    read_and_fitted(&mut err, name, log, cal, window);
+    for (label, m) in [("before", &q.before), ("after ", &q.after)] {
+        let _ = writeln!(
+            err,
+            "  |h| {label}: mean {}, PTP {}, variance {}, std {} (cv {:.3}%)",
+            unit.show(m.mean),
+            unit.number(m.ptp),
+            unit.variance(m.variance),
+            unit.number(m.std),
+            100.0 * m.cv()
+        );
+    }
+    let _ = writeln!(err, "  field B = {}; coverage {:.0}% of the sphere", unit.show(cal.field), 100.0 * q.coverage);
+    if let Some(sel) = &q.selection {
+        let list: Vec<String> = sel
+            .candidates
+            .iter()
+            .flatten()
+            .map(|c| match c.predicted {
+                Some(p) => format!("{} {}{}", c.fit, unit.number(p), if c.trusted { "" } else { " (unknown)" }),
+                None => format!("{} not fitted (its lack of fit alone is larger)", c.fit),
+            })
+            .collect();
+        let _ = writeln!(
+            err,
+            "  fit auto: {} chosen, the smallest predicted error over the whole sphere ({}{})",
+            cal.fit,
+            list.join(", "),
+            unit.suffix()
+        );
+    }
+    if let Some(u) = &q.uncertainty {
+        predicted_error(&mut err, u, cal.field, &unit);
+    }
+    if let Some(v) = validation {
+        validated(&mut err, v, q, &unit);
+    }
+    for w in q.warnings.iter() {
+        let _ = writeln!(err, "  warning: {}", warning(w, &unit));
+    }
+    let _ = writeln!(err, "  {}", verdict(q, &unit, forced));
+}
+
+/// The first line: the log, what was read of it and the fit.
+fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calibration, window: usize) {
+    let q = cal.quality.as_ref().expect("measured");
+    let source = match &log.topic {
+        Some(t) => format!("topic {t}, fields {}", log.columns.join(",")),
+        None => format!("columns {}", log.columns.join(",")),
+    };
+    let units = match &log.units {
+        Some(u) => format!(" in {u}"),
+        None => " (units not given: figures in the log's own)".to_string(),
+    };
+    let fit = match cal.method {
+        Method::Network => "linear network".to_string(),
+        _ => format!(
+            "{} ellipsoid fit{}, {} repeated samples{}{} left out of the fit",
+            cal.fit,
+            if q.refined { " (maximum-likelihood refined)" } else { "" },
+            q.repeats,
+            if q.thinned > 0 {
+                format!(", {} of over-represented directions (the sensor at rest)", q.thinned)
+            } else {
+                String::new()
+            },
+            if q.outliers > 0 { format!(" and {} outliers", q.outliers) } else { String::new() }
+        ),
+    };
+    let window = if window > 1 { format!(", moving average over {window} samples") } else { String::new() };
+    let _ = writeln!(err, "{name}: {} samples{units}, {source}{window}; {fit}", log.samples.len());
+}
+
+/// The predicted error, the parameters' 1σ, and the turns worth making.
+fn predicted_error(err: &mut impl Write, u: &magcal_core::Uncertainty, field: f64, unit: &Unit) {
+    let heading = |inclination: f64| crate::heading_degrees(Tolerance::Relative(u.upper / field), inclination);
+    let _ = writeln!(
+        err,
+        "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {}{} (from {:.0} \
+         effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
+        unit.number(u.rms),
+        unit.number(u.upper),
+        unit.show(u.p95),
+        if u.trusted() { "" } else { " (not to be trusted)" },
+        u.effective_samples,
+        u.samples,
+        heading(0.0),
+        heading(60.0),
+    );
+    let _ = writeln!(
+        err,
+        "  1-sigma: offset {} {} {}{}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
+        unit.number(u.offset[0]),
+        unit.number(u.offset[1]),
+        unit.number(u.offset[2]),
+        unit.suffix(),
+        u.gains[0],
+        u.gains[1],
+        u.gains[2],
+        u.nonorthogonality[0],
+        u.nonorthogonality[1],
+        u.nonorthogonality[2],
+        u.field.map(|f| format!("; B {}", unit.show(f))).unwrap_or_default()
+    );
+    // A turn is worth saying only when it would lower the prediction by more than the prediction's
+    // own margin (its 90% bound over its RMS): a smaller gain is within what a second recording
+    // of the same turns would scatter by.
+    let margin = (u.upper / u.rms - 1.0).max(0.0);
+    let worth = |after: f64| u.rms > 0.0 && (u.rms - after) / u.rms > margin;
+    let turns: Vec<_> = u.guidance.turns.iter().flatten().take_while(|t| worth(t.predicted_after)).collect();
+    if turns.is_empty() && u.guidance.turns.iter().flatten().next().is_some() {
+        let _ = writeln!(
+            err,
+            "  turns: none would lower the predicted error by more than its own {:.0}% margin",
+            100.0 * margin
+        );
+    }
+    for (i, t) in turns.into_iter().enumerate() {
+        let d = t.direction;
+        let _ = writeln!(
+            err,
+            "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {}",
+            ["next", "then", "then"][i],
+            t,
+            d[0],
+            d[1],
+            d[2],
+            unit.show(t.predicted_after)
+        );
+    }
+}
+
+/// The lines of `--validate`.
+fn validated(err: &mut impl Write, v: &Validation, q: &magcal_core::quality::Quality, unit: &Unit) {
+    let _ = writeln!(
+        err,
+        "  cross-validated ({} contiguous blocks, each judged by the fit on the others, {} fitted): |h| - B RMS {}, cv \
+         {:.3}% (in-sample: RMS {}, cv {:.3}%)",
+        v.folds,
+        v.fitted,
+        unit.show(v.rms_error),
+        100.0 * v.cv,
+        unit.show(q.after.rms_error),
+        100.0 * q.after.cv()
+    );
+    if let Some(r) = &v.regions {
+        let _ = writeln!(
+            err,
+            "  regions held out ({} halves of the directions, each judged by the fit on the other half): error {} against \
+             {} predicted there ({:.2}x; flagged above {}x)",
+            r.regions,
+            unit.show(r.observed),
+            unit.show(r.predicted),
+            r.ratio,
+            magcal_core::fit::MISSED_BY
+        );
+    }
+}
+
+/// Accepted or refused, and why: the predicted error's 90% bound against the tolerance.
+fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, forced: bool) -> String {
+    let against = match (q.uncertainty, q.tolerance) {
+        (Some(u), Some(t)) if u.trusted() => {
+            let side = if u.upper <= t { "within" } else { "above" };
+            format!(
+                ": predicted error up to {} (90% bound), {side} the tolerance of {}",
+                unit.show(u.upper),
+                unit.show(t)
+            )
+        }
+        (_, Some(t)) => format!(": predicted error unknown, tolerance {}", unit.show(t)),
+        _ => String::new(),
+    };
+    match q.warnings.refusal() {
+        None => format!("verdict: accepted{against}"),
+        Some(_) if forced => format!("verdict: refused{against}; calibrated anyway (--force)"),
+        Some(_) => format!("verdict: refused{against} (--force calibrates anyway)"),
+    }
+}
