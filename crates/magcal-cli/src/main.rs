@@ -424,14 +424,14 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
         _ => None,
     };
     let quality = cal.quality.expect("calibrate() always measures quality");
-    let unit = summary::Unit::of(log.units.as_deref(), cal.field);
+    let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
     if !args.quiet {
         summary::print(name, log, &cal, window, validation.as_ref(), force);
     }
     if let Some(w) = quality.warnings.refusal()
         && !force
     {
-        bail!("{name}: refused: {} (--force calibrates anyway)", summary::warning(w, &unit));
+        bail!("{name}: refused: {} (--force calibrates anyway)", magcal_io::figures::warning(w, &unit));
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
     doc.warnings.extend(log.salvaged.clone());

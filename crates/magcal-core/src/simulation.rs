@@ -260,11 +260,6 @@ impl Settings {
                     "at most half a revolution per sample (rate / 2 rev/s)",
                 )?;
                 ok(
-                    duration * self.rate * tumble_substeps(rev_per_s, self.rate) as f64 <= MAX_STEPS as f64,
-                    "duration",
-                    "at most 1,000,000,000 steps of 0.1° (a shorter duration or a slower rotation)",
-                )?;
-                ok(
                     duration.is_finite() && duration > 0.0 && duration * self.rate >= 1.0,
                     "duration",
                     "a duration of at least one sample",
@@ -273,6 +268,11 @@ impl Settings {
                     duration * self.rate <= MAX_SAMPLES as f64,
                     "duration",
                     "at most 100,000,000 samples (duration × rate)",
+                )?;
+                ok(
+                    duration * self.rate * tumble_substeps(rev_per_s, self.rate) as f64 <= MAX_STEPS as f64,
+                    "duration",
+                    "at most 1,000,000,000 steps of 0.1° (a shorter duration or a slower rotation)",
                 )
             }
         }

@@ -14,6 +14,7 @@
 
 pub mod calibration;
 pub mod error;
+pub mod figures;
 pub mod geomag;
 pub mod log;
 pub mod output;

@@ -479,7 +479,7 @@ fn _calibrate(
         }
         _ => None,
     };
-    refuse_unless(&cal, resolved.force)?;
+    refuse_unless(&cal, resolved.force, units.as_deref())?;
     let mut doc = CalibrationDocument::new(&cal, units);
     doc.field_source = resolved.field_source;
     doc.validation = validation;
@@ -490,9 +490,12 @@ fn _calibrate(
 }
 
 /// Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
-fn refuse_unless(cal: &Calibration, force: bool) -> PyResult<()> {
+fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<()> {
     match cal.quality.as_ref().and_then(|q| q.warnings.refusal()) {
-        Some(w) if !force => Err(CalibrationError::new_err(format!("refused: {w} (force=True calibrates anyway)"))),
+        Some(w) if !force => {
+            let why = magcal_io::figures::warning(w, &magcal_io::figures::Unit::of(units, cal.field));
+            Err(CalibrationError::new_err(format!("refused: {why} (force=True calibrates anyway)")))
+        }
         _ => Ok(()),
     }
 }
@@ -565,7 +568,7 @@ impl PyLiveCalibrator {
         }
         match self.session.latest().expect("fitted above") {
             Ok(cal) => {
-                refuse_unless(cal, force)?;
+                refuse_unless(cal, force, self.units.as_deref())?;
                 Ok(self.document(cal))
             }
             Err(e) => Err(CalibrationError::new_err(e.to_string())),
