@@ -27,6 +27,11 @@ impl Unit {
         }
     }
 
+    /// A figure in the unit shown.
+    pub fn scaled(&self, v: f64) -> f64 {
+        v / self.factor
+    }
+
     /// A figure as a number in the unit shown, without the unit.
     pub fn number(&self, v: f64) -> String {
         sig(v / self.factor)

@@ -60,6 +60,11 @@ const DRAW_EVERY: Duration = Duration::from_millis(200);
 /// The plain progress lines: at most one a second.
 const PRINT_EVERY: Duration = Duration::from_secs(1);
 
+/// How long a source may send nothing before the session says it is waiting, and ends when the
+/// fit of every reading is within the tolerance: 2 s (a sensor streams many times a second, still
+/// or turned).
+const IDLE: Duration = Duration::from_secs(2);
+
 /// Batches of readings the reader may have sent and the session not yet taken: 64 (each one
 /// read of the source, at most 64 KiB).
 const QUEUED_BATCHES: usize = 64;
@@ -76,6 +81,9 @@ enum Ending {
     SourceEnded,
     /// The session holds [`MAX_READINGS`].
     Full,
+    /// No reading for [`IDLE`], every reading fitted, and that fit within the tolerance (a
+    /// complete file followed, a stalled source): no second fit on more readings can come.
+    Settled,
     /// Stopped by a key, keeping the calibration (as `--force` would).
     Kept,
     /// Stopped by a key, writing no calibration.
@@ -282,6 +290,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
         Ending::Full => "the session reached its bound of readings (as many as 1 GiB holds), the source still sending",
+        Ending::Settled => "no reading for 2 s, and the fit of every reading is within the tolerance",
         Ending::Kept => "stopped by a key, the calibration kept",
         Ending::Interrupted => "interrupted",
     };
@@ -325,6 +334,7 @@ fn watch(
     let mut fit_started = Instant::now();
     let mut next_draw = Instant::now();
     let mut next_print = Instant::now();
+    let (mut last_reading, mut said_waiting) = (Instant::now(), false);
     loop {
         let wait = next_draw.saturating_duration_since(Instant::now()).min(REFIT_EVERY);
         let mut event = received.recv_timeout(wait).ok();
@@ -336,6 +346,9 @@ fn watch(
                 Event::Batch(batch) => {
                     if session.options.is_none() {
                         continue;
+                    }
+                    if !batch.samples.is_empty() {
+                        (last_reading, said_waiting) = (Instant::now(), false);
                     }
                     Arc::make_mut(&mut session.samples).extend_from_slice(&batch.samples);
                     if let Some(times) = session.arrived_ns.as_mut() {
@@ -373,6 +386,21 @@ fn watch(
             if Instant::now() >= next_print {
                 view.print(session, name);
                 next_print = Instant::now() + PRINT_EVERY;
+            }
+        }
+        let all_fitted = session.fitting.is_none() && session.samples.len() == session.verdict.fitted();
+        if all_fitted && last_reading.elapsed() >= IDLE && session.verdict.latest().is_some() {
+            if session.verdict.within_tolerance() {
+                return Ok(Ending::Settled);
+            }
+            if !said_waiting && !args.fit.quiet && !view.draws_coverage() {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "magcal-cli live: {name}: waiting: no reading for {} s, and the fit of all {} is not within the tolerance",
+                    IDLE.as_secs(),
+                    session.samples.len()
+                );
+                said_waiting = true;
             }
         }
         if session.fitting.is_none()

@@ -88,13 +88,15 @@ struct Figures {
     progress: Option<f64>,
     /// What to turn next, by the latest fit.
     turns: Vec<Turn>,
-    units: String,
+    unit: magcal_io::figures::Unit,
 }
 
 impl Figures {
     fn of(session: &mut Session) -> Self {
         let rate = session.rate();
-        let units = session.units.clone().unwrap_or_else(|| "units".into());
+        let field = session.latest().and_then(|l| l.ok()).map_or(1.0, |c| c.field);
+        let unit = magcal_io::figures::Unit::of(session.units.as_deref(), field);
+        let show = |v: f64| format!("{}{}", sig3(unit.scaled(v)), unit.suffix());
         let mut verdict = Vec::new();
         let mut progress = None;
         let mut turns = Vec::new();
@@ -108,7 +110,7 @@ impl Figures {
                 verdict.push(format!("coverage {:.0}% of the sphere", 100.0 * q.coverage));
                 match &q.uncertainty {
                     Some(u) if u.trusted() => {
-                        verdict.push(format!("predicted error {} {units}", sig3(u.rms)));
+                        verdict.push(format!("predicted error {}", show(u.rms)));
                         progress = q.tolerance.map(|t| t / u.rms);
                     }
                     Some(u) => verdict.push(format!(
@@ -118,10 +120,10 @@ impl Figures {
                     None => verdict.push("predicted error unknown".into()),
                 }
                 if let Some(t) = q.tolerance {
-                    verdict.push(format!("tolerance {} {units}", sig3(t)));
+                    verdict.push(format!("tolerance {}", show(t)));
                 }
-                verdict.push(format!("|h| std {} -> {} {units}", sig3(q.before.std), sig3(q.after.std)));
-                verdict.push(format!("field B {} {units}", sig3(cal.field)));
+                verdict.push(format!("|h| std {} -> {}", sig3(unit.scaled(q.before.std)), show(q.after.std)));
+                verdict.push(format!("field B {}", show(cal.field)));
                 turns = q.uncertainty.iter().flat_map(|u| u.guidance.turns.into_iter().flatten()).collect();
             }
         }
@@ -133,7 +135,7 @@ impl Figures {
             verdict,
             progress,
             turns,
-            units,
+            unit,
         }
     }
 
@@ -293,7 +295,7 @@ impl Tui {
                                 format!("{} ", i + 1),
                                 Style::default().fg(Color::Yellow).add_modifier(Modifier::BOLD),
                             ),
-                            Span::raw(format!("{t} -> {} {}", sig3(t.predicted_after), f.units)),
+                            Span::raw(format!("{t} -> {}{}", sig3(f.unit.scaled(t.predicted_after)), f.unit.suffix())),
                         ])
                     })
                     .collect()

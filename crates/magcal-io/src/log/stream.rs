@@ -14,7 +14,7 @@
 
 use std::collections::HashMap;
 use std::io::Read;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
@@ -211,6 +211,7 @@ fn pump(
     let mut decoder: Option<StreamDecoder> = None;
     let mut pending: Vec<u8> = Vec::new();
     let mut position: u64 = 0;
+    let opened = followed.and_then(|p| identity(p));
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok(());
@@ -229,6 +230,11 @@ fn pump(
                 break;
             }
             if let Some(path) = followed {
+                // A logger that rotates renames the file and starts a new one: the file read is
+                // complete, and the session ends with it.
+                if replaced(path, &opened) {
+                    break;
+                }
                 check_still_growing(path, name, position)?;
             }
             std::thread::sleep(POLL);
@@ -255,6 +261,25 @@ fn pump(
         }
     }
     finish_stream(decoder, &pending, selection, name, events)
+}
+
+/// What makes a path the same file: (device, inode) on Unix; elsewhere nothing is known.
+fn identity(path: &Path) -> Option<(u64, u64)> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
+    }
+}
+
+/// Whether the file at `path` is no longer the one opened (`opened`): renamed away and replaced.
+fn replaced(path: &Path, opened: &Option<(u64, u64)>) -> bool {
+    opened.is_some() && identity(path).is_some_and(|now| Some(now) != *opened)
 }
 
 /// A followed file is `position` bytes long at least, or it was cut (or removed) meanwhile.
