@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{assert_one_line_error, run, scratch};
+use common::{assert_one_line_error, repo, run, scratch};
 
 fn cli() -> Command {
     Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
@@ -412,4 +412,53 @@ fn bad_sources_get_one_line() {
     let mut child = piped(&["live", "-"]);
     child.stdin.take().unwrap().write_all(junk.as_bytes()).unwrap();
     assert_one_line_error(&child.wait_with_output().unwrap(), "the first 64 lines hold no table of readings");
+}
+
+/// A complete file that does not grow: the session ends (3 of 10 runs once waited forever for a
+/// second fit on more readings that could not come), with the calibration `calibrate` gives on
+/// the whole file; where that fit is not within the tolerance, it says it is waiting.
+#[test]
+fn a_complete_file_ends_the_session_or_says_it_waits() {
+    let log = repo().join("data/sample.csv");
+    let l = log.to_str().unwrap();
+    for _ in 0..3 {
+        let out = scratch("settled.json");
+        let mut child = piped(&["live", l, "-o", out.to_str().unwrap()]);
+        let status = wait(&mut child, Duration::from_secs(60));
+        let err = stderr_of(&mut child);
+        assert!(status.success(), "{err}");
+        assert!(err.contains("no reading for 2 s, and the fit of every reading is within the tolerance"), "{err}");
+        assert_eq!(std::fs::read(&out).unwrap(), calibrate(&log, &[]));
+    }
+    let mut child = piped(&["live", l, "--tolerance", "0.1%"]);
+    let start = Instant::now();
+    let mut seen = String::new();
+    let mut err = child.stderr.take().unwrap();
+    let mut buf = [0u8; 4096];
+    while !seen.contains("waiting: no reading for 2 s") && start.elapsed() < Duration::from_secs(60) {
+        let n = std::io::Read::read(&mut err, &mut buf).unwrap();
+        if n == 0 {
+            break;
+        }
+        seen += &String::from_utf8_lossy(&buf[..n]);
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(seen.contains("the fit of all 22745 is not within the tolerance"), "{seen}");
+}
+
+/// A logger that rotates renames the file it writes and starts a new one: the session reads the
+/// old file to its end and stops, instead of waiting on a file nobody writes.
+#[test]
+fn a_followed_file_renamed_and_replaced_ends_its_reading() {
+    let (header, lines) = tumbling("rotated", 10, 11);
+    let log = scratch("rotated.csv");
+    std::fs::write(&log, header.clone() + &lines[..300].concat()).unwrap();
+    let mut child = piped(&["live", log.to_str().unwrap(), "--tolerance", "1e-6nT", "--force", "-q"]);
+    std::thread::sleep(Duration::from_millis(800));
+    std::fs::rename(&log, scratch("rotated.1.csv")).unwrap();
+    std::fs::write(&log, header).unwrap();
+    let status = wait(&mut child, Duration::from_secs(30));
+    let err = stderr_of(&mut child);
+    assert!(status.success(), "{err}");
 }
