@@ -176,15 +176,19 @@ fn a_calibration_meets_its_log_in_the_logs_units() {
     );
 }
 
-/// A file that ends inside its last line is refused naming --salvage (the number may be cut
-/// and still parse); one cut inside a UTF-8 character is salvaged like any cut line.
+/// A file that ends inside its last line is read, and said to be assumed whole (the number may be
+/// cut and still parse; a real logger's file, hightower70's, ends so and is whole); salvaging
+/// drops that line. One cut inside a UTF-8 character is refused, and salvaged like any cut line.
 #[test]
-fn a_text_log_cut_inside_its_last_line_is_refused_unless_salvaged() {
+fn a_text_log_cut_inside_its_last_line_is_said_to_be_read_whole() {
     let whole = std::fs::read(repo().join("data/sample.csv")).unwrap();
     let cut = scratch("cut.csv");
     std::fs::write(&cut, &whole[..whole.len() - 3]).unwrap();
-    assert_one_line_error(&run(&["calibrate", cut.to_str().unwrap(), "-q"]), "no line end after its");
-    assert!(run(&["calibrate", cut.to_str().unwrap(), "-q", "--salvage"]).status.success());
+    let out = run(&["calibrate", cut.to_str().unwrap()]);
+    assert!(stderr(&out).contains("warning") && stderr(&out).contains("no line end after its"), "{}", stderr(&out));
+    assert_eq!(json(&out)["samples"], 22745);
+    let salvaged = run(&["calibrate", cut.to_str().unwrap(), "-q", "--salvage"]);
+    assert_eq!(json(&salvaged)["samples"], 22744);
     let mut utf8 = whole.clone();
     utf8.extend_from_slice("µ".as_bytes());
     utf8.pop();

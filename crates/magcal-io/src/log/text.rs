@@ -371,23 +371,18 @@ pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Res
             },
         )
     })?;
-    if !selection.salvage
-        && let Some(last) = text.rsplit('\n').next().filter(|l| !l.trim().is_empty())
-    {
-        // The last line may be cut anywhere, even inside a number that still parses.
-        let line = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
-        return Err(Error::format(
-            name,
-            message![
-                format!(
-                    "the file ends inside line {line} (no line end after its {} bytes): a cut recording? ",
-                    last.len()
-                ),
-                Setting::Salvage,
-                " drops that line (or end the file with a line end if it is whole)"
-            ],
-        ));
-    }
+    // A last line without a line end may be whole (hand-written files, some loggers) or cut
+    // anywhere, even inside a number that still parses: it is read, and said to be assumed whole.
+    let unended = (!selection.salvage)
+        .then(|| text.rsplit('\n').next().filter(|l| !l.trim().is_empty()).map(str::len))
+        .flatten()
+        .map(|bytes| {
+            let line = memchr::memchr_iter(b'\n', text.as_bytes()).count() + 1;
+            format!(
+                "the file ends inside line {line} (no line end after its {bytes} bytes): read as whole; if the recording \
+                 was cut there, salvaging the file drops that line"
+            )
+        });
     let mut salvaged = None;
     if selection.salvage && !text.is_empty() && !text.ends_with('\n') {
         // Whatever follows the last line end may be cut anywhere, even inside a number that still
@@ -410,6 +405,12 @@ pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Res
     let mut log = parse(text.strip_prefix('\u{feff}').unwrap_or(&text), selection.columns.as_deref())
         .map_err(|m| Error::format(name, m))?;
     log.salvaged = salvaged;
+    if let Some(why) = unended {
+        log.assumed = Some(match log.assumed.take() {
+            Some(other) => format!("{other}; {why}"),
+            None => why,
+        });
+    }
     Ok(log)
 }
 
