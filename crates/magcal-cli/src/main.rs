@@ -408,6 +408,12 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
 /// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
 /// the tolerance or unknown, unless `force`.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
+    if args.window.is_some()
+        && args.rate.is_none()
+        && let Err(why) = log.rate_or_why()
+    {
+        bail!("{name}: --window needs a sample rate, and {why}: give --rate");
+    }
     let Resolved { settings, field_source, window, folds, .. } =
         args.resolve(name, log.units.as_deref(), || log.rate())?;
     let mut cal = match &settings {

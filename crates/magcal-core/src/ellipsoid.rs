@@ -471,8 +471,10 @@ impl EllipsoidAccumulator {
         let largest = spread[2].max(0.0);
         let size = math::norm(mean).max(math::sqrt(largest));
         // Samples so small that their squares underflow look still: say what they are.
-        if size > 0.0 && size < SPREAD_RANGE[0] {
-            return Err(Error::OutOfRange { spread: size, range: SPREAD_RANGE });
+        // (Their largest component: the norm of such a vector underflows too.)
+        let reach = mean.iter().fold(math::sqrt(largest), |m, c| m.max(c.abs()));
+        if reach > 0.0 && reach < SPREAD_RANGE[0] {
+            return Err(Error::OutOfRange { spread: reach, range: SPREAD_RANGE });
         }
         // Nothing but rounding noise around the mean: the sensor did not move.
         if !(largest > (size * 1e-12) * (size * 1e-12)) {

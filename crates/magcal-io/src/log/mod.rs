@@ -40,6 +40,26 @@ impl Log {
     /// Sample rate in Hz: samples − 1 over the time span, when times are known and increasing;
     /// else the declared rate.
     pub fn rate(&self) -> Option<f64> {
+        self.rate_or_why().ok()
+    }
+
+    /// [`rate`](Self::rate), or why the log gives none: no times and no declared rate, or times
+    /// that do not increase (all equal, or a step back, at which sample).
+    pub fn rate_or_why(&self) -> Result<f64, String> {
+        if let Some(t) = &self.time_ns
+            && self.declared_rate.is_none()
+        {
+            if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
+                return Err(format!("its times go back at sample {} ({} ns after {} ns)", i + 1, t[i + 1], t[i]));
+            }
+            if t.len() > 1 && t.first() == t.last() {
+                return Err(format!("its {} times are all {} ns", t.len(), t[0]));
+            }
+        }
+        self.rate_checked().ok_or_else(|| "neither its times nor its metadata give one".to_string())
+    }
+
+    fn rate_checked(&self) -> Option<f64> {
         if let Some(t) = &self.time_ns {
             let span = (t.last()? - t.first()?) as f64 * 1e-9;
             if t.len() > 1 && span > 0.0 && t.windows(2).all(|w| w[1] >= w[0]) {

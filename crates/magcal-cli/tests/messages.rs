@@ -1,0 +1,114 @@
+//! Messages that say what is wrong: the figure and the place, in the log's units, never a
+//! neighbouring family's words ("no time column" for times that go back, "truncated" for two
+//! recordings joined, "did not move" for samples too small to square).
+
+mod common;
+
+use common::{assert_one_line_error, repo, run, scratch};
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The sample's readings as an MCAP at the log times `stamp(i)`.
+fn mcap_at(name: &str, stamp: impl Fn(usize) -> i64) -> String {
+    let text = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
+    let v: Vec<[f64; 3]> = text
+        .lines()
+        .skip(3)
+        .map(|l| {
+            let c: Vec<f64> = l.split(',').map(|x| x.parse::<f64>().unwrap() * 1e-9).collect();
+            [c[0], c[1], c[2]]
+        })
+        .collect();
+    let stamps: Vec<i64> = (0..v.len()).map(stamp).collect();
+    let path = scratch(name);
+    magcal_io::log::mcap::write(&path, &stamps, "imu", &v, "/imu/mag", None).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn times_that_do_not_increase_are_named_as_such() {
+    let still = mcap_at("still.mcap", |_| 5_000_000_000);
+    assert_one_line_error(&run(&["calibrate", &still, "--window", "0.1"]), "its 22745 times are all 5000000000 ns");
+    let back = mcap_at("back.mcap", |i| if i == 100 { 0 } else { 20_000_000 * i as i64 });
+    assert_one_line_error(&run(&["calibrate", &back, "--window", "0.1"]), "its times go back at sample 100");
+}
+
+#[test]
+fn joined_and_padded_mcaps_are_named_as_such() {
+    let one = std::fs::read(repo().join("tests/data/mcap/zstd.mcap")).unwrap();
+    let joined = scratch("joined.mcap");
+    std::fs::write(&joined, [one.clone(), one.clone()].concat()).unwrap();
+    assert_one_line_error(&run(&["calibrate", joined.to_str().unwrap(), "-q"]), "recordings joined?");
+    let padded = scratch("padded.mcap");
+    std::fs::write(&padded, [one.clone(), vec![0; 4096]].concat()).unwrap();
+    assert_one_line_error(&run(&["calibrate", padded.to_str().unwrap(), "-q"]), "ends in 4096 zero bytes");
+    let salvaged = run(&["calibrate", padded.to_str().unwrap(), "-q", "--salvage"]);
+    assert!(salvaged.status.success(), "{}", stderr(&salvaged));
+}
+
+#[test]
+fn sizes_beyond_f64_squares_are_named_as_such() {
+    let tiny = scratch("tiny.csv");
+    let text = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
+    let rows: Vec<String> = text
+        .lines()
+        .skip(3)
+        .map(|l| {
+            l.split(',').map(|x| format!("{:e}", x.parse::<f64>().unwrap() * 1e-200)).collect::<Vec<_>>().join(",")
+        })
+        .collect();
+    std::fs::write(&tiny, format!("x,y,z\n{}\n", rows.join("\n"))).unwrap();
+    let out = run(&["calibrate", tiny.to_str().unwrap(), "-q"]);
+    assert_one_line_error(&out, "spread");
+    assert!(!stderr(&out).contains("did not move"), "{}", stderr(&out));
+    let sample = repo().join("data/sample.csv");
+    let out = run(&["calibrate", sample.to_str().unwrap(), "-q", "--field", "1e-300"]);
+    assert_one_line_error(&out, "whose square is a normal number");
+}
+
+/// A place south or west of Greenwich starts with a minus sign: a value, not a flag.
+#[test]
+fn a_southern_or_western_location_is_a_value() {
+    let log = repo().join("data/sample.mcap");
+    for place in ["-33.9,18.4", "40.7,-74.0", "-33.9,-70.6,500"] {
+        let out =
+            run(&["calibrate", log.to_str().unwrap(), "-q", "--force", "--location", place, "--date", "2026-06-01"]);
+        assert!(out.status.success(), "{place}: {}", stderr(&out));
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(doc["field_source"].as_str().unwrap().contains(&place.split(',').next().unwrap().to_string()));
+    }
+}
+
+/// The summary ends with the verdict and the predicted error against the tolerance, with units
+/// and SI prefixes (a log in tesla shows µT, not 4.4e-5 T); a refusal names the tolerance with
+/// its unit; no turn is suggested that would gain less than the prediction's own margin.
+#[test]
+fn the_summary_states_its_verdict_in_units() {
+    let log = repo().join("data/sample.mcap");
+    let l = log.to_str().unwrap();
+    let out = run(&["calibrate", l]);
+    let err = stderr(&out);
+    assert!(
+        err.contains(
+            "verdict: accepted: predicted error up to 0.1256143 µT (90% bound), within the tolerance of 0.8818411 µT"
+        ),
+        "{err}"
+    );
+    assert!(!err.contains("e-5 T") && !err.contains("e-8 T"), "{err}");
+    assert!(!err.contains("next turn") && err.contains("turns: none would lower the predicted error"), "{err}");
+    let refused = run(&["calibrate", l, "--tolerance", "1nT"]);
+    let err = stderr(&refused);
+    assert!(
+        err.contains(
+            "verdict: refused: predicted error up to 0.1256143 µT (90% bound), above the tolerance of 0.001000000 µT"
+        ),
+        "{err}"
+    );
+    assert!(err.lines().last().unwrap().contains("above the tolerance of 0.001000000 µT"), "{err}");
+    // A log that does not say its units: no unit word, and the first line says so.
+    let csv = repo().join("data/sample.csv");
+    let err = stderr(&run(&["calibrate", csv.to_str().unwrap()]));
+    assert!(err.contains("(units not given") && !err.contains(" units"), "{err}");
+}
