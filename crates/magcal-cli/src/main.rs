@@ -441,6 +441,14 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     }
     let mut doc = CalibrationDocument::new(&cal, log.units.clone());
     doc.warnings.extend(log.salvaged.clone());
+    if field_source.is_some()
+        && let Some(w) = magcal_io::geomag::disagreement(&cal)
+    {
+        if !args.quiet {
+            let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {w}");
+        }
+        doc.warnings.push(w);
+    }
     doc.validation = validation;
     doc.field_source = field_source;
     if let Settings::Network(o) = &settings {

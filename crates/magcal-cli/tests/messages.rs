@@ -112,3 +112,17 @@ fn the_summary_states_its_verdict_in_units() {
     let err = stderr(&run(&["calibrate", csv.to_str().unwrap()]));
     assert!(err.contains("(units not given") && !err.contains(" units"), "{err}");
 }
+
+/// B from the model far from what the readings show (a wrong place, date or unit) is said, in
+/// the summary and the JSON's warnings.
+#[test]
+fn a_model_field_far_from_the_readings_is_said() {
+    let log = repo().join("data/sample.mcap");
+    let out = run(&["calibrate", log.to_str().unwrap(), "--location", "0,-30", "--date", "2026-01-01"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("is 57% from the field the readings show"), "{}", stderr(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(doc["warnings"].to_string().contains("check the location, the date and the log's units"));
+    let near = run(&["calibrate", log.to_str().unwrap(), "--location", "48.8,2.3", "--date", "2026-01-01"]);
+    assert!(!stderr(&near).contains("from the field the readings show"), "{}", stderr(&near));
+}

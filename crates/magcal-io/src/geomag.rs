@@ -103,3 +103,28 @@ mod tests {
         assert!(total_field("48.8,2.3", None).is_ok());
     }
 }
+
+/// How far a model's B lies from the field the readings themselves show before it: more than
+/// this fraction is said (a sensor's gains stray a few per cent; a wrong place, date or unit
+/// moves B by tens).
+pub const DISAGREEMENT: f64 = 0.10;
+
+/// A warning when the calibration `cal`, scaled to a model's B, had to stretch the readings by
+/// more than [`DISAGREEMENT`]: the readings' own field is their ellipsoid's mean radius, B over
+/// the cube root of det M.
+pub fn disagreement(cal: &magcal_core::Calibration) -> Option<String> {
+    let m = &cal.matrix;
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let own = cal.field / det.abs().cbrt();
+    let off = own / cal.field - 1.0;
+    (off.abs() > DISAGREEMENT).then(|| {
+        format!(
+            "the model's field B = {:.6e} is {:.0}% from the field the readings show ({:.6e}, their ellipsoid's mean \
+             radius): check the location, the date and the log's units",
+            cal.field,
+            100.0 * off.abs(),
+            own
+        )
+    })
+}

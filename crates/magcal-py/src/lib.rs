@@ -481,6 +481,9 @@ fn _calibrate(
     };
     refuse_unless(&cal, resolved.force, units.as_deref())?;
     let mut doc = CalibrationDocument::new(&cal, units);
+    if resolved.field_source.is_some() {
+        doc.warnings.extend(magcal_io::geomag::disagreement(&cal));
+    }
     doc.field_source = resolved.field_source;
     doc.validation = validation;
     if let Settings::Network(net) = &resolved.settings {
