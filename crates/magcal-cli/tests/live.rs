@@ -462,3 +462,22 @@ fn a_followed_file_renamed_and_replaced_ends_its_reading() {
     let err = stderr_of(&mut child);
     assert!(status.success(), "{err}");
 }
+
+/// A board that prints a long banner before its table (100 lines: more than the 64 a stream's
+/// layout was once looked for in) streams what `calibrate` reads from the same text.
+#[test]
+fn a_long_banner_before_the_readings_is_read_past() {
+    let sample = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
+    let text = "board v1.2 starting, sensor ok\n".repeat(100) + &sample;
+    let log = scratch("banner.csv");
+    std::fs::write(&log, &text).unwrap();
+    let mut child = piped(&["live", "-", "-q"]);
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(text.as_bytes()).unwrap();
+    drop(stdin);
+    let status = wait(&mut child, Duration::from_secs(60));
+    let mut out = Vec::new();
+    std::io::Read::read_to_end(child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    assert!(status.success(), "{}", stderr_of(&mut child));
+    assert_eq!(out, calibrate(&log, &[]));
+}

@@ -107,8 +107,10 @@ const READ_BYTES: usize = 1 << 16;
 /// How long a reader waits before looking again at a source that has nothing new.
 const POLL: Duration = Duration::from_millis(20);
 
-/// The first lines of a text stream read before its layout must be known: 64.
-pub const HEAD_LINES: usize = 64;
+/// The first lines of a text stream read before its layout must be known: 4,096 (a board's
+/// banner, a logger's preamble of settings; the layout is looked for after each of the first 64
+/// lines, then at each doubling, so a long preamble costs little).
+pub const HEAD_LINES: usize = 4096;
 
 /// The longest line of a text stream held: 64 KiB (a reading takes tens of bytes; a source that
 /// sends no line ends must not fill the memory).
@@ -508,7 +510,12 @@ impl LineDecoder {
                 self.head.push_str(line);
                 self.head.push('\n');
                 self.head_lines += 1;
-                self.decide(batch, self.head_lines >= HEAD_LINES)
+                let complete = self.head_lines >= HEAD_LINES;
+                if self.head_lines <= 64 || self.head_lines.is_power_of_two() || complete {
+                    self.decide(batch, complete)
+                } else {
+                    Ok(None)
+                }
             }
         }
     }
@@ -859,6 +866,14 @@ mod tests {
         let mut batch = Batch::default();
         let junk = "no readings here\n".repeat(HEAD_LINES);
         let e = d.feed(junk.as_bytes(), &mut batch).unwrap_err();
-        assert!(format!("{e:#}").contains("the first 64 lines hold no table of readings"), "{e:#}");
+        assert!(format!("{e:#}").contains("the first 4096 lines hold no table of readings"), "{e:#}");
+        // A preamble longer than 64 lines, as calibrate reads it.
+        let mut d = LineDecoder::new(None, "test");
+        let mut batch = Batch::default();
+        let text = "# banner\n".repeat(100) + "x,y,z\n1,2,3\n4,5,6\n7,8,9\n1,1,1\n";
+        let found = d.feed(text.as_bytes(), &mut batch).unwrap();
+        let found = found.or(d.finish(&mut batch).unwrap());
+        assert_eq!(found.unwrap().columns, ["x", "y", "z"].map(String::from));
+        assert_eq!(batch.samples.len(), 4);
     }
 }
