@@ -83,27 +83,6 @@ fn today() -> Result<Date> {
     Date::from_julian_day(2_440_588 + days as i32).map_err(|_| clock())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_model_gives_a_plausible_field_and_refuses_nonsense() {
-        // Paris: about 48,000 nT.
-        let paris = total_field("48.8566,2.3522,35", Some("2026-06-01")).unwrap();
-        assert!((45_000.0..50_000.0).contains(&paris.nanotesla), "{}", paris.nanotesla);
-        assert!(paris.source.contains("2026-06-01") && paris.source.contains("World Magnetic Model"));
-        // The south Atlantic anomaly: much weaker.
-        let weak = total_field("-25,-45", Some("2026-06-01")).unwrap();
-        assert!(weak.nanotesla < 25_000.0, "{}", weak.nanotesla);
-        assert!(total_field("91,0", Some("2026-06-01")).is_err());
-        assert!(total_field("48.8,2.3", Some("2040-01-01")).is_err());
-        assert!(total_field("48.8", None).is_err());
-        assert!(total_field("48.8,2.3", Some("2026-13-01")).is_err());
-        assert!(total_field("48.8,2.3", None).is_ok());
-    }
-}
-
 /// How far a model's B lies from the field the readings themselves show before it: more than
 /// this fraction is said (a sensor's gains stray a few per cent; a wrong place, date or unit
 /// moves B by tens).
@@ -127,4 +106,25 @@ pub fn disagreement(cal: &magcal_core::Calibration) -> Option<String> {
             own
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_gives_a_plausible_field_and_refuses_nonsense() {
+        // Paris: about 48,000 nT.
+        let paris = total_field("48.8566,2.3522,35", Some("2026-06-01")).unwrap();
+        assert!((45_000.0..50_000.0).contains(&paris.nanotesla), "{}", paris.nanotesla);
+        assert!(paris.source.contains("2026-06-01") && paris.source.contains("World Magnetic Model"));
+        // The south Atlantic anomaly: much weaker.
+        let weak = total_field("-25,-45", Some("2026-06-01")).unwrap();
+        assert!(weak.nanotesla < 25_000.0, "{}", weak.nanotesla);
+        assert!(total_field("91,0", Some("2026-06-01")).is_err());
+        assert!(total_field("48.8,2.3", Some("2040-01-01")).is_err());
+        assert!(total_field("48.8", None).is_err());
+        assert!(total_field("48.8,2.3", Some("2026-13-01")).is_err());
+        assert!(total_field("48.8,2.3", None).is_ok());
+    }
 }
