@@ -481,3 +481,23 @@ fn a_long_banner_before_the_readings_is_read_past() {
     assert!(status.success(), "{}", stderr_of(&mut child));
     assert_eq!(out, calibrate(&log, &[]));
 }
+
+/// An MCAP stream cut inside a chunk: the chunk is dropped with its messages and counted as bad,
+/// not read "with 0 bad messages"; one that ends between records (a crashed recording) is whole.
+#[test]
+fn an_mcap_stream_cut_inside_a_chunk_says_what_it_dropped() {
+    let whole = std::fs::read(repo().join("data/sample.mcap")).unwrap();
+    for (bytes, expect) in [(&whole[..1_000_000], Some("ends inside the chunk at byte")), (&whole[..], None)] {
+        let mut child = piped(&["live", "-", "--force"]);
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(bytes).unwrap();
+        drop(stdin);
+        let status = wait(&mut child, Duration::from_secs(60));
+        let err = stderr_of(&mut child);
+        assert!(status.success(), "{err}");
+        match expect {
+            Some(what) => assert!(err.contains("1 bad messages") && err.contains(what), "{err}"),
+            None => assert!(err.contains("0 bad messages"), "{err}"),
+        }
+    }
+}

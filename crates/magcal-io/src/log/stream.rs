@@ -340,7 +340,7 @@ fn finish_stream(
         }
         Some(StreamDecoder::Text(mut d)) => d.finish(&mut batch)?,
         Some(StreamDecoder::Mcap(mut m)) => {
-            m.finish()?;
+            m.finish(&mut batch)?;
             None
         }
     };
@@ -599,6 +599,56 @@ fn motioncal(line: &str) -> Option<Result<[f64; 3], String>> {
 struct McapFollower {
     reader: LinearReader,
     records: Records,
+    bounds: Boundaries,
+}
+
+/// Where a followed MCAP's top-level records begin, from their headers as the bytes arrive: the
+/// mcap reader does not say whether a stream ended between two records or inside one.
+struct Boundaries {
+    /// Bytes seen.
+    seen: u64,
+    /// Where the next record begins (after the 8-byte magic at first).
+    next: u64,
+    /// The part of the next record's 9-byte header seen so far.
+    header: Vec<u8>,
+    /// The opcode of the record being read, and where it began.
+    op: u8,
+    start: u64,
+}
+
+impl Boundaries {
+    fn new() -> Self {
+        Self { seen: 0, next: mcap::MAGIC.len() as u64, header: Vec::with_capacity(9), op: 0, start: 0 }
+    }
+
+    fn feed(&mut self, mut bytes: &[u8]) {
+        while !bytes.is_empty() {
+            if self.seen < self.next {
+                let skip = (self.next - self.seen).min(bytes.len() as u64) as usize;
+                (self.seen, bytes) = (self.seen + skip as u64, &bytes[skip..]);
+                continue;
+            }
+            let take = (9 - self.header.len()).min(bytes.len());
+            self.header.extend_from_slice(&bytes[..take]);
+            (self.seen, bytes) = (self.seen + take as u64, &bytes[take..]);
+            if self.header.len() == 9 {
+                (self.op, self.start) = (self.header[0], self.seen - 9);
+                let len = u64::from_le_bytes(self.header[1..9].try_into().expect("8 bytes"));
+                self.next = self.seen.saturating_add(len);
+                self.header.clear();
+            }
+        }
+    }
+
+    /// The record the stream ended inside, by its opcode and where it began; `None` between
+    /// records.
+    fn cut(&self) -> Option<(u8, u64)> {
+        let inside = self.seen < self.next || !self.header.is_empty();
+        (inside && self.seen > mcap::MAGIC.len() as u64).then(|| match self.header.is_empty() {
+            true => (self.op, self.start),
+            false => (self.header[0], self.seen - self.header.len() as u64),
+        })
+    }
 }
 
 /// What the records so far have said.
@@ -627,6 +677,7 @@ impl McapFollower {
         let options = LinearReaderOptions::default().with_record_length_limit(MAX_CHUNK_BYTES as usize);
         Ok(Self {
             reader: LinearReader::new_with_options(options),
+            bounds: Boundaries::new(),
             records: Records {
                 name: name.to_string(),
                 topic: selection.topic.clone(),
@@ -642,6 +693,7 @@ impl McapFollower {
     /// Decodes the records `bytes` completes; returns the layout when the magnetometer channel
     /// has just been found, and whether the footer has been read.
     fn feed(&mut self, mut bytes: &[u8], batch: &mut Batch) -> Result<(Option<Found>, bool)> {
+        self.bounds.feed(bytes);
         let mut found = None;
         loop {
             let event = match self.reader.next_event() {
@@ -673,8 +725,13 @@ impl McapFollower {
     }
 
     /// The source ended before the footer: a file cut inside a record is an error; one that
-    /// ends between records (a recording stopped without its summary) is complete.
-    fn finish(&mut self) -> Result<()> {
+    /// ends between records (a recording stopped without its summary) is complete; a record the
+    /// stream ended inside is dropped (with the messages of a chunk) and counted as bad.
+    fn finish(&mut self, batch: &mut Batch) -> Result<()> {
+        if let Some((op, at)) = self.bounds.cut() {
+            let kind = if op == mcap::records::op::CHUNK { "chunk" } else { "record" };
+            batch.reject(format!("the stream ends inside the {kind} at byte {at}: dropped, with any messages in it"));
+        }
         self.reader.notify_read(0);
         match self.reader.next_event() {
             None | Some(Ok(LinearReadEvent::ReadRequest(_))) => Ok(()),
