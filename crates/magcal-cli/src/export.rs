@@ -91,7 +91,8 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 /// Runs `export`.
 impl ExportArgs {
     pub(crate) fn files(&self) -> crate::Files {
-        crate::Files { inputs: vec![self.calibration.clone()], outputs: self.output.iter().cloned().collect() }
+        let outputs = self.output.iter().filter(|p| p.as_os_str() != "-").cloned().collect();
+        crate::Files { inputs: vec![self.calibration.clone()], outputs }
     }
 }
 
@@ -115,8 +116,8 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
     }
     match &args.output {
-        Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
-        None => Ok(std::io::stdout().write_all(text.as_bytes())?),
+        Some(p) if p.as_os_str() != "-" => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
+        _ => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }
 }
 

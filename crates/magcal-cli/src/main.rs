@@ -319,7 +319,7 @@ impl Command {
     fn files(&self) -> Files {
         match self {
             Command::Calibrate(args) => {
-                Files { inputs: vec![args.log.clone()], outputs: args.fit.output.iter().cloned().collect() }
+                Files { inputs: vec![args.log.clone()], outputs: args.fit.json_output().collect() }
             }
             Command::Live(args) => args.files(),
             Command::Apply(args) => args.files(),
@@ -332,6 +332,11 @@ impl Command {
 }
 
 impl FitArgs {
+    /// The calibration JSON's output file: none for standard output (no `-o`, or `-o -`).
+    fn json_output(&self) -> impl Iterator<Item = PathBuf> + '_ {
+        self.output.iter().filter(|p| p.as_os_str() != "-").cloned()
+    }
+
     /// The calibration request these flags make; the log library resolves it
     /// ([`Request::resolve`]), as it does Python's.
     fn request(&self) -> Request {
@@ -456,8 +461,8 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     }
     let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
     match &args.output {
-        Some(path) => output::write_atomically(path, json.as_bytes())?,
-        None => std::io::stdout().write_all(json.as_bytes())?,
+        Some(path) if path.as_os_str() != "-" => output::write_atomically(path, json.as_bytes())?,
+        _ => std::io::stdout().write_all(json.as_bytes())?,
     }
     Ok(())
 }

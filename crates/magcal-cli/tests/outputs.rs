@@ -270,3 +270,25 @@ fn an_output_with_the_longest_legal_name_is_written() {
     }
     assert!(leftovers(&dir).is_empty());
 }
+
+/// `-o -` is standard output where the result can go there (the calibration JSON, an export),
+/// and refused where it cannot (a CSV or MCAP, a report, a record): never a file named `-`.
+#[test]
+fn a_dash_output_is_standard_output_or_refused() {
+    let (dir, log, cal) = workspace("dash");
+    let (l, c) = (log.to_str().unwrap(), cal.to_str().unwrap());
+    let in_dir =
+        |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_magcal-cli")).current_dir(&dir).args(args).output().unwrap();
+    for args in [vec!["calibrate", l, "-q", "-o", "-"], vec!["export", c, "--as", "json", "-o", "-"]] {
+        let out = in_dir(&args);
+        assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("magcal/1"), "{args:?}");
+    }
+    for args in [
+        vec!["apply", c, l, "-q", "-o", "-"],
+        vec!["report", l, "-q", "-o", "-"],
+        vec!["live", l, "-q", "--record", "-"],
+    ] {
+        assert_one_line_error(&in_dir(&args), "is standard output");
+    }
+    assert!(!dir.join("-").exists());
+}

@@ -111,8 +111,12 @@ fn target_of(path: &Path) -> Result<PathBuf> {
 /// the shell would refuse it, also to root), and the directory shown writable by creating and
 /// removing the temporary file there.
 pub fn claim_output(path: &Path) -> Result<()> {
-    let target = target_of(path)?;
     let refuse = |why: String| Error::Output { name: path.display().to_string(), message: why.into() };
+    if path.as_os_str() == "-" {
+        // Where standard output may take the result, the front end does not claim `-`.
+        return Err(refuse("is standard output: expected a file name for this output".into()));
+    }
+    let target = target_of(path)?;
     if let Ok(meta) = std::fs::metadata(&target)
         && (meta.permissions().readonly()
             || std::fs::OpenOptions::new()

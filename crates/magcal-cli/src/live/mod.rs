@@ -212,7 +212,7 @@ impl LiveArgs {
     /// The source (standard input as the file it was redirected from), the record and `-o`.
     pub(crate) fn files(&self) -> crate::Files {
         let inputs = self.source.iter().chain(&self.serial).cloned().collect();
-        let outputs = self.record.iter().chain(&self.fit.output).cloned().collect();
+        let outputs = self.record.iter().cloned().chain(self.fit.json_output()).collect();
         crate::Files { inputs, outputs }
     }
 }
