@@ -126,3 +126,20 @@ fn a_model_field_far_from_the_readings_is_said() {
     let near = run(&["calibrate", log.to_str().unwrap(), "--location", "48.8,2.3", "--date", "2026-01-01"]);
     assert!(!stderr(&near).contains("from the field the readings show"), "{}", stderr(&near));
 }
+
+/// A calibration saved with a byte-order mark reads (it once failed with "expected value at line
+/// 1"); a date outside the geomagnetic model's years is refused naming them.
+#[test]
+fn a_marked_calibration_reads_and_a_date_outside_the_model_is_named() {
+    let log = repo().join("data/sample.mcap");
+    let l = log.to_str().unwrap();
+    let out = run(&["calibrate", l, "-q"]);
+    let marked = scratch("marked.json");
+    std::fs::write(&marked, [b"\xef\xbb\xbf".as_slice(), &out.stdout].concat()).unwrap();
+    let exported = run(&["export", marked.to_str().unwrap(), "--as", "json"]);
+    assert!(exported.status.success(), "{}", stderr(&exported));
+    assert_one_line_error(
+        &run(&["calibrate", l, "-q", "--location", "48.8,2.3", "--date", "2040-01-01"]),
+        "date outside of model validity range",
+    );
+}
