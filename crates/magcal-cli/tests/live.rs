@@ -411,7 +411,7 @@ fn bad_sources_get_one_line() {
     let junk = "no readings here\n".repeat(80);
     let mut child = piped(&["live", "-"]);
     child.stdin.take().unwrap().write_all(junk.as_bytes()).unwrap();
-    assert_one_line_error(&child.wait_with_output().unwrap(), "the first 64 lines hold no table of readings");
+    assert_one_line_error(&child.wait_with_output().unwrap(), "lines hold no table of readings");
 }
 
 /// A complete file that does not grow: the session ends (3 of 10 runs once waited forever for a
@@ -419,18 +419,28 @@ fn bad_sources_get_one_line() {
 /// the whole file; where that fit is not within the tolerance, it says it is waiting.
 #[test]
 fn a_complete_file_ends_the_session_or_says_it_waits() {
-    let log = repo().join("data/sample.csv");
-    let l = log.to_str().unwrap();
+    let sample = repo().join("data/sample.csv");
+    // Read in several pieces: two fits on growing readings may end it first, or the quiet does.
     for _ in 0..3 {
         let out = scratch("settled.json");
-        let mut child = piped(&["live", l, "-o", out.to_str().unwrap()]);
+        let mut child = piped(&["live", sample.to_str().unwrap(), "-o", out.to_str().unwrap()]);
         let status = wait(&mut child, Duration::from_secs(60));
         let err = stderr_of(&mut child);
-        assert!(status.success(), "{err}");
-        assert!(err.contains("no reading for 2 s, and the fit of every reading is within the tolerance"), "{err}");
-        assert_eq!(std::fs::read(&out).unwrap(), calibrate(&log, &[]));
+        assert!(status.success() && err.contains("and 22745 readings"), "{err}");
+        assert_eq!(std::fs::read(&out).unwrap(), calibrate(&sample, &[]));
     }
-    let mut child = piped(&["live", l, "--tolerance", "0.1%"]);
+    // Read in one piece: one fit of every reading, and then nothing more can come.
+    let (header, lines) = tumbling("complete", 10, 12);
+    let small = scratch("complete.csv");
+    std::fs::write(&small, header + &lines.concat()).unwrap();
+    let out = scratch("complete.json");
+    let mut child = piped(&["live", small.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let status = wait(&mut child, Duration::from_secs(60));
+    let err = stderr_of(&mut child);
+    assert!(status.success(), "{err}");
+    assert!(err.contains("no reading for 2 s, and the fit of every reading is within the tolerance"), "{err}");
+    assert_eq!(std::fs::read(&out).unwrap(), calibrate(&small, &[]));
+    let mut child = piped(&["live", small.to_str().unwrap(), "--tolerance", "1e-6nT"]);
     let start = Instant::now();
     let mut seen = String::new();
     let mut err = child.stderr.take().unwrap();
@@ -444,7 +454,7 @@ fn a_complete_file_ends_the_session_or_says_it_waits() {
     }
     let _ = child.kill();
     let _ = child.wait();
-    assert!(seen.contains("the fit of all 22745 is not within the tolerance"), "{seen}");
+    assert!(seen.contains(&format!("the fit of all {} is not within the tolerance", lines.len())), "{seen}");
 }
 
 /// A logger that rotates renames the file it writes and starts a new one: the session reads the

@@ -209,6 +209,19 @@ impl Session {
 }
 
 impl LiveArgs {
+    /// Where the readings come from.
+    fn readings(&self) -> Result<Source> {
+        Ok(match (&self.source, &self.serial) {
+            (_, Some(path)) => Source::Serial { path: path.clone(), baud: self.baud },
+            (Some(path), None) if path.as_os_str() == "-" => Source::Stdin,
+            (Some(path), None) => {
+                output::register_input(path);
+                Source::File(path.clone())
+            }
+            (None, None) => bail!("no source: expected - (standard input), a file, or --serial PORT"),
+        })
+    }
+
     /// The source (standard input as the file it was redirected from), the record and `-o`.
     pub(crate) fn files(&self) -> crate::Files {
         let inputs = self.source.iter().chain(&self.serial).cloned().collect();
@@ -224,15 +237,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         );
     }
     let mcap_record = args.record.as_deref().map(record_format).transpose()?.unwrap_or(false);
-    let source = match (&args.source, &args.serial) {
-        (_, Some(path)) => Source::Serial { path: path.clone(), baud: args.baud },
-        (Some(path), None) if path.as_os_str() == "-" => Source::Stdin,
-        (Some(path), None) => {
-            output::register_input(path);
-            Source::File(path.clone())
-        }
-        (None, None) => bail!("no source: expected - (standard input), a file, or --serial PORT"),
-    };
+    let source = args.readings()?;
     let name = source.name();
     let terminal = !args.fit.quiet
         && std::io::stderr().is_terminal()
@@ -388,20 +393,10 @@ fn watch(
                 next_print = Instant::now() + PRINT_EVERY;
             }
         }
-        let all_fitted = session.fitting.is_none() && session.samples.len() == session.verdict.fitted();
-        if all_fitted && last_reading.elapsed() >= IDLE && session.verdict.latest().is_some() {
-            if session.verdict.within_tolerance() {
-                return Ok(Ending::Settled);
-            }
-            if !said_waiting && !args.fit.quiet && !view.draws_coverage() {
-                let _ = writeln!(
-                    std::io::stderr(),
-                    "magcal-cli live: {name}: waiting: no reading for {} s, and the fit of all {} is not within the tolerance",
-                    IDLE.as_secs(),
-                    session.samples.len()
-                );
-                said_waiting = true;
-            }
+        if last_reading.elapsed() >= IDLE
+            && settled(session, name, !args.fit.quiet && !view.draws_coverage(), &mut said_waiting)
+        {
+            return Ok(Ending::Settled);
         }
         if session.fitting.is_none()
             && session.samples.len() > session.verdict.fitted()
@@ -432,6 +427,28 @@ fn watch(
             return Ok(Ending::Interrupted);
         }
     }
+}
+
+/// After [`IDLE`] without a reading: true when every reading is fitted and that fit is within the
+/// tolerance; otherwise, once (`said`), says that the session waits (on plain lines, `say`).
+fn settled(session: &Session, name: &str, say: bool, said: &mut bool) -> bool {
+    let all_fitted = session.fitting.is_none() && session.samples.len() == session.verdict.fitted();
+    if !all_fitted || session.verdict.latest().is_none() {
+        return false;
+    }
+    if session.verdict.within_tolerance() {
+        return true;
+    }
+    if say && !*said {
+        let _ = writeln!(
+            std::io::stderr(),
+            "magcal-cli live: {name}: waiting: no reading for {} s, and the fit of all {} is not within the tolerance",
+            IDLE.as_secs(),
+            session.samples.len()
+        );
+        *said = true;
+    }
+    false
 }
 
 /// The layout is known: the units settle, and with them the options.

@@ -95,23 +95,7 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
         if rest == mcap::MAGIC {
             break;
         }
-        // What follows the end is not this recording's: another one (files concatenated), or
-        // padding (a file pre-allocated and never filled).
-        let after_end = rest.starts_with(mcap::MAGIC);
-        let tail = if after_end { &rest[mcap::MAGIC.len()..] } else { rest };
-        let zeros = tail.len() >= 9 && tail.iter().all(|&b| b == 0);
-        if after_end || zeros {
-            let from = at + (map.len() - at - tail.len());
-            let what = if zeros {
-                format!(
-                    "the file ends in {} zero bytes from byte {from} (padding?); expected nothing after its records",
-                    tail.len()
-                )
-            } else {
-                format!(
-                    "the file goes on after its end at byte {at} (recordings joined?); expected one recording per file"
-                )
-            };
+        if let Some(what) = beyond_the_end(rest, at) {
             if !salvage {
                 return Err(Error::format(
                     name,
@@ -190,6 +174,27 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
     match failures.into_iter().flatten().next() {
         Some(e) => Err(e),
         None => Ok(end),
+    }
+}
+
+/// What follows at byte `at` when it is not this recording's: another one (files joined), or
+/// padding (a file pre-allocated and never filled); `None` for a record.
+fn beyond_the_end(rest: &[u8], at: usize) -> Option<String> {
+    let after_end = rest.starts_with(mcap::MAGIC);
+    let tail = if after_end { &rest[mcap::MAGIC.len()..] } else { rest };
+    let zeros = tail.len() >= 9 && tail.iter().all(|&b| b == 0);
+    if zeros {
+        let from = at + (rest.len() - tail.len());
+        Some(format!(
+            "the file ends in {} zero bytes from byte {from} (padding?); expected nothing after its records",
+            tail.len()
+        ))
+    } else if after_end {
+        Some(format!(
+            "the file goes on after its end at byte {at} (recordings joined?); expected one recording per file"
+        ))
+    } else {
+        None
     }
 }
 
