@@ -445,7 +445,9 @@ fn a_complete_file_ends_the_session_or_says_it_waits() {
     let mut seen = String::new();
     let mut err = child.stderr.take().unwrap();
     let mut buf = [0u8; 4096];
-    while !seen.contains("waiting: no reading for 2 s") && start.elapsed() < Duration::from_secs(60) {
+    // Read until the whole line has come (a read may end inside it).
+    let needle = format!("the fit of all {} is not within the tolerance", lines.len());
+    while !seen.contains(&needle) && start.elapsed() < Duration::from_secs(60) {
         let n = std::io::Read::read(&mut err, &mut buf).unwrap();
         if n == 0 {
             break;
@@ -454,7 +456,7 @@ fn a_complete_file_ends_the_session_or_says_it_waits() {
     }
     let _ = child.kill();
     let _ = child.wait();
-    assert!(seen.contains(&format!("the fit of all {} is not within the tolerance", lines.len())), "{seen}");
+    assert!(seen.contains("waiting: no reading for 2 s") && seen.contains(&needle), "{seen}");
 }
 
 /// A logger that rotates renames the file it writes and starts a new one: the session reads the
