@@ -467,7 +467,8 @@ fn a_followed_file_renamed_and_replaced_ends_its_reading() {
     let log = scratch("rotated.csv");
     std::fs::write(&log, header.clone() + &lines[..300].concat()).unwrap();
     let mut child = piped(&["live", log.to_str().unwrap(), "--tolerance", "1e-6nT", "--force", "-q"]);
-    std::thread::sleep(Duration::from_millis(800));
+    // Time for the session to open the file before the logger rotates it.
+    std::thread::sleep(Duration::from_millis(1500));
     std::fs::rename(&log, scratch("rotated.1.csv")).unwrap();
     std::fs::write(&log, header).unwrap();
     let status = wait(&mut child, Duration::from_secs(30));
