@@ -91,7 +91,7 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 /// Runs `export`.
 impl ExportArgs {
     pub(crate) fn files(&self) -> crate::Files {
-        let outputs = self.output.iter().filter(|p| p.as_os_str() != "-").cloned().collect();
+        let outputs = crate::output_file(&self.output).map(std::path::Path::to_owned).into_iter().collect();
         crate::Files { inputs: vec![self.calibration.clone()], outputs }
     }
 }
@@ -115,9 +115,9 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
     }
-    match &args.output {
-        Some(p) if p.as_os_str() != "-" => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
-        _ => Ok(std::io::stdout().write_all(text.as_bytes())?),
+    match crate::output_file(&args.output) {
+        Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
+        None => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }
 }
 

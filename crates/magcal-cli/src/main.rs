@@ -331,10 +331,16 @@ impl Command {
     }
 }
 
+/// The file an `-o` that standard output may take names: none for standard output (no `-o`, or
+/// `-o -`).
+fn output_file(output: &Option<PathBuf>) -> Option<&std::path::Path> {
+    output.as_deref().filter(|p| p.as_os_str() != "-")
+}
+
 impl FitArgs {
-    /// The calibration JSON's output file: none for standard output (no `-o`, or `-o -`).
+    /// The calibration JSON's output file ([`output_file`]).
     fn json_output(&self) -> impl Iterator<Item = PathBuf> + '_ {
-        self.output.iter().filter(|p| p.as_os_str() != "-").cloned()
+        output_file(&self.output).map(std::path::Path::to_owned).into_iter()
     }
 
     /// The calibration request these flags make; the log library resolves it
@@ -460,9 +466,9 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
         doc.network = Some(NetworkSettings::new(o));
     }
     let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
-    match &args.output {
-        Some(path) if path.as_os_str() != "-" => output::write_atomically(path, json.as_bytes())?,
-        _ => std::io::stdout().write_all(json.as_bytes())?,
+    match output_file(&args.output) {
+        Some(path) => output::write_atomically(path, json.as_bytes())?,
+        None => std::io::stdout().write_all(json.as_bytes())?,
     }
     Ok(())
 }
