@@ -10,17 +10,21 @@ fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-/// The sample's readings as an MCAP at the log times `stamp(i)`.
-fn mcap_at(name: &str, stamp: impl Fn(usize) -> i64) -> String {
+/// The sample's readings, in tesla.
+fn sample_tesla() -> Vec<[f64; 3]> {
     let text = std::fs::read_to_string(repo().join("data/sample.csv")).unwrap();
-    let v: Vec<[f64; 3]> = text
-        .lines()
+    text.lines()
         .skip(3)
         .map(|l| {
             let c: Vec<f64> = l.split(',').map(|x| x.parse::<f64>().unwrap() * 1e-9).collect();
             [c[0], c[1], c[2]]
         })
-        .collect();
+        .collect()
+}
+
+/// The sample's readings as an MCAP at the log times `stamp(i)`.
+fn mcap_at(name: &str, stamp: impl Fn(usize) -> i64) -> String {
+    let v = sample_tesla();
     let stamps: Vec<i64> = (0..v.len()).map(stamp).collect();
     let path = scratch(name);
     magcal_io::log::mcap::write(&path, &stamps, "imu", &v, "/imu/mag", None).unwrap();
@@ -46,6 +50,36 @@ fn joined_and_padded_mcaps_are_named_as_such() {
     assert_one_line_error(&run(&["calibrate", padded.to_str().unwrap(), "-q"]), "ends in 4096 zero bytes");
     let salvaged = run(&["calibrate", padded.to_str().unwrap(), "-q", "--salvage"]);
     assert!(salvaged.status.success(), "{}", stderr(&salvaged));
+}
+
+/// A writer that aligns the vector counting CDR's 4-byte encapsulation header puts it 4 bytes
+/// off; read as CDR, the bytes once made "the sensor did not move".
+#[test]
+fn a_misaligned_cdr_vector_is_named_as_such() {
+    use std::collections::BTreeMap;
+    let path = scratch("misaligned.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+    let msgdef = magcal_io::log::mcap::MAGNETIC_FIELD_MSGDEF.as_bytes();
+    let schema = w.add_schema("sensor_msgs/msg/MagneticField", "ros2msg", msgdef).unwrap();
+    let channel = w.add_channel(schema, "/imu/mag", "cdr", &BTreeMap::new()).unwrap();
+    for (i, v) in sample_tesla().into_iter().enumerate() {
+        let mut m = vec![0, 1, 0, 0];
+        m.extend_from_slice(&[0; 8]); // stamp
+        m.extend_from_slice(&4u32.to_le_bytes());
+        m.extend_from_slice(b"mag\0");
+        m.extend_from_slice(&[0; 4]); // to 8 counting the header: CDR would not pad here
+        for c in v.into_iter().chain([0.0; 9]) {
+            m.extend_from_slice(&c.to_le_bytes());
+        }
+        let t = 20_000_000 * i as u64;
+        let header =
+            mcap::records::MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
+        w.write_to_known_channel(&header, &m).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let out = run(&["calibrate", path.to_str().unwrap(), "-q"]);
+    assert_one_line_error(&out, "4 bytes after where plain CDR puts it");
 }
 
 #[test]

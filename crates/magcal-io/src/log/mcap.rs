@@ -667,6 +667,13 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
     let len = u32_at(8) as usize;
     let start = (12 + len).div_ceil(8) * 8;
     let need = start + 24;
+    let whole = start + 24 + 72;
+    if let Some(shift) = misalignment(p, len, start, whole, little) {
+        return Err(format!(
+            "its vector lies 4 bytes {shift} where plain CDR puts it: the writer aligned the field counting \
+             the 4-byte encapsulation header, which CDR does not (the message cannot be read as a MagneticField)"
+        ));
+    }
     if len == 0 || p.len() < need {
         return Err(format!(
             "{} bytes, too short for a MagneticField with a {len}-byte frame id (needs {})",
@@ -678,10 +685,10 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
     // account for the message's size (or a string without its final NUL) is a corrupt message,
     // not a reading to pass on (it would read the vector from the wrong bytes). Serialisers may
     // pad the end to 8 bytes.
-    let whole = start + 24 + 72;
     if !(whole..whole + 8).contains(&p.len()) || p[12 + len - 1] != 0 {
         return Err(format!(
-            "its frame id declares {len} bytes, which would make a MagneticField of {} bytes, but the message has {}              (the CDR string length is corrupt, or the message is not a sensor_msgs/MagneticField)",
+            "its frame id declares {len} bytes, which would make a MagneticField of {} bytes, but the message has {} \
+             (the CDR string length is corrupt, or the message is not a sensor_msgs/MagneticField)",
             whole + 4,
             data.len()
         ));
@@ -692,6 +699,27 @@ pub fn decode_magnetic_field(data: &[u8], want_frame: bool) -> Result<([f64; 3],
     };
     let frame = want_frame.then(|| String::from_utf8_lossy(&p[12..12 + len - 1]).into_owned());
     Ok(([f64_at(start), f64_at(start + 8), f64_at(start + 16)], frame))
+}
+
+/// Whether the vector sits 4 bytes off CDR's alignment ("before" or "after"), as a writer makes
+/// it that aligns counting the encapsulation header. `p` is the message after that header,
+/// `start` the vector's offset and `whole` the message's length under CDR. Such a message is 4
+/// bytes shorter than CDR's (the vector moved into the frame id's padding) or 4 bytes longer,
+/// which an aligned writer also makes by padding its end to 8. The longer form is told apart by
+/// its bytes: the 4 in front of the vector are padding (zero), which read as CDR's x make it
+/// subnormal (big-endian: no reading is) or give it zero low 32 bits where y's or z's are not
+/// (little-endian: readings of one precision never do), or the 4 at the end are not padding.
+fn misalignment(p: &[u8], len: usize, start: usize, whole: usize, little: bool) -> Option<&'static str> {
+    let zero = |r: core::ops::Range<usize>| p[r].iter().all(|&b| b == 0);
+    if len > 0 && p.len() == whole - 4 && 12 + len <= start - 4 {
+        return Some("before");
+    }
+    if p.len() != whole + 4 || !zero(start..start + 4) || zero(start..start + 8) {
+        return None;
+    }
+    let low_half_zero = |o: usize| zero(o..o + 4);
+    let lone_x = !little || !low_half_zero(start + 8) || !low_half_zero(start + 16);
+    (lone_x || !zero(whole..whole + 4)).then_some("after")
 }
 
 /// Encodes `sensor_msgs/msg/MagneticField` as little-endian CDR (covariance zero: unknown).
@@ -835,6 +863,48 @@ mod tests {
         // Padding to 8 bytes at the end is accepted.
         buf.extend_from_slice(&[0; 4]);
         assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, [1.0, 2.0, 3.0]);
+    }
+
+    /// A MagneticField as a writer makes it that aligns its f64s counting the 4-byte
+    /// encapsulation header: the vector lands 4 bytes before or after CDR's place.
+    fn misaligned(frame_id: &str, v: [f64; 3], covariance: f64, little: bool) -> Vec<u8> {
+        let u32b = |x: u32| if little { x.to_le_bytes() } else { x.to_be_bytes() };
+        let f64b = |x: f64| if little { x.to_le_bytes() } else { x.to_be_bytes() };
+        let mut out = vec![0, little as u8, 0, 0];
+        out.extend_from_slice(&[0; 8]);
+        out.extend_from_slice(&u32b(frame_id.len() as u32 + 1));
+        out.extend_from_slice(frame_id.as_bytes());
+        out.push(0);
+        while !out.len().is_multiple_of(8) {
+            out.push(0);
+        }
+        for c in v.into_iter().chain([covariance; 9]) {
+            out.extend_from_slice(&f64b(c));
+        }
+        out
+    }
+
+    /// Once decoded as data: the fit then said "the sensor did not move". Every frame-id length
+    /// modulo 8 (which decides whether the vector lands before or after), both byte orders, with
+    /// and without a covariance.
+    #[test]
+    fn a_vector_aligned_counting_the_header_is_refused() {
+        let v = [2.1e-5, -3.7e-6, 4.4e-5];
+        for frame in ["", "m", "ma", "mag", "imu_", "imu_l", "imu_li", "imu_lin", "imu_link"] {
+            for little in [true, false] {
+                for covariance in [0.0, 1e-12] {
+                    let e = decode_magnetic_field(&misaligned(frame, v, covariance, little), false);
+                    let e = e.expect_err(&format!("{frame:?} little {little} covariance {covariance}"));
+                    assert!(e.contains("4 bytes") && e.contains("encapsulation header"), "{frame:?}: {e}");
+                }
+            }
+            // CDR's own layout, with or without 4 bytes of padding at the end, still reads.
+            let mut buf = Vec::new();
+            encode_magnetic_field(0, frame, v, &mut buf);
+            assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, v, "{frame:?}");
+            buf.extend_from_slice(&[0; 4]);
+            assert_eq!(decode_magnetic_field(&buf, false).unwrap().0, v, "{frame:?} padded");
+        }
     }
 }
 
