@@ -16,6 +16,7 @@ core runs here, in the ``magcal-cli`` command line and in firmware.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
@@ -187,7 +188,8 @@ class Log(NamedTuple):
     """A magnetometer log read by `read_log`: raw samples (N, 3) in the file's units, times (N,)
     in seconds (None if the file has none), the units if the file or `units=` says them, the
     three column or message-field names, the MCAP topic, what `salvage=True` dropped (None:
-    nothing), and a sample rate the file declares (Hz)."""
+    nothing), a sample rate the file declares (Hz), and what the reader assumed that the file
+    does not say (None: nothing), e.g. the unit of a time column; `read_log` also warns it."""
 
     samples: np.ndarray
     time: Optional[np.ndarray]
@@ -196,6 +198,7 @@ class Log(NamedTuple):
     topic: Optional[str]
     salvaged: Optional[str]
     declared_rate: Optional[float]
+    assumed: Optional[str] = None
 
 
 def read_log(
@@ -216,10 +219,14 @@ def read_log(
     Raises `FileNotFoundError`, `PermissionError` or another `OSError` for a file that cannot
     be read, `ValueError` for a keyword's bad value, and `LogError` (a `CalibrationError`) for a
     file that is not a usable log: what, where in it (line, record, message) and what was
-    expected, naming these keyword arguments."""
-    s, t, u, c, topic_read, salvaged, rate = _magcal._read_log(
+    expected, naming these keyword arguments. What the file does not say and the reader
+    assumed (a time column's unit, a last line without its end, a channel that does not say
+    what it carries) is warned (`UserWarning`) and kept in ``Log.assumed``."""
+    s, t, u, c, topic_read, salvaged, rate, assumed = _magcal._read_log(
         os.fspath(path), columns, topic, json_pointers, units, salvage)
-    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate)
+    if assumed is not None:
+        warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=2)
+    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed)
 
 
 class Simulation(NamedTuple):

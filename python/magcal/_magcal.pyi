@@ -150,5 +150,5 @@ def _read_log(
     salvage: bool = False,
 ) -> Tuple[
     npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
-    Optional[str], Optional[float],
+    Optional[str], Optional[float], Optional[str],
 ]: ...

@@ -2,6 +2,7 @@
 
 import json
 import subprocess
+import warnings
 
 import numpy as np
 import pytest
@@ -36,6 +37,21 @@ def test_a_cut_file_is_refused_or_salvaged(root, tmp_path):
         assert log.salvaged.startswith("salvaged: the file ends inside")
         whole = magcal.read_log(root / "data" / name)
         assert np.array_equal(log.samples, whole.samples[:len(log.samples)])
+
+
+def test_what_the_file_does_not_say_is_warned_and_kept(tmp_path):
+    rows = "\n".join(f"{20 * i},{np.cos(i / 9):.6f},{np.sin(i / 9):.6f},0.1" for i in range(200))
+    unitless = tmp_path / "millis.csv"
+    unitless.write_text("time,x,y,z\n" + rows + "\n")
+    with pytest.warns(UserWarning, match="millis.csv: the time column \"time\" does not say its unit"):
+        log = magcal.read_log(unitless)
+    assert "read as seconds" in log.assumed
+    said = tmp_path / "said.csv"
+    said.write_text("time (ms),x,y,z\n" + rows + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        log = magcal.read_log(said)
+    assert log.assumed is None and log.time[1] == pytest.approx(0.02)
 
 
 def test_bad_input_is_one_clear_error(tmp_path):

@@ -375,9 +375,9 @@ impl FitArgs {
         }
     }
 
-    /// The request resolved for a log called `name` in `units`, whose sample rate `rate` gives
-    /// when known (asked for only when `--window` needs one and `--rate` does not give it).
-    fn resolve(&self, name: &str, units: Option<&str>, rate: impl FnOnce() -> Option<f64>) -> Result<Resolved> {
+    /// The request resolved for a log called `name` in `units`, whose sample rate `rate` gives,
+    /// or why it has none (asked for only when `--window` needs one and `--rate` does not give it).
+    fn resolve(&self, name: &str, units: Option<&str>, rate: impl FnOnce() -> Result<f64, String>) -> Result<Resolved> {
         Ok(self.request().resolve(name, units, rate)?)
     }
 }
@@ -419,14 +419,8 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
 /// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
 /// the tolerance or unknown, unless `force`.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
-    if args.window.is_some()
-        && args.rate.is_none()
-        && let Err(why) = log.rate_or_why()
-    {
-        bail!("{name}: --window needs a sample rate, and {why}: give --rate");
-    }
     let Resolved { settings, field_source, window, folds, .. } =
-        args.resolve(name, log.units.as_deref(), || log.rate())?;
+        args.resolve(name, log.units.as_deref(), || log.rate_or_why())?;
     let mut cal = match &settings {
         Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o),
         Settings::Network(o) => train_with_progress(&log.samples, o, args.quiet),

@@ -144,6 +144,9 @@ pub struct Resolved {
     pub force: bool,
 }
 
+/// Why samples without times give no rate, for front ends whose samples never carry them.
+pub const NO_RATE: &str = "the samples carry no times";
+
 impl Request {
     /// Whether the option `setting` of one method only was given ([`ELLIPSOID_OPTIONS`],
     /// [`NETWORK_OPTIONS`]); false for the shared ones.
@@ -201,18 +204,21 @@ impl Request {
     }
 
     /// The moving-average window in samples: `window` seconds at the given rate, else at the
-    /// log's (`log_rate`, asked for only then).
-    fn window_samples(&self, name: &str, log_rate: impl FnOnce() -> Option<f64>) -> Result<usize> {
+    /// log's (`log_rate`, asked for only then: the rate, or why the log has none).
+    fn window_samples(&self, name: &str, log_rate: impl FnOnce() -> Result<f64, String>) -> Result<usize> {
         let Some(seconds) = self.window else { return Ok(0) };
-        let rate = self.rate.or_else(log_rate).ok_or_else(|| Error::Setting {
-            setting: Setting::Window,
-            message: message![
-                format!("{name}: "),
-                Setting::Window,
-                " needs a sample rate, and neither its times nor its metadata give one: give ",
-                Setting::Rate
-            ],
-        })?;
+        let rate = match self.rate {
+            Some(rate) => rate,
+            None => log_rate().map_err(|why| Error::Setting {
+                setting: Setting::Window,
+                message: message![
+                    format!("{name}: "),
+                    Setting::Window,
+                    format!(" needs a sample rate, and {why}: give "),
+                    Setting::Rate
+                ],
+            })?,
+        };
         magcal_core::filter::window_samples(seconds, rate).map_err(|e| Error::Setting {
             setting: Setting::Window,
             message: message![Setting::Window, format!(" {seconds} s at {rate:.4} Hz: {e}")],
@@ -264,8 +270,14 @@ impl Request {
     }
 
     /// The request resolved for a log called `name` (for messages) in `units`, whose sample
-    /// rate `log_rate` gives when known (asked for only when the window needs it).
-    pub fn resolve(&self, name: &str, units: Option<&str>, log_rate: impl FnOnce() -> Option<f64>) -> Result<Resolved> {
+    /// rate `log_rate` gives, or why the log has none (asked for only when the window needs
+    /// it; the reason ends "… needs a sample rate, and {reason}: give rate").
+    pub fn resolve(
+        &self,
+        name: &str,
+        units: Option<&str>,
+        log_rate: impl FnOnce() -> Result<f64, String>,
+    ) -> Result<Resolved> {
         let method = self.checked_method()?;
         let window = self.window_samples(name, log_rate)?;
         let model = self.model_field(name, units)?;
@@ -356,7 +368,7 @@ mod tests {
 
     #[test]
     fn defaults_are_the_cores() {
-        let r = Request::default().resolve("log", None, || None).unwrap();
+        let r = Request::default().resolve("log", None, || Err(NO_RATE.into())).unwrap();
         assert_eq!(r.settings, Settings::Geometric(Options::DEFAULT));
         assert_eq!((r.window, r.folds, r.force, r.field_source), (0, None, false, None));
     }
@@ -364,42 +376,52 @@ mod tests {
     #[test]
     fn an_option_of_the_other_method_is_refused_naming_both() {
         let r = Request { method: Some(Method::Network), fit: Some(FitChoice::Auto), ..Request::default() };
-        let e = r.resolve("log", None, || None).unwrap_err();
+        let e = r.resolve("log", None, || Err(NO_RATE.into())).unwrap_err();
         assert_eq!(e.to_string(), "fit applies to method ellipsoid only, not to method network");
         let r = Request { epochs: Some(3), ..Request::default() };
         assert!(
-            r.resolve("log", None, || None).unwrap_err().to_string().starts_with("epochs applies to method network")
+            r.resolve("log", None, || Err(NO_RATE.into()))
+                .unwrap_err()
+                .to_string()
+                .starts_with("epochs applies to method network")
         );
     }
 
     #[test]
     fn the_window_is_in_samples_at_the_rate_given_or_the_logs() {
         let r = Request { window: Some(0.1), ..Request::default() };
-        assert_eq!(r.resolve("log", None, || Some(50.0)).unwrap().window, 5);
+        assert_eq!(r.resolve("log", None, || Ok(50.0)).unwrap().window, 5);
         let given = Request { rate: Some(100.0), ..r.clone() };
         assert_eq!(given.resolve("log", None, || panic!("the given rate is used")).unwrap().window, 10);
-        assert!(r.resolve("log", None, || None).unwrap_err().to_string().contains("window needs a sample rate"));
+        assert!(
+            r.resolve("log", None, || Err(NO_RATE.into()))
+                .unwrap_err()
+                .to_string()
+                .contains("window needs a sample rate")
+        );
     }
 
     #[test]
     fn the_field_comes_from_the_model_in_the_logs_units() {
         let r =
             Request { location: Some("48.8566,2.3522".into()), date: Some("2026-06-01".into()), ..Request::default() };
-        let resolved = r.resolve("log", Some("uT"), || None).unwrap();
+        let resolved = r.resolve("log", Some("uT"), || Err(NO_RATE.into())).unwrap();
         let Settings::Geometric(o) = resolved.settings else { panic!("geometric") };
         let FieldReference::Value(b) = o.field else { panic!("a value") };
         assert!((45.0..50.0).contains(&b), "{b} uT");
         assert!(resolved.field_source.unwrap().contains("World Magnetic Model"));
-        assert!(r.resolve("log", None, || None).unwrap_err().to_string().contains("not a field unit"));
+        assert!(r.resolve("log", None, || Err(NO_RATE.into())).unwrap_err().to_string().contains("not a field unit"));
         let both = Request { field: Some(FieldReference::Value(1.0)), ..r };
-        assert!(both.resolve("log", Some("uT"), || None).is_err());
+        assert!(both.resolve("log", Some("uT"), || Err(NO_RATE.into())).is_err());
     }
 
     #[test]
     fn validation_has_its_folds_and_a_bad_tolerance_names_itself() {
         let r = Request { validate: true, ..Request::default() };
-        assert_eq!(r.resolve("log", None, || None).unwrap().folds, Some(FOLDS));
+        assert_eq!(r.resolve("log", None, || Err(NO_RATE.into())).unwrap().folds, Some(FOLDS));
         let bad = Request { tolerance: Some("lots".into()), ..Request::default() };
-        assert!(bad.resolve("log", None, || None).unwrap_err().to_string().starts_with("tolerance lots: "));
+        assert!(
+            bad.resolve("log", None, || Err(NO_RATE.into())).unwrap_err().to_string().starts_with("tolerance lots: ")
+        );
     }
 }

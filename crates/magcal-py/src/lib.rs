@@ -119,15 +119,16 @@ fn affordable(what: &str, bytes: f64) -> PyResult<()> {
 
 /// The bytes this process may still allocate, where Linux says (see [`affordable`]).
 fn available_memory() -> Option<f64> {
-    let field = |file: &str, key: &str, at: usize| -> Option<f64> {
+    // The first number after `key` on its line of `file`.
+    let field = |file: &str, key: &str| -> Option<f64> {
         let text = std::fs::read_to_string(file).ok()?;
         let line = text.lines().find(|l| l.starts_with(key))?;
-        line[key.len()..].split_whitespace().nth(at)?.parse::<f64>().ok()
+        line[key.len()..].split_whitespace().next()?.parse::<f64>().ok()
     };
-    let system = field("/proc/meminfo", "MemAvailable:", 0).map(|kib| kib * 1024.0);
+    let system = field("/proc/meminfo", "MemAvailable:").map(|kib| kib * 1024.0);
     // "Max address space  LIMIT  HARD  bytes": a number, or "unlimited" (which does not parse).
-    let limit = field("/proc/self/limits", "Max address space", 0);
-    let mapped = field("/proc/self/status", "VmSize:", 0).map(|kib| kib * 1024.0);
+    let limit = field("/proc/self/limits", "Max address space");
+    let mapped = field("/proc/self/status", "VmSize:").map(|kib| kib * 1024.0);
     let process = limit.map(|l| l - mapped.unwrap_or(0.0));
     match (system, process) {
         (Some(a), Some(b)) => Some(a.min(b)),
@@ -464,7 +465,7 @@ fn _calibrate(
 ) -> PyResult<PyCalibration> {
     let method = method.map(|m| parse::<Method>("method", m)).transpose()?;
     let resolved = request(method, options, force, validate, location, date)?
-        .resolve("the samples", units.as_deref(), || None)
+        .resolve("the samples", units.as_deref(), || Err(magcal_io::request::NO_RATE.into()))
         .map_err(log_err)?;
     let flat = copied(samples)?;
     let samples = flat.as_chunks::<3>().0;
@@ -538,7 +539,7 @@ impl PyLiveCalibrator {
         date: Option<String>,
     ) -> PyResult<Self> {
         let resolved = request(None, options, false, false, location, date)?
-            .resolve("the samples", units.as_deref(), || None)
+            .resolve("the samples", units.as_deref(), || Err(magcal_io::request::NO_RATE.into()))
             .map_err(log_err)?;
         let Settings::Geometric(geo) = resolved.settings else {
             return Err(PyValueError::new_err("a live session fits the ellipsoid: expected no network option"));
@@ -717,7 +718,8 @@ fn _moving_average<'py>(
 }
 
 /// What `_read_log` returns: samples (N, 3), times (N,) in seconds or None, units, the three
-/// column or field names, the MCAP topic, what `salvage` dropped, the declared sample rate.
+/// column or field names, the MCAP topic, what `salvage` dropped, the declared sample rate,
+/// what the reader assumed that the file does not say.
 type LogParts<'py> = (
     Bound<'py, PyArray2<f64>>,
     Option<Bound<'py, PyArray1<f64>>>,
@@ -726,6 +728,7 @@ type LogParts<'py> = (
     Option<String>,
     Option<String>,
     Option<f64>,
+    Option<String>,
 );
 
 /// A magnetometer log read from a file by the log library's readers (see `magcal.read_log`).
@@ -745,7 +748,7 @@ fn _read_log<'py>(
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
-    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate))
+    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate, log.assumed))
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).

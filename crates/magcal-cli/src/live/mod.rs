@@ -454,7 +454,7 @@ fn settled(session: &Session, name: &str, say: bool, said: &mut bool) -> bool {
 /// The layout is known: the units settle, and with them the options.
 fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Result<()> {
     let units = log::units(name, found.units.as_deref(), args.fit.select.units.as_deref())?;
-    let setup = args.fit.resolve(name, units.as_deref(), || None)?;
+    let setup = args.fit.resolve(name, units.as_deref(), || Err("live needs it before the first reading".into()))?;
     // The network is trained once, at the end; the stop is judged by the ellipsoid fit.
     let options = match setup.settings {
         Settings::Geometric(o) => o,
