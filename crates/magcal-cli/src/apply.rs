@@ -19,7 +19,7 @@ pub struct ApplyArgs {
     #[command(flatten)]
     select: crate::SelectArgs,
     /// Sample rate in Hz, for MCAP time stamps when the log has no times.
-    #[arg(long, value_parser = crate::positive_number, allow_hyphen_values = true)]
+    #[arg(long, value_parser = crate::positive_number)]
     rate: Option<f64>,
     /// Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on
     /// /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude).

@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use clap::{CommandFactory, Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
 use magcal_core::network::{self, NetworkOptions, Optimizer, Targets};
@@ -89,7 +89,7 @@ pub struct FitArgs {
     /// B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in
     /// degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the
     /// total field; needs the log's units (T, uT, nT, G, ...). Instead of --field.
-    #[arg(long, value_name = "LAT,LON[,ALT]", allow_hyphen_values = true)]
+    #[arg(long, value_name = "LAT,LON[,ALT]")]
     location: Option<String>,
     /// The date for --location, YYYY-MM-DD (default: today, UTC).
     #[arg(long, value_name = "YYYY-MM-DD", requires = "location")]
@@ -97,11 +97,11 @@ pub struct FitArgs {
     #[arg(long, value_parser = choice::<MatrixForm>(), help = help("Form of M: symmetric (minimal rotation: the sensor's frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|)", GEOMETRIC.matrix))]
     matrix: Option<MatrixForm>,
     /// Sample rate in Hz (default: from the log's time column or metadata).
-    #[arg(long, value_parser = positive_number, allow_hyphen_values = true)]
+    #[arg(long, value_parser = positive_number)]
     rate: Option<f64>,
     /// Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to
     /// the nearest whole number of samples (at least 1). Needs a rate. Default: none.
-    #[arg(long, value_parser = positive_number, allow_hyphen_values = true)]
+    #[arg(long, value_parser = positive_number)]
     window: Option<f64>,
     #[command(flatten)]
     select: SelectArgs,
@@ -255,8 +255,25 @@ impl magcal_io::error::Spelling for Flags {
     }
 }
 
+/// The command line, each option's value being whatever follows it: `--field -5` or
+/// `--location -33.9,18.4` reach the option's own check ("expected a positive number") instead
+/// of clap taking them for flags, with a tip that does not apply.
+fn command_line() -> clap::Command {
+    fn values_may_start_with_a_hyphen(command: clap::Command) -> clap::Command {
+        command
+            .mut_args(
+                |a| if a.get_action().takes_values() && !a.is_positional() { a.allow_hyphen_values(true) } else { a },
+            )
+            .mut_subcommands(values_may_start_with_a_hyphen)
+    }
+    values_may_start_with_a_hyphen(Cli::command())
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::from_arg_matches_mut(&mut command_line().get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     signals::remove_temporaries_on_signal();
     let result = cli.command.files().claim().and_then(|()| match cli.command {
         Command::Calibrate(args) => calibrate(&args),
@@ -266,7 +283,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Completions { shell } => {
-            clap_complete::generate(shell, &mut Cli::command(), "magcal-cli", &mut std::io::stdout());
+            clap_complete::generate(shell, &mut command_line(), "magcal-cli", &mut std::io::stdout());
             Ok(())
         }
     });

@@ -115,6 +115,43 @@ fn a_southern_or_western_location_is_a_value() {
     }
 }
 
+/// Any option's value may start with a hyphen: it reaches that option's own check, which says
+/// what is expected, instead of clap's "unexpected argument" with a tip that does not work.
+#[test]
+fn a_negative_value_reaches_its_options_check() {
+    let log = repo().join("data/sample.csv");
+    let l = log.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["calibrate", l, "-q", "--field", "-5"], "expected a positive field magnitude"),
+        (vec!["calibrate", l, "-q", "--tolerance", "-3nT"], "expected a tolerance > 0"),
+        (vec!["simulate", "--noise", "-1", "-o", "unwritten.csv"], "expected a noise sigma >= 0"),
+    ] {
+        assert_one_line_error(&run(&args), needle);
+    }
+    for (args, needle) in [
+        (vec!["calibrate", l, "-q", "--method", "network", "--epochs", "-3"], "invalid value '-3' for '--epochs"),
+        (vec!["calibrate", l, "-q", "--rate", "-50"], "-50 is not a finite number above 0"),
+    ] {
+        let out = run(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&out).contains(needle) && !stderr(&out).contains("tip:"), "{}", stderr(&out));
+    }
+}
+
+/// A date of the right shape but not in the calendar names the part that is wrong.
+#[test]
+fn a_date_not_in_the_calendar_names_its_wrong_part() {
+    let log = repo().join("data/sample.mcap");
+    let l = log.to_str().unwrap();
+    for (date, needle) in [
+        ("2025-13-01", "month 13 is not one of 1 to 12"),
+        ("2025-02-30", "day 30 is not a day of February 2025 (it has 28)"),
+        ("2025-1", "expected YYYY-MM-DD"),
+    ] {
+        assert_one_line_error(&run(&["calibrate", l, "-q", "--location", "48.8,2.3", "--date", date]), needle);
+    }
+}
+
 /// The summary ends with the verdict and the predicted error against the tolerance, with units
 /// and SI prefixes (a log in tesla shows µT, not 4.4e-5 T); a refusal names the tolerance with
 /// its unit; no turn is suggested that would gain less than the prediction's own margin.

@@ -100,7 +100,7 @@ pub(crate) fn validate_field(field: FieldReference) -> Result<(), Error> {
     {
         return Err(Error::InvalidOption {
             name: "field",
-            expected: "a field magnitude whose square is a normal number (between 1e-154 and 1e154)",
+            expected: "a positive field magnitude whose square is a normal number (between 1e-154 and 1e154)",
         });
     }
     #[cfg(not(feature = "alloc"))]

@@ -61,16 +61,22 @@ pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
 }
 
 fn parse_date(text: &str) -> Result<Date> {
-    let bad = || Error::Setting {
+    let bad = |why: String| Error::Setting {
         setting: Setting::Date,
-        message: message![Setting::Date, format!(" {text}: expected YYYY-MM-DD")],
+        message: message![Setting::Date, format!(" {text}: {why}")],
     };
+    let shape = || bad("expected YYYY-MM-DD".into());
     let parts: Vec<&str> = text.trim().split('-').collect();
-    let [y, m, d] = parts.as_slice() else { return Err(bad()) };
+    let [y, m, d] = parts.as_slice() else { return Err(shape()) };
     let (y, m, d): (i32, u8, u8) =
-        (y.parse().map_err(|_| bad())?, m.parse().map_err(|_| bad())?, d.parse().map_err(|_| bad())?);
-    let month = Month::try_from(m).map_err(|_| bad())?;
-    Date::from_calendar_date(y, month, d).map_err(|_| bad())
+        (y.parse().map_err(|_| shape())?, m.parse().map_err(|_| shape())?, d.parse().map_err(|_| shape())?);
+    let month = Month::try_from(m).map_err(|_| bad(format!("month {m} is not one of 1 to 12")))?;
+    Date::from_calendar_date(y, month, d).map_err(|_| {
+        bad(format!(
+            "day {d} is not a day of {month} {y} (it has {})",
+            world_magnetic_model::time::util::days_in_month(month, y)
+        ))
+    })
 }
 
 fn today() -> Result<Date> {
