@@ -71,3 +71,13 @@ def test_bad_input_is_one_clear_error(tmp_path):
     assert "--" not in str(no_names.value)
     # A LogError is a CalibrationError and a ValueError: what callers caught before still works.
     assert issubclass(magcal.LogError, magcal.CalibrationError) and issubclass(magcal.LogError, ValueError)
+
+
+def test_units_are_spelled_as_the_readers_spell_them(root):
+    x = magcal.read_log(root / "data/sample.csv").samples
+    for given, units in (("ut", "uT"), ("nanotesla", "nT"), ("adc", "adc")):
+        assert magcal.calibrate(x, units=given).units == units
+        live = magcal.LiveCalibrator(units=given, tolerance="5%")
+        live.push(x)
+        live.refit()
+        assert live.calibration(force=True).units == units

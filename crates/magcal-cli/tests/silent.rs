@@ -67,6 +67,23 @@ fn field_units_in_column_names_are_read() {
     assert_one_line_error(&run(&["calibrate", &mixed, "-q"]), "are in different units");
 }
 
+/// `--units` is spelled as a header's unit: a lower-case or spelled-out field unit is that unit
+/// (once a label, so `--location` and `--tolerance 1nT` then refused the log); another word is
+/// the log's own label.
+#[test]
+fn declared_units_are_spelled_as_header_units() {
+    let log = repo().join("data/sample.csv");
+    let l = log.to_str().unwrap();
+    for (given, units) in [("ut", "uT"), ("microtesla", "uT"), ("µT", "uT"), ("nanotesla", "nT"), ("gauss", "G")] {
+        assert_eq!(json(&run(&["calibrate", l, "-q", "--units", given]))["units"], units, "{given}");
+    }
+    assert_eq!(json(&run(&["calibrate", l, "-q", "--units", "LSB"]))["units"], "counts");
+    assert_eq!(json(&run(&["calibrate", l, "-q", "--units", "adc"]))["units"], "adc");
+    let mcap = repo().join("data/sample.mcap");
+    // The same unit as the log's own, spelled out, is no conflict.
+    assert_eq!(json(&run(&["calibrate", mcap.to_str().unwrap(), "-q", "--units", "tesla"]))["units"], "T");
+}
+
 /// A time column without a unit is read in the unit its values allow and said so; a clock time
 /// or an ISO 8601 time is read as one; a window of less than two samples is refused.
 #[test]

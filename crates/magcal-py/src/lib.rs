@@ -142,6 +142,11 @@ fn json_value<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<
     py.import("json")?.call_method1("loads", (text,))
 }
 
+/// `units` spelled as the log readers spell them ("ut" and "microtesla" are uT).
+fn spelled(units: Option<String>) -> Option<String> {
+    magcal_io::log::units("the samples", None, units.as_deref()).ok().flatten()
+}
+
 /// A tolerance from Python: a number (the samples' units) or a string as the CLI takes it.
 /// `tolerance`: a number in the samples' units, or a string with a unit or a percentage, as
 /// the request takes it (text; a number written to read back as itself).
@@ -464,6 +469,7 @@ fn _calibrate(
     date: Option<String>,
 ) -> PyResult<PyCalibration> {
     let method = method.map(|m| parse::<Method>("method", m)).transpose()?;
+    let units = spelled(units);
     let resolved = request(method, options, force, validate, location, date)?
         .resolve("the samples", units.as_deref(), || Err(magcal_io::request::NO_RATE.into()))
         .map_err(log_err)?;
@@ -538,6 +544,7 @@ impl PyLiveCalibrator {
         location: Option<String>,
         date: Option<String>,
     ) -> PyResult<Self> {
+        let units = spelled(units);
         let resolved = request(None, options, false, false, location, date)?
             .resolve("the samples", units.as_deref(), || Err(magcal_io::request::NO_RATE.into()))
             .map_err(log_err)?;

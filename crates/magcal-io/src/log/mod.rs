@@ -105,6 +105,9 @@ pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
 /// The units of a log (or stream) called `name`: those `declared` for a log that does not say
 /// its own (`own`), refused when both are given and differ.
 pub fn units(name: &str, own: Option<&str>, declared: Option<&str>) -> Result<Option<String>> {
+    // A declared unit is spelled as a header's would be ("ut", "microtesla" and "µT" are uT);
+    // a word that is no field unit is kept as the log's label (counts, LSB, …).
+    let declared = declared.map(|d| text::field_unit(d.trim()).unwrap_or(d));
     match (own, declared) {
         (Some(own), Some(declared)) if own != declared => Err(Error::Setting {
             setting: Setting::Units,

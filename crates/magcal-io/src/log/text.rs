@@ -112,17 +112,20 @@ fn words(name: &str) -> Vec<String> {
         .collect()
 }
 
-const FIELD_UNITS: [(&str, &str); 12] = [
+const FIELD_UNITS: [(&str, &str); 15] = [
     ("ut", "uT"),
     ("µt", "uT"),
     ("μt", "uT"),
     ("microtesla", "uT"),
     ("nt", "nT"),
+    ("nanotesla", "nT"),
     ("mt", "mT"),
+    ("millitesla", "mT"),
     ("t", "T"),
     ("tesla", "T"),
     ("gauss", "G"),
     ("mg", "mG"),
+    ("milligauss", "mG"),
     ("counts", "counts"),
     ("lsb", "counts"),
 ];
@@ -131,7 +134,7 @@ const TIME_UNITS: [(&str, f64); 7] =
 
 /// The unit a word of a column name stands for, case kept: `G` is gauss where a lower-case `g`
 /// is an accelerometer's g; the other units by their lower-case spelling ([`FIELD_UNITS`]).
-fn field_unit(word: &str) -> Option<&'static str> {
+pub(crate) fn field_unit(word: &str) -> Option<&'static str> {
     if word == "G" {
         return Some("G");
     }
