@@ -189,7 +189,9 @@ class Log(NamedTuple):
     in seconds (None if the file has none), the units if the file or `units=` says them, the
     three column or message-field names, the MCAP topic, what `salvage=True` dropped (None:
     nothing), a sample rate the file declares (Hz), and what the reader assumed that the file
-    does not say (None: nothing), e.g. the unit of a time column; `read_log` also warns it."""
+    does not say (None: nothing), e.g. the unit of a time column or the undoing of an autopilot's
+    calibration; `read_log` also warns it. A vehicle log (PX4 ULog) also gives the sensor's
+    `device_id` and which magnetometer it is (`instance`, PX4's multi_id)."""
 
     samples: np.ndarray
     time: Optional[np.ndarray]
@@ -199,6 +201,8 @@ class Log(NamedTuple):
     salvaged: Optional[str]
     declared_rate: Optional[float]
     assumed: Optional[str] = None
+    device_id: Optional[int] = None
+    instance: Optional[int] = None
 
 
 def read_log(
@@ -209,12 +213,14 @@ def read_log(
     json_pointers: Optional[str] = None,
     units: Optional[str] = None,
     salvage: bool = False,
+    instance: Optional[int] = None,
 ) -> Log:
     """Read a log as ``magcal-cli`` reads it: MCAP (ROS 2 MagneticField in CDR, or JSON
     channels) or delimited text with header detection. ``columns="mx,my,mz"`` (names or 0-based
     numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
     options; ``salvage=True`` uses the complete records or lines of a file cut short (a crashed
-    recording) and says in ``Log.salvaged`` what was dropped.
+    recording) and says in ``Log.salvaged`` what was dropped. A PX4 ULog with several
+    magnetometers needs ``instance`` (its multi_id) to choose one.
 
     Raises `FileNotFoundError`, `PermissionError` or another `OSError` for a file that cannot
     be read, `ValueError` for a keyword's bad value, and `LogError` (a `CalibrationError`) for a
@@ -222,11 +228,11 @@ def read_log(
     expected, naming these keyword arguments. What the file does not say and the reader
     assumed (a time column's unit, a last line without its end, a channel that does not say
     what it carries) is warned (`UserWarning`) and kept in ``Log.assumed``."""
-    s, t, u, c, topic_read, salvaged, rate, assumed = _magcal._read_log(
-        os.fspath(path), columns, topic, json_pointers, units, salvage)
+    s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst = _magcal._read_log(
+        os.fspath(path), columns, topic, json_pointers, units, salvage, instance)
     if assumed is not None:
         warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=2)
-    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed)
+    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst)
 
 
 class Simulation(NamedTuple):

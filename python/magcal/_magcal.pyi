@@ -148,7 +148,8 @@ def _read_log(
     json_pointers: Optional[str] = None,
     units: Optional[str] = None,
     salvage: bool = False,
+    instance: Optional[int] = None,
 ) -> Tuple[
     npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
-    Optional[str], Optional[float], Optional[str],
+    Optional[str], Optional[float], Optional[str], Optional[int], Optional[int],
 ]: ...

@@ -202,6 +202,10 @@ pub struct SelectArgs {
     /// and say what was dropped, instead of refusing it.
     #[arg(long)]
     salvage: bool,
+    /// Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id
+    /// (default: every one).
+    #[arg(long)]
+    instance: Option<u32>,
 }
 
 impl SelectArgs {
@@ -213,6 +217,7 @@ impl SelectArgs {
             json_pointers: self.json_pointers.clone(),
             units: self.units.clone(),
             salvage: self.salvage,
+            instance: self.instance,
         }
     }
 
@@ -220,20 +225,31 @@ impl SelectArgs {
     /// with a spinner on a terminal unless quiet; what `--salvage` dropped is said on stderr
     /// unless quiet.
     pub fn read(&self, path: &std::path::Path, quiet: bool) -> Result<log::Log> {
+        Ok(log::only_one(&path.display().to_string(), self.read_all(path, quiet)?)?)
+    }
+
+    /// Every magnetometer of the log at `path` (a vehicle log's instances), as [`Self::read`].
+    pub fn read_all(&self, path: &std::path::Path, quiet: bool) -> Result<Vec<log::Log>> {
         output::register_input(path);
         let spinner = if quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
         spinner.set_style(ProgressStyle::with_template("reading {msg} [{elapsed}]").expect("valid template"));
         spinner.set_message(path.display().to_string());
         spinner.enable_steady_tick(std::time::Duration::from_millis(200));
-        let log = log::read(path, &self.selection());
+        let logs = log::read_all(path, &self.selection());
         spinner.finish_and_clear();
-        let log = log?;
+        let logs = logs?;
         if !quiet {
-            for what in log.salvaged.iter().chain(&log.assumed) {
-                let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {what}", path.display());
+            for log in &logs {
+                let name = match log.instance {
+                    Some(_) => format!("{} [{}]", path.display(), log::describe(log)),
+                    None => path.display().to_string(),
+                };
+                for what in log.salvaged.iter().chain(&log.assumed) {
+                    let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {what}");
+                }
             }
         }
-        Ok(log)
+        Ok(logs)
     }
 }
 
@@ -427,15 +443,49 @@ fn in_log_units(
     Ok(cal)
 }
 
+/// Calibrates every magnetometer of the log: one JSON document, or for a vehicle log of several
+/// an array of them in instance order, written only when every one is calibrated.
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let log = args.fit.select.read(&args.log, args.fit.quiet)?;
-    calibrate_log(&args.fit, &args.log.display().to_string(), &log, args.fit.force)
+    let logs = args.fit.select.read_all(&args.log, args.fit.quiet)?;
+    let name = |log: &log::Log| match log.instance {
+        Some(_) if logs.len() > 1 => format!("{} [{}]", args.log.display(), log::describe(log)),
+        _ => args.log.display().to_string(),
+    };
+    let docs = logs
+        .iter()
+        .map(|log| calibration_document(&args.fit, &name(log), log, args.fit.force))
+        .collect::<Result<Vec<_>>>()?;
+    let json = match docs.as_slice() {
+        [one] => one.to_json().map_err(anyhow::Error::from),
+        many => many
+            .iter()
+            .map(|d| d.to_value().map_err(anyhow::Error::from))
+            .collect::<Result<Vec<_>>>()
+            .map(|v| magcal_core::document::to_json(&serde_json::Value::Array(v))),
+    }
+    .with_context(|| format!("{}: cannot write the calibration", args.log.display()))?;
+    write_json(&args.fit, &json)
 }
 
-/// Calibrates a log read by `calibrate` or recorded by `live` (`name` for messages): the
-/// summary on stderr, the JSON to `-o` or stdout; refused when its predicted error is above
-/// the tolerance or unknown, unless `force`.
+/// The JSON to `-o` or standard output.
+fn write_json(args: &FitArgs, json: &str) -> Result<()> {
+    match output_file(&args.output) {
+        Some(path) => output::write_atomically(path, json.as_bytes())?,
+        None => std::io::stdout().write_all(json.as_bytes())?,
+    }
+    Ok(())
+}
+
+/// Calibrates a log recorded by `live` (`name` for messages), as [`calibrate`] one log.
 fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<()> {
+    let doc = calibration_document(args, name, log, force)?;
+    let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
+    write_json(args, &json)
+}
+
+/// The calibration of one magnetometer's log (`name` for messages), with the summary on stderr;
+/// refused when its predicted error is above the tolerance or unknown, unless `force`.
+fn calibration_document(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Result<CalibrationDocument> {
     let Resolved { settings, field_source, window, folds, .. } =
         args.resolve(name, log.units.as_deref(), || log.rate_or_why())?;
     let mut cal = match &settings {
@@ -473,15 +523,11 @@ fn calibrate_log(args: &FitArgs, name: &str, log: &log::Log, force: bool) -> Res
     }
     doc.validation = validation;
     doc.field_source = field_source;
+    (doc.device_id, doc.instance) = (log.device_id, log.instance);
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }
-    let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
-    match output_file(&args.output) {
-        Some(path) => output::write_atomically(path, json.as_bytes())?,
-        None => std::io::stdout().write_all(json.as_bytes())?,
-    }
-    Ok(())
+    Ok(doc)
 }
 
 /// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an

@@ -52,6 +52,14 @@ pub struct CalibrationDocument {
     /// model, place, date and value; absent otherwise (the `field` option says).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field_source: Option<String>,
+    /// The sensor's device id where the log gives one (PX4's `device_id`: the exports'
+    /// CAL_MAGn_ID); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device_id: Option<u32>,
+    /// Which of a vehicle log's magnetometers was calibrated (PX4's `multi_id`); absent for a
+    /// log of one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instance: Option<u32>,
     /// "ellipsoid", "network" or "truth".
     pub method: String,
     /// "offset", "diagonal" or "full".
@@ -217,6 +225,8 @@ impl CalibrationDocument {
             field: cal.field,
             units,
             field_source: None,
+            device_id: None,
+            instance: None,
             method: cal.method.name().into(),
             fit: cal.fit.name().into(),
             samples: q.map_or(0, |q| q.samples),
@@ -263,12 +273,15 @@ impl CalibrationDocument {
     /// shortest round-trip form, a final newline. A figure that is not finite is written as
     /// `null`; a model that is not (M, b or B) is an error, never written.
     pub fn to_json(&self) -> Result<String, Error> {
+        Ok(to_json(&self.to_value()?))
+    }
+
+    /// The document as a JSON value (for an array of them), refused unless its numbers are finite.
+    pub fn to_value(&self) -> Result<Value, Error> {
         if !self.matrix.iter().flatten().chain(&self.offset).chain([&self.field]).all(|v| v.is_finite()) {
             return Err(Error::InvalidDocument { key: "matrix, offset and field", expected: "finite numbers" });
         }
-        let value =
-            serde_json::to_value(self).map_err(|_| Error::InvalidDocument { key: "document", expected: "JSON" })?;
-        Ok(to_json(&value))
+        serde_json::to_value(self).map_err(|_| Error::InvalidDocument { key: "document", expected: "JSON" })
     }
 
     /// The calibration model (M, b, B, method, fit) of this document, checked: the format is

@@ -21,6 +21,8 @@ pub enum Setting {
     Units,
     /// Reading the complete part of a file cut short.
     Salvage,
+    /// The one magnetometer of a vehicle log to read.
+    Instance,
     /// The place, for the geomagnetic model.
     Location,
     /// The date, for the geomagnetic model.
@@ -75,12 +77,13 @@ pub enum Setting {
 
 impl Setting {
     /// Every setting, in the order above.
-    pub const ALL: [Setting; 30] = [
+    pub const ALL: [Setting; 31] = [
         Setting::Columns,
         Setting::Topic,
         Setting::JsonPointers,
         Setting::Units,
         Setting::Salvage,
+        Setting::Instance,
         Setting::Location,
         Setting::Date,
         Setting::Method,
@@ -117,6 +120,7 @@ impl Setting {
             Setting::JsonPointers => "json_pointers",
             Setting::Units => "units",
             Setting::Salvage => "salvage",
+            Setting::Instance => "instance",
             Setting::Location => "location",
             Setting::Date => "date",
             Setting::Method => "method",

@@ -726,7 +726,7 @@ fn _moving_average<'py>(
 
 /// What `_read_log` returns: samples (N, 3), times (N,) in seconds or None, units, the three
 /// column or field names, the MCAP topic, what `salvage` dropped, the declared sample rate,
-/// what the reader assumed that the file does not say.
+/// what the reader assumed that the file does not say, the device id, the vehicle log's instance.
 type LogParts<'py> = (
     Bound<'py, PyArray2<f64>>,
     Option<Bound<'py, PyArray1<f64>>>,
@@ -736,11 +736,15 @@ type LogParts<'py> = (
     Option<String>,
     Option<f64>,
     Option<String>,
+    Option<u32>,
+    Option<u32>,
 );
 
 /// A magnetometer log read from a file by the log library's readers (see `magcal.read_log`).
 #[pyfunction]
-#[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false))]
+#[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false, instance=None))]
+// Python's keyword arguments, one for each of the reader's selection fields.
+#[allow(clippy::too_many_arguments)]
 fn _read_log<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
@@ -749,13 +753,14 @@ fn _read_log<'py>(
     json_pointers: Option<String>,
     units: Option<String>,
     salvage: bool,
+    instance: Option<u32>,
 ) -> PyResult<LogParts<'py>> {
-    let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage };
+    let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance };
     let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
-    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate, log.assumed))
+    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate, log.assumed, log.device_id, log.instance))
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).

@@ -322,6 +322,8 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         topic: found.topic,
         frame_id: None,
         salvaged: None,
+        device_id: None,
+        instance: None,
         assumed: None,
     };
     crate::calibrate_log(&args.fit, &name, &log, args.fit.force || matches!(ending, Ending::Kept))

@@ -452,6 +452,8 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         },
         columns: fields,
         salvaged: None,
+        device_id: None,
+        instance: None,
         assumed,
         topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),

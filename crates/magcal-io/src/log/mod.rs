@@ -1,9 +1,10 @@
-//! Magnetometer logs in: delimited text ([`text`]) and MCAP ([`mcap`]), whole or as they arrive
-//! ([`stream`]).
+//! Magnetometer logs in: delimited text ([`text`]), MCAP ([`mcap`]) and PX4 ULog ([`ulog`]),
+//! whole or as they arrive ([`stream`]).
 
 pub mod mcap;
 pub mod stream;
 pub mod text;
+pub mod ulog;
 
 use std::io::Read;
 use std::path::Path;
@@ -34,6 +35,11 @@ pub struct Log {
     /// gives none, the kind of an MCAP channel that names none), as a warning to show (None:
     /// nothing assumed).
     pub assumed: Option<String>,
+    /// The sensor's device id where a vehicle log gives one (PX4's `device_id`), for the exports'
+    /// CAL_MAGn_ID and COMPASS_DEV_ID.
+    pub device_id: Option<u32>,
+    /// Which of a vehicle log's magnetometers this is (PX4's `multi_id`); `None` for logs of one.
+    pub instance: Option<u32>,
 }
 
 impl Log {
@@ -84,6 +90,8 @@ pub struct Selection {
     /// Use the complete records (MCAP) or lines (text) of a file cut short, and say what was
     /// dropped ([`Log::salvaged`]), instead of refusing it.
     pub salvage: bool,
+    /// Vehicle logs: the one magnetometer instance to read (PX4's `multi_id`); all when `None`.
+    pub instance: Option<u32>,
 }
 
 /// The most a log read from a stream (standard input, a pipe, a FIFO, a device) may hold: 1 GiB.
@@ -97,9 +105,57 @@ pub const MAX_STREAM_BYTES: u64 = 1 << 30;
 /// on a 2,000,000-message file), anything else (standard input, a pipe, a FIFO, a device)
 /// through one handle, up to [`MAX_STREAM_BYTES`].
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
-    let mut log = read_log(path, selection)?;
-    log.units = units(&path.display().to_string(), log.units.as_deref(), selection.units.as_deref())?;
-    Ok(log)
+    only_one(&path.display().to_string(), read_all(path, selection)?)
+}
+
+/// The one magnetometer of `logs` (as [`read_all`] gives them for a log called `name`), or an
+/// error listing them and naming [`Setting::Instance`].
+pub fn only_one(name: &str, mut logs: Vec<Log>) -> Result<Log> {
+    if logs.len() > 1 {
+        let list = logs.iter().map(describe).collect::<Vec<_>>().join(", ");
+        return Err(Error::format(
+            name,
+            message![
+                format!("the log holds {} magnetometers ({list}); choose one with ", logs.len()),
+                Setting::Instance
+            ],
+        ));
+    }
+    Ok(logs.remove(0))
+}
+
+/// Every magnetometer a log holds: a vehicle log's instances (only `selection.instance` when
+/// given), one for the other formats. Never empty.
+pub fn read_all(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
+    let name = path.display().to_string();
+    let mut logs = read_log(path, selection)?;
+    if let Some(wanted) = selection.instance {
+        let held: Vec<String> = logs.iter().map(describe).collect();
+        logs.retain(|l| l.instance.unwrap_or(0) == wanted);
+        if logs.is_empty() {
+            return Err(Error::Setting {
+                setting: Setting::Instance,
+                message: message![
+                    format!("{name}: "),
+                    crate::error::Part::Given(Setting::Instance, wanted.to_string()),
+                    format!(": the log holds {}", held.join(", "))
+                ],
+            });
+        }
+    }
+    for log in &mut logs {
+        log.units = units(&name, log.units.as_deref(), selection.units.as_deref())?;
+    }
+    Ok(logs)
+}
+
+/// A log's magnetometer in a few words: "sensor_mag 1 (device 396321)".
+pub fn describe(log: &Log) -> String {
+    let what = log.topic.clone().unwrap_or_else(|| "instance 0".into());
+    match log.device_id {
+        Some(id) => format!("{what} (device {id})"),
+        None => what,
+    }
 }
 
 /// The units of a log (or stream) called `name`: those `declared` for a log that does not say
@@ -123,7 +179,7 @@ pub fn units(name: &str, own: Option<&str>, declared: Option<&str>) -> Result<Op
     }
 }
 
-fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
+fn read_log(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
     let stdin = path.as_os_str() == "-";
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {
@@ -134,9 +190,11 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Log> {
         read_bounded(std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?, &name)?
     };
     if bytes.starts_with(::mcap::MAGIC) {
-        mcap::read_bytes(&bytes, &name, selection)
+        mcap::read_bytes(&bytes, &name, selection).map(|l| vec![l])
+    } else if bytes.starts_with(ulog::MAGIC) {
+        ulog::read_bytes(&bytes, &name, selection)
     } else {
-        text::parse_bytes(bytes, &name, selection)
+        text::parse_bytes(bytes, &name, selection).map(|l| vec![l])
     }
 }
 

@@ -464,6 +464,8 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
         topic: None,
         frame_id: None,
         salvaged: None,
+        device_id: None,
+        instance: None,
         assumed: layout.assumed.clone(),
     })
 }
