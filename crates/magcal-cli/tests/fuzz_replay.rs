@@ -43,6 +43,11 @@ fn the_mcap_reader_corpus_replays() {
 }
 
 #[test]
+fn the_ulog_reader_corpus_replays() {
+    assert!(replay("ulog_log", checks::ulog_log) >= 5);
+}
+
+#[test]
 fn the_calibration_json_corpus_replays() {
     assert!(replay("calibration_json", checks::calibration_json) >= 1);
 }

@@ -760,7 +760,18 @@ fn _read_log<'py>(
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
-    Ok((samples, time, log.units, log.columns, log.topic, log.salvaged, log.declared_rate, log.assumed, log.device_id, log.instance))
+    Ok((
+        samples,
+        time,
+        log.units,
+        log.columns,
+        log.topic,
+        log.salvaged,
+        log.declared_rate,
+        log.assumed,
+        log.device_id,
+        log.instance,
+    ))
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).

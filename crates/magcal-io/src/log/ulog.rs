@@ -46,6 +46,8 @@ struct Instance {
     time_us: Vec<u64>,
     samples: Vec<[f64; 3]>,
     device_id: Option<u32>,
+    /// The first message whose reading is not finite, and that reading.
+    not_finite: Option<(usize, [f64; 3])>,
 }
 
 /// Everything the reader keeps from a ULog file.
@@ -83,7 +85,11 @@ impl Collected {
         let f32_at = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")) as f64;
         let instance = self.instances.entry((layout.source, message.multi_id.value())).or_default();
         instance.time_us.push(u64::from_le_bytes(data[layout.timestamp..layout.timestamp + 8].try_into().expect("8")));
-        instance.samples.push(layout.xyz.map(f32_at));
+        let reading = layout.xyz.map(f32_at);
+        if instance.not_finite.is_none() && !reading.iter().all(|v| v.is_finite()) {
+            instance.not_finite = Some((instance.samples.len(), reading));
+        }
+        instance.samples.push(reading);
         if let Some(o) = layout.device_id {
             instance.device_id = Some(u32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")));
         }
@@ -153,6 +159,12 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
     let mut logs = Vec::with_capacity(ids.len());
     for multi_id in ids {
         let instance = &collected.instances[&(source, multi_id)];
+        if let Some((i, reading)) = instance.not_finite {
+            return Err(Error::format(
+                name,
+                message![format!("{topic} {multi_id}: message {} holds {reading:?}: expected finite readings", i + 1)],
+            ));
+        }
         let mut samples = instance.samples.clone();
         let undone = if calibrated {
             let calibration = px4_calibration(&collected.parameters, instance.device_id)
