@@ -55,6 +55,17 @@ pub fn ulog_log(data: &[u8]) {
     }
 }
 
+/// The ArduPilot DataFlash reader: every compass it gives is well formed.
+pub fn dataflash_log(data: &[u8]) {
+    for salvage in [false, true] {
+        let selection = Selection { salvage, ..Selection::default() };
+        if let Ok(logs) = log::dataflash::read_bytes(data, "fuzz input", &selection) {
+            assert!(!logs.is_empty(), "a DataFlash log with no compass was accepted");
+            logs.iter().for_each(well_formed);
+        }
+    }
+}
+
 /// The calibration JSON loader: a document that loads gives a finite, invertible model, and
 /// writing it again and reading it back gives the same model to the bit.
 pub fn calibration_json(data: &[u8]) {

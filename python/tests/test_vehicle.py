@@ -59,3 +59,116 @@ def test_a_ulog_of_several_magnetometers_names_them(root):
         magcal.read_log(path)
     with pytest.raises(ValueError, match="instance=\"?7\"?: the log holds sensor_mag 0"):
         magcal.read_log(path, instance=7)
+
+
+pymavlink = pytest.importorskip("pymavlink")
+from pymavlink import DFReader  # noqa: E402
+
+
+def dataflash_logs(root):
+    return sorted((root.parent / "shared/data/vehicle/dataflash").glob("*.[bB][iI][nN]"))
+
+
+def ardupilot_applied(raw, params, i, motor):
+    """ArduPilot's correction c = A (s (r + o)) + m of compass i (AP_Compass_Backend)."""
+    s = "" if i == 0 else str(i + 1)
+    get = lambda k, d=0.0: params.get(f"COMPASS_{k}", d)
+    dia = np.array([get(f"DIA{s}_{a}") for a in "XYZ"])
+    odi = np.array([get(f"ODI{s}_{a}") for a in "XYZ"])
+    a = np.eye(3) if not dia.any() else np.array(
+        [[dia[0], odi[0], odi[1]], [odi[0], dia[1], odi[2]], [odi[1], odi[2], dia[2]]])
+    scale = get(f"SCALE{s}")
+    scale = scale if 1 / 1.5 <= scale <= 1.5 else 1.0
+    o = np.array([get(f"OFS{s}_{a}") for a in "XYZ"])
+    return (scale * (raw + o)) @ a.T + motor
+
+
+def pymavlink_compasses(path):
+    """Every compass message pymavlink reads, by instance, and the last COMPASS_ parameters."""
+    reader = DFReader.DFReader_binary(str(path))
+    found, params = {}, {}
+    while (m := reader.recv_msg()) is not None:
+        kind = m.get_type()
+        if kind == "PARM":
+            params[m.Name] = m.Value
+        elif kind in ("MAG", "MAG2", "MAG3"):
+            i = {"MAG2": 1, "MAG3": 2}.get(kind, getattr(m, "I", 0))
+            motor = [getattr(m, f, 0) for f in (("MOfsX", "MOfsY", "MOfsZ") if hasattr(m, "MOfsX") else ("MOX", "MOY", "MOZ"))]
+            found.setdefault(i, []).append((m.TimeUS, [m.MagX, m.MagY, m.MagZ], motor))
+    return found, params
+
+
+def check_against_pymavlink(path):
+    found, params = pymavlink_compasses(path)
+    assert found, path.name
+    for i, rows in found.items():
+        log = magcal.read_log(path, instance=i, salvage=True)
+        assert log.units == "mG" and log.instance == i, path.name
+        # pymavlink reads a message cut at the end as far as it goes; the reader drops it.
+        n = len(log.samples)
+        assert n in (len(rows), len(rows) - 1), (path.name, n, len(rows))
+        times = np.array([r[0] for r in rows[:n]], dtype=np.uint64)
+        assert np.array_equal(np.round(log.time * 1e6).astype(np.uint64), times), path.name
+        logged = np.array([r[1] for r in rows[:n]], dtype=np.float64)
+        motor = np.array([r[2] for r in rows[:n]], dtype=np.float64)
+        np.testing.assert_allclose(ardupilot_applied(log.samples, params, i, motor), logged, rtol=0, atol=1e-6)
+        device = params.get("COMPASS_DEV_ID" + ("" if i == 0 else str(i + 1)))
+        assert log.device_id == (int(device) if device else None), path.name
+        assert "ArduPilot's calibration" in log.assumed
+
+
+def test_every_shared_dataflash_compass_is_pymavlinks(root):
+    logs = dataflash_logs(root)
+    if not logs:
+        pytest.skip("../shared/data/vehicle/dataflash is not here")
+    for path in logs:
+        check_against_pymavlink(path)
+
+
+def test_a_written_dataflash_log_reads_as_pymavlink_reads_it(tmp_path):
+    """Both layouts (MAG2 as its own type; MAG with an instance field), the full calibration
+    (offsets, scale, diagonal and off-diagonal terms, motor compensation) undone."""
+    import struct
+
+    def message(kind, payload):
+        return b"\xa3\x95" + bytes([kind]) + payload
+
+    def fmt(kind, name, types, columns):
+        length = 3 + struct.calcsize("<" + "".join(DFReader.FORMAT_TO_STRUCT[c][0] for c in types))
+        return message(128, struct.pack("<BB4s16s64s", kind, length, name.encode(), types.encode(), columns.encode()))
+
+    rng = np.random.default_rng(7)
+    params = {"COMPASS_OFS_X": -120.25, "COMPASS_OFS_Y": 33.5, "COMPASS_OFS_Z": 210.75,
+              "COMPASS_DIA_X": 1.03, "COMPASS_DIA_Y": 0.97, "COMPASS_DIA_Z": 1.01,
+              "COMPASS_ODI_X": 0.02, "COMPASS_ODI_Y": -0.015, "COMPASS_ODI_Z": 0.01,
+              "COMPASS_SCALE": 1.1, "COMPASS_DEV_ID": 97539.0,
+              "COMPASS_OFS2_X": 5.0, "COMPASS_OFS2_Y": -7.0, "COMPASS_OFS2_Z": 12.0, "COMPASS_DEV_ID2": 131594.0}
+    for old in (True, False):
+        out = bytearray(fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns"))
+        out += fmt(64, "PARM", "QNf", "TimeUS,Name,Value")
+        if old:
+            for kind, name in ((65, "MAG"), (66, "MAG2")):
+                out += fmt(kind, name, "QhhhhhhhhhBI", "TimeUS,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOfsX,MOfsY,MOfsZ,Health,S")
+        else:
+            out += fmt(65, "MAG", "QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S")
+        for k, v in params.items():
+            out += message(64, struct.pack("<Q16sf", 1000, k.encode(), v))
+        for n in range(300):
+            t = 2_000_000 + 100_000 * n
+            for i in (0, 1):
+                s = "" if i == 0 else "2"
+                c = rng.integers(-500, 500, 3)
+                ofs = [round(params[f"COMPASS_OFS{s}_{a}"]) for a in "XYZ"]
+                mot = rng.integers(-20, 20, 3) if i == 0 else [0, 0, 0]
+                fields = [*c, *ofs, *mot, 1, t]
+                if old:
+                    out += message(65 + i, struct.pack("<Q9hBI", t, *fields))
+                else:
+                    out += message(65, struct.pack("<QB9hBI", t, i, *fields))
+        path = tmp_path / f"written-{old}.bin"
+        path.write_bytes(bytes(out))
+        check_against_pymavlink(path)
+        log = magcal.read_log(path, instance=0)
+        assert log.device_id == 97539
+        for part in ("scale", "diagonal and off-diagonal terms", "motor compensation"):
+            assert part in log.assumed

@@ -48,6 +48,11 @@ fn the_ulog_reader_corpus_replays() {
 }
 
 #[test]
+fn the_dataflash_reader_corpus_replays() {
+    assert!(replay("dataflash_log", checks::dataflash_log) >= 5);
+}
+
+#[test]
 fn the_calibration_json_corpus_replays() {
     assert!(replay("calibration_json", checks::calibration_json) >= 1);
 }

@@ -1,6 +1,7 @@
-//! Magnetometer logs in: delimited text ([`text`]), MCAP ([`mcap`]) and PX4 ULog ([`ulog`]),
-//! whole or as they arrive ([`stream`]).
+//! Magnetometer logs in: delimited text ([`text`]), MCAP ([`mcap`]), PX4 ULog ([`ulog`]) and
+//! ArduPilot DataFlash ([`dataflash`]), whole or as they arrive ([`stream`]).
 
+pub mod dataflash;
 pub mod mcap;
 pub mod stream;
 pub mod text;
@@ -193,6 +194,8 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
         mcap::read_bytes(&bytes, &name, selection).map(|l| vec![l])
     } else if bytes.starts_with(ulog::MAGIC) {
         ulog::read_bytes(&bytes, &name, selection)
+    } else if dataflash::looks_like(&bytes) {
+        dataflash::read_bytes(&bytes, &name, selection)
     } else {
         text::parse_bytes(bytes, &name, selection).map(|l| vec![l])
     }

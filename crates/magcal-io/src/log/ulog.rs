@@ -251,7 +251,7 @@ fn px4_calibration(p: &HashMap<String, f64>, device_id: Option<u32>) -> std::res
 }
 
 /// The inverse of a 3×3 matrix by its cofactors; `None` when singular.
-fn invert(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+pub(crate) fn invert(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
     let c = |i: usize, j: usize| {
         let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
         let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);

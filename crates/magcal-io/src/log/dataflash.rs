@@ -1,0 +1,304 @@
+//! ArduPilot DataFlash (`.bin`): every compass with its device id and times, raw again. No
+//! well-kept Rust crate reads the format, so this is ours; it follows the format's own
+//! description of itself. A message is `A3 95`, a type byte, then the fields its FMT message
+//! (type 128) declares: a length, a name, one character per field for its type and the field
+//! names. Compasses are `MAG`, `MAG2`, `MAG3` (before ArduPilot 4.1) or `MAG` with an instance
+//! field `I`.
+//!
+//! ArduPilot logs the field in milligauss after its own calibration (AP_Compass_Backend's
+//! `correct_field`): c = A (s (r + o)) + m, with o the offsets COMPASS_OFS*, s the scale
+//! COMPASS_SCALE* (applied when within 1/1.5 to 1.5), A the symmetric matrix of COMPASS_DIA*
+//! on its diagonal and COMPASS_ODI* at (0,1), (0,2), (1,2) (the identity when the diagonal is
+//! zero), m the motor compensation logged with each message. The reader undoes it with the
+//! values in force at each message: the parameters as logged so far, the offsets as the
+//! message logs them (the parameter's own value when it is within 1 of the logged integer;
+//! in-flight learning changes them without a PARM message).
+
+use std::collections::HashMap;
+
+use super::{Log, Selection};
+use crate::error::{Error, Result, Setting};
+use crate::message;
+
+/// The two bytes every DataFlash message starts with.
+pub const HEAD: [u8; 2] = [0xA3, 0x95];
+
+/// The FMT message's own type and length: type, length, name (4), format (16), columns (64).
+const FMT_TYPE: u8 = 128;
+const FMT_LENGTH: usize = 3 + 1 + 1 + 4 + 16 + 64;
+
+/// Whether `bytes` begin as a DataFlash log does: a whole FMT message describing FMT itself.
+pub fn looks_like(bytes: &[u8]) -> bool {
+    bytes.len() >= FMT_LENGTH && bytes[..2] == HEAD && bytes[2] == FMT_TYPE && bytes[3] == FMT_TYPE
+}
+
+/// The bytes a field of format character `c` takes; `None` for a character DataFlash has not.
+fn field_size(c: u8) -> Option<usize> {
+    Some(match c {
+        b'b' | b'B' | b'M' => 1,
+        b'h' | b'H' | b'c' | b'C' => 2,
+        b'i' | b'I' | b'f' | b'e' | b'E' | b'L' | b'n' => 4,
+        b'd' | b'q' | b'Q' => 8,
+        b'N' => 16,
+        b'Z' | b'a' => 64,
+        _ => return None,
+    })
+}
+
+/// One message type as its FMT declares it.
+struct Format {
+    name: String,
+    length: usize,
+    /// Each field's name, format character and byte offset in the message (header included);
+    /// none when the declared fields do not fit in the declared length.
+    fields: Vec<(String, u8, usize)>,
+}
+
+impl Format {
+    /// The FMT message at the start of `m` (a whole one), or why it cannot be one.
+    fn parse(m: &[u8]) -> std::result::Result<(u8, Format), String> {
+        let text = |b: &[u8]| String::from_utf8_lossy(b.split(|&c| c == 0).next().unwrap_or(b)).trim().to_string();
+        let (kind, length) = (m[3], m[4] as usize);
+        let (name, types, columns) = (text(&m[5..9]), &m[9..25], text(&m[25..89]));
+        let types: Vec<u8> = types.iter().copied().take_while(|&c| c != 0).collect();
+        let names: Vec<&str> = if columns.is_empty() { Vec::new() } else { columns.split(',').collect() };
+        if names.len() != types.len() {
+            return Err(format!("FMT of {name:?} gives {} field types and {} names", types.len(), names.len()));
+        }
+        let mut fields = Vec::with_capacity(types.len());
+        let mut at = 3;
+        for (&c, n) in types.iter().zip(names) {
+            let size =
+                field_size(c).ok_or_else(|| format!("FMT of {name:?} has an unknown field type {:?}", c as char))?;
+            fields.push((n.trim().to_string(), c, at));
+            at += size;
+        }
+        // Messages are framed by the declared length (some firmware pads a message beyond its
+        // fields, as pymavlink accepts); fields that would lie beyond it are not read at all.
+        if length < 3 {
+            return Err(format!("FMT of {name:?} declares {length} bytes, fewer than a message's 3-byte head"));
+        }
+        if at > length {
+            fields.clear();
+        }
+        Ok((kind, Format { name, length, fields }))
+    }
+
+    fn offset(&self, field: &str, kinds: &[u8]) -> Option<usize> {
+        self.fields.iter().find(|(n, c, _)| n == field && kinds.contains(c)).map(|(_, _, at)| *at)
+    }
+}
+
+/// Where a compass message's fields lie (byte offsets), and which compass it is.
+struct MagLayout {
+    /// MAG2 is compass 1, MAG3 compass 2; `None` for MAG, whose `I` field says (or 0).
+    fixed: Option<u8>,
+    instance: Option<usize>,
+    time_us: usize,
+    field: [usize; 3],
+    offsets: [usize; 3],
+    motor: Option<[usize; 3]>,
+}
+
+impl MagLayout {
+    fn of(f: &Format) -> Option<MagLayout> {
+        let fixed = match f.name.as_str() {
+            "MAG" => None,
+            "MAG2" => Some(1),
+            "MAG3" => Some(2),
+            _ => return None,
+        };
+        let int16 = |n: &str| f.offset(n, b"h");
+        let three = |a: &str, b: &str, c: &str| Some([int16(a)?, int16(b)?, int16(c)?]);
+        Some(MagLayout {
+            fixed,
+            instance: f.offset("I", b"B"),
+            time_us: f.offset("TimeUS", b"Q")?,
+            field: three("MagX", "MagY", "MagZ")?,
+            offsets: three("OfsX", "OfsY", "OfsZ")?,
+            motor: three("MOfsX", "MOfsY", "MOfsZ").or_else(|| three("MOX", "MOY", "MOZ")),
+        })
+    }
+}
+
+/// One compass's readings, raw again.
+#[derive(Default)]
+struct Compass {
+    time_us: Vec<u64>,
+    samples: Vec<[f64; 3]>,
+    scaled: bool,
+    matrix: bool,
+    motor: bool,
+}
+
+/// Reads every compass of the DataFlash `bytes` (called `name` in messages), in instance order.
+/// A file cut inside a message is refused, or with `salvage` read to its last whole message;
+/// bytes between messages that are not one (a log written over, a card's damage) are skipped,
+/// and said, as ArduPilot's own tools do.
+pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    let mut formats: HashMap<u8, Format> = HashMap::new();
+    let mut layouts: HashMap<u8, Option<MagLayout>> = HashMap::new();
+    let mut parameters: HashMap<String, f64> = HashMap::new();
+    let mut compasses: HashMap<u8, Compass> = HashMap::new();
+    let (mut at, mut skipped, mut first_skipped, mut cut) = (0usize, 0usize, None, None);
+    let bad = |m: String| Error::format(name, message![m]);
+    while at + 3 <= bytes.len() {
+        let kind = bytes[at + 2];
+        let length = match (bytes[at..at + 2] == HEAD, kind, formats.get(&kind)) {
+            (true, FMT_TYPE, _) => FMT_LENGTH,
+            (true, _, Some(f)) => f.length,
+            _ => {
+                // Not a message here: on to the next head.
+                first_skipped.get_or_insert(at);
+                let next = memchr::memmem::find(&bytes[at + 1..], &HEAD).map_or(bytes.len(), |n| at + 1 + n);
+                skipped += next - at;
+                at = next;
+                continue;
+            }
+        };
+        let Some(m) = bytes.get(at..at + length) else {
+            cut = Some(at);
+            break;
+        };
+        if kind == FMT_TYPE {
+            let (declared, format) = Format::parse(m).map_err(|e| bad(format!("the FMT message at byte {at}: {e}")))?;
+            layouts.remove(&declared);
+            formats.insert(declared, format);
+        } else if formats[&kind].name == "PARM" {
+            parameter(&formats[&kind], m, &mut parameters);
+        } else if let Some(layout) = layouts.entry(kind).or_insert_with(|| MagLayout::of(&formats[&kind])).as_ref() {
+            compass_message(layout, m, &parameters, &mut compasses)
+                .map_err(|e| bad(format!("the {} message at byte {at}: {e}", formats[&kind].name)))?;
+        }
+        at += length;
+    }
+    if at < bytes.len() && cut.is_none() {
+        cut = Some(at);
+    }
+    let mut notes = Vec::new();
+    if let Some(at) = cut {
+        let what = format!("the file ends inside a message at byte {at}");
+        if !selection.salvage {
+            return Err(Error::format(
+                name,
+                message![
+                    format!("{what}: expected a whole DataFlash log; to use the messages before it, give "),
+                    Setting::Salvage
+                ],
+            ));
+        }
+        notes.push(format!("salvaged: {what}; that message is dropped"));
+    }
+    if let Some(first) = first_skipped {
+        notes.push(format!("{skipped} bytes that are not DataFlash messages were skipped, the first at byte {first}"));
+    }
+    logs(compasses, &parameters, name, notes)
+}
+
+fn parameter(format: &Format, m: &[u8], parameters: &mut HashMap<String, f64>) {
+    let (Some(n), Some(v)) = (format.offset("Name", b"N"), format.offset("Value", b"f")) else { return };
+    let key = String::from_utf8_lossy(m[n..n + 16].split(|&c| c == 0).next().unwrap_or_default()).into_owned();
+    let value = f32::from_le_bytes(m[v..v + 4].try_into().expect("4 bytes")) as f64;
+    if key.starts_with("COMPASS_") && value.is_finite() {
+        parameters.insert(key, value);
+    }
+}
+
+/// The parameter suffix of compass `i`: "", "2", "3", …
+fn suffix(i: u8) -> String {
+    if i == 0 { String::new() } else { (i + 1).to_string() }
+}
+
+/// Adds the raw reading of one compass message `m`, or says why it cannot be had.
+fn compass_message(
+    layout: &MagLayout,
+    m: &[u8],
+    p: &HashMap<String, f64>,
+    compasses: &mut HashMap<u8, Compass>,
+) -> std::result::Result<(), String> {
+    let i16_at = |o: usize| i16::from_le_bytes([m[o], m[o + 1]]) as f64;
+    let i = layout.fixed.or(layout.instance.map(|o| m[o])).unwrap_or(0);
+    let s = suffix(i);
+    let get = |key: &str| p.get(&format!("COMPASS_{key}")).copied();
+    let c = layout.field.map(i16_at);
+    let motor = layout.motor.map_or([0.0; 3], |o| o.map(i16_at));
+    let logged = layout.offsets.map(i16_at);
+    let offsets: [f64; 3] = core::array::from_fn(|k| {
+        let axis = ["X", "Y", "Z"][k];
+        // The logged offset is the parameter cut to an integer (rounded or truncated, by
+        // version), unless learning moved it since.
+        match get(&format!("OFS{s}_{axis}")) {
+            Some(v) if (v - logged[k]).abs() < 1.0 => v,
+            _ => logged[k],
+        }
+    });
+    let diagonal = ["X", "Y", "Z"].map(|a| get(&format!("DIA{s}_{a}")).unwrap_or(0.0));
+    let off = ["X", "Y", "Z"].map(|a| get(&format!("ODI{s}_{a}")).unwrap_or(0.0));
+    let matrix = diagonal != [0.0; 3];
+    let a = match matrix {
+        true => [[diagonal[0], off[0], off[1]], [off[0], diagonal[1], off[2]], [off[1], off[2], diagonal[2]]],
+        false => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    };
+    let scale = get(&format!("SCALE{s}")).filter(|v| (1.0 / 1.5..=1.5).contains(v));
+    let inverse = super::ulog::invert(&a).ok_or_else(|| format!("COMPASS_DIA{s}/ODI{s}'s matrix {a:?} is singular"))?;
+    let d: [f64; 3] = core::array::from_fn(|k| c[k] - motor[k]);
+    let raw: [f64; 3] = core::array::from_fn(|k| {
+        (inverse[k][0] * d[0] + inverse[k][1] * d[1] + inverse[k][2] * d[2]) / scale.unwrap_or(1.0) - offsets[k]
+    });
+    if !raw.iter().all(|v| v.is_finite()) {
+        return Err(format!("its calibration, undone, gives {raw:?}: expected finite readings"));
+    }
+    let compass = compasses.entry(i).or_default();
+    compass.scaled |= scale.is_some_and(|s| s != 1.0);
+    compass.matrix |= matrix && a != [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    compass.motor |= motor != [0.0; 3];
+    compass.time_us.push(u64::from_le_bytes(m[layout.time_us..layout.time_us + 8].try_into().expect("8 bytes")));
+    compass.samples.push(raw);
+    Ok(())
+}
+
+fn logs(compasses: HashMap<u8, Compass>, p: &HashMap<String, f64>, name: &str, notes: Vec<String>) -> Result<Vec<Log>> {
+    if compasses.is_empty() {
+        return Err(Error::format(name, message!["no compass: expected MAG, MAG2 or MAG3 messages"]));
+    }
+    let mut ids: Vec<u8> = compasses.keys().copied().collect();
+    ids.sort_unstable();
+    Ok(ids
+        .into_iter()
+        .map(|i| {
+            let c = &compasses[&i];
+            let mut undone = vec!["offsets"];
+            if c.scaled {
+                undone.push("scale");
+            }
+            if c.matrix {
+                undone.push("diagonal and off-diagonal terms");
+            }
+            if c.motor {
+                undone.push("motor compensation (after the matrix, as ArduPilot 4 applies it)");
+            }
+            let s = suffix(i);
+            let what = format!(
+                "compass {i} carries ArduPilot's calibration: its {} were undone from the logged offsets and COMPASS_*{s} parameters",
+                undone.join(", ")
+            );
+            let mut assumed = notes.iter().filter(|n| !n.starts_with("salvaged")).cloned().collect::<Vec<_>>();
+            assumed.push(what);
+            let device_id = p.get(&format!("COMPASS_DEV_ID{s}")).filter(|&&v| v > 0.0).map(|&v| v as u32);
+            let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", i + 1) };
+            Log {
+                samples: c.samples.clone(),
+                time_ns: Some(c.time_us.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect()),
+                declared_rate: None,
+                units: Some("mG".to_string()),
+                columns: ["MagX", "MagY", "MagZ"].map(|f| format!("{topic}.{f}")),
+                topic: Some(format!("compass {i}")),
+                frame_id: None,
+                salvaged: notes.iter().find(|n| n.starts_with("salvaged")).cloned(),
+                assumed: Some(assumed.join("; ")),
+                device_id,
+                instance: Some(u32::from(i)),
+            }
+        })
+        .collect())
+}
