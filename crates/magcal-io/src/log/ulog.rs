@@ -1,7 +1,12 @@
 //! PX4 ULog: every magnetometer instance with its device id and times, raw where the log has
-//! it. The framing and the message formats are PX4's own parser's (`px4-ulog`); what is ours is
-//! which topic holds the magnetometer and how PX4's calibration is undone where only calibrated
-//! readings were logged.
+//! it. Read by hand: PX4's own Rust parser (`px4-ulog` 0.6) indexes a message's bytes before
+//! checking its length, so a damaged file panics it; here every length is checked before it is
+//! trusted, and only what the magnetometer needs is decoded, at the offsets its format gives.
+//!
+//! The file is a 16-byte header (the magic, a version, a start time), then messages: a u16
+//! payload size, a type byte, the payload. `F` defines a format ("name:type field;…", nested
+//! formats and arrays allowed), `A` subscribes a message id to a format and a `multi_id`, `D`
+//! carries one sample (the message id, then the format's bytes), `P` a parameter.
 //!
 //! Sources, in order of preference (the first the log holds is read):
 //! 1. `sensor_mag`, one instance per `multi_id`: the driver's raw reading in gauss, with its
@@ -13,9 +18,6 @@
 
 use std::collections::HashMap;
 
-use px4_ulog::stream_parser::LogParser;
-use px4_ulog::stream_parser::model::{DataMessage, FlattenedFieldType, ParameterMessage};
-
 use super::{Log, Selection};
 use crate::error::{Error, Result, Setting};
 use crate::message;
@@ -23,18 +25,157 @@ use crate::message;
 /// The 7 bytes a ULog file starts with ("ULog", then 0x01 0x12 0x35), before its version byte.
 pub const MAGIC: &[u8] = b"ULog\x01\x12\x35";
 
-/// The topics that may hold the magnetometer, in order of preference, with their three fields
-/// and whether PX4 applied its calibration to them.
-const SOURCES: [(&str, [&str; 3], bool); 3] = [
-    ("sensor_mag", ["x", "y", "z"], false),
-    ("vehicle_magnetometer", ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"], true),
-    ("sensor_combined", ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"], true),
+/// The topics that may hold the magnetometer, in order of preference, with the field holding
+/// its three components (three floats, or a float[3]) and whether PX4 applied its calibration.
+const SOURCES: [(&str, Components, bool); 3] = [
+    ("sensor_mag", Components::Named(["x", "y", "z"]), false),
+    ("vehicle_magnetometer", Components::Array("magnetometer_ga"), true),
+    ("sensor_combined", Components::Array("magnetometer_ga"), true),
 ];
 
-/// Where one subscription's magnetometer fields lie in its messages (byte offsets).
+#[derive(Clone, Copy)]
+enum Components {
+    Named([&'static str; 3]),
+    Array(&'static str),
+}
+
+impl Components {
+    fn names(self) -> [String; 3] {
+        match self {
+            Components::Named(n) => n.map(str::to_owned),
+            Components::Array(a) => core::array::from_fn(|k| format!("{a}[{k}]")),
+        }
+    }
+}
+
+/// How deep formats may nest (PX4's go two or three levels).
+const MAX_NESTING: usize = 16;
+
+/// One field of a format: its type's name, how many (1 unless an array), its name.
+struct FieldDef {
+    kind: String,
+    count: usize,
+    name: String,
+}
+
+/// The bytes of one value of a base type; `None` for a nested format's name.
+fn base_size(kind: &str) -> Option<usize> {
+    Some(match kind {
+        "int8_t" | "uint8_t" | "bool" | "char" => 1,
+        "int16_t" | "uint16_t" => 2,
+        "int32_t" | "uint32_t" | "float" => 4,
+        "int64_t" | "uint64_t" | "double" => 8,
+        _ => return None,
+    })
+}
+
+/// Parses a format definition "name:type field;type[n] field;…", or says why it is not one.
+fn parse_format(text: &str) -> std::result::Result<(String, Vec<FieldDef>), String> {
+    let (name, body) = text.split_once(':').ok_or("a format without ':'")?;
+    let mut fields = Vec::new();
+    for field in body.split(';').filter(|f| !f.is_empty()) {
+        let (kind, field_name) = field.split_once(' ').ok_or_else(|| format!("the field {field:?} has no name"))?;
+        let (kind, count) = match kind.split_once('[') {
+            Some((k, n)) => {
+                let n = n.strip_suffix(']').and_then(|n| n.parse::<usize>().ok());
+                (
+                    k,
+                    n.filter(|&n| n <= u16::MAX as usize)
+                        .ok_or_else(|| format!("the field {field:?} has a bad length"))?,
+                )
+            }
+            None => (kind, 1),
+        };
+        fields.push(FieldDef { kind: kind.to_owned(), count, name: field_name.to_owned() });
+    }
+    Ok((name.to_owned(), fields))
+}
+
+/// The formats of a log, by name, with each one's size resolved on demand (and remembered, so
+/// that formats nested many times over cost each one walk).
+#[derive(Default)]
+struct Formats {
+    defs: HashMap<String, Vec<FieldDef>>,
+    sizes: std::cell::RefCell<HashMap<String, Option<usize>>>,
+}
+
+impl Formats {
+    fn define(&mut self, name: String, fields: Vec<FieldDef>) {
+        self.defs.insert(name, fields);
+        self.sizes.borrow_mut().clear();
+    }
+
+    /// The bytes a value of format `name` takes; `None` for an unknown, recursive or too deep
+    /// one (a damaged or hostile file: no ULog data message exceeds 65,535 bytes).
+    fn size(&self, name: &str, depth: usize) -> Option<usize> {
+        if depth > MAX_NESTING {
+            return None;
+        }
+        if let Some(&known) = self.sizes.borrow().get(name) {
+            return known;
+        }
+        let size = self.walk(name, depth);
+        // A size found below the top of a nesting may have been cut short by the depth bound.
+        if depth == 0 || size.is_some() {
+            self.sizes.borrow_mut().insert(name.to_owned(), size);
+        }
+        size
+    }
+
+    fn walk(&self, name: &str, depth: usize) -> Option<usize> {
+        let mut total = 0usize;
+        for f in self.defs.get(name)? {
+            let one = base_size(&f.kind).or_else(|| self.size(&f.kind, depth + 1))?;
+            total = total.checked_add(one.checked_mul(f.count)?)?;
+            if total > u16::MAX as usize {
+                return None;
+            }
+        }
+        Some(total)
+    }
+
+    /// The offset of the top-level field `field` of format `name`, if its type is `kind` and it
+    /// holds at least `count` values.
+    fn offset(&self, name: &str, field: &str, kind: &str, count: usize) -> Option<usize> {
+        let mut at = 0usize;
+        for f in self.defs.get(name)? {
+            if f.name == field {
+                return (f.kind == kind && f.count >= count).then_some(at);
+            }
+            at += base_size(&f.kind).or_else(|| self.size(&f.kind, 1))? * f.count;
+        }
+        None
+    }
+
+    /// Where one subscription's magnetometer fields lie in its data messages.
+    fn layout(&self, format: &str) -> Option<Layout> {
+        let source = SOURCES.iter().position(|(topic, ..)| *topic == format)?;
+        let size = self.size(format, 0)?;
+        let xyz = match SOURCES[source].1 {
+            Components::Named(n) => [
+                self.offset(format, n[0], "float", 1)?,
+                self.offset(format, n[1], "float", 1)?,
+                self.offset(format, n[2], "float", 1)?,
+            ],
+            Components::Array(a) => {
+                let at = self.offset(format, a, "float", 3)?;
+                [at, at + 4, at + 8]
+            }
+        };
+        let timestamp = self.offset(format, "timestamp", "uint64_t", 1)?;
+        let device_id = self.offset(format, "device_id", "uint32_t", 1);
+        let need = [timestamp + 8, xyz[0] + 4, xyz[1] + 4, xyz[2] + 4, device_id.map_or(0, |o| o + 4)];
+        Some(Layout { source, size, need: need.into_iter().max().unwrap_or(0), timestamp, xyz, device_id })
+    }
+}
+
+/// Where one subscription's magnetometer fields lie in its messages (byte offsets after the
+/// message id), the size its format gives a message, and the bytes the fields read need.
 #[derive(Clone, Copy)]
 struct Layout {
     source: usize,
+    size: usize,
+    need: usize,
     timestamp: usize,
     xyz: [usize; 3],
     device_id: Option<usize>,
@@ -53,37 +194,75 @@ struct Instance {
 /// Everything the reader keeps from a ULog file.
 #[derive(Default)]
 struct Collected {
-    layouts: HashMap<u16, Option<Layout>>,
+    formats: Formats,
+    /// Message id → (its layout, or none when it is not a magnetometer, and its multi_id).
+    subscriptions: HashMap<u16, (Option<Layout>, u8)>,
     instances: HashMap<(usize, u8), Instance>,
     parameters: HashMap<String, f64>,
 }
 
 impl Collected {
-    fn layout(message: &DataMessage) -> Option<Layout> {
-        let format = message.flattened_format;
-        let source = SOURCES.iter().position(|(topic, ..)| *topic == format.message_name())?;
-        let offset = |name: &str, kind| format.get_field_offset(name, kind).ok().map(usize::from);
-        let (_, fields, _) = SOURCES[source];
-        let xyz = [
-            offset(fields[0], FlattenedFieldType::Float)?,
-            offset(fields[1], FlattenedFieldType::Float)?,
-            offset(fields[2], FlattenedFieldType::Float)?,
-        ];
-        Some(Layout {
-            source,
-            timestamp: offset("timestamp", FlattenedFieldType::UInt64)?,
-            xyz,
-            device_id: offset("device_id", FlattenedFieldType::UInt32),
-        })
+    /// Takes in one message of type `kind` and payload `p`, or says why it is corrupt.
+    fn message(&mut self, kind: u8, p: &[u8]) -> std::result::Result<(), String> {
+        let short = |need: usize| match p.len() < need {
+            true => Err(format!("a {:?} message of {} bytes, shorter than its {need}", kind as char, p.len())),
+            false => Ok(()),
+        };
+        match kind {
+            b'F' => {
+                let text = std::str::from_utf8(p).map_err(|_| "a format that is not text".to_string())?;
+                let (name, fields) = parse_format(text)?;
+                self.formats.define(name, fields);
+            }
+            b'A' => {
+                short(3)?;
+                let name = std::str::from_utf8(&p[3..]).map_err(|_| "a subscription whose name is not text")?;
+                let id = u16::from_le_bytes([p[1], p[2]]);
+                self.subscriptions.insert(id, (self.formats.layout(name), p[0]));
+            }
+            b'P' => {
+                short(1)?;
+                let key_end = 1 + p[0] as usize;
+                short(key_end + 4)?;
+                let key = String::from_utf8_lossy(&p[1..key_end]);
+                let value: [u8; 4] = p[key_end..key_end + 4].try_into().expect("4 bytes");
+                let value = match key.split_once(' ') {
+                    Some(("float", _)) => f32::from_le_bytes(value) as f64,
+                    Some(("int32_t", _)) => i32::from_le_bytes(value) as f64,
+                    _ => return Ok(()),
+                };
+                let name = key.split_once(' ').map_or("", |(_, n)| n);
+                // The last value logged is the one in force (a parameter changed in flight is logged again).
+                if (name.starts_with("CAL_MAG") || name == "SENS_BOARD_ROT") && value.is_finite() {
+                    self.parameters.insert(name.to_owned(), value);
+                }
+            }
+            b'D' => {
+                short(2)?;
+                let id = u16::from_le_bytes([p[0], p[1]]);
+                let Some(&(Some(layout), multi_id)) = self.subscriptions.get(&id) else { return Ok(()) };
+                let data = &p[2..];
+                // PX4 leaves a format's trailing padding out of the messages it logs.
+                if !(layout.need..=layout.size).contains(&data.len()) {
+                    return Err(format!(
+                        "a {} message of {} bytes where its format gives {} (at least {} for the fields read)",
+                        SOURCES[layout.source].0,
+                        data.len(),
+                        layout.size,
+                        layout.need
+                    ));
+                }
+                self.data(layout, multi_id, data);
+            }
+            _ => {}
+        }
+        Ok(())
     }
 
-    fn data(&mut self, message: &DataMessage) {
-        let layout = *self.layouts.entry(message.msg_id).or_insert_with(|| Self::layout(message));
-        let Some(layout) = layout else { return };
-        // The parser checked the message's size against its format, and the offsets lie in it.
-        let data = message.data;
+    /// One sample; `data` is as long as the layout's format, which holds every offset.
+    fn data(&mut self, layout: Layout, multi_id: u8, data: &[u8]) {
         let f32_at = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")) as f64;
-        let instance = self.instances.entry((layout.source, message.multi_id.value())).or_default();
+        let instance = self.instances.entry((layout.source, multi_id)).or_default();
         instance.time_us.push(u64::from_le_bytes(data[layout.timestamp..layout.timestamp + 8].try_into().expect("8")));
         let reading = layout.xyz.map(f32_at);
         if instance.not_finite.is_none() && !reading.iter().all(|v| v.is_finite()) {
@@ -94,40 +273,37 @@ impl Collected {
             instance.device_id = Some(u32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")));
         }
     }
-
-    fn parameter(&mut self, message: &ParameterMessage) {
-        // The last value logged is the one in force (a parameter changed in flight is logged again).
-        let (name, value) = match message {
-            ParameterMessage::Float(name, v, _) => (name, *v as f64),
-            ParameterMessage::Int32(name, v, _) => (name, *v as f64),
-        };
-        if name.starts_with("CAL_MAG") || name.starts_with("SENS_BOARD_ROT") {
-            self.parameters.insert(name.to_string(), value);
-        }
-    }
 }
 
+/// The ULog file header: the magic, a version byte, a u64 start time.
+const HEADER_BYTES: usize = 16;
+
 /// Reads every magnetometer instance of the ULog `bytes` (called `name` in messages), in the
-/// order of their `multi_id`. A file cut inside a message is refused, or with `salvage` read to
-/// its last whole message and said so.
+/// order of their `multi_id`. A file cut inside a message, or a message that contradicts its
+/// format, is refused, or with `salvage` read to the message before it and said so.
 pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    if bytes.len() < HEADER_BYTES || !bytes.starts_with(MAGIC) {
+        return Err(Error::format(name, message!["not a ULog file: expected its 16-byte header"]));
+    }
     let mut collected = Collected::default();
-    let (ended, cut) = {
-        let collected = std::cell::RefCell::new(&mut collected);
-        let mut on_data = |m: &DataMessage| collected.borrow_mut().data(m);
-        let mut on_parameter = |m: &ParameterMessage| collected.borrow_mut().parameter(m);
-        let mut parser = LogParser::default();
-        parser.set_data_message_callback(&mut on_data);
-        parser.set_parameter_message_callback(&mut on_parameter);
-        let ended = parser.consume_bytes(bytes);
-        let cut = parser.has_leftover();
-        (ended.map_err(|e| format!("{e:?}")), cut)
-    };
-    let damage = match ended {
-        Err(e) => Some(format!("a message is corrupt ({})", e.trim_matches('"'))),
-        Ok(()) if cut => Some("the file ends inside a message".to_string()),
-        Ok(()) => None,
-    };
+    let mut at = HEADER_BYTES;
+    let mut damage = None;
+    while at < bytes.len() {
+        let Some(head) = bytes.get(at..at + 3) else {
+            damage = Some(format!("the file ends inside a message header at byte {at}"));
+            break;
+        };
+        let size = u16::from_le_bytes([head[0], head[1]]) as usize;
+        let Some(payload) = bytes.get(at + 3..at + 3 + size) else {
+            damage = Some(format!("the file ends inside a message at byte {at} (it declares {size} bytes)"));
+            break;
+        };
+        if let Err(e) = collected.message(head[2], payload) {
+            damage = Some(format!("the message at byte {at} is corrupt: {e}"));
+            break;
+        }
+        at += 3 + size;
+    }
     let mut salvaged = None;
     if let Some(what) = damage {
         if !selection.salvage {
@@ -139,7 +315,7 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
                 ],
             ));
         }
-        salvaged = Some(format!("salvaged: {what}; the messages after it are dropped"));
+        salvaged = Some(format!("salvaged: {what}; it and the messages after it are dropped"));
     }
     instances(collected, name, salvaged)
 }
@@ -186,7 +362,7 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
             ),
             declared_rate: None,
             units: Some("G".to_string()),
-            columns: fields.map(|f| format!("{topic}.{f}")),
+            columns: fields.names().map(|f| format!("{topic}.{f}")),
             topic: Some(format!("{topic} {multi_id}")),
             frame_id: None,
             salvaged: salvaged.clone(),
