@@ -38,8 +38,10 @@ impl ApplyArgs {
 }
 
 pub fn run(args: &ApplyArgs) -> Result<()> {
-    let (cal, doc) = crate::read_calibration(&args.calibration)?;
+    let all = crate::read_calibrations(&args.calibration)?;
     let log = args.select.read(&args.log, args.quiet)?;
+    // A file of several calibrations gives this magnetometer's own.
+    let (cal, doc) = magcal_io::calibration::of_instance(&args.calibration.display().to_string(), all, log.instance)?;
     let cal = crate::in_log_units(&cal, &doc, &args.calibration, &args.log, &log, args.quiet)?;
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     // Every value written must be finite: the vector and its magnitude (1e300 squared is not).

@@ -33,6 +33,10 @@ pub struct ExportArgs {
     /// PX4: the MAVLink component id in the QGroundControl file. Default 1.
     #[arg(long)]
     component_id: Option<u8>,
+    /// A file of several calibrations (a vehicle log's magnetometers): the one to export, by
+    /// its instance (default: every one, for --as ardupilot, px4 and json).
+    #[arg(long)]
+    instance: Option<u32>,
 }
 
 /// What a firmware export needs beyond the calibration.
@@ -97,7 +101,40 @@ impl ExportArgs {
 }
 
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let (cal, doc) = crate::read_calibration(&args.calibration)?;
+    let name = args.calibration.display().to_string();
+    let mut all = crate::read_calibrations(&args.calibration)?;
+    if args.instance.is_some() || all.len() == 1 {
+        all = vec![magcal_io::calibration::of_instance(&name, all, args.instance)?];
+    } else if !matches!(args.form, Form::Ardupilot | Form::Px4 | Form::Json) {
+        let form = args.form.to_possible_value().map_or(String::new(), |v| v.get_name().to_owned());
+        bail!("{name}: holds {} calibrations; --as {form} takes one: choose it with --instance", all.len());
+    }
+    if all.len() > 1 && args.device_id.is_some() {
+        bail!(
+            "{name}: --device-id names one compass, and the file holds {} calibrations: choose one with --instance",
+            all.len()
+        );
+    }
+    let text = match args.form {
+        Form::Json if all.len() > 1 => {
+            let docs = all.iter().map(|(_, d)| d.to_value()).collect::<Result<Vec<_>, _>>()?;
+            magcal_core::document::to_json(&serde_json::Value::Array(docs))
+        }
+        _ => all.iter().map(|(cal, doc)| one(args, cal, doc, &name)).collect::<Result<Vec<_>>>()?.join("\n"),
+    };
+    for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
+    }
+    match crate::output_file(&args.output) {
+        Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
+        None => Ok(std::io::stdout().write_all(text.as_bytes())?),
+    }
+}
+
+/// One calibration in the form asked for, in the firmware's parameter slot of its instance
+/// (ArduPilot's COMPASS_OFS2_*, PX4's CAL_MAG1_* for instance 1), with its device id unless
+/// `--device-id` gives one.
+fn one(args: &ExportArgs, cal: &Calibration, doc: &CalibrationDocument, name: &str) -> Result<String> {
     // A firmware option given for a form that has no use for it is an error, not ignored.
     let firmware = matches!(args.form, Form::Ardupilot | Form::Px4);
     if args.device_id.is_some() && !firmware {
@@ -107,18 +144,32 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         bail!("--system-id and --component-id apply to --as px4 only (the QGroundControl file)");
     }
     let target = Target {
-        device_id: args.device_id,
+        device_id: args.device_id.or(doc.device_id),
         system_id: args.system_id.unwrap_or(1),
         component_id: args.component_id.unwrap_or(1),
     };
-    let text = render(&cal, &doc, args.form, &args.calibration.display().to_string(), target)?;
-    for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
-        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
+    let text = render(cal, doc, args.form, name, target)?;
+    Ok(match doc.instance.unwrap_or(0) {
+        0 => text,
+        i => in_slot(&text, i),
+    })
+}
+
+/// A firmware export of slot 0 moved to slot `i`: ArduPilot numbers its second compass's
+/// parameters COMPASS_OFS2_X, COMPASS_DEV_ID2, …, PX4 CAL_MAG1_*.
+fn in_slot(text: &str, i: u32) -> String {
+    let s = i + 1;
+    let mut out = text.replace("CAL_MAG0_", &format!("CAL_MAG{i}_"));
+    for (from, to) in [
+        ("COMPASS_OFS_", format!("COMPASS_OFS{s}_")),
+        ("COMPASS_DIA_", format!("COMPASS_DIA{s}_")),
+        ("COMPASS_ODI_", format!("COMPASS_ODI{s}_")),
+        ("COMPASS_SCALE ", format!("COMPASS_SCALE{s} ")),
+        ("COMPASS_DEV_ID ", format!("COMPASS_DEV_ID{s} ")),
+    ] {
+        out = out.replace(from, &to);
     }
-    match crate::output_file(&args.output) {
-        Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
-        None => Ok(std::io::stdout().write_all(text.as_bytes())?),
-    }
+    out
 }
 
 fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str, target: Target) -> Result<String> {

@@ -416,10 +416,11 @@ impl FitArgs {
 }
 
 /// Reads and checks a calibration JSON file (the log library's reader, for apply, export and
-/// report), registered as an input that no output may replace.
-fn read_calibration(path: &std::path::Path) -> Result<(Calibration, CalibrationDocument)> {
+/// report), registered as an input that no output may replace: every calibration it holds (an
+/// array holds one per magnetometer of a vehicle log).
+fn read_calibrations(path: &std::path::Path) -> Result<Vec<(Calibration, CalibrationDocument)>> {
     output::register_input(path);
-    Ok(magcal_io::calibration::read(path)?)
+    Ok(magcal_io::calibration::read_all(path)?)
 }
 
 /// A calibration read from `cal_path` for the log read from `log_path`, in the log's units

@@ -69,7 +69,8 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).
     let (cal, source, refusal) = match &args.calibration {
         Some(p) => {
-            let (cal, doc) = crate::read_calibration(p)?;
+            let all = crate::read_calibrations(p)?;
+            let (cal, doc) = magcal_io::calibration::of_instance(&p.display().to_string(), all, log.instance)?;
             let mut cal = crate::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
             let mut q = cal.assess(log.samples.iter().copied(), None);
             q.uncertainty = cal

@@ -7,14 +7,70 @@ use std::path::Path;
 use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
+use crate::message;
 
 /// The most a calibration file may hold: 16 MiB (one is a few kilobytes; a device or a wrong
 /// file given in its place would otherwise be read without end).
 pub const MAX_CALIBRATION_BYTES: u64 = 16 << 20;
 
-/// Reads and checks a calibration JSON file: the model, and the document it came from.
+/// Reads and checks a calibration JSON file of one calibration: the model, and the document it
+/// came from. A file of several (a vehicle log's magnetometers) is refused naming
+/// [`Setting::Instance`]; [`read_all`] takes it.
 pub fn read(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
+    let name = path.display().to_string();
+    let mut all = read_all(path)?;
+    if all.len() > 1 {
+        let held: Vec<String> = all.iter().map(|(_, d)| describe(d)).collect();
+        return Err(Error::format(
+            &name,
+            message![
+                format!("holds {} calibrations ({}); choose one with ", all.len(), held.join(", ")),
+                Setting::Instance
+            ],
+        ));
+    }
+    Ok(all.remove(0))
+}
+
+/// The calibration of `instance` in `all` (as [`read_all`] gives them for the file `name`): the
+/// one whose `instance` it is, or the only one of a file of one.
+pub fn of_instance(
+    name: &str,
+    mut all: Vec<(Calibration, CalibrationDocument)>,
+    instance: Option<u32>,
+) -> Result<(Calibration, CalibrationDocument)> {
+    if all.len() == 1 && (instance.is_none() || all[0].1.instance.is_none()) {
+        return Ok(all.remove(0));
+    }
+    let held: Vec<String> = all.iter().map(|(_, d)| describe(d)).collect();
+    let Some(wanted) = instance else {
+        return Err(Error::format(
+            name,
+            message![
+                format!("holds {} calibrations ({}); choose one with ", all.len(), held.join(", ")),
+                Setting::Instance
+            ],
+        ));
+    };
+    let at = all.iter().position(|(_, d)| d.instance == Some(wanted)).ok_or_else(|| {
+        Error::format(name, message![format!("holds no calibration of instance {wanted}, only {}", held.join(", "))])
+    })?;
+    Ok(all.swap_remove(at))
+}
+
+/// A calibration's magnetometer in a few words: "instance 1 (device 396321)".
+fn describe(doc: &CalibrationDocument) -> String {
+    let what = doc.instance.map_or("one magnetometer".to_string(), |i| format!("instance {i}"));
+    match doc.device_id {
+        Some(id) => format!("{what} (device {id})"),
+        None => what,
+    }
+}
+
+/// Reads and checks a calibration JSON file: one document, or an array of them (one per
+/// magnetometer of a vehicle log), each with its model.
+pub fn read_all(path: &Path) -> Result<Vec<(Calibration, CalibrationDocument)>> {
     let name = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?;
     let mut bytes = Vec::new();
@@ -35,10 +91,25 @@ pub fn read(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
         )
     })?;
     // A byte-order mark (an editor on Windows may write one) is not JSON, and says nothing.
-    let doc = CalibrationDocument::from_json(text.strip_prefix('\u{feff}').unwrap_or(&text))
-        .map_err(|e| Error::format(&name, format!("not a magcal calibration JSON ({e})")))?;
-    let cal = doc.calibration().map_err(|e| Error::format(&name, format!("unusable calibration: {e}")))?;
-    Ok((cal, doc))
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let not = |e: serde_json::Error| Error::format(&name, format!("not a magcal calibration JSON ({e})"));
+    let docs = match text.trim_start().starts_with('[') {
+        true => serde_json::from_str::<Vec<CalibrationDocument>>(text).map_err(not)?,
+        false => vec![CalibrationDocument::from_json(text).map_err(not)?],
+    };
+    if docs.is_empty() {
+        return Err(Error::format(&name, "an empty array: expected one calibration or an array of them"));
+    }
+    let many = docs.len() > 1;
+    docs.into_iter()
+        .enumerate()
+        .map(|(i, doc)| {
+            let which = if many { format!(" (calibration {i} of the array)") } else { String::new() };
+            let cal =
+                doc.calibration().map_err(|e| Error::format(&name, format!("unusable calibration{which}: {e}")))?;
+            Ok((cal, doc))
+        })
+        .collect()
 }
 
 /// The calibration `cal`, in `cal_units`, for a log in `log_units`: the same when the units are

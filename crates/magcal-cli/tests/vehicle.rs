@@ -1,0 +1,96 @@
+//! Vehicle logs: a PX4 ULog or an ArduPilot DataFlash log calibrates every magnetometer, each
+//! with its device id, into an array that apply and export take; a cut log is one line.
+
+mod common;
+
+use common::{assert_one_line_error, repo, run, scratch};
+
+fn json(out: &std::process::Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn fixture(path: &str) -> String {
+    repo().join(path).to_str().unwrap().to_owned()
+}
+
+/// The written DataFlash logs (tests/data/dataflash/make_fixtures.py): ArduPilot's calibration
+/// undone, the fit finds each compass's own hard iron within four of its predicted standard
+/// deviations, and each calibration carries its COMPASS_DEV_ID.
+#[test]
+fn a_dataflash_log_calibrates_every_compass_to_its_raw_hard_iron() {
+    let hard = [[150.0, -60.0, 90.0], [-20.0, 40.0, -10.0]];
+    for name in ["separate", "instance"] {
+        let doc = json(&run(&["calibrate", &fixture(&format!("tests/data/dataflash/{name}.bin")), "-q"]));
+        let docs = doc.as_array().unwrap_or_else(|| panic!("{name}: expected an array: {doc}"));
+        assert_eq!(docs.len(), 2);
+        for (i, d) in docs.iter().enumerate() {
+            assert_eq!(d["instance"], i);
+            assert_eq!(d["device_id"], [97539, 131594][i]);
+            assert_eq!(d["units"], "mG");
+            for k in 0..3 {
+                let (b, sigma) = (d["offset"][k].as_f64().unwrap(), d["uncertainty"]["offset"][k].as_f64().unwrap());
+                assert!((b - hard[i][k]).abs() <= 4.0 * sigma, "{name} compass {i} axis {k}: {b} ± {sigma}");
+            }
+            assert!(d["warnings"].as_array().unwrap().is_empty(), "{d}");
+        }
+    }
+}
+
+/// One magnetometer by `--instance`; the array goes to apply (each log instance takes its own
+/// calibration) and to the firmware exports, each compass in its own parameter slot.
+#[test]
+fn the_array_of_calibrations_serves_apply_and_export() {
+    let log = fixture("tests/data/dataflash/instance.bin");
+    let one = json(&run(&["calibrate", &log, "-q", "--instance", "1"]));
+    assert_eq!((one["instance"].as_u64(), one["device_id"].as_u64()), (Some(1), Some(131594)));
+    let all = scratch("vehicle-all.json");
+    let all = all.to_str().unwrap();
+    assert!(run(&["calibrate", &log, "-q", "-o", all]).status.success());
+
+    let px4 = run(&["export", all, "--as", "px4"]);
+    let text = String::from_utf8_lossy(&px4.stdout);
+    assert!(text.contains("CAL_MAG0_ID\t97539") && text.contains("CAL_MAG1_ID\t131594"), "{text}");
+    let ardupilot = run(&["export", all, "--as", "ardupilot", "--instance", "1"]);
+    let text = String::from_utf8_lossy(&ardupilot.stdout);
+    assert!(text.contains("COMPASS_DEV_ID2 131594") && text.contains("COMPASS_OFS2_X"), "{text}");
+    assert!(!text.contains("COMPASS_OFS_X"), "{text}");
+    assert_one_line_error(&run(&["export", all, "--as", "rust"]), "--as rust takes one: choose it with --instance");
+
+    assert_one_line_error(&run(&["apply", all, &log, "-q", "-o", "unwritten.csv"]), "choose one with --instance");
+    let out = scratch("vehicle-applied.csv");
+    let applied = run(&["apply", all, &log, "--instance", "1", "-o", out.to_str().unwrap(), "-q"]);
+    assert!(applied.status.success(), "{}", String::from_utf8_lossy(&applied.stderr));
+    // Calibrated with compass 1's own calibration, |h_c| is its B.
+    let text = std::fs::read_to_string(&out).unwrap();
+    let magnitudes: Vec<f64> = text.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect();
+    let mean = magnitudes.iter().sum::<f64>() / magnitudes.len() as f64;
+    assert!((mean - one["field"].as_f64().unwrap()).abs() < 0.1, "{mean} against {}", one["field"]);
+}
+
+/// A vehicle log cut inside a message is one line naming --salvage, and reads with it; a ULog of
+/// several magnetometers read where one is needed names them.
+#[test]
+fn cut_vehicle_logs_are_one_line_and_salvaged() {
+    for (name, cut) in
+        [("tests/data/dataflash/separate.bin", 20_001), ("tests/data/ulog/pyulog__sample_log_small.ulg", 500_001)]
+    {
+        let bytes = std::fs::read(repo().join(name)).unwrap();
+        let path = scratch(&format!("cut-{}", name.rsplit('/').next().unwrap()));
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let p = path.to_str().unwrap();
+        assert_one_line_error(&run(&["calibrate", p, "-q", "--instance", "1", "--force"]), "--salvage");
+        let salvaged = run(&["calibrate", p, "--instance", "1", "--force", "--salvage"]);
+        let err = String::from_utf8_lossy(&salvaged.stderr);
+        assert!(err.contains("salvaged: the file ends inside"), "{name}: {err}");
+    }
+    let ulog = fixture("tests/data/ulog/pyulog__sample_log_small.ulg");
+    assert_one_line_error(
+        &run(&["report", &ulog, "-o", "unwritten.html"]),
+        "the log holds 2 magnetometers (sensor_mag 0 (device 589858), sensor_mag 1 (device 592905)); choose one with --instance",
+    );
+    assert_one_line_error(
+        &run(&["calibrate", &ulog, "-q", "--instance", "5"]),
+        "--instance 5: the log holds sensor_mag 0",
+    );
+}
