@@ -37,6 +37,7 @@ __all__ = [
     "metrics",
     "moving_average",
     "read_log",
+    "read_logs",
     "simulate",
     "__version__",
 ]
@@ -190,8 +191,9 @@ class Log(NamedTuple):
     three column or message-field names, the MCAP topic, what `salvage=True` dropped (None:
     nothing), a sample rate the file declares (Hz), and what the reader assumed that the file
     does not say (None: nothing), e.g. the unit of a time column or the undoing of an autopilot's
-    calibration; `read_log` also warns it. A vehicle log (PX4 ULog) also gives the sensor's
-    `device_id` and which magnetometer it is (`instance`, PX4's multi_id)."""
+    calibration; `read_log` also warns it. A vehicle log (PX4 ULog, ArduPilot DataFlash) also
+    gives the sensor's `device_id` and which magnetometer it is (`instance`: PX4's multi_id,
+    ArduPilot's compass number)."""
 
     samples: np.ndarray
     time: Optional[np.ndarray]
@@ -219,8 +221,9 @@ def read_log(
     channels) or delimited text with header detection. ``columns="mx,my,mz"`` (names or 0-based
     numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
     options; ``salvage=True`` uses the complete records or lines of a file cut short (a crashed
-    recording) and says in ``Log.salvaged`` what was dropped. A PX4 ULog with several
-    magnetometers needs ``instance`` (its multi_id) to choose one.
+    recording) and says in ``Log.salvaged`` what was dropped. A vehicle log (PX4 ULog, ArduPilot
+    DataFlash) with several magnetometers needs ``instance`` (PX4's multi_id, ArduPilot's compass
+    number) to choose one; `read_logs` reads them all.
 
     Raises `FileNotFoundError`, `PermissionError` or another `OSError` for a file that cannot
     be read, `ValueError` for a keyword's bad value, and `LogError` (a `CalibrationError`) for a
@@ -228,11 +231,32 @@ def read_log(
     expected, naming these keyword arguments. What the file does not say and the reader
     assumed (a time column's unit, a last line without its end, a channel that does not say
     what it carries) is warned (`UserWarning`) and kept in ``Log.assumed``."""
-    s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst = _magcal._read_log(
-        os.fspath(path), columns, topic, json_pointers, units, salvage, instance)
-    if assumed is not None:
-        warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=2)
-    return Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst)
+    parts = _magcal._read_log(os.fspath(path), columns, topic, json_pointers, units, salvage, instance, False)
+    return _logs(path, parts)[0]
+
+
+def read_logs(
+    path: Union[str, "os.PathLike[str]"],
+    *,
+    columns: Optional[str] = None,
+    topic: Optional[str] = None,
+    json_pointers: Optional[str] = None,
+    units: Optional[str] = None,
+    salvage: bool = False,
+) -> List[Log]:
+    """Every magnetometer of a log, read as `read_log` reads one: a vehicle log's instances in
+    order (PX4 ULog, ArduPilot DataFlash), the one of any other log. Raises as `read_log`."""
+    parts = _magcal._read_log(os.fspath(path), columns, topic, json_pointers, units, salvage, None, True)
+    return _logs(path, parts)
+
+
+def _logs(path: Union[str, "os.PathLike[str]"], parts: List[Any]) -> List[Log]:
+    logs = []
+    for s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst in parts:
+        if assumed is not None:
+            warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=3)
+        logs.append(Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst))
+    return logs
 
 
 class Simulation(NamedTuple):

@@ -149,7 +149,8 @@ def _read_log(
     units: Optional[str] = None,
     salvage: bool = False,
     instance: Optional[int] = None,
-) -> Tuple[
+    all: bool = False,
+) -> List[Tuple[
     npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
     Optional[str], Optional[float], Optional[str], Optional[int], Optional[int],
-]: ...
+]]: ...

@@ -172,3 +172,15 @@ def test_a_written_dataflash_log_reads_as_pymavlink_reads_it(tmp_path):
         assert log.device_id == 97539
         for part in ("scale", "diagonal and off-diagonal terms", "motor compensation"):
             assert part in log.assumed
+
+
+def test_read_logs_gives_every_magnetometer_in_order(root):
+    path = root / "tests/data/dataflash/instance.bin"
+    with pytest.warns(UserWarning, match="ArduPilot's calibration"):
+        logs = magcal.read_logs(path)
+    assert [(log.instance, log.device_id) for log in logs] == [(0, 97539), (1, 131594)]
+    for log in logs:
+        one = magcal.read_log(path, instance=log.instance)
+        assert np.array_equal(one.samples, log.samples) and np.array_equal(one.time, log.time)
+    (single,) = magcal.read_logs(root / "data/sample.csv")
+    assert single.instance is None and single.device_id is None

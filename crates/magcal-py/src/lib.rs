@@ -740,9 +740,10 @@ type LogParts<'py> = (
     Option<u32>,
 );
 
-/// A magnetometer log read from a file by the log library's readers (see `magcal.read_log`).
+/// Magnetometer logs read from a file by the log library's readers (see `magcal.read_log`): the
+/// one the file holds, or with `all` every magnetometer of a vehicle log.
 #[pyfunction]
-#[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false, instance=None))]
+#[pyo3(signature = (path, columns=None, topic=None, json_pointers=None, units=None, salvage=false, instance=None, all=false))]
 // Python's keyword arguments, one for each of the reader's selection fields.
 #[allow(clippy::too_many_arguments)]
 fn _read_log<'py>(
@@ -754,24 +755,25 @@ fn _read_log<'py>(
     units: Option<String>,
     salvage: bool,
     instance: Option<u32>,
-) -> PyResult<LogParts<'py>> {
+    all: bool,
+) -> PyResult<Vec<LogParts<'py>>> {
     let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance };
-    let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
+    let logs = py
+        .detach(|| match all {
+            true => magcal_io::log::read_all(&path, &selection),
+            false => magcal_io::log::read(&path, &selection).map(|l| vec![l]),
+        })
+        .map_err(log_err)?;
+    Ok(logs.into_iter().map(|log| log_parts(py, log)).collect())
+}
+
+/// One log as `_read_log` returns it.
+fn log_parts(py: Python<'_>, log: magcal_io::log::Log) -> LogParts<'_> {
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
-    Ok((
-        samples,
-        time,
-        log.units,
-        log.columns,
-        log.topic,
-        log.salvaged,
-        log.declared_rate,
-        log.assumed,
-        log.device_id,
-        log.instance,
-    ))
+    let (units, columns, topic, salvaged, rate) = (log.units, log.columns, log.topic, log.salvaged, log.declared_rate);
+    (samples, time, units, columns, topic, salvaged, rate, log.assumed, log.device_id, log.instance)
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).
