@@ -90,6 +90,7 @@ impl Format {
 }
 
 /// Where a compass message's fields lie (byte offsets), and which compass it is.
+#[derive(Clone, Copy)]
 struct MagLayout {
     /// MAG2 is compass 1, MAG3 compass 2; `None` for MAG, whose `I` field says (or 0).
     fixed: Option<u8>,
@@ -121,7 +122,61 @@ impl MagLayout {
     }
 }
 
-/// One compass's readings, raw again.
+/// What the reader does with a message type.
+enum Role {
+    /// PARM: where its name and value lie.
+    Parameter {
+        name: usize,
+        value: usize,
+    },
+    /// MAG, MAG2, MAG3.
+    Compass(MagLayout),
+    Other,
+}
+
+/// A message type as the reader keeps it: its length and role.
+struct Kind {
+    name: String,
+    length: usize,
+    role: Role,
+}
+
+/// ArduPilot's calibration of one compass as the parameters give it, undone: the inverse of
+/// s A, the parameter offsets (unrounded), and what of it is not the identity.
+#[derive(Clone, Copy)]
+struct Undo {
+    inverse: [[f64; 3]; 3],
+    offsets: [Option<f64>; 3],
+    scaled: bool,
+    matrix: bool,
+}
+
+impl Undo {
+    /// Compass `i`'s, from the parameters `p`, or why it cannot be undone.
+    fn of(p: &HashMap<String, f64>, i: u8) -> std::result::Result<Undo, String> {
+        let s = suffix(i);
+        let get = |key: String| p.get(&format!("COMPASS_{key}")).copied();
+        let diagonal = ["X", "Y", "Z"].map(|a| get(format!("DIA{s}_{a}")).unwrap_or(0.0));
+        let off = ["X", "Y", "Z"].map(|a| get(format!("ODI{s}_{a}")).unwrap_or(0.0));
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let a = match diagonal != [0.0; 3] {
+            true => [[diagonal[0], off[0], off[1]], [off[0], diagonal[1], off[2]], [off[1], off[2], diagonal[2]]],
+            false => identity,
+        };
+        let scale = get(format!("SCALE{s}")).filter(|v| (1.0 / 1.5..=1.5).contains(v)).unwrap_or(1.0);
+        let sa = a.map(|row| row.map(|v| v * scale));
+        let inverse =
+            super::ulog::invert(&sa).ok_or_else(|| format!("COMPASS_DIA{s}/ODI{s}/SCALE{s} give a singular {sa:?}"))?;
+        Ok(Undo {
+            inverse,
+            offsets: ["X", "Y", "Z"].map(|a| get(format!("OFS{s}_{a}"))),
+            scaled: scale != 1.0,
+            matrix: a != identity,
+        })
+    }
+}
+
+/// One compass's readings, raw again, and its calibration as last undone.
 #[derive(Default)]
 struct Compass {
     time_us: Vec<u64>,
@@ -129,6 +184,17 @@ struct Compass {
     scaled: bool,
     matrix: bool,
     motor: bool,
+    /// The undoing for the parameters of generation `.0`.
+    undo: Option<(u64, Undo)>,
+}
+
+/// The reader's state over one file.
+struct Reader {
+    kinds: Vec<Option<Kind>>,
+    parameters: HashMap<String, f64>,
+    /// Bumped whenever a COMPASS_ parameter changes, so a compass undoes anew.
+    generation: u64,
+    compasses: Vec<Option<Compass>>,
 }
 
 /// Reads every compass of the DataFlash `bytes` (called `name` in messages), in instance order.
@@ -136,17 +202,19 @@ struct Compass {
 /// bytes between messages that are not one (a log written over, a card's damage) are skipped,
 /// and said, as ArduPilot's own tools do.
 pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
-    let mut formats: HashMap<u8, Format> = HashMap::new();
-    let mut layouts: HashMap<u8, Option<MagLayout>> = HashMap::new();
-    let mut parameters: HashMap<String, f64> = HashMap::new();
-    let mut compasses: HashMap<u8, Compass> = HashMap::new();
+    let mut r = Reader {
+        kinds: (0..256).map(|_| None).collect(),
+        parameters: HashMap::new(),
+        generation: 0,
+        compasses: (0..256).map(|_| None).collect(),
+    };
     let (mut at, mut skipped, mut first_skipped, mut cut) = (0usize, 0usize, None, None);
     let bad = |m: String| Error::format(name, message![m]);
     while at + 3 <= bytes.len() {
         let kind = bytes[at + 2];
-        let length = match (bytes[at..at + 2] == HEAD, kind, formats.get(&kind)) {
+        let length = match (bytes[at..at + 2] == HEAD, kind, &r.kinds[kind as usize]) {
             (true, FMT_TYPE, _) => FMT_LENGTH,
-            (true, _, Some(f)) => f.length,
+            (true, _, Some(k)) => k.length,
             _ => {
                 // Not a message here: on to the next head.
                 first_skipped.get_or_insert(at);
@@ -162,13 +230,12 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
         };
         if kind == FMT_TYPE {
             let (declared, format) = Format::parse(m).map_err(|e| bad(format!("the FMT message at byte {at}: {e}")))?;
-            layouts.remove(&declared);
-            formats.insert(declared, format);
-        } else if formats[&kind].name == "PARM" {
-            parameter(&formats[&kind], m, &mut parameters);
-        } else if let Some(layout) = layouts.entry(kind).or_insert_with(|| MagLayout::of(&formats[&kind])).as_ref() {
-            compass_message(layout, m, &parameters, &mut compasses)
-                .map_err(|e| bad(format!("the {} message at byte {at}: {e}", formats[&kind].name)))?;
+            r.kinds[declared as usize] = Some(Kind::of(format));
+        } else {
+            r.message(kind, m).map_err(|e| {
+                let name = r.kinds[kind as usize].as_ref().map_or("", |k| k.name.as_str());
+                bad(format!("the {name} message at byte {at}: {e}"))
+            })?;
         }
         at += length;
     }
@@ -192,81 +259,96 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
     if let Some(first) = first_skipped {
         notes.push(format!("{skipped} bytes that are not DataFlash messages were skipped, the first at byte {first}"));
     }
-    logs(compasses, &parameters, name, notes)
+    let compasses = r.compasses.into_iter().enumerate().filter_map(|(i, c)| Some((i as u8, c?))).collect();
+    logs(compasses, &r.parameters, name, notes)
 }
 
-fn parameter(format: &Format, m: &[u8], parameters: &mut HashMap<String, f64>) {
-    let (Some(n), Some(v)) = (format.offset("Name", b"N"), format.offset("Value", b"f")) else { return };
-    let key = String::from_utf8_lossy(m[n..n + 16].split(|&c| c == 0).next().unwrap_or_default()).into_owned();
-    let value = f32::from_le_bytes(m[v..v + 4].try_into().expect("4 bytes")) as f64;
-    if key.starts_with("COMPASS_") && value.is_finite() {
-        parameters.insert(key, value);
+impl Kind {
+    fn of(format: Format) -> Kind {
+        let role = if format.name == "PARM" {
+            match (format.offset("Name", b"N"), format.offset("Value", b"f")) {
+                (Some(name), Some(value)) => Role::Parameter { name, value },
+                _ => Role::Other,
+            }
+        } else {
+            MagLayout::of(&format).map_or(Role::Other, Role::Compass)
+        };
+        Kind { name: format.name, length: format.length, role }
+    }
+}
+
+impl Reader {
+    /// Takes in one message `m` of a known type `kind`, or says why its reading cannot be had.
+    fn message(&mut self, kind: u8, m: &[u8]) -> std::result::Result<(), String> {
+        match &self.kinds[kind as usize].as_ref().expect("a known type").role {
+            Role::Parameter { name, value } => {
+                let key = String::from_utf8_lossy(m[*name..name + 16].split(|&c| c == 0).next().unwrap_or_default());
+                let v = f32::from_le_bytes(m[*value..value + 4].try_into().expect("4 bytes")) as f64;
+                if key.starts_with("COMPASS_") && v.is_finite() && self.parameters.get(key.as_ref()) != Some(&v) {
+                    self.parameters.insert(key.into_owned(), v);
+                    self.generation += 1;
+                }
+                Ok(())
+            }
+            Role::Compass(layout) => {
+                let layout = *layout;
+                self.compass(&layout, m)
+            }
+            Role::Other => Ok(()),
+        }
+    }
+
+    /// Adds the raw reading of one compass message `m`.
+    fn compass(&mut self, layout: &MagLayout, m: &[u8]) -> std::result::Result<(), String> {
+        let i16_at = |o: usize| i16::from_le_bytes([m[o], m[o + 1]]) as f64;
+        let i = layout.fixed.or(layout.instance.map(|o| m[o])).unwrap_or(0);
+        let generation = self.generation;
+        let compass = self.compasses[i as usize].get_or_insert_with(Compass::default);
+        let undo = match compass.undo {
+            Some((g, undo)) if g == generation => undo,
+            _ => {
+                let undo = Undo::of(&self.parameters, i)?;
+                compass.undo = Some((generation, undo));
+                undo
+            }
+        };
+        let c = layout.field.map(i16_at);
+        let motor = layout.motor.map_or([0.0; 3], |o| o.map(i16_at));
+        let logged = layout.offsets.map(i16_at);
+        // The logged offset is the parameter cut to an integer (rounded or truncated, by
+        // version), unless learning moved it since.
+        let offsets: [f64; 3] = core::array::from_fn(|k| match undo.offsets[k] {
+            Some(v) if (v - logged[k]).abs() < 1.0 => v,
+            _ => logged[k],
+        });
+        let d: [f64; 3] = core::array::from_fn(|k| c[k] - motor[k]);
+        let inv = &undo.inverse;
+        let raw: [f64; 3] =
+            core::array::from_fn(|k| inv[k][0] * d[0] + inv[k][1] * d[1] + inv[k][2] * d[2] - offsets[k]);
+        if !raw.iter().all(|v| v.is_finite()) {
+            return Err(format!("its calibration, undone, gives {raw:?}: expected finite readings"));
+        }
+        compass.scaled |= undo.scaled;
+        compass.matrix |= undo.matrix;
+        compass.motor |= motor != [0.0; 3];
+        compass.time_us.push(u64::from_le_bytes(m[layout.time_us..layout.time_us + 8].try_into().expect("8 bytes")));
+        compass.samples.push(raw);
+        Ok(())
     }
 }
 
 /// The parameter suffix of compass `i`: "", "2", "3", …
 fn suffix(i: u8) -> String {
-    if i == 0 { String::new() } else { (i + 1).to_string() }
+    if i == 0 { String::new() } else { (i as u16 + 1).to_string() }
 }
 
-/// Adds the raw reading of one compass message `m`, or says why it cannot be had.
-fn compass_message(
-    layout: &MagLayout,
-    m: &[u8],
-    p: &HashMap<String, f64>,
-    compasses: &mut HashMap<u8, Compass>,
-) -> std::result::Result<(), String> {
-    let i16_at = |o: usize| i16::from_le_bytes([m[o], m[o + 1]]) as f64;
-    let i = layout.fixed.or(layout.instance.map(|o| m[o])).unwrap_or(0);
-    let s = suffix(i);
-    let get = |key: &str| p.get(&format!("COMPASS_{key}")).copied();
-    let c = layout.field.map(i16_at);
-    let motor = layout.motor.map_or([0.0; 3], |o| o.map(i16_at));
-    let logged = layout.offsets.map(i16_at);
-    let offsets: [f64; 3] = core::array::from_fn(|k| {
-        let axis = ["X", "Y", "Z"][k];
-        // The logged offset is the parameter cut to an integer (rounded or truncated, by
-        // version), unless learning moved it since.
-        match get(&format!("OFS{s}_{axis}")) {
-            Some(v) if (v - logged[k]).abs() < 1.0 => v,
-            _ => logged[k],
-        }
-    });
-    let diagonal = ["X", "Y", "Z"].map(|a| get(&format!("DIA{s}_{a}")).unwrap_or(0.0));
-    let off = ["X", "Y", "Z"].map(|a| get(&format!("ODI{s}_{a}")).unwrap_or(0.0));
-    let matrix = diagonal != [0.0; 3];
-    let a = match matrix {
-        true => [[diagonal[0], off[0], off[1]], [off[0], diagonal[1], off[2]], [off[1], off[2], diagonal[2]]],
-        false => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    };
-    let scale = get(&format!("SCALE{s}")).filter(|v| (1.0 / 1.5..=1.5).contains(v));
-    let inverse = super::ulog::invert(&a).ok_or_else(|| format!("COMPASS_DIA{s}/ODI{s}'s matrix {a:?} is singular"))?;
-    let d: [f64; 3] = core::array::from_fn(|k| c[k] - motor[k]);
-    let raw: [f64; 3] = core::array::from_fn(|k| {
-        (inverse[k][0] * d[0] + inverse[k][1] * d[1] + inverse[k][2] * d[2]) / scale.unwrap_or(1.0) - offsets[k]
-    });
-    if !raw.iter().all(|v| v.is_finite()) {
-        return Err(format!("its calibration, undone, gives {raw:?}: expected finite readings"));
-    }
-    let compass = compasses.entry(i).or_default();
-    compass.scaled |= scale.is_some_and(|s| s != 1.0);
-    compass.matrix |= matrix && a != [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    compass.motor |= motor != [0.0; 3];
-    compass.time_us.push(u64::from_le_bytes(m[layout.time_us..layout.time_us + 8].try_into().expect("8 bytes")));
-    compass.samples.push(raw);
-    Ok(())
-}
-
-fn logs(compasses: HashMap<u8, Compass>, p: &HashMap<String, f64>, name: &str, notes: Vec<String>) -> Result<Vec<Log>> {
+fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, notes: Vec<String>) -> Result<Vec<Log>> {
     if compasses.is_empty() {
         return Err(Error::format(name, message!["no compass: expected MAG, MAG2 or MAG3 messages"]));
     }
-    let mut ids: Vec<u8> = compasses.keys().copied().collect();
-    ids.sort_unstable();
-    Ok(ids
+    Ok(compasses
         .into_iter()
-        .map(|i| {
-            let c = &compasses[&i];
+        .map(|(i, c)| {
             let mut undone = vec!["offsets"];
             if c.scaled {
                 undone.push("scale");

@@ -196,7 +196,8 @@ struct Instance {
 struct Collected {
     formats: Formats,
     /// Message id → (its layout, or none when it is not a magnetometer, and its multi_id).
-    subscriptions: HashMap<u16, (Option<Layout>, u8)>,
+    /// Indexed by message id (a u16): a lookup per data message, the bulk of a log.
+    subscriptions: Vec<(Option<Layout>, u8)>,
     instances: HashMap<(usize, u8), Instance>,
     parameters: HashMap<String, f64>,
 }
@@ -218,7 +219,10 @@ impl Collected {
                 short(3)?;
                 let name = std::str::from_utf8(&p[3..]).map_err(|_| "a subscription whose name is not text")?;
                 let id = u16::from_le_bytes([p[1], p[2]]);
-                self.subscriptions.insert(id, (self.formats.layout(name), p[0]));
+                if self.subscriptions.is_empty() {
+                    self.subscriptions = vec![(None, 0); 1 << 16];
+                }
+                self.subscriptions[id as usize] = (self.formats.layout(name), p[0]);
             }
             b'P' => {
                 short(1)?;
@@ -240,7 +244,7 @@ impl Collected {
             b'D' => {
                 short(2)?;
                 let id = u16::from_le_bytes([p[0], p[1]]);
-                let Some(&(Some(layout), multi_id)) = self.subscriptions.get(&id) else { return Ok(()) };
+                let Some(&(Some(layout), multi_id)) = self.subscriptions.get(id as usize) else { return Ok(()) };
                 let data = &p[2..];
                 // PX4 leaves a format's trailing padding out of the messages it logs.
                 if !(layout.need..=layout.size).contains(&data.len()) {
