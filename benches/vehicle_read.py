@@ -64,7 +64,7 @@ def main():
         a, b = timed_runs(lambda: magcal_all(path)), timed_runs(lambda: theirs(path))
         size = len(open(path, "rb").read()) / 1e6
         print(f"{path.rsplit('/', 1)[-1]} ({size:.1f} MB, instances {counts})")
-        print(f"  magcal.read_log   {1e3 * a:9.2f} ms")
+        print(f"  magcal.read_logs  {1e3 * a:9.2f} ms")
         print(f"  {theirs_name:<17} {1e3 * b:9.2f} ms")
         print(f"  ratio: magcal is {b / a:.0f}x faster")
 

@@ -85,7 +85,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__apply)
-            opts="-o -q -h --columns --topic --json-pointers --units --salvage --rate --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --salvage --instance --rate --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -104,6 +104,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --units)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -127,7 +131,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -182,6 +186,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --units)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -263,7 +271,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__export)
-            opts="-o -h --as --output --device-id --system-id --component-id --help"
+            opts="-o -h --as --output --device-id --system-id --component-id --instance --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -290,6 +298,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --component-id)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -427,7 +439,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__live)
-            opts="-o -q -h --serial --baud --record --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --serial --baud --record --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -497,6 +509,10 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
+                --instance)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
                 --refine)
                     COMPREPLY=($(compgen -W "auto always off" -- "${cur}"))
                     return 0
@@ -561,7 +577,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__report)
-            opts="-o -q -h --columns --topic --json-pointers --units --salvage --output --quiet --help"
+            opts="-o -q -h --columns --topic --json-pointers --units --salvage --instance --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -580,6 +596,10 @@ _magcal__cli() {
                     return 0
                     ;;
                 --units)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

@@ -52,6 +52,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l colu
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
@@ -98,6 +99,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l columns -
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
@@ -127,6 +129,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l columns 
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l rate -d 'Sample rate in Hz, for MCAP time stamps when the log has no times' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -s o -l output -d 'Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude)' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
@@ -136,6 +139,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l columns
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s o -l output -d 'Output HTML file' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand report" -s q -l quiet -d 'No messages on stderr'
@@ -150,6 +154,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s o -l ou
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l device-id -d 'ArduPilot and PX4: the compass\'s device id (COMPASS_DEV_ID, CAL_MAG0_ID), so the firmware applies the parameters to that compass only (default: not written)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l system-id -d 'PX4: the vehicle\'s MAVLink system id in the QGroundControl file (QGroundControl refuses a whole file whose system id is not the vehicle\'s). Default 1' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l component-id -d 'PX4: the MAVLink component id in the QGroundControl file. Default 1' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -l instance -d 'A file of several calibrations (a vehicle log\'s magnetometers): the one to export, by its instance (default: every one, for --as ardupilot, px4 and json)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand export" -s h -l help -d 'Print help (see more with \'--help\')'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l coverage -d 'Fraction of the sphere\'s area covered uniformly (static orientations, low-discrepancy) [default: 1]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l samples -d 'Number of samples of a coverage run [default: 20000]' -r

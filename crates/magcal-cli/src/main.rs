@@ -646,8 +646,8 @@ mod options {
     fn calibrate_has_no_option_that_the_request_lacks() {
         let request: BTreeSet<String> = magcal_io::request::OPTIONS.iter().map(|&s| Flags.setting(s)).collect();
         // Which magnetometer of the log, and where the JSON goes: the reader's and the command's own.
-        let reader =
-            [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage].map(|s| Flags.setting(s));
+        let reader = [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage, Setting::Instance]
+            .map(|s| Flags.setting(s));
         let own = ["--output", "--quiet"].map(String::from);
         let extra: Vec<String> = flags("calibrate")
             .into_iter()

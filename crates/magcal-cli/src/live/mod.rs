@@ -236,6 +236,11 @@ pub fn run(args: &LiveArgs) -> Result<()> {
             "--salvage: live drops a line or record its source ends inside by itself: expected it with calibrate only"
         );
     }
+    if args.fit.select.instance.is_some() {
+        bail!(
+            "--instance chooses a vehicle log's magnetometer, and live reads text and MCAP streams: expected it with calibrate, apply, report or export"
+        );
+    }
     let mcap_record = args.record.as_deref().map(record_format).transpose()?.unwrap_or(false);
     let source = args.readings()?;
     let name = source.name();
