@@ -30,6 +30,7 @@ __all__ = [
     "LogError",
     "Calibrator",
     "LiveCalibrator",
+    "Channel",
     "Log",
     "Simulation",
     "calibrate",
@@ -185,6 +186,18 @@ def moving_average(samples: Any, window: int) -> np.ndarray:
     return _magcal._moving_average(_samples(samples), int(window))
 
 
+class Channel(NamedTuple):
+    """A signal a vehicle log holds beside the magnetometer, in its own times: `time` (M,) in
+    seconds on the magnetometer's clock, `values` (M, k), each column's name and unit, and where
+    it came from (the topic or message and its fields)."""
+
+    time: np.ndarray
+    values: np.ndarray
+    columns: Tuple[str, ...]
+    units: Tuple[str, ...]
+    source: str
+
+
 class Log(NamedTuple):
     """A magnetometer log read by `read_log`: raw samples (N, 3) in the file's units, times (N,)
     in seconds (None if the file has none), the units if the file or `units=` says them, the
@@ -192,8 +205,10 @@ class Log(NamedTuple):
     nothing), a sample rate the file declares (Hz), and what the reader assumed that the file
     does not say (None: nothing), e.g. the unit of a time column or the undoing of an autopilot's
     calibration; `read_log` also warns it. A vehicle log (PX4 ULog, ArduPilot DataFlash) also
-    gives the sensor's `device_id` and which magnetometer it is (`instance`: PX4's multi_id,
-    ArduPilot's compass number)."""
+    gives the sensor's `device_id`, which magnetometer it is (`instance`: PX4's multi_id,
+    ArduPilot's compass number) and the other signals it holds (`channels`, by name: "attitude",
+    "accelerometer", "gyro", "gps", "utc", "battery", "actuators", "temperature"; a second
+    instance of a topic is "battery 1"), each with its own times."""
 
     samples: np.ndarray
     time: Optional[np.ndarray]
@@ -205,6 +220,7 @@ class Log(NamedTuple):
     assumed: Optional[str] = None
     device_id: Optional[int] = None
     instance: Optional[int] = None
+    channels: Dict[str, Channel] = {}
 
 
 def read_log(
@@ -252,10 +268,12 @@ def read_logs(
 
 def _logs(path: Union[str, "os.PathLike[str]"], parts: List[Any]) -> List[Log]:
     logs = []
-    for s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst in parts:
+    for s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst, chans in parts:
         if assumed is not None:
             warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=3)
-        logs.append(Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst))
+        channels = {name: Channel(time, values, tuple(cols), tuple(units), source)
+                    for name, source, cols, units, time, values in chans}
+        logs.append(Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst, channels))
     return logs
 
 

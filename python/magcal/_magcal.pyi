@@ -153,4 +153,5 @@ def _read_log(
 ) -> List[Tuple[
     npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
     Optional[str], Optional[float], Optional[str], Optional[int], Optional[int],
+    List[Tuple[str, str, List[str], List[str], npt.NDArray[np.float64], npt.NDArray[np.float64]]],
 ]]: ...

@@ -2,6 +2,8 @@
 instance against pyulog (values, times, device ids), PX4's calibration undone where the log
 holds only calibrated readings."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -184,3 +186,47 @@ def test_read_logs_gives_every_magnetometer_in_order(root):
         assert np.array_equal(one.samples, log.samples) and np.array_equal(one.time, log.time)
     (single,) = magcal.read_logs(root / "data/sample.csv")
     assert single.instance is None and single.device_id is None
+
+
+def test_channels_are_what_pyulog_and_pymavlink_read(root):
+    """The attitude, accelerometer and GPS beside the field: values and times as the autopilots'
+    readers give them (on every log that has them)."""
+    checked = 0
+    for path in ulogs(root):
+        ref = pyulog.ULog(str(path))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            log = magcal.read_logs(path)[0]
+        for name, topic, fields in (("attitude", "vehicle_attitude", [f"q[{i}]" for i in range(4)]),
+                                    ("accelerometer", "sensor_combined", [f"accelerometer_m_s2[{i}]" for i in range(3)])):
+            d = next((d for d in ref.data_list if d.name == topic and d.multi_id == 0), None)
+            if d is None:
+                assert name not in log.channels, path.name
+                continue
+            c = log.channels[name]
+            assert np.array_equal(c.values, np.column_stack([d.data[f].astype(np.float64) for f in fields])), path.name
+            assert np.array_equal(np.round(c.time * 1e6).astype(np.uint64), d.data["timestamp"]), path.name
+            checked += 1
+    for path in dataflash_logs(root) + sorted((root / "tests/data/dataflash").glob("*.bin")):
+        reader = DFReader.DFReader_binary(str(path))
+        att, gps = [], []
+        while (m := reader.recv_match(type=["ATT", "GPS"])) is not None:
+            if m.get_type() == "ATT":
+                att.append((m.TimeUS, m.Roll, m.Pitch, m.Yaw))
+            elif getattr(m, "I", 0) == 0:
+                gps.append((m.TimeUS, m.Lat, m.Lng))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            log = magcal.read_logs(path, salvage=True)[0]
+        for name, rows in (("attitude", att), ("gps", gps)):
+            if not rows:
+                assert name not in log.channels, path.name
+                continue
+            rows = np.array(rows)
+            c = log.channels[name]
+            n = len(c.values)
+            assert n in (len(rows), len(rows) - 1), path.name
+            np.testing.assert_allclose(c.values[:, :rows.shape[1] - 1], rows[:n, 1:], rtol=1e-12, atol=1e-9)
+            assert np.array_equal(np.round(c.time * 1e6), rows[:n, 0]), path.name
+            checked += 1
+    assert checked >= 4

@@ -726,7 +726,8 @@ fn _moving_average<'py>(
 
 /// What `_read_log` returns: samples (N, 3), times (N,) in seconds or None, units, the three
 /// column or field names, the MCAP topic, what `salvage` dropped, the declared sample rate,
-/// what the reader assumed that the file does not say, the device id, the vehicle log's instance.
+/// what the reader assumed that the file does not say, the device id, the vehicle log's instance,
+/// the channels beside the field.
 type LogParts<'py> = (
     Bound<'py, PyArray2<f64>>,
     Option<Bound<'py, PyArray1<f64>>>,
@@ -738,7 +739,12 @@ type LogParts<'py> = (
     Option<String>,
     Option<u32>,
     Option<u32>,
+    Vec<ChannelParts<'py>>,
 );
+
+/// One channel for Python: its name, source, column names, units, times (s) and rows (N, k).
+type ChannelParts<'py> =
+    (String, String, Vec<String>, Vec<String>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
 
 /// Magnetometer logs read from a file by the log library's readers (see `magcal.read_log`): the
 /// one the file holds, or with `all` every magnetometer of a vehicle log.
@@ -773,7 +779,18 @@ fn log_parts(py: Python<'_>, log: magcal_io::log::Log) -> LogParts<'_> {
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
     let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
     let (units, columns, topic, salvaged, rate) = (log.units, log.columns, log.topic, log.salvaged, log.declared_rate);
-    (samples, time, units, columns, topic, salvaged, rate, log.assumed, log.device_id, log.instance)
+    let channels = log
+        .channels
+        .into_iter()
+        .map(|c| {
+            let k = c.columns.len();
+            let time = Array1::from_iter(c.time_ns.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py);
+            let rows = Array2::from_shape_vec((c.time_ns.len(), k), c.values).expect("rows of k").into_pyarray(py);
+            let (names, units): (Vec<String>, Vec<String>) = c.columns.into_iter().unzip();
+            (c.name, c.source, names, units, time, rows)
+        })
+        .collect();
+    (samples, time, units, columns, topic, salvaged, rate, log.assumed, log.device_id, log.instance, channels)
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).

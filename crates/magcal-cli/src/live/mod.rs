@@ -329,6 +329,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         salvaged: None,
         device_id: None,
         instance: None,
+        channels: Vec::new(),
         assumed: None,
     };
     crate::calibrate_log(&args.fit, &name, &log, args.fit.force || matches!(ending, Ending::Kept))

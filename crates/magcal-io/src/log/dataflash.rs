@@ -16,7 +16,7 @@
 
 use std::collections::HashMap;
 
-use super::{Log, Selection};
+use super::{ChannelRows, Log, Selection};
 use crate::error::{Error, Result, Setting};
 use crate::message;
 
@@ -122,6 +122,58 @@ impl MagLayout {
     }
 }
 
+/// A channel's column as read: (field, column name, unit).
+type Column = (&'static str, &'static str, &'static str);
+
+/// The other signals a DataFlash log holds: name, message type, columns. The field's format
+/// character gives its scale (`c`, `C`, `e`, `E` hundredths, `L` 10⁻⁷ degrees).
+const CHANNELS: [(&str, &str, &[Column]); 8] = [
+    ("attitude", "ATT", &[("Roll", "roll", "deg"), ("Pitch", "pitch", "deg"), ("Yaw", "yaw", "deg")]),
+    ("accelerometer", "IMU", &[("AccX", "x", "m/s^2"), ("AccY", "y", "m/s^2"), ("AccZ", "z", "m/s^2")]),
+    ("gyro", "IMU", &[("GyrX", "x", "rad/s"), ("GyrY", "y", "rad/s"), ("GyrZ", "z", "rad/s")]),
+    ("imu temperature", "IMU", &[("T", "temperature", "degC")]),
+    ("gps", "GPS", &[("Lat", "lat", "deg"), ("Lng", "lon", "deg"), ("Alt", "alt", "m")]),
+    ("gps time", "GPS", &[("GWk", "week", "week"), ("GMS", "ms", "ms")]),
+    ("battery", "BAT", &[("Curr", "current", "A"), ("Volt", "voltage", "V")]),
+    ("actuators", "RCOU", &[("C1", "1", "us"), ("C2", "2", "us"), ("C3", "3", "us"), ("C4", "4", "us")]),
+];
+
+/// Where one message type's channel columns lie: the spec, the time, the instance field and
+/// each column's offset and format character.
+struct ChannelLayout {
+    spec: usize,
+    time_us: usize,
+    instance: Option<usize>,
+    columns: Vec<(usize, u8)>,
+}
+
+/// The value of a field of format character `c` at the start of `b` (long enough), scaled.
+fn value(b: &[u8], c: u8) -> f64 {
+    let n = |k: usize| -> [u8; 8] {
+        let mut a = [0; 8];
+        a[..k].copy_from_slice(&b[..k]);
+        a
+    };
+    let four = |k: [u8; 8]| [k[0], k[1], k[2], k[3]];
+    match c {
+        b'b' => b[0] as i8 as f64,
+        b'B' | b'M' => b[0] as f64,
+        b'h' => i16::from_le_bytes([b[0], b[1]]) as f64,
+        b'H' => u16::from_le_bytes([b[0], b[1]]) as f64,
+        b'c' => i16::from_le_bytes([b[0], b[1]]) as f64 / 100.0,
+        b'C' => u16::from_le_bytes([b[0], b[1]]) as f64 / 100.0,
+        b'i' => i32::from_le_bytes(four(n(4))) as f64,
+        b'I' => u32::from_le_bytes(four(n(4))) as f64,
+        b'e' => i32::from_le_bytes(four(n(4))) as f64 / 100.0,
+        b'E' => u32::from_le_bytes(four(n(4))) as f64 / 100.0,
+        b'L' => i32::from_le_bytes(four(n(4))) as f64 * 1e-7,
+        b'f' => f32::from_le_bytes(four(n(4))) as f64,
+        b'd' => f64::from_le_bytes(n(8)),
+        b'q' => i64::from_le_bytes(n(8)) as f64,
+        _ => u64::from_le_bytes(n(8)) as f64,
+    }
+}
+
 /// What the reader does with a message type.
 enum Role {
     /// PARM: where its name and value lie.
@@ -131,6 +183,8 @@ enum Role {
     },
     /// MAG, MAG2, MAG3.
     Compass(MagLayout),
+    /// A type holding channels (IMU holds three).
+    Channels(Vec<ChannelLayout>),
     Other,
 }
 
@@ -195,6 +249,8 @@ struct Reader {
     /// Bumped whenever a COMPASS_ parameter changes, so a compass undoes anew.
     generation: u64,
     compasses: Vec<Option<Compass>>,
+    /// (spec, instance) → times (µs) and rows.
+    channels: HashMap<(usize, u8), ChannelRows>,
 }
 
 /// Reads every compass of the DataFlash `bytes` (called `name` in messages), in instance order.
@@ -207,6 +263,7 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
         parameters: HashMap::new(),
         generation: 0,
         compasses: (0..256).map(|_| None).collect(),
+        channels: HashMap::new(),
     };
     let (mut at, mut skipped, mut first_skipped, mut cut) = (0usize, 0usize, None, None);
     let bad = |m: String| Error::format(name, message![m]);
@@ -259,8 +316,13 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
     if let Some(first) = first_skipped {
         notes.push(format!("{skipped} bytes that are not DataFlash messages were skipped, the first at byte {first}"));
     }
+    let channels = channels_of(&r.channels);
     let compasses = r.compasses.into_iter().enumerate().filter_map(|(i, c)| Some((i as u8, c?))).collect();
-    logs(compasses, &r.parameters, name, notes)
+    let mut logs = logs(compasses, &r.parameters, name, notes)?;
+    for log in &mut logs {
+        log.channels = channels.clone();
+    }
+    Ok(logs)
 }
 
 impl Kind {
@@ -270,8 +332,31 @@ impl Kind {
                 (Some(name), Some(value)) => Role::Parameter { name, value },
                 _ => Role::Other,
             }
+        } else if let Some(mag) = MagLayout::of(&format) {
+            Role::Compass(mag)
         } else {
-            MagLayout::of(&format).map_or(Role::Other, Role::Compass)
+            let numeric = b"bBMhHcCiIeELfdqQ";
+            let channels: Vec<ChannelLayout> = CHANNELS
+                .iter()
+                .enumerate()
+                .filter(|(_, (_, kind, _))| *kind == format.name)
+                .filter_map(|(spec, (_, _, columns))| {
+                    Some(ChannelLayout {
+                        spec,
+                        time_us: format.offset("TimeUS", b"Q")?,
+                        instance: format.offset("I", b"B"),
+                        columns: columns
+                            .iter()
+                            .map(|(field, ..)| {
+                                let (_, c, at) =
+                                    format.fields.iter().find(|(n, c, _)| n == field && numeric.contains(c))?;
+                                Some((*at, *c))
+                            })
+                            .collect::<Option<_>>()?,
+                    })
+                })
+                .collect();
+            if channels.is_empty() { Role::Other } else { Role::Channels(channels) }
         };
         Kind { name: format.name, length: format.length, role }
     }
@@ -293,6 +378,15 @@ impl Reader {
             Role::Compass(layout) => {
                 let layout = *layout;
                 self.compass(&layout, m)
+            }
+            Role::Channels(layouts) => {
+                for l in layouts {
+                    let instance = l.instance.map_or(0, |o| m[o]);
+                    let (times, rows) = self.channels.entry((l.spec, instance)).or_default();
+                    times.push(u64::from_le_bytes(m[l.time_us..l.time_us + 8].try_into().expect("8 bytes")));
+                    rows.extend(l.columns.iter().map(|&(at, c)| value(&m[at..], c)));
+                }
+                Ok(())
             }
             Role::Other => Ok(()),
         }
@@ -335,6 +429,25 @@ impl Reader {
         compass.samples.push(raw);
         Ok(())
     }
+}
+
+/// The channels read, in [`CHANNELS`] order, each instance after the first named "imu 1" style.
+fn channels_of(read: &HashMap<(usize, u8), ChannelRows>) -> Vec<super::Channel> {
+    let mut keys: Vec<&(usize, u8)> = read.keys().collect();
+    keys.sort_unstable();
+    keys.into_iter()
+        .map(|&(spec, i)| {
+            let (name, kind, columns) = CHANNELS[spec];
+            let (times, values) = &read[&(spec, i)];
+            super::Channel {
+                name: if i == 0 { name.to_string() } else { format!("{name} {i}") },
+                source: format!("{kind} {i}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
+                columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
+                time_ns: times.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect(),
+                values: values.clone(),
+            }
+        })
+        .collect()
 }
 
 /// The parameter suffix of compass `i`: "", "2", "3", …
@@ -380,6 +493,7 @@ fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, not
                 assumed: Some(assumed.join("; ")),
                 device_id,
                 instance: Some(u32::from(i)),
+                channels: Vec::new(),
             }
         })
         .collect())

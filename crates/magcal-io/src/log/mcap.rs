@@ -454,6 +454,7 @@ fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
         salvaged: None,
         device_id: None,
         instance: None,
+        channels: Vec::new(),
         assumed,
         topic: Some(chosen.topic.clone()),
         frame_id: chosen.frame_id.clone(),

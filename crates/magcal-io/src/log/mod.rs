@@ -41,6 +41,49 @@ pub struct Log {
     pub device_id: Option<u32>,
     /// Which of a vehicle log's magnetometers this is (PX4's `multi_id`); `None` for logs of one.
     pub instance: Option<u32>,
+    /// What a vehicle log holds beside the field (attitude, accelerometer, gyro, GPS, battery,
+    /// actuator outputs, temperature), each in its own times; empty for other logs.
+    pub channels: Vec<Channel>,
+}
+
+/// A signal a vehicle log holds beside the magnetometer, in its own times (align it to the
+/// field's with [`Channel::at`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    /// What it is: "attitude", "accelerometer", "gyro", "gps", "battery", "actuators",
+    /// "temperature"; a second instance of a topic is "battery 1", ….
+    pub name: String,
+    /// Where it came from: the topic or message type and its fields ("vehicle_attitude.q[0]").
+    pub source: String,
+    /// Each column's name and unit, e.g. ("roll", "deg"), ("lat", "deg"), ("current", "A").
+    pub columns: Vec<(String, String)>,
+    /// Time of each row in nanoseconds, on the magnetometer's clock.
+    pub time_ns: Vec<i64>,
+    /// The rows, `columns.len()` values each, one row after the other.
+    pub values: Vec<f64>,
+}
+
+/// A channel's rows as a reader gathers them: times (µs) and values, row after row.
+pub(crate) type ChannelRows = (Vec<u64>, Vec<f64>);
+
+impl Channel {
+    /// The row in force at `t_ns`: the latest at or before it (the first before the first),
+    /// linearly interpolated to the next when `interpolate`; `None` for a channel with no rows.
+    pub fn at(&self, t_ns: i64, interpolate: bool) -> Option<Vec<f64>> {
+        let n = self.columns.len();
+        let rows = self.time_ns.len();
+        if rows == 0 || n == 0 {
+            return None;
+        }
+        let i = self.time_ns.partition_point(|&t| t <= t_ns).saturating_sub(1);
+        let row = |i: usize| &self.values[i * n..(i + 1) * n];
+        let (t0, t1) = (self.time_ns[i], self.time_ns.get(i + 1).copied().unwrap_or(i64::MAX));
+        if !interpolate || i + 1 >= rows || t_ns <= t0 || t1 <= t0 {
+            return Some(row(i).to_vec());
+        }
+        let w = (t_ns - t0) as f64 / (t1 - t0) as f64;
+        Some(row(i).iter().zip(row(i + 1)).map(|(a, b)| a + w * (b - a)).collect())
+    }
 }
 
 impl Log {

@@ -466,6 +466,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
         salvaged: None,
         device_id: None,
         instance: None,
+        channels: Vec::new(),
         assumed: layout.assumed.clone(),
     })
 }

@@ -18,7 +18,7 @@
 
 use std::collections::HashMap;
 
-use super::{Log, Selection};
+use super::{ChannelRows, Log, Selection};
 use crate::error::{Error, Result, Setting};
 use crate::message;
 
@@ -48,6 +48,96 @@ impl Components {
     }
 }
 
+/// A channel's column as read: (field, column name, unit, scale to that unit).
+type Column = (&'static str, &'static str, &'static str, f64);
+
+/// A channel's name, the topics that may hold it, its columns.
+type ChannelSpec = (&'static str, &'static [&'static str], &'static [Column]);
+
+/// The other signals a ULog holds, by name: the topics that may hold it (the first the log has
+/// is read) and its columns, each (field, column, unit, scale). Alternatives of one name are
+/// tried in order (PX4 renamed the GPS fields in 1.14).
+const CHANNELS: [ChannelSpec; 9] = [
+    (
+        "attitude",
+        &["vehicle_attitude"],
+        &[("q[0]", "qw", "1", 1.0), ("q[1]", "qx", "1", 1.0), ("q[2]", "qy", "1", 1.0), ("q[3]", "qz", "1", 1.0)],
+    ),
+    (
+        "accelerometer",
+        &["sensor_combined"],
+        &[
+            ("accelerometer_m_s2[0]", "x", "m/s^2", 1.0),
+            ("accelerometer_m_s2[1]", "y", "m/s^2", 1.0),
+            ("accelerometer_m_s2[2]", "z", "m/s^2", 1.0),
+        ],
+    ),
+    (
+        "gyro",
+        &["sensor_combined"],
+        &[("gyro_rad[0]", "x", "rad/s", 1.0), ("gyro_rad[1]", "y", "rad/s", 1.0), ("gyro_rad[2]", "z", "rad/s", 1.0)],
+    ),
+    (
+        "gps",
+        &["vehicle_gps_position", "sensor_gps"],
+        &[
+            ("latitude_deg", "lat", "deg", 1.0),
+            ("longitude_deg", "lon", "deg", 1.0),
+            ("altitude_ellipsoid_m", "alt", "m", 1.0),
+        ],
+    ),
+    (
+        "gps",
+        &["vehicle_gps_position", "sensor_gps"],
+        &[("lat", "lat", "deg", 1e-7), ("lon", "lon", "deg", 1e-7), ("alt_ellipsoid", "alt", "m", 1e-3)],
+    ),
+    ("utc", &["vehicle_gps_position", "sensor_gps"], &[("time_utc_usec", "utc", "s", 1e-6)]),
+    ("battery", &["battery_status"], &[("current_a", "current", "A", 1.0), ("voltage_v", "voltage", "V", 1.0)]),
+    (
+        "actuators",
+        &["actuator_outputs"],
+        &[
+            ("output[0]", "1", "", 1.0),
+            ("output[1]", "2", "", 1.0),
+            ("output[2]", "3", "", 1.0),
+            ("output[3]", "4", "", 1.0),
+        ],
+    ),
+    ("temperature", &["sensor_mag"], &[("temperature", "temperature", "degC", 1.0)]),
+];
+
+/// Where one subscription's channel columns lie: each column's offset and type, and the bytes
+/// they need.
+#[derive(Clone)]
+struct ChannelLayout {
+    spec: usize,
+    timestamp: usize,
+    columns: Vec<(usize, &'static str)>,
+    need: usize,
+    size: usize,
+}
+
+/// A value of base type `kind` at the start of `b` (long enough), as f64.
+fn number(b: &[u8], kind: &str) -> f64 {
+    let n = |k: usize| -> [u8; 8] {
+        let mut a = [0; 8];
+        a[..k].copy_from_slice(&b[..k]);
+        a
+    };
+    match kind {
+        "float" => f32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
+        "double" => f64::from_le_bytes(n(8)),
+        "int8_t" => b[0] as i8 as f64,
+        "uint8_t" | "bool" | "char" => b[0] as f64,
+        "int16_t" => i16::from_le_bytes([b[0], b[1]]) as f64,
+        "uint16_t" => u16::from_le_bytes([b[0], b[1]]) as f64,
+        "int32_t" => i32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
+        "uint32_t" => u32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
+        "int64_t" => i64::from_le_bytes(n(8)) as f64,
+        _ => u64::from_le_bytes(n(8)) as f64,
+    }
+}
+
 /// How deep formats may nest (PX4's go two or three levels).
 const MAX_NESTING: usize = 16;
 
@@ -57,6 +147,12 @@ struct FieldDef {
     count: usize,
     name: String,
 }
+
+/// The base types of ULog formats.
+const BASE_TYPES: [&str; 12] = [
+    "int8_t", "uint8_t", "bool", "char", "int16_t", "uint16_t", "int32_t", "uint32_t", "float", "int64_t", "uint64_t",
+    "double",
+];
 
 /// The bytes of one value of a base type; `None` for a nested format's name.
 fn base_size(kind: &str) -> Option<usize> {
@@ -147,6 +243,42 @@ impl Formats {
         None
     }
 
+    /// The offset and base type of `field` of format `name`, which may index an array
+    /// ("q[2]"); `None` when the format has no such numeric field.
+    fn scalar(&self, name: &str, field: &str) -> Option<(usize, &'static str)> {
+        let (base, index) = match field.split_once('[') {
+            Some((b, i)) => (b, i.strip_suffix(']')?.parse::<usize>().ok()?),
+            None => (field, 0),
+        };
+        let mut at = 0usize;
+        for f in self.defs.get(name)? {
+            let one = base_size(&f.kind).or_else(|| self.size(&f.kind, 1))?;
+            if f.name == base {
+                let kind = BASE_TYPES.iter().find(|k| **k == f.kind)?;
+                return (index < f.count).then_some((at + index * one, *kind));
+            }
+            at += one * f.count;
+        }
+        None
+    }
+
+    /// The channels format `format` holds (its topic's specs whose every field it has).
+    fn channel_layouts(&self, format: &str) -> Vec<ChannelLayout> {
+        let Some(size) = self.size(format, 0) else { return Vec::new() };
+        CHANNELS
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, topics, _))| topics.contains(&format))
+            .filter_map(|(spec, (_, _, columns))| {
+                let columns: Vec<(usize, &'static str)> =
+                    columns.iter().map(|(field, ..)| self.scalar(format, field)).collect::<Option<_>>()?;
+                let timestamp = self.offset(format, "timestamp", "uint64_t", 1)?;
+                let need = columns.iter().map(|&(o, k)| o + base_size(k).unwrap_or(8)).max().unwrap_or(0);
+                Some(ChannelLayout { spec, timestamp, columns, need: need.max(timestamp + 8), size })
+            })
+            .collect()
+    }
+
     /// Where one subscription's magnetometer fields lie in its data messages.
     fn layout(&self, format: &str) -> Option<Layout> {
         let source = SOURCES.iter().position(|(topic, ..)| *topic == format)?;
@@ -198,8 +330,14 @@ struct Collected {
     /// Message id → (its layout, or none when it is not a magnetometer, and its multi_id).
     /// Indexed by message id (a u16): a lookup per data message, the bulk of a log.
     subscriptions: Vec<(Option<Layout>, u8)>,
+    /// The channels each message id's format holds, by message id.
+    channel_subscriptions: HashMap<u16, (Vec<ChannelLayout>, u8)>,
+    /// (spec, topic, multi_id) → times (µs) and rows.
+    channels: HashMap<(usize, String, u8), ChannelRows>,
     instances: HashMap<(usize, u8), Instance>,
     parameters: HashMap<String, f64>,
+    /// The topic of each message id.
+    topics: HashMap<u16, String>,
 }
 
 impl Collected {
@@ -223,6 +361,12 @@ impl Collected {
                     self.subscriptions = vec![(None, 0); 1 << 16];
                 }
                 self.subscriptions[id as usize] = (self.formats.layout(name), p[0]);
+                let channels = self.formats.channel_layouts(name);
+                match channels.is_empty() {
+                    true => self.channel_subscriptions.remove(&id),
+                    false => self.channel_subscriptions.insert(id, (channels, p[0])),
+                };
+                self.topics.insert(id, name.to_owned());
             }
             b'P' => {
                 short(1)?;
@@ -244,6 +388,7 @@ impl Collected {
             b'D' => {
                 short(2)?;
                 let id = u16::from_le_bytes([p[0], p[1]]);
+                self.channel(id, &p[2..]);
                 let Some(&(Some(layout), multi_id)) = self.subscriptions.get(id as usize) else { return Ok(()) };
                 let data = &p[2..];
                 // PX4 leaves a format's trailing padding out of the messages it logs.
@@ -261,6 +406,23 @@ impl Collected {
             _ => {}
         }
         Ok(())
+    }
+
+    /// The channel rows of one data message of `id`, where it has them; a message too short
+    /// for its channels' fields (a damaged log) gives none.
+    fn channel(&mut self, id: u16, data: &[u8]) {
+        let Some((layouts, multi_id)) = self.channel_subscriptions.get(&id) else { return };
+        for layout in layouts {
+            if !(layout.need..=layout.size).contains(&data.len()) {
+                continue;
+            }
+            let (_, _, columns) = CHANNELS[layout.spec];
+            let topic = self.topics.get(&id).cloned().unwrap_or_default();
+            let (times, rows) = self.channels.entry((layout.spec, topic, *multi_id)).or_default();
+            let t = layout.timestamp;
+            times.push(u64::from_le_bytes(data[t..t + 8].try_into().expect("8 bytes")));
+            rows.extend(layout.columns.iter().zip(columns).map(|(&(o, kind), c)| number(&data[o..], kind) * c.3));
+        }
     }
 
     /// One sample; `data` is as long as the layout's format, which holds every offset.
@@ -373,9 +535,52 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
             assumed: undone,
             device_id: instance.device_id,
             instance: Some(u32::from(multi_id)),
+            channels: channels_of(&collected, source, multi_id),
         });
     }
     Ok(logs)
+}
+
+/// The channels a magnetometer instance's log carries: for each channel name, every instance of
+/// the first spec and topic (in [`CHANNELS`] order) the log holds; the temperature only of
+/// this `sensor_mag` instance itself.
+fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super::Channel> {
+    let mut out: Vec<super::Channel> = Vec::new();
+    let mut names: Vec<&str> = CHANNELS.iter().map(|c| c.0).collect();
+    names.dedup();
+    for name in names {
+        let found = CHANNELS.iter().enumerate().filter(|(_, c)| c.0 == name).find_map(|(spec, (_, topics, _))| {
+            topics.iter().find_map(|topic| {
+                let mut ids: Vec<u8> = collected
+                    .channels
+                    .keys()
+                    .filter(|(s, t, _)| *s == spec && t == topic)
+                    .map(|(_, _, m)| *m)
+                    .collect();
+                ids.sort_unstable();
+                (!ids.is_empty()).then_some((spec, *topic, ids))
+            })
+        });
+        let Some((spec, topic, ids)) = found else { continue };
+        if name == "temperature" && (SOURCES[source].0 != topic || !ids.contains(&multi_id)) {
+            continue;
+        }
+        for m in ids {
+            if name == "temperature" && m != multi_id {
+                continue;
+            }
+            let (times, values) = &collected.channels[&(spec, topic.to_string(), m)];
+            let (_, _, columns) = CHANNELS[spec];
+            out.push(super::Channel {
+                name: if m == 0 || name == "temperature" { name.to_string() } else { format!("{name} {m}") },
+                source: format!("{topic} {m}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
+                columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
+                time_ns: times.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect(),
+                values: values.clone(),
+            });
+        }
+    }
+    out
 }
 
 /// PX4's magnetometer calibration as it applies it: c = S (r − o), S symmetric with the scales
