@@ -259,3 +259,25 @@ fn read_bounded(source: impl Read, name: &str) -> Result<Vec<u8>> {
     }
     Ok(bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_channel_gives_the_row_in_force_or_between() {
+        let c = Channel {
+            name: "battery".into(),
+            source: "test".into(),
+            columns: vec![("current".into(), "A".into()), ("voltage".into(), "V".into())],
+            time_ns: vec![10, 20, 40],
+            values: vec![1.0, 10.0, 3.0, 12.0, 7.0, 16.0],
+        };
+        assert_eq!(c.at(5, true), Some(vec![1.0, 10.0])); // before the first: the first
+        assert_eq!(c.at(20, false), Some(vec![3.0, 12.0]));
+        assert_eq!(c.at(30, false), Some(vec![3.0, 12.0]));
+        assert_eq!(c.at(30, true), Some(vec![5.0, 14.0]));
+        assert_eq!(c.at(99, true), Some(vec![7.0, 16.0])); // after the last: the last
+        assert_eq!(Channel { time_ns: vec![], values: vec![], ..c }.at(0, true), None);
+    }
+}
