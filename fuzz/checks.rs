@@ -49,21 +49,21 @@ pub fn mcap_log(data: &[u8]) {
 
 /// The PX4 ULog reader: every instance it gives is well formed.
 pub fn ulog_log(data: &[u8]) {
-    for salvage in [false, true] {
-        let selection = Selection { salvage, ..Selection::default() };
-        if let Ok(logs) = log::ulog::read_bytes(data, "fuzz input", &selection) {
-            assert!(!logs.is_empty(), "a ULog with no magnetometer was accepted");
-            logs.iter().for_each(well_formed);
-        }
-    }
+    vehicle_log(data, log::ulog::read_bytes);
 }
 
 /// The ArduPilot DataFlash reader: every compass it gives is well formed.
 pub fn dataflash_log(data: &[u8]) {
+    vehicle_log(data, log::dataflash::read_bytes);
+}
+
+/// A vehicle log reader, whole and salvaging: what it accepts holds a magnetometer at least,
+/// each well formed.
+fn vehicle_log(data: &[u8], read: fn(&[u8], &str, &Selection) -> magcal_io::Result<Vec<Log>>) {
     for salvage in [false, true] {
         let selection = Selection { salvage, ..Selection::default() };
-        if let Ok(logs) = log::dataflash::read_bytes(data, "fuzz input", &selection) {
-            assert!(!logs.is_empty(), "a DataFlash log with no compass was accepted");
+        if let Ok(logs) = read(data, "fuzz input", &selection) {
+            assert!(!logs.is_empty(), "a vehicle log with no magnetometer was accepted");
             logs.iter().for_each(well_formed);
         }
     }

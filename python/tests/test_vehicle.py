@@ -127,48 +127,12 @@ def test_every_shared_dataflash_compass_is_pymavlinks(root):
         check_against_pymavlink(path)
 
 
-def test_a_written_dataflash_log_reads_as_pymavlink_reads_it(tmp_path):
+def test_the_written_dataflash_logs_read_as_pymavlink_reads_them(root):
     """Both layouts (MAG2 as its own type; MAG with an instance field), the full calibration
-    (offsets, scale, diagonal and off-diagonal terms, motor compensation) undone."""
-    import struct
-
-    def message(kind, payload):
-        return b"\xa3\x95" + bytes([kind]) + payload
-
-    def fmt(kind, name, types, columns):
-        length = 3 + struct.calcsize("<" + "".join(DFReader.FORMAT_TO_STRUCT[c][0] for c in types))
-        return message(128, struct.pack("<BB4s16s64s", kind, length, name.encode(), types.encode(), columns.encode()))
-
-    rng = np.random.default_rng(7)
-    params = {"COMPASS_OFS_X": -120.25, "COMPASS_OFS_Y": 33.5, "COMPASS_OFS_Z": 210.75,
-              "COMPASS_DIA_X": 1.03, "COMPASS_DIA_Y": 0.97, "COMPASS_DIA_Z": 1.01,
-              "COMPASS_ODI_X": 0.02, "COMPASS_ODI_Y": -0.015, "COMPASS_ODI_Z": 0.01,
-              "COMPASS_SCALE": 1.1, "COMPASS_DEV_ID": 97539.0,
-              "COMPASS_OFS2_X": 5.0, "COMPASS_OFS2_Y": -7.0, "COMPASS_OFS2_Z": 12.0, "COMPASS_DEV_ID2": 131594.0}
-    for old in (True, False):
-        out = bytearray(fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns"))
-        out += fmt(64, "PARM", "QNf", "TimeUS,Name,Value")
-        if old:
-            for kind, name in ((65, "MAG"), (66, "MAG2")):
-                out += fmt(kind, name, "QhhhhhhhhhBI", "TimeUS,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOfsX,MOfsY,MOfsZ,Health,S")
-        else:
-            out += fmt(65, "MAG", "QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S")
-        for k, v in params.items():
-            out += message(64, struct.pack("<Q16sf", 1000, k.encode(), v))
-        for n in range(300):
-            t = 2_000_000 + 100_000 * n
-            for i in (0, 1):
-                s = "" if i == 0 else "2"
-                c = rng.integers(-500, 500, 3)
-                ofs = [round(params[f"COMPASS_OFS{s}_{a}"]) for a in "XYZ"]
-                mot = rng.integers(-20, 20, 3) if i == 0 else [0, 0, 0]
-                fields = [*c, *ofs, *mot, 1, t]
-                if old:
-                    out += message(65 + i, struct.pack("<Q9hBI", t, *fields))
-                else:
-                    out += message(65, struct.pack("<QB9hBI", t, i, *fields))
-        path = tmp_path / f"written-{old}.bin"
-        path.write_bytes(bytes(out))
+    (offsets, scale, diagonal and off-diagonal terms, motor compensation) undone: the fixtures of
+    tests/data/dataflash/make_fixtures.py."""
+    for name in ("separate.bin", "instance.bin"):
+        path = root / "tests/data/dataflash" / name
         check_against_pymavlink(path)
         log = magcal.read_log(path, instance=0)
         assert log.device_id == 97539
