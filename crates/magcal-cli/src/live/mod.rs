@@ -230,7 +230,8 @@ impl LiveArgs {
     }
 }
 
-pub fn run(args: &LiveArgs) -> Result<()> {
+/// The reader options that apply to files only, refused for a stream.
+fn refuse_file_options(args: &LiveArgs) -> Result<()> {
     if args.fit.select.salvage {
         bail!(
             "--salvage: live drops a line or record its source ends inside by itself: expected it with calibrate only"
@@ -241,6 +242,11 @@ pub fn run(args: &LiveArgs) -> Result<()> {
             "--instance chooses a vehicle log's magnetometer, and live reads text and MCAP streams: expected it with calibrate, apply, report or export"
         );
     }
+    Ok(())
+}
+
+pub fn run(args: &LiveArgs) -> Result<()> {
+    refuse_file_options(args)?;
     let mcap_record = args.record.as_deref().map(record_format).transpose()?.unwrap_or(false);
     let source = args.readings()?;
     let name = source.name();
