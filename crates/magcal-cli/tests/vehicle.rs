@@ -93,4 +93,5 @@ fn cut_vehicle_logs_are_one_line_and_salvaged() {
         &run(&["calibrate", &ulog, "-q", "--instance", "5"]),
         "--instance 5: the log holds sensor_mag 0",
     );
+    assert_one_line_error(&run(&["live", "-", "--instance", "1"]), "live reads text and MCAP streams");
 }
