@@ -51,9 +51,11 @@ pub struct Log {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Channel {
     /// What it is: "attitude", "accelerometer", "gyro", "gps", "battery", "actuators",
-    /// "temperature"; a second instance of a topic is "battery 1", ….
+    /// "temperature" (the magnetometer's own), and by format "utc" (PX4), "gps time" and
+    /// "imu temperature" (ArduPilot); a second instance of a topic is "battery 1", ….
     pub name: String,
-    /// Where it came from: the topic or message type and its fields ("vehicle_attitude.q[0]").
+    /// Where it came from: the topic or message type, its instance and its fields
+    /// ("vehicle_attitude 0: q[0], q[1], q[2], q[3]").
     pub source: String,
     /// Each column's name and unit, e.g. ("roll", "deg"), ("lat", "deg"), ("current", "A").
     pub columns: Vec<(String, String)>,
