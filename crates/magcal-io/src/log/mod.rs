@@ -55,7 +55,7 @@ pub struct Channel {
     /// "imu temperature" (ArduPilot); a second instance of a topic is "battery 1", ….
     pub name: String,
     /// Where it came from: the topic or message type, its instance and its fields
-    /// ("vehicle_attitude 0: q[0], q[1], q[2], q[3]").
+    /// (`vehicle_attitude 0: q[0], q[1], q[2], q[3]`).
     pub source: String,
     /// Each column's name and unit, e.g. ("roll", "deg"), ("lat", "deg"), ("current", "A").
     pub columns: Vec<(String, String)>,
