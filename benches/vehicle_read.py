@@ -1,13 +1,14 @@
-"""Reading a vehicle log's magnetometers: magcal.read_log beside the autopilots' own Python
-readers, in one process, on the same file. Each side does the same job: every magnetometer
-instance as arrays, with its times (pyulog restricted to the magnetometer topic and
-parameters; pymavlink reading the compass and PARM messages). One untimed call, then five
-timed calls of each side; the ratio of the medians is the figure.
+"""Reading a vehicle log: magcal.read_logs beside the autopilots' own Python readers, in one
+process, on the same file. Each side does the same job: every magnetometer instance and the
+channels magcal reads beside it (attitude, IMU, GPS, battery, actuators), as arrays with their
+times (pyulog restricted to those topics; pymavlink to those message types and PARM). One
+untimed call, then five timed calls of each side, three times; the ratio of the medians is the figure.
 
     pip install . pyulog==1.3.0 pymavlink==2.4.50
     python benches/vehicle_read.py FILE.ulg|FILE.bin ...
 """
 
+import gc
 import sys
 import time
 import warnings
@@ -18,9 +19,12 @@ import magcal
 
 
 def timed_runs(f, runs=5):
+    """The median wall time of `runs` calls of f, after one untimed call; the garbage of the
+    other side (pyulog leaves hundreds of megabytes of objects) collected before each call."""
     f()
     times = []
     for _ in range(runs):
+        gc.collect()
         start = time.perf_counter()
         f()
         times.append(time.perf_counter() - start)
@@ -34,13 +38,18 @@ def magcal_all(path):
         return magcal.read_logs(path)
 
 
+CHANNEL_TOPICS = ["vehicle_attitude", "sensor_combined", "vehicle_gps_position", "sensor_gps", "battery_status",
+                  "actuator_outputs"]
+
+
 def pyulog_all(path):
     from pyulog import ULog
+    log = ULog(path, message_name_filter_list=["sensor_mag", "vehicle_magnetometer"] + CHANNEL_TOPICS)
+    arrays = {(d.name, d.multi_id): np.column_stack([d.data[k] for k in d.data]) for d in log.data_list}
     for topic in ("sensor_mag", "vehicle_magnetometer", "sensor_combined"):
-        log = ULog(path, message_name_filter_list=[topic])
-        if log.data_list:
-            return [np.column_stack([d.data["timestamp"]] + [d.data[k] for k in d.data if k != "timestamp"][:4])
-                    for d in log.data_list]
+        mags = [a for (name, _), a in sorted(arrays.items()) if name == topic]
+        if mags:
+            return mags
     return []
 
 
@@ -48,9 +57,13 @@ def pymavlink_all(path):
     from pymavlink import DFReader
     reader = DFReader.DFReader_binary(path)
     rows = {}
-    while (m := reader.recv_match(type=["MAG", "MAG2", "MAG3", "PARM"])) is not None:
-        if m.get_type() != "PARM":
-            rows.setdefault((m.get_type(), getattr(m, "I", 0)), []).append((m.TimeUS, m.MagX, m.MagY, m.MagZ))
+    channels = {}
+    while (m := reader.recv_match(type=["MAG", "MAG2", "MAG3", "PARM", "ATT", "IMU", "GPS", "BAT", "RCOU"])) is not None:
+        kind = m.get_type()
+        if kind.startswith("MAG"):
+            rows.setdefault((kind, getattr(m, "I", 0)), []).append((m.TimeUS, m.MagX, m.MagY, m.MagZ))
+        elif kind != "PARM":
+            channels.setdefault((kind, getattr(m, "I", 0)), []).append(list(m.to_dict().values())[1:])
     return [np.array(r) for r in rows.values()]
 
 
@@ -61,7 +74,9 @@ def main():
         theirs_name, theirs = ("pyulog", pyulog_all) if ulog else ("pymavlink", pymavlink_all)
         counts = [len(x.samples) for x in ours]
         assert counts == [len(x) for x in theirs(path)] or not ulog, (counts, [len(x) for x in theirs(path)])
-        a, b = timed_runs(lambda: magcal_all(path)), timed_runs(lambda: theirs(path))
+        # Three sets, each side in turn: the medians over all of them.
+        a = sorted(timed_runs(lambda: magcal_all(path)) for _ in range(3))[1]
+        b = sorted(timed_runs(lambda: theirs(path)) for _ in range(3))[1]
         size = len(open(path, "rb").read()) / 1e6
         print(f"{path.rsplit('/', 1)[-1]} ({size:.1f} MB, instances {counts})")
         print(f"  magcal.read_logs  {1e3 * a:9.2f} ms")

@@ -111,30 +111,71 @@ const CHANNELS: [ChannelSpec; 9] = [
 #[derive(Clone)]
 struct ChannelLayout {
     spec: usize,
+    /// Where its rows go in [`Collected::channels`].
+    slot: usize,
     timestamp: usize,
-    columns: Vec<(usize, &'static str)>,
+    columns: Vec<(usize, Base)>,
     need: usize,
     size: usize,
 }
 
-/// A value of base type `kind` at the start of `b` (long enough), as f64.
-fn number(b: &[u8], kind: &str) -> f64 {
-    let n = |k: usize| -> [u8; 8] {
-        let mut a = [0; 8];
-        a[..k].copy_from_slice(&b[..k]);
-        a
-    };
-    match kind {
-        "float" => f32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
-        "double" => f64::from_le_bytes(n(8)),
-        "int8_t" => b[0] as i8 as f64,
-        "uint8_t" | "bool" | "char" => b[0] as f64,
-        "int16_t" => i16::from_le_bytes([b[0], b[1]]) as f64,
-        "uint16_t" => u16::from_le_bytes([b[0], b[1]]) as f64,
-        "int32_t" => i32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
-        "uint32_t" => u32::from_le_bytes(n(4)[..4].try_into().expect("4")) as f64,
-        "int64_t" => i64::from_le_bytes(n(8)) as f64,
-        _ => u64::from_le_bytes(n(8)) as f64,
+/// A ULog base type, as a column is decoded.
+#[derive(Clone, Copy)]
+enum Base {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    I64,
+    U64,
+    F64,
+}
+
+impl Base {
+    fn of(kind: &str) -> Option<Base> {
+        Some(match kind {
+            "int8_t" => Base::I8,
+            "uint8_t" | "bool" | "char" => Base::U8,
+            "int16_t" => Base::I16,
+            "uint16_t" => Base::U16,
+            "int32_t" => Base::I32,
+            "uint32_t" => Base::U32,
+            "float" => Base::F32,
+            "int64_t" => Base::I64,
+            "uint64_t" => Base::U64,
+            "double" => Base::F64,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Base::I8 | Base::U8 => 1,
+            Base::I16 | Base::U16 => 2,
+            Base::I32 | Base::U32 | Base::F32 => 4,
+            Base::I64 | Base::U64 | Base::F64 => 8,
+        }
+    }
+
+    /// The value at the start of `b` (at least [`Base::size`] bytes), as f64.
+    fn read(self, b: &[u8]) -> f64 {
+        let four = || [b[0], b[1], b[2], b[3]];
+        let eight = || [b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]];
+        match self {
+            Base::I8 => b[0] as i8 as f64,
+            Base::U8 => b[0] as f64,
+            Base::I16 => i16::from_le_bytes([b[0], b[1]]) as f64,
+            Base::U16 => u16::from_le_bytes([b[0], b[1]]) as f64,
+            Base::I32 => i32::from_le_bytes(four()) as f64,
+            Base::U32 => u32::from_le_bytes(four()) as f64,
+            Base::F32 => f32::from_le_bytes(four()) as f64,
+            Base::I64 => i64::from_le_bytes(eight()) as f64,
+            Base::U64 => u64::from_le_bytes(eight()) as f64,
+            Base::F64 => f64::from_le_bytes(eight()),
+        }
     }
 }
 
@@ -148,21 +189,9 @@ struct FieldDef {
     name: String,
 }
 
-/// The base types of ULog formats.
-const BASE_TYPES: [&str; 12] = [
-    "int8_t", "uint8_t", "bool", "char", "int16_t", "uint16_t", "int32_t", "uint32_t", "float", "int64_t", "uint64_t",
-    "double",
-];
-
 /// The bytes of one value of a base type; `None` for a nested format's name.
 fn base_size(kind: &str) -> Option<usize> {
-    Some(match kind {
-        "int8_t" | "uint8_t" | "bool" | "char" => 1,
-        "int16_t" | "uint16_t" => 2,
-        "int32_t" | "uint32_t" | "float" => 4,
-        "int64_t" | "uint64_t" | "double" => 8,
-        _ => return None,
-    })
+    Base::of(kind).map(Base::size)
 }
 
 /// Parses a format definition "name:type field;type[n] field;…", or says why it is not one.
@@ -245,7 +274,7 @@ impl Formats {
 
     /// The offset and base type of `field` of format `name`, which may index an array
     /// ("q[2]"); `None` when the format has no such numeric field.
-    fn scalar(&self, name: &str, field: &str) -> Option<(usize, &'static str)> {
+    fn scalar(&self, name: &str, field: &str) -> Option<(usize, Base)> {
         let (base, index) = match field.split_once('[') {
             Some((b, i)) => (b, i.strip_suffix(']')?.parse::<usize>().ok()?),
             None => (field, 0),
@@ -254,8 +283,7 @@ impl Formats {
         for f in self.defs.get(name)? {
             let one = base_size(&f.kind).or_else(|| self.size(&f.kind, 1))?;
             if f.name == base {
-                let kind = BASE_TYPES.iter().find(|k| **k == f.kind)?;
-                return (index < f.count).then_some((at + index * one, *kind));
+                return (index < f.count).then_some((at + index * one, Base::of(&f.kind)?));
             }
             at += one * f.count;
         }
@@ -270,11 +298,11 @@ impl Formats {
             .enumerate()
             .filter(|(_, (_, topics, _))| topics.contains(&format))
             .filter_map(|(spec, (_, _, columns))| {
-                let columns: Vec<(usize, &'static str)> =
+                let columns: Vec<(usize, Base)> =
                     columns.iter().map(|(field, ..)| self.scalar(format, field)).collect::<Option<_>>()?;
                 let timestamp = self.offset(format, "timestamp", "uint64_t", 1)?;
-                let need = columns.iter().map(|&(o, k)| o + base_size(k).unwrap_or(8)).max().unwrap_or(0);
-                Some(ChannelLayout { spec, timestamp, columns, need: need.max(timestamp + 8), size })
+                let need = columns.iter().map(|&(o, k)| o + k.size()).max().unwrap_or(0);
+                Some(ChannelLayout { spec, slot: 0, timestamp, columns, need: need.max(timestamp + 8), size })
             })
             .collect()
     }
@@ -328,16 +356,15 @@ struct Instance {
 struct Collected {
     formats: Formats,
     /// Message id → (its layout, or none when it is not a magnetometer, and its multi_id).
-    /// Indexed by message id (a u16): a lookup per data message, the bulk of a log.
+    /// Indexed by message id (a u16, up to the largest subscribed): a lookup per data message,
+    /// the bulk of a log.
     subscriptions: Vec<(Option<Layout>, u8)>,
     /// The channels each message id's format holds, by message id.
-    channel_subscriptions: HashMap<u16, (Vec<ChannelLayout>, u8)>,
-    /// (spec, topic, multi_id) → times (µs) and rows.
-    channels: HashMap<(usize, String, u8), ChannelRows>,
+    channel_subscriptions: Vec<Vec<ChannelLayout>>,
+    /// Each (spec, topic, multi_id) read, with its times (µs) and rows.
+    channels: Vec<((usize, String, u8), ChannelRows)>,
     instances: HashMap<(usize, u8), Instance>,
     parameters: HashMap<String, f64>,
-    /// The topic of each message id.
-    topics: HashMap<u16, String>,
 }
 
 impl Collected {
@@ -357,16 +384,24 @@ impl Collected {
                 short(3)?;
                 let name = std::str::from_utf8(&p[3..]).map_err(|_| "a subscription whose name is not text")?;
                 let id = u16::from_le_bytes([p[1], p[2]]);
-                if self.subscriptions.is_empty() {
-                    self.subscriptions = vec![(None, 0); 1 << 16];
+                // Message ids count up from 0: the tables grow to the largest one seen.
+                if self.subscriptions.len() <= id as usize {
+                    self.subscriptions.resize(id as usize + 1, (None, 0));
+                    self.channel_subscriptions.resize(id as usize + 1, Vec::new());
                 }
                 self.subscriptions[id as usize] = (self.formats.layout(name), p[0]);
-                let channels = self.formats.channel_layouts(name);
-                match channels.is_empty() {
-                    true => self.channel_subscriptions.remove(&id),
-                    false => self.channel_subscriptions.insert(id, (channels, p[0])),
-                };
-                self.topics.insert(id, name.to_owned());
+                let mut channels = self.formats.channel_layouts(name);
+                for c in &mut channels {
+                    let key = (c.spec, name.to_owned(), p[0]);
+                    c.slot = match self.channels.iter().position(|(k, _)| *k == key) {
+                        Some(slot) => slot,
+                        None => {
+                            self.channels.push((key, ChannelRows::default()));
+                            self.channels.len() - 1
+                        }
+                    };
+                }
+                self.channel_subscriptions[id as usize] = channels;
             }
             b'P' => {
                 short(1)?;
@@ -411,17 +446,16 @@ impl Collected {
     /// The channel rows of one data message of `id`, where it has them; a message too short
     /// for its channels' fields (a damaged log) gives none.
     fn channel(&mut self, id: u16, data: &[u8]) {
-        let Some((layouts, multi_id)) = self.channel_subscriptions.get(&id) else { return };
+        let Some(layouts) = self.channel_subscriptions.get(id as usize) else { return };
         for layout in layouts {
             if !(layout.need..=layout.size).contains(&data.len()) {
                 continue;
             }
             let (_, _, columns) = CHANNELS[layout.spec];
-            let topic = self.topics.get(&id).cloned().unwrap_or_default();
-            let (times, rows) = self.channels.entry((layout.spec, topic, *multi_id)).or_default();
+            let (times, rows) = &mut self.channels[layout.slot].1;
             let t = layout.timestamp;
             times.push(u64::from_le_bytes(data[t..t + 8].try_into().expect("8 bytes")));
-            rows.extend(layout.columns.iter().zip(columns).map(|(&(o, kind), c)| number(&data[o..], kind) * c.3));
+            rows.extend(layout.columns.iter().zip(columns).map(|(&(o, base), c)| base.read(&data[o..]) * c.3));
         }
     }
 
@@ -553,9 +587,9 @@ fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super:
             topics.iter().find_map(|topic| {
                 let mut ids: Vec<u8> = collected
                     .channels
-                    .keys()
-                    .filter(|(s, t, _)| *s == spec && t == topic)
-                    .map(|(_, _, m)| *m)
+                    .iter()
+                    .filter(|((s, t, _), (times, _))| *s == spec && t == topic && !times.is_empty())
+                    .map(|((_, _, m), _)| *m)
                     .collect();
                 ids.sort_unstable();
                 (!ids.is_empty()).then_some((spec, *topic, ids))
@@ -569,7 +603,8 @@ fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super:
             if name == "temperature" && m != multi_id {
                 continue;
             }
-            let (times, values) = &collected.channels[&(spec, topic.to_string(), m)];
+            let key = (spec, topic.to_string(), m);
+            let Some((_, (times, values))) = collected.channels.iter().find(|(k, _)| *k == key) else { continue };
             let (_, _, columns) = CHANNELS[spec];
             out.push(super::Channel {
                 name: if m == 0 || name == "temperature" { name.to_string() } else { format!("{name} {m}") },
