@@ -207,7 +207,8 @@ class Log(NamedTuple):
     calibration; `read_log` also warns it. A vehicle log (PX4 ULog, ArduPilot DataFlash) also
     gives the sensor's `device_id`, which magnetometer it is (`instance`: PX4's multi_id,
     ArduPilot's compass number) and the other signals it holds (`channels`, by name: "attitude",
-    "accelerometer", "gyro", "gps", "utc", "battery", "actuators", "temperature"; a second
+    "accelerometer", "gyro", "gps", "battery", "actuators", "temperature" (the magnetometer's
+    own), and by format "utc" (PX4), "gps time" and "imu temperature" (ArduPilot); a second
     instance of a topic is "battery 1"), each with its own times."""
 
     samples: np.ndarray
