@@ -17,7 +17,7 @@
 use std::collections::HashMap;
 
 use super::{ChannelRows, Log, Selection};
-use crate::error::{Error, Result, Setting};
+use crate::error::{Error, Result};
 use crate::message;
 
 /// The two bytes every DataFlash message starts with.
@@ -220,7 +220,7 @@ impl Undo {
         let scale = get(format!("SCALE{s}")).filter(|v| (1.0 / 1.5..=1.5).contains(v)).unwrap_or(1.0);
         let sa = a.map(|row| row.map(|v| v * scale));
         let inverse =
-            super::ulog::invert(&sa).ok_or_else(|| format!("COMPASS_DIA{s}/ODI{s}/SCALE{s} give a singular {sa:?}"))?;
+            super::invert(&sa).ok_or_else(|| format!("COMPASS_DIA{s}/ODI{s}/SCALE{s} give a singular {sa:?}"))?;
         Ok(Undo {
             inverse,
             offsets: ["X", "Y", "Z"].map(|a| get(format!("OFS{s}_{a}"))),
@@ -302,15 +302,7 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
     let mut notes = Vec::new();
     if let Some(at) = cut {
         let what = format!("the file ends inside a message at byte {at}");
-        if !selection.salvage {
-            return Err(Error::format(
-                name,
-                message![
-                    format!("{what}: expected a whole DataFlash log; to use the messages before it, give "),
-                    Setting::Salvage
-                ],
-            ));
-        }
+        super::refuse_unless_salvaged(name, &what, "DataFlash log", selection)?;
         notes.push(format!("salvaged: {what}; that message is dropped"));
     }
     if let Some(first) = first_skipped {
@@ -443,7 +435,7 @@ fn channels_of(read: &HashMap<(usize, u8), ChannelRows>) -> Vec<super::Channel> 
                 name: if i == 0 { name.to_string() } else { format!("{name} {i}") },
                 source: format!("{kind} {i}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
                 columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
-                time_ns: times.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect(),
+                time_ns: super::nanoseconds(times),
                 values: values.clone(),
             }
         })
@@ -483,7 +475,7 @@ fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, not
             let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", i + 1) };
             Log {
                 samples: c.samples.clone(),
-                time_ns: Some(c.time_us.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect()),
+                time_ns: Some(super::nanoseconds(&c.time_us)),
                 declared_rate: None,
                 units: Some("mG".to_string()),
                 columns: ["MagX", "MagY", "MagZ"].map(|f| format!("{topic}.{f}")),

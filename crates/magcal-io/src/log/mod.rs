@@ -68,6 +68,34 @@ pub struct Channel {
 /// A channel's rows as a reader gathers them: times (µs) and values, row after row.
 pub(crate) type ChannelRows = (Vec<u64>, Vec<f64>);
 
+/// A vehicle log's microsecond times in nanoseconds (saturating: no log runs 292,000 years).
+pub(crate) fn nanoseconds(time_us: &[u64]) -> Vec<i64> {
+    time_us.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect()
+}
+
+/// The inverse of an autopilot's 3×3 calibration matrix; `None` unless its determinant is a
+/// normal number (a singular or all but singular matrix undoes nothing).
+pub(crate) fn invert(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+    let m = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
+    let inverse = m.determinant().is_normal().then(|| m.try_inverse()).flatten()?;
+    Some(core::array::from_fn(|i| core::array::from_fn(|j| inverse[(i, j)])))
+}
+
+/// A vehicle log that ends inside a message (`what` says where): refused, expecting a whole
+/// `kind` and naming [`Setting::Salvage`], unless the selection salvages it.
+pub(crate) fn refuse_unless_salvaged(name: &str, what: &str, kind: &str, selection: &Selection) -> Result<()> {
+    match selection.salvage {
+        true => Ok(()),
+        false => Err(Error::format(
+            name,
+            message![
+                format!("{what}: expected a whole {kind}; to use the messages before it, give "),
+                Setting::Salvage
+            ],
+        )),
+    }
+}
+
 impl Channel {
     /// The row in force at `t_ns`: the latest at or before it (the first before the first),
     /// linearly interpolated to the next when `interpolate`; `None` for a channel with no rows.
@@ -265,6 +293,19 @@ fn read_bounded(source: impl Read, name: &str) -> Result<Vec<u8>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_inverse_undoes_the_matrix() {
+        let m = [[1.02, 0.035, -0.09], [0.035, 0.97, -0.25], [-0.09, -0.25, 1.13]];
+        let inv = invert(&m).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let p: f64 = (0..3).map(|k| m[i][k] * inv[k][j]).sum();
+                assert!((p - f64::from(u8::from(i == j))).abs() < 1e-12);
+            }
+        }
+        assert!(invert(&[[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]]).is_none());
+    }
 
     #[test]
     fn a_channel_gives_the_row_in_force_or_between() {

@@ -19,7 +19,7 @@
 use std::collections::HashMap;
 
 use super::{ChannelRows, Log, Selection};
-use crate::error::{Error, Result, Setting};
+use crate::error::{Error, Result};
 use crate::message;
 
 /// The 7 bytes a ULog file starts with ("ULog", then 0x01 0x12 0x35), before its version byte.
@@ -506,15 +506,7 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
     }
     let mut salvaged = None;
     if let Some(what) = damage {
-        if !selection.salvage {
-            return Err(Error::format(
-                name,
-                message![
-                    format!("{what}: expected a whole ULog file; to use the messages before it, give "),
-                    Setting::Salvage
-                ],
-            ));
-        }
+        super::refuse_unless_salvaged(name, &what, "ULog file", selection)?;
         salvaged = Some(format!("salvaged: {what}; it and the messages after it are dropped"));
     }
     instances(collected, name, salvaged)
@@ -557,9 +549,7 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
         };
         logs.push(Log {
             samples,
-            time_ns: Some(
-                instance.time_us.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect(),
-            ),
+            time_ns: Some(super::nanoseconds(&instance.time_us)),
             declared_rate: None,
             units: Some("G".to_string()),
             columns: fields.names().map(|f| format!("{topic}.{f}")),
@@ -610,7 +600,7 @@ fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super:
                 name: if m == 0 || name == "temperature" { name.to_string() } else { format!("{name} {m}") },
                 source: format!("{topic} {m}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
                 columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
-                time_ns: times.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect(),
+                time_ns: super::nanoseconds(times),
                 values: values.clone(),
             });
         }
@@ -666,35 +656,6 @@ fn px4_calibration(p: &HashMap<String, f64>, device_id: Option<u32>) -> std::res
     let (xs, ys, zs) = (get("XSCALE", 1.0), get("YSCALE", 1.0), get("ZSCALE", 1.0));
     let (xo, yo, zo) = (get("XODIAG", 0.0), get("YODIAG", 0.0), get("ZODIAG", 0.0));
     let s = [[xs, xo, yo], [xo, ys, zo], [yo, zo, zs]];
-    let inverse_scale = invert(&s).ok_or_else(|| format!("CAL_MAG{slot}'s scale matrix is singular"))?;
+    let inverse_scale = super::invert(&s).ok_or_else(|| format!("CAL_MAG{slot}'s scale matrix is singular"))?;
     Ok(Px4Calibration { slot, offset: [get("XOFF", 0.0), get("YOFF", 0.0), get("ZOFF", 0.0)], inverse_scale })
-}
-
-/// The inverse of a 3×3 matrix by its cofactors; `None` when singular.
-pub(crate) fn invert(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
-    let c = |i: usize, j: usize| {
-        let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
-        let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);
-        m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
-    };
-    let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
-    (det.is_normal()).then(|| core::array::from_fn(|i| core::array::from_fn(|j| c(j, i) / det)))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_inverse_undoes_the_matrix() {
-        let m = [[1.02, 0.035, -0.09], [0.035, 0.97, -0.25], [-0.09, -0.25, 1.13]];
-        let inv = invert(&m).unwrap();
-        for i in 0..3 {
-            for j in 0..3 {
-                let p: f64 = (0..3).map(|k| m[i][k] * inv[k][j]).sum();
-                assert!((p - f64::from(u8::from(i == j))).abs() < 1e-12);
-            }
-        }
-        assert!(invert(&[[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]]).is_none());
-    }
 }
