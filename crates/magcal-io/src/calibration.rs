@@ -18,19 +18,7 @@ pub const MAX_CALIBRATION_BYTES: u64 = 16 << 20;
 /// came from. A file of several (a vehicle log's magnetometers) is refused naming
 /// [`Setting::Instance`]; [`read_all`] takes it.
 pub fn read(path: &Path) -> Result<(Calibration, CalibrationDocument)> {
-    let name = path.display().to_string();
-    let mut all = read_all(path)?;
-    if all.len() > 1 {
-        let held: Vec<String> = all.iter().map(|(_, d)| describe(d)).collect();
-        return Err(Error::format(
-            &name,
-            message![
-                format!("holds {} calibrations ({}); choose one with ", all.len(), held.join(", ")),
-                Setting::Instance
-            ],
-        ));
-    }
-    Ok(all.remove(0))
+    of_instance(&path.display().to_string(), read_all(path)?, None)
 }
 
 /// The calibration of `instance` in `all` (as [`read_all`] gives them for the file `name`): the
