@@ -101,6 +101,14 @@ impl ExportArgs {
 }
 
 pub fn run(args: &ExportArgs) -> Result<()> {
+    // A firmware option given for a form that has no use for it is an error, not ignored.
+    let firmware = matches!(args.form, Form::Ardupilot | Form::Px4);
+    if args.device_id.is_some() && !firmware {
+        bail!("--device-id applies to --as ardupilot and --as px4 only");
+    }
+    if (args.system_id.is_some() || args.component_id.is_some()) && !matches!(args.form, Form::Px4) {
+        bail!("--system-id and --component-id apply to --as px4 only (the QGroundControl file)");
+    }
     let name = args.calibration.display().to_string();
     let mut all = crate::read_calibrations(&args.calibration)?;
     if args.instance.is_some() || all.len() == 1 {
@@ -135,14 +143,6 @@ pub fn run(args: &ExportArgs) -> Result<()> {
 /// (ArduPilot's COMPASS_OFS2_*, PX4's CAL_MAG1_* for instance 1), with its device id unless
 /// `--device-id` gives one.
 fn one(args: &ExportArgs, cal: &Calibration, doc: &CalibrationDocument, name: &str) -> Result<String> {
-    // A firmware option given for a form that has no use for it is an error, not ignored.
-    let firmware = matches!(args.form, Form::Ardupilot | Form::Px4);
-    if args.device_id.is_some() && !firmware {
-        bail!("--device-id applies to --as ardupilot and --as px4 only");
-    }
-    if (args.system_id.is_some() || args.component_id.is_some()) && !matches!(args.form, Form::Px4) {
-        bail!("--system-id and --component-id apply to --as px4 only (the QGroundControl file)");
-    }
     let target = Target {
         device_id: args.device_id.or(doc.device_id),
         system_id: args.system_id.unwrap_or(1),
