@@ -120,7 +120,7 @@ struct ChannelLayout {
 }
 
 /// A ULog base type, as a column is decoded.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 enum Base {
     I8,
     U8,
@@ -259,17 +259,10 @@ impl Formats {
         Some(total)
     }
 
-    /// The offset of the top-level field `field` of format `name`, if its type is `kind` and it
-    /// holds at least `count` values.
-    fn offset(&self, name: &str, field: &str, kind: &str, count: usize) -> Option<usize> {
-        let mut at = 0usize;
-        for f in self.defs.get(name)? {
-            if f.name == field {
-                return (f.kind == kind && f.count >= count).then_some(at);
-            }
-            at += base_size(&f.kind).or_else(|| self.size(&f.kind, 1))? * f.count;
-        }
-        None
+    /// The offset of `field` of format `name` (which may index an array, "q[2]") when its
+    /// type is `base`.
+    fn typed(&self, name: &str, field: &str, base: Base) -> Option<usize> {
+        self.scalar(name, field).filter(|&(_, b)| b == base).map(|(at, _)| at)
     }
 
     /// The offset and base type of `field` of format `name`, which may index an array
@@ -300,7 +293,7 @@ impl Formats {
             .filter_map(|(spec, (_, _, columns))| {
                 let columns: Vec<(usize, Base)> =
                     columns.iter().map(|(field, ..)| self.scalar(format, field)).collect::<Option<_>>()?;
-                let timestamp = self.offset(format, "timestamp", "uint64_t", 1)?;
+                let timestamp = self.typed(format, "timestamp", Base::U64)?;
                 let need = columns.iter().map(|&(o, k)| o + k.size()).max().unwrap_or(0);
                 Some(ChannelLayout { spec, slot: 0, timestamp, columns, need: need.max(timestamp + 8), size })
             })
@@ -313,17 +306,19 @@ impl Formats {
         let size = self.size(format, 0)?;
         let xyz = match SOURCES[source].1 {
             Components::Named(n) => [
-                self.offset(format, n[0], "float", 1)?,
-                self.offset(format, n[1], "float", 1)?,
-                self.offset(format, n[2], "float", 1)?,
+                self.typed(format, n[0], Base::F32)?,
+                self.typed(format, n[1], Base::F32)?,
+                self.typed(format, n[2], Base::F32)?,
             ],
             Components::Array(a) => {
-                let at = self.offset(format, a, "float", 3)?;
+                // The last of the three is there, so all three are.
+                self.typed(format, &format!("{a}[2]"), Base::F32)?;
+                let at = self.typed(format, a, Base::F32)?;
                 [at, at + 4, at + 8]
             }
         };
-        let timestamp = self.offset(format, "timestamp", "uint64_t", 1)?;
-        let device_id = self.offset(format, "device_id", "uint32_t", 1);
+        let timestamp = self.typed(format, "timestamp", Base::U64)?;
+        let device_id = self.typed(format, "device_id", Base::U32);
         let need = [timestamp + 8, xyz[0] + 4, xyz[1] + 4, xyz[2] + 4, device_id.map_or(0, |o| o + 4)];
         Some(Layout { source, size, need: need.into_iter().max().unwrap_or(0), timestamp, xyz, device_id })
     }
