@@ -240,10 +240,7 @@ impl SelectArgs {
         let logs = logs?;
         if !quiet {
             for log in &logs {
-                let name = match log.instance {
-                    Some(_) => format!("{} [{}]", path.display(), log::describe(log)),
-                    None => path.display().to_string(),
-                };
+                let name = magnetometer_name(path, log, logs.len());
                 for what in log.salvaged.iter().chain(&log.assumed) {
                     let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {what}");
                 }
@@ -448,13 +445,9 @@ fn in_log_units(
 /// an array of them in instance order, written only when every one is calibrated.
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let logs = args.fit.select.read_all(&args.log, args.fit.quiet)?;
-    let name = |log: &log::Log| match log.instance {
-        Some(_) if logs.len() > 1 => format!("{} [{}]", args.log.display(), log::describe(log)),
-        _ => args.log.display().to_string(),
-    };
     let docs = logs
         .iter()
-        .map(|log| calibration_document(&args.fit, &name(log), log, args.fit.force))
+        .map(|log| calibration_document(&args.fit, &magnetometer_name(&args.log, log, logs.len()), log, args.fit.force))
         .collect::<Result<Vec<_>>>()?;
     let json = match docs.as_slice() {
         [one] => one.to_json().map_err(anyhow::Error::from),
@@ -466,6 +459,15 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     }
     .with_context(|| format!("{}: cannot write the calibration", args.log.display()))?;
     write_json(&args.fit, &json)
+}
+
+/// How messages name one of the `of` magnetometers read from the log at `path`: the path, and
+/// for one of several the magnetometer ("flight.bin [compass 1 (device 131594)]").
+fn magnetometer_name(path: &std::path::Path, log: &log::Log, of: usize) -> String {
+    match of > 1 {
+        true => format!("{} [{}]", path.display(), log::describe(log)),
+        false => path.display().to_string(),
+    }
 }
 
 /// The JSON to `-o` or standard output.
