@@ -11,7 +11,7 @@ mod simulate;
 mod summary;
 
 use magcal_io::request::{Request, Resolved, Settings};
-use magcal_io::{Setting, log, output};
+use magcal_io::{Setting, flight, log, output};
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -68,6 +68,34 @@ struct CalibrateArgs {
     log: PathBuf,
     #[command(flatten)]
     fit: FitArgs,
+    #[command(flatten)]
+    reference: ReferenceArgs,
+}
+
+/// Calibration of a vehicle log against the field the vehicle should have seen.
+#[derive(clap::Args)]
+struct ReferenceArgs {
+    /// Calibrate against the field the magnetometer should have read: the log's attitude turning
+    /// the World Magnetic Model's field at its GPS position and date (or --location, --date)
+    /// into the body frame; M and b by robust vector regression, so that a flight with turns or
+    /// a slow yaw on the ground suffices. The yaw is the GPS's where the log has one, else the
+    /// autopilot's estimate (which used this magnetometer: the output says so).
+    #[arg(long, value_parser = ["wmm"])]
+    reference: Option<String>,
+    /// The quick form: the vehicle held still at this yaw (degrees from true north), the log's
+    /// roll and pitch (level without an attitude), the World Magnetic Model at the log's place
+    /// (or --location); offsets only, as ArduPilot's and PX4's quick calibrations.
+    #[arg(long, value_name = "DEG", value_parser = finite_number, conflicts_with = "reference")]
+    yaw: Option<f64>,
+}
+
+/// A finite number.
+fn finite_number(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number")),
+        Err(_) => Err(format!("{text:?} is not a number")),
+    }
 }
 
 /// How to calibrate and what to write, shared by `calibrate` and `live`. Every default is the
@@ -447,7 +475,13 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let logs = args.fit.select.read_all(&args.log, args.fit.quiet)?;
     let docs = logs
         .iter()
-        .map(|log| calibration_document(&args.fit, &magnetometer_name(&args.log, log, logs.len()), log, args.fit.force))
+        .map(|log| {
+            let name = magnetometer_name(&args.log, log, logs.len());
+            match args.reference.reference.is_some() || args.reference.yaw.is_some() {
+                true => reference_document(args, &name, log),
+                false => calibration_document(&args.fit, &name, log, args.fit.force),
+            }
+        })
         .collect::<Result<Vec<_>>>()?;
     let json = match docs.as_slice() {
         [one] => one.to_json().map_err(anyhow::Error::from),
@@ -530,6 +564,71 @@ fn calibration_document(args: &FitArgs, name: &str, log: &log::Log, force: bool)
     if let Settings::Network(o) = &settings {
         doc.network = Some(NetworkSettings::new(o));
     }
+    Ok(doc)
+}
+
+/// The calibration of one magnetometer of a vehicle log against the field it should have read
+/// (`--reference wmm`, or `--yaw` for offsets only), with the summary on stderr; refused as
+/// [`calibration_document`]'s is.
+fn reference_document(args: &CalibrateArgs, name: &str, log: &log::Log) -> Result<CalibrationDocument> {
+    let fit = &args.fit;
+    let foreign = [
+        (fit.method.is_some(), "--method"),
+        (fit.window.is_some(), "--window"),
+        (fit.validate, "--validate"),
+        (fit.field.is_some(), "--field"),
+        (fit.matrix.is_some(), "--matrix"),
+        (fit.refine.is_some(), "--refine"),
+        (fit.min_coverage.is_some(), "--min-coverage"),
+    ];
+    if let Some((_, option)) = foreign.iter().find(|(given, _)| *given) {
+        bail!(
+            "{name}: {option} does not apply to a calibration against a reference (--reference, --yaw): expected \
+             --fit, --tolerance, --location, --date, --force"
+        );
+    }
+    let (kind, tolerance) = match fit.resolve(name, log.units.as_deref(), || log.rate_or_why())?.settings {
+        Settings::Geometric(o) => (o.fit, o.tolerance),
+        Settings::Network(_) => bail!("{name}: the reference fit is not the network's"),
+    };
+    let (choice, label) = match (args.reference.yaw, kind) {
+        (Some(_), FitChoice::Auto | FitChoice::Offset) => (FitChoice::Offset, "yaw"),
+        (Some(_), other) => bail!(
+            "{name}: --fit {} with --yaw: a known yaw at one orientation determines offsets only: expected --fit \
+             offset or auto",
+            other.name()
+        ),
+        (None, kind) => (kind, "wmm"),
+    };
+    let given = flight::Given { location: fit.location.as_deref(), date: fit.date.as_deref(), yaw: args.reference.yaw };
+    let expected = flight::expected(log, name, &given)?;
+    let field = expected.ned.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let result =
+        magcal_core::reference::fit_reference(&expected.readings, &expected.expected, choice, tolerance.of(field))
+            .with_context(|| format!("{name}: cannot calibrate against the reference"))?;
+    let figures = flight::figures(&expected, &result, label);
+    let cal = result.calibration;
+    let mut warnings = expected.warnings.clone();
+    if args.reference.yaw.is_none() && expected.heading.starts_with("the autopilot's") {
+        warnings.push(format!("the heading is {}", expected.heading));
+    }
+    if !fit.quiet {
+        summary::print(name, log, &cal, 0, None, fit.force);
+        summary::reference(&figures, &warnings, &magcal_io::figures::Unit::of(log.units.as_deref(), cal.field));
+    }
+    let quality = cal.quality.expect("the reference fit measures quality");
+    if let Some(w) = quality.warnings.refusal()
+        && !fit.force
+    {
+        let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
+        bail!("{name}: refused: {} (--force calibrates anyway)", magcal_io::figures::warning(w, &unit));
+    }
+    let mut doc = CalibrationDocument::new(&cal, log.units.clone());
+    doc.warnings.extend(log.salvaged.clone());
+    doc.warnings.extend(warnings);
+    doc.field_source = Some(expected.model.source.clone());
+    doc.reference = Some(figures.to_value());
+    (doc.device_id, doc.instance) = (log.device_id, log.instance);
     Ok(doc)
 }
 

@@ -65,6 +65,37 @@ pub fn print(
     let _ = writeln!(err, "  {}", verdict(q, &unit, forced));
 }
 
+/// The reference fit's lines: what the reference was, and how the calibration matches it.
+pub fn reference(figures: &magcal_io::flight::Figures, warnings: &[String], unit: &Unit) {
+    let f = figures;
+    let mut err = std::io::stderr().lock();
+    let _ = writeln!(err, "  reference: {}", f.model);
+    let _ = writeln!(
+        err,
+        "  heading: {}; {} readings fitted ({} without an attitude, {} outliers)",
+        f.heading, f.samples, f.dropped, f.outliers
+    );
+    let _ = writeln!(
+        err,
+        "  heading error against the reference: {:.2} deg RMS raw, {:.2} deg calibrated (predicted over the whole \
+         sphere {:.2} deg)",
+        f.heading_error_before, f.heading_error_after, f.direction_predicted
+    );
+    let _ = writeln!(
+        err,
+        "  inclination {:.2} deg (model {:.2}); total field {} (model {}); residual |h - e| {} RMS ({} raw)",
+        f.inclination,
+        f.inclination_model,
+        unit.show(f.field),
+        unit.show(f.field_model),
+        unit.show(f.residual),
+        unit.show(f.residual_before)
+    );
+    for w in warnings {
+        let _ = writeln!(err, "  warning: {w}");
+    }
+}
+
 /// The first line: the log, what was read of it and the fit.
 fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calibration, window: usize) {
     let q = cal.quality.as_ref().expect("measured");
@@ -78,6 +109,7 @@ fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calib
     };
     let fit = match cal.method {
         Method::Network => "linear network".to_string(),
+        Method::Reference => format!("{} fit to the reference field (vector regression)", cal.fit),
         _ => format!(
             "{} ellipsoid fit{}, {} repeated samples{}{} left out of the fit",
             cal.fit,

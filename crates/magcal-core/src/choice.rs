@@ -306,9 +306,12 @@ pub enum Method {
     Network,
     /// The true calibration of a simulated sensor.
     Truth,
+    /// A vector regression on the field each reading should have read (see `reference`): a
+    /// vehicle's attitude and a geomagnetic model.
+    Reference,
 }
 
-choice!(Method, "method", { Ellipsoid => "ellipsoid", Network => "network", Truth => "truth" });
+choice!(Method, "method", { Ellipsoid => "ellipsoid", Network => "network", Truth => "truth", Reference => "reference" });
 
 /// The radius B of the sphere the calibration maps onto.
 ///

@@ -115,6 +115,10 @@ pub struct CalibrationDocument {
     /// The simulation's settings, for the truth of a simulated log.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub simulation: Option<Value>,
+    /// For a calibration against a reference field (method `reference`): what the reference was
+    /// and how the calibration matches it (heading, inclination, total field, residual).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Value>,
 }
 
 /// One orientation to visit next (see `uncertainty::Turn`).
@@ -260,6 +264,7 @@ impl CalibrationDocument {
             warnings: q.map_or_else(Vec::new, |q| q.warnings.iter().map(|w| w.to_string()).collect()),
             network: None,
             simulation: None,
+            reference: None,
         }
     }
 
@@ -319,7 +324,9 @@ impl CalibrationDocument {
         if m.determinant() < 0.0 {
             return invalid("matrix", "a matrix with a positive determinant (this one reflects: a sign mistyped?)");
         }
-        let Ok(method) = self.method.parse::<Method>() else { return invalid("method", "ellipsoid, network or truth") };
+        let Ok(method) = self.method.parse::<Method>() else {
+            return invalid("method", "ellipsoid, network, truth or reference");
+        };
         let Ok(fit) = self.fit.parse::<FitKind>() else { return invalid("fit", "offset, diagonal or full") };
         Ok(Calibration { method, fit, ..Calibration::new(self.matrix, self.offset, self.field) })
     }

@@ -844,20 +844,14 @@ pub fn estimate(
     let visit = n as f64 / cells;
     let guidance = guide(&u, &u_inv, c, sigma0, w, s2 * tau, visit);
 
-    let sd = |a: usize| math::sqrt(sigma[(a, a)].max(0.0));
-    // A ratio x/y: its variance to first order from the covariance of x and y.
-    let ratio_sd = |x: usize, y: usize| {
-        let (px, py) = (p[x], p[y]);
-        let (gx, gy) = (1.0 / py, -px / (py * py));
-        math::sqrt((gx * gx * sigma[(x, x)] + 2.0 * gx * gy * sigma[(x, y)] + gy * gy * sigma[(y, y)]).max(0.0))
-    };
+    let (offset, gains, nonorthogonality) = parameter_spreads(&p, &sigma);
     Ok(Uncertainty {
         upper: upper_bound(&w, &sigma),
         rms: math::sqrt((independent * tau + misfit_variance).max(0.0)),
         p95: p95_over_sphere(&u, &u_inv, &sigma, cal.field),
-        offset: [sd(6), sd(7), sd(8)],
-        gains: [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
-        nonorthogonality: [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
+        offset,
+        gains,
+        nonorthogonality,
         field: field_sd(field, &p, &sigma, cal.field),
         lack_of_fit: 0.0,
         noise: math::sqrt(rss / n as f64),
@@ -865,6 +859,60 @@ pub fn estimate(
         effective_samples: n as f64 / tau,
         doubt,
         guidance,
+        covariance: core::array::from_fn(|i| core::array::from_fn(|j| sigma[(i, j)])),
+    })
+}
+
+/// The 1σ of the offset, of the gains (relative) and of the non-orthogonality angles from the
+/// covariance `sigma` of the parameters `p`.
+fn parameter_spreads(p: &Params, sigma: &SMatrix<f64, 9, 9>) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let sd = |a: usize| math::sqrt(sigma[(a, a)].max(0.0));
+    // A ratio x/y: its variance to first order from the covariance of x and y.
+    let ratio_sd = |x: usize, y: usize| {
+        let (px, py) = (p[x], p[y]);
+        let (gx, gy) = (1.0 / py, -px / (py * py));
+        math::sqrt((gx * gx * sigma[(x, x)] + 2.0 * gx * gy * sigma[(x, y)] + gy * gy * sigma[(y, y)]).max(0.0))
+    };
+    (
+        [sd(6), sd(7), sd(8)],
+        [sd(0) / p[0], sd(3) / p[3], sd(5) / p[5]],
+        [ratio_sd(1, 0), ratio_sd(2, 0), ratio_sd(4, 3)],
+    )
+}
+
+/// The figures of a calibration whose ellipsoid parameters θ (U, c) have the covariance `sigma`,
+/// found otherwise than by the ellipsoid fit (`crate::reference`): the same error of |h_c| over
+/// the whole sphere and the same 90 % bound. `samples` were used, worth `samples` / `tau`; no
+/// guidance, no misfit term, B given.
+pub(crate) fn of_affine(
+    cal: &Affine,
+    sigma: &SMatrix<f64, 9, 9>,
+    doubt: Option<Doubt>,
+    samples: usize,
+    tau: f64,
+) -> Result<Uncertainty, Error> {
+    let p = parameters(cal)?;
+    let u = refine::upper(&p);
+    let u_inv = u.try_inverse().ok_or(Error::SolverFailed { step: "the uncertainty (U is singular)" })?;
+    let known = doubt.is_none() && sigma.iter().all(|x| x.is_finite());
+    let sigma = if known { *sigma } else { SMatrix::zeros() };
+    let doubt = doubt.or((!known).then_some(Doubt::IllConditioned { condition: f64::INFINITY }));
+    let w = refine::sphere_weights(&p) * (cal.field * cal.field);
+    let (offset, gains, nonorthogonality) = parameter_spreads(&p, &sigma);
+    Ok(Uncertainty {
+        rms: math::sqrt((w * sigma).trace().max(0.0)),
+        p95: p95_over_sphere(&u, &u_inv, &sigma, cal.field),
+        upper: upper_bound(&w, &sigma),
+        offset,
+        gains,
+        nonorthogonality,
+        field: None,
+        lack_of_fit: 0.0,
+        noise: 0.0,
+        samples,
+        effective_samples: samples as f64 / tau,
+        doubt,
+        guidance: Guidance::default(),
         covariance: core::array::from_fn(|i| core::array::from_fn(|j| sigma[(i, j)])),
     })
 }

@@ -22,6 +22,23 @@ pub struct ModelField {
 /// Parses `LAT,LON[,ALT]` (degrees, degrees, metres above the WGS 84 ellipsoid) and
 /// `YYYY-MM-DD` (today, UTC, when `None`) and evaluates the model.
 pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
+    let (lat, lon, alt) = parse_place(location)?;
+    let date = match date {
+        Some(text) => parse_date(text)?,
+        None => today()?,
+    };
+    let field = evaluate(location, lat, lon, alt, date)?;
+    let (f, sigma) = (field.f().get::<nanotesla>() as f64, field.f_uncertainty().get::<nanotesla>() as f64);
+    Ok(ModelField {
+        nanotesla: f,
+        source: format!(
+            "World Magnetic Model 2025 at {lat}°, {lon}°, {alt} m above the WGS 84 ellipsoid on {date}: F = {f:.0} nT (model uncertainty {sigma:.0} nT, 1 sigma)"
+        ),
+    })
+}
+
+/// `LAT,LON[,ALT]` as degrees, degrees and metres (0 when not given).
+pub fn parse_place(location: &str) -> Result<(f64, f64, f64)> {
     let parts: Vec<&str> = location.split(',').map(str::trim).collect();
     let bad = |why: String| Error::Setting { setting: Setting::Location, message: message![Setting::Location, why] };
     let number = |s: &str, what: &str| -> Result<f64> {
@@ -30,16 +47,16 @@ pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
             .filter(|v| v.is_finite())
             .ok_or_else(|| bad(format!(" {location}: {what} {s:?} is not a number")))
     };
-    let (lat, lon, alt) = match parts.as_slice() {
-        [lat, lon] => (number(lat, "latitude")?, number(lon, "longitude")?, 0.0),
-        [lat, lon, alt] => (number(lat, "latitude")?, number(lon, "longitude")?, number(alt, "altitude")?),
-        _ => return Err(bad(format!(" {location}: expected LAT,LON or LAT,LON,ALT (degrees, degrees, metres)"))),
-    };
-    let date = match date {
-        Some(text) => parse_date(text)?,
-        None => today()?,
-    };
-    let field = GeomagneticField::new(
+    match parts.as_slice() {
+        [lat, lon] => Ok((number(lat, "latitude")?, number(lon, "longitude")?, 0.0)),
+        [lat, lon, alt] => Ok((number(lat, "latitude")?, number(lon, "longitude")?, number(alt, "altitude")?)),
+        _ => Err(bad(format!(" {location}: expected LAT,LON or LAT,LON,ALT (degrees, degrees, metres)"))),
+    }
+}
+
+/// The model at a place (`place` names it in messages) and date.
+fn evaluate(place: &str, lat: f64, lon: f64, alt: f64, date: Date) -> Result<GeomagneticField> {
+    GeomagneticField::new(
         Length::new::<meter>(alt as f32),
         Angle::new::<degree>(lat as f32),
         Angle::new::<degree>(lon as f32),
@@ -48,16 +65,75 @@ pub fn total_field(location: &str, date: Option<&str>) -> Result<ModelField> {
     .map_err(|e| Error::Model {
         message: message![
             Setting::Location,
-            format!(" {location} on {date}: the World Magnetic Model cannot be evaluated: {e}")
+            format!(" {place} on {date}: the World Magnetic Model cannot be evaluated: {e}")
         ],
-    })?;
-    let (f, sigma) = (field.f().get::<nanotesla>() as f64, field.f_uncertainty().get::<nanotesla>() as f64);
-    Ok(ModelField {
-        nanotesla: f,
-        source: format!(
-            "World Magnetic Model 2025 at {lat}°, {lon}°, {alt} m above the WGS 84 ellipsoid on {date}: F = {f:.0} nT (model uncertainty {sigma:.0} nT, 1 sigma)"
-        ),
     })
+}
+
+/// The model's field vector at a place and date, in the local north-east-down frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelVector {
+    /// North, east and down components, nT.
+    pub ned: [f64; 3],
+    /// Declination D, degrees east of true north.
+    pub declination: f64,
+    /// Inclination I, degrees below the horizontal.
+    pub inclination: f64,
+    /// Where it came from, in words (model, place, date, F and its 1σ).
+    pub source: String,
+    /// Said when the date lay outside the models bundled (2020–2029) and the nearest day of
+    /// them was taken.
+    pub warning: Option<String>,
+}
+
+/// The field vector at `lat`, `lon` (degrees), `alt` (metres above the WGS 84 ellipsoid) on
+/// the day `days` after 1970-01-01; `place` says where these came from, for the words. A date
+/// outside the bundled models is taken at their nearest day, with a warning: the field drifts
+/// by about 0.1° and 0.1–0.3 % a year.
+pub fn field_vector(lat: f64, lon: f64, alt: f64, days: i64, place: &str) -> Result<ModelVector> {
+    let julian = |days: i64| Date::from_julian_day((2_440_588 + days).clamp(0, i32::MAX as i64) as i32);
+    let asked = julian(days).map_err(|_| Error::Model {
+        message: message![format!("{place}: day {days} after 1970-01-01 is no date the calendar has")],
+    })?;
+    let (field, date, warning) = match evaluate(place, lat, lon, alt, asked) {
+        Ok(f) => (f, asked, None),
+        Err(e) => {
+            let day = |y, m, d| Date::from_calendar_date(y, m, d).ok();
+            let (Some(first), Some(last)) = (day(2020, Month::January, 1), day(2029, Month::December, 31)) else {
+                return Err(e);
+            };
+            let near = asked.clamp(first, last);
+            match near == asked {
+                true => return Err(e),
+                false => (
+                    evaluate(place, lat, lon, alt, near)?,
+                    near,
+                    Some(format!(
+                        "the log's date, {asked}, is outside the World Magnetic Models bundled (2020 to 2029): the field \
+                         of {near} was taken, which differs from that of {asked} by the field's drift (about 0.1 deg and \
+                         0.1 to 0.3% a year)"
+                    )),
+                ),
+            }
+        }
+    };
+    let nt = |b: world_magnetic_model::uom::si::f32::MagneticFluxDensity| b.get::<nanotesla>() as f64;
+    let (f, sigma) = (nt(field.f()), nt(field.f_uncertainty()));
+    Ok(ModelVector {
+        ned: [nt(field.x()), nt(field.y()), nt(field.z())],
+        declination: field.declination().get::<degree>() as f64,
+        inclination: field.inclination().get::<degree>() as f64,
+        source: format!(
+            "World Magnetic Model at {lat:.6}°, {lon:.6}°, {alt:.0} m ({place}) on {date}: F = {f:.0} nT (1 sigma {sigma:.0} nT)"
+        ),
+        warning,
+    })
+}
+
+/// `YYYY-MM-DD` as days after 1970-01-01.
+pub fn days_of(text: &str) -> Result<i64> {
+    // The Julian day number of 1970-01-01 is 2,440,588.
+    Ok(parse_date(text)?.to_julian_day() as i64 - 2_440_588)
 }
 
 fn parse_date(text: &str) -> Result<Date> {

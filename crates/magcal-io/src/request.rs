@@ -187,6 +187,16 @@ impl Request {
                     ],
                 });
             }
+            Method::Reference => {
+                return Err(Error::Setting {
+                    setting: Setting::Method,
+                    message: message![
+                        Part::Given(Setting::Method, "reference".into()),
+                        " is the fit to the field a vehicle's log says it should have read, asked for by the reference \
+                         itself (the command line's --reference wmm or --yaw): expected ellipsoid or network"
+                    ],
+                });
+            }
         };
         match foreign {
             Some(setting) => Err(Error::Setting {

@@ -127,13 +127,15 @@ type Column = (&'static str, &'static str, &'static str);
 
 /// The other signals a DataFlash log holds: name, message type, columns. The field's format
 /// character gives its scale (`c`, `C`, `e`, `E` hundredths, `L` 10⁻⁷ degrees).
-const CHANNELS: [(&str, &str, &[Column]); 8] = [
+const CHANNELS: [(&str, &str, &[Column]); 9] = [
     ("attitude", "ATT", &[("Roll", "roll", "deg"), ("Pitch", "pitch", "deg"), ("Yaw", "yaw", "deg")]),
     ("accelerometer", "IMU", &[("AccX", "x", "m/s^2"), ("AccY", "y", "m/s^2"), ("AccZ", "z", "m/s^2")]),
     ("gyro", "IMU", &[("GyrX", "x", "rad/s"), ("GyrY", "y", "rad/s"), ("GyrZ", "z", "rad/s")]),
     ("imu temperature", "IMU", &[("T", "temperature", "degC")]),
     ("gps", "GPS", &[("Lat", "lat", "deg"), ("Lng", "lon", "deg"), ("Alt", "alt", "m")]),
     ("gps time", "GPS", &[("GWk", "week", "week"), ("GMS", "ms", "ms")]),
+    // A moving-baseline receiver's yaw from true north (zero without one).
+    ("gps yaw", "GPS", &[("Yaw", "yaw", "deg")]),
     ("battery", "BAT", &[("Curr", "current", "A"), ("Volt", "voltage", "V")]),
     ("actuators", "RCOU", &[("C1", "1", "us"), ("C2", "2", "us"), ("C3", "3", "us"), ("C4", "4", "us")]),
 ];

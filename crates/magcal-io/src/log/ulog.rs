@@ -57,7 +57,7 @@ type ChannelSpec = (&'static str, &'static [&'static str], &'static [Column]);
 /// The other signals a ULog holds, by name: the topics that may hold it (the first the log has
 /// is read) and its columns, each (field, column, unit, scale). Alternatives of one name are
 /// tried in order (PX4 renamed the GPS fields in 1.14).
-const CHANNELS: [ChannelSpec; 9] = [
+const CHANNELS: [ChannelSpec; 10] = [
     (
         "attitude",
         &["vehicle_attitude"],
@@ -92,6 +92,8 @@ const CHANNELS: [ChannelSpec; 9] = [
         &[("lat", "lat", "deg", 1e-7), ("lon", "lon", "deg", 1e-7), ("alt_ellipsoid", "alt", "m", 1e-3)],
     ),
     ("utc", &["vehicle_gps_position", "sensor_gps"], &[("time_utc_usec", "utc", "s", 1e-6)]),
+    // A dual-antenna receiver's yaw from true north (NaN without one).
+    ("gps yaw", &["vehicle_gps_position", "sensor_gps"], &[("heading", "yaw", "deg", 180.0 / core::f64::consts::PI)]),
     ("battery", &["battery_status"], &[("current_a", "current", "A", 1.0), ("voltage_v", "voltage", "V", 1.0)]),
     (
         "actuators",

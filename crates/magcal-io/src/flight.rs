@@ -1,0 +1,341 @@
+//! The field a vehicle should have seen: its logged attitude turning the World Magnetic Model's
+//! vector at the log's own place and date into the body frame, for each magnetometer reading
+//! (the calibration against it is `magcal_core::reference`), and what flight users read of the
+//! result: the heading error against the reference yaw, the inclination and total field against
+//! the model.
+//!
+//! The heading is the weak point. An autopilot's attitude estimate took its yaw from this same
+//! magnetometer, so a fit to it is pulled towards the calibration the autopilot had: a yaw
+//! from the GPS (two antennas) is used instead wherever the log has one, and the output says
+//! which was used. The quick form takes the yaw from the user (`--yaw`, the vehicle held still
+//! at a known heading) and fits offsets only, as ArduPilot's and PX4's.
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+use crate::error::{Error, Result, Setting};
+use crate::geomag::{self, ModelVector};
+use crate::log::{Channel, Log};
+use crate::message;
+
+/// Attitude rows further apart than this (seconds) do not bracket a reading: it is left out.
+pub const MAX_ATTITUDE_GAP: f64 = 1.0;
+
+/// A GPS yaw further than this (seconds) from a reading is not its yaw.
+pub const MAX_YAW_AGE: f64 = 1.0;
+
+/// What the user gives in place of what the log lacks.
+#[derive(Debug, Clone, Default)]
+pub struct Given<'a> {
+    /// `LAT,LON[,ALT]` instead of the log's GPS position.
+    pub location: Option<&'a str>,
+    /// `YYYY-MM-DD` instead of the log's GPS date.
+    pub date: Option<&'a str>,
+    /// The vehicle's yaw, degrees from true north, held for the whole log (the quick form).
+    pub yaw: Option<f64>,
+}
+
+/// The readings that have an attitude, and the field each should have been.
+#[derive(Debug, Clone)]
+pub struct Expected {
+    /// Raw readings, the log's units.
+    pub readings: Vec<[f64; 3]>,
+    /// The field each should have read, body frame, the log's units.
+    pub expected: Vec<[f64; 3]>,
+    /// The reference attitude of each (body to north-east-down).
+    pub attitude: Vec<UnitQuaternion<f64>>,
+    /// The model's vector, north-east-down, in the log's units.
+    pub ned: [f64; 3],
+    /// The model at the place and date.
+    pub model: ModelVector,
+    /// Which yaw the reference used, in words.
+    pub heading: String,
+    /// Readings left out for want of an attitude at their time.
+    pub dropped: usize,
+    /// What the reader had to assume (a date outside the model's years).
+    pub warnings: Vec<String>,
+}
+
+/// How a calibration matches the reference: the `reference` block of the JSON.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figures {
+    /// "wmm" or "yaw".
+    pub kind: String,
+    /// The model, place and date.
+    pub model: String,
+    /// Which yaw the reference used.
+    pub heading: String,
+    /// Readings fitted, and those left out for want of an attitude.
+    pub samples: usize,
+    /// Readings without an attitude at their time.
+    pub dropped: usize,
+    /// Readings left out of the fit as outliers.
+    pub outliers: usize,
+    /// RMS heading error against the reference yaw, degrees: of the raw readings, and calibrated.
+    pub heading_error_before: f64,
+    /// The same, calibrated.
+    pub heading_error_after: f64,
+    /// Predicted RMS error of the calibrated direction over the whole sphere, degrees.
+    pub direction_predicted: f64,
+    /// Mean inclination of the calibrated field, degrees below the horizontal.
+    pub inclination: f64,
+    /// The model's inclination, degrees.
+    pub inclination_model: f64,
+    /// Mean |h_c|, the log's units.
+    pub field: f64,
+    /// The model's F, the log's units.
+    pub field_model: f64,
+    /// RMS |h − e| of the raw readings from the reference, the log's units.
+    pub residual_before: f64,
+    /// RMS |h_c − e| of the calibrated readings kept, the log's units.
+    pub residual: f64,
+}
+
+/// The reference for `log` (`name` for messages): attitude from its `attitude` channel (or level
+/// with `given.yaw` when it has none), the model at its GPS position and date (or those given).
+pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
+    let refuse = |what: String| Error::Model { message: message![format!("{name}: {what}")] };
+    let times = log.time_ns.as_ref().ok_or_else(|| refuse("the log has no times to align an attitude with".into()))?;
+    let tesla = log.units.as_deref().and_then(magcal_core::choice::tesla_per).ok_or_else(|| Error::Setting {
+        setting: Setting::Units,
+        message: message![
+            format!("{name}: the reference needs the log's units, to put the model's field in them: give "),
+            Setting::Units
+        ],
+    })?;
+    let (lat, lon, alt, place) = place(log, given.location).map_err(&refuse)?;
+    let days = day(log, given.date).map_err(&refuse)?;
+    let model = geomag::field_vector(lat, lon, alt, days, &place)?;
+    let ned = model.ned.map(|b| b * 1e-9 / tesla);
+    let ned_v = Vector3::from(ned);
+
+    let attitudes = log.channels.iter().find(|c| c.name == "attitude").map(quaternions);
+    let gps_yaw = log.channels.iter().find(|c| c.name == "gps yaw").filter(|c| has_yaw(c));
+    let heading = match (given.yaw, gps_yaw, &attitudes) {
+        (Some(y), _, Some(_)) => format!("the yaw given, {y} deg, with the log's roll and pitch"),
+        (Some(y), _, None) => format!("the yaw given, {y} deg, the vehicle level (the log has no attitude)"),
+        (None, Some(c), Some(_)) => format!("the GPS yaw ({}), with the log's roll and pitch", c.source),
+        (None, None, Some(_)) => "the autopilot's estimated yaw, which used this magnetometer: the fit is pulled \
+                                  towards the calibration the autopilot had"
+            .to_string(),
+        (None, _, None) => return Err(refuse("the log has no attitude: give the vehicle's yaw (--yaw)".into())),
+    };
+
+    let mut out = Expected {
+        readings: Vec::new(),
+        expected: Vec::new(),
+        attitude: Vec::new(),
+        ned,
+        model: model.clone(),
+        heading,
+        dropped: 0,
+        warnings: model.warning.into_iter().collect(),
+    };
+    for (&h, &t) in log.samples.iter().zip(times) {
+        let q = match &attitudes {
+            Some(a) => interpolate(a, t),
+            None => Some(UnitQuaternion::identity()),
+        };
+        let q = match (q, given.yaw, gps_yaw) {
+            (Some(q), Some(y), _) => Some(with_yaw(q, y.to_radians())),
+            (Some(q), None, Some(c)) => yaw_at(c, t).map(|y| with_yaw(q, y)),
+            (q, ..) => q,
+        };
+        let Some(q) = q else {
+            out.dropped += 1;
+            continue;
+        };
+        let e = q.inverse_transform_vector(&ned_v);
+        out.readings.push(h);
+        out.expected.push([e[0], e[1], e[2]]);
+        out.attitude.push(q);
+    }
+    if out.readings.is_empty() {
+        return Err(refuse("no reading has an attitude at its time".into()));
+    }
+    Ok(out)
+}
+
+/// The place: given, or the median of the log's GPS fixes; with its origin in words.
+fn place(log: &Log, given: Option<&str>) -> std::result::Result<(f64, f64, f64, String), String> {
+    if let Some(text) = given {
+        let (lat, lon, alt) = geomag::parse_place(text).map_err(|e| e.to_string())?;
+        return Ok((lat, lon, alt, "the location given".into()));
+    }
+    let gps = log.channels.iter().find(|c| c.name == "gps").ok_or("the log has no GPS position: give --location")?;
+    let rows = gps.values.chunks_exact(gps.columns.len().max(1));
+    // A fix at 0°, 0° is a receiver without one.
+    let fixes: Vec<&[f64]> = rows
+        .filter(|r| r.len() >= 3 && r.iter().all(|v| v.is_finite()) && (r[0] != 0.0 || r[1] != 0.0))
+        .filter(|r| r[0].abs() <= 90.0 && r[1].abs() <= 180.0)
+        .collect();
+    if fixes.is_empty() {
+        return Err("the log's GPS has no position fix: give --location".into());
+    }
+    let median = |k: usize| {
+        let mut v: Vec<f64> = fixes.iter().map(|r| r[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok((median(0), median(1), median(2), format!("the log's GPS, median of {} fixes", fixes.len())))
+}
+
+/// The day (since 1970-01-01) the log was recorded: given, or from its GPS time.
+fn day(log: &Log, given: Option<&str>) -> std::result::Result<i64, String> {
+    if let Some(text) = given {
+        return geomag::days_of(text).map_err(|e| e.to_string());
+    }
+    let seconds: Vec<f64> = if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
+        utc.values.iter().copied().filter(|&s| s > 0.0 && s.is_finite()).collect()
+    } else if let Some(gps) = log.channels.iter().find(|c| c.name == "gps time") {
+        // GPS time: weeks and milliseconds since 1980-01-06 (315,964,800 s after 1970).
+        gps.values
+            .chunks_exact(2)
+            .filter(|r| r[0] > 0.0 && r[0].is_finite() && r[1].is_finite())
+            .map(|r| 315_964_800.0 + r[0] * 604_800.0 + r[1] / 1000.0)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let mut seconds = seconds;
+    if seconds.is_empty() {
+        return Err("the log has no GPS time to date it by: give --date".into());
+    }
+    seconds.sort_by(f64::total_cmp);
+    Ok((seconds[seconds.len() / 2] / 86_400.0).floor() as i64)
+}
+
+/// An attitude channel's rows as (time, body-to-NED quaternion), the sign of each chosen next to
+/// the one before (so that a linear blend between neighbours is the short way round):
+/// PX4's quaternion (qw, qx, qy, qz) or ArduPilot's roll, pitch, yaw in degrees.
+fn quaternions(c: &Channel) -> Vec<(i64, UnitQuaternion<f64>)> {
+    let n = c.columns.len();
+    let euler = c.columns.first().is_some_and(|(name, _)| name == "roll");
+    let mut out: Vec<(i64, UnitQuaternion<f64>)> = Vec::with_capacity(c.time_ns.len());
+    for (row, &t) in c.values.chunks_exact(n.max(1)).zip(&c.time_ns) {
+        if row.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        let q = match (euler, row) {
+            (true, [roll, pitch, yaw, ..]) => {
+                UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians())
+            }
+            (false, [w, x, y, z, ..]) => {
+                let q = nalgebra::Quaternion::new(*w, *x, *y, *z);
+                if !(q.norm() > 0.5) {
+                    continue;
+                }
+                UnitQuaternion::from_quaternion(q)
+            }
+            _ => continue,
+        };
+        let q = match out.last() {
+            Some((_, p)) if p.coords.dot(&q.coords) < 0.0 => UnitQuaternion::new_unchecked(-q.into_inner()),
+            _ => q,
+        };
+        out.push((t, q));
+    }
+    out
+}
+
+/// The attitude at `t`: between the rows that bracket it (at most [`MAX_ATTITUDE_GAP`] apart),
+/// normalised linear blend; `None` outside them.
+fn interpolate(rows: &[(i64, UnitQuaternion<f64>)], t: i64) -> Option<UnitQuaternion<f64>> {
+    let i = rows.partition_point(|(s, _)| *s <= t);
+    if i == 0 {
+        return None;
+    }
+    let (t0, q0) = rows[i - 1];
+    if t0 == t {
+        return Some(q0);
+    }
+    let (t1, q1) = *rows.get(i)?;
+    if (t1 - t0) as f64 > MAX_ATTITUDE_GAP * 1e9 {
+        return None;
+    }
+    let w = (t - t0) as f64 / (t1 - t0) as f64;
+    Some(UnitQuaternion::new_normalize(q0.into_inner() * (1.0 - w) + q1.into_inner() * w))
+}
+
+/// Whether a GPS yaw channel holds a yaw: finite values not all zero (receivers without one log
+/// NaN, or zero).
+fn has_yaw(c: &Channel) -> bool {
+    c.values.iter().any(|v| v.is_finite() && *v != 0.0)
+}
+
+/// The GPS yaw (radians) in force at `t`: its latest row at most [`MAX_YAW_AGE`] old.
+fn yaw_at(c: &Channel, t: i64) -> Option<f64> {
+    let i = c.time_ns.partition_point(|&s| s <= t).checked_sub(1)?;
+    let v = *c.values.get(i)?;
+    (((t - c.time_ns[i]) as f64) <= MAX_YAW_AGE * 1e9 && v.is_finite() && v != 0.0).then_some(v.to_radians())
+}
+
+/// `q` with its yaw (Z-Y-X Euler) replaced by `yaw`, radians.
+fn with_yaw(q: UnitQuaternion<f64>, yaw: f64) -> UnitQuaternion<f64> {
+    let (roll, pitch, _) = q.euler_angles();
+    UnitQuaternion::from_euler_angles(roll, pitch, yaw)
+}
+
+impl Figures {
+    /// The JSON's `reference` block: angles in degrees, fields and residuals in the log's units.
+    pub fn to_value(&self) -> serde_json::Value {
+        serde_json::json!({
+            "kind": self.kind,
+            "model": self.model,
+            "heading": self.heading,
+            "samples": self.samples,
+            "dropped": self.dropped,
+            "outliers": self.outliers,
+            "heading_error_before_deg": self.heading_error_before,
+            "heading_error_after_deg": self.heading_error_after,
+            "direction_predicted_deg": self.direction_predicted,
+            "inclination_deg": self.inclination,
+            "inclination_model_deg": self.inclination_model,
+            "field": self.field,
+            "field_model": self.field_model,
+            "residual_before": self.residual_before,
+            "residual": self.residual,
+        })
+    }
+}
+
+/// How a calibration h_c = M (h_r − b) matches the reference `reference` (of kind `kind`).
+pub fn figures(reference: &Expected, fit: &magcal_core::reference::ReferenceFit, kind: &str) -> Figures {
+    let cal = &fit.calibration;
+    let ned = Vector3::from(reference.ned);
+    let model_heading = ned[1].atan2(ned[0]);
+    let model_field = ned.norm();
+    let (mut before, mut after, mut inclination, mut field) = (0.0, 0.0, 0.0, 0.0);
+    let n = reference.readings.len() as f64;
+    let m = Matrix3::from_fn(|i, j| cal.matrix[i][j]);
+    for (h, q) in reference.readings.iter().zip(&reference.attitude) {
+        let raw = Vector3::from(*h);
+        let calibrated = m * (raw - Vector3::from(cal.offset));
+        let error = |v: &Vector3<f64>| {
+            let v = q.transform_vector(v);
+            let d = v[1].atan2(v[0]) - model_heading;
+            d.sin().atan2(d.cos())
+        };
+        before += error(&raw).powi(2);
+        after += error(&calibrated).powi(2);
+        let c = q.transform_vector(&calibrated);
+        inclination += c[2].atan2(c[0].hypot(c[1])).to_degrees();
+        field += calibrated.norm();
+    }
+    Figures {
+        kind: kind.into(),
+        model: reference.model.source.clone(),
+        heading: reference.heading.clone(),
+        samples: reference.readings.len(),
+        dropped: reference.dropped,
+        outliers: fit.outliers,
+        heading_error_before: (before / n).sqrt().to_degrees(),
+        heading_error_after: (after / n).sqrt().to_degrees(),
+        direction_predicted: fit.direction.to_degrees(),
+        inclination: inclination / n,
+        inclination_model: reference.model.inclination,
+        field: field / n,
+        field_model: model_field,
+        residual_before: fit.residual_before,
+        residual: fit.residual,
+    }
+}
