@@ -75,9 +75,10 @@ pub struct ReferenceFit {
 /// Fits the kind `choice` names to the readings and the field each should have read (sample
 /// units both, in time order), and judges its predicted error against `tolerance` (sample
 /// units) as the ellipsoid fit does. `Auto` is the full fit where the reference varied enough
-/// to determine it (its prediction is trusted), else the offset fit with the
-/// [`Warning::Unchecked`](crate::Warning::Unchecked) that the front ends refuse unless forced:
-/// the sensor's gains and axes are then assumed to be the reference's, not shown to be.
+/// to determine it within the tolerance; else the offset fit, when its predicted error is
+/// smaller, with the [`Warning::Unchecked`](crate::Warning::Unchecked) that the front ends refuse
+/// unless forced: the sensor's gains and axes are then assumed to be the reference's, not shown
+/// to be (a slow level yaw determines the horizontal offsets, not the vertical gain).
 pub fn fit_reference(
     readings: &[[f64; 3]],
     expected: &[[f64; 3]],
@@ -90,15 +91,26 @@ pub fn fit_reference(
         FitChoice::Offset => FitKind::Offset,
     };
     let fit = fit_kind(readings, expected, kind, tolerance)?;
-    let trusted = fit.calibration.quality.and_then(|q| q.uncertainty).is_some_and(|u| u.trusted());
-    if choice != FitChoice::Auto || trusted {
+    let full = upper(&fit);
+    if choice != FitChoice::Auto || full <= tolerance {
         return Ok(fit);
     }
     let mut offsets = fit_kind(readings, expected, FitKind::Offset, tolerance)?;
+    if !(upper(&offsets) < full) && full.is_finite() {
+        return Ok(fit);
+    }
     if let Some(q) = offsets.calibration.quality.as_mut() {
         q.warnings.push(crate::Warning::Unchecked { fit: FitKind::Offset, coverage: q.coverage });
     }
     Ok(offsets)
+}
+
+/// A fit's 90 % bound, infinite when its prediction is unknown.
+fn upper(fit: &ReferenceFit) -> f64 {
+    match fit.calibration.quality.and_then(|q| q.uncertainty) {
+        Some(u) if u.trusted() => u.upper,
+        _ => f64::INFINITY,
+    }
 }
 
 /// [`fit_reference`] of one kind.

@@ -419,3 +419,136 @@ pub fn full_sphere(cal: &Calibration, sensor: &Sensor, field: f64) -> Metrics {
     }
     stats.finish(field)
 }
+
+/// A vehicle flying in the Earth's field, for the calibration against a reference
+/// ([`crate::reference`]): a slow level yaw on the ground, then banked turns with the nose
+/// pitching, read by a magnetometer with the vehicle's hard and soft iron, and the attitude the
+/// autopilot would log (the true one with a slowly wandering error).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flight {
+    /// The magnetometer with the vehicle's iron: gains and angles its soft iron, offset its hard
+    /// iron (field units).
+    pub sensor: Sensor,
+    /// The field in the local north-east-down frame (a geomagnetic model's vector), field units.
+    pub field: [f64; 3],
+    /// Sample rate, Hz (default 10, an autopilot's logged magnetometer).
+    pub rate: f64,
+    /// Seconds of one slow level yaw turn on the ground (default 60; 0 for none).
+    pub ground_yaw: f64,
+    /// Banked 360° turns in flight, 20 s each, left and right in turn (default 4).
+    pub turns: usize,
+    /// The turns' largest bank angle, degrees (default 30); the nose pitches ±10° meanwhile.
+    pub bank: f64,
+    /// 1σ of the logged attitude's error about each axis, degrees (default 0.5).
+    pub attitude_noise: f64,
+    /// Its correlation time, seconds: a first-order Gauss–Markov wander (default 5).
+    pub attitude_correlation: f64,
+    /// Seed of the trajectory's errors and the noise.
+    pub seed: u64,
+}
+
+impl Flight {
+    /// A drone's magnetometer in a field of `field` (north-east-down, field units): hard iron
+    /// within ±20 % of |B|, gains within ±5 %, axes within ±2° of orthogonal, noise 0.2 % of
+    /// |B|; the trajectory's defaults.
+    pub fn drone(field: [f64; 3], seed: u64) -> Self {
+        let b = math::norm(field);
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x666c_6967_6874);
+        let mut u = |a: f64| (rng.random::<f64>() * 2.0 - 1.0) * a;
+        let deg = core::f64::consts::PI / 180.0;
+        let sensor = Sensor {
+            gains: [1.0 + u(0.05), 1.0 + u(0.05), 1.0 + u(0.05)],
+            angles: [u(2.0 * deg), u(2.0 * deg), u(2.0 * deg)],
+            offset: [u(0.2 * b), u(0.2 * b), u(0.2 * b)],
+            noise: 0.002 * b,
+            ..Sensor::ideal()
+        };
+        Self {
+            sensor,
+            field,
+            rate: 10.0,
+            ground_yaw: 60.0,
+            turns: 4,
+            bank: 30.0,
+            attitude_noise: 0.5,
+            attitude_correlation: 5.0,
+            seed,
+        }
+    }
+}
+
+/// A simulated flight log with its truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightLog {
+    /// Sample times, seconds.
+    pub time: Vec<f64>,
+    /// Raw readings.
+    pub samples: Vec<[f64; 3]>,
+    /// The field each should have read by the logged attitude: its body-frame reference.
+    pub expected: Vec<[f64; 3]>,
+    /// The logged attitude (body to north-east-down).
+    pub attitude: Vec<UnitQuaternion<f64>>,
+    /// The true calibration, onto |B|: h_c = M (h_r − b) is the true body-frame field.
+    pub truth: Calibration,
+}
+
+/// The true attitude at `t` seconds of a flight: roll, pitch, yaw in radians.
+fn flight_attitude(f: &Flight, t: f64) -> (f64, f64, f64) {
+    use core::f64::consts::PI;
+    if t < f.ground_yaw {
+        return (0.0, 0.0, 2.0 * PI * t / f.ground_yaw);
+    }
+    let turn_length = 20.0;
+    let s = t - f.ground_yaw;
+    let k = libm::floor(s / turn_length);
+    let phase = (s - k * turn_length) / turn_length;
+    let side = if (k as i64) % 2 == 0 { 1.0 } else { -1.0 };
+    let roll = side * f.bank.to_radians() * libm::sin(PI * phase);
+    let pitch = 10f64.to_radians() * libm::sin(4.0 * PI * phase);
+    (roll, pitch, side * 2.0 * PI * phase)
+}
+
+/// Flies `f`.
+pub fn fly(f: &Flight) -> Result<FlightLog, Error> {
+    let ok = |c: bool, name, expected| if c { Ok(()) } else { Err(Error::InvalidOption { name, expected }) };
+    ok(f.rate.is_finite() && f.rate > 0.0, "rate", "a sample rate > 0 Hz")?;
+    ok(f.ground_yaw.is_finite() && f.ground_yaw >= 0.0, "ground yaw", "a duration >= 0 s")?;
+    ok(f.bank.is_finite() && f.bank.abs() < 80.0, "bank", "a bank angle below 80 degrees")?;
+    ok(f.attitude_noise.is_finite() && f.attitude_noise >= 0.0, "attitude noise", "a sigma >= 0 degrees")?;
+    ok(f.attitude_correlation.is_finite() && f.attitude_correlation > 0.0, "attitude correlation", "a time > 0 s")?;
+    ok(math::norm(f.field) > 0.0 && math::is_finite3(f.field), "field", "a finite non-zero field")?;
+    let duration = f.ground_yaw + 20.0 * f.turns as f64;
+    let n = libm::floor(duration * f.rate) as usize;
+    ok(n >= 1 && n <= MAX_SAMPLES, "duration", "at least one sample and at most 100,000,000")?;
+    let mut rng = StdRng::seed_from_u64(f.seed ^ 0x6174_7469_7475_6465);
+    let normal = Normal::new(0.0, 1.0).map_err(|_| Error::SolverFailed { step: "the noise distribution" })?;
+    let field = Vector3::from(f.field);
+    // The attitude error: a first-order Gauss–Markov process per axis, started in its steady state.
+    let decay = libm::exp(-1.0 / (f.rate * f.attitude_correlation));
+    let kick = f.attitude_noise.to_radians() * math::sqrt(1.0 - decay * decay);
+    let mut error = Vector3::from_fn(|_, _| f.attitude_noise.to_radians() * normal.sample(&mut rng));
+    let mut log = FlightLog {
+        time: Vec::with_capacity(n),
+        samples: Vec::with_capacity(n),
+        expected: Vec::with_capacity(n),
+        attitude: Vec::with_capacity(n),
+        truth: f.sensor.truth(math::norm(f.field))?,
+    };
+    for i in 0..n {
+        let t = i as f64 / f.rate;
+        if i > 0 {
+            error = error * decay + Vector3::from_fn(|_, _| kick * normal.sample(&mut rng));
+        }
+        let (roll, pitch, yaw) = flight_attitude(f, t);
+        let truth = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let logged = truth * UnitQuaternion::from_scaled_axis(error);
+        let clean = f.sensor.read(truth.inverse_transform_vector(&field).into());
+        let reading = clean.map(|v| v + f.sensor.noise * normal.sample(&mut rng));
+        let e = logged.inverse_transform_vector(&field);
+        log.time.push(t);
+        log.samples.push(reading);
+        log.expected.push(e.into());
+        log.attitude.push(logged);
+    }
+    Ok(log)
+}
