@@ -519,7 +519,7 @@ pub fn fly(f: &Flight) -> Result<FlightLog, Error> {
     ok(math::norm(f.field) > 0.0 && math::is_finite3(f.field), "field", "a finite non-zero field")?;
     let duration = f.ground_yaw + 20.0 * f.turns as f64;
     let n = libm::floor(duration * f.rate) as usize;
-    ok(n >= 1 && n <= MAX_SAMPLES, "duration", "at least one sample and at most 100,000,000")?;
+    ok((1..=MAX_SAMPLES).contains(&n), "duration", "at least one sample and at most 100,000,000")?;
     let mut rng = StdRng::seed_from_u64(f.seed ^ 0x6174_7469_7475_6465);
     let normal = Normal::new(0.0, 1.0).map_err(|_| Error::SolverFailed { step: "the noise distribution" })?;
     let field = Vector3::from(f.field);
