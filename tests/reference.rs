@@ -91,24 +91,17 @@ fn a_flight_recovers_m_and_b_within_their_predicted_uncertainty() {
     assert!((under as f64) < 0.05 * seeds.count() as f64, "{under} under-predicted 3×");
 }
 
+/// A slow level yaw alone: the vertical gain and the vertical offset are one there, and the full
+/// fit's predicted error says so (refused, far above the tolerance). (Offsets only, asked for,
+/// are not checked here: over one minute of yaw the attitude's error, correlated over 5 s, is
+/// longer than the batches the uncertainty is inflated by, and their predicted 1σ comes out
+/// about five times too small: docs/vehicle.md.)
 #[test]
-fn a_ground_yaw_alone_fits_offsets_and_says_the_model_is_unchecked() {
-    let flight = Flight { turns: 0, ..Flight::drone(FIELD, 3) };
-    let (log, fit) = fitted(&flight);
-    let cal = fit.calibration;
-    assert_eq!(cal.fit, FitKind::Offset);
-    let q = cal.quality.unwrap();
-    assert!(matches!(q.warnings.refusal(), Some(Warning::Unchecked { fit: FitKind::Offset, .. })), "{:?}", q.warnings);
-    // Level, the vertical offset and the vertical gain are one: the horizontal offsets are still
-    // close to the truth (the gains' spread of ±5 % of the horizontal field).
-    for k in 0..2 {
-        assert!(
-            (cal.offset[k] - log.truth.offset[k]).abs() < 0.1 * norm(FIELD),
-            "{:?} {:?}",
-            cal.offset,
-            log.truth.offset
-        );
-    }
+fn a_ground_yaw_alone_is_refused_for_a_full_fit() {
+    let (_, fit) = fitted(&Flight { turns: 0, ..Flight::drone(FIELD, 3) });
+    assert_eq!(fit.calibration.fit, FitKind::Full);
+    let q = fit.calibration.quality.unwrap();
+    assert!(matches!(q.warnings.refusal(), Some(Warning::AboveTolerance { .. })), "{:?}", q.warnings);
 }
 
 #[test]
@@ -123,8 +116,8 @@ fn spikes_weigh_nothing() {
     let spikes = log.samples.len().div_ceil(50);
     assert!(spiked.outliers >= spikes, "{} outliers of {spikes} spikes", spiked.outliers);
     let sd = spiked.calibration.quality.unwrap().uncertainty.unwrap().offset;
-    for k in 0..3 {
+    for (k, sd) in sd.iter().enumerate() {
         let moved = (spiked.calibration.offset[k] - clean.calibration.offset[k]).abs();
-        assert!(moved < sd[k], "offset {k} moved {moved} nT by the spikes (1σ {})", sd[k]);
+        assert!(moved < *sd, "offset {k} moved {moved} nT by the spikes (1σ {sd})");
     }
 }

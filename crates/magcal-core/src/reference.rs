@@ -63,6 +63,9 @@ pub struct ReferenceFit {
     pub residual: f64,
     /// The same before calibration: RMS of |h_r − e| (sample units).
     pub residual_before: f64,
+    /// RMS over the readings kept of |h_r − A e − b|, the regression's own residual (sample
+    /// units): what the kinds are compared by.
+    pub residual_raw: f64,
     /// Predicted RMS over the whole sphere of the calibrated direction's error, radians: the
     /// heading error a field of inclination 0 would have, before the reference's own errors.
     pub direction: f64,
@@ -96,13 +99,36 @@ pub fn fit_reference(
         return Ok(fit);
     }
     let mut offsets = fit_kind(readings, expected, FitKind::Offset, tolerance)?;
-    if !(upper(&offsets) < full) && full.is_finite() {
+    if !(upper(&offsets) < full && fits_as_well(&offsets, &fit, kind)) {
         return Ok(fit);
     }
     if let Some(q) = offsets.calibration.quality.as_mut() {
         q.warnings.push(crate::Warning::Unchecked { fit: FitKind::Offset, coverage: q.coverage });
     }
     Ok(offsets)
+}
+
+/// Whether the offset fit explains the readings as well as the richer `kind` does: the
+/// likelihood ratio (RSS_offset − RSS_rich) / σ², σ² the richer fit's per-component residual
+/// variance and the ratio over its inflation τ, below the 99th percentile of χ² with as many
+/// degrees of freedom as the richer kind has more parameters (Wilson–Hilferty).
+fn fits_as_well(offsets: &ReferenceFit, rich: &ReferenceFit, kind: FitKind) -> bool {
+    let count = |k: FitKind| active(k).iter().filter(|&&a| a).count();
+    let (p, q) = (count(FitKind::Offset), count(kind));
+    let n = rich.samples.saturating_sub(rich.outliers) as f64;
+    let tau = match rich.calibration.quality.and_then(|q| q.uncertainty) {
+        Some(u) if u.effective_samples > 0.0 => (u.samples as f64 / u.effective_samples).max(1.0),
+        _ => 1.0,
+    };
+    if q <= p || !(3.0 * n > q as f64) {
+        return false;
+    }
+    let rss = |f: &ReferenceFit| f.residual_raw * f.residual_raw * f.samples.saturating_sub(f.outliers) as f64;
+    let variance = rss(rich) / (3.0 * n - q as f64);
+    let ratio = (rss(offsets) - rss(rich)) / (variance * tau);
+    let k = (q - p) as f64;
+    let h = 2.0 / (9.0 * k);
+    ratio < k * libm::pow(1.0 - h + 2.326_347_874 * math::sqrt(h), 3.0)
 }
 
 /// A fit's 90 % bound, infinite when its prediction is unknown.
@@ -160,7 +186,8 @@ fn fit_kind(
     if !(field > 0.0) {
         return Err(Error::InvalidOption { name: "expected field", expected: "a reference field that is not zero" });
     }
-    let matrix: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| a_inv[(i, j)]));
+    // (+ 0.0 writes an exact zero, an inverse's −0, as 0.)
+    let matrix: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| a_inv[(i, j)] + 0.0));
     let offset = [b[0], b[1], b[2]];
     let mut calibration =
         Calibration { method: Method::Reference, fit: kind, ..Calibration::new(matrix, offset, field) };
@@ -180,6 +207,7 @@ fn fit_kind(
     Ok(ReferenceFit {
         calibration,
         residual: scores.calibrated_rms(),
+        residual_raw: scores.raw_rms(),
         residual_before: math::sqrt(pairs().map(|(h, e)| sq(sub(h, e))).sum::<f64>() / n as f64),
         direction,
         outliers: scores.outliers,
@@ -313,6 +341,7 @@ struct Scores {
     groups: usize,
     outliers: usize,
     calibrated_sum: f64,
+    raw_sum: f64,
     kept: usize,
 }
 
@@ -338,6 +367,7 @@ impl Scores {
             groups: 0,
             outliers: 0,
             calibrated_sum: 0.0,
+            raw_sum: 0.0,
             kept: 0,
         };
         let mut batch = Theta::zeros();
@@ -349,6 +379,7 @@ impl Scores {
             } else {
                 let rc = a_inv * nalgebra::Vector3::from(r);
                 s.calibrated_sum += rc.norm_squared();
+                s.raw_sum += sq(r);
                 s.kept += 1;
                 let z = [e[0], e[1], e[2], 1.0];
                 let psi = Theta::from_fn(|p, _| if act[p] { w * r[p / 4] * z[p % 4] } else { 0.0 });
@@ -374,6 +405,11 @@ impl Scores {
             }
         }
         s
+    }
+
+    /// RMS of |h_r − A e − b| over the readings kept.
+    fn raw_rms(&self) -> f64 {
+        if self.kept == 0 { 0.0 } else { math::sqrt(self.raw_sum / self.kept as f64) }
     }
 
     /// RMS of |h_c − e| over the readings kept.
