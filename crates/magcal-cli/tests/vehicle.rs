@@ -95,3 +95,56 @@ fn cut_vehicle_logs_are_one_line_and_salvaged() {
     );
     assert_one_line_error(&run(&["live", "-", "--instance", "1"]), "live reads text and MCAP streams");
 }
+
+/// `--reference wmm` on a real flight: the attitude and the World Magnetic Model at the log's
+/// own GPS place and date; the heading error against the reference falls, the inclination and
+/// the total field match the model's, and the output says which yaw it used and that the date
+/// lies before the bundled models. Without `--force` it is refused, in one line, for its
+/// predicted error.
+#[test]
+fn a_flight_calibrates_against_the_field_its_attitude_and_the_model_give() {
+    let log = fixture("tests/data/ulog/px4-ulog-rs__esc_status_log.ulg");
+    let doc = json(&run(&["calibrate", &log, "--reference", "wmm", "-q", "--force"]));
+    assert_eq!(doc["method"], "reference");
+    let r = &doc["reference"];
+    let f = |key: &str| r[key].as_f64().unwrap_or_else(|| panic!("{key} in {r}"));
+    assert!(f("heading_error_after_deg") < f("heading_error_before_deg") / 2.0, "{r}");
+    assert!((f("inclination_deg") - f("inclination_model_deg")).abs() < 1.0, "{r}");
+    assert!((f("field") / f("field_model") - 1.0).abs() < 0.01, "{r}");
+    assert!(f("residual") < f("residual_before") / 2.0, "{r}");
+    assert!(r["model"].as_str().unwrap().contains("the log's GPS"), "{r}");
+    let warnings = doc["warnings"].to_string();
+    assert!(warnings.contains("autopilot's estimated yaw") && warnings.contains("2019-05-13"), "{warnings}");
+    assert_one_line_error(&run(&["calibrate", &log, "--reference", "wmm", "-q"]), "refused: predicted error too large");
+}
+
+/// The quick form: a yaw given, the model at a place given, offsets only, every magnetometer.
+#[test]
+fn a_known_yaw_gives_offsets_for_every_magnetometer() {
+    let log = fixture("tests/data/ulog/pyulog__sample_log_small.ulg");
+    let args = ["calibrate", &log, "--yaw", "-30", "--location", "47.4,8.5", "--date", "2026-06-01", "-q", "--force"];
+    let doc = json(&run(&args));
+    let docs = doc.as_array().unwrap_or_else(|| panic!("an array: {doc}"));
+    assert_eq!(docs.len(), 2);
+    for d in docs {
+        assert_eq!((d["method"].as_str(), d["fit"].as_str()), (Some("reference"), Some("offset")), "{d}");
+        assert_eq!(d["matrix"], serde_json::json!([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]));
+        assert_eq!(d["reference"]["kind"], "yaw");
+        assert!(d["reference"]["heading"].as_str().unwrap().contains("the yaw given, -30 deg"), "{d}");
+    }
+}
+
+#[test]
+fn what_the_reference_cannot_use_is_one_line() {
+    let flight = fixture("tests/data/ulog/px4-ulog-rs__esc_status_log.ulg");
+    assert_one_line_error(&run(&["calibrate", &flight, "-q", "--yaw", "10", "--fit", "full"]), "--fit full with --yaw");
+    assert_one_line_error(
+        &run(&["calibrate", &flight, "-q", "--reference", "wmm", "--window", "1"]),
+        "--window does not apply to a calibration against a reference",
+    );
+    let text = fixture("tests/data/real/bazhin/mag_out.txt");
+    assert_one_line_error(
+        &run(&["calibrate", &text, "-q", "--reference", "wmm", "--units", "uT"]),
+        "no times to align an attitude",
+    );
+}
