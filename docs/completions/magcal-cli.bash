@@ -131,7 +131,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --reference --yaw --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -246,6 +246,14 @@ _magcal__cli() {
                     return 0
                     ;;
                 -o)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --reference)
+                    COMPREPLY=($(compgen -W "wmm" -- "${cur}"))
+                    return 0
+                    ;;
+                --yaw)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

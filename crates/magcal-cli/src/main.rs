@@ -749,7 +749,8 @@ mod options {
         // Which magnetometer of the log, and where the JSON goes: the reader's and the command's own.
         let reader = [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage, Setting::Instance]
             .map(|s| Flags.setting(s));
-        let own = ["--output", "--quiet"].map(String::from);
+        // The fit to a reference field needs a vehicle log's channels: calibrate's own.
+        let own = ["--output", "--quiet", "--reference", "--yaw"].map(String::from);
         let extra: Vec<String> = flags("calibrate")
             .into_iter()
             .filter(|f| !request.contains(f) && !reader.contains(f) && !own.contains(f))

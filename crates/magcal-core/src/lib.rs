@@ -41,7 +41,7 @@
 //! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
 //! - [`fit`]: the geometric method: its options, the pipeline of `calibrate`, the automatic fit
 //!   kind, cross-validation.
-//! - [`reference`]: calibration against the field each reading should have read (a vehicle's
+//! - [`reference`](mod@reference): calibration against the field each reading should have read (a vehicle's
 //!   attitude and a geomagnetic model): robust vector regression and its uncertainty.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
 //! - [`live`]: calibration while the readings arrive: re-fitted, judged, told when to stop

@@ -79,7 +79,7 @@ pub struct ReferenceFit {
 /// units both, in time order), and judges its predicted error against `tolerance` (sample
 /// units) as the ellipsoid fit does. `Auto` is the full fit where the reference varied enough
 /// to determine it within the tolerance; else the offset fit, when its predicted error is
-/// smaller, with the [`Warning::Unchecked`](crate::Warning::Unchecked) that the front ends refuse
+/// smaller, with the [`Warning::Unchecked`](crate::quality::Warning::Unchecked) that the front ends refuse
 /// unless forced: the sensor's gains and axes are then assumed to be the reference's, not shown
 /// to be (a slow level yaw determines the horizontal offsets, not the vertical gain).
 pub fn fit_reference(
@@ -103,7 +103,7 @@ pub fn fit_reference(
         return Ok(fit);
     }
     if let Some(q) = offsets.calibration.quality.as_mut() {
-        q.warnings.push(crate::Warning::Unchecked { fit: FitKind::Offset, coverage: q.coverage });
+        q.warnings.push(crate::quality::Warning::Unchecked { fit: FitKind::Offset, coverage: q.coverage });
     }
     Ok(offsets)
 }
