@@ -95,7 +95,7 @@ fn a_flight_recovers_m_and_b_within_their_predicted_uncertainty() {
 /// fit's predicted error says so (refused, far above the tolerance). (Offsets only, asked for,
 /// are not checked here: over one minute of yaw the attitude's error, correlated over 5 s, is
 /// longer than the batches the uncertainty is inflated by, and their predicted 1σ comes out
-/// about five times too small: docs/vehicle.md.)
+/// about four times too small: docs/vehicle.md.)
 #[test]
 fn a_ground_yaw_alone_is_refused_for_a_full_fit() {
     let (_, fit) = fitted(&Flight { turns: 0, ..Flight::drone(FIELD, 3) });

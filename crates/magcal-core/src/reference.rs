@@ -22,7 +22,9 @@
 //! normal matrix, Ω the scatter of the scores w r z), inflated as the ellipsoid fit's is
 //! ([`crate::uncertainty`]) by the ratio τ ≥ 1 of the batch sums' scatter (batches of consecutive
 //! samples, at least [`crate::uncertainty::MIN_BATCHES`] of them) to the independent one: the
-//! attitude's errors and a vehicle's own fields are correlated in time. Its error of |h_c| over
+//! attitude's errors and a vehicle's own fields are correlated in time. A batch sum misses the
+//! correlation longer than itself by a term in 1 / length to first order; the ratio at half the
+//! length removes it (τ = max(R_L, 2 R_L − R_L/2, 1), Richardson's extrapolation). Its error of |h_c| over
 //! the whole sphere, and the 90 % bound that acceptance is judged by, are then the ellipsoid
 //! fit's figures for the same M and b (|h_c| depends on the ellipsoid only; the covariance is
 //! carried over to its parameters to first order); the rotation, which only the reference
@@ -337,8 +339,9 @@ fn inlier_scale(theta: &Theta, scale: f64, pairs: impl Iterator<Item = ([f64; 3]
 struct Scores {
     bread: Square12,
     independent: Square12,
-    batches: Square12,
-    groups: usize,
+    /// The batch sums' outer products at the longest batches and at half their length.
+    batches: [Square12; 2],
+    groups: [usize; 2],
     outliers: usize,
     calibrated_sum: f64,
     raw_sum: f64,
@@ -363,14 +366,15 @@ impl Scores {
         let mut s = Scores {
             bread: Square12::zeros(),
             independent: Square12::zeros(),
-            batches: Square12::zeros(),
-            groups: 0,
+            batches: [Square12::zeros(); 2],
+            groups: [0; 2],
             outliers: 0,
             calibrated_sum: 0.0,
             raw_sum: 0.0,
             kept: 0,
         };
-        let mut batch = Theta::zeros();
+        let half = (length / 2).max(1);
+        let (mut batch, mut short) = (Theta::zeros(), Theta::zeros());
         for (i, (h, e)) in pairs.enumerate() {
             let r = residual(theta, h, e);
             let w = weight(sq(r), scale);
@@ -392,11 +396,17 @@ impl Scores {
                 }
                 s.independent += psi * psi.transpose();
                 batch += psi;
+                short += psi;
             }
             if (i + 1) % length == 0 || i + 1 == n {
-                s.batches += batch * batch.transpose();
+                s.batches[0] += batch * batch.transpose();
                 batch = Theta::zeros();
-                s.groups += 1;
+                s.groups[0] += 1;
+            }
+            if (i + 1) % half == 0 || i + 1 == n {
+                s.batches[1] += short * short.transpose();
+                short = Theta::zeros();
+                s.groups[1] += 1;
             }
         }
         for p in 0..12 {
@@ -423,12 +433,18 @@ impl Scores {
         let Some(inverse) = self.bread.try_inverse() else { return (Square12::from_element(f64::NAN), 1.0) };
         let k = active(kind).iter().filter(|&&a| a).count();
         let independent = inverse * self.independent * inverse;
-        let groups = self.groups as f64;
-        let correction = if self.groups > k { groups / (groups - k as f64) } else { f64::INFINITY };
-        let batches = inverse * self.batches * inverse * correction;
         let w = magnitude_weights(a_inv, field);
-        let (i, b) = ((w * independent).trace(), (w * batches).trace());
-        let tau = if i > 0.0 { (b / i).max(1.0) } else { 1.0 };
+        let ratio = |level: usize| {
+            let groups = self.groups[level] as f64;
+            let correction = if self.groups[level] > k { groups / (groups - k as f64) } else { f64::INFINITY };
+            let batches = inverse * self.batches[level] * inverse * correction;
+            let i = (w * independent).trace();
+            if i > 0.0 { (w * batches).trace() / i } else { 1.0 }
+        };
+        // Batch sums miss the correlation longer than a batch: to first order their scatter
+        // falls short by a term in 1 / length, which the two lengths remove (Richardson).
+        let (long, short) = (ratio(0), ratio(1));
+        let tau = long.max(2.0 * long - short).max(1.0);
         (independent * tau, tau)
     }
 }
