@@ -67,16 +67,28 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let name = args.log.display().to_string();
     // The calibration shown, what it is, and why it would be refused (a refused log is when the
     // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).
+    let mut reference = None;
     let (cal, source, refusal) = match &args.calibration {
         Some(p) => {
             let all = crate::read_calibrations(p)?;
             let (cal, doc) = magcal_io::calibration::of_instance(&p.display().to_string(), all, log.instance)?;
             let mut cal = crate::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
-            let mut q = cal.assess(log.samples.iter().copied(), None);
-            q.uncertainty = cal
-                .uncertainty(FieldReference::Value(cal.field), q.coverage, || log.samples.iter().copied().enumerate())
-                .ok();
+            // A fit to a reference needs no coverage: no threshold for it.
+            let threshold = (cal.method == magcal_core::Method::Reference).then_some(0.0);
+            let mut q = cal.assess(log.samples.iter().copied(), threshold);
+            q.uncertainty = match cal.method {
+                // Its prediction is the regression's, which the log alone cannot give again:
+                // the JSON's, in the units it was fitted in.
+                magcal_core::Method::Reference if doc.units == log.units => doc.uncertainty,
+                magcal_core::Method::Reference => None,
+                _ => cal
+                    .uncertainty(FieldReference::Value(cal.field), q.coverage, || {
+                        log.samples.iter().copied().enumerate()
+                    })
+                    .ok(),
+            };
             cal.quality = Some(q);
+            reference = doc.reference.clone();
             (cal, p.display().to_string(), None)
         }
         None => match magcal_core::calibrate(&log.samples, &Options::default()) {
@@ -102,7 +114,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         );
     }
     register_font()?;
-    let html = page(&name, &source, refusal.as_deref(), &log, &cal)
+    let html = page(&name, &source, refusal.as_deref(), &log, &cal, reference.as_ref())
         .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
     Ok(magcal_io::output::write_atomically(&args.output, html.as_bytes())?)
 }
@@ -121,6 +133,7 @@ fn page(
     refusal: Option<&str>,
     log: &Log,
     cal: &Calibration,
+    reference: Option<&serde_json::Value>,
 ) -> Result<String, Box<dyn std::error::Error>> {
     let q = cal.quality.expect("assessed");
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
@@ -132,13 +145,17 @@ fn page(
     if let Some(u) = &q.uncertainty {
         prediction(&mut h, u, &scale)?;
     }
+    if let Some(r) = reference {
+        against_reference(&mut h, r, &scale)?;
+    }
     for w in q.warnings.iter() {
         writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
     }
     plots(&mut h, log, &calibrated, cal, &scale)?;
     let map = coverage(&mut h, &calibrated)?;
-    if let Some(u) = &q.uncertainty {
-        error_map(&mut h, u, cal, &map, &scale)?;
+    // A covariance read from JSON is not there (zeros): no map of it.
+    if let Some(u) = q.uncertainty.filter(|u| u.covariance.iter().flatten().any(|&x| x != 0.0)) {
+        error_map(&mut h, &u, cal, &map, &scale)?;
     }
     h += "</body></html>\n";
     Ok(h)
@@ -206,6 +223,37 @@ fn figures(h: &mut String, q: &magcal_core::Quality, cal: &Calibration, scale: &
         scale.show(cal.field),
         escape(units),
         100.0 * q.coverage
+    )?;
+    Ok(())
+}
+
+/// How a calibration against a reference field matches it: the JSON's `reference` block.
+fn against_reference(h: &mut String, r: &serde_json::Value, scale: &Scale) -> Section {
+    let number = |key: &str| r[key].as_f64().unwrap_or(f64::NAN);
+    let text = |key: &str| escape(r[key].as_str().unwrap_or("not given"));
+    let units = escape(&scale.label);
+    writeln!(
+        h,
+        "<h2>Against the reference</h2>\n<p><b>Reference:</b> {}<br><b>Heading:</b> {}<br>{} readings fitted, {} \
+         without an attitude, {} outliers.</p>\n<table><tr><th></th><th>raw</th><th>calibrated</th><th>model</th></tr>\n\
+         <tr><th>heading error, RMS (deg)</th><td>{:.2}</td><td>{:.2}</td><td>predicted over the whole sphere {:.2}</td></tr>\n\
+         <tr><th>inclination (deg)</th><td></td><td>{:.2}</td><td>{:.2}</td></tr>\n\
+         <tr><th>total field ({units})</th><td></td><td>{}</td><td>{}</td></tr>\n\
+         <tr><th>residual |h − e|, RMS ({units})</th><td>{}</td><td>{}</td><td></td></tr></table>",
+        text("model"),
+        text("heading"),
+        number("samples"),
+        number("dropped"),
+        number("outliers"),
+        number("heading_error_before_deg"),
+        number("heading_error_after_deg"),
+        number("direction_predicted_deg"),
+        number("inclination_deg"),
+        number("inclination_model_deg"),
+        scale.show(number("field")),
+        scale.show(number("field_model")),
+        scale.show(number("residual_before")),
+        scale.show(number("residual")),
     )?;
     Ok(())
 }

@@ -116,6 +116,17 @@ fn a_flight_calibrates_against_the_field_its_attitude_and_the_model_give() {
     let warnings = doc["warnings"].to_string();
     assert!(warnings.contains("autopilot's estimated yaw") && warnings.contains("2019-05-13"), "{warnings}");
     assert_one_line_error(&run(&["calibrate", &log, "--reference", "wmm", "-q"]), "refused: predicted error too large");
+
+    // The report shows the same figures, without a coverage warning the fit does not need.
+    let cal = scratch("reference.json");
+    std::fs::write(&cal, serde_json::to_string(&doc).unwrap()).unwrap();
+    let page = scratch("reference.html");
+    let out = run(&["report", &log, cal.to_str().unwrap(), "-o", page.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let html = std::fs::read_to_string(&page).unwrap();
+    let after = format!("<td>{:.2}</td>", f("heading_error_after_deg"));
+    assert!(html.contains("Against the reference") && html.contains(&after), "{after}");
+    assert!(!html.contains("low coverage"));
 }
 
 /// The quick form: a yaw given, the model at a place given, offsets only, every magnetometer.
