@@ -34,6 +34,7 @@ __all__ = [
     "Log",
     "Simulation",
     "calibrate",
+    "calibrate_flight",
     "coverage",
     "metrics",
     "moving_average",
@@ -154,6 +155,44 @@ def calibrate(
         "validation": validation, "patience": patience, "rounds": rounds,
     }
     return _magcal._calibrate(_samples(samples), method, _given(given), units, force, validate, _place(location), date)
+
+
+def calibrate_flight(
+    path: Union[str, "os.PathLike[str]"],
+    *,
+    reference: Optional[str] = "wmm",
+    yaw: Optional[float] = None,
+    location: _Location = None,
+    date: Optional[str] = None,
+    instance: Optional[int] = None,
+    fit: Optional[str] = None,
+    tolerance: Union[None, float, str] = None,
+    units: Optional[str] = None,
+    salvage: bool = False,
+    force: bool = False,
+) -> Calibration:
+    """Calibrate a vehicle log's magnetometer against the field it should have read, as
+    ``magcal-cli calibrate LOG --reference wmm`` (or ``--yaw``): the log's attitude turning the
+    World Magnetic Model's field at its GPS place and date (or ``location``, ``date``) into the
+    body frame, M and b by robust vector regression, so an ordinary flight with turns suffices.
+
+    reference: "wmm" (the only one).
+    yaw: the quick form: the vehicle held still at this yaw (degrees from true north); offsets
+        only (``fit`` auto or "offset").
+    instance: which magnetometer of a log of several (as `read_log`).
+    fit, tolerance, force: as `calibrate` (auto: the full fit where it is within the tolerance,
+        else offsets where they explain the readings as well, their model unchecked).
+
+    The yaw is a GPS yaw where the log has one, else the autopilot's estimate, which used this
+    magnetometer (``warnings`` says so). ``Calibration.reference`` holds the heading error
+    before and after, the inclination and total field against the model, the residual.
+    Raises `LogError` for a log without what the reference needs (times, an attitude or a yaw,
+    a place, a date, units), `CalibrationError` for a refused calibration."""
+    if reference != "wmm":
+        raise ValueError(f"reference={reference!r}: expected \"wmm\"")
+    given = {"fit": fit, "tolerance": tolerance}
+    return _magcal._calibrate_flight(os.fspath(path), instance, salvage, units, yaw, _place(location), date,
+                                     _given(given), force)
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

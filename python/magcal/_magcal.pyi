@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_metrics", "_coverage", "_coverage_cells",
+    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_calibrate_flight", "_metrics", "_coverage", "_coverage_cells",
     "_moving_average", "_simulate", "_read_log", "_request_options",
 ]
 
@@ -33,7 +33,7 @@ class Calibration:
         """B, the magnitude |h_c| has in every orientation (samples' units)."""
     @property
     def method(self) -> str:
-        """"ellipsoid", "network" or "truth"."""
+        """"ellipsoid", "network", "truth" or "reference"."""
     @property
     def fit(self) -> str:
         """"offset", "diagonal" or "full"."""
@@ -87,6 +87,14 @@ class Calibration:
     @property
     def field_source(self) -> Optional[str]:
         """Where B came from when a geomagnetic model gave it (location=): model, place, date, value."""
+    @property
+    def reference(self) -> Optional[Dict[str, Any]]:
+        """For a calibration against a reference field (method "reference"): the reference, which
+        yaw, the heading error before and after (degrees), inclination and total field against
+        the model, the residual, as in the JSON; None otherwise."""
+    @property
+    def device_id(self) -> Optional[int]:
+        """Where the calibration's magnetometer came from in a vehicle log: its device id."""
     def apply(self, samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """h_c = M (h_r - b) for shape (3,) or (N, 3)."""
     def _apply(self, samples: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
@@ -126,6 +134,11 @@ class _LiveCalibrator:
     def samples(self) -> npt.NDArray[np.float64]: ...
     def __len__(self) -> int: ...
 
+def _calibrate_flight(
+    path: str, instance: Optional[int] = None, salvage: bool = False, units: Optional[str] = None,
+    yaw: Optional[float] = None, location: Optional[str] = None, date: Optional[str] = None,
+    options: Optional[Dict[str, Any]] = None, force: bool = False,
+) -> Calibration: ...
 def _calibrate(
     samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
     units: Optional[str] = None, force: bool = False, validate: bool = False, location: Optional[str] = None,

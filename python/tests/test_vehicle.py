@@ -2,6 +2,8 @@
 instance against pyulog (values, times, device ids), PX4's calibration undone where the log
 holds only calibrated readings."""
 
+import json
+import subprocess
 import warnings
 
 import numpy as np
@@ -194,3 +196,39 @@ def test_channels_are_what_pyulog_and_pymavlink_read(root):
             assert np.array_equal(np.round(c.time * 1e6), rows[:n, 0]), path.name
             checked += 1
     assert checked >= 4
+
+
+def test_a_flight_calibrates_against_the_field_it_should_have_read(root, cli):
+    """The CLI's --reference wmm: the same calibration, its reference figures, its refusal."""
+    path = root / "tests/data/ulog/px4-ulog-rs__esc_status_log.ulg"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(magcal.CalibrationError, match="refused: predicted error too large"):
+            magcal.calibrate_flight(path)
+        cal = magcal.calibrate_flight(path, force=True)
+    assert cal.method == "reference" and cal.fit == "full"
+    r = cal.reference
+    assert r["kind"] == "wmm" and "the log's GPS" in r["model"]
+    assert r["heading_error_after_deg"] < r["heading_error_before_deg"] / 2
+    assert abs(r["inclination_deg"] - r["inclination_model_deg"]) < 1
+    assert any("autopilot's estimated yaw" in w for w in cal.warnings)
+    out = subprocess.run([cli, "calibrate", str(path), "--reference", "wmm", "--force", "-q"],
+                         capture_output=True, check=True, text=True)
+    doc = json.loads(out.stdout)
+    np.testing.assert_allclose(cal.matrix, doc["matrix"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(cal.offset, doc["offset"], rtol=1e-12, atol=1e-15)
+
+
+def test_the_quick_form_and_what_it_cannot_use(root):
+    path = root / "tests/data/ulog/pyulog__sample_log_small.ulg"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = magcal.calibrate_flight(path, instance=1, yaw=-30.0, location=(47.4, 8.5), date="2026-06-01",
+                                      force=True)
+        assert cal.fit == "offset" and cal.reference["kind"] == "yaw" and cal.device_id is not None
+        with pytest.raises(ValueError, match='fit="full" with yaw='):
+            magcal.calibrate_flight(path, instance=1, yaw=-30.0, fit="full", location=(47.4, 8.5))
+    with pytest.raises(ValueError, match="reference='igrf'"):
+        magcal.calibrate_flight(path, reference="igrf")
+    with pytest.raises(magcal.LogError, match="no times to align an attitude"):
+        magcal.calibrate_flight(root / "tests/data/real/bazhin/mag_out.txt", units="uT")

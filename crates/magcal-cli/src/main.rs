@@ -591,45 +591,20 @@ fn reference_document(args: &CalibrateArgs, name: &str, log: &log::Log) -> Resul
         Settings::Geometric(o) => (o.fit, o.tolerance),
         Settings::Network(_) => bail!("{name}: the reference fit is not the network's"),
     };
-    let (choice, label) = match (args.reference.yaw, kind) {
-        (Some(_), FitChoice::Auto | FitChoice::Offset) => (FitChoice::Offset, "yaw"),
-        (Some(_), other) => bail!(
-            "{name}: --fit {} with --yaw: a known yaw at one orientation determines offsets only: expected --fit \
-             offset or auto",
-            other.name()
-        ),
-        (None, kind) => (kind, "wmm"),
-    };
     let given = flight::Given { location: fit.location.as_deref(), date: fit.date.as_deref(), yaw: args.reference.yaw };
-    let expected = flight::expected(log, name, &given)?;
-    let field = expected.ned.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let result =
-        magcal_core::reference::fit_reference(&expected.readings, &expected.expected, choice, tolerance.of(field))
-            .with_context(|| format!("{name}: cannot calibrate against the reference"))?;
-    let figures = flight::figures(&expected, &result, label);
-    let cal = result.calibration;
-    let mut warnings = expected.warnings.clone();
-    if args.reference.yaw.is_none() && expected.heading.starts_with("the autopilot's") {
-        warnings.push(format!("the heading is {}", expected.heading));
-    }
+    let done = flight::calibrate(log, name, &given, kind, tolerance)?;
+    let cal = &done.calibration;
+    let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
     if !fit.quiet {
-        summary::print(name, log, &cal, 0, None, fit.force);
-        summary::reference(&figures, &warnings, &magcal_io::figures::Unit::of(log.units.as_deref(), cal.field));
+        summary::print(name, log, cal, 0, None, fit.force);
+        summary::reference(&done.figures, &done.warnings, &unit);
     }
-    let quality = cal.quality.expect("the reference fit measures quality");
-    if let Some(w) = quality.warnings.refusal()
+    if let Some(w) = cal.quality.as_ref().and_then(|q| q.warnings.refusal())
         && !fit.force
     {
-        let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
         bail!("{name}: refused: {} (--force calibrates anyway)", magcal_io::figures::warning(w, &unit));
     }
-    let mut doc = CalibrationDocument::new(&cal, log.units.clone());
-    doc.warnings.extend(log.salvaged.clone());
-    doc.warnings.extend(warnings);
-    doc.field_source = Some(expected.model.source.clone());
-    doc.reference = Some(figures.to_value());
-    (doc.device_id, doc.instance) = (log.device_id, log.instance);
-    Ok(doc)
+    Ok(done.document(log))
 }
 
 /// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an

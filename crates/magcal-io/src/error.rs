@@ -27,6 +27,10 @@ pub enum Setting {
     Location,
     /// The date, for the geomagnetic model.
     Date,
+    /// The field a vehicle's log says it should have read, to calibrate against (`wmm`).
+    Reference,
+    /// The vehicle's yaw, held still, for offsets against the geomagnetic model.
+    Yaw,
     /// The calibration method.
     Method,
     /// The ellipsoid kind.
@@ -77,7 +81,7 @@ pub enum Setting {
 
 impl Setting {
     /// Every setting, in the order above.
-    pub const ALL: [Setting; 31] = [
+    pub const ALL: [Setting; 33] = [
         Setting::Columns,
         Setting::Topic,
         Setting::JsonPointers,
@@ -86,6 +90,8 @@ impl Setting {
         Setting::Instance,
         Setting::Location,
         Setting::Date,
+        Setting::Reference,
+        Setting::Yaw,
         Setting::Method,
         Setting::Fit,
         Setting::Matrix,
@@ -123,6 +129,8 @@ impl Setting {
             Setting::Instance => "instance",
             Setting::Location => "location",
             Setting::Date => "date",
+            Setting::Reference => "reference",
+            Setting::Yaw => "yaw",
             Setting::Method => "method",
             Setting::Fit => "fit",
             Setting::Matrix => "matrix",

@@ -12,7 +12,10 @@
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use crate::error::{Error, Result, Setting};
+use magcal_core::document::CalibrationDocument;
+use magcal_core::{Calibration, FitChoice, Tolerance};
+
+use crate::error::{Error, Part, Result, Setting};
 use crate::geomag::{self, ModelVector};
 use crate::log::{Channel, Log};
 use crate::message;
@@ -49,10 +52,72 @@ pub struct Expected {
     pub model: ModelVector,
     /// Which yaw the reference used, in words.
     pub heading: String,
+    /// Whether that yaw is the autopilot's estimate (which used this magnetometer).
+    pub estimated_yaw: bool,
     /// Readings left out for want of an attitude at their time.
     pub dropped: usize,
     /// What the reader had to assume (a date outside the model's years).
     pub warnings: Vec<String>,
+}
+
+/// A calibration of one magnetometer against the field it should have read, and what goes with
+/// it.
+#[derive(Debug, Clone)]
+pub struct Calibrated {
+    /// h_c = M (h_r − b), method `reference`, with its figures and its refusal, if any.
+    pub calibration: Calibration,
+    /// How it matches the reference.
+    pub figures: Figures,
+    /// What the reference assumed (a date outside the model's years, the autopilot's own yaw).
+    pub warnings: Vec<String>,
+}
+
+/// Calibrates `log` (`name` for messages) against the field it should have read: `--reference
+/// wmm` (`given.yaw` none) or the quick form (a yaw given: offsets only, `fit` auto or offset),
+/// the kind `fit`, judged against `tolerance`. Refusals are the caller's to make (the
+/// calibration's warnings hold them).
+pub fn calibrate(log: &Log, name: &str, given: &Given, fit: FitChoice, tolerance: Tolerance) -> Result<Calibrated> {
+    let (choice, kind) = match (given.yaw, fit) {
+        (Some(_), FitChoice::Auto | FitChoice::Offset) => (FitChoice::Offset, "yaw"),
+        (Some(_), other) => {
+            return Err(Error::Setting {
+                setting: Setting::Fit,
+                message: message![
+                    format!("{name}: "),
+                    Part::Given(Setting::Fit, magcal_core::Choice::name(other).into()),
+                    " with ",
+                    Setting::Yaw,
+                    ": a known yaw at one orientation determines offsets only: expected offset or auto"
+                ],
+            });
+        }
+        (None, fit) => (fit, "wmm"),
+    };
+    let reference = expected(log, name, given)?;
+    let field = reference.ned.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let fit =
+        magcal_core::reference::fit_reference(&reference.readings, &reference.expected, choice, tolerance.of(field))
+            .map_err(|e| Error::format(name, message![format!("cannot calibrate against the reference: {e}")]))?;
+    let figures = figures(&reference, &fit, kind);
+    let mut warnings = reference.warnings.clone();
+    if given.yaw.is_none() && reference.estimated_yaw {
+        warnings.push(format!("the heading is {}", reference.heading));
+    }
+    Ok(Calibrated { calibration: fit.calibration, figures, warnings })
+}
+
+impl Calibrated {
+    /// The calibration JSON of `log`'s magnetometer: the reference block, the model as the field's
+    /// source, the warnings, the device id.
+    pub fn document(&self, log: &Log) -> CalibrationDocument {
+        let mut doc = CalibrationDocument::new(&self.calibration, log.units.clone());
+        doc.warnings.extend(log.salvaged.clone());
+        doc.warnings.extend(self.warnings.iter().cloned());
+        doc.field_source = Some(self.figures.model.clone());
+        doc.reference = Some(self.figures.to_value());
+        (doc.device_id, doc.instance) = (log.device_id, log.instance);
+        doc
+    }
 }
 
 /// How a calibration matches the reference: the `reference` block of the JSON.
@@ -93,8 +158,12 @@ pub struct Figures {
 /// The reference for `log` (`name` for messages): attitude from its `attitude` channel (or level
 /// with `given.yaw` when it has none), the model at its GPS position and date (or those given).
 pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
-    let refuse = |what: String| Error::Model { message: message![format!("{name}: {what}")] };
-    let times = log.time_ns.as_ref().ok_or_else(|| refuse("the log has no times to align an attitude with".into()))?;
+    // What the log lacks, and the setting that gives it instead.
+    let refuse = |what: &str, instead: Setting| Error::format(name, message![format!("{what}: give "), instead]);
+    let times = log
+        .time_ns
+        .as_ref()
+        .ok_or_else(|| Error::format(name, message!["the log has no times to align an attitude with"]))?;
     let tesla = log.units.as_deref().and_then(magcal_core::choice::tesla_per).ok_or_else(|| Error::Setting {
         setting: Setting::Units,
         message: message![
@@ -102,8 +171,17 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
             Setting::Units
         ],
     })?;
-    let (lat, lon, alt, place) = place(log, given.location).map_err(&refuse)?;
-    let days = day(log, given.date).map_err(&refuse)?;
+    let (lat, lon, alt, place) = match given.location {
+        Some(text) => {
+            let (lat, lon, alt) = geomag::parse_place(text)?;
+            (lat, lon, alt, "the location given".to_string())
+        }
+        None => place(log).map_err(|why| refuse(why, Setting::Location))?,
+    };
+    let days = match given.date {
+        Some(text) => geomag::days_of(text)?,
+        None => day(log).map_err(|why| refuse(why, Setting::Date))?,
+    };
     let model = geomag::field_vector(lat, lon, alt, days, &place)?;
     let ned = model.ned.map(|b| b * 1e-9 / tesla);
     let ned_v = Vector3::from(ned);
@@ -117,7 +195,7 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
         (None, None, Some(_)) => "the autopilot's estimated yaw, which used this magnetometer: the fit is pulled \
                                   towards the calibration the autopilot had"
             .to_string(),
-        (None, _, None) => return Err(refuse("the log has no attitude: give the vehicle's yaw (--yaw)".into())),
+        (None, _, None) => return Err(refuse("the log has no attitude", Setting::Yaw)),
     };
 
     let mut out = Expected {
@@ -126,6 +204,7 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
         attitude: Vec::new(),
         ned,
         model: model.clone(),
+        estimated_yaw: given.yaw.is_none() && gps_yaw.is_none(),
         heading,
         dropped: 0,
         warnings: model.warning.into_iter().collect(),
@@ -150,18 +229,14 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
         out.attitude.push(q);
     }
     if out.readings.is_empty() {
-        return Err(refuse("no reading has an attitude at its time".into()));
+        return Err(Error::format(name, message!["no reading has an attitude at its time"]));
     }
     Ok(out)
 }
 
-/// The place: given, or the median of the log's GPS fixes; with its origin in words.
-fn place(log: &Log, given: Option<&str>) -> std::result::Result<(f64, f64, f64, String), String> {
-    if let Some(text) = given {
-        let (lat, lon, alt) = geomag::parse_place(text).map_err(|e| e.to_string())?;
-        return Ok((lat, lon, alt, "the location given".into()));
-    }
-    let gps = log.channels.iter().find(|c| c.name == "gps").ok_or("the log has no GPS position: give --location")?;
+/// The median of the log's GPS fixes, with its origin in words; or what the log lacks.
+fn place(log: &Log) -> std::result::Result<(f64, f64, f64, String), &'static str> {
+    let gps = log.channels.iter().find(|c| c.name == "gps").ok_or("the log has no GPS position")?;
     let rows = gps.values.chunks_exact(gps.columns.len().max(1));
     // A fix at 0°, 0° is a receiver without one.
     let fixes: Vec<&[f64]> = rows
@@ -169,7 +244,7 @@ fn place(log: &Log, given: Option<&str>) -> std::result::Result<(f64, f64, f64, 
         .filter(|r| r[0].abs() <= 90.0 && r[1].abs() <= 180.0)
         .collect();
     if fixes.is_empty() {
-        return Err("the log's GPS has no position fix: give --location".into());
+        return Err("the log's GPS has no position fix");
     }
     let median = |k: usize| {
         let mut v: Vec<f64> = fixes.iter().map(|r| r[k]).collect();
@@ -179,11 +254,8 @@ fn place(log: &Log, given: Option<&str>) -> std::result::Result<(f64, f64, f64, 
     Ok((median(0), median(1), median(2), format!("the log's GPS, median of {} fixes", fixes.len())))
 }
 
-/// The day (since 1970-01-01) the log was recorded: given, or from its GPS time.
-fn day(log: &Log, given: Option<&str>) -> std::result::Result<i64, String> {
-    if let Some(text) = given {
-        return geomag::days_of(text).map_err(|e| e.to_string());
-    }
+/// The day (since 1970-01-01) the log was recorded, from its GPS time; or what the log lacks.
+fn day(log: &Log) -> std::result::Result<i64, &'static str> {
     let seconds: Vec<f64> = if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
         utc.values.iter().copied().filter(|&s| s > 0.0 && s.is_finite()).collect()
     } else if let Some(gps) = log.channels.iter().find(|c| c.name == "gps time") {
@@ -198,7 +270,7 @@ fn day(log: &Log, given: Option<&str>) -> std::result::Result<i64, String> {
     };
     let mut seconds = seconds;
     if seconds.is_empty() {
-        return Err("the log has no GPS time to date it by: give --date".into());
+        return Err("the log has no GPS time to date it by");
     }
     seconds.sort_by(f64::total_cmp);
     Ok((seconds[seconds.len() / 2] / 86_400.0).floor() as i64)

@@ -195,7 +195,7 @@ impl PyCalibration {
     fn field(&self) -> f64 {
         self.cal.field
     }
-    /// "ellipsoid", "network" or "truth".
+    /// "ellipsoid", "network", "truth" or "reference".
     #[getter]
     fn method(&self) -> &'static str {
         self.cal.method.name()
@@ -279,6 +279,20 @@ impl PyCalibration {
     #[getter]
     fn selection<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         self.doc.selection.as_ref().map(|s| json_value(py, s)).transpose()
+    }
+
+    /// For a calibration against a reference field (method "reference"): the reference, which
+    /// yaw, the heading error before and after (degrees), inclination and total field against the
+    /// model, the residual, as in the JSON; `None` otherwise.
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.reference.as_ref().map(|r| json_value(py, r)).transpose()
+    }
+
+    /// Where the calibration's magnetometer came from in a vehicle log: its device id.
+    #[getter]
+    fn device_id(&self) -> Option<u32> {
+        self.doc.device_id
     }
 
     /// The tolerance on the predicted RMS error it was judged against, in its units.
@@ -497,6 +511,39 @@ fn _calibrate(
         doc.network = Some(NetworkSettings::new(net));
     }
     Ok(PyCalibration { cal, doc })
+}
+
+/// The calibration of a vehicle log's magnetometer against the field it should have read (see
+/// `magcal.calibrate_flight`): the log read as `_read_log` reads one, then the log library's
+/// reference fit, refused where the CLI refuses.
+#[pyfunction]
+#[pyo3(signature = (path, instance=None, salvage=false, units=None, yaw=None, location=None, date=None, options=None, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn _calibrate_flight(
+    py: Python<'_>,
+    path: std::path::PathBuf,
+    instance: Option<u32>,
+    salvage: bool,
+    units: Option<String>,
+    yaw: Option<f64>,
+    location: Option<String>,
+    date: Option<String>,
+    options: Option<&Bound<'_, PyDict>>,
+    force: bool,
+) -> PyResult<PyCalibration> {
+    let selection = magcal_io::log::Selection { units, salvage, instance, ..Default::default() };
+    let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
+    let name = path.display().to_string();
+    let resolved = request(None, options, force, false, location.clone(), date.clone())?
+        .resolve(&name, log.units.as_deref(), || log.rate_or_why())
+        .map_err(log_err)?;
+    let Settings::Geometric(o) = resolved.settings else {
+        return Err(PyValueError::new_err("the reference fit is not the network's"));
+    };
+    let given = magcal_io::flight::Given { location: location.as_deref(), date: date.as_deref(), yaw };
+    let done = py.detach(|| magcal_io::flight::calibrate(&log, &name, &given, o.fit, o.tolerance)).map_err(log_err)?;
+    refuse_unless(&done.calibration, force, log.units.as_deref())?;
+    Ok(PyCalibration { cal: done.calibration, doc: done.document(&log) })
 }
 
 /// Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
@@ -852,6 +899,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCalibration>()?;
     m.add_class::<PyLiveCalibrator>()?;
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;
+    m.add_function(wrap_pyfunction!(_calibrate_flight, m)?)?;
     m.add_function(wrap_pyfunction!(_request_options, m)?)?;
     m.add_function(wrap_pyfunction!(_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage, m)?)?;
