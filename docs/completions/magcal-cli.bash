@@ -31,6 +31,9 @@ _magcal__cli() {
             magcal__cli,help)
                 cmd="magcal__cli__subcmd__help"
                 ;;
+            magcal__cli,history)
+                cmd="magcal__cli__subcmd__history"
+                ;;
             magcal__cli,live)
                 cmd="magcal__cli__subcmd__live"
                 ;;
@@ -55,6 +58,9 @@ _magcal__cli() {
             magcal__cli__subcmd__help,help)
                 cmd="magcal__cli__subcmd__help__subcmd__help"
                 ;;
+            magcal__cli__subcmd__help,history)
+                cmd="magcal__cli__subcmd__help__subcmd__history"
+                ;;
             magcal__cli__subcmd__help,live)
                 cmd="magcal__cli__subcmd__help__subcmd__live"
                 ;;
@@ -71,7 +77,7 @@ _magcal__cli() {
 
     case "${cmd}" in
         magcal__cli)
-            opts="-h -V --help --version calibrate live apply report export simulate completions help"
+            opts="-h -V --help --version calibrate live apply report export simulate history completions help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 1 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -131,7 +137,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --reference --yaw --help"
+            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --reference --yaw --table --device-from --jobs --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -257,6 +263,18 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
+                --table)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --device-from)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --jobs)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
                 *)
                     COMPREPLY=()
                     ;;
@@ -321,7 +339,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__help)
-            opts="calibrate live apply report export simulate completions help"
+            opts="calibrate live apply report export simulate history completions help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -404,6 +422,20 @@ _magcal__cli() {
             COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
             return 0
             ;;
+        magcal__subcmd__cli__subcmd__help__subcmd__history)
+            opts=""
+            if [[ ${cur} == -* || ${COMP_CWORD} -eq 3 ]] ; then
+                COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+                return 0
+            fi
+            case "${prev}" in
+                *)
+                    COMPREPLY=()
+                    ;;
+            esac
+            COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+            return 0
+            ;;
         magcal__subcmd__cli__subcmd__help__subcmd__live)
             opts=""
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 3 ]] ; then
@@ -439,6 +471,24 @@ _magcal__cli() {
                 return 0
             fi
             case "${prev}" in
+                *)
+                    COMPREPLY=()
+                    ;;
+            esac
+            COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+            return 0
+            ;;
+        magcal__subcmd__cli__subcmd__history)
+            opts="-h --device --json --help"
+            if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
+                COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+                return 0
+            fi
+            case "${prev}" in
+                --device)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
                 *)
                     COMPREPLY=()
                     ;;

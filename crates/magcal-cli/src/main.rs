@@ -4,11 +4,13 @@
 
 mod apply;
 mod export;
+mod fleet;
 mod live;
 mod report;
 mod signals;
 mod simulate;
 mod summary;
+mod table;
 
 use magcal_io::request::{Request, Resolved, Settings};
 use magcal_io::{Setting, flight, log, output};
@@ -52,6 +54,9 @@ enum Command {
     Export(export::ExportArgs),
     /// Simulate a fluxgate turned in the Earth field: a log with its true calibration beside it.
     Simulate(simulate::SimulateArgs),
+    /// A fleet's history: each device's calibrations in time order (from calibrate --table), and
+    /// each change of offset, gains or axes beyond the two calibrations' combined uncertainty.
+    History(fleet::HistoryArgs),
     /// Print the shell completions of magcal-cli (e.g. `magcal-cli completions bash >
     /// ~/.local/share/bash-completion/completions/magcal-cli`).
     Completions {
@@ -63,13 +68,37 @@ enum Command {
 /// Options of `magcal-cli calibrate`.
 #[derive(clap::Args)]
 struct CalibrateArgs {
-    /// The log: MCAP (ROS 2 MagneticField or JSON channels), or CSV, semicolon-, tab- or
-    /// whitespace-separated text.
-    log: PathBuf,
+    /// The log: MCAP (ROS 2 MagneticField or JSON channels), PX4 ULog, ArduPilot DataFlash, or
+    /// CSV, semicolon-, tab- or whitespace-separated text. Several, a directory or a glob with
+    /// --table.
+    #[arg(required = true)]
+    log: Vec<PathBuf>,
     #[command(flatten)]
     fit: FitArgs,
     #[command(flatten)]
     reference: ReferenceArgs,
+    #[command(flatten)]
+    batch: BatchArgs,
+}
+
+/// Many logs into one table.
+#[derive(clap::Args)]
+struct BatchArgs {
+    /// Calibrate every log given (several paths, directories walked for logs, glob patterns)
+    /// on every core into one table, .csv or .parquet: a row per log and magnetometer with its
+    /// device, time, place, fit, M (row-major), b, B, predicted error, 1-sigma, coverage,
+    /// warnings, and for a log that fails its reason. Rows already in the table (the same file
+    /// content and options) are kept, not redone.
+    #[arg(long, value_name = "TABLE")]
+    table: Option<PathBuf>,
+    /// A regular expression over each log's path: its `device` group (else its whole match)
+    /// names the device of a log that does not say its own, its `date` group
+    /// (YYYY-MM-DD[THH:MM:SS]) dates it, e.g. '(?P<device>[^/]+)/(?P<date>\d{4}-\d{2}-\d{2})'.
+    #[arg(long, value_name = "REGEX", requires = "table")]
+    device_from: Option<String>,
+    /// Logs calibrated at once (default: one per core).
+    #[arg(long, requires = "table", value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: Option<u16>,
 }
 
 /// Calibration of a vehicle log against the field the vehicle should have seen.
@@ -318,6 +347,7 @@ fn main() -> ExitCode {
     signals::remove_temporaries_on_signal();
     let result = cli.command.files().claim().and_then(|()| match cli.command {
         Command::Calibrate(args) => calibrate(&args),
+        Command::History(args) => fleet::history(&args),
         Command::Live(args) => live::run(&args),
         Command::Apply(args) => apply::run(&args),
         Command::Export(args) => export::run(&args),
@@ -376,9 +406,11 @@ impl Files {
 impl Command {
     fn files(&self) -> Files {
         match self {
-            Command::Calibrate(args) => {
-                Files { inputs: vec![args.log.clone()], outputs: args.fit.json_output().collect() }
-            }
+            Command::Calibrate(args) => Files {
+                inputs: args.log.clone(),
+                outputs: args.fit.json_output().chain(args.batch.table.clone()).collect(),
+            },
+            Command::History(_) => Files::default(),
             Command::Live(args) => args.files(),
             Command::Apply(args) => args.files(),
             Command::Export(args) => args.files(),
@@ -472,11 +504,17 @@ fn in_log_units(
 /// Calibrates every magnetometer of the log: one JSON document, or for a vehicle log of several
 /// an array of them in instance order, written only when every one is calibrated.
 fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let logs = args.fit.select.read_all(&args.log, args.fit.quiet)?;
+    if let Some(table) = &args.batch.table {
+        return fleet::batch(args, table);
+    }
+    let [path] = args.log.as_slice() else {
+        bail!("{} logs given: calibrate takes one, or many with --table TABLE.csv|TABLE.parquet", args.log.len());
+    };
+    let logs = args.fit.select.read_all(path, args.fit.quiet)?;
     let docs = logs
         .iter()
         .map(|log| {
-            let name = magnetometer_name(&args.log, log, logs.len());
+            let name = magnetometer_name(path, log, logs.len());
             match args.reference.reference.is_some() || args.reference.yaw.is_some() {
                 true => reference_document(args, &name, log),
                 false => calibration_document(&args.fit, &name, log, args.fit.force),
@@ -491,7 +529,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<()> {
             .collect::<Result<Vec<_>>>()
             .map(|v| magcal_core::document::to_json(&serde_json::Value::Array(v))),
     }
-    .with_context(|| format!("{}: cannot write the calibration", args.log.display()))?;
+    .with_context(|| format!("{}: cannot write the calibration", path.display()))?;
     write_json(&args.fit, &json)
 }
 
@@ -725,7 +763,7 @@ mod options {
         let reader = [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage, Setting::Instance]
             .map(|s| Flags.setting(s));
         // The fit to a reference field needs a vehicle log's channels: calibrate's own.
-        let own = ["--output", "--quiet", "--reference", "--yaw"].map(String::from);
+        let own = ["--output", "--quiet", "--reference", "--yaw", "--table", "--device-from", "--jobs"].map(String::from);
         let extra: Vec<String> = flags("calibrate")
             .into_iter()
             .filter(|f| !request.contains(f) && !reader.contains(f) && !own.contains(f))

@@ -15,6 +15,7 @@
 pub mod calibration;
 pub mod error;
 pub mod figures;
+pub mod fleet;
 pub mod flight;
 pub mod geomag;
 pub mod log;

@@ -1,0 +1,646 @@
+//! Fleets: many logs calibrated at once on every core, one [`Row`] per log and magnetometer
+//! (a log that fails gives a row with its reason and never stops the rest), and each device's
+//! history judged against the calibrations' own uncertainty ([`history`]).
+//!
+//! A row is keyed by the log's content (a 128-bit XXH3 hash of its bytes) and the options that
+//! made it, so a batch run again over the same table redoes nothing ([`Batch::skip`]). The
+//! device comes from the log (a vehicle log's device id) or from its path (a pattern with a
+//! `device` group, e.g. the folder name); the time from the log (a vehicle log's GPS time, an
+//! MCAP log's first message) or from the path (a `date` group).
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use magcal_core::document::CalibrationDocument;
+use magcal_core::Calibration;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result, Setting, Spelling};
+use crate::log::{self, Log, Selection};
+use crate::message;
+use crate::request::{Request, Settings};
+
+/// What a batch does to each log: the reader's selection, the calibration request, where the
+/// device and the date come from when the log does not say.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    /// How the magnetometer is found in each log.
+    pub selection: Selection,
+    /// The calibration asked for.
+    pub request: Request,
+    /// A pattern over the path whose `device` group (else its whole match) names the device,
+    /// and whose `date` group (`YYYY-MM-DD`, optionally `THH:MM:SS`) dates a log that does not.
+    pub device_from: Option<regex::Regex>,
+    /// The rows already done: their (hash, options) keys.
+    pub skip: HashSet<(String, String)>,
+}
+
+/// One log's magnetometer, calibrated or not.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Row {
+    /// The log as given.
+    pub path: String,
+    /// XXH3-128 of its bytes, hex.
+    pub hash: String,
+    /// The options that made the row ([`Batch::options_key`]).
+    pub options: String,
+    /// The device: the log's own id, or the path's ([`Batch::device_from`]).
+    pub device: Option<String>,
+    /// Which magnetometer of a vehicle log.
+    pub instance: Option<u32>,
+    /// When the log was recorded, seconds since 1970-01-01 UTC, when known.
+    pub time: Option<f64>,
+    /// Where, degrees, when the log has a GPS fix.
+    pub latitude: Option<f64>,
+    /// Where, degrees.
+    pub longitude: Option<f64>,
+    /// Samples read.
+    pub samples: usize,
+    /// "accepted", "refused" (the calibration is in the row, its refusal in `reason`) or
+    /// "failed" (no calibration: `reason` says why).
+    pub status: String,
+    /// The refusal or the failure, in one line.
+    pub reason: Option<String>,
+    /// The calibration; `None` for a failed log.
+    pub calibration: Option<Fitted>,
+    /// Its whole JSON, when the row was made here (not read from a table).
+    pub document: Option<CalibrationDocument>,
+}
+
+/// A row's calibration, as the table holds it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Fitted {
+    /// "ellipsoid", "network", "reference".
+    pub method: String,
+    /// "offset", "diagonal", "full".
+    pub fit: String,
+    /// The log's units.
+    pub units: Option<String>,
+    /// M, row-major: h_c = M (h_r − b).
+    pub matrix: [[f64; 3]; 3],
+    /// b.
+    pub offset: [f64; 3],
+    /// B.
+    pub field: f64,
+    /// Predicted RMS error of |h_c| over the whole sphere, and its 90 % bound.
+    pub predicted: Option<(f64, f64)>,
+    /// 1σ of the offset, of the gains (relative) and of the axes' angles (radians).
+    pub sigma: Option<[[f64; 3]; 3]>,
+    /// Fraction of the sphere covered.
+    pub coverage: Option<f64>,
+    /// Reasons to distrust it.
+    pub warnings: Vec<String>,
+}
+
+impl Fitted {
+    /// The table's part of a calibration JSON.
+    pub fn of(doc: &CalibrationDocument) -> Self {
+        let u = doc.uncertainty.as_ref();
+        Fitted {
+            method: doc.method.clone(),
+            fit: doc.fit.clone(),
+            units: doc.units.clone(),
+            matrix: doc.matrix,
+            offset: doc.offset,
+            field: doc.field,
+            predicted: u.map(|u| (u.rms, u.upper)),
+            sigma: u.map(|u| [u.offset, u.gains, u.nonorthogonality]),
+            coverage: doc.coverage,
+            warnings: doc.warnings.clone(),
+        }
+    }
+}
+
+/// The columns of a table, in order: the row's own, then M row-major (`m00` … `m22`), b, B, the
+/// predicted error and the parameters' 1σ, the coverage, the warnings.
+pub const COLUMNS: [&str; 39] = [
+    "path",
+    "hash",
+    "options",
+    "device",
+    "instance",
+    "time",
+    "latitude",
+    "longitude",
+    "samples",
+    "status",
+    "reason",
+    "method",
+    "fit",
+    "units",
+    "m00",
+    "m01",
+    "m02",
+    "m10",
+    "m11",
+    "m12",
+    "m20",
+    "m21",
+    "m22",
+    "b0",
+    "b1",
+    "b2",
+    "field",
+    "predicted_rms",
+    "predicted_upper",
+    "offset_sd0",
+    "offset_sd1",
+    "offset_sd2",
+    "gains_sd0",
+    "gains_sd1",
+    "gains_sd2",
+    "axes_sd0",
+    "axes_sd1",
+    "axes_sd2",
+    "coverage",
+];
+
+/// A table cell.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cell {
+    /// Text (empty: none).
+    Text(Option<String>),
+    /// A number (`None`: none).
+    Number(Option<f64>),
+}
+
+impl Row {
+    /// The row's cells in [`COLUMNS`] order, then its warnings joined by "; " (the last column,
+    /// `warnings`).
+    pub fn cells(&self) -> Vec<Cell> {
+        let text = |s: Option<&str>| Cell::Text(s.map(str::to_owned));
+        let number = Cell::Number;
+        let c = self.calibration.as_ref();
+        let sigma = c.and_then(|c| c.sigma);
+        let mut cells = vec![
+            text(Some(&self.path)),
+            text(Some(&self.hash)),
+            text(Some(&self.options)),
+            text(self.device.as_deref()),
+            number(self.instance.map(f64::from)),
+            number(self.time),
+            number(self.latitude),
+            number(self.longitude),
+            number(Some(self.samples as f64)),
+            text(Some(&self.status)),
+            text(self.reason.as_deref()),
+            text(c.map(|c| c.method.as_str())),
+            text(c.map(|c| c.fit.as_str())),
+            text(c.and_then(|c| c.units.as_deref())),
+        ];
+        cells.extend((0..9).map(|k| number(c.map(|c| c.matrix[k / 3][k % 3]))));
+        cells.extend((0..3).map(|k| number(c.map(|c| c.offset[k]))));
+        cells.push(number(c.map(|c| c.field)));
+        cells.push(number(c.and_then(|c| c.predicted).map(|p| p.0)));
+        cells.push(number(c.and_then(|c| c.predicted).map(|p| p.1)));
+        cells.extend((0..9).map(|k| number(sigma.map(|s| s[k / 3][k % 3]))));
+        cells.push(number(c.and_then(|c| c.coverage)));
+        let warnings = c.map(|c| c.warnings.join("; ")).filter(|w| !w.is_empty());
+        cells.push(text(warnings.as_deref()));
+        cells
+    }
+
+    /// A row from its cells in [`column_names`] order (as [`Row::cells`] gives them); `None`
+    /// when there are not as many or a number is not where one belongs.
+    pub fn from_cells(cells: &[Cell]) -> Option<Row> {
+        if cells.len() != COLUMNS.len() + 1 {
+            return None;
+        }
+        let text = |i: usize| match &cells[i] {
+            Cell::Text(t) => Some(t.clone()),
+            Cell::Number(n) => Some(n.map(|v| v.to_string())),
+        };
+        let number = |i: usize| match &cells[i] {
+            Cell::Number(n) => Some(*n),
+            Cell::Text(None) => Some(None),
+            Cell::Text(Some(t)) => t.parse::<f64>().ok().map(Some),
+        };
+        let numbers = |from: usize, count: usize| -> Option<Vec<f64>> {
+            (from..from + count).map(|i| number(i).flatten()).collect()
+        };
+        let calibration = match (text(11)?, numbers(14, 13)) {
+            (Some(method), Some(v)) => Some(Fitted {
+                method,
+                fit: text(12)?.unwrap_or_default(),
+                units: text(13)?,
+                matrix: core::array::from_fn(|i| core::array::from_fn(|j| v[3 * i + j])),
+                offset: [v[9], v[10], v[11]],
+                field: v[12],
+                predicted: number(27)?.zip(number(28)?),
+                sigma: numbers(29, 9).map(|s| core::array::from_fn(|i| core::array::from_fn(|j| s[3 * i + j]))),
+                coverage: number(38)?,
+                warnings: text(39)?.map(|w| w.split("; ").map(str::to_owned).collect()).unwrap_or_default(),
+            }),
+            _ => None,
+        };
+        Some(Row {
+            path: text(0)?.unwrap_or_default(),
+            hash: text(1)?.unwrap_or_default(),
+            options: text(2)?.unwrap_or_default(),
+            device: text(3)?,
+            instance: number(4)?.map(|v| v as u32),
+            time: number(5)?,
+            latitude: number(6)?,
+            longitude: number(7)?,
+            samples: number(8)?.unwrap_or(0.0) as usize,
+            status: text(9)?.unwrap_or_default(),
+            reason: text(10)?,
+            calibration,
+            document: None,
+        })
+    }
+}
+
+/// The columns with the last, `warnings`.
+pub fn column_names() -> Vec<&'static str> {
+    COLUMNS.iter().copied().chain(["warnings"]).collect()
+}
+
+impl Batch {
+    /// The key of the options: what the rows were made with, so that a change of them redoes
+    /// the logs (the library's version included).
+    pub fn options_key(&self) -> String {
+        let s = &self.selection;
+        format!(
+            "magcal {} {:?} columns={:?} topic={:?} json_pointers={:?} units={:?} salvage={} instance={:?} device_from={:?}",
+            env!("CARGO_PKG_VERSION"),
+            self.request,
+            s.columns,
+            s.topic,
+            s.json_pointers,
+            s.units,
+            s.salvage,
+            s.instance,
+            self.device_from.as_ref().map(regex::Regex::as_str)
+        )
+    }
+
+    /// Calibrates every log of `paths` not already done, on every core of the current rayon
+    /// pool, calling `done` after each log; the rows in `paths`' order, the messages spelled by
+    /// `spell`. The second figure is the number of logs skipped as already in the table.
+    pub fn run(
+        &self,
+        paths: &[PathBuf],
+        spell: &(dyn Spelling + Sync),
+        done: &(dyn Fn() + Sync),
+    ) -> (Vec<Row>, usize) {
+        let key = self.options_key();
+        let rows: Vec<Option<Vec<Row>>> = paths
+            .par_iter()
+            .map(|path| {
+                let rows = self.log_rows(path, &key, spell);
+                done();
+                rows
+            })
+            .collect();
+        let skipped = rows.iter().filter(|r| r.is_none()).count();
+        (rows.into_iter().flatten().flatten().collect(), skipped)
+    }
+
+    /// The rows of one log; `None` when it is already in the table.
+    fn log_rows(&self, path: &Path, key: &str, spell: &dyn Spelling) -> Option<Vec<Row>> {
+        let name = path.display().to_string();
+        let base = Row { path: name.clone(), options: key.to_owned(), ..Row::default() };
+        let failed = |base: Row, why: String| vec![Row { status: "failed".into(), reason: Some(why), ..base }];
+        let hash = match std::fs::read(path) {
+            Ok(bytes) => format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
+            Err(e) => return Some(failed(base, Error::Io { name, access: crate::error::Access::Read, source: e }.render(spell))),
+        };
+        if self.skip.contains(&(hash.clone(), key.to_owned())) {
+            return None;
+        }
+        let base = Row { hash, ..base };
+        let (device, date) = self.path_gives(&name);
+        let logs = match log::read_all(path, &self.selection) {
+            Ok(logs) => logs,
+            Err(e) => return Some(failed(Row { device, time: date, ..base }, e.render(spell))),
+        };
+        let many = logs.len() > 1;
+        Some(
+            logs.iter()
+                .map(|log| {
+                    let label = if many { format!("{name} [{}]", log::describe(log)) } else { name.clone() };
+                    let (lat, lon) = position(log).unzip();
+                    let row = Row {
+                        device: log.device_id.map(|d| d.to_string()).or(device.clone()),
+                        instance: log.instance,
+                        time: log_time(log).or(date),
+                        latitude: lat,
+                        longitude: lon,
+                        samples: log.samples.len(),
+                        ..base.clone()
+                    };
+                    match calibrate_log(log, &label, &self.request) {
+                        Ok(doc) => {
+                            let refusal = doc.calibration_refusal.clone();
+                            Row {
+                                status: if refusal.is_some() { "refused" } else { "accepted" }.into(),
+                                reason: refusal,
+                                calibration: Some(Fitted::of(&doc.document)),
+                                document: Some(doc.document),
+                                ..row
+                            }
+                        }
+                        Err(e) => Row { status: "failed".into(), reason: Some(e.render(spell)), ..row },
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// The device and the date the path gives ([`Batch::device_from`]).
+    fn path_gives(&self, path: &str) -> (Option<String>, Option<f64>) {
+        let Some(pattern) = &self.device_from else { return (None, None) };
+        let Some(found) = pattern.captures(path) else { return (None, None) };
+        let device = found.name("device").or_else(|| found.get(0)).map(|m| m.as_str().to_owned());
+        let date = found.name("date").and_then(|m| parse_time(m.as_str()));
+        (device, date)
+    }
+}
+
+/// A calibrated log: its document, and the refusal it would get.
+struct Calibrated {
+    document: CalibrationDocument,
+    calibration_refusal: Option<String>,
+}
+
+/// One log calibrated as `magcal-cli calibrate` calibrates it (`name` for messages), the
+/// refusal kept beside the calibration rather than instead of it.
+fn calibrate_log(log: &Log, name: &str, request: &Request) -> Result<Calibrated> {
+    let resolved = request.resolve(name, log.units.as_deref(), || log.rate_or_why())?;
+    let fit = |e: magcal_core::Error| Error::format(name, message![format!("cannot calibrate: {e}")]);
+    let mut cal: Calibration = match &resolved.settings {
+        Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o).map_err(fit)?,
+        Settings::Network(o) => magcal_core::network::calibrate(&log.samples, o, &mut |_| {}).map_err(fit)?,
+    };
+    let validation = match (&resolved.settings, resolved.folds) {
+        (Settings::Geometric(o), Some(folds)) => {
+            Some(magcal_core::fit::validate(&log.samples, o, folds, &mut cal).map_err(fit)?)
+        }
+        _ => None,
+    };
+    let unit = crate::figures::Unit::of(log.units.as_deref(), cal.field);
+    let refusal = cal.quality.as_ref().and_then(|q| q.warnings.refusal()).map(|w| crate::figures::warning(w, &unit));
+    let mut doc = CalibrationDocument::new(&cal, log.units.clone());
+    doc.warnings.extend(log.salvaged.clone());
+    if resolved.field_source.is_some() {
+        doc.warnings.extend(crate::geomag::disagreement(&cal));
+    }
+    doc.field_source = resolved.field_source;
+    doc.validation = validation;
+    (doc.device_id, doc.instance) = (log.device_id, log.instance);
+    if let Settings::Network(o) = &resolved.settings {
+        doc.network = Some(magcal_core::document::NetworkSettings::new(o));
+    }
+    Ok(Calibrated { document: doc, calibration_refusal: refusal })
+}
+
+/// When a log was recorded, seconds since 1970: a vehicle log's GPS time, an MCAP log's first
+/// message (its log times are the recorder's clock, nanoseconds since 1970).
+fn log_time(log: &Log) -> Option<f64> {
+    if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
+        return utc.values.iter().copied().find(|&s| s > 0.0 && s.is_finite());
+    }
+    if let Some(gps) = log.channels.iter().find(|c| c.name == "gps time") {
+        return gps.values.chunks_exact(2).find(|r| r[0] > 0.0).map(|r| 315_964_800.0 + r[0] * 604_800.0 + r[1] / 1e3);
+    }
+    // A clock after 2001-09-09 (1e18 ns): the recorder's wall clock, not a time since boot.
+    let first = *log.time_ns.as_ref()?.first()?;
+    (log.topic.is_some() && log.channels.is_empty() && first >= 1_000_000_000_000_000_000).then_some(first as f64 * 1e-9)
+}
+
+/// The median GPS fix of a vehicle log, degrees.
+fn position(log: &Log) -> Option<(f64, f64)> {
+    let gps = log.channels.iter().find(|c| c.name == "gps")?;
+    let mut fixes: Vec<(f64, f64)> = gps
+        .values
+        .chunks_exact(gps.columns.len().max(1))
+        .filter(|r| r.len() >= 2 && r[0].is_finite() && r[1].is_finite() && (r[0] != 0.0 || r[1] != 0.0))
+        .map(|r| (r[0], r[1]))
+        .collect();
+    if fixes.is_empty() {
+        return None;
+    }
+    fixes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let lat = fixes[fixes.len() / 2].0;
+    fixes.sort_by(|a, b| a.1.total_cmp(&b.1));
+    Some((lat, fixes[fixes.len() / 2].1))
+}
+
+/// `YYYY-MM-DD` or `YYYY-MM-DDTHH:MM:SS` (UTC) as seconds since 1970.
+pub fn parse_time(text: &str) -> Option<f64> {
+    let (date, clock) = text.split_once(['T', ' ']).unwrap_or((text, ""));
+    let days = crate::geomag::days_of(date).ok()?;
+    let mut seconds = 0.0;
+    if !clock.is_empty() {
+        let parts: Vec<f64> = clock.split(':').map(|p| p.parse::<f64>().ok()).collect::<Option<_>>()?;
+        for (p, scale) in parts.iter().zip([3600.0, 60.0, 1.0]) {
+            seconds += p * scale;
+        }
+    }
+    Some(days as f64 * 86_400.0 + seconds)
+}
+
+/// Every log a batch's arguments name: files as given, directories walked for the formats the
+/// readers take (by extension: csv, txt, tsv, dat, log, mcap, ulg, bin), glob patterns
+/// expanded; sorted, each once.
+pub fn expand(arguments: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    const EXTENSIONS: [&str; 8] = ["csv", "txt", "tsv", "dat", "log", "mcap", "ulg", "bin"];
+    let mut out = Vec::new();
+    for argument in arguments {
+        let text = argument.to_string_lossy();
+        if argument.is_dir() {
+            walk(argument, &EXTENSIONS, &mut out)?;
+        } else if !argument.exists() && text.contains(['*', '?', '[']) {
+            let found = glob::glob(&text).map_err(|e| Error::Setting {
+                setting: Setting::Columns,
+                message: message![format!("{text}: not a glob pattern: {e}")],
+            })?;
+            let before = out.len();
+            out.extend(found.filter_map(std::result::Result::ok).filter(|p| p.is_file()));
+            if out.len() == before {
+                return Err(Error::format(text.to_string(), message!["the pattern matches no file"]));
+            }
+        } else {
+            out.push(argument.clone());
+        }
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+fn walk(dir: &Path, extensions: &[&str], out: &mut Vec<PathBuf>) -> Result<()> {
+    let io = |e| Error::Io { name: dir.display().to_string(), access: crate::error::Access::Read, source: e };
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let path = entry.map_err(io)?.path();
+        if path.is_dir() {
+            walk(&path, extensions, out)?;
+        } else if path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+        {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+/// A change between two calibrations of one device, judged against their combined uncertainty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Change {
+    /// The device and instance.
+    pub device: String,
+    /// Which magnetometer of the device's logs.
+    pub instance: Option<u32>,
+    /// The earlier and the later log.
+    pub from: String,
+    /// The later log.
+    pub to: String,
+    /// Their times, when known (seconds since 1970).
+    pub times: (Option<f64>, Option<f64>),
+    /// "offset", "gains" or "axes".
+    pub what: &'static str,
+    /// The change of each component (offset: sample units; gains: relative; axes: radians).
+    pub delta: [f64; 3],
+    /// Its 1σ, from the two calibrations' own.
+    pub sigma: [f64; 3],
+    /// Σ (delta / sigma)², against [`DRIFT_CHI2`].
+    pub chi2: f64,
+}
+
+/// The 99.9th percentile of χ² with 3 degrees of freedom: a change of three components beyond it
+/// is flagged (one comparison in a thousand of an unchanged sensor is).
+pub const DRIFT_CHI2: f64 = 16.266;
+
+/// One device's calibrations in time order and the changes flagged between successive accepted
+/// ones.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviceHistory {
+    /// The device.
+    pub device: String,
+    /// Which magnetometer.
+    pub instance: Option<u32>,
+    /// Its rows' indices in the table, in time order (then path order).
+    pub rows: Vec<usize>,
+    /// The changes beyond the uncertainty.
+    pub changes: Vec<Change>,
+}
+
+/// Every device's history: its accepted calibrations in time order, each compared with the one
+/// before in offset, gains (U's diagonal, relative) and axes (U's off-diagonal over its row's
+/// diagonal), each judged by χ² over its three components against the two calibrations' 1σ
+/// combined; the drifted devices first. Rows without a device are left out.
+pub fn history(rows: &[Row]) -> Vec<DeviceHistory> {
+    let mut keys: Vec<(String, Option<u32>)> =
+        rows.iter().filter_map(|r| Some((r.device.clone()?, r.instance))).collect();
+    keys.sort();
+    keys.dedup();
+    let mut out: Vec<DeviceHistory> = keys
+        .into_iter()
+        .map(|(device, instance)| {
+            let mut mine: Vec<usize> = (0..rows.len())
+                .filter(|&i| rows[i].device.as_ref() == Some(&device) && rows[i].instance == instance)
+                .collect();
+            mine.sort_by(|&a, &b| {
+                let t = |i: usize| rows[i].time.unwrap_or(f64::NEG_INFINITY);
+                t(a).total_cmp(&t(b)).then_with(|| rows[a].path.cmp(&rows[b].path))
+            });
+            let accepted: Vec<usize> = mine.iter().copied().filter(|&i| rows[i].status == "accepted").collect();
+            let changes = accepted
+                .windows(2)
+                .flat_map(|w| compare(&rows[w[0]], &rows[w[1]], &device, instance))
+                .collect();
+            DeviceHistory { device, instance, rows: mine, changes }
+        })
+        .collect();
+    out.sort_by_key(|h| h.changes.is_empty());
+    out
+}
+
+/// The changes from `a` to `b` beyond their uncertainty.
+fn compare(a: &Row, b: &Row, device: &str, instance: Option<u32>) -> Vec<Change> {
+    let (Some(ca), Some(cb)) = (&a.calibration, &b.calibration) else { return Vec::new() };
+    // Calibrations in different units are not compared (their offsets are different numbers).
+    if ca.units != cb.units {
+        return Vec::new();
+    }
+    let (Some(ua), Some(ub)) = (ca.sigma, cb.sigma) else { return Vec::new() };
+    let (Some(sa), Some(sb)) = (shape(ca), shape(cb)) else { return Vec::new() };
+    // Each group: its name, its two values and their 1σ.
+    let groups: [(&'static str, [[f64; 3]; 4]); 3] = [
+        ("offset", [ca.offset, cb.offset, ua[0], ub[0]]),
+        ("gains", [sa.0, sb.0, ua[1], ub[1]]),
+        ("axes", [sa.1, sb.1, ua[2], ub[2]]),
+    ];
+    groups
+        .into_iter()
+        .filter_map(|(what, [x, y, sx, sy])| {
+            // Gains compare relatively: their 1σ are relative.
+            let delta: [f64; 3] =
+                core::array::from_fn(|k| if what == "gains" { y[k] / x[k] - 1.0 } else { y[k] - x[k] });
+            let sigma: [f64; 3] = core::array::from_fn(|k| (sx[k] * sx[k] + sy[k] * sy[k]).sqrt());
+            let chi2: f64 = (0..3).map(|k| (delta[k] / sigma[k]).powi(2)).sum();
+            (chi2 > DRIFT_CHI2).then(|| Change {
+                device: device.to_owned(),
+                instance,
+                from: a.path.clone(),
+                to: b.path.clone(),
+                times: (a.time, b.time),
+                what,
+                delta,
+                sigma,
+                chi2,
+            })
+        })
+        .collect()
+}
+
+/// A calibration's shape as the uncertainty's parameters see it: U = chol(MᵀM / B²)ᵀ, its
+/// diagonal (the gains) and off-diagonal over its row's diagonal (the axes: xy, xz, yz).
+fn shape(doc: &Fitted) -> Option<([f64; 3], [f64; 3])> {
+    let m = nalgebra::Matrix3::from_fn(|i, j| doc.matrix[i][j]) / doc.field;
+    let u = (m.transpose() * m).cholesky()?.l().transpose();
+    Some((
+        [u[(0, 0)], u[(1, 1)], u[(2, 2)]],
+        [u[(0, 1)] / u[(0, 0)], u[(0, 2)] / u[(0, 0)], u[(1, 2)] / u[(1, 1)]],
+    ))
+}
+
+impl Change {
+    /// In words, `unit` the offset's: "offset moved (31.0, −2.1, 0.4) ± (4.0, 4.1, 3.9) mG since
+    /// 2026-10-03 (a.csv → b.csv): re-calibrate or check the mounting".
+    pub fn describe(&self, unit: &str) -> String {
+        let three = |v: [f64; 3], scale: f64| format!("({:.3}, {:.3}, {:.3})", v[0] * scale, v[1] * scale, v[2] * scale);
+        let (scale, unit) = match self.what {
+            "offset" => (1.0, format!(" {unit}")),
+            "gains" => (100.0, " %".to_string()),
+            _ => (180.0 / core::f64::consts::PI, " deg".to_string()),
+        };
+        let since = match self.times.0 {
+            Some(t) => format!(" since {}", date_of(t)),
+            None => String::new(),
+        };
+        format!(
+            "{} moved {} ± {}{unit}{since} ({} → {}; chi² {:.1} over 3 components, flagged above {DRIFT_CHI2}): \
+             re-calibrate or check the mounting",
+            self.what,
+            three(self.delta, scale),
+            three(self.sigma, scale),
+            self.from,
+            self.to,
+            self.chi2
+        )
+    }
+}
+
+/// A time (seconds since 1970) as `YYYY-MM-DD`.
+pub fn date_of(seconds: f64) -> String {
+    let days = (seconds / 86_400.0).floor();
+    // The Julian day number of 1970-01-01 is 2,440,588.
+    match world_magnetic_model::time::Date::from_julian_day((2_440_588.0 + days).clamp(0.0, i32::MAX as f64) as i32) {
+        Ok(date) => date.to_string(),
+        Err(_) => format!("day {days} after 1970-01-01"),
+    }
+}
