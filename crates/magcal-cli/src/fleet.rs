@@ -14,28 +14,38 @@ use crate::{CalibrateArgs, Flags, table};
 /// Calibrates every log `args` names into `table`, keeping the rows already there.
 pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
     if args.reference.reference.is_some() || args.reference.yaw.is_some() {
-        bail!("--table with --reference or --yaw: a batch against a reference is not built yet; calibrate each log alone");
+        bail!(
+            "--table with --reference or --yaw: a batch against a reference is not built yet; calibrate each log alone"
+        );
     }
     if args.fit.output.is_some() {
         bail!("--table writes the table: -o is for the JSON of one log");
     }
     table::check(table_path)?;
     let device_from = match &args.batch.device_from {
-        Some(pattern) => Some(
-            regex::Regex::new(pattern)
-                .map_err(|e| anyhow::anyhow!("--device-from {pattern}: not a regular expression: {e}"))?,
-        ),
+        Some(pattern) => Some(regex::Regex::new(pattern).map_err(|e| {
+            // The regex crate draws the error over several lines; its last says what.
+            let why = e.to_string();
+            let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("").to_owned();
+            anyhow::anyhow!("--device-from {pattern}: not a regular expression ({why})")
+        })?),
         None => None,
     };
     let paths = magcal_io::fleet::expand(&args.log)?;
     let old = table::read(table_path)?;
-    let mut batch =
-        Batch { selection: args.fit.select.selection(), request: args.fit.request(), device_from, skip: Default::default() };
+    let mut batch = Batch {
+        selection: args.fit.select.selection(),
+        request: args.fit.request(),
+        device_from,
+        skip: Default::default(),
+    };
     let key = batch.options_key();
     batch.skip = old.iter().filter(|r| r.options == key).map(|r| (r.hash.clone(), r.options.clone())).collect();
 
     let bar = if args.fit.quiet { ProgressBar::hidden() } else { ProgressBar::new(paths.len() as u64) };
-    bar.set_style(ProgressStyle::with_template("calibrating {bar:30} {pos}/{len} logs [{elapsed}]").expect("valid template"));
+    bar.set_style(
+        ProgressStyle::with_template("calibrating {bar:30} {pos}/{len} logs [{elapsed}]").expect("valid template"),
+    );
     let jobs = args.batch.jobs.map_or(0, usize::from);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build().context("cannot start the batch's threads")?;
     let (new, skipped) = pool.install(|| batch.run(&paths, &Flags, &|| bar.inc(1)));

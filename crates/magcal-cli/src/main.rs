@@ -763,7 +763,8 @@ mod options {
         let reader = [Setting::Columns, Setting::Topic, Setting::JsonPointers, Setting::Salvage, Setting::Instance]
             .map(|s| Flags.setting(s));
         // The fit to a reference field needs a vehicle log's channels: calibrate's own.
-        let own = ["--output", "--quiet", "--reference", "--yaw", "--table", "--device-from", "--jobs"].map(String::from);
+        let own =
+            ["--output", "--quiet", "--reference", "--yaw", "--table", "--device-from", "--jobs"].map(String::from);
         let extra: Vec<String> = flags("calibrate")
             .into_iter()
             .filter(|f| !request.contains(f) && !reader.contains(f) && !own.contains(f))

@@ -53,7 +53,10 @@ fn read_csv(path: &Path) -> Result<Vec<Row>> {
     let mut reader = csv::Reader::from_path(path)?;
     let header: Vec<String> = reader.headers()?.iter().map(str::to_owned).collect();
     if header != column_names() {
-        bail!("its header is not the columns of a magcal table ({} expected, starting path,hash)", column_names().len());
+        bail!(
+            "its header is not the columns of a magcal table ({} expected, starting path,hash)",
+            column_names().len()
+        );
     }
     let mut rows = Vec::new();
     for (i, record) in reader.records().enumerate() {
@@ -102,7 +105,11 @@ fn read_parquet(path: &Path) -> Result<Vec<Row>> {
                                 .map(|a| a.value(r).to_owned()),
                         ),
                         false => Cell::Number(
-                            column.as_any().downcast_ref::<Float64Array>().filter(|a| a.is_valid(r)).map(|a| a.value(r)),
+                            column
+                                .as_any()
+                                .downcast_ref::<Float64Array>()
+                                .filter(|a| a.is_valid(r))
+                                .map(|a| a.value(r)),
                         ),
                     }
                 })

@@ -11,8 +11,8 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use magcal_core::document::CalibrationDocument;
 use magcal_core::Calibration;
+use magcal_core::document::CalibrationDocument;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result, Setting, Spelling};
@@ -278,12 +278,7 @@ impl Batch {
     /// Calibrates every log of `paths` not already done, on every core of the current rayon
     /// pool, calling `done` after each log; the rows in `paths`' order, the messages spelled by
     /// `spell`. The second figure is the number of logs skipped as already in the table.
-    pub fn run(
-        &self,
-        paths: &[PathBuf],
-        spell: &(dyn Spelling + Sync),
-        done: &(dyn Fn() + Sync),
-    ) -> (Vec<Row>, usize) {
+    pub fn run(&self, paths: &[PathBuf], spell: &(dyn Spelling + Sync), done: &(dyn Fn() + Sync)) -> (Vec<Row>, usize) {
         let key = self.options_key();
         let rows: Vec<Option<Vec<Row>>> = paths
             .par_iter()
@@ -304,7 +299,12 @@ impl Batch {
         let failed = |base: Row, why: String| vec![Row { status: "failed".into(), reason: Some(why), ..base }];
         let hash = match std::fs::read(path) {
             Ok(bytes) => format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
-            Err(e) => return Some(failed(base, Error::Io { name, access: crate::error::Access::Read, source: e }.render(spell))),
+            Err(e) => {
+                return Some(failed(
+                    base,
+                    Error::Io { name, access: crate::error::Access::Read, source: e }.render(spell),
+                ));
+            }
         };
         if self.skip.contains(&(hash.clone(), key.to_owned())) {
             return None;
@@ -406,7 +406,8 @@ fn log_time(log: &Log) -> Option<f64> {
     }
     // A clock after 2001-09-09 (1e18 ns): the recorder's wall clock, not a time since boot.
     let first = *log.time_ns.as_ref()?.first()?;
-    (log.topic.is_some() && log.channels.is_empty() && first >= 1_000_000_000_000_000_000).then_some(first as f64 * 1e-9)
+    (log.topic.is_some() && log.channels.is_empty() && first >= 1_000_000_000_000_000_000)
+        .then_some(first as f64 * 1e-9)
 }
 
 /// The median GPS fix of a vehicle log, degrees.
@@ -548,10 +549,8 @@ pub fn history(rows: &[Row]) -> Vec<DeviceHistory> {
                 t(a).total_cmp(&t(b)).then_with(|| rows[a].path.cmp(&rows[b].path))
             });
             let accepted: Vec<usize> = mine.iter().copied().filter(|&i| rows[i].status == "accepted").collect();
-            let changes = accepted
-                .windows(2)
-                .flat_map(|w| compare(&rows[w[0]], &rows[w[1]], &device, instance))
-                .collect();
+            let changes =
+                accepted.windows(2).flat_map(|w| compare(&rows[w[0]], &rows[w[1]], &device, instance)).collect();
             DeviceHistory { device, instance, rows: mine, changes }
         })
         .collect();
@@ -580,6 +579,10 @@ fn compare(a: &Row, b: &Row, device: &str, instance: Option<u32>) -> Vec<Change>
             // Gains compare relatively: their 1σ are relative.
             let delta: [f64; 3] =
                 core::array::from_fn(|k| if what == "gains" { y[k] / x[k] - 1.0 } else { y[k] - x[k] });
+            // A part one of the kinds does not fit (a sphere's gains) has no 1σ there: not judged.
+            if sx.iter().chain(&sy).any(|s| !(*s > 0.0 && s.is_finite())) {
+                return None;
+            }
             let sigma: [f64; 3] = core::array::from_fn(|k| (sx[k] * sx[k] + sy[k] * sy[k]).sqrt());
             let chi2: f64 = (0..3).map(|k| (delta[k] / sigma[k]).powi(2)).sum();
             (chi2 > DRIFT_CHI2).then(|| Change {
@@ -602,17 +605,15 @@ fn compare(a: &Row, b: &Row, device: &str, instance: Option<u32>) -> Vec<Change>
 fn shape(doc: &Fitted) -> Option<([f64; 3], [f64; 3])> {
     let m = nalgebra::Matrix3::from_fn(|i, j| doc.matrix[i][j]) / doc.field;
     let u = (m.transpose() * m).cholesky()?.l().transpose();
-    Some((
-        [u[(0, 0)], u[(1, 1)], u[(2, 2)]],
-        [u[(0, 1)] / u[(0, 0)], u[(0, 2)] / u[(0, 0)], u[(1, 2)] / u[(1, 1)]],
-    ))
+    Some(([u[(0, 0)], u[(1, 1)], u[(2, 2)]], [u[(0, 1)] / u[(0, 0)], u[(0, 2)] / u[(0, 0)], u[(1, 2)] / u[(1, 1)]]))
 }
 
 impl Change {
     /// In words, `unit` the offset's: "offset moved (31.0, −2.1, 0.4) ± (4.0, 4.1, 3.9) mG since
     /// 2026-10-03 (a.csv → b.csv): re-calibrate or check the mounting".
     pub fn describe(&self, unit: &str) -> String {
-        let three = |v: [f64; 3], scale: f64| format!("({:.3}, {:.3}, {:.3})", v[0] * scale, v[1] * scale, v[2] * scale);
+        let three =
+            |v: [f64; 3], scale: f64| format!("({:.3}, {:.3}, {:.3})", v[0] * scale, v[1] * scale, v[2] * scale);
         let (scale, unit) = match self.what {
             "offset" => (1.0, format!(" {unit}")),
             "gains" => (100.0, " %".to_string()),
