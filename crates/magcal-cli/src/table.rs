@@ -174,3 +174,53 @@ fn parquet_bytes(rows: &[Row]) -> Result<Vec<u8>> {
     writer.close()?;
     Ok(bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use magcal_io::fleet::Fitted;
+
+    #[test]
+    fn csv_and_parquet_read_back_the_rows_they_were_written_with() {
+        let calibrated = Row {
+            path: "dev1/2026-01-01.csv".into(),
+            hash: "0123".into(),
+            options: "magcal 0.1.0 {\"a\", b}".into(),
+            device: Some("dev1".into()),
+            instance: Some(2),
+            time: Some(1.767e9),
+            samples: 1234,
+            status: "accepted".into(),
+            calibration: Some(Fitted {
+                method: "ellipsoid".into(),
+                fit: "full".into(),
+                units: Some("uT".into()),
+                matrix: [[1.0 / 3.0, 0.1, -0.2], [0.1, 0.9, 1e-17], [-0.2, 1e-17, 1.1]],
+                offset: [12.5, -3.25, 0.1 + 0.2],
+                field: 49.999_999_999_999_99,
+                predicted: Some((0.01, 0.02)),
+                sigma: Some([[0.1, 0.2, 0.3], [1e-3, 2e-3, 3e-3], [1e-4, 2e-4, 3e-4]]),
+                coverage: Some(0.75),
+                warnings: vec!["one, with a comma".into(), "two \"quoted\"".into()],
+            }),
+            ..Row::default()
+        };
+        let failed = Row {
+            path: "bad.csv".into(),
+            status: "failed".into(),
+            reason: Some("line 3: expected 3 fields".into()),
+            ..Row::default()
+        };
+        let rows = vec![calibrated, failed];
+        let dir = std::env::temp_dir().join(format!("magcal-table-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["t.csv", "t.parquet"] {
+            let path = dir.join(name);
+            write(&path, &rows).unwrap();
+            assert_eq!(read(&path).unwrap(), rows, "{name}");
+        }
+        std::fs::write(dir.join("other.csv"), "a,b\n1,2\n").unwrap();
+        assert!(read(&dir.join("other.csv")).unwrap_err().to_string().contains("not a magcal table"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
