@@ -35,6 +35,8 @@ __all__ = [
     "Simulation",
     "calibrate",
     "calibrate_flight",
+    "calibrate_many",
+    "history",
     "coverage",
     "metrics",
     "moving_average",
@@ -193,6 +195,61 @@ def calibrate_flight(
     given = {"fit": fit, "tolerance": tolerance}
     return _magcal._calibrate_flight(os.fspath(path), instance, salvage, units, yaw, _place(location), date,
                                      _given(given), force)
+
+
+#: The table's text columns (the others hold numbers): the row's own, the method, the fit, the
+#: units, the warnings.
+_TEXT_COLUMNS = ("path", "hash", "options", "device", "status", "reason", "method", "fit", "units", "warnings")
+
+
+def calibrate_many(
+    paths: Any,
+    *,
+    columns: Optional[str] = None,
+    topic: Optional[str] = None,
+    json_pointers: Optional[str] = None,
+    units: Optional[str] = None,
+    salvage: bool = False,
+    device_from: Optional[str] = None,
+    jobs: Optional[int] = None,
+    force: bool = False,
+    validate: bool = False,
+    location: _Location = None,
+    date: Optional[str] = None,
+    **options: Any,
+) -> Any:
+    """Calibrate many logs at once, as ``magcal-cli calibrate LOG... --table``: a `pyarrow.Table`
+    (``.to_pandas()`` for pandas) with a row per log and magnetometer: path, content hash,
+    options, device, instance, time (s since 1970, UTC), latitude, longitude, samples, status
+    ("accepted", "refused", "failed"), reason, method, fit, units, M row-major (m00 … m22), b
+    (b0 … b2), field, predicted_rms, predicted_upper, the 1σ of the offset, gains and axes,
+    coverage, warnings. A log that fails gives its row with the reason; it never stops the rest.
+
+    paths: a path, or a list of paths, directories (walked for logs) and glob patterns.
+    columns, topic, json_pointers, units, salvage: the reader's, as `read_log`'s.
+    device_from: a regular expression over the path whose ``device`` group names the device of
+        a log that does not say its own, and whose ``date`` group dates it.
+    jobs: threads (default: one per core); the work runs in Rust, without the GIL.
+    The other options are `calibrate`'s. Needs pyarrow."""
+    import pyarrow as pa
+
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    listed = [os.fspath(p) for p in paths]
+    table = _magcal._calibrate_many(listed, columns, topic, json_pointers, units, salvage, _given(options), force,
+                                    validate, _place(location), date, device_from, jobs)
+    schema = pa.schema([(name, pa.string() if name in _TEXT_COLUMNS else pa.float64()) for name in table])
+    return pa.table(table, schema=schema)
+
+
+def history(table: Any) -> List[Dict[str, Any]]:
+    """Each device's history in a table of `calibrate_many` (a pyarrow Table, or a dict of
+    columns), as ``magcal-cli history --json``: per device its logs in time order, whether a
+    calibration changed beyond the two calibrations' combined uncertainty, and each change
+    (``what``: offset, gains or axes; ``delta``, ``sigma``, ``chi2``, ``message``); the changed
+    devices first."""
+    columns = table.to_pydict() if hasattr(table, "to_pydict") else dict(table)
+    return list(_magcal._history(columns))
 
 
 def _apply(self: Calibration, samples: Any) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_calibrate_flight", "_metrics", "_coverage", "_coverage_cells",
+    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_calibrate_flight", "_calibrate_many", "_history", "_expand_paths", "_metrics", "_coverage", "_coverage_cells",
     "_moving_average", "_simulate", "_read_log", "_request_options",
 ]
 
@@ -134,6 +134,14 @@ class _LiveCalibrator:
     def samples(self) -> npt.NDArray[np.float64]: ...
     def __len__(self) -> int: ...
 
+def _calibrate_many(
+    paths: List[str], columns: Optional[str] = None, topic: Optional[str] = None, json_pointers: Optional[str] = None,
+    units: Optional[str] = None, salvage: bool = False, options: Optional[Dict[str, Any]] = None, force: bool = False,
+    validate: bool = False, location: Optional[str] = None, date: Optional[str] = None,
+    device_from: Optional[str] = None, jobs: Optional[int] = None,
+) -> Dict[str, List[Any]]: ...
+def _history(columns: Dict[str, List[Any]]) -> List[Dict[str, Any]]: ...
+def _expand_paths(paths: List[str]) -> List[str]: ...
 def _calibrate_flight(
     path: str, instance: Optional[int] = None, salvage: bool = False, units: Optional[str] = None,
     yaw: Optional[float] = None, location: Optional[str] = None, date: Optional[str] = None,

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use magcal_io::fleet::{Batch, DeviceHistory, Row, date_of};
+use magcal_io::fleet::{Batch, Row, date_of};
 
 use crate::{CalibrateArgs, Flags, table};
 
@@ -103,7 +103,7 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
     }
     let mut out = std::io::stdout().lock();
     if args.json {
-        let value = serde_json::Value::Array(devices.iter().map(|h| as_json(h, &rows)).collect());
+        let value = magcal_io::fleet::history_json(&devices, &rows);
         writeln!(out, "{}", magcal_core::document::to_json(&value))?;
         return Ok(());
     }
@@ -124,27 +124,4 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn as_json(h: &DeviceHistory, rows: &[Row]) -> serde_json::Value {
-    let unit = h.rows.iter().find_map(|&i| rows[i].calibration.as_ref()?.units.clone()).unwrap_or_default();
-    serde_json::json!({
-        "device": h.device,
-        "instance": h.instance,
-        "changed": !h.changes.is_empty(),
-        "logs": h.rows.iter().map(|&i| serde_json::json!({
-            "path": rows[i].path,
-            "time": rows[i].time,
-            "status": rows[i].status,
-        })).collect::<Vec<_>>(),
-        "changes": h.changes.iter().map(|c| serde_json::json!({
-            "what": c.what,
-            "from": c.from,
-            "to": c.to,
-            "delta": c.delta,
-            "sigma": c.sigma,
-            "chi2": c.chi2,
-            "message": c.describe(&unit),
-        })).collect::<Vec<_>>(),
-    })
 }

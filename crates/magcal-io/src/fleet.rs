@@ -645,3 +645,32 @@ pub fn date_of(seconds: f64) -> String {
         Err(_) => format!("day {days} after 1970-01-01"),
     }
 }
+
+/// The histories as JSON (the CLI's `history --json`, Python's `magcal.history`): per device its
+/// logs in time order and its changes, each with its words.
+pub fn history_json(devices: &[DeviceHistory], rows: &[Row]) -> serde_json::Value {
+    serde_json::Value::Array(devices.iter().map(|h| device_json(h, rows)).collect())
+}
+
+fn device_json(h: &DeviceHistory, rows: &[Row]) -> serde_json::Value {
+    let unit = h.rows.iter().find_map(|&i| rows[i].calibration.as_ref()?.units.clone()).unwrap_or_default();
+    serde_json::json!({
+        "device": h.device,
+        "instance": h.instance,
+        "changed": !h.changes.is_empty(),
+        "logs": h.rows.iter().map(|&i| serde_json::json!({
+            "path": rows[i].path,
+            "time": rows[i].time,
+            "status": rows[i].status,
+        })).collect::<Vec<_>>(),
+        "changes": h.changes.iter().map(|c| serde_json::json!({
+            "what": c.what,
+            "from": c.from,
+            "to": c.to,
+            "delta": c.delta,
+            "sigma": c.sigma,
+            "chi2": c.chi2,
+            "message": c.describe(&unit),
+        })).collect::<Vec<_>>(),
+    })
+}

@@ -25,6 +25,7 @@ use pyo3::exceptions::{
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use pyo3::types::PyList;
 
 create_exception!(
     magcal,
@@ -546,6 +547,111 @@ fn _calibrate_flight(
     Ok(PyCalibration { cal: done.calibration, doc: done.document(&log) })
 }
 
+/// Many logs calibrated on Rust threads without the GIL (see `magcal.calibrate_many`): the table
+/// as columns, each a list (text or None, numbers or None) under its name, in
+/// `fleet::column_names` order; the rows in path order.
+#[pyfunction]
+#[pyo3(signature = (paths, columns=None, topic=None, json_pointers=None, units=None, salvage=false, options=None, force=false, validate=false, location=None, date=None, device_from=None, jobs=None))]
+#[allow(clippy::too_many_arguments)]
+fn _calibrate_many<'py>(
+    py: Python<'py>,
+    paths: Vec<std::path::PathBuf>,
+    columns: Option<String>,
+    topic: Option<String>,
+    json_pointers: Option<String>,
+    units: Option<String>,
+    salvage: bool,
+    options: Option<&Bound<'_, PyDict>>,
+    force: bool,
+    validate: bool,
+    location: Option<String>,
+    date: Option<String>,
+    device_from: Option<String>,
+    jobs: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let device_from = device_from
+        .map(|p| {
+            regex::Regex::new(&p).map_err(|e| {
+                let why = e.to_string();
+                let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("").to_owned();
+                PyValueError::new_err(format!("device_from={p:?}: not a regular expression ({why})"))
+            })
+        })
+        .transpose()?;
+    let batch = magcal_io::fleet::Batch {
+        selection: magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance: None },
+        request: request(None, options, force, validate, location, date)?,
+        device_from,
+        skip: Default::default(),
+    };
+    let paths = magcal_io::fleet::expand(&paths).map_err(log_err)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()
+        .map_err(|e| PyValueError::new_err(format!("jobs={jobs:?}: cannot start the threads: {e}")))?;
+    let (rows, _) = py.detach(|| pool.install(|| batch.run(&paths, &Keywords, &|| {})));
+    let table = PyDict::new(py);
+    let cells: Vec<Vec<magcal_io::fleet::Cell>> = rows.iter().map(magcal_io::fleet::Row::cells).collect();
+    for (c, name) in magcal_io::fleet::column_names().into_iter().enumerate() {
+        let column = PyList::empty(py);
+        for row in &cells {
+            match &row[c] {
+                magcal_io::fleet::Cell::Text(t) => column.append(t.as_deref())?,
+                magcal_io::fleet::Cell::Number(n) => column.append(*n)?,
+            }
+        }
+        table.set_item(name, column)?;
+    }
+    Ok(table)
+}
+
+/// The logs a batch's arguments name (`fleet::expand`: directories walked, globs expanded),
+/// sorted: what `magcal.dask` cuts into tasks.
+#[pyfunction]
+fn _expand_paths(paths: Vec<std::path::PathBuf>) -> PyResult<Vec<std::path::PathBuf>> {
+    magcal_io::fleet::expand(&paths).map_err(log_err)
+}
+
+/// The history of a table given as columns (see `magcal.history`): the CLI's `history --json`.
+#[pyfunction]
+fn _history<'py>(py: Python<'py>, columns: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyAny>> {
+    use magcal_io::fleet::{Cell, Row};
+    let names = magcal_io::fleet::column_names();
+    let mut lists = Vec::with_capacity(names.len());
+    for name in &names {
+        let column = columns.get_item(name)?.ok_or_else(|| {
+            PyValueError::new_err(format!("the table has no column {name:?}: expected calibrate_many's"))
+        })?;
+        lists.push(column.extract::<Vec<Bound<'py, PyAny>>>()?);
+    }
+    let n = lists.first().map_or(0, Vec::len);
+    if lists.iter().any(|l| l.len() != n) {
+        return Err(PyValueError::new_err("the table's columns are not all as long"));
+    }
+    let mut rows = Vec::with_capacity(n);
+    for r in 0..n {
+        let cells: Vec<Cell> = lists
+            .iter()
+            .map(|l| {
+                let v = &l[r];
+                if v.is_none() {
+                    Ok(Cell::Text(None))
+                } else if let Ok(x) = v.extract::<f64>() {
+                    Ok(Cell::Number(Some(x)))
+                } else {
+                    v.extract::<String>().map(|t| Cell::Text(Some(t)))
+                }
+            })
+            .collect::<PyResult<_>>()?;
+        rows.push(
+            Row::from_cells(&cells)
+                .ok_or_else(|| PyValueError::new_err(format!("row {r} is not a row of the table")))?,
+        );
+    }
+    let devices = magcal_io::fleet::history(&rows);
+    json_value(py, &magcal_io::fleet::history_json(&devices, &rows))
+}
+
 /// Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
 fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<()> {
     match cal.quality.as_ref().and_then(|q| q.warnings.refusal()) {
@@ -900,6 +1006,9 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyLiveCalibrator>()?;
     m.add_function(wrap_pyfunction!(_calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(_calibrate_flight, m)?)?;
+    m.add_function(wrap_pyfunction!(_calibrate_many, m)?)?;
+    m.add_function(wrap_pyfunction!(_history, m)?)?;
+    m.add_function(wrap_pyfunction!(_expand_paths, m)?)?;
     m.add_function(wrap_pyfunction!(_request_options, m)?)?;
     m.add_function(wrap_pyfunction!(_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(_coverage, m)?)?;
