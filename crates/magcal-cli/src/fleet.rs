@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use magcal_io::fleet::{Batch, Row, date_of};
+use magcal_io::fleet::{Batch, DeviceHistory, Row, date_of};
 
 use crate::{CalibrateArgs, Flags, table};
 
@@ -85,6 +85,16 @@ pub struct HistoryArgs {
     /// JSON on stdout instead of words: per device its calibrations and its changes.
     #[arg(long)]
     json: bool,
+    /// Also write the fleet report here (.html): per device, the changed ones first, its offset
+    /// over time with its 1-sigma and its changes in words.
+    #[arg(long, value_name = "FILE.html")]
+    report: Option<PathBuf>,
+}
+
+impl HistoryArgs {
+    pub(crate) fn files(&self) -> crate::Files {
+        crate::Files { inputs: vec![self.table.clone()], outputs: self.report.iter().cloned().collect() }
+    }
 }
 
 /// Prints each device's history, the drifted ones first.
@@ -100,6 +110,13 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
         if devices.is_empty() {
             bail!("{}: no device {d} in the table", args.table.display());
         }
+    }
+    if let Some(page) = &args.report {
+        if page.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() != Some("html") {
+            bail!("{}: expected an .html report file", page.display());
+        }
+        let html = report(&args.table, &devices, &rows).map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
+        magcal_io::output::write_atomically(page, html.as_bytes())?;
     }
     let mut out = std::io::stdout().lock();
     if args.json {
@@ -124,4 +141,78 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The fleet report: a section per device, the changed ones first, with its offset's three
+/// components over its logs (±1σ) and its changes in words.
+fn report(table: &Path, devices: &[DeviceHistory], rows: &[Row]) -> Result<String, Box<dyn std::error::Error>> {
+    use std::fmt::Write as _;
+    crate::report::register_font()?;
+    let escape = crate::report::escape;
+    let changed = devices.iter().filter(|h| !h.changes.is_empty()).count();
+    let mut h = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal fleet: {t}</title>\n<style>\
+         body{{font-family:sans-serif;margin:2em;max-width:1000px;color:#222}} .changed{{color:#a40000}}</style></head>\
+         <body>\n<h1>magcal fleet report</h1>\n<p>{t}: {n} devices, {changed} with a change beyond the uncertainty \
+         (χ² over three components above 16.27, the 99.9th percentile). Model: <code>h_c = M (h_r − b)</code>.</p>\n",
+        t = escape(&table.display().to_string()),
+        n = devices.len(),
+    );
+    for d in devices {
+        let unit = d.rows.iter().find_map(|&i| rows[i].calibration.as_ref()?.units.clone()).unwrap_or_default();
+        let instance = d.instance.map(|i| format!(" (magnetometer {i})")).unwrap_or_default();
+        let class = if d.changes.is_empty() { "" } else { " class=\"changed\"" };
+        writeln!(h, "<h2{class}>device {}{}</h2>", escape(&d.device), escape(&instance))?;
+        for c in &d.changes {
+            writeln!(h, "<p class=\"changed\">{}</p>", escape(&c.describe(&unit)))?;
+        }
+        let accepted: Vec<&Row> = d.rows.iter().map(|&i| &rows[i]).filter(|r| r.status == "accepted").collect();
+        if accepted.is_empty() {
+            writeln!(h, "<p>No accepted calibration.</p>")?;
+            continue;
+        }
+        h += &offsets(&accepted, &unit)?;
+    }
+    h += "</body></html>\n";
+    Ok(h)
+}
+
+/// One device's offset over its accepted calibrations, each component with its ±1σ bar.
+fn offsets(rows: &[&Row], unit: &str) -> Result<String, Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let points: Vec<(f64, [f64; 3], [f64; 3])> = rows
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| {
+            let c = r.calibration.as_ref()?;
+            Some((i as f64, c.offset, c.sigma.map_or([0.0; 3], |s| s[0])))
+        })
+        .collect();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 220)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let areas = root.split_evenly((1, 3));
+        let colours = [RGBColor(200, 30, 30), RGBColor(30, 140, 30), RGBColor(30, 60, 200)];
+        for (k, area) in areas.iter().enumerate() {
+            let lo = points.iter().map(|p| p.1[k] - p.2[k]).fold(f64::INFINITY, f64::min);
+            let hi = points.iter().map(|p| p.1[k] + p.2[k]).fold(f64::NEG_INFINITY, f64::max);
+            let pad = ((hi - lo) * 0.1).max(hi.abs().max(lo.abs()) * 1e-6).max(1e-12);
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("b{k} ({unit})"), ("sans-serif", 14))
+                .margin(8)
+                .x_label_area_size(25)
+                .y_label_area_size(60)
+                .build_cartesian_2d(-0.5..(points.len() as f64 - 0.5), (lo - pad)..(hi + pad))?;
+            chart.configure_mesh().x_desc("calibration").x_labels(points.len().min(10)).draw()?;
+            let colour = colours[k];
+            chart.draw_series(
+                points.iter().map(|p| PathElement::new(vec![(p.0, p.1[k] - p.2[k]), (p.0, p.1[k] + p.2[k])], colour)),
+            )?;
+            chart.draw_series(points.iter().map(|p| Circle::new((p.0, p.1[k]), 3, colour.filled())))?;
+            chart.draw_series(LineSeries::new(points.iter().map(|p| (p.0, p.1[k])), colour.stroke_width(1)))?;
+        }
+        root.present()?;
+    }
+    Ok(svg + "\n")
 }

@@ -410,7 +410,7 @@ impl Command {
                 inputs: args.log.clone(),
                 outputs: args.fit.json_output().chain(args.batch.table.clone()).collect(),
             },
-            Command::History(_) => Files::default(),
+            Command::History(args) => args.files(),
             Command::Live(args) => args.files(),
             Command::Apply(args) => args.files(),
             Command::Export(args) => args.files(),

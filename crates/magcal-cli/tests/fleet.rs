@@ -146,6 +146,15 @@ fn a_fleet_of_a_thousand_logs_goes_into_one_table_and_its_drift_is_found() {
     let words = String::from_utf8_lossy(&run(&["history", table_s, "--device", &drifted[0]]).stdout).to_string();
     assert!(words.contains("offset moved") && words.contains("since 2026-"), "{words}");
 
+    // The fleet report: a section per device, the changed ones first, each with its plot.
+    let page = scratch("fleet.html");
+    assert!(run(&["history", table_s, "--report", page.to_str().unwrap()]).status.success());
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert_eq!(html.matches("<h2").count(), DEVICES as usize);
+    let first = &html[html.find("<h2").unwrap()..];
+    assert!(first.starts_with("<h2 class=\"changed\">"), "{}", &first[..80]);
+    assert!(html.matches("<svg").count() >= DEVICES as usize - 1);
+
     // A rerun with nothing new calibrates nothing and leaves the table as it was.
     let before = std::fs::read(&table).unwrap();
     let again = run(&args);
