@@ -479,13 +479,17 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__history)
-            opts="-h --device --json --help"
+            opts="-h --device --json --report --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
             fi
             case "${prev}" in
                 --device)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --report)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

@@ -175,6 +175,7 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -l seed 
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s o -l output -d 'Output log: FILE.csv (columns t_s,x_nT,y_nT,z_nT) or FILE.mcap (sensor_msgs/msg/MagneticField on /imu/mag, in tesla). The truth goes to FILE\'s stem + .truth.json' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand simulate" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand history" -l device -d 'Only this device' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand history" -l report -d 'Also write the fleet report here (.html): per device, the changed ones first, its offset over time with its 1-sigma and its changes in words' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand history" -l json -d 'JSON on stdout instead of words: per device its calibrations and its changes'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand history" -s h -l help -d 'Print help'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand completions" -s h -l help -d 'Print help'
