@@ -40,7 +40,7 @@ use crate::error::Error;
 use crate::math;
 use crate::metrics::fibonacci_direction;
 use crate::model::Calibration;
-use crate::uncertainty::{self, DIRECTIONS, Doubt, MAX_CONDITION, MIN_BATCHES, Uncertainty};
+use crate::uncertainty::{self, Affine, DIRECTIONS, Doubt, MAX_CONDITION, MIN_BATCHES, Uncertainty};
 
 /// Half-width of the biweight, in per-axis standard deviations of the residual: a residual
 /// whose norm is beyond it weighs nothing (Gaussian noise in three axes goes beyond 6σ once in
@@ -485,19 +485,9 @@ fn direction_weights(a_inv: &nalgebra::Matrix3<f64>, field: f64) -> Square12 {
 fn sigma_of_ellipsoid(theta: &Theta, sigma: &Square12, field: f64) -> SMatrix<f64, 9, 9> {
     let ellipsoid = |t: &Theta| -> Option<SVector<f64, 9>> {
         let (a, b) = unpack(t);
-        let m = a.try_inverse()? / field;
-        let u = (m.transpose() * m).cholesky()?.l().transpose();
-        Some(SVector::<f64, 9>::from_column_slice(&[
-            u[(0, 0)],
-            u[(0, 1)],
-            u[(0, 2)],
-            u[(1, 1)],
-            u[(1, 2)],
-            u[(2, 2)],
-            b[0],
-            b[1],
-            b[2],
-        ]))
+        let m = a.try_inverse()?;
+        let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)]));
+        uncertainty::parameters(&Affine { matrix, offset: b, field, fit: FitKind::Full }).ok()
     };
     let mut jacobian = SMatrix::<f64, 9, 12>::zeros();
     for p in 0..12 {

@@ -739,7 +739,7 @@ fn misfit(
 }
 
 /// The parameters (U, c) of a calibration: the ellipsoid it maps onto the sphere of radius B.
-fn parameters(cal: &Affine) -> Result<Params, Error> {
+pub(crate) fn parameters(cal: &Affine) -> Result<Params, Error> {
     let m = Matrix3::from_fn(|i, j| cal.matrix[i][j]) / cal.field;
     let u = (m.transpose() * m)
         .cholesky()
