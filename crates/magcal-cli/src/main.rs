@@ -93,7 +93,8 @@ struct BatchArgs {
     table: Option<PathBuf>,
     /// A regular expression over each log's path: its `device` group (else its whole match)
     /// names the device of a log that does not say its own, its `date` group
-    /// (YYYY-MM-DD[THH:MM:SS]) dates it, e.g. '(?P<device>[^/]+)/(?P<date>\d{4}-\d{2}-\d{2})'.
+    /// (`YYYY-MM-DD`, optionally `THH:MM:SS`) dates it, e.g.
+    /// `(?P<device>[^/]+)/(?P<date>\d{4}-\d{2}-\d{2})`.
     #[arg(long, value_name = "REGEX", requires = "table")]
     device_from: Option<String>,
     /// Logs calibrated at once (default: one per core).
