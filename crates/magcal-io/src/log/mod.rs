@@ -51,8 +51,9 @@ pub struct Log {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Channel {
     /// What it is: "attitude", "accelerometer", "gyro", "gps", "battery", "actuators",
-    /// "temperature" (the magnetometer's own), and by format "utc" (PX4), "gps time" and
-    /// "imu temperature" (ArduPilot); a second instance of a topic is "battery 1", ….
+    /// "temperature" (the magnetometer's own), "gps yaw" (a dual-antenna receiver's, degrees
+    /// from true north), and by format "utc" (PX4), "gps time" and "imu temperature"
+    /// (ArduPilot); a second instance of a topic is "battery 1", ….
     pub name: String,
     /// Where it came from: the topic or message type, its instance and its fields
     /// (`vehicle_attitude 0: q[0], q[1], q[2], q[3]`).
