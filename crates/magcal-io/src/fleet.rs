@@ -297,21 +297,17 @@ impl Batch {
         let name = path.display().to_string();
         let base = Row { path: name.clone(), options: key.to_owned(), ..Row::default() };
         let failed = |base: Row, why: String| vec![Row { status: "failed".into(), reason: Some(why), ..base }];
-        let hash = match std::fs::read(path) {
-            Ok(bytes) => format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
-            Err(e) => {
-                return Some(failed(
-                    base,
-                    Error::Io { name, access: crate::error::Access::Read, source: e }.render(spell),
-                ));
-            }
+        // Read once: the hash, then the reader, from the same bytes.
+        let (hash, bytes) = match log::read_source(path) {
+            Ok((_, bytes)) => (format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)), bytes),
+            Err(e) => return Some(failed(base, e.render(spell))),
         };
         if self.skip.contains(&(hash.clone(), key.to_owned())) {
             return None;
         }
         let base = Row { hash, ..base };
         let (device, date) = self.path_gives(&name);
-        let logs = match log::read_all(path, &self.selection) {
+        let logs = match log::read_all_from(bytes, &name, &self.selection) {
             Ok(logs) => logs,
             Err(e) => return Some(failed(Row { device, time: date, ..base }, e.render(spell))),
         };

@@ -202,8 +202,15 @@ pub fn only_one(name: &str, mut logs: Vec<Log>) -> Result<Log> {
 /// Every magnetometer a log holds: a vehicle log's instances (only `selection.instance` when
 /// given), one for the other formats. Never empty.
 pub fn read_all(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
-    let name = path.display().to_string();
-    let mut logs = read_log(path, selection)?;
+    let (name, bytes) = read_source(path)?;
+    read_all_from(bytes, &name, selection)
+}
+
+/// [`read_all`] of a log already read into `bytes` (`name` for messages): a batch that hashes
+/// each file reads it once.
+pub fn read_all_from(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    let name = name.to_owned();
+    let mut logs = parse_source(bytes, &name, selection)?;
     if let Some(wanted) = selection.instance {
         let held: Vec<String> = logs.iter().map(describe).collect();
         logs.retain(|l| l.instance.unwrap_or(0) == wanted);
@@ -254,7 +261,8 @@ pub fn units(name: &str, own: Option<&str>, declared: Option<&str>) -> Result<Op
     }
 }
 
-fn read_log(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
+/// The bytes of a log's source and its name for messages ("standard input" for `-`).
+pub fn read_source(path: &Path) -> Result<(String, Vec<u8>)> {
     let stdin = path.as_os_str() == "-";
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {
@@ -264,6 +272,12 @@ fn read_log(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
     } else {
         read_bounded(std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?, &name)?
     };
+    Ok((name, bytes))
+}
+
+/// The magnetometers of a source's bytes, by the format they start with.
+fn parse_source(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    let name = name.to_owned();
     if bytes.starts_with(::mcap::MAGIC) {
         mcap::read_bytes(&bytes, &name, selection).map(|l| vec![l])
     } else if bytes.starts_with(ulog::MAGIC) {
