@@ -316,7 +316,7 @@ impl Batch {
             logs.iter()
                 .map(|log| {
                     let label = if many { format!("{name} [{}]", log::describe(log)) } else { name.clone() };
-                    let (lat, lon) = position(log).unzip();
+                    let (lat, lon) = crate::flight::gps_median(log).map(|([lat, lon, _], _)| (lat, lon)).unzip();
                     let row = Row {
                         device: log.device_id.map(|d| d.to_string()).or(device.clone()),
                         instance: log.instance,
@@ -391,37 +391,16 @@ fn calibrate_log(log: &Log, name: &str, request: &Request) -> Result<Calibrated>
     Ok(Calibrated { document: doc, calibration_refusal: refusal })
 }
 
-/// When a log was recorded, seconds since 1970: a vehicle log's GPS time, an MCAP log's first
-/// message (its log times are the recorder's clock, nanoseconds since 1970).
+/// When a log was recorded, seconds since 1970: a vehicle log's first GPS time, an MCAP log's
+/// first message (its log times are the recorder's clock, nanoseconds since 1970).
 fn log_time(log: &Log) -> Option<f64> {
-    if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
-        return utc.values.iter().copied().find(|&s| s > 0.0 && s.is_finite());
-    }
-    if let Some(gps) = log.channels.iter().find(|c| c.name == "gps time") {
-        return gps.values.chunks_exact(2).find(|r| r[0] > 0.0).map(|r| 315_964_800.0 + r[0] * 604_800.0 + r[1] / 1e3);
+    if let Some(&first) = crate::flight::gps_seconds(log).first() {
+        return Some(first);
     }
     // A clock after 2001-09-09 (1e18 ns): the recorder's wall clock, not a time since boot.
     let first = *log.time_ns.as_ref()?.first()?;
     (log.topic.is_some() && log.channels.is_empty() && first >= 1_000_000_000_000_000_000)
         .then_some(first as f64 * 1e-9)
-}
-
-/// The median GPS fix of a vehicle log, degrees.
-fn position(log: &Log) -> Option<(f64, f64)> {
-    let gps = log.channels.iter().find(|c| c.name == "gps")?;
-    let mut fixes: Vec<(f64, f64)> = gps
-        .values
-        .chunks_exact(gps.columns.len().max(1))
-        .filter(|r| r.len() >= 2 && r[0].is_finite() && r[1].is_finite() && (r[0] != 0.0 || r[1] != 0.0))
-        .map(|r| (r[0], r[1]))
-        .collect();
-    if fixes.is_empty() {
-        return None;
-    }
-    fixes.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let lat = fixes[fixes.len() / 2].0;
-    fixes.sort_by(|a, b| a.1.total_cmp(&b.1));
-    Some((lat, fixes[fixes.len() / 2].1))
 }
 
 /// `YYYY-MM-DD` or `YYYY-MM-DDTHH:MM:SS` (UTC) as seconds since 1970.

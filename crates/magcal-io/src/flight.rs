@@ -236,7 +236,17 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
 
 /// The median of the log's GPS fixes, with its origin in words; or what the log lacks.
 fn place(log: &Log) -> std::result::Result<(f64, f64, f64, String), &'static str> {
-    let gps = log.channels.iter().find(|c| c.name == "gps").ok_or("the log has no GPS position")?;
+    if !log.channels.iter().any(|c| c.name == "gps") {
+        return Err("the log has no GPS position");
+    }
+    let ([lat, lon, alt], fixes) = gps_median(log).ok_or("the log's GPS has no position fix")?;
+    Ok((lat, lon, alt, format!("the log's GPS, median of {fixes} fixes")))
+}
+
+/// The median latitude, longitude (degrees) and altitude (metres) of a vehicle log's GPS fixes,
+/// each on its own, and how many fixes there were; `None` without a fix.
+pub(crate) fn gps_median(log: &Log) -> Option<([f64; 3], usize)> {
+    let gps = log.channels.iter().find(|c| c.name == "gps")?;
     let rows = gps.values.chunks_exact(gps.columns.len().max(1));
     // A fix at 0°, 0° is a receiver without one.
     let fixes: Vec<&[f64]> = rows
@@ -244,22 +254,33 @@ fn place(log: &Log) -> std::result::Result<(f64, f64, f64, String), &'static str
         .filter(|r| r[0].abs() <= 90.0 && r[1].abs() <= 180.0)
         .collect();
     if fixes.is_empty() {
-        return Err("the log's GPS has no position fix");
+        return None;
     }
     let median = |k: usize| {
         let mut v: Vec<f64> = fixes.iter().map(|r| r[k]).collect();
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    Ok((median(0), median(1), median(2), format!("the log's GPS, median of {} fixes", fixes.len())))
+    Some(([median(0), median(1), median(2)], fixes.len()))
 }
 
 /// The day (since 1970-01-01) the log was recorded, from its GPS time; or what the log lacks.
 fn day(log: &Log) -> std::result::Result<i64, &'static str> {
-    let seconds: Vec<f64> = if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
+    let mut seconds = gps_seconds(log);
+    if seconds.is_empty() {
+        return Err("the log has no GPS time to date it by");
+    }
+    seconds.sort_by(f64::total_cmp);
+    Ok((seconds[seconds.len() / 2] / 86_400.0).floor() as i64)
+}
+
+/// A vehicle log's GPS times in its order, seconds since 1970 (UTC, leap seconds aside): PX4's
+/// `utc` channel, or ArduPilot's `gps time` (weeks and milliseconds since 1980-01-06, 315,964,800
+/// s after 1970); empty without either.
+pub(crate) fn gps_seconds(log: &Log) -> Vec<f64> {
+    if let Some(utc) = log.channels.iter().find(|c| c.name == "utc") {
         utc.values.iter().copied().filter(|&s| s > 0.0 && s.is_finite()).collect()
     } else if let Some(gps) = log.channels.iter().find(|c| c.name == "gps time") {
-        // GPS time: weeks and milliseconds since 1980-01-06 (315,964,800 s after 1970).
         gps.values
             .chunks_exact(2)
             .filter(|r| r[0] > 0.0 && r[0].is_finite() && r[1].is_finite())
@@ -267,13 +288,7 @@ fn day(log: &Log) -> std::result::Result<i64, &'static str> {
             .collect()
     } else {
         Vec::new()
-    };
-    let mut seconds = seconds;
-    if seconds.is_empty() {
-        return Err("the log has no GPS time to date it by");
     }
-    seconds.sort_by(f64::total_cmp);
-    Ok((seconds[seconds.len() / 2] / 86_400.0).floor() as i64)
 }
 
 /// An attitude channel's rows as (time, body-to-NED quaternion), the sign of each chosen next to
