@@ -32,10 +32,11 @@ def timed_runs(f, runs=5):
 
 
 def magcal_all(path):
-    """Every instance, as the CLI's calibrate reads them."""
+    """Every instance, as the CLI's calibrate reads them; a log cut short (as two of the shared
+    DataFlash logs are) read to its last whole message, as pymavlink reads it."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return magcal.read_logs(path)
+        return magcal.read_logs(path, salvage=True)
 
 
 CHANNEL_TOPICS = ["vehicle_attitude", "sensor_combined", "vehicle_gps_position", "sensor_gps", "battery_status",

@@ -50,6 +50,30 @@ pub fn mcap_log(data: &[u8]) {
 /// The PX4 ULog reader: every instance it gives is well formed.
 pub fn ulog_log(data: &[u8]) {
     vehicle_log(data, log::ulog::read_bytes);
+    // Parsed as it is read, a few bytes a read, the log reads as it does whole (compared as
+    // printed: a NaN channel value is not equal to itself).
+    for salvage in [false, true] {
+        let selection = Selection { salvage, ..Selection::default() };
+        let whole = log::ulog::read_bytes(data, "fuzz input", &selection).map_err(|e| e.to_string());
+        let trickle = Trickle { bytes: data, at: 0 };
+        let streamed = log::ulog::read_from(trickle, "fuzz input", &selection).map_err(|e| e.to_string());
+        assert_eq!(format!("{streamed:?}"), format!("{whole:?}"), "read as it arrives, the log reads otherwise");
+    }
+}
+
+/// A reader that hands out a few bytes at a time (1 to 13, varying with the position).
+struct Trickle<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl std::io::Read for Trickle<'_> {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        let n = (1 + self.at % 13).min(out.len()).min(self.bytes.len() - self.at);
+        out[..n].copy_from_slice(&self.bytes[self.at..self.at + n]);
+        self.at += n;
+        Ok(n)
+    }
 }
 
 /// The ArduPilot DataFlash reader: every compass it gives is well formed.

@@ -930,20 +930,26 @@ fn _read_log<'py>(
 fn log_parts(py: Python<'_>, log: magcal_io::log::Log) -> LogParts<'_> {
     let flat: Vec<f64> = log.samples.into_flattened();
     let samples = Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py);
-    let time = log.time_ns.map(|t| Array1::from_iter(t.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py));
+    let time = log.time_ns.map(|t| Array1::from_vec(seconds(t)).into_pyarray(py));
     let (units, columns, topic, salvaged, rate) = (log.units, log.columns, log.topic, log.salvaged, log.declared_rate);
     let channels = log
         .channels
         .into_iter()
         .map(|c| {
             let k = c.columns.len();
-            let time = Array1::from_iter(c.time_ns.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py);
-            let rows = Array2::from_shape_vec((c.time_ns.len(), k), c.values).expect("rows of k").into_pyarray(py);
+            let n = c.time_ns.len();
+            let time = Array1::from_vec(seconds(c.time_ns)).into_pyarray(py);
+            let rows = Array2::from_shape_vec((n, k), c.values).expect("rows of k").into_pyarray(py);
             let (names, units): (Vec<String>, Vec<String>) = c.columns.into_iter().unzip();
             (c.name, c.source, names, units, time, rows)
         })
         .collect();
     (samples, time, units, columns, topic, salvaged, rate, log.assumed, log.device_id, log.instance, channels)
+}
+
+/// Nanoseconds as seconds, converted in place (a log's times are as long as its samples).
+fn seconds(time_ns: Vec<i64>) -> Vec<f64> {
+    time_ns.into_iter().map(|ns| ns as f64 * 1e-9).collect()
 }
 
 /// A simulated fluxgate: (time (N,), samples (N, 3), directions (N, 3), truth Calibration).

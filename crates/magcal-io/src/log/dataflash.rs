@@ -437,7 +437,7 @@ fn channels_of(read: &HashMap<(usize, u8), ChannelRows>) -> Vec<super::Channel> 
                 name: if i == 0 { name.to_string() } else { format!("{name} {i}") },
                 source: format!("{kind} {i}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
                 columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
-                time_ns: super::nanoseconds(times),
+                time_ns: super::nanoseconds(times.clone()),
                 values: values.clone(),
             }
         })
@@ -476,8 +476,8 @@ fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, not
             let device_id = p.get(&format!("COMPASS_DEV_ID{s}")).filter(|&&v| v > 0.0).map(|&v| v as u32);
             let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", i + 1) };
             Log {
-                samples: c.samples.clone(),
-                time_ns: Some(super::nanoseconds(&c.time_us)),
+                samples: c.samples,
+                time_ns: Some(super::nanoseconds(c.time_us)),
                 declared_rate: None,
                 units: Some("mG".to_string()),
                 columns: ["MagX", "MagY", "MagZ"].map(|f| format!("{topic}.{f}")),

@@ -69,9 +69,10 @@ pub struct Channel {
 /// A channel's rows as a reader gathers them: times (µs) and values, row after row.
 pub(crate) type ChannelRows = (Vec<u64>, Vec<f64>);
 
-/// A vehicle log's microsecond times in nanoseconds (saturating: no log runs 292,000 years).
-pub(crate) fn nanoseconds(time_us: &[u64]) -> Vec<i64> {
-    time_us.iter().map(|&us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect()
+/// A vehicle log's microsecond times in nanoseconds (saturating: no log runs 292,000 years),
+/// converted in place.
+pub(crate) fn nanoseconds(time_us: Vec<u64>) -> Vec<i64> {
+    time_us.into_iter().map(|us| us.saturating_mul(1000).min(i64::MAX as u64) as i64).collect()
 }
 
 /// The inverse of an autopilot's 3×3 calibration matrix; `None` unless its determinant is a
@@ -202,15 +203,39 @@ pub fn only_one(name: &str, mut logs: Vec<Log>) -> Result<Log> {
 /// Every magnetometer a log holds: a vehicle log's instances (only `selection.instance` when
 /// given), one for the other formats. Never empty.
 pub fn read_all(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
+    if let Some(logs) = read_ulog_file(path, selection) {
+        return logs.and_then(|logs| chosen(logs, &path.display().to_string(), selection));
+    }
     let (name, bytes) = read_source(path)?;
     read_all_from(bytes, &name, selection)
+}
+
+/// The magnetometers of a ULog file parsed as it is read ([`ulog::read_from`]), `None` when
+/// `path` is no regular file that starts as a ULog. A flight log runs to gigabytes, most of it
+/// topics this reader skips: reading it whole first would cost its size in fresh memory.
+fn read_ulog_file(path: &Path, selection: &Selection) -> Option<Result<Vec<Log>>> {
+    if path.as_os_str() == "-" || !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return None;
+    }
+    let mut file = std::fs::File::open(path).ok()?;
+    let mut magic = [0; ulog::MAGIC.len()];
+    if file.read_exact(&mut magic).is_err() || magic != ulog::MAGIC {
+        return None;
+    }
+    let name = path.display().to_string();
+    let whole = std::io::Cursor::new(magic).chain(file);
+    Some(ulog::read_from(whole, &name, selection))
 }
 
 /// [`read_all`] of a log already read into `bytes` (`name` for messages): a batch that hashes
 /// each file reads it once.
 pub fn read_all_from(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
-    let name = name.to_owned();
-    let mut logs = parse_source(bytes, &name, selection)?;
+    let logs = parse_source(bytes, name, selection)?;
+    chosen(logs, name, selection)
+}
+
+/// The magnetometers of `logs` that `selection` chooses, each in its units.
+fn chosen(mut logs: Vec<Log>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
     if let Some(wanted) = selection.instance {
         let held: Vec<String> = logs.iter().map(describe).collect();
         logs.retain(|l| l.instance.unwrap_or(0) == wanted);
@@ -226,7 +251,7 @@ pub fn read_all_from(bytes: Vec<u8>, name: &str, selection: &Selection) -> Resul
         }
     }
     for log in &mut logs {
-        log.units = units(&name, log.units.as_deref(), selection.units.as_deref())?;
+        log.units = units(name, log.units.as_deref(), selection.units.as_deref())?;
     }
     Ok(logs)
 }

@@ -108,15 +108,15 @@ const CHANNELS: [ChannelSpec; 10] = [
     ("temperature", &["sensor_mag"], &[("temperature", "temperature", "degC", 1.0)]),
 ];
 
-/// Where one subscription's channel columns lie: each column's offset and type, and the bytes
-/// they need.
+/// Where one subscription's channel columns lie: each column's offset, type and scale, and the
+/// bytes they need.
 #[derive(Clone)]
 struct ChannelLayout {
     spec: usize,
     /// Where its rows go in [`Collected::channels`].
     slot: usize,
     timestamp: usize,
-    columns: Vec<(usize, Base)>,
+    columns: Vec<(usize, Base, f64)>,
     need: usize,
     size: usize,
 }
@@ -163,20 +163,22 @@ impl Base {
     }
 
     /// The value at the start of `b` (at least [`Base::size`] bytes), as f64.
+    #[inline]
     fn read(self, b: &[u8]) -> f64 {
-        let four = || [b[0], b[1], b[2], b[3]];
-        let eight = || [b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]];
+        fn bytes<const N: usize>(b: &[u8]) -> [u8; N] {
+            b[..N].try_into().expect("N bytes")
+        }
         match self {
             Base::I8 => b[0] as i8 as f64,
             Base::U8 => b[0] as f64,
-            Base::I16 => i16::from_le_bytes([b[0], b[1]]) as f64,
-            Base::U16 => u16::from_le_bytes([b[0], b[1]]) as f64,
-            Base::I32 => i32::from_le_bytes(four()) as f64,
-            Base::U32 => u32::from_le_bytes(four()) as f64,
-            Base::F32 => f32::from_le_bytes(four()) as f64,
-            Base::I64 => i64::from_le_bytes(eight()) as f64,
-            Base::U64 => u64::from_le_bytes(eight()) as f64,
-            Base::F64 => f64::from_le_bytes(eight()),
+            Base::I16 => i16::from_le_bytes(bytes(b)) as f64,
+            Base::U16 => u16::from_le_bytes(bytes(b)) as f64,
+            Base::I32 => i32::from_le_bytes(bytes(b)) as f64,
+            Base::U32 => u32::from_le_bytes(bytes(b)) as f64,
+            Base::F32 => f32::from_le_bytes(bytes(b)) as f64,
+            Base::I64 => i64::from_le_bytes(bytes(b)) as f64,
+            Base::U64 => u64::from_le_bytes(bytes(b)) as f64,
+            Base::F64 => f64::from_le_bytes(bytes(b)),
         }
     }
 }
@@ -293,10 +295,12 @@ impl Formats {
             .enumerate()
             .filter(|(_, (_, topics, _))| topics.contains(&format))
             .filter_map(|(spec, (_, _, columns))| {
-                let columns: Vec<(usize, Base)> =
-                    columns.iter().map(|(field, ..)| self.scalar(format, field)).collect::<Option<_>>()?;
+                let columns: Vec<(usize, Base, f64)> = columns
+                    .iter()
+                    .map(|&(field, _, _, scale)| self.scalar(format, field).map(|(at, base)| (at, base, scale)))
+                    .collect::<Option<_>>()?;
                 let timestamp = self.typed(format, "timestamp", Base::U64)?;
-                let need = columns.iter().map(|&(o, k)| o + k.size()).max().unwrap_or(0);
+                let need = columns.iter().map(|&(o, k, _)| o + k.size()).max().unwrap_or(0);
                 Some(ChannelLayout { spec, slot: 0, timestamp, columns, need: need.max(timestamp + 8), size })
             })
             .collect()
@@ -352,15 +356,16 @@ struct Instance {
 #[derive(Default)]
 struct Collected {
     formats: Formats,
-    /// Message id → (its layout, or none when it is not a magnetometer, and its multi_id).
-    /// Indexed by message id (a u16, up to the largest subscribed): a lookup per data message,
-    /// the bulk of a log.
-    subscriptions: Vec<(Option<Layout>, u8)>,
+    /// Message id → its magnetometer layout and where its readings go in
+    /// [`Collected::instances`], or none when it is not a magnetometer. Indexed by message id (a
+    /// u16, up to the largest subscribed): a lookup per data message, the bulk of a log.
+    subscriptions: Vec<Option<(Layout, usize)>>,
     /// The channels each message id's format holds, by message id.
     channel_subscriptions: Vec<Vec<ChannelLayout>>,
     /// Each (spec, topic, multi_id) read, with its times (µs) and rows.
     channels: Vec<((usize, String, u8), ChannelRows)>,
-    instances: HashMap<(usize, u8), Instance>,
+    /// Each (source, multi_id) subscribed, with its readings.
+    instances: Vec<((usize, u8), Instance)>,
     parameters: HashMap<String, f64>,
 }
 
@@ -383,10 +388,17 @@ impl Collected {
                 let id = u16::from_le_bytes([p[1], p[2]]);
                 // Message ids count up from 0: the tables grow to the largest one seen.
                 if self.subscriptions.len() <= id as usize {
-                    self.subscriptions.resize(id as usize + 1, (None, 0));
+                    self.subscriptions.resize(id as usize + 1, None);
                     self.channel_subscriptions.resize(id as usize + 1, Vec::new());
                 }
-                self.subscriptions[id as usize] = (self.formats.layout(name), p[0]);
+                self.subscriptions[id as usize] = self.formats.layout(name).map(|layout| {
+                    let key = (layout.source, p[0]);
+                    let slot = self.instances.iter().position(|(k, _)| *k == key).unwrap_or_else(|| {
+                        self.instances.push((key, Instance::default()));
+                        self.instances.len() - 1
+                    });
+                    (layout, slot)
+                });
                 let mut channels = self.formats.channel_layouts(name);
                 for c in &mut channels {
                     let key = (c.spec, name.to_owned(), p[0]);
@@ -421,7 +433,7 @@ impl Collected {
                 short(2)?;
                 let id = u16::from_le_bytes([p[0], p[1]]);
                 self.channel(id, &p[2..]);
-                let Some(&(Some(layout), multi_id)) = self.subscriptions.get(id as usize) else { return Ok(()) };
+                let Some(&Some((layout, slot))) = self.subscriptions.get(id as usize) else { return Ok(()) };
                 let data = &p[2..];
                 // PX4 leaves a format's trailing padding out of the messages it logs.
                 if !(layout.need..=layout.size).contains(&data.len()) {
@@ -433,7 +445,7 @@ impl Collected {
                         layout.need
                     ));
                 }
-                self.data(layout, multi_id, data);
+                self.data(layout, slot, data);
             }
             _ => {}
         }
@@ -448,20 +460,20 @@ impl Collected {
             if !(layout.need..=layout.size).contains(&data.len()) {
                 continue;
             }
-            let (_, _, columns) = CHANNELS[layout.spec];
             let (times, rows) = &mut self.channels[layout.slot].1;
-            let t = layout.timestamp;
-            times.push(u64::from_le_bytes(data[t..t + 8].try_into().expect("8 bytes")));
-            rows.extend(layout.columns.iter().zip(columns).map(|(&(o, base), c)| base.read(&data[o..]) * c.3));
+            times.push(Base::U64.read(&data[layout.timestamp..]) as u64);
+            rows.reserve(layout.columns.len());
+            for &(at, base, scale) in &layout.columns {
+                rows.push(base.read(&data[at..]) * scale);
+            }
         }
     }
 
     /// One sample; `data` is as long as the layout's format, which holds every offset.
-    fn data(&mut self, layout: Layout, multi_id: u8, data: &[u8]) {
-        let f32_at = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")) as f64;
-        let instance = self.instances.entry((layout.source, multi_id)).or_default();
-        instance.time_us.push(u64::from_le_bytes(data[layout.timestamp..layout.timestamp + 8].try_into().expect("8")));
-        let reading = layout.xyz.map(f32_at);
+    fn data(&mut self, layout: Layout, slot: usize, data: &[u8]) {
+        let instance = &mut self.instances[slot].1;
+        instance.time_us.push(Base::U64.read(&data[layout.timestamp..]) as u64);
+        let reading = layout.xyz.map(|at| Base::F32.read(&data[at..]));
         if instance.not_finite.is_none() && !reading.iter().all(|v| v.is_finite()) {
             instance.not_finite = Some((instance.samples.len(), reading));
         }
@@ -479,23 +491,111 @@ const HEADER_BYTES: usize = 16;
 /// order of their `multi_id`. A file cut inside a message, or a message that contradicts its
 /// format, is refused, or with `salvage` read to the message before it and said so.
 pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
-    if bytes.len() < HEADER_BYTES || !bytes.starts_with(MAGIC) {
+    read_messages(InMemory { bytes, at: 0 }, name, selection)
+}
+
+/// [`read_bytes`] of a ULog read from `source` as it is parsed, through a buffer of
+/// [`BUFFER_BYTES`]: a log of any size costs that much memory beyond what is kept from it, and
+/// none of its bytes is copied twice.
+pub fn read_from(source: impl std::io::Read, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    let buffer = vec![0; BUFFER_BYTES];
+    read_messages(Buffered { source, buffer, start: 0, end: 0, done: false }, name, selection)
+}
+
+/// The bytes [`read_from`] holds of a log at once: whole messages (at most 3 + 65,535 bytes)
+/// and reads large enough that the system calls cost little beside the copy.
+const BUFFER_BYTES: usize = 1 << 18;
+
+/// Where a ULog's bytes come from: memory or a reader.
+trait Source {
+    /// The next `n` bytes (n ≤ [`BUFFER_BYTES`]), or `None` when the log ends before them.
+    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>>;
+}
+
+struct InMemory<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Source for InMemory<'_> {
+    #[inline]
+    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
+        let taken = self.bytes.get(self.at..self.at + n);
+        if taken.is_some() {
+            self.at += n;
+        }
+        Ok(taken)
+    }
+}
+
+/// A reader's bytes through a buffer: `buffer[start..end]` is read and not yet taken.
+struct Buffered<R> {
+    source: R,
+    buffer: Vec<u8>,
+    start: usize,
+    end: usize,
+    done: bool,
+}
+
+impl<R: std::io::Read> Source for Buffered<R> {
+    #[inline]
+    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
+        if self.end - self.start < n {
+            self.fill(n)?;
+            if self.end - self.start < n {
+                return Ok(None);
+            }
+        }
+        self.start += n;
+        Ok(Some(&self.buffer[self.start - n..self.start]))
+    }
+}
+
+impl<R: std::io::Read> Buffered<R> {
+    /// Reads until the buffer holds `n` bytes or the source ends, moving what it holds to its
+    /// start when `n` would not fit after it.
+    #[cold]
+    fn fill(&mut self, n: usize) -> std::io::Result<()> {
+        while self.end - self.start < n && !self.done {
+            if self.buffer.len() - self.start < n {
+                self.buffer.copy_within(self.start..self.end, 0);
+                self.end -= self.start;
+                self.start = 0;
+            }
+            match self.source.read(&mut self.buffer[self.end..]) {
+                Ok(0) => self.done = true,
+                Ok(read) => self.end += read,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The ULog of `source`, message by message.
+fn read_messages(mut source: impl Source, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    let reading = |e| Error::reading(name, e);
+    if !source.take(HEADER_BYTES).map_err(reading)?.is_some_and(|h| h.starts_with(MAGIC)) {
         return Err(Error::format(name, message!["not a ULog file: expected its 16-byte header"]));
     }
     let mut collected = Collected::default();
     let mut at = HEADER_BYTES;
     let mut damage = None;
-    while at < bytes.len() {
-        let Some(head) = bytes.get(at..at + 3) else {
-            damage = Some(format!("the file ends inside a message header at byte {at}"));
+    loop {
+        let Some(head) = source.take(3).map_err(reading)? else {
+            // Fewer than three bytes: the end of the log, or a header cut short.
+            if source.take(1).map_err(reading)?.is_some() {
+                damage = Some(format!("the file ends inside a message header at byte {at}"));
+            }
             break;
         };
-        let size = u16::from_le_bytes([head[0], head[1]]) as usize;
-        let Some(payload) = bytes.get(at + 3..at + 3 + size) else {
+        let (size, kind) = (u16::from_le_bytes([head[0], head[1]]) as usize, head[2]);
+        let Some(payload) = source.take(size).map_err(reading)? else {
             damage = Some(format!("the file ends inside a message at byte {at} (it declares {size} bytes)"));
             break;
         };
-        if let Err(e) = collected.message(head[2], payload) {
+        if let Err(e) = collected.message(kind, payload) {
             damage = Some(format!("the message at byte {at} is corrupt: {e}"));
             break;
         }
@@ -511,26 +611,38 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
 
 /// The instances of the most preferred source the log holds, their calibration undone where PX4
 /// applied it.
-fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Result<Vec<Log>> {
-    let Some(source) = (0..SOURCES.len()).find(|s| collected.instances.keys().any(|(k, _)| k == s)) else {
+fn instances(mut collected: Collected, name: &str, salvaged: Option<String>) -> Result<Vec<Log>> {
+    // An instance subscribed to and never logged is none.
+    collected.instances.retain(|(_, instance)| !instance.samples.is_empty());
+    let Some(source) = (0..SOURCES.len()).find(|s| collected.instances.iter().any(|((k, _), _)| k == s)) else {
         return Err(Error::format(
             name,
             message!["no magnetometer: expected sensor_mag, vehicle_magnetometer or sensor_combined.magnetometer_ga"],
         ));
     };
     let (topic, fields, calibrated) = SOURCES[source];
-    let mut ids: Vec<u8> = collected.instances.keys().filter(|(s, _)| *s == source).map(|(_, id)| *id).collect();
+    let mut ids: Vec<u8> =
+        collected.instances.iter().filter(|((s, _), _)| *s == source).map(|((_, id), _)| *id).collect();
     ids.sort_unstable();
     let mut logs = Vec::with_capacity(ids.len());
-    for multi_id in ids {
-        let instance = &collected.instances[&(source, multi_id)];
+    let (mut shared, mut temperatures) = take_channels(&mut collected);
+    for (k, &multi_id) in ids.iter().enumerate() {
+        // Each instance carries the channels; the last takes them, the others a copy.
+        let mut channels = match k + 1 == ids.len() {
+            true => std::mem::take(&mut shared),
+            false => shared.clone(),
+        };
+        channels.extend(temperatures.remove(&(topic, multi_id)));
+        let at =
+            collected.instances.iter().position(|(k, _)| *k == (source, multi_id)).expect("an instance of the source");
+        let (_, instance) = collected.instances.swap_remove(at);
         if let Some((i, reading)) = instance.not_finite {
             return Err(Error::format(
                 name,
                 message![format!("{topic} {multi_id}: message {} holds {reading:?}: expected finite readings", i + 1)],
             ));
         }
-        let mut samples = instance.samples.clone();
+        let mut samples = instance.samples;
         let undone = if calibrated {
             let calibration = px4_calibration(&collected.parameters, instance.device_id)
                 .map_err(|why| Error::format(name, message![format!("{topic} {multi_id}: {why}")]))?;
@@ -546,7 +658,7 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
         };
         logs.push(Log {
             samples,
-            time_ns: Some(super::nanoseconds(&instance.time_us)),
+            time_ns: Some(super::nanoseconds(instance.time_us)),
             declared_rate: None,
             units: Some("G".to_string()),
             columns: fields.names().map(|f| format!("{topic}.{f}")),
@@ -556,17 +668,18 @@ fn instances(collected: Collected, name: &str, salvaged: Option<String>) -> Resu
             assumed: undone,
             device_id: instance.device_id,
             instance: Some(u32::from(multi_id)),
-            channels: channels_of(&collected, source, multi_id),
+            channels,
         });
     }
     Ok(logs)
 }
 
-/// The channels a magnetometer instance's log carries: for each channel name, every instance of
-/// the first spec and topic (in [`CHANNELS`] order) the log holds; the temperature only of
-/// this `sensor_mag` instance itself.
-fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super::Channel> {
-    let mut out: Vec<super::Channel> = Vec::new();
+/// The channels of a log, moved out of `collected`: for each channel name, every instance of
+/// the first spec and topic (in [`CHANNELS`] order) the log holds. The temperature is one
+/// magnetometer's own: it is keyed by its topic and multi_id, to go with that instance alone.
+fn take_channels(collected: &mut Collected) -> (Vec<super::Channel>, HashMap<(&'static str, u8), super::Channel>) {
+    let mut shared: Vec<super::Channel> = Vec::new();
+    let mut temperatures = HashMap::new();
     let mut names: Vec<&str> = CHANNELS.iter().map(|c| c.0).collect();
     names.dedup();
     for name in names {
@@ -583,26 +696,24 @@ fn channels_of(collected: &Collected, source: usize, multi_id: u8) -> Vec<super:
             })
         });
         let Some((spec, topic, ids)) = found else { continue };
-        if name == "temperature" && (SOURCES[source].0 != topic || !ids.contains(&multi_id)) {
-            continue;
-        }
         for m in ids {
-            if name == "temperature" && m != multi_id {
-                continue;
-            }
             let key = (spec, topic.to_string(), m);
-            let Some((_, (times, values))) = collected.channels.iter().find(|(k, _)| *k == key) else { continue };
+            let Some((_, (times, values))) = collected.channels.iter_mut().find(|(k, _)| *k == key) else { continue };
             let (_, _, columns) = CHANNELS[spec];
-            out.push(super::Channel {
+            let channel = super::Channel {
                 name: if m == 0 || name == "temperature" { name.to_string() } else { format!("{name} {m}") },
                 source: format!("{topic} {m}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
                 columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
-                time_ns: super::nanoseconds(times),
-                values: values.clone(),
-            });
+                time_ns: super::nanoseconds(std::mem::take(times)),
+                values: std::mem::take(values),
+            };
+            match name {
+                "temperature" => _ = temperatures.insert((topic, m), channel),
+                _ => shared.push(channel),
+            }
         }
     }
-    out
+    (shared, temperatures)
 }
 
 /// PX4's magnetometer calibration as it applies it: c = S (r − o), S symmetric with the scales
@@ -655,4 +766,50 @@ fn px4_calibration(p: &HashMap<String, f64>, device_id: Option<u32>) -> std::res
     let s = [[xs, xo, yo], [xo, ys, zo], [yo, zo, zs]];
     let inverse_scale = super::invert(&s).ok_or_else(|| format!("CAL_MAG{slot}'s scale matrix is singular"))?;
     Ok(Px4Calibration { slot, offset: [get("XOFF", 0.0), get("YOFF", 0.0), get("ZOFF", 0.0)], inverse_scale })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A reader that hands out a few bytes at a time, as a pipe or a slow disk may.
+    struct Trickle<'a> {
+        bytes: &'a [u8],
+        at: usize,
+    }
+
+    impl std::io::Read for Trickle<'_> {
+        fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+            // Read sizes from 1 to 4,099 bytes, varying with the position.
+            let n = (1 + self.at * 7919 % 4099).min(out.len()).min(self.bytes.len() - self.at);
+            out[..n].copy_from_slice(&self.bytes[self.at..self.at + n]);
+            self.at += n;
+            Ok(n)
+        }
+    }
+
+    /// Read as it arrives, through a buffer only a little larger than the largest message (so
+    /// that it is refilled and compacted hundreds of times), a log reads as it does whole: the
+    /// shipped logs, and each cut short at a few places, refused or salvaged alike.
+    #[test]
+    fn a_log_read_as_it_arrives_reads_as_it_does_whole() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/ulog/");
+        for file in ["pyulog__sample_log_small.ulg", "px4-ulog-rs__esc_status_log.ulg"] {
+            let bytes = std::fs::read(format!("{root}{file}")).expect("a shipped log");
+            for cut in [bytes.len(), bytes.len() - 1, bytes.len() * 2 / 3, 5_000, 17, 3] {
+                let part = &bytes[..cut];
+                for salvage in [false, true] {
+                    let selection = Selection { salvage, ..Selection::default() };
+                    // Compared as printed: a channel's NaN (no GPS yaw) is not equal to itself.
+                    let whole = format!("{:?}", read_bytes(part, file, &selection).map_err(|e| e.to_string()));
+                    let source = Trickle { bytes: part, at: 0 };
+                    let buffered = Buffered { source, buffer: vec![0; 3 + 65_535 + 1], start: 0, end: 0, done: false };
+                    let streamed =
+                        format!("{:?}", read_messages(buffered, file, &selection).map_err(|e| e.to_string()));
+                    assert_eq!(streamed, whole, "{file} cut at {cut}, salvage {salvage}");
+                }
+            }
+            assert!(read_bytes(&bytes, file, &Selection::default()).is_ok(), "{file} reads");
+        }
+    }
 }
