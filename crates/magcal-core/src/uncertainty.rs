@@ -364,14 +364,38 @@ impl Lanes {
     }
 }
 
+/// What [`residual_block`] gives for a block of samples, lane by lane: kept by a pass between
+/// its blocks (so that it is not cleared for each).
+struct Residuals {
+    r: [f64; LANES],
+    j: [[f64; LANES]; 9],
+    dist: [f64; LANES],
+    /// y = U (h − c) and ρ = |y|: the sample's direction in the calibrated frame.
+    y: [[f64; LANES]; 3],
+    rho: [f64; LANES],
+}
+
+impl Residuals {
+    fn new() -> Self {
+        Self { r: [0.0; LANES], j: [[0.0; LANES]; 9], dist: [0.0; LANES], y: [[0.0; LANES]; 3], rho: [0.0; LANES] }
+    }
+}
+
 /// The radial residuals (`refine::radial_residual`, with reciprocals of ρ and |d| multiplied
 /// instead of divided by: a third faster here than sharing its divisions) of the first `n`
-/// samples of `x` and their gradients and distances from the centre, lane by lane so that it
-/// runs as vector code; a
-/// sample at the centre gets r = 0, a zero gradient and distance 0 (it carries no information).
+/// samples of `x` and their gradients and distances from the centre, and y and ρ, lane by lane
+/// so that it runs as vector code; a sample at the centre gets r = 0, a zero gradient and
+/// distance 0 (it carries no information).
+fn residual_block(u: &[f64; 6], c: [f64; 3], x: &[[f64; LANES]; 3], n: usize, out: &mut Residuals) {
+    let Residuals { r, j, dist, y, rho } = out;
+    residual_lanes(u, c, x, n, r, j, dist, y, rho);
+}
+
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
-fn residual_block(
+// The kernel's arrays one by one: a vector loop over lanes wants each its own slice.
+#[allow(clippy::too_many_arguments)]
+fn residual_lanes(
     u: &[f64; 6],
     c: [f64; 3],
     x: &[[f64; LANES]; 3],
@@ -379,6 +403,8 @@ fn residual_block(
     r: &mut [f64; LANES],
     j: &mut [[f64; LANES]; 9],
     dist: &mut [f64; LANES],
+    y_out: &mut [[f64; LANES]; 3],
+    rho_out: &mut [f64; LANES],
 ) {
     let [u00, u01, u02, u11, u12, u22] = *u;
     for l in 0..n.min(LANES) {
@@ -386,6 +412,10 @@ fn residual_block(
         let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
         let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
         let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for k in 0..3 {
+            y_out[k][l] = y[k];
+        }
+        rho_out[l] = rho;
         let ok = rho > 0.0 && len > 0.0;
         let (ir, il) = if ok { (1.0 / rho, 1.0 / len) } else { (0.0, 0.0) };
         let w = [y[0] * ir, y[1] * ir, y[2] * ir];
@@ -459,6 +489,7 @@ struct Normal {
     u: [f64; 6],
     c: [f64; 3],
     lanes: Lanes,
+    scratch: Residuals,
     jtj: [[f64; 9]; 9],
     jtr: [f64; 9],
     rss: f64,
@@ -468,7 +499,17 @@ struct Normal {
 
 impl Normal {
     fn new(u: &Matrix3<f64>, c: [f64; 3]) -> Self {
-        Self { u: triangle(u), c, lanes: Lanes::new(), jtj: [[0.0; 9]; 9], jtr: [0.0; 9], rss: 0.0, n: 0, extent: 0.0 }
+        Self {
+            u: triangle(u),
+            c,
+            lanes: Lanes::new(),
+            scratch: Residuals::new(),
+            jtj: [[0.0; 9]; 9],
+            jtr: [0.0; 9],
+            rss: 0.0,
+            n: 0,
+            extent: 0.0,
+        }
     }
 
     fn flush(&mut self) {
@@ -476,10 +517,10 @@ impl Normal {
         if n == 0 {
             return;
         }
-        let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
-        residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
-        normal_block(&j, &r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
-        for &d in &dist[..n] {
+        let out = &mut self.scratch;
+        residual_block(&self.u, self.c, &self.lanes.xyz, n, out);
+        normal_block(&out.j, &out.r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
+        for &d in &out.dist[..n] {
             if d > 0.0 {
                 self.n += 1;
                 self.extent = self.extent.max(d);
@@ -514,6 +555,7 @@ struct Scatter {
     u: [f64; 6],
     c: [f64; 3],
     lanes: Lanes,
+    scratch: Residuals,
     mean_score: [f64; 9],
     batches: BatchScores,
     variance: f64,
@@ -561,18 +603,15 @@ impl Scatter {
         if n == 0 {
             return;
         }
-        let (mut r, mut j, mut dist) = ([0.0; LANES], [[0.0; LANES]; 9], [0.0; LANES]);
-        residual_block(&self.u, self.c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
-        let [u00, u01, u02, u11, u12, u22] = self.u;
+        let out = &mut self.scratch;
+        residual_block(&self.u, self.c, &self.lanes.xyz, n, out);
+        let Residuals { r, j, dist, y, rho } = out;
         for l in 0..n {
             if dist[l] == 0.0 {
                 continue;
             }
             let score = core::array::from_fn(|a| j[a][l] * r[l] - self.mean_score[a]);
-            let x = &self.lanes.xyz;
-            let d = [x[0][l] - self.c[0], x[1][l] - self.c[1], x[2][l] - self.c[2]];
-            let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
-            let rho = math::norm(y);
+            let (y, rho) = ([y[0][l], y[1][l], y[2][l]], rho[l]);
             let cell = self.grid.cell_of(y, rho);
             let sums = &mut self.shape[cell];
             for a in 0..9 {
@@ -587,8 +626,8 @@ impl Scatter {
         }
         if let Some(check) = self.check {
             for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
-                residual_block(&u, c, &self.lanes.xyz, n, &mut r, &mut j, &mut dist);
-                *cost += dot(&r, &r, n);
+                residual_block(&u, c, &self.lanes.xyz, n, out);
+                *cost += dot(&out.r, &out.r, n);
             }
         }
         self.lanes.len = 0;
@@ -816,6 +855,7 @@ pub fn estimate(
         u: triangle(&u),
         c,
         lanes: Lanes::new(),
+        scratch: Residuals::new(),
         mean_score,
         batches: BatchScores::new(a, level),
         variance: 0.0,
