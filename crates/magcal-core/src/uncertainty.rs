@@ -446,15 +446,18 @@ fn residual_lanes(
 #[inline(always)]
 fn dot(a: &[f64; LANES], b: &[f64; LANES], n: usize) -> f64 {
     let n = n.min(LANES);
+    let (a, b) = (a[..n].chunks_exact(4), b[..n].chunks_exact(4));
+    let (a_tail, b_tail) = (a.remainder(), b.remainder());
     let mut s = [0.0f64; 4];
-    for q in 0..n / 4 {
-        for l in 0..4 {
-            s[l] += a[4 * q + l] * b[4 * q + l];
-        }
+    // Four lanes at a time as one array: one vector multiply and add each (written lane by
+    // lane, the compiler splits it into pairs and shuffles them).
+    for (a, b) in a.zip(b) {
+        let (a, b): (&[f64; 4], &[f64; 4]) = (a.try_into().expect("4 lanes"), b.try_into().expect("4 lanes"));
+        s = [s[0] + a[0] * b[0], s[1] + a[1] * b[1], s[2] + a[2] * b[2], s[3] + a[3] * b[3]];
     }
     let mut tail = 0.0;
-    for l in (n / 4) * 4..n {
-        tail += a[l] * b[l];
+    for (a, b) in a_tail.iter().zip(b_tail) {
+        tail += a * b;
     }
     ((s[0] + s[1]) + (s[2] + s[3])) + tail
 }
