@@ -360,8 +360,17 @@ impl EllipsoidAccumulator {
             [1.0, v, v2, v2 * v, v2 * v2]
         };
         let (p0, p1, p2) = (pow(y[0]), pow(y[1]), pow(y[2]));
-        for (s, &[a, b, c]) in self.sums.iter_mut().zip(EXPONENTS.iter()) {
-            *s += p0[a as usize] * p1[b as usize] * p2[c as usize];
+        // In `INDEX` order, each product (p0[a] p1[b]) p2[c] as the table of exponents would
+        // give it, with the loop bounds fixed: unrolled, no table read or bounds check per term.
+        let mut k = 0;
+        for a in 0..5 {
+            for b in 0..5 - a {
+                let pab = p0[a] * p1[b];
+                for c in 0..5 - a - b {
+                    self.sums[k] += pab * p2[c];
+                    k += 1;
+                }
+            }
         }
         self.count += 1;
         Ok(())
