@@ -502,9 +502,11 @@ pub fn read_from(source: impl std::io::Read, name: &str, selection: &Selection) 
     read_messages(Buffered { source, buffer, start: 0, end: 0, done: false }, name, selection)
 }
 
-/// The bytes [`read_from`] holds of a log at once: whole messages (at most 3 + 65,535 bytes)
-/// and reads large enough that the system calls cost little beside the copy.
-const BUFFER_BYTES: usize = 1 << 18;
+/// The bytes [`read_from`] holds of a log at once: 96 KiB, more than a whole message (at most
+/// 3 + 65,535 bytes) and reads large enough that the system calls cost little beside the copy,
+/// yet under the size from which allocators map fresh pages for each buffer (glibc's 128 KiB),
+/// so that a read of a small log costs no page faults for it.
+const BUFFER_BYTES: usize = 96 << 10;
 
 /// Where a ULog's bytes come from: memory or a reader.
 trait Source {
