@@ -1,8 +1,9 @@
 """Reading a vehicle log: magcal.read_logs beside the autopilots' own Python readers, in one
 process, on the same file. Each side does the same job: every magnetometer instance and the
 channels magcal reads beside it (attitude, IMU, GPS, battery, actuators), as arrays with their
-times (pyulog restricted to those topics; pymavlink to those message types and PARM). One
-untimed call, then five timed calls of each side, three times; the ratio of the medians is the figure.
+times (pyulog restricted to those topics; pymavlink to those message types and PARM). In each
+of seven sets, one untimed call then five timed calls of each side; a set's ratio is that of its
+two medians, and the figure is the median of the sets' ratios.
 
     pip install . pyulog==1.3.0 pymavlink==2.4.50
     python benches/vehicle_read.py FILE.ulg|FILE.bin ...
@@ -16,6 +17,9 @@ import warnings
 import numpy as np
 
 import magcal
+
+
+SETS = 7
 
 
 def timed_runs(f, runs=5):
@@ -75,14 +79,17 @@ def main():
         theirs_name, theirs = ("pyulog", pyulog_all) if ulog else ("pymavlink", pymavlink_all)
         counts = [len(x.samples) for x in ours]
         assert counts == [len(x) for x in theirs(path)] or not ulog, (counts, [len(x) for x in theirs(path)])
-        # Three sets, each side in turn: the medians over all of them.
-        a = sorted(timed_runs(lambda: magcal_all(path)) for _ in range(3))[1]
-        b = sorted(timed_runs(lambda: theirs(path)) for _ in range(3))[1]
+        # Seven sets, each side in turn within a set: the load of a shared machine drifts over
+        # seconds, so each set's ratio compares times taken moments apart; the figure is the
+        # median of the sets' ratios.
+        sets = [(timed_runs(lambda: magcal_all(path)), timed_runs(lambda: theirs(path))) for _ in range(SETS)]
+        ratios = sorted(b / a for a, b in sets)
+        a, b = (sorted(side)[SETS // 2] for side in zip(*sets))
         size = len(open(path, "rb").read()) / 1e6
         print(f"{path.rsplit('/', 1)[-1]} ({size:.1f} MB, instances {counts})")
         print(f"  magcal.read_logs  {1e3 * a:9.2f} ms")
         print(f"  {theirs_name:<17} {1e3 * b:9.2f} ms")
-        print(f"  ratio: magcal is {b / a:.0f}x faster")
+        print(f"  ratio: magcal is {ratios[SETS // 2]:.0f}x faster (sets from {ratios[0]:.0f}x to {ratios[-1]:.0f}x)")
 
 
 if __name__ == "__main__":

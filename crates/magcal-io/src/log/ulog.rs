@@ -186,11 +186,26 @@ impl Base {
 /// How deep formats may nest (PX4's go two or three levels).
 const MAX_NESTING: usize = 16;
 
-/// One field of a format: its type's name, how many (1 unless an array), its name.
+/// A format's fields, kept as its text and where each field's parts lie in it: one allocation
+/// a format, not two a field (a log defines a hundred formats and uses a few).
+struct Format {
+    text: String,
+    fields: Vec<FieldDef>,
+}
+
+/// One field of a format: where its type's name and its name lie in the format's text, and how
+/// many (1 unless an array).
 struct FieldDef {
-    kind: String,
+    kind: core::ops::Range<usize>,
     count: usize,
-    name: String,
+    name: core::ops::Range<usize>,
+}
+
+impl Format {
+    /// Each field as (type name, count, name).
+    fn fields(&self) -> impl Iterator<Item = (&str, usize, &str)> {
+        self.fields.iter().map(|f| (&self.text[f.kind.clone()], f.count, &self.text[f.name.clone()]))
+    }
 }
 
 /// The bytes of one value of a base type; `None` for a nested format's name.
@@ -199,8 +214,9 @@ fn base_size(kind: &str) -> Option<usize> {
 }
 
 /// Parses a format definition "name:type field;type[n] field;…", or says why it is not one.
-fn parse_format(text: &str) -> std::result::Result<(String, Vec<FieldDef>), String> {
+fn parse_format(text: &str) -> std::result::Result<(String, Format), String> {
     let (name, body) = text.split_once(':').ok_or("a format without ':'")?;
+    let at = |part: &str| part.as_ptr() as usize - body.as_ptr() as usize;
     let mut fields = Vec::new();
     for field in body.split(';').filter(|f| !f.is_empty()) {
         let (kind, field_name) = field.split_once(' ').ok_or_else(|| format!("the field {field:?} has no name"))?;
@@ -215,22 +231,26 @@ fn parse_format(text: &str) -> std::result::Result<(String, Vec<FieldDef>), Stri
             }
             None => (kind, 1),
         };
-        fields.push(FieldDef { kind: kind.to_owned(), count, name: field_name.to_owned() });
+        fields.push(FieldDef {
+            kind: at(kind)..at(kind) + kind.len(),
+            count,
+            name: at(field_name)..at(field_name) + field_name.len(),
+        });
     }
-    Ok((name.to_owned(), fields))
+    Ok((name.to_owned(), Format { text: body.to_owned(), fields }))
 }
 
 /// The formats of a log, by name, with each one's size resolved on demand (and remembered, so
 /// that formats nested many times over cost each one walk).
 #[derive(Default)]
 struct Formats {
-    defs: HashMap<String, Vec<FieldDef>>,
+    defs: HashMap<String, Format>,
     sizes: std::cell::RefCell<HashMap<String, Option<usize>>>,
 }
 
 impl Formats {
-    fn define(&mut self, name: String, fields: Vec<FieldDef>) {
-        self.defs.insert(name, fields);
+    fn define(&mut self, name: String, format: Format) {
+        self.defs.insert(name, format);
         self.sizes.borrow_mut().clear();
     }
 
@@ -253,9 +273,9 @@ impl Formats {
 
     fn walk(&self, name: &str, depth: usize) -> Option<usize> {
         let mut total = 0usize;
-        for f in self.defs.get(name)? {
-            let one = base_size(&f.kind).or_else(|| self.size(&f.kind, depth + 1))?;
-            total = total.checked_add(one.checked_mul(f.count)?)?;
+        for (kind, count, _) in self.defs.get(name)?.fields() {
+            let one = base_size(kind).or_else(|| self.size(kind, depth + 1))?;
+            total = total.checked_add(one.checked_mul(count)?)?;
             if total > u16::MAX as usize {
                 return None;
             }
@@ -277,12 +297,12 @@ impl Formats {
             None => (field, 0),
         };
         let mut at = 0usize;
-        for f in self.defs.get(name)? {
-            let one = base_size(&f.kind).or_else(|| self.size(&f.kind, 1))?;
-            if f.name == base {
-                return (index < f.count).then_some((at + index * one, Base::of(&f.kind)?));
+        for (kind, count, field_name) in self.defs.get(name)?.fields() {
+            let one = base_size(kind).or_else(|| self.size(kind, 1))?;
+            if field_name == base {
+                return (index < count).then_some((at + index * one, Base::of(kind)?));
             }
-            at += one * f.count;
+            at += one * count;
         }
         None
     }
@@ -379,8 +399,8 @@ impl Collected {
         match kind {
             b'F' => {
                 let text = std::str::from_utf8(p).map_err(|_| "a format that is not text".to_string())?;
-                let (name, fields) = parse_format(text)?;
-                self.formats.define(name, fields);
+                let (name, format) = parse_format(text)?;
+                self.formats.define(name, format);
             }
             b'A' => {
                 short(3)?;
