@@ -8,7 +8,8 @@ use std::path::Path;
 use crate::error::{Error, Result, Setting};
 use crate::message;
 use mcap::McapError;
-use mcap::read::{Options, RawMessageStream};
+use mcap::read::ChannelAccumulator;
+use mcap::records::{Record, op};
 
 use super::{Log, Selection};
 
@@ -79,17 +80,20 @@ pub(super) const MAX_INFLATION: u64 = 1024;
 /// check chunks in parallel when they are large).
 const MAX_INFLATED_AT_ONCE: u64 = 1 << 30;
 
+/// A top-level record: its offset in the file, its opcode and its body.
+type TopRecord<'a> = (usize, u8, &'a [u8]);
+
 /// Walks the top-level records and checks what the reader would allocate for before it does:
-/// each record's length against the bytes that remain, and each chunk's declared sizes, CRC and
-/// inner record lengths (a damaged compressed chunk can still decompress, to garbage lengths). A
-/// file that ends at a record boundary (a crashed recording) passes. A file that ends inside a
-/// record is refused, or with `salvage` cut at that record's start: the returned length, with
-/// what was dropped (the whole file's length and None when it is complete).
-fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Option<String>)> {
+/// each record's length against the bytes that remain, and its fields' lengths against its own
+/// (a chunk's inner records are checked as it is decompressed, [`inflate`]). A file that ends at
+/// a record boundary (a crashed recording) passes. A file that ends inside a record is refused,
+/// or with `salvage` cut at that record's start: the records before, with what was dropped (None
+/// when the file is complete).
+fn check_structure<'a>(map: &'a [u8], name: &str, salvage: bool) -> Result<(Vec<TopRecord<'a>>, Option<String>)> {
     let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
     let mut at = mcap::MAGIC.len();
-    let mut chunks = Vec::new();
-    let mut end = (map.len(), None);
+    let mut records = Vec::new();
+    let mut end = None;
     while at < map.len() {
         let rest = &map[at..];
         if rest == mcap::MAGIC {
@@ -102,7 +106,7 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
                     message![format!("{what} ("), Setting::Salvage, " reads what comes before)"],
                 ));
             }
-            end = (at, Some(format!("salvaged: {what}; that part is dropped")));
+            end = Some(format!("salvaged: {what}; that part is dropped"));
             break;
         }
         // A record that does not fit: its kind, and the bytes present of the bytes it declares.
@@ -128,13 +132,10 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
                 ));
             }
             let with = if kind == "chunk" { ", with the messages in it" } else { "" };
-            end = (
-                at,
-                Some(format!(
-                    "salvaged: the file ends inside the {kind} at byte {at} ({present} of its {declared} bytes present); \
-                     that {kind} is dropped{with}"
-                )),
-            );
+            end = Some(format!(
+                "salvaged: the file ends inside the {kind} at byte {at} ({present} of its {declared} bytes present); \
+                 that {kind} is dropped{with}"
+            ));
             break;
         }
         let (op, len) = (rest[0], u64_at(rest, 1));
@@ -145,36 +146,10 @@ fn check_structure(map: &[u8], name: &str, salvage: bool) -> Result<(usize, Opti
                 format!("a record is corrupt ({what}, the record at byte {at}); expected a complete MCAP recording"),
             ));
         }
-        if op == 0x06 {
-            chunks.push((at, body));
-        }
+        records.push((at, op, body));
         at += 9 + len as usize;
     }
-    // The chunks are independent: decompressed and checked on every core, the first damaged one
-    // (in file order) reported.
-    let largest = chunks.iter().filter(|(_, b)| b.len() >= 24).map(|(_, b)| u64_at(b, 16).min(MAX_CHUNK_BYTES)).max();
-    let affordable = (MAX_INFLATED_AT_ONCE / largest.unwrap_or(1).max(1)).max(1) as usize;
-    let threads =
-        std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1)).min(affordable);
-    let per_thread = chunks.len().div_ceil(threads).max(1);
-    let failures: Vec<Option<Error>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = chunks
-            .chunks(per_thread)
-            .map(|part| scope.spawn(move || part.iter().find_map(|&(at, body)| check_chunk(body, at, name).err())))
-            .collect();
-        workers
-            .into_iter()
-            .map(|w| {
-                w.join().unwrap_or_else(|_| {
-                    Some(Error::format(name, "corrupt MCAP (a chunk check failed): expected a complete MCAP recording"))
-                })
-            })
-            .collect()
-    });
-    match failures.into_iter().flatten().next() {
-        Some(e) => Err(e),
-        None => Ok(end),
-    }
+    Ok((records, end))
 }
 
 /// What follows at byte `at` when it is not this recording's: another one (files joined), or
@@ -198,8 +173,11 @@ fn beyond_the_end(rest: &[u8], at: usize) -> Option<String> {
     }
 }
 
-/// A chunk's fields: start and end time, uncompressed size and CRC, compression, records.
-fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
+/// A chunk's records, decompressed once: its fields checked (start and end time, uncompressed
+/// size and CRC, compression), then its CRC and its inner records' lengths, which a damaged
+/// compressed chunk can still decompress to garbage. `None` for a compression other than zstd,
+/// lz4 or none (the caller names it).
+fn inflate<'a>(body: &'a [u8], at: usize, name: &str) -> Result<Option<std::borrow::Cow<'a, [u8]>>> {
     let corrupt = |what: String| {
         Error::format(
             name,
@@ -258,8 +236,7 @@ fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
                 .map_err(|e| corrupt(format!("lz4: {e}")))?;
             out.into()
         }
-        // The reader names the compression it does not support.
-        _ => return Ok(()),
+        _ => return Ok(None),
     };
     if inflated.len() as u64 != uncompressed {
         return Err(corrupt(format!("it decompresses to {} bytes and declares {uncompressed}", inflated.len())));
@@ -282,7 +259,52 @@ fn check_chunk(body: &[u8], at: usize, name: &str) -> Result<()> {
             .map_err(|what| corrupt(format!("{what}, the record at byte {inner} inside it")))?;
         inner += 9 + len as usize;
     }
-    Ok(())
+    Ok(Some(inflated))
+}
+
+/// The records of a decompressed chunk ([`inflate`] checked their lengths), as (opcode, body).
+fn inner_records(inflated: &[u8]) -> impl Iterator<Item = (u8, &[u8])> {
+    let mut at = 0;
+    core::iter::from_fn(move || {
+        let rest = inflated.get(at..).filter(|r| r.len() >= 9)?;
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
+        at += 9 + len;
+        Some((rest[0], &rest[9..9 + len]))
+    })
+}
+
+/// How many chunks are decompressed at once, on all cores: a few per core, as many as the
+/// largest one's declared size leaves within [`MAX_INFLATED_AT_ONCE`].
+fn chunks_at_once(records: &[TopRecord<'_>]) -> usize {
+    let declared = |b: &[u8]| u64::from_le_bytes(b[16..24].try_into().expect("8 bytes")).min(MAX_CHUNK_BYTES);
+    let largest =
+        records.iter().filter(|(_, op, b)| *op == op::CHUNK && b.len() >= 24).map(|(_, _, b)| declared(b)).max();
+    let affordable = (MAX_INFLATED_AT_ONCE / largest.unwrap_or(1).max(1)).max(1) as usize;
+    (4 * std::thread::available_parallelism().map_or(1, |n| n.get())).min(affordable)
+}
+
+/// Decompresses `chunks` (top-level chunk records) on all cores, in order.
+fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str) -> Vec<Result<Option<std::borrow::Cow<'a, [u8]>>>> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
+    if threads == 1 {
+        return chunks.iter().map(|&(at, _, body)| inflate(body, at, name)).collect();
+    }
+    let per_thread = chunks.len().div_ceil(threads);
+    let failed =
+        || Error::format(name, "corrupt MCAP (a chunk failed to decompress): expected a complete MCAP recording");
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = chunks
+            .chunks(per_thread)
+            .map(|part| {
+                let worker = scope.spawn(move || part.iter().map(|&(at, _, body)| inflate(body, at, name)).collect());
+                (part.len(), worker)
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|(n, w)| w.join().unwrap_or_else(|_| (0..n).map(|_| Err(failed())).collect::<Vec<_>>()))
+            .collect()
+    })
 }
 
 /// One field of a record, as the MCAP specification lays it out: fixed bytes, or a length
@@ -379,11 +401,10 @@ pub(super) fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
 /// `check_structure`); should the mcap reader still fail on damage it does not expect (a
 /// panic), that is reported as corruption, never as a crash.
 pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
-    let (complete, salvaged) = check_structure(map, name, selection.salvage)?;
-    let map = &map[..complete];
+    let (records, salvaged) = check_structure(map, name, selection.salvage)?;
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_checked(map, name, selection)));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_checked(&records, name, selection)));
     std::panic::set_hook(hook);
     let result = result.map(|log| log.map(|log| Log { salvaged, ..log }));
     result.unwrap_or_else(|panic| {
@@ -396,43 +417,118 @@ pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> 
     })
 }
 
-fn read_checked(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
-    let pointers = json_pointers(selection.json_pointers.as_deref())?;
-    // Ending at the data end record keeps a file without summary or footer readable.
-    // Chunk CRCs (when the writer stored them) catch corruption that still decompresses.
-    let mut stream = RawMessageStream::new_with_options(map, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
-        .map_err(|e| Error::format(name, format!("not a readable MCAP file: {e}")))?;
-    let mut channels: HashMap<u16, ChannelData> = HashMap::new();
-    let mut count: u64 = 0;
-    let mut last: Option<u16> = None;
-    // A message that does not decode may sit in a corrupt chunk whose CRC is only checked at the
-    // chunk's end: hold the first such error and read on, so corruption is named as such.
-    let mut undecodable: Option<String> = None;
-    while let Some(msg) = stream.next() {
-        let msg = msg.map_err(|e| {
-            Error::format(name, format!("{}, after {count} messages; expected a complete MCAP recording", damage(e)))
-        })?;
-        count += 1;
-        let id = msg.header.channel_id;
-        if last != Some(id) && !channels.contains_key(&id) {
-            let channel = stream
-                .get_channel(id)
-                .ok_or_else(|| Error::format(name, format!("message {count} refers to unknown channel {id}")))?;
-            channels.insert(id, ChannelData::new(&channel, &msg.data, selection, pointers.as_ref(), name)?);
-        }
-        last = Some(id);
-        let ch = channels.get_mut(&id).expect("inserted above");
-        if ch.decoder.is_none() || undecodable.is_some() {
-            continue;
-        }
-        match ch.decode(&msg.data) {
-            Ok(v) => {
-                ch.samples.push(v);
-                ch.time_ns.push(msg.header.log_time as i64);
+/// The compression a chunk's body names (its length was checked: [`check_fields`]).
+fn chunk_compression(body: &[u8]) -> String {
+    let len = u32::from_le_bytes(body[28..32].try_into().expect("4 bytes")) as usize;
+    String::from_utf8_lossy(&body[32..32 + len]).into_owned()
+}
+
+/// The reading of an MCAP's records: its schemas and channels, each channel's samples so far.
+struct Reading<'a> {
+    name: &'a str,
+    selection: &'a Selection,
+    pointers: Option<&'a [String; 3]>,
+    links: ChannelAccumulator<'static>,
+    channels: HashMap<u16, ChannelData>,
+    /// Messages read.
+    count: u64,
+    /// The channel of the message before (most logs hold one, and a lookup is saved).
+    last: Option<u16>,
+    /// A message that does not decode may sit in a corrupt chunk whose CRC is only checked at
+    /// the chunk's end: the first such error is held and the reading goes on, so that
+    /// corruption is named as such.
+    undecodable: Option<String>,
+}
+
+impl Reading<'_> {
+    /// The error for damage the mcap crate found, after the messages read so far.
+    fn damaged(&self, e: McapError) -> Error {
+        Error::format(
+            self.name,
+            format!("{}, after {} messages; expected a complete MCAP recording", damage(e), self.count),
+        )
+    }
+
+    /// Takes in one record (its length and fields checked).
+    fn record(&mut self, kind: u8, body: &[u8]) -> Result<()> {
+        match mcap::read::parse_record(kind, body).map_err(|e| self.damaged(e))? {
+            Record::Schema { header, data } => {
+                let data = std::borrow::Cow::Owned(data.into_owned());
+                self.links.add_schema(header, data).map_err(|e| self.damaged(e))
             }
-            Err(e) => undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic)),
+            Record::Channel(channel) => self.links.add_channel(channel).map_err(|e| self.damaged(e)),
+            Record::Message { header, data } => {
+                self.count += 1;
+                let id = header.channel_id;
+                if self.last != Some(id) && !self.channels.contains_key(&id) {
+                    let count = self.count;
+                    let channel = self.links.get(id).ok_or_else(|| {
+                        Error::format(self.name, format!("message {count} refers to unknown channel {id}"))
+                    })?;
+                    let found = ChannelData::new(&channel, &data, self.selection, self.pointers, self.name)?;
+                    self.channels.insert(id, found);
+                }
+                self.last = Some(id);
+                let ch = self.channels.get_mut(&id).expect("inserted above");
+                if ch.decoder.is_none() || self.undecodable.is_some() {
+                    return Ok(());
+                }
+                match ch.decode(&data) {
+                    Ok(v) => {
+                        ch.samples.push(v);
+                        ch.time_ns.push(header.log_time as i64);
+                    }
+                    Err(e) => self.undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic)),
+                }
+                Ok(())
+            }
+            _ => Ok(()),
         }
     }
+}
+
+/// The messages of the checked top-level `records`, in file order: each chunk decompressed once,
+/// a window of chunks at a time on all cores; each record parsed by the mcap crate, its schemas
+/// and channels linked by its `ChannelAccumulator`, up to the data end record.
+fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) -> Result<Log> {
+    let pointers = json_pointers(selection.json_pointers.as_deref())?;
+    let mut reading = Reading {
+        name,
+        selection,
+        pointers: pointers.as_ref(),
+        links: ChannelAccumulator::default(),
+        channels: HashMap::new(),
+        count: 0,
+        last: None,
+        undecodable: None,
+    };
+    let chunks: Vec<TopRecord<'_>> = records.iter().copied().filter(|(_, op, _)| *op == op::CHUNK).collect();
+    let window = chunks_at_once(records);
+    let mut inflated = std::collections::VecDeque::new();
+    let mut next_chunk = 0;
+    for &(_, kind, body) in records {
+        match kind {
+            op::CHUNK => {
+                if inflated.is_empty() {
+                    let upto = (next_chunk + window).min(chunks.len());
+                    inflated.extend(inflate_all(&chunks[next_chunk..upto], name));
+                    next_chunk = upto;
+                }
+                let Some(data) = inflated.pop_front().expect("a chunk decompressed for each")? else {
+                    let compression = chunk_compression(body);
+                    return Err(reading.damaged(McapError::UnsupportedCompression(compression)));
+                };
+                // A data end record belongs outside chunks: one inside is skipped like any stray record.
+                for (kind, body) in inner_records(&data).filter(|&(kind, _)| kind != op::DATA_END) {
+                    reading.record(kind, body)?;
+                }
+            }
+            // The summary after it repeats the schemas and channels.
+            op::DATA_END => break,
+            _ => reading.record(kind, body)?,
+        }
+    }
+    let Reading { channels, undecodable, .. } = reading;
     if let Some(e) = undecodable {
         return Err(Error::format(name, e));
     }

@@ -514,8 +514,8 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
     read_messages(InMemory { bytes, at: 0 }, name, selection)
 }
 
-/// [`read_bytes`] of a ULog read from `source` as it is parsed, through a buffer of
-/// [`BUFFER_BYTES`]: a log of any size costs that much memory beyond what is kept from it, and
+/// [`read_bytes`] of a ULog read from `source` as it is parsed, through a buffer of 96 KiB:
+/// a log of any size costs that much memory beyond what is kept from it, and
 /// none of its bytes is copied twice.
 pub fn read_from(source: impl std::io::Read, name: &str, selection: &Selection) -> Result<Vec<Log>> {
     let buffer = vec![0; BUFFER_BYTES];
