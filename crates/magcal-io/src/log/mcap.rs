@@ -449,8 +449,13 @@ impl Reading<'_> {
         )
     }
 
-    /// Takes in one record (its length and fields checked).
+    /// Takes in one record (its length and fields checked): schemas, channels and messages; the
+    /// others (indices, statistics, attachments, metadata) are not parsed at all, so that none of
+    /// their declared lengths is ever trusted.
     fn record(&mut self, kind: u8, body: &[u8]) -> Result<()> {
+        if !matches!(kind, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
+            return Ok(());
+        }
         match mcap::read::parse_record(kind, body).map_err(|e| self.damaged(e))? {
             Record::Schema { header, data } => {
                 let data = std::borrow::Cow::Owned(data.into_owned());
