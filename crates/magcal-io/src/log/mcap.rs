@@ -173,11 +173,12 @@ fn beyond_the_end(rest: &[u8], at: usize) -> Option<String> {
     }
 }
 
-/// A chunk's records, decompressed once: its fields checked (start and end time, uncompressed
-/// size and CRC, compression), then its CRC and its inner records' lengths, which a damaged
+/// A chunk's records, decompressed once into `out` (a buffer kept from chunk to chunk, so that
+/// its pages are not fresh each time): its fields checked (start and end time, uncompressed size
+/// and CRC, compression), then its CRC and its inner records' lengths, which a damaged
 /// compressed chunk can still decompress to garbage. `None` for a compression other than zstd,
 /// lz4 or none (the caller names it).
-fn inflate<'a>(body: &'a [u8], at: usize, name: &str) -> Result<Option<std::borrow::Cow<'a, [u8]>>> {
+fn inflate<'a>(body: &'a [u8], at: usize, name: &str, out: &'a mut Vec<u8>) -> Result<Option<&'a [u8]>> {
     let corrupt = |what: String| {
         Error::format(
             name,
@@ -214,27 +215,26 @@ fn inflate<'a>(body: &'a [u8], at: usize, name: &str) -> Result<Option<std::borr
     let data = &body[records_at + 8..records_at + 8 + records as usize];
     // Memory that cannot be had is an error, not an abort.
     let room = |out: &mut Vec<u8>| {
+        out.clear();
         out.try_reserve_exact(uncompressed as usize + 1)
             .map_err(|_| corrupt(format!("{uncompressed} bytes to decompress it are more than the memory there is")))
     };
-    let inflated: std::borrow::Cow<'_, [u8]> = match compression {
-        b"" => data.into(),
+    let inflated: &[u8] = match compression {
+        b"" => data,
         b"zstd" => {
-            let mut out = Vec::new();
-            room(&mut out)?;
+            room(out)?;
             zstd::bulk::Decompressor::new()
-                .and_then(|mut z| z.decompress_to_buffer(data, &mut out))
+                .and_then(|mut z| z.decompress_to_buffer(data, out))
                 .map_err(|e| corrupt(format!("zstd: {e}")))?;
-            out.into()
+            out
         }
         b"lz4" => {
             use std::io::Read;
-            let mut out = Vec::new();
-            room(&mut out)?;
+            room(out)?;
             lz4::Decoder::new(data)
-                .and_then(|d| d.take(uncompressed + 1).read_to_end(&mut out))
+                .and_then(|d| d.take(uncompressed + 1).read_to_end(out))
                 .map_err(|e| corrupt(format!("lz4: {e}")))?;
-            out.into()
+            out
         }
         _ => return Ok(None),
     };
@@ -242,10 +242,10 @@ fn inflate<'a>(body: &'a [u8], at: usize, name: &str) -> Result<Option<std::borr
         return Err(corrupt(format!("it decompresses to {} bytes and declares {uncompressed}", inflated.len())));
     }
     let crc = u32::from_le_bytes(body[24..28].try_into().expect("4 bytes"));
-    if crc != 0 && crc32fast::hash(&inflated) != crc {
+    if crc != 0 && crc32fast::hash(inflated) != crc {
         return Err(corrupt(format!(
             "Chunk CRC failed: stored {crc:#010x}, computed {:#010x}",
-            crc32fast::hash(&inflated)
+            crc32fast::hash(inflated)
         )));
     }
     let mut inner = 0;
@@ -283,11 +283,15 @@ fn chunks_at_once(records: &[TopRecord<'_>]) -> usize {
     (4 * std::thread::available_parallelism().map_or(1, |n| n.get())).min(affordable)
 }
 
-/// Decompresses `chunks` (top-level chunk records) on all cores, in order.
-fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str) -> Vec<Result<Option<std::borrow::Cow<'a, [u8]>>>> {
+/// Decompresses `chunks` (top-level chunk records) on all cores, in order, each into its buffer
+/// of `pool` (as many).
+fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str, pool: &'a mut [Vec<u8>]) -> Vec<Result<Option<&'a [u8]>>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
+    let inflate_part = |part: &[TopRecord<'a>], buffers: &'a mut [Vec<u8>]| -> Vec<Result<Option<&'a [u8]>>> {
+        part.iter().zip(buffers).map(|(&(at, _, body), out)| inflate(body, at, name, out)).collect()
+    };
     if threads == 1 {
-        return chunks.iter().map(|&(at, _, body)| inflate(body, at, name)).collect();
+        return inflate_part(chunks, pool);
     }
     let per_thread = chunks.len().div_ceil(threads);
     let failed =
@@ -295,10 +299,8 @@ fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str) -> Vec<Result<Option<st
     std::thread::scope(|scope| {
         let workers: Vec<_> = chunks
             .chunks(per_thread)
-            .map(|part| {
-                let worker = scope.spawn(move || part.iter().map(|&(at, _, body)| inflate(body, at, name)).collect());
-                (part.len(), worker)
-            })
+            .zip(pool.chunks_mut(per_thread))
+            .map(|(part, buffers)| (part.len(), scope.spawn(move || inflate_part(part, buffers))))
             .collect();
         workers
             .into_iter()
@@ -507,31 +509,36 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
         last: None,
         undecodable: None,
     };
-    let chunks: Vec<TopRecord<'_>> = records.iter().copied().filter(|(_, op, _)| *op == op::CHUNK).collect();
     let window = chunks_at_once(records);
-    let mut inflated = std::collections::VecDeque::new();
-    let mut next_chunk = 0;
-    for &(_, kind, body) in records {
-        match kind {
-            op::CHUNK => {
-                if inflated.is_empty() {
-                    let upto = (next_chunk + window).min(chunks.len());
-                    inflated.extend(inflate_all(&chunks[next_chunk..upto], name));
-                    next_chunk = upto;
-                }
-                let Some(data) = inflated.pop_front().expect("a chunk decompressed for each")? else {
-                    let compression = chunk_compression(body);
-                    return Err(reading.damaged(McapError::UnsupportedCompression(compression)));
-                };
-                // A data end record belongs outside chunks: one inside is skipped like any stray record.
-                for (kind, body) in inner_records(&data).filter(|&(kind, _)| kind != op::DATA_END) {
-                    reading.record(kind, body)?;
-                }
-            }
-            // The summary after it repeats the schemas and channels.
-            op::DATA_END => break,
-            _ => reading.record(kind, body)?,
+    let mut pool: Vec<Vec<u8>> = (0..window).map(|_| Vec::new()).collect();
+    let mut start = 0;
+    'records: while start < records.len() {
+        // The records up to the next `window` chunks, those chunks decompressed together.
+        let (mut end, mut held) = (start, 0);
+        while end < records.len() && (records[end].1 != op::CHUNK || held < window) {
+            held += usize::from(records[end].1 == op::CHUNK);
+            end += 1;
         }
+        let chunks: Vec<TopRecord<'_>> = records[start..end].iter().copied().filter(|r| r.1 == op::CHUNK).collect();
+        let mut inflated = inflate_all(&chunks, name, &mut pool[..chunks.len()]).into_iter();
+        for &(_, kind, body) in &records[start..end] {
+            match kind {
+                op::CHUNK => {
+                    let Some(data) = inflated.next().expect("a chunk decompressed for each")? else {
+                        let compression = chunk_compression(body);
+                        return Err(reading.damaged(McapError::UnsupportedCompression(compression)));
+                    };
+                    // A data end record belongs outside chunks: one inside is skipped like any stray record.
+                    for (kind, body) in inner_records(data).filter(|&(kind, _)| kind != op::DATA_END) {
+                        reading.record(kind, body)?;
+                    }
+                }
+                // The summary after it repeats the schemas and channels.
+                op::DATA_END => break 'records,
+                _ => reading.record(kind, body)?,
+            }
+        }
+        start = end;
     }
     let Reading { channels, undecodable, .. } = reading;
     if let Some(e) = undecodable {
