@@ -1,6 +1,7 @@
 //! MCAP logs: ROS 2 `sensor_msgs/msg/MagneticField` in CDR (either endianness) and JSON
-//! channels, in zstd, lz4 or uncompressed chunks, read linearly from a memory map, so files
-//! without a summary (a crashed recording) read like any other.
+//! channels, in zstd, lz4 or uncompressed chunks, read linearly from the bytes in memory (each
+//! chunk decompressed once, its records parsed by the `mcap` crate), so files without a summary
+//! (a crashed recording) read like any other.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -83,7 +84,7 @@ const MAX_INFLATED_AT_ONCE: u64 = 1 << 30;
 /// A top-level record: its offset in the file, its opcode and its body.
 type TopRecord<'a> = (usize, u8, &'a [u8]);
 
-/// Walks the top-level records and checks what the reader would allocate for before it does:
+/// Walks the top-level records and checks what the parser would allocate for before it does:
 /// each record's length against the bytes that remain, and its fields' lengths against its own
 /// (a chunk's inner records are checked as it is decompressed, [`inflate`]). A file that ends at
 /// a record boundary (a crashed recording) passes. A file that ends inside a record is refused,
@@ -400,8 +401,8 @@ pub(super) fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
 }
 
 /// Reads an MCAP log held in memory (`name` for messages). The structure is checked first (see
-/// `check_structure`); should the mcap reader still fail on damage it does not expect (a
-/// panic), that is reported as corruption, never as a crash.
+/// `check_structure`), each chunk as it is decompressed; should the mcap crate's parsing still
+/// fail on damage it does not expect (a panic), that is reported as corruption, never as a crash.
 pub fn read_bytes(map: &[u8], name: &str, selection: &Selection) -> Result<Log> {
     let (records, salvaged) = check_structure(map, name, selection.salvage)?;
     let hook = std::panic::take_hook();
