@@ -4,8 +4,8 @@ process, on the same array. Three sets; in each, one untimed call then five time
 side (the untimed call lets the other side's aftermath pass: numpy's BLAS threads keep spinning
 on the cores for tens of milliseconds after a call, and its temporaries evict the array from
 cache). The ratio of the medians is the figure to compare; the per-set ratios show the spread.
-One read of the array (numpy's sum over it, a memory-bound pass) is timed beside them: the least
-any calibration of it costs.
+One read of the array (numpy's sum of all its values, a memory-bound pass; its sum along axis 0
+is ten times slower) is timed beside them: the least any calibration of it costs.
 
     pip install .        # magcal itself
     python benches/python_vs_numpy.py [N]
@@ -52,7 +52,7 @@ def main():
     for _ in range(sets):
         a, b = timed_runs(lambda: magcal.calibrate(x), runs), timed_runs(lambda: numpy_ellipsoid_fit(x), runs)
         # One read of the array: the least a calibration of it can cost (a memory-bound pass).
-        reads += timed_runs(lambda: x.sum(axis=0), runs)
+        reads += timed_runs(lambda: x.sum(), runs)
         ours += a
         theirs += b
         per_set.append(median(b) / median(a))
@@ -60,7 +60,7 @@ def main():
     print(f"({n}, 3) float64, median of {sets} sets x {runs} runs, numpy {np.__version__}")
     print(f"  magcal.calibrate (fit, M, metrics, coverage)   {1e3 * median(ours):8.1f} ms")
     print(f"  numpy 9-column lstsq (centre only)             {1e3 * median(theirs):8.1f} ms")
-    print(f"  one read of the array (x.sum(axis=0))          {1e3 * median(reads):8.1f} ms")
+    print(f"  one read of the array (x.sum())                {1e3 * median(reads):8.1f} ms")
     print(f"  magcal.calibrate is {median(ours) / median(reads):.1f}x one read")
     print(f"  ratio: magcal is {median(theirs) / median(ours):.1f}x faster (sets: {', '.join(f'{r:.1f}x' for r in per_set)})")
     print(f"  offsets {cal.offset} vs {numpy_ellipsoid_fit(x)}")
