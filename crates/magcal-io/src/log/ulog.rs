@@ -648,9 +648,9 @@ fn instances(mut collected: Collected, name: &str, salvaged: Option<String>) -> 
     ids.sort_unstable();
     let mut logs = Vec::with_capacity(ids.len());
     let (mut shared, mut temperatures) = take_channels(&mut collected);
-    for (k, &multi_id) in ids.iter().enumerate() {
+    for (nth, &multi_id) in ids.iter().enumerate() {
         // Each instance carries the channels; the last takes them, the others a copy.
-        let mut channels = match k + 1 == ids.len() {
+        let mut channels = match nth + 1 == ids.len() {
             true => std::mem::take(&mut shared),
             false => shared.clone(),
         };
