@@ -932,6 +932,46 @@ float64 z
 mod tests {
     use super::*;
 
+    /// Hundreds of small chunks, more than one window of them decompressed at once: every
+    /// message reads back in order, in each compression and unchunked, so no chunk is read
+    /// from another's buffer nor skipped at a window's edge.
+    #[test]
+    fn many_chunks_read_back_in_order() {
+        let vectors: Vec<[f64; 3]> = (0..3000).map(|i| [i as f64 * 1e-9, -(i as f64) * 1e-9, 2e-5]).collect();
+        let window = chunks_at_once(&[]);
+        for (compression, chunked) in
+            [(Some(mcap::Compression::Zstd), true), (Some(mcap::Compression::Lz4), true), (None, true), (None, false)]
+        {
+            let options = mcap::WriteOptions::new()
+                .profile("ros2")
+                .compression(compression)
+                .chunk_size(Some(2048))
+                .use_chunks(chunked);
+            let mut w = mcap::Writer::with_options(std::io::Cursor::new(Vec::new()), options).unwrap();
+            let schema = w.add_schema(MAGNETIC_FIELD[0], "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).unwrap();
+            let channel = w.add_channel(schema, "/mag", "cdr", &Default::default()).unwrap();
+            let mut buf = Vec::new();
+            for (i, v) in vectors.iter().enumerate() {
+                encode_magnetic_field(i as i64, "imu", *v, &mut buf);
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: i as u32,
+                    log_time: i as u64 * 1000,
+                    publish_time: i as u64 * 1000,
+                };
+                w.write_to_known_channel(&header, &buf).unwrap();
+            }
+            w.finish().unwrap();
+            let bytes = w.into_inner().into_inner();
+            let (records, _) = check_structure(&bytes, "test", false).unwrap();
+            let chunks = records.iter().filter(|r| r.1 == op::CHUNK).count();
+            assert!(!chunked || chunks > 4 * window, "{compression:?}: {chunks} chunks, windows of {window}");
+            let log = read_bytes(&bytes, "test", &Selection::default()).unwrap();
+            assert_eq!(log.samples, vectors, "{compression:?}, chunked {chunked}");
+            assert_eq!(log.time_ns.unwrap(), (0..3000).map(|i| i * 1000).collect::<Vec<i64>>());
+        }
+    }
+
     #[test]
     fn cdr_round_trip_and_layout() {
         let mut buf = Vec::new();
