@@ -165,7 +165,7 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
     let (cal, rule_all) = calibrate_all(samples, options)?;
-    let Some(plan) = Balance::plan(&cal, (0..samples.len()).map(|i| samples.get(i))) else {
+    let Some(plan) = Balance::plan_indexed(&cal, samples) else {
         return Ok((cal, rule_all));
     };
     #[cfg(feature = "alloc")]
@@ -300,23 +300,58 @@ impl Balance {
 
     /// The thinning `cal`'s directions call for, or `None` when no cell is over-full.
     fn plan(cal: &Calibration, samples: impl Iterator<Item = [f64; 3]>) -> Option<Self> {
-        let mut plan = Self {
-            matrix: cal.matrix,
-            offset: cal.offset,
-            grid: SphereGrid::new(),
-            count: [0; COVERAGE_CELLS],
-            keep: [0; COVERAGE_CELLS],
-        };
+        let mut plan = Self::counting(cal);
         let mut total = 0u64;
         for h in samples {
             let c = plan.cell(h);
             plan.count[c] = plan.count[c].saturating_add(1);
             total += 1;
         }
-        let visited = plan.count.iter().filter(|&&c| c > 0).count().max(1);
+        plan.thinning(total)
+    }
+
+    /// [`plan`](Self::plan) of random-access samples, by blocks, on all cores with `std`: the
+    /// same cells, so the same plan.
+    fn plan_indexed<S: Samples + ?Sized>(cal: &Calibration, samples: &S) -> Option<Self> {
+        let mut plan = Self::counting(cal);
+        let chunk = |start: usize, end: usize| {
+            let (mut count, mut block, mut cells) = ([0u32; COVERAGE_CELLS], Block::new(), [0u8; crate::block::LEN]);
+            let mut chunk = (start..end).map(|i| samples.get(i));
+            while block.fill(&mut chunk) > 0 {
+                plan.grid.cells_of_calibrated(&plan.matrix, plan.offset, &block, &mut cells);
+                for &c in &cells[..block.len()] {
+                    count[usize::from(c)] = count[usize::from(c)].saturating_add(1);
+                }
+            }
+            count
+        };
+        let mut count = [0u32; COVERAGE_CELLS];
+        executor::in_chunks(samples.len(), chunk, |part| {
+            for (t, c) in count.iter_mut().zip(part) {
+                *t = t.saturating_add(c);
+            }
+        });
+        plan.count = count;
+        plan.thinning(samples.len() as u64)
+    }
+
+    /// A plan with no samples counted yet.
+    fn counting(cal: &Calibration) -> Self {
+        Self {
+            matrix: cal.matrix,
+            offset: cal.offset,
+            grid: SphereGrid::new(),
+            count: [0; COVERAGE_CELLS],
+            keep: [0; COVERAGE_CELLS],
+        }
+    }
+
+    /// The plan for the counts of `total` samples, or `None` when no cell is over-full.
+    fn thinning(mut self, total: u64) -> Option<Self> {
+        let visited = self.count.iter().filter(|&&c| c > 0).count().max(1);
         let most = libm::ceil(BALANCE * total as f64 / visited as f64) as u32;
-        plan.keep = plan.count.map(|c| c.min(most));
-        (plan.keep != plan.count).then_some(plan)
+        self.keep = self.count.map(|c| c.min(most));
+        (self.keep != self.count).then_some(self)
     }
 
     /// Whether the thinning was needless: the calibration of every sample, `all`, and that of the

@@ -1,6 +1,7 @@
 //! Quality figures of a calibration: statistics of |h| (the paper's PTP and variance, plus mean,
 //! std and RMS error against the reference field) and the coverage of the sphere of directions.
 
+use crate::block::Block;
 use crate::math;
 
 /// Running statistics of the field magnitude |h|, fixed memory. Sums of deviations from a
@@ -273,6 +274,71 @@ impl SphereGrid {
         let j = ((azimuth_turns(v[0], v[1]) * k as f64) as usize).min(k - 1);
         self.first[collar] as usize + j
     }
+
+    /// [`cell_of`](Self::cell_of) of the first `n` directions of a block, one array per axis
+    /// with their norms `r`: the same cells, lane by lane (vector code where the CPU has it).
+    pub(crate) fn cells_of(&self, v: [&[f64; LEN]; 3], r: &[f64; LEN], n: usize, out: &mut [u8; LEN]) {
+        cells_lanes(self, v, r, n, out);
+    }
+}
+
+/// Lanes of a block kernel.
+const LEN: usize = crate::block::LEN;
+// A cell index fits a byte.
+const _: () = assert!(COVERAGE_CELLS <= 256);
+
+impl SphereGrid {
+    /// The cells of a block's calibrated directions M (h − b): [`cell`](Self::cell) of each,
+    /// with M (h − b) and its norm in `Calibration::apply`'s arithmetic.
+    pub(crate) fn cells_of_calibrated(&self, m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, out: &mut [u8; LEN]) {
+        let mut v = [[0.0; LEN]; 3];
+        let mut r = [0.0; LEN];
+        calibrate_lanes(m, b, block, &mut v, &mut r);
+        self.cells_of([&v[0], &v[1], &v[2]], &r, block.len(), out);
+    }
+}
+
+/// M (h − b) and its norm for each sample of a block, one array per axis.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn calibrate_lanes(m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, v: &mut [[f64; LEN]; 3], r: &mut [f64; LEN]) {
+    for l in 0..block.len().min(LEN) {
+        let d = [block.x[l] - b[0], block.y[l] - b[1], block.z[l] - b[2]];
+        let y: [f64; 3] = core::array::from_fn(|i| m[i][0] * d[0] + m[i][1] * d[1] + m[i][2] * d[2]);
+        for i in 0..3 {
+            v[i][l] = y[i];
+        }
+        r[l] = math::norm(y);
+    }
+}
+
+/// [`SphereGrid::cells_of`]: `cell_of`'s arithmetic with its branches and table lookups made
+/// selects over the collars (in 32-bit integers, which the vector units convert and compare),
+/// so that the loop is one vector loop.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn cells_lanes(grid: &SphereGrid, v: [&[f64; LEN]; 3], r: &[f64; LEN], n: usize, out: &mut [u8; LEN]) {
+    let cells = grid.cells.map(|c| c as f64);
+    let first = grid.first.map(i32::from);
+    for l in 0..n.min(LEN) {
+        let (z, rl) = (v[2][l], r[l]);
+        let above = grid.edges.iter().map(|&e| (z < e * rl) as i32).sum::<i32>();
+        let (mut k, mut start) = (cells[0], first[0]);
+        for c in 1..COLLARS {
+            if above - 1 == c as i32 {
+                (k, start) = (cells[c], first[c]);
+            }
+        }
+        let j = ((azimuth_turns(v[0][l], v[1][l]) * k) as i32).min(k as i32 - 1);
+        let cell = if above == 0 {
+            0
+        } else if above > COLLARS as i32 {
+            COVERAGE_CELLS as i32 - 1
+        } else {
+            start + j
+        };
+        out[l] = cell as u8;
+    }
 }
 
 /// (atan2(y, x) + π) / 2π in [0, 1), to about 1e-6 turn: a cell index needs no more, and it
@@ -383,6 +449,43 @@ pub fn fibonacci_direction(i: usize, n: usize) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn block_cells_are_the_cells_one_by_one() {
+        // Directions on a fine lattice, on the collar edges and the seams of the azimuth, the
+        // poles and the origin, scaled and offset: the block kernel must pick the same cells.
+        let g = SphereGrid::new();
+        let (m, b) = ([[2.0, 0.1, -0.3], [0.0, 0.5, 0.2], [0.0, 0.0, 1.5]], [3.0, -1.0, 0.5]);
+        let mut directions: alloc::vec::Vec<[f64; 3]> = (0..5000).map(|i| fibonacci_direction(i, 5000)).collect();
+        for &z in &g.edges {
+            let s = libm::sqrt(1.0 - z * z);
+            directions.extend((0..24).map(|k| {
+                let a = k as f64 * core::f64::consts::PI / 12.0;
+                [s * libm::cos(a), s * libm::sin(a), z]
+            }));
+        }
+        directions.extend([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0; 3], [-1.0, 0.0, 0.0], [-1.0, -0.0, 0.0]]);
+        // Raw samples whose calibrated directions are those.
+        let inverse = nalgebra::Matrix3::from_fn(|i, j| m[i][j]).try_inverse().expect("invertible");
+        let raw: alloc::vec::Vec<[f64; 3]> = directions
+            .iter()
+            .map(|d| {
+                let h = inverse * nalgebra::Vector3::from(*d) * 7.0;
+                [h[0] + b[0], h[1] + b[1], h[2] + b[2]]
+            })
+            .collect();
+        for part in raw.chunks(LEN) {
+            let mut block = Block::new();
+            block.fill(&mut part.iter().copied());
+            let mut cells = [0u8; LEN];
+            g.cells_of_calibrated(&m, b, &block, &mut cells);
+            for (h, &c) in part.iter().zip(&cells) {
+                let d = [h[0] - b[0], h[1] - b[1], h[2] - b[2]];
+                let v = core::array::from_fn(|i| m[i][0] * d[0] + m[i][1] * d[1] + m[i][2] * d[2]);
+                assert_eq!(usize::from(c), g.cell(v), "{h:?}");
+            }
+        }
+    }
 
     #[test]
     fn grid_has_100_cells_of_equal_area() {
