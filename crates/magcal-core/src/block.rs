@@ -6,6 +6,8 @@
 //! for AVX2 and AVX-512, chosen once at run time (with `std`). They never fuse a multiply and an
 //! add, so every version gives the same bits.
 
+use crate::executor::Samples;
+
 /// Samples of a block.
 pub(crate) const LEN: usize = 256;
 
@@ -36,16 +38,8 @@ impl Block {
 
     /// Replaces the contents by the next (up to) [`LEN`] samples; returns how many were read.
     #[inline]
-    pub fn fill(&mut self, samples: &mut impl Iterator<Item = [f64; 3]>) -> usize {
-        let mut n = 0;
-        for s in samples.take(LEN) {
-            self.x[n] = s[0];
-            self.y[n] = s[1];
-            self.z[n] = s[2];
-            n += 1;
-        }
-        self.len = n;
-        n
+    pub fn fill(&mut self, samples: &mut impl Source) -> usize {
+        samples.fill_block(self)
     }
 
     /// Index of the first sample with a NaN or infinite component.
@@ -98,5 +92,49 @@ impl Block {
     #[inline(always)]
     pub fn quad(axis: &[f64; LEN], q: usize) -> [f64; 4] {
         core::array::from_fn(|l| axis[4 * q + l])
+    }
+}
+
+/// Where a pass takes its blocks from: an iterator, or a range of random-access samples.
+pub(crate) trait Source {
+    /// Replaces `block`'s contents by the next (up to) [`LEN`] samples; returns how many.
+    fn fill_block(&mut self, block: &mut Block) -> usize;
+}
+
+impl<I: Iterator<Item = [f64; 3]>> Source for I {
+    #[inline]
+    fn fill_block(&mut self, block: &mut Block) -> usize {
+        let mut n = 0;
+        for s in self.take(LEN) {
+            (block.x[n], block.y[n], block.z[n]) = (s[0], s[1], s[2]);
+            n += 1;
+        }
+        block.len = n;
+        n
+    }
+}
+
+/// Samples `start..end` of random-access input, read a block at a time
+/// ([`Samples::get_into`], a straight copy for a slice).
+pub(crate) struct Indexed<'a, S: ?Sized> {
+    samples: &'a S,
+    next: usize,
+    end: usize,
+}
+
+impl<'a, S: Samples + ?Sized> Indexed<'a, S> {
+    pub fn new(samples: &'a S, start: usize, end: usize) -> Self {
+        Self { samples, next: start, end }
+    }
+}
+
+impl<S: Samples + ?Sized> Source for Indexed<'_, S> {
+    #[inline]
+    fn fill_block(&mut self, block: &mut Block) -> usize {
+        let n = (self.end - self.next).min(LEN);
+        self.samples.get_into(self.next, [&mut block.x[..n], &mut block.y[..n], &mut block.z[..n]]);
+        self.next += n;
+        block.len = n;
+        n
     }
 }

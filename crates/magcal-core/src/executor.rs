@@ -14,6 +14,13 @@ pub trait Samples: Sync {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Samples `start..start + n` into one array per axis (`n` the arrays' length, all three
+    /// the same): [`get`](Self::get) of each, unless the samples can be read faster together.
+    fn get_into(&self, start: usize, [x, y, z]: [&mut [f64]; 3]) {
+        for (i, ((x, y), z)) in x.iter_mut().zip(y.iter_mut()).zip(z.iter_mut()).enumerate() {
+            [*x, *y, *z] = self.get(start + i);
+        }
+    }
 }
 
 impl Samples for [[f64; 3]] {
@@ -22,6 +29,12 @@ impl Samples for [[f64; 3]] {
     }
     fn get(&self, i: usize) -> [f64; 3] {
         self[i]
+    }
+    fn get_into(&self, start: usize, [x, y, z]: [&mut [f64]; 3]) {
+        let rows = &self[start..start + x.len()];
+        for (((h, x), y), z) in rows.iter().zip(x.iter_mut()).zip(y.iter_mut()).zip(z.iter_mut()) {
+            [*x, *y, *z] = *h;
+        }
     }
 }
 

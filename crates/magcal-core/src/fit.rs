@@ -13,7 +13,7 @@
 //! With `std` the passes over random-access samples run on all cores; the results are the same
 //! to the bit as the serial passes over an iterator.
 
-use crate::block::Block;
+use crate::block::{Block, Indexed, Source};
 use crate::choice::{FieldReference, FitChoice, FitKind, MatrixForm, Tolerance};
 use crate::ellipsoid::{Ellipsoid, EllipsoidAccumulator};
 use crate::error::Error;
@@ -164,8 +164,12 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         crate::filter::check_window(options.window, samples.len())?;
         return fit_smoothed((0..samples.len()).map(|i| samples.get(i)), options).map(|cal| (cal, None));
     }
-    let (cal, rule_all) = calibrate_all(samples, options)?;
-    let Some(plan) = Balance::plan_indexed(&cal, samples) else {
+    let (cal, rule_all, counts) = calibrate_all(samples, options)?;
+    let plan = match counts {
+        Some(counts) => Balance::from_counts(&cal, counts, samples.len() as u64),
+        None => Balance::plan_indexed(&cal, samples),
+    };
+    let Some(plan) = plan else {
         return Ok((cal, rule_all));
     };
     #[cfg(feature = "alloc")]
@@ -173,7 +177,8 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
         let mut seen = [0u32; COVERAGE_CELLS];
         let index: alloc::vec::Vec<usize> =
             (0..samples.len()).filter(|&i| plan.keeps(&mut seen, samples.get(i))).collect();
-        calibrate_all(&Subset { samples, index }, options)?
+        let (balanced, rule, _) = calibrate_all(&Subset { samples, index }, options)?;
+        (balanced, rule)
     };
     #[cfg(not(feature = "alloc"))]
     let (balanced, rule) = {
@@ -188,28 +193,93 @@ pub fn calibrate_with_outliers<S: Samples + ?Sized>(
     Ok((Balance::figures(balanced, &all, options), rule))
 }
 
-/// [`calibrate_with_outliers`] on every sample as it comes, without the balance of directions.
-fn calibrate_all<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<(Calibration, Option<Rule>), Error> {
+/// [`calibrate_with_outliers`] on every sample as it comes, without the balance of directions;
+/// with the counts of the calibration's cells over every sample when an assessment made them.
+fn calibrate_all<S: Samples + ?Sized>(
+    samples: &S,
+    options: &Options,
+) -> Result<(Calibration, Option<Rule>, Option<CellCounts>), Error> {
     let n = samples.len();
     let chunk = |start: usize, end| {
         let previous = (start > 0).then(|| samples.get(start - 1));
-        accumulate_chunk((start..end).map(|i| samples.get(i)), start, previous, options.skip_repeats)
+        accumulate_chunk(Indexed::new(samples, start, end), start, previous, options.skip_repeats)
     };
     let mut sums = Sums::default();
     executor::in_chunks(n, chunk, |part| {
         sums.merge(part);
     });
     let (acc, repeats) = sums.total()?;
+    let counted = core::cell::RefCell::new(Counted::default());
     let assess = |cal: &Calibration, rule: Option<Rule>| {
-        quality::assess_indexed(cal.matrix, cal.offset, samples, &outliers::drop_marked(cal, rule))
+        let a = quality::assess_indexed(cal.matrix, cal.offset, samples, &outliers::drop_marked(cal, rule));
+        if rule.is_none() {
+            counted.borrow_mut().record(cal, a.map.hits());
+        }
+        a
     };
     let predict = |cal: &Calibration, rule: Option<Rule>, coverage: f64| {
-        let kept = |s: usize, e: usize| {
-            outliers::kept_indexed((s..e).map(|i| samples.get(i)), cal, rule.as_ref()).map(move |(i, h)| (i + s, h))
-        };
-        cal.uncertainty_of(options.field, coverage, &uncertainty::Chunked { len: n, kept }).ok()
+        cal.uncertainty_of(options.field, coverage, &KeptBlocks { samples, selector: cal, rule: rule.as_ref() }).ok()
     };
-    finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess, predict)
+    let (cal, rule) = finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess, predict)?;
+    let counts = counted.borrow().find(&cal);
+    Ok((cal, rule, counts))
+}
+
+/// The cells' counts of the last assessments of every sample (no outlier rule) by their
+/// calibration's M and b: the balance of directions reads the chosen calibration's instead of
+/// counting them again.
+#[derive(Default)]
+struct Counted {
+    entries: [Option<Counts>; 8],
+    next: usize,
+}
+
+/// Samples per cell of the coverage grid.
+type CellCounts = [u32; COVERAGE_CELLS];
+
+/// The counts of one assessment, by the M and b it was made with.
+type Counts = ([[f64; 3]; 3], [f64; 3], CellCounts);
+
+impl Counted {
+    fn record(&mut self, cal: &Calibration, hits: &[u32; COVERAGE_CELLS]) {
+        self.entries[self.next] = Some((cal.matrix, cal.offset, *hits));
+        self.next = (self.next + 1) % self.entries.len();
+    }
+
+    fn find(&self, cal: &Calibration) -> Option<CellCounts> {
+        let equal = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same = |m: &[[f64; 3]; 3], b: &[f64; 3]| {
+            equal(m.as_flattened(), cal.matrix.as_flattened()) && equal(b, &cal.offset)
+        };
+        self.entries.iter().flatten().find(|(m, b, _)| same(m, b)).map(|(_, _, hits)| *hits)
+    }
+}
+
+/// The samples of random-access input that an outlier rule measured with `selector` keeps
+/// (all, without one), visited a block at a time, the chunks on all cores with `std`: the same
+/// samples in the same order as [`outliers::kept_indexed`], so the same bits.
+struct KeptBlocks<'a, S: ?Sized> {
+    samples: &'a S,
+    selector: &'a Calibration,
+    rule: Option<&'a Rule>,
+}
+
+impl<S: Samples + ?Sized> uncertainty::Visit for KeptBlocks<'_, S> {
+    fn visit<A: uncertainty::Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        uncertainty::visit_chunks(self.samples.len(), start, |s, e, sums| {
+            let (mut block, mut r, mut out) = (Block::new(), [0.0; crate::block::LEN], [false; crate::block::LEN]);
+            let (mut chunk, mut index) = (Indexed::new(self.samples, s, e), s);
+            while block.fill(&mut chunk) > 0 {
+                let n = block.len();
+                let marked = self.rule.map(|rule| {
+                    rule.mark(self.selector, &block, &mut r, &mut out);
+                    &out[..n]
+                });
+                sums.push_block(index, [&block.x[..n], &block.y[..n], &block.z[..n]], marked);
+                index += n;
+            }
+        })
+    }
 }
 
 /// Calibrates raw samples from an iterator; the same result to the bit as [`calibrate_samples`]
@@ -316,7 +386,7 @@ impl Balance {
         let mut plan = Self::counting(cal);
         let chunk = |start: usize, end: usize| {
             let (mut count, mut block, mut cells) = ([0u32; COVERAGE_CELLS], Block::new(), [0u8; crate::block::LEN]);
-            let mut chunk = (start..end).map(|i| samples.get(i));
+            let mut chunk = Indexed::new(samples, start, end);
             while block.fill(&mut chunk) > 0 {
                 plan.grid.cells_of_calibrated(&plan.matrix, plan.offset, &block, &mut cells);
                 for &c in &cells[..block.len()] {
@@ -333,6 +403,11 @@ impl Balance {
         });
         plan.count = count;
         plan.thinning(samples.len() as u64)
+    }
+
+    /// The plan for `cal` from its cells' counts over every sample (`total` of them).
+    fn from_counts(cal: &Calibration, count: [u32; COVERAGE_CELLS], total: u64) -> Option<Self> {
+        Self { count, ..Self::counting(cal) }.thinning(total)
     }
 
     /// A plan with no samples counted yet.
@@ -489,7 +564,7 @@ impl Sums {
 /// The power sums of one chunk starting at sample `start` (for error positions), given the
 /// sample before it (for repeats): the accumulator, how many repeats were left out, and the
 /// chunk's last sample.
-fn accumulate_chunk<I: Iterator<Item = [f64; 3]>>(
+fn accumulate_chunk<I: Source>(
     mut samples: I,
     start: usize,
     mut previous: Option<[f64; 3]>,

@@ -391,6 +391,14 @@ impl CoverageMap {
         self.hits[c] = self.hits[c].saturating_add(1);
     }
 
+    /// Records directions by their cells ([`SphereGrid::cells_of`]).
+    pub(crate) fn add_cells(&mut self, cells: &[u8]) {
+        for &c in cells {
+            let h = &mut self.hits[usize::from(c)];
+            *h = h.saturating_add(1);
+        }
+    }
+
     /// Adds the hits of `other`.
     pub fn merge(&mut self, other: &Self) {
         for (a, b) in self.hits.iter_mut().zip(other.hits.iter()) {

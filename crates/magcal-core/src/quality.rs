@@ -4,7 +4,7 @@
 
 use core::fmt;
 
-use crate::block::{self, Block};
+use crate::block::{self, Block, Indexed, Source};
 use crate::choice::FitKind;
 use crate::executor::{self, Samples};
 use crate::math;
@@ -274,9 +274,8 @@ pub struct Candidate {
 pub(crate) struct Assessment {
     pub before: MagnitudeStats,
     pub after: MagnitudeStats,
+    /// Every sample's cell (the balance of directions reads the counts).
     pub map: CoverageMap,
-    /// Every cell hit: binning stops.
-    full: bool,
     /// Samples an outlier rule left out, the index of the first, and the rule's half-width in
     /// standard deviations.
     pub outliers: usize,
@@ -290,7 +289,6 @@ impl Assessment {
             before: MagnitudeStats::new(),
             after: MagnitudeStats::new(),
             map: CoverageMap::new(),
-            full: false,
             outliers: 0,
             first_outlier: None,
             sigmas: 0.0,
@@ -302,7 +300,6 @@ impl Assessment {
         self.before.merge(&other.before);
         self.after.merge(&other.after);
         self.map.merge(&other.map);
-        self.full = self.map.is_full();
         self.outliers += other.outliers;
         self.first_outlier = self.first_outlier.or(other.first_outlier);
         self.sigmas = self.sigmas.max(other.sigmas);
@@ -369,13 +366,13 @@ pub(crate) fn assess_indexed<S: Samples + ?Sized>(
     drop: &impl DropOutliers,
 ) -> Assessment {
     let mut total = Assessment::new();
-    let chunk = |start, end| assess_chunk(m, b, (start..end).map(|i| samples.get(i)), start, drop);
+    let chunk = |start, end| assess_chunk(m, b, Indexed::new(samples, start, end), start, drop);
     executor::in_chunks(samples.len(), chunk, |a| total.merge(&a));
     total
 }
 
 /// One chunk whose first sample is sample `start` of the input.
-fn assess_chunk<I: Iterator<Item = [f64; 3]>>(
+fn assess_chunk<I: Source>(
     m: [[f64; 3]; 3],
     b: [f64; 3],
     mut samples: I,
@@ -395,9 +392,8 @@ fn assess_chunk<I: Iterator<Item = [f64; 3]>>(
 }
 
 /// Adds a block to the figures: |h| before and after h_c = M (h_r − b) (the arithmetic of
-/// `Calibration::apply`), and the cells of the calibrated directions until every cell is
-/// hit (from then on the coverage is 1 whatever follows, and the counts per cell are not part
-/// of the result). `cal` is scratch space for the calibrated block.
+/// `Calibration::apply`), and the cells of the calibrated directions. `cal` is scratch space
+/// for the calibrated block.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a: &mut Assessment) {
@@ -417,10 +413,7 @@ fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a
         norms[i] = math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
     }
     a.after.push_slice(&norms[..n]);
-    if !a.full {
-        for i in 0..n {
-            a.map.push_with_norm([cx[i], cy[i], cz[i]], norms[i]);
-        }
-        a.full = a.map.is_full();
-    }
+    let mut cells = [0u8; block::LEN];
+    a.map.grid().cells_of([&cal.x, &cal.y, &cal.z], &norms, n, &mut cells);
+    a.map.add_cells(&cells[..n]);
 }

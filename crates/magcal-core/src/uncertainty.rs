@@ -276,6 +276,15 @@ impl BatchScores {
 pub trait Accumulate: Send {
     /// Adds sample `h`, number `index` in the input.
     fn push(&mut self, index: usize, h: [f64; 3]);
+    /// Adds the samples of a block, one array per axis, the first number `start` in the input,
+    /// except those `outliers` marks: the same as pushing them one by one, without the walk.
+    fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
+        for i in 0..xyz[0].len() {
+            if !outliers.is_some_and(|o| o[i]) {
+                self.push(start + i, [xyz[0][i], xyz[1][i], xyz[2][i]]);
+            }
+        }
+    }
     /// Adds the sums of the chunk after this one.
     fn merge(&mut self, next: Self);
 }
@@ -318,24 +327,35 @@ pub struct Chunked<K> {
 
 impl<K: Fn(usize, usize) -> I + Sync, I: Iterator<Item = (usize, [f64; 3])>> Visit for Chunked<K> {
     fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
-        let mut total = start();
-        let mut chunk = 0;
-        let work = |s: usize, e: usize| {
-            let mut a = start();
-            (self.kept)(s, e).for_each(|(i, h)| a.push(i, h));
-            (s / CHUNK, a)
-        };
-        executor::in_chunks(self.len, work, |(c, a)| {
-            // As the serial walk does: one merge per chunk up to this one, empty ones included.
-            while chunk < c {
-                total.merge(start());
-                chunk += 1;
-            }
-            total.merge(a);
-            chunk = c + 1;
-        });
-        total
+        visit_chunks(self.len, start, |s, e, a| (self.kept)(s, e).for_each(|(i, h)| a.push(i, h)))
     }
+}
+
+/// The sums of `len` samples by chunks, `add(start, end, sums)` adding the kept samples of
+/// `start..end` to a chunk's sums, merged in order (with `std` on all cores): the merges of
+/// [`Serial`]'s walk, so the same bits.
+pub(crate) fn visit_chunks<A: Accumulate>(
+    len: usize,
+    start: &(impl Fn() -> A + Sync),
+    add: impl Fn(usize, usize, &mut A) + Sync,
+) -> A {
+    let mut total = start();
+    let mut chunk = 0;
+    let work = |s: usize, e: usize| {
+        let mut a = start();
+        add(s, e, &mut a);
+        (s / CHUNK, a)
+    };
+    executor::in_chunks(len, work, |(c, a)| {
+        // As the serial walk does: one merge per chunk up to this one, empty ones included.
+        while chunk < c {
+            total.merge(start());
+            chunk += 1;
+        }
+        total.merge(a);
+        chunk = c + 1;
+    });
+    total
 }
 
 /// Samples gathered for a block kernel: up to [`LANES`] at a time, one array per axis.
@@ -361,6 +381,54 @@ impl Lanes {
         }
         self.len += 1;
         self.len == LANES
+    }
+
+    /// Adds the samples of a block from its sample `from` on (those `outliers` does not mark,
+    /// numbered from `start`) until the lanes are full; returns where it stopped.
+    fn take(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>, from: usize) -> usize {
+        let end = xyz[0].len();
+        match outliers {
+            None => {
+                let (l, k) = (self.len, (LANES - self.len).min(end - from));
+                for (lane, axis) in self.xyz.iter_mut().zip(xyz) {
+                    lane[l..l + k].copy_from_slice(&axis[from..from + k]);
+                }
+                for (j, index) in self.index[l..l + k].iter_mut().enumerate() {
+                    *index = start + from + j;
+                }
+                self.len += k;
+                from + k
+            }
+            Some(out) => {
+                let mut i = from;
+                while i < end && self.len < LANES {
+                    if !out[i] {
+                        self.push(start + i, [xyz[0][i], xyz[1][i], xyz[2][i]]);
+                    }
+                    i += 1;
+                }
+                i
+            }
+        }
+    }
+}
+
+/// [`Accumulate::push_block`] for a pass that gathers samples into [`Lanes`] and `flush`es them
+/// when full.
+fn push_block_into<A>(
+    a: &mut A,
+    lanes: impl Fn(&mut A) -> &mut Lanes,
+    flush: impl Fn(&mut A),
+    start: usize,
+    xyz: [&[f64]; 3],
+    outliers: Option<&[bool]>,
+) {
+    let mut i = 0;
+    while i < xyz[0].len() {
+        i = lanes(a).take(start, xyz, outliers, i);
+        if lanes(a).len == LANES {
+            flush(a);
+        }
     }
 }
 
@@ -438,6 +506,23 @@ fn residual_lanes(
         for a in 0..9 {
             j[a][l] = if ok { jl[a] } else { 0.0 };
         }
+    }
+}
+
+/// [`residual_lanes`]' radial residuals alone, in its arithmetic (so the same bits): what the
+/// linearisation check's costs need.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn radial_lanes(u: &[f64; 6], c: [f64; 3], x: &[[f64; LANES]; 3], n: usize, r: &mut [f64; LANES]) {
+    let [u00, u01, u02, u11, u12, u22] = *u;
+    for l in 0..n.min(LANES) {
+        let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
+        let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
+        let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+        let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        let ok = rho > 0.0 && len > 0.0;
+        let ir = if ok { 1.0 / rho } else { 0.0 };
+        r[l] = if ok { len - len * ir } else { 0.0 };
     }
 }
 
@@ -539,6 +624,9 @@ impl Accumulate for Normal {
             self.flush();
         }
     }
+    fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
+        push_block_into(self, |a| &mut a.lanes, Self::flush, start, xyz, outliers);
+    }
     fn merge(&mut self, mut next: Self) {
         next.flush();
         for a in 0..9 {
@@ -559,6 +647,7 @@ struct Scatter {
     c: [f64; 3],
     lanes: Lanes,
     scratch: Residuals,
+    lanes_out: ScatterLanes,
     mean_score: [f64; 9],
     batches: BatchScores,
     variance: f64,
@@ -609,27 +698,29 @@ impl Scatter {
         let out = &mut self.scratch;
         residual_block(&self.u, self.c, &self.lanes.xyz, n, out);
         let Residuals { r, j, dist, y, rho } = out;
+        // What each sample adds, lane by lane; then added one sample at a time, in order.
+        let ScatterLanes { score, unit, cell } = &mut self.lanes_out;
+        self.grid.cells_of([&y[0], &y[1], &y[2]], rho, n, cell);
+        scatter_lanes(j, r, y, rho, &self.mean_score, n, score, unit);
         for l in 0..n {
             if dist[l] == 0.0 {
                 continue;
             }
-            let score = core::array::from_fn(|a| j[a][l] * r[l] - self.mean_score[a]);
-            let (y, rho) = ([y[0][l], y[1][l], y[2][l]], rho[l]);
-            let cell = self.grid.cell_of(y, rho);
-            let sums = &mut self.shape[cell];
+            let c = usize::from(cell[l]);
+            let sums = &mut self.shape[c];
             for a in 0..9 {
                 sums.jacobian[a] += j[a][l];
             }
             sums.residual += r[l];
             for k in 0..3 {
-                sums.direction[k] += y[k] / rho;
+                sums.direction[k] += unit[k][l];
             }
             sums.count += 1.0;
-            self.batches.push(self.lanes.index[l], cell, score);
+            self.batches.push(self.lanes.index[l], c, core::array::from_fn(|a| score[a][l]));
         }
         if let Some(check) = self.check {
             for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
-                residual_block(&u, c, &self.lanes.xyz, n, out);
+                radial_lanes(&u, c, &self.lanes.xyz, n, &mut out.r);
                 *cost += dot(&out.r, &out.r, n);
             }
         }
@@ -642,6 +733,9 @@ impl Accumulate for Scatter {
         if self.lanes.push(index, h) {
             self.flush();
         }
+    }
+    fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
+        push_block_into(self, |a| &mut a.lanes, Self::flush, start, xyz, outliers);
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
@@ -658,6 +752,48 @@ impl Accumulate for Scatter {
         }
         self.costs[0] += next.costs[0];
         self.costs[1] += next.costs[1];
+    }
+}
+
+/// Per lane, what a sample adds in pass 2: its score less the mean score, its unit direction
+/// y / ρ and its cell. Kept by the pass between its blocks.
+struct ScatterLanes {
+    score: [[f64; LANES]; 9],
+    unit: [[f64; LANES]; 3],
+    cell: [u8; LANES],
+}
+
+impl ScatterLanes {
+    fn new() -> Self {
+        Self { score: [[0.0; LANES]; 9], unit: [[0.0; LANES]; 3], cell: [0; LANES] }
+    }
+}
+
+/// [`ScatterLanes`]' scores and unit directions of the first `n` lanes, as vector code.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+// The kernel's arrays one by one: a vector loop over lanes wants each its own slice.
+#[allow(clippy::too_many_arguments)]
+fn scatter_lanes(
+    j: &[[f64; LANES]; 9],
+    r: &[f64; LANES],
+    y: &[[f64; LANES]; 3],
+    rho: &[f64; LANES],
+    mean_score: &[f64; 9],
+    n: usize,
+    score: &mut [[f64; LANES]; 9],
+    unit: &mut [[f64; LANES]; 3],
+) {
+    let n = n.min(LANES);
+    for a in 0..9 {
+        for l in 0..n {
+            score[a][l] = j[a][l] * r[l] - mean_score[a];
+        }
+    }
+    for k in 0..3 {
+        for l in 0..n {
+            unit[k][l] = y[k][l] / rho[l];
+        }
     }
 }
 
@@ -859,6 +995,7 @@ pub fn estimate(
         c,
         lanes: Lanes::new(),
         scratch: Residuals::new(),
+        lanes_out: ScatterLanes::new(),
         mean_score,
         batches: BatchScores::new(a, level),
         variance: 0.0,
