@@ -220,11 +220,6 @@ fn layer(p: &Params, l: usize, x: [f64; 3]) -> [f64; 3] {
     ]
 }
 
-#[inline]
-fn mask(x: [f64; 3], m: [f64; 3]) -> [f64; 3] {
-    [x[0] * m[0], x[1] * m[1], x[2] * m[2]]
-}
-
 /// The whole network as an affine map A x + c.
 fn affine(p: &Params) -> (Matrix3<f64>, [f64; 3]) {
     let w = |l: usize| Matrix3::from_fn(|i, j| p[12 * l + 3 * i + j]);
@@ -265,35 +260,140 @@ impl Problem {
     }
 }
 
-/// One gradient of the mean loss over `batch`, with the hidden-layer masks.
+/// Samples whose gradients are computed side by side (vector code) before they are added.
+const TILE: usize = 8;
+
+/// One lane per sample of a tile: three values each.
+type Lanes3 = [[f64; TILE]; 3];
+
+/// One gradient of the mean loss over `batch`, with the hidden-layer masks. The samples go in
+/// tiles of [`TILE`], each sample's arithmetic as if alone, and their terms are added to the
+/// sums one sample after the other in batch order: the bits of a sample-by-sample loop.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn gradient(p: &Params, prob: &Problem, batch: &[usize], m1: [f64; 3], m2: [f64; 3], g: &mut Params) -> f64 {
     *g = [0.0; 36];
     let mut total = 0.0;
-    for &i in batch {
-        let x = prob.x[i];
-        let h1 = mask(layer(p, 0, x), m1);
-        let h2 = mask(layer(p, 1, h1), m2);
-        let y = layer(p, 2, h2);
-        let (l, gy) = prob.loss(i, y);
-        total += l;
-        // Back through layer 3, then 2, then 1: gW += g inᵀ, gb += g, g_in = Wᵀ g (masked).
-        let back = |l: usize, gout: [f64; 3], input: [f64; 3], g: &mut Params| -> [f64; 3] {
-            let o = 12 * l;
-            for r in 0..3 {
-                for c in 0..3 {
-                    g[o + 3 * r + c] += gout[r] * input[c];
-                }
-                g[o + 9 + r] += gout[r];
+    let (mut terms, mut losses) = ([[0.0; TILE]; 36], [0.0; TILE]);
+    for tile in batch.chunks(TILE) {
+        tile_terms(p, prob, tile, m1, m2, &mut terms, &mut losses);
+        for t in 0..tile.len() {
+            total += losses[t];
+            for k in 0..36 {
+                g[k] += terms[k][t];
             }
-            core::array::from_fn(|c| p[o + c] * gout[0] + p[o + 3 + c] * gout[1] + p[o + 6 + c] * gout[2])
-        };
-        let g2 = mask(back(2, gy, h2, g), m2);
-        let g1 = mask(back(1, g2, h1, g), m1);
-        back(0, g1, x, g);
+        }
     }
     let inv = 1.0 / batch.len() as f64;
     g.iter_mut().for_each(|v| *v *= inv);
     total * inv
+}
+
+/// The loss of each sample of a tile (up to [`TILE`] of `prob`'s samples by index) and its
+/// gradient's terms in [`Params`]' order, lane by lane; lanes past the tile repeat its first
+/// sample and are not read. Plain loops over the lanes, which the compiler makes vector code.
+#[inline(always)]
+fn tile_terms(
+    p: &Params,
+    prob: &Problem,
+    tile: &[usize],
+    m1: [f64; 3],
+    m2: [f64; 3],
+    terms: &mut [[f64; TILE]; 36],
+    losses: &mut [f64; TILE],
+) {
+    let mut index = [tile[0]; TILE];
+    index[..tile.len()].copy_from_slice(tile);
+    let mut x: Lanes3 = [[0.0; TILE]; 3];
+    for t in 0..TILE {
+        let s = prob.x[index[t]];
+        for a in 0..3 {
+            x[a][t] = s[a];
+        }
+    }
+    let (mut h1, mut h2, mut y) = ([[0.0; TILE]; 3], [[0.0; TILE]; 3], [[0.0; TILE]; 3]);
+    layer_lanes(p, 0, &x, &mut h1);
+    mask_lanes(&mut h1, m1);
+    layer_lanes(p, 1, &h1, &mut h2);
+    mask_lanes(&mut h2, m2);
+    layer_lanes(p, 2, &h2, &mut y);
+    let mut gy: Lanes3 = [[0.0; TILE]; 3];
+    if prob.t.is_empty() {
+        for t in 0..TILE {
+            let r = math::sqrt(y[0][t] * y[0][t] + y[1][t] * y[1][t] + y[2][t] * y[2][t]);
+            let e = r - 1.0;
+            let k = if r > 0.0 { 2.0 * e / r } else { 0.0 };
+            losses[t] = e * e;
+            for a in 0..3 {
+                gy[a][t] = k * y[a][t];
+            }
+        }
+    } else {
+        for t in 0..TILE {
+            let target = prob.t[index[t]];
+            let d = [y[0][t] - target[0], y[1][t] - target[1], y[2][t] - target[2]];
+            losses[t] = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            for a in 0..3 {
+                gy[a][t] = 2.0 * d[a];
+            }
+        }
+    }
+    // Back through layer 3, then 2, then 1: gW = g inᵀ, gb = g, g_in = Wᵀ g (masked).
+    let (mut g2, mut g1) = ([[0.0; TILE]; 3], [[0.0; TILE]; 3]);
+    back_lanes(p, 2, &gy, &h2, terms, Some(&mut g2));
+    mask_lanes(&mut g2, m2);
+    back_lanes(p, 1, &g2, &h1, terms, Some(&mut g1));
+    mask_lanes(&mut g1, m1);
+    back_lanes(p, 0, &g1, &x, terms, None);
+}
+
+/// Layer `l` of the network ([`layer`]'s arithmetic) on each lane.
+#[inline(always)]
+fn layer_lanes(p: &Params, l: usize, input: &Lanes3, out: &mut Lanes3) {
+    let w = &p[12 * l..12 * l + 12];
+    for r in 0..3 {
+        for t in 0..TILE {
+            out[r][t] = w[3 * r] * input[0][t] + w[3 * r + 1] * input[1][t] + w[3 * r + 2] * input[2][t] + w[9 + r];
+        }
+    }
+}
+
+/// A hidden layer's dropout mask on each lane.
+#[inline(always)]
+fn mask_lanes(v: &mut Lanes3, m: [f64; 3]) {
+    for r in 0..3 {
+        for t in 0..TILE {
+            v[r][t] *= m[r];
+        }
+    }
+}
+
+/// Layer `l`'s gradient terms for the gradient `gout` of its output and its `input`, and the
+/// gradient of its input, Wᵀ gout, into `gin` (when wanted), on each lane.
+#[inline(always)]
+fn back_lanes(
+    p: &Params,
+    l: usize,
+    gout: &Lanes3,
+    input: &Lanes3,
+    terms: &mut [[f64; TILE]; 36],
+    gin: Option<&mut Lanes3>,
+) {
+    let o = 12 * l;
+    for r in 0..3 {
+        for c in 0..3 {
+            for t in 0..TILE {
+                terms[o + 3 * r + c][t] = gout[r][t] * input[c][t];
+            }
+        }
+        terms[o + 9 + r] = gout[r];
+    }
+    if let Some(gin) = gin {
+        for c in 0..3 {
+            for t in 0..TILE {
+                gin[c][t] = p[o + c] * gout[0][t] + p[o + 3 + c] * gout[1][t] + p[o + 6 + c] * gout[2][t];
+            }
+        }
+    }
 }
 
 /// The optimiser's state.
