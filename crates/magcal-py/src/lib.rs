@@ -91,7 +91,12 @@ const LARGEST_VALUE: f64 = 1e153;
 /// refuses a log with one): nothing computed from such a row would mean anything, and a NaN
 /// pushed into a live session would spoil every later fit.
 fn within_range(flat: &[f64]) -> PyResult<()> {
-    let Some(i) = flat.iter().position(|v| !(v.abs() <= LARGEST_VALUE)) else { return Ok(()) };
+    // A test of every value of a run at once (vector code), then a search in the first run that fails.
+    let in_range = |v: &f64| v.abs() <= LARGEST_VALUE;
+    let run = flat.chunks(4096).position(|run| !run.iter().fold(true, |ok, v| ok & in_range(v)));
+    let Some(i) = run.and_then(|r| flat.iter().skip(r * 4096).position(|v| !in_range(v)).map(|i| r * 4096 + i)) else {
+        return Ok(());
+    };
     let (row, value) = (i / 3, flat[i]);
     Err(CalibrationError::new_err(if value.is_finite() {
         format!(
