@@ -260,8 +260,9 @@ impl Problem {
     }
 }
 
-/// Samples whose gradients are computed side by side (vector code) before they are added.
-const TILE: usize = 8;
+/// Samples whose gradients are computed side by side (vector code) before they are added: 16
+/// measured a fifth faster than 8 and a quarter faster than 4 here (AVX2).
+const TILE: usize = 16;
 
 /// One lane per sample of a tile: three values each.
 type Lanes3 = [[f64; TILE]; 3];
