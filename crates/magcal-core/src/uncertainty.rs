@@ -476,10 +476,7 @@ fn residual_lanes(
 ) {
     let [u00, u01, u02, u11, u12, u22] = *u;
     for l in 0..n.min(LANES) {
-        let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
-        let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
-        let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
-        let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        let (d, y, rho, len) = geometry(u, c, x, l);
         for k in 0..3 {
             y_out[k][l] = y[k];
         }
@@ -509,17 +506,24 @@ fn residual_lanes(
     }
 }
 
+/// Lane `l`'s d = h − c, y = U d, ρ = |y| and |d|: what both residual kernels start from.
+#[inline(always)]
+fn geometry(u: &[f64; 6], c: [f64; 3], x: &[[f64; LANES]; 3], l: usize) -> ([f64; 3], [f64; 3], f64, f64) {
+    let [u00, u01, u02, u11, u12, u22] = *u;
+    let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
+    let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
+    let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+    let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    (d, y, rho, len)
+}
+
 /// [`residual_lanes`]' radial residuals alone, in its arithmetic (so the same bits): what the
 /// linearisation check's costs need.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn radial_lanes(u: &[f64; 6], c: [f64; 3], x: &[[f64; LANES]; 3], n: usize, r: &mut [f64; LANES]) {
-    let [u00, u01, u02, u11, u12, u22] = *u;
     for l in 0..n.min(LANES) {
-        let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
-        let y = [u00 * d[0] + u01 * d[1] + u02 * d[2], u11 * d[1] + u12 * d[2], u22 * d[2]];
-        let rho = math::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
-        let len = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        let (_, _, rho, len) = geometry(u, c, x, l);
         let ok = rho > 0.0 && len > 0.0;
         let ir = if ok { 1.0 / rho } else { 0.0 };
         r[l] = if ok { len - len * ir } else { 0.0 };
