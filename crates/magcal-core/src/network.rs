@@ -318,24 +318,11 @@ fn tile_terms(
     mask_lanes(&mut h2, m2);
     layer_lanes(p, 2, &h2, &mut y);
     let mut gy: Lanes3 = [[0.0; TILE]; 3];
-    if prob.t.is_empty() {
-        for t in 0..TILE {
-            let r = math::sqrt(y[0][t] * y[0][t] + y[1][t] * y[1][t] + y[2][t] * y[2][t]);
-            let e = r - 1.0;
-            let k = if r > 0.0 { 2.0 * e / r } else { 0.0 };
-            losses[t] = e * e;
-            for a in 0..3 {
-                gy[a][t] = k * y[a][t];
-            }
-        }
-    } else {
-        for t in 0..TILE {
-            let target = prob.t[index[t]];
-            let d = [y[0][t] - target[0], y[1][t] - target[1], y[2][t] - target[2]];
-            losses[t] = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            for a in 0..3 {
-                gy[a][t] = 2.0 * d[a];
-            }
+    for t in 0..TILE {
+        let (loss, g) = prob.loss(index[t], [y[0][t], y[1][t], y[2][t]]);
+        losses[t] = loss;
+        for a in 0..3 {
+            gy[a][t] = g[a];
         }
     }
     // Back through layer 3, then 2, then 1: gW = g inᵀ, gb = g, g_in = Wᵀ g (masked).
@@ -347,13 +334,13 @@ fn tile_terms(
     back_lanes(p, 0, &g1, &x, terms, None);
 }
 
-/// Layer `l` of the network ([`layer`]'s arithmetic) on each lane.
+/// Layer `l` of the network ([`layer`]) on each lane.
 #[inline(always)]
 fn layer_lanes(p: &Params, l: usize, input: &Lanes3, out: &mut Lanes3) {
-    let w = &p[12 * l..12 * l + 12];
-    for r in 0..3 {
-        for t in 0..TILE {
-            out[r][t] = w[3 * r] * input[0][t] + w[3 * r + 1] * input[1][t] + w[3 * r + 2] * input[2][t] + w[9 + r];
+    for t in 0..TILE {
+        let o = layer(p, l, [input[0][t], input[1][t], input[2][t]]);
+        for r in 0..3 {
+            out[r][t] = o[r];
         }
     }
 }
