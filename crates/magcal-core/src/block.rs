@@ -88,6 +88,23 @@ impl Block {
         self.len = kept;
     }
 
+    /// The calibrated samples h_c = M (h − b) into `out` and their norms into `norms`, in
+    /// `Calibration::apply`'s arithmetic; inlined into the vector kernels that call it.
+    #[inline(always)]
+    pub fn calibrate_into(&self, m: &[[f64; 3]; 3], b: [f64; 3], out: &mut Block, norms: &mut [f64; LEN]) {
+        let n = self.len;
+        let (x, y, z) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        let (cx, cy, cz) = (&mut out.x[..n], &mut out.y[..n], &mut out.z[..n]);
+        for i in 0..n {
+            let d = [x[i] - b[0], y[i] - b[1], z[i] - b[2]];
+            cx[i] = m[0][0] * d[0] + m[0][1] * d[1] + m[0][2] * d[2];
+            cy[i] = m[1][0] * d[0] + m[1][1] * d[1] + m[1][2] * d[2];
+            cz[i] = m[2][0] * d[0] + m[2][1] * d[1] + m[2][2] * d[2];
+            norms[i] = crate::math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
+        }
+        out.len = n;
+    }
+
     /// Four samples of one axis, from sample `4 q`.
     #[inline(always)]
     pub fn quad(axis: &[f64; LEN], q: usize) -> [f64; 4] {

@@ -291,25 +291,17 @@ impl SphereGrid {
     /// The cells of a block's calibrated directions M (h − b): [`cell`](Self::cell) of each,
     /// with M (h − b) and its norm in `Calibration::apply`'s arithmetic.
     pub(crate) fn cells_of_calibrated(&self, m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, out: &mut [u8; LEN]) {
-        let mut v = [[0.0; LEN]; 3];
-        let mut r = [0.0; LEN];
+        let (mut v, mut r) = (Block::new(), [0.0; LEN]);
         calibrate_lanes(m, b, block, &mut v, &mut r);
-        self.cells_of([&v[0], &v[1], &v[2]], &r, block.len(), out);
+        self.cells_of([&v.x, &v.y, &v.z], &r, block.len(), out);
     }
 }
 
-/// M (h − b) and its norm for each sample of a block, one array per axis.
+/// [`Block::calibrate_into`] as a vector kernel of its own.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
-fn calibrate_lanes(m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, v: &mut [[f64; LEN]; 3], r: &mut [f64; LEN]) {
-    for l in 0..block.len().min(LEN) {
-        let d = [block.x[l] - b[0], block.y[l] - b[1], block.z[l] - b[2]];
-        let y: [f64; 3] = core::array::from_fn(|i| m[i][0] * d[0] + m[i][1] * d[1] + m[i][2] * d[2]);
-        for i in 0..3 {
-            v[i][l] = y[i];
-        }
-        r[l] = math::norm(y);
-    }
+fn calibrate_lanes(m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, v: &mut Block, r: &mut [f64; LEN]) {
+    block.calibrate_into(m, b, v, r);
 }
 
 /// [`SphereGrid::cells_of`]: `cell_of`'s arithmetic with its branches and table lookups made

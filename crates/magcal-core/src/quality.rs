@@ -399,19 +399,12 @@ fn assess_chunk<I: Source>(
 fn assess_block(m: [[f64; 3]; 3], b: [f64; 3], block: &Block, cal: &mut Block, a: &mut Assessment) {
     let n = block.len();
     let (x, y, z) = (&block.x[..n], &block.y[..n], &block.z[..n]);
-    let (cx, cy, cz) = (&mut cal.x[..n], &mut cal.y[..n], &mut cal.z[..n]);
     let mut norms = [0.0; block::LEN];
     for i in 0..n {
         norms[i] = math::sqrt(x[i] * x[i] + y[i] * y[i] + z[i] * z[i]);
     }
     a.before.push_slice(&norms[..n]);
-    for i in 0..n {
-        let d = [x[i] - b[0], y[i] - b[1], z[i] - b[2]];
-        cx[i] = m[0][0] * d[0] + m[0][1] * d[1] + m[0][2] * d[2];
-        cy[i] = m[1][0] * d[0] + m[1][1] * d[1] + m[1][2] * d[2];
-        cz[i] = m[2][0] * d[0] + m[2][1] * d[1] + m[2][2] * d[2];
-        norms[i] = math::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
-    }
+    block.calibrate_into(&m, b, cal, &mut norms);
     a.after.push_slice(&norms[..n]);
     let mut cells = [0u8; block::LEN];
     a.map.grid().cells_of([&cal.x, &cal.y, &cal.z], &norms, n, &mut cells);
