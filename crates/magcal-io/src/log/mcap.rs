@@ -1,7 +1,8 @@
 //! MCAP logs: ROS 2 `sensor_msgs/msg/MagneticField` in CDR (either endianness) and JSON
 //! channels, in zstd, lz4 or uncompressed chunks, read linearly from the bytes in memory (each
-//! chunk decompressed once, its records parsed by the `mcap` crate), so files without a summary
-//! (a crashed recording) read like any other.
+//! chunk decompressed once, on all cores, where its messages are decoded too; schemas and
+//! channels parsed by the `mcap` crate), so files without a summary (a crashed recording) read
+//! like any other.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -176,9 +177,9 @@ fn beyond_the_end(rest: &[u8], at: usize) -> Option<String> {
 
 /// A chunk's records, decompressed once into `out` (a buffer kept from chunk to chunk, so that
 /// its pages are not fresh each time): its fields checked (start and end time, uncompressed size
-/// and CRC, compression), then its CRC and its inner records' lengths, which a damaged
-/// compressed chunk can still decompress to garbage. `None` for a compression other than zstd,
-/// lz4 or none (the caller names it).
+/// and CRC, compression), then its CRC (its inner records' lengths, which a damaged compressed
+/// chunk can still decompress to garbage, are checked as they are walked: [`chunk_records`]).
+/// `None` for a compression other than zstd, lz4 or none (the caller names it).
 fn inflate<'a>(body: &'a [u8], at: usize, name: &str, out: &'a mut Vec<u8>) -> Result<Option<&'a [u8]>> {
     let corrupt = |what: String| {
         Error::format(
@@ -249,29 +250,68 @@ fn inflate<'a>(body: &'a [u8], at: usize, name: &str, out: &'a mut Vec<u8>) -> R
             crc32fast::hash(inflated)
         )));
     }
+    Ok(Some(inflated))
+}
+
+/// A record inside a chunk as the worker that decompressed it leaves it for the reading, in
+/// file order.
+enum Inner<'a> {
+    /// A message on a channel whose decoder was known before the chunk's window: decoded (a
+    /// reading, or why it does not decode).
+    Decoded { channel: u16, log_time: u64, value: Result<[f64; 3], String> },
+    /// A message on another channel: its header read, its data to be decoded in order.
+    Message { channel: u16, log_time: u64, data: &'a [u8] },
+    /// A schema or a channel.
+    Link { kind: u8, body: &'a [u8] },
+}
+
+/// A message record's channel, log time and data (the body's 22 fixed bytes were checked:
+/// [`check_fields`]), read here rather than by the mcap crate, whose general record parser
+/// costs more per message than decoding the reading does.
+fn message_parts(body: &[u8]) -> (u16, u64, &[u8]) {
+    let channel = u16::from_le_bytes(body[0..2].try_into().expect("2 bytes"));
+    let log_time = u64::from_le_bytes(body[6..14].try_into().expect("8 bytes"));
+    (channel, log_time, &body[22..])
+}
+
+/// The records of a decompressed chunk (the chunk at byte `at`), each length and field checked
+/// first: what the reading takes in, with messages on the `known` channels decoded here (on the
+/// worker that decompressed it). Indices, statistics and the like, and a stray data end record,
+/// are left out (the reading does not use them).
+fn chunk_records<'a>(inflated: &'a [u8], at: usize, name: &str, known: &[(u16, Decoder)]) -> Result<Vec<Inner<'a>>> {
+    let mut records = Vec::new();
     let mut inner = 0;
     while inner < inflated.len() {
         let rest = &inflated[inner..];
         let len = if rest.len() >= 9 { u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) } else { u64::MAX };
+        let corrupt = |what: String| {
+            Error::format(
+                name,
+                format!("a chunk is corrupt ({what}, the chunk at byte {at}); expected a complete MCAP recording"),
+            )
+        };
         if len > rest.len().saturating_sub(9) as u64 {
             return Err(corrupt(format!("the record at byte {inner} inside it overruns the chunk")));
         }
-        check_fields(rest[0], &rest[9..9 + len as usize])
-            .map_err(|what| corrupt(format!("{what}, the record at byte {inner} inside it")))?;
+        let (kind, body) = (rest[0], &rest[9..9 + len as usize]);
+        check_fields(kind, body).map_err(|what| corrupt(format!("{what}, the record at byte {inner} inside it")))?;
+        match kind {
+            op::MESSAGE => {
+                let (channel, log_time, data) = message_parts(body);
+                records.push(match known.iter().find(|(id, _)| *id == channel) {
+                    Some((_, decoder)) => {
+                        let value = decode(decoder, data, false).map(|(v, _)| v);
+                        Inner::Decoded { channel, log_time, value }
+                    }
+                    None => Inner::Message { channel, log_time, data },
+                });
+            }
+            op::SCHEMA | op::CHANNEL => records.push(Inner::Link { kind, body }),
+            _ => {}
+        }
         inner += 9 + len as usize;
     }
-    Ok(Some(inflated))
-}
-
-/// The records of a decompressed chunk ([`inflate`] checked their lengths), as (opcode, body).
-fn inner_records(inflated: &[u8]) -> impl Iterator<Item = (u8, &[u8])> {
-    let mut at = 0;
-    core::iter::from_fn(move || {
-        let rest = inflated.get(at..).filter(|r| r.len() >= 9)?;
-        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
-        at += 9 + len;
-        Some((rest[0], &rest[9..9 + len]))
-    })
+    Ok(records)
 }
 
 /// How many chunks are decompressed at once, on all cores: a few per core, as many as the
@@ -285,14 +325,24 @@ fn chunks_at_once(records: &[TopRecord<'_>]) -> usize {
 }
 
 /// Decompresses `chunks` (top-level chunk records) on all cores, in order, each into its buffer
-/// of `pool` (as many).
-fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str, pool: &'a mut [Vec<u8>]) -> Vec<Result<Option<&'a [u8]>>> {
+/// of `pool` (as many), and walks their records there ([`chunk_records`], messages on the
+/// `known` channels decoded). `None` for a chunk in a compression this reader does not know.
+fn unpack_all<'a>(
+    chunks: &[TopRecord<'a>],
+    name: &str,
+    pool: &'a mut [Vec<u8>],
+    known: &[(u16, Decoder)],
+) -> Vec<Result<Option<Vec<Inner<'a>>>>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, chunks.len().max(1));
-    let inflate_part = |part: &[TopRecord<'a>], buffers: &'a mut [Vec<u8>]| -> Vec<Result<Option<&'a [u8]>>> {
-        part.iter().zip(buffers).map(|(&(at, _, body), out)| inflate(body, at, name, out)).collect()
+    let unpack_part = |part: &[TopRecord<'a>], buffers: &'a mut [Vec<u8>]| -> Vec<Result<Option<Vec<Inner<'a>>>>> {
+        let unpack = |(&(at, _, body), out): (&TopRecord<'a>, &'a mut Vec<u8>)| match inflate(body, at, name, out)? {
+            Some(inflated) => chunk_records(inflated, at, name, known).map(Some),
+            None => Ok(None),
+        };
+        part.iter().zip(buffers).map(unpack).collect()
     };
     if threads == 1 {
-        return inflate_part(chunks, pool);
+        return unpack_part(chunks, pool);
     }
     let per_thread = chunks.len().div_ceil(threads);
     let failed =
@@ -301,7 +351,7 @@ fn inflate_all<'a>(chunks: &[TopRecord<'a>], name: &str, pool: &'a mut [Vec<u8>]
         let workers: Vec<_> = chunks
             .chunks(per_thread)
             .zip(pool.chunks_mut(per_thread))
-            .map(|(part, buffers)| (part.len(), scope.spawn(move || inflate_part(part, buffers))))
+            .map(|(part, buffers)| (part.len(), scope.spawn(move || unpack_part(part, buffers))))
             .collect();
         workers
             .into_iter()
@@ -432,11 +482,14 @@ struct Reading<'a> {
     selection: &'a Selection,
     pointers: Option<&'a [String; 3]>,
     links: ChannelAccumulator<'static>,
-    channels: HashMap<u16, ChannelData>,
+    /// The channels met in messages, in the order met, and where each id's is.
+    channels: Vec<ChannelData>,
+    index: HashMap<u16, usize>,
     /// Messages read.
     count: u64,
-    /// The channel of the message before (most logs hold one, and a lookup is saved).
-    last: Option<u16>,
+    /// The channel of the message before and where its data is (most logs hold one, and a
+    /// lookup is saved).
+    last: Option<(u16, usize)>,
     /// A message that does not decode may sit in a corrupt chunk whose CRC is only checked at
     /// the chunk's end: the first such error is held and the reading goes on, so that
     /// corruption is named as such.
@@ -452,52 +505,106 @@ impl Reading<'_> {
         )
     }
 
-    /// Takes in one record (its length and fields checked): schemas, channels and messages; the
-    /// others (indices, statistics, attachments, metadata) are not parsed at all, so that none of
-    /// their declared lengths is ever trusted.
+    /// Takes in one top-level record (its length and fields checked): schemas, channels and
+    /// messages; the others (indices, statistics, attachments, metadata) are not parsed at all,
+    /// so that none of their declared lengths is ever trusted.
     fn record(&mut self, kind: u8, body: &[u8]) -> Result<()> {
-        if !matches!(kind, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
-            return Ok(());
+        match kind {
+            op::MESSAGE => {
+                let (channel, log_time, data) = message_parts(body);
+                self.message(channel, log_time, data)
+            }
+            op::SCHEMA | op::CHANNEL => self.link(kind, body),
+            _ => Ok(()),
         }
+    }
+
+    /// Takes in a schema or a channel, parsed by the mcap crate.
+    fn link(&mut self, kind: u8, body: &[u8]) -> Result<()> {
         match mcap::read::parse_record(kind, body).map_err(|e| self.damaged(e))? {
             Record::Schema { header, data } => {
                 let data = std::borrow::Cow::Owned(data.into_owned());
                 self.links.add_schema(header, data).map_err(|e| self.damaged(e))
             }
             Record::Channel(channel) => self.links.add_channel(channel).map_err(|e| self.damaged(e)),
-            Record::Message { header, data } => {
-                self.count += 1;
-                let id = header.channel_id;
-                if self.last != Some(id) && !self.channels.contains_key(&id) {
-                    let count = self.count;
-                    let channel = self.links.get(id).ok_or_else(|| {
-                        Error::format(self.name, format!("message {count} refers to unknown channel {id}"))
-                    })?;
-                    let found = ChannelData::new(&channel, &data, self.selection, self.pointers, self.name)?;
-                    self.channels.insert(id, found);
-                }
-                self.last = Some(id);
-                let ch = self.channels.get_mut(&id).expect("inserted above");
-                if ch.decoder.is_none() || self.undecodable.is_some() {
-                    return Ok(());
-                }
-                match ch.decode(&data) {
-                    Ok(v) => {
-                        ch.samples.push(v);
-                        ch.time_ns.push(header.log_time as i64);
-                    }
-                    Err(e) => self.undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic)),
-                }
-                Ok(())
-            }
             _ => Ok(()),
         }
+    }
+
+    /// Where the data of message `id`'s channel is, met for the first time with this message's
+    /// `data` (the message is counted).
+    fn channel(&mut self, id: u16, data: &[u8]) -> Result<usize> {
+        self.count += 1;
+        if let Some((last, at)) = self.last
+            && last == id
+        {
+            return Ok(at);
+        }
+        let at = match self.index.get(&id) {
+            Some(&at) => at,
+            None => {
+                let count = self.count;
+                let channel = self.links.get(id).ok_or_else(|| {
+                    Error::format(self.name, format!("message {count} refers to unknown channel {id}"))
+                })?;
+                let found = ChannelData::new(&channel, data, self.selection, self.pointers, self.name)?;
+                self.channels.push(found);
+                self.index.insert(id, self.channels.len() - 1);
+                self.channels.len() - 1
+            }
+        };
+        self.last = Some((id, at));
+        Ok(at)
+    }
+
+    /// Takes in a message on channel `id`, decoding its `data`.
+    fn message(&mut self, id: u16, log_time: u64, data: &[u8]) -> Result<()> {
+        let at = self.channel(id, data)?;
+        let ch = &mut self.channels[at];
+        if ch.decoder.is_some() && self.undecodable.is_none() {
+            let value = ch.decode(data);
+            self.add(at, log_time, value);
+        }
+        Ok(())
+    }
+
+    /// Takes in a message that a chunk's worker decoded (its channel was met before: see
+    /// [`Reading::known`]).
+    fn decoded(&mut self, id: u16, log_time: u64, value: Result<[f64; 3], String>) -> Result<()> {
+        let at = self.channel(id, &[])?;
+        if self.undecodable.is_none() {
+            self.add(at, log_time, value);
+        }
+        Ok(())
+    }
+
+    /// Adds a decoded message to channel `at`'s samples, or holds why it did not decode.
+    fn add(&mut self, at: usize, log_time: u64, value: Result<[f64; 3], String>) {
+        let ch = &mut self.channels[at];
+        match value {
+            Ok(v) => {
+                ch.samples.push(v);
+                ch.time_ns.push(log_time as i64);
+            }
+            Err(e) => self.undecodable = Some(format!("message {} on {}: {e}", ch.samples.len() + 1, ch.topic)),
+        }
+    }
+
+    /// The channels whose messages a chunk's worker may decode: those met with a decoder while
+    /// every message so far decoded (their first message, decoded in order, gave the frame id).
+    fn known(&self) -> Vec<(u16, Decoder)> {
+        if self.undecodable.is_some() {
+            return Vec::new();
+        }
+        let decoder = |(&id, &at): (&u16, &usize)| self.channels[at].decoder.clone().map(|d| (id, d));
+        self.index.iter().filter_map(decoder).collect()
     }
 }
 
 /// The messages of the checked top-level `records`, in file order: each chunk decompressed once,
-/// a window of chunks at a time on all cores; each record parsed by the mcap crate, its schemas
-/// and channels linked by its `ChannelAccumulator`, up to the data end record.
+/// a window of chunks at a time on all cores, where its messages on channels met before are
+/// decoded too; schemas and channels parsed by the mcap crate and linked by its
+/// `ChannelAccumulator`, up to the data end record.
 fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) -> Result<Log> {
     let pointers = json_pointers(selection.json_pointers.as_deref())?;
     let mut reading = Reading {
@@ -505,7 +612,8 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
         selection,
         pointers: pointers.as_ref(),
         links: ChannelAccumulator::default(),
-        channels: HashMap::new(),
+        channels: Vec::new(),
+        index: HashMap::new(),
         count: 0,
         last: None,
         undecodable: None,
@@ -521,17 +629,21 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
             end += 1;
         }
         let chunks: Vec<TopRecord<'_>> = records[start..end].iter().copied().filter(|r| r.1 == op::CHUNK).collect();
-        let mut inflated = inflate_all(&chunks, name, &mut pool[..chunks.len()]).into_iter();
+        let known = reading.known();
+        let mut unpacked = unpack_all(&chunks, name, &mut pool[..chunks.len()], &known).into_iter();
         for &(_, kind, body) in &records[start..end] {
             match kind {
                 op::CHUNK => {
-                    let Some(data) = inflated.next().expect("a chunk decompressed for each")? else {
+                    let Some(inner) = unpacked.next().expect("a chunk unpacked for each")? else {
                         let compression = chunk_compression(body);
                         return Err(reading.damaged(McapError::UnsupportedCompression(compression)));
                     };
-                    // A data end record belongs outside chunks: one inside is skipped like any stray record.
-                    for (kind, body) in inner_records(data).filter(|&(kind, _)| kind != op::DATA_END) {
-                        reading.record(kind, body)?;
+                    for record in inner {
+                        match record {
+                            Inner::Decoded { channel, log_time, value } => reading.decoded(channel, log_time, value)?,
+                            Inner::Message { channel, log_time, data } => reading.message(channel, log_time, data)?,
+                            Inner::Link { kind, body } => reading.link(kind, body)?,
+                        }
                     }
                 }
                 // The summary after it repeats the schemas and channels.
@@ -541,23 +653,24 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
         }
         start = end;
     }
-    let Reading { channels, undecodable, .. } = reading;
+    let Reading { mut channels, undecodable, .. } = reading;
     if let Some(e) = undecodable {
         return Err(Error::format(name, e));
     }
     let (chosen, assumed) = choose_channel(&channels, selection, name)?;
+    let chosen = channels.swap_remove(chosen);
     let fields = match &chosen.decoder {
         Some(Decoder::Json(p)) => p.clone(),
         _ => ["magnetic_field.x", "magnetic_field.y", "magnetic_field.z"].map(String::from),
     };
     Ok(Log {
-        samples: chosen.samples.clone(),
-        time_ns: Some(chosen.time_ns.clone()),
+        samples: chosen.samples,
+        time_ns: Some(chosen.time_ns),
         declared_rate: None,
         // ROS messages carry tesla by convention; JSON channels may say in a `units` metadata entry.
         units: match chosen.decoder {
             Some(Decoder::Cdr) => Some("T".to_string()),
-            _ => chosen.units.clone(),
+            _ => chosen.units,
         },
         columns: fields,
         salvaged: None,
@@ -565,8 +678,8 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
         instance: None,
         channels: Vec::new(),
         assumed,
-        topic: Some(chosen.topic.clone()),
-        frame_id: chosen.frame_id.clone(),
+        topic: Some(chosen.topic),
+        frame_id: chosen.frame_id,
     })
 }
 
@@ -633,31 +746,34 @@ impl ChannelData {
     /// The reading of one message of this channel (its frame id kept from the first that has
     /// one); an error for one that does not decode or holds a value that is not finite.
     fn decode(&mut self, data: &[u8]) -> Result<[f64; 3], String> {
-        let decoded = match &self.decoder {
-            Some(Decoder::Cdr) => decode_magnetic_field(data, self.frame_id.is_none()).map(|(v, frame)| {
-                if frame.is_some() {
-                    self.frame_id = frame;
-                }
-                v
-            }),
-            Some(Decoder::Json(p)) => decode_json(data, p),
-            None => Err("not a magnetometer channel".into()),
-        }?;
-        match decoded.iter().all(|c| c.is_finite()) {
-            true => Ok(decoded),
-            false => Err(format!("field {decoded:?} is not finite")),
+        let decoder = self.decoder.as_ref().ok_or("not a magnetometer channel")?;
+        let (v, frame) = decode(decoder, data, self.frame_id.is_none())?;
+        if frame.is_some() {
+            self.frame_id = frame;
         }
+        Ok(v)
     }
 }
 
-/// The one magnetometer channel of the file: the topic asked for, or the only channel that
-/// decodes; an error listing what the file has when there is none or several.
-fn choose_channel<'a>(
-    channels: &'a HashMap<u16, ChannelData>,
-    selection: &Selection,
-    name: &str,
-) -> Result<(&'a ChannelData, Option<String>)> {
-    let mut all: Vec<&ChannelData> = channels.values().collect();
+/// One message's reading by `decoder`, with its frame id when `want_frame` (CDR only); an error
+/// for one that does not decode or holds a value that is not finite.
+fn decode(decoder: &Decoder, data: &[u8], want_frame: bool) -> Result<([f64; 3], Option<String>), String> {
+    let (v, frame) = match decoder {
+        Decoder::Cdr => decode_magnetic_field(data, want_frame)?,
+        Decoder::Json(p) => (decode_json(data, p)?, None),
+    };
+    match v.iter().all(|c| c.is_finite()) {
+        true => Ok((v, frame)),
+        false => Err(format!("field {v:?} is not finite")),
+    }
+}
+
+/// The one magnetometer channel of the file (where it is in `channels`): the topic asked for,
+/// or the only channel that decodes; an error listing what the file has when there is none or
+/// several.
+fn choose_channel(channels: &[ChannelData], selection: &Selection, name: &str) -> Result<(usize, Option<String>)> {
+    let at = |one: &ChannelData| channels.iter().position(|c| core::ptr::eq(c, one)).expect("one of the channels");
+    let mut all: Vec<&ChannelData> = channels.iter().collect();
     all.sort_by(|a, b| a.topic.cmp(&b.topic));
     let has = || match all.is_empty() {
         true => "no messages".to_string(),
@@ -679,9 +795,9 @@ fn choose_channel<'a>(
     match found.as_slice() {
         [one] if one.kind == Kind::Unsaid && selection.topic.is_none() => {
             let why = format!("the channel {} does not say what it carries: read as the magnetometer", one.topic);
-            Ok((one, Some(why)))
+            Ok((at(one), Some(why)))
         }
-        [one] => Ok((one, None)),
+        [one] => Ok((at(one), None)),
         [] => {
             let others: Vec<&str> = all.iter().filter(|c| readable(c)).map(|c| c.topic.as_str()).collect();
             let none = format!(
@@ -942,34 +1058,53 @@ mod tests {
         for (compression, chunked) in
             [(Some(mcap::Compression::Zstd), true), (Some(mcap::Compression::Lz4), true), (None, true), (None, false)]
         {
-            let options = mcap::WriteOptions::new()
-                .profile("ros2")
-                .compression(compression)
-                .chunk_size(Some(2048))
-                .use_chunks(chunked);
-            let mut w = mcap::Writer::with_options(std::io::Cursor::new(Vec::new()), options).unwrap();
-            let schema = w.add_schema(MAGNETIC_FIELD[0], "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).unwrap();
-            let channel = w.add_channel(schema, "/mag", "cdr", &Default::default()).unwrap();
-            let mut buf = Vec::new();
-            for (i, v) in vectors.iter().enumerate() {
-                encode_magnetic_field(i as i64, "imu", *v, &mut buf);
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: i as u32,
-                    log_time: i as u64 * 1000,
-                    publish_time: i as u64 * 1000,
-                };
-                w.write_to_known_channel(&header, &buf).unwrap();
-            }
-            w.finish().unwrap();
-            let bytes = w.into_inner().into_inner();
+            let bytes = small_chunks(&vectors, compression, chunked);
             let (records, _) = check_structure(&bytes, "test", false).unwrap();
             let chunks = records.iter().filter(|r| r.1 == op::CHUNK).count();
             assert!(!chunked || chunks > 4 * window, "{compression:?}: {chunks} chunks, windows of {window}");
             let log = read_bytes(&bytes, "test", &Selection::default()).unwrap();
             assert_eq!(log.samples, vectors, "{compression:?}, chunked {chunked}");
             assert_eq!(log.time_ns.unwrap(), (0..3000).map(|i| i * 1000).collect::<Vec<i64>>());
+            assert_eq!(log.frame_id.as_deref(), Some("imu"));
         }
+    }
+
+    /// A reading that does not decode is named alike in the first chunks (decoded in order) and
+    /// in later ones (decoded by the chunk's worker), whichever chunk holds it.
+    #[test]
+    fn a_reading_that_does_not_decode_is_named_wherever_it_is() {
+        for bad in [3, 2900] {
+            let mut vectors: Vec<[f64; 3]> = (0..3000).map(|i| [i as f64 * 1e-9, 1e-6, 2e-5]).collect();
+            vectors[bad][1] = f64::NAN;
+            let bytes = small_chunks(&vectors, Some(mcap::Compression::Zstd), true);
+            let e = read_bytes(&bytes, "test", &Selection::default()).unwrap_err().to_string();
+            assert!(e.contains(&format!("message {} on /mag: field [", bad + 1)) && e.contains("is not finite"), "{e}");
+        }
+    }
+
+    /// `vectors` as MagneticField messages on /mag, in chunks of about 2 kB.
+    fn small_chunks(vectors: &[[f64; 3]], compression: Option<mcap::Compression>, chunked: bool) -> Vec<u8> {
+        let options = mcap::WriteOptions::new()
+            .profile("ros2")
+            .compression(compression)
+            .chunk_size(Some(2048))
+            .use_chunks(chunked);
+        let mut w = mcap::Writer::with_options(std::io::Cursor::new(Vec::new()), options).unwrap();
+        let schema = w.add_schema(MAGNETIC_FIELD[0], "ros2msg", MAGNETIC_FIELD_MSGDEF.as_bytes()).unwrap();
+        let channel = w.add_channel(schema, "/mag", "cdr", &Default::default()).unwrap();
+        let mut buf = Vec::new();
+        for (i, v) in vectors.iter().enumerate() {
+            encode_magnetic_field(i as i64, "imu", *v, &mut buf);
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i as u32,
+                log_time: i as u64 * 1000,
+                publish_time: i as u64 * 1000,
+            };
+            w.write_to_known_channel(&header, &buf).unwrap();
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
     }
 
     #[test]
