@@ -310,8 +310,11 @@ fn calibrate_lanes(m: &[[f64; 3]; 3], b: [f64; 3], block: &Block, v: &mut Block,
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn cells_lanes(grid: &SphereGrid, v: [&[f64; LEN]; 3], r: &[f64; LEN], n: usize, out: &mut [u8; LEN]) {
-    let cells = grid.cells.map(|c| c as f64);
-    let first = grid.first.map(i32::from);
+    // Whole numbers are kept as floats and read from the bits of x + 2^52 (the low bits of its
+    // mantissa): float-to-integer conversions, which must saturate, do not vectorise.
+    const WHOLE: f64 = 4_503_599_627_370_496.0;
+    let cells = grid.cells.map(f64::from);
+    let first = grid.first.map(f64::from);
     for l in 0..n.min(LEN) {
         let (z, rl) = (v[2][l], r[l]);
         let above = grid.edges.iter().map(|&e| (z < e * rl) as i32).sum::<i32>();
@@ -321,15 +324,19 @@ fn cells_lanes(grid: &SphereGrid, v: [&[f64; LEN]; 3], r: &[f64; LEN], n: usize,
                 (k, start) = (cells[c], first[c]);
             }
         }
-        let j = ((azimuth_turns(v[0][l], v[1][l]) * k) as i32).min(k as i32 - 1);
+        // `cell_of`'s (turns k) as usize, at most k − 1: clamped (NaN to 0), then floored, as
+        // q ≥ 0 rounded to the nearest whole number less one where that rounded up.
+        let q = (azimuth_turns(v[0][l], v[1][l]) * k).max(0.0).min(k - 1.0);
+        let nearest = (q + WHOLE) - WHOLE;
+        let j = nearest - f64::from(u8::from(nearest > q));
         let cell = if above == 0 {
-            0
+            0.0
         } else if above > COLLARS as i32 {
-            COVERAGE_CELLS as i32 - 1
+            (COVERAGE_CELLS - 1) as f64
         } else {
             start + j
         };
-        out[l] = cell as u8;
+        out[l] = (cell + WHOLE).to_bits() as u8;
     }
 }
 
@@ -483,6 +490,36 @@ mod tests {
                 let d = [h[0] - b[0], h[1] - b[1], h[2] - b[2]];
                 let v = core::array::from_fn(|i| m[i][0] * d[0] + m[i][1] * d[1] + m[i][2] * d[2]);
                 assert_eq!(usize::from(c), g.cell(v), "{h:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn block_cells_on_the_azimuth_seams_and_of_nan_are_cell_of_s() {
+        // Directions whose azimuth times a collar's cell count is a whole number (the axes,
+        // the diagonals, at every collar's height) and ones with NaN components: the kernel's
+        // floor of a float must agree with `cell_of`'s conversion, NaN giving its cell too.
+        let g = SphereGrid::new();
+        let mut directions: alloc::vec::Vec<[f64; 3]> = alloc::vec::Vec::new();
+        for z in g.edges.iter().flat_map(|&e| [e, e - 1e-3, e + 1e-3]).chain([0.0]) {
+            for (x, y) in [(1.0, 0.0), (-1.0, 0.0), (-1.0, -0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0), (-1.0, -1.0)] {
+                directions.push([x, y, z]);
+            }
+        }
+        directions.extend([[f64::NAN, 0.0, 0.1], [0.3, f64::NAN, -0.2], [0.3, 0.2, f64::NAN], [f64::NAN; 3]]);
+        for part in directions.chunks(LEN) {
+            let mut v = [[0.0; LEN]; 3];
+            let mut r = [0.0; LEN];
+            for (l, d) in part.iter().enumerate() {
+                for k in 0..3 {
+                    v[k][l] = d[k];
+                }
+                r[l] = math::norm(*d);
+            }
+            let mut cells = [0u8; LEN];
+            g.cells_of([&v[0], &v[1], &v[2]], &r, part.len(), &mut cells);
+            for (d, &c) in part.iter().zip(&cells) {
+                assert_eq!(usize::from(c), g.cell(*d), "{d:?}");
             }
         }
     }
