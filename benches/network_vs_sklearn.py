@@ -3,25 +3,34 @@
 Both train a 3 -> 3 -> 3 -> 3 network with identity activations, Adam, mean-squared error, on the
 same samples and the paper's targets (each sample's closest point on the sphere of radius
 median |h| about the origin), for the same number of epochs and batch size, no validation split,
-no early stopping. Throughput = samples x epochs / training seconds (median of 3 runs each).
+no early stopping. Throughput = samples x epochs / training seconds. On a shared machine a run's
+time moves with the load, so the two sides alternate, ROUNDS times (magcal's time a median of 3
+runs, scikit-learn's one fit), and the ratio is the median of the rounds' ratios. One core each:
+numpy's BLAS is held to one thread.
 
     python benches/network_vs_sklearn.py            # needs numpy and scikit-learn
 """
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
 
-import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.neural_network import MLPRegressor
+# Before numpy is imported: its BLAS reads these once.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import numpy as np  # noqa: E402
+from sklearn.exceptions import ConvergenceWarning  # noqa: E402
+from sklearn.neural_network import MLPRegressor  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-N, EPOCHS, BATCH = 20_000, 100, 1024
+TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+N, EPOCHS, BATCH, ROUNDS = 20_000, 100, 1024, 5
 
 
 def fluxgate_samples(n, rng):
@@ -39,36 +48,37 @@ def main():
     t = b * x / np.linalg.norm(x, axis=1, keepdims=True)
 
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "magcal-bench", "--bin", "train-throughput"], cwd=ROOT, check=True)
+    # scikit-learn on normalised data (it would not converge on raw nT values).
+    xs = (x - x.mean(0)) / x.std()
+    ts = (t - t.mean(0)) / t.std()
+    rounds = []
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "samples.csv")
         np.savetxt(path, x, delimiter=",", fmt="%.17g")
-        out = subprocess.run(
-            [os.path.join(ROOT, "target", "release", "train-throughput"), path, str(EPOCHS), str(BATCH)],
-            check=True, capture_output=True, text=True,
-        ).stdout
-    ours = json.loads(out)
-
-    # scikit-learn on normalised data too (it would not converge on raw nT values).
-    xs = (x - x.mean(0)) / x.std()
-    ts = (t - t.mean(0)) / t.std()
-    times = []
-    for seed in range(3):
-        net = MLPRegressor(hidden_layer_sizes=(3, 3), activation="identity", solver="adam", batch_size=BATCH,
-                           max_iter=EPOCHS, shuffle=True, tol=0.0, n_iter_no_change=EPOCHS + 1,
-                           early_stopping=False, random_state=seed)
-        start = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            net.fit(xs, ts)
-        times.append(time.perf_counter() - start)
-        assert net.n_iter_ == EPOCHS, net.n_iter_
-    sk = sorted(times)[1]
-    sk_throughput = N * EPOCHS / sk
-    print(f"{N} samples, {EPOCHS} epochs, batch {BATCH}, one core each")
-    print(f"  magcal        {ours['seconds'] * 1e3:8.1f} ms   {ours['throughput'] / 1e6:7.2f} M sample-epochs/s")
-    print(f"  scikit-learn  {sk * 1e3:8.1f} ms   {sk_throughput / 1e6:7.2f} M sample-epochs/s")
-    print(f"  ratio: magcal is {ours['throughput'] / sk_throughput:.1f}x scikit-learn's throughput")
-
+        for seed in range(ROUNDS):
+            out = subprocess.run(
+                [os.path.join(TARGET, "release", "train-throughput"), path, str(EPOCHS), str(BATCH)],
+                check=True, capture_output=True, text=True,
+            ).stdout
+            ours = json.loads(out)["seconds"]
+            net = MLPRegressor(hidden_layer_sizes=(3, 3), activation="identity", solver="adam", batch_size=BATCH,
+                               max_iter=EPOCHS, shuffle=True, tol=0.0, n_iter_no_change=EPOCHS + 1,
+                               early_stopping=False, random_state=seed)
+            start = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                net.fit(xs, ts)
+            sk = time.perf_counter() - start
+            assert net.n_iter_ == EPOCHS, net.n_iter_
+            rounds.append((ours, sk))
+    ours = statistics.median(o for o, _ in rounds)
+    sk = statistics.median(s for _, s in rounds)
+    ratios = sorted(s / o for o, s in rounds)
+    print(f"{N} samples, {EPOCHS} epochs, batch {BATCH}, one core each, {ROUNDS} rounds alternating")
+    print(f"  magcal        {ours * 1e3:8.1f} ms   {N * EPOCHS / ours / 1e6:7.2f} M sample-epochs/s (median)")
+    print(f"  scikit-learn  {sk * 1e3:8.1f} ms   {N * EPOCHS / sk / 1e6:7.2f} M sample-epochs/s (median)")
+    print(f"  ratio: magcal is {statistics.median(ratios):.1f}x scikit-learn's throughput "
+          f"(median of the rounds; {ratios[0]:.1f}x to {ratios[-1]:.1f}x)")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -260,50 +260,98 @@ impl Problem {
     }
 }
 
-/// Samples whose gradients are computed side by side (vector code) before they are added: 16
-/// measured a fifth faster than 8 and a quarter faster than 4 here (AVX2).
+/// Samples computed side by side (vector code), each lane with sums of its own.
 const TILE: usize = 16;
 
 /// One lane per sample of a tile: three values each.
 type Lanes3 = [[f64; TILE]; 3];
 
-/// One gradient of the mean loss over `batch`, with the hidden-layer masks. The samples go in
-/// tiles of [`TILE`], each sample's arithmetic as if alone, and their terms are added to the
-/// sums one sample after the other in batch order: the bits of a sample-by-sample loop.
+/// A 3 × 4 matrix acting on x̃ = (x, 1): an affine map as one matrix.
+type Affine34 = [[f64; 4]; 3];
+
+/// The network with its hidden-layer masks as affine maps of its input: the hidden layers
+/// h1 = P1 x̃ and h2 = P2 x̃, and the output y = Y x̃. A network of linear layers is one affine
+/// map, so its gradient needs of each sample only the output's gradient g and x̃.
+struct Unrolled {
+    p1: Affine34,
+    p2: Affine34,
+    y: Affine34,
+}
+
+impl Unrolled {
+    fn new(p: &Params, m1: [f64; 3], m2: [f64; 3]) -> Self {
+        // Layer l after a map `input` of x̃ (a mask on its outputs): W_l input + b_l e₄ᵀ.
+        let after = |l: usize, input: &Affine34, mask: [f64; 3]| -> Affine34 {
+            let w = &p[12 * l..12 * l + 12];
+            core::array::from_fn(|r| {
+                core::array::from_fn(|c| {
+                    let bias = if c == 3 { w[9 + r] } else { 0.0 };
+                    mask[r] * (w[3 * r] * input[0][c] + w[3 * r + 1] * input[1][c] + w[3 * r + 2] * input[2][c] + bias)
+                })
+            })
+        };
+        let identity: Affine34 = core::array::from_fn(|r| core::array::from_fn(|c| f64::from(u8::from(r == c))));
+        let p1 = after(0, &identity, m1);
+        let p2 = after(1, &p1, m2);
+        let y = after(2, &p2, [1.0; 3]);
+        Self { p1, p2, y }
+    }
+}
+
+/// One gradient of the mean loss over `batch`, with the hidden-layer masks. Per sample only
+/// the output y = Y x̃, the loss and its gradient g go lane by lane; G = Σ g x̃ᵀ is summed, and
+/// every layer's gradient follows from G by the chain rule through the unrolled maps:
+/// ∂/∂[W₃|b₃] = G P2ᵀ, g₂ = M2 W₃ᵀ g so ∂/∂[W₂|b₂] = (M2 W₃ᵀ G) P1ᵀ, and ∂/∂[W₁|b₁] =
+/// M1 W₂ᵀ M2 W₃ᵀ G. The sums go in lanes of [`TILE`], added in lane order at the end: the same
+/// bits whichever vector unit runs it.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn gradient(p: &Params, prob: &Problem, batch: &[usize], m1: [f64; 3], m2: [f64; 3], g: &mut Params) -> f64 {
-    *g = [0.0; 36];
-    let mut total = 0.0;
-    let (mut terms, mut losses) = ([[0.0; TILE]; 36], [0.0; TILE]);
+    let net = Unrolled::new(p, m1, m2);
+    let (mut sums, mut losses) = ([[[0.0; TILE]; 4]; 3], [0.0; TILE]);
     for tile in batch.chunks(TILE) {
-        tile_terms(p, prob, tile, m1, m2, &mut terms, &mut losses);
-        for t in 0..tile.len() {
-            total += losses[t];
-            for k in 0..36 {
-                g[k] += terms[k][t];
-            }
-        }
+        tile_sums(&net.y, prob, tile, &mut sums, &mut losses);
     }
+    let lane_sum = |v: &[f64; TILE]| v.iter().fold(0.0, |a, &b| a + b);
+    let total = lane_sum(&losses);
+    let g3: Affine34 = core::array::from_fn(|r| core::array::from_fn(|c| lane_sum(&sums[r][c])));
+    // Back through a layer: Mᵀ-masked Wᵀ G, the gradient of the layer's input in x̃ terms.
+    let back = |l: usize, upper: &Affine34, mask: [f64; 3]| -> Affine34 {
+        let w = &p[12 * l..12 * l + 9];
+        core::array::from_fn(|r| {
+            core::array::from_fn(|c| mask[r] * (w[r] * upper[0][c] + w[3 + r] * upper[1][c] + w[6 + r] * upper[2][c]))
+        })
+    };
+    let g2 = back(2, &g3, m2);
+    let g1 = back(1, &g2, m1);
     let inv = 1.0 / batch.len() as f64;
-    g.iter_mut().for_each(|v| *v *= inv);
+    // Layer l's weights and biases from the gradient `upper` of its output and the map `input`
+    // of its input (x̃ itself for the first layer).
+    let mut set = |l: usize, upper: &Affine34, input: Option<&Affine34>| {
+        for r in 0..3 {
+            for c in 0..3 {
+                let term = match input {
+                    Some(m) => (0..4).fold(0.0, |a, k| a + upper[r][k] * m[c][k]),
+                    None => upper[r][c],
+                };
+                g[12 * l + 3 * r + c] = term * inv;
+            }
+            g[12 * l + 9 + r] = upper[r][3] * inv;
+        }
+    };
+    set(2, &g3, Some(&net.p2));
+    set(1, &g2, Some(&net.p1));
+    set(0, &g1, None);
     total * inv
 }
 
-/// The loss of each sample of a tile (up to [`TILE`] of `prob`'s samples by index) and its
-/// gradient's terms in [`Params`]' order, lane by lane; lanes past the tile repeat its first
-/// sample and are not read. Plain loops over the lanes, which the compiler makes vector code.
+/// Adds a tile's samples (up to [`TILE`] of `prob`'s by index) to the lanes' sums: the loss,
+/// and g x̃ᵀ with g its gradient at the output y = `y` x̃. Lanes past the tile repeat its first
+/// sample, with weight 0. Plain loops over the lanes, which the compiler makes vector code.
 #[inline(always)]
-fn tile_terms(
-    p: &Params,
-    prob: &Problem,
-    tile: &[usize],
-    m1: [f64; 3],
-    m2: [f64; 3],
-    terms: &mut [[f64; TILE]; 36],
-    losses: &mut [f64; TILE],
-) {
+fn tile_sums(y: &Affine34, prob: &Problem, tile: &[usize], sums: &mut [[[f64; TILE]; 4]; 3], losses: &mut [f64; TILE]) {
     let mut index = [tile[0]; TILE];
     index[..tile.len()].copy_from_slice(tile);
+    let weight: [f64; TILE] = core::array::from_fn(|t| f64::from(u8::from(t < tile.len())));
     let mut x: Lanes3 = [[0.0; TILE]; 3];
     for t in 0..TILE {
         let s = prob.x[index[t]];
@@ -311,75 +359,28 @@ fn tile_terms(
             x[a][t] = s[a];
         }
     }
-    let (mut h1, mut h2, mut y) = ([[0.0; TILE]; 3], [[0.0; TILE]; 3], [[0.0; TILE]; 3]);
-    layer_lanes(p, 0, &x, &mut h1);
-    mask_lanes(&mut h1, m1);
-    layer_lanes(p, 1, &h1, &mut h2);
-    mask_lanes(&mut h2, m2);
-    layer_lanes(p, 2, &h2, &mut y);
-    let mut gy: Lanes3 = [[0.0; TILE]; 3];
-    for t in 0..TILE {
-        let (loss, g) = prob.loss(index[t], [y[0][t], y[1][t], y[2][t]]);
-        losses[t] = loss;
-        for a in 0..3 {
-            gy[a][t] = g[a];
-        }
-    }
-    // Back through layer 3, then 2, then 1: gW = g inᵀ, gb = g, g_in = Wᵀ g (masked).
-    let (mut g2, mut g1) = ([[0.0; TILE]; 3], [[0.0; TILE]; 3]);
-    back_lanes(p, 2, &gy, &h2, terms, Some(&mut g2));
-    mask_lanes(&mut g2, m2);
-    back_lanes(p, 1, &g2, &h1, terms, Some(&mut g1));
-    mask_lanes(&mut g1, m1);
-    back_lanes(p, 0, &g1, &x, terms, None);
-}
-
-/// Layer `l` of the network ([`layer`]) on each lane.
-#[inline(always)]
-fn layer_lanes(p: &Params, l: usize, input: &Lanes3, out: &mut Lanes3) {
-    for t in 0..TILE {
-        let o = layer(p, l, [input[0][t], input[1][t], input[2][t]]);
-        for r in 0..3 {
-            out[r][t] = o[r];
-        }
-    }
-}
-
-/// A hidden layer's dropout mask on each lane.
-#[inline(always)]
-fn mask_lanes(v: &mut Lanes3, m: [f64; 3]) {
+    let mut out: Lanes3 = [[0.0; TILE]; 3];
     for r in 0..3 {
         for t in 0..TILE {
-            v[r][t] *= m[r];
+            out[r][t] = y[r][0] * x[0][t] + y[r][1] * x[1][t] + y[r][2] * x[2][t] + y[r][3];
         }
     }
-}
-
-/// Layer `l`'s gradient terms for the gradient `gout` of its output and its `input`, and the
-/// gradient of its input, Wᵀ gout, into `gin` (when wanted), on each lane.
-#[inline(always)]
-fn back_lanes(
-    p: &Params,
-    l: usize,
-    gout: &Lanes3,
-    input: &Lanes3,
-    terms: &mut [[f64; TILE]; 36],
-    gin: Option<&mut Lanes3>,
-) {
-    let o = 12 * l;
+    let mut gy: Lanes3 = [[0.0; TILE]; 3];
+    for t in 0..TILE {
+        let (loss, g) = prob.loss(index[t], [out[0][t], out[1][t], out[2][t]]);
+        losses[t] += loss * weight[t];
+        for a in 0..3 {
+            gy[a][t] = g[a] * weight[t];
+        }
+    }
     for r in 0..3 {
         for c in 0..3 {
             for t in 0..TILE {
-                terms[o + 3 * r + c][t] = gout[r][t] * input[c][t];
+                sums[r][c][t] += gy[r][t] * x[c][t];
             }
         }
-        terms[o + 9 + r] = gout[r];
-    }
-    if let Some(gin) = gin {
-        for c in 0..3 {
-            for t in 0..TILE {
-                gin[c][t] = p[o + c] * gout[0][t] + p[o + 3 + c] * gout[1][t] + p[o + 6 + c] * gout[2][t];
-            }
+        for t in 0..TILE {
+            sums[r][3][t] += gy[r][t];
         }
     }
 }
@@ -737,5 +738,62 @@ fn rescale_output(p: &mut Params, s: f64, mu: [f64; 3], s2: f64, mu2: [f64; 3]) 
     }
     for i in 0..3 {
         p[33 + i] = p[33 + i] * k + (mu[i] - mu2[i]) / s2;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The gradient by backpropagation through the three layers, one sample at a time.
+    fn backpropagated(p: &Params, prob: &Problem, batch: &[usize], m1: [f64; 3], m2: [f64; 3]) -> (Params, f64) {
+        let (mut g, mut total) = ([0.0; 36], 0.0);
+        let mask = |v: [f64; 3], m: [f64; 3]| [v[0] * m[0], v[1] * m[1], v[2] * m[2]];
+        for &i in batch {
+            let x = prob.x[i];
+            let h1 = mask(layer(p, 0, x), m1);
+            let h2 = mask(layer(p, 1, h1), m2);
+            let (loss, gy) = prob.loss(i, layer(p, 2, h2));
+            total += loss;
+            let mut gout = gy;
+            for (l, input, m) in [(2, h2, Some(m2)), (1, h1, Some(m1)), (0, x, None)] {
+                for r in 0..3 {
+                    for c in 0..3 {
+                        g[12 * l + 3 * r + c] += gout[r] * input[c];
+                    }
+                    g[12 * l + 9 + r] += gout[r];
+                }
+                if let Some(m) = m {
+                    let w = |r: usize, c: usize| p[12 * l + 3 * r + c];
+                    gout = mask(core::array::from_fn(|c| (0..3).map(|r| w(r, c) * gout[r]).sum()), m);
+                }
+            }
+        }
+        let n = batch.len() as f64;
+        (g.map(|v| v / n), total / n)
+    }
+
+    #[test]
+    fn the_unrolled_gradient_is_backpropagation_s() {
+        let mut rng = StdRng::seed_from_u64(7);
+        let x: Vec<[f64; 3]> = (0..203).map(|_| core::array::from_fn(|_| rng.random::<f64>() * 2.0 - 1.0)).collect();
+        let t: Vec<[f64; 3]> = x.iter().map(|v| v.map(|c| 0.9 * c + 0.05)).collect();
+        let batch: Vec<usize> = (0..203).rev().collect();
+        let p = random_params(&mut rng);
+        let p = core::array::from_fn(|k| p[k] + if k % 12 >= 9 { 0.1 * k as f64 / 36.0 } else { 0.0 });
+        for targets in [t, Vec::new()] {
+            let prob = Problem { x: x.clone(), t: targets };
+            for (m1, m2) in [([1.0; 3], [1.0; 3]), ([1.5, 0.0, 1.5], [0.0, 3.0, 0.0])] {
+                let mut g = [0.0; 36];
+                let loss = gradient(&p, &prob, &batch, m1, m2, &mut g);
+                let (want, want_loss) = backpropagated(&p, &prob, &batch, m1, m2);
+                let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                for k in 0..36 {
+                    assert!((g[k] - want[k]).abs() <= 1e-13 * scale, "term {k}: {} against {}", g[k], want[k]);
+                }
+                assert!((loss - want_loss).abs() <= 1e-14 * want_loss, "{loss} against {want_loss}");
+            }
+        }
     }
 }
