@@ -203,8 +203,7 @@ struct BatchScores {
     level: u32,
     batch: Option<usize>,
     variance: f64,
-    /// The open batch's scores summed by direction cell, and the cells it touched.
-    open_cells: [[f64; 9]; COVERAGE_CELLS],
+    /// The cells the open batch touched (its scores summed by cell are in the [`CellRows`]).
     touched: u128,
     /// Σ over batches and cells of the batch's cell sums' quadratic forms (the intersection of
     /// the two clusterings).
@@ -216,16 +215,7 @@ struct BatchScores {
 impl BatchScores {
     /// Batches of 2^`level` samples ([`BatchScores::level`]), weighed by `a`.
     fn new(a: SMatrix<f64, 9, 9>, level: u32) -> Self {
-        Self {
-            a,
-            level,
-            batch: None,
-            variance: 0.0,
-            open_cells: [[0.0; 9]; COVERAGE_CELLS],
-            touched: 0,
-            both: 0.0,
-            cells: [[0.0; 9]; COVERAGE_CELLS],
-        }
+        Self { a, level, batch: None, variance: 0.0, touched: 0, both: 0.0, cells: [[0.0; 9]; COVERAGE_CELLS] }
     }
 
     /// The longest power-of-two batch length that leaves at least [`MIN_BATCHES`] of `n`
@@ -235,42 +225,64 @@ impl BatchScores {
         (1..=CHUNK.trailing_zeros()).take_while(|&j| n >> j >= MIN_BATCHES).last().unwrap_or(0)
     }
 
-    /// Closes the open batch: its sum is that of its cells' sums, which also add to the cells'
-    /// totals (each score is added once per sample, to its batch's cell).
-    fn close(&mut self) {
+    /// Closes the open batch: its sum is that of its cells' sums (in `rows`, cleared here),
+    /// which also add to the cells' totals (each score is added once per sample, to its batch's
+    /// cell).
+    fn close(&mut self, rows: &mut CellRows) {
         let mut open = SVector::<f64, 9>::zeros();
         while self.touched != 0 {
             let cell = self.touched.trailing_zeros() as usize;
             self.touched &= self.touched - 1;
-            let s = SVector::<f64, 9>::from(self.open_cells[cell]);
+            let scores = &mut rows[cell][row::SCORE..row::SCORE + 9];
+            let s = SVector::<f64, 9>::from_column_slice(scores);
             self.both += (s.transpose() * self.a * s)[(0, 0)];
             open += s;
             for (t, x) in self.cells[cell].iter_mut().zip(s.iter()) {
                 *t += x;
             }
-            self.open_cells[cell] = [0.0; 9];
+            scores.fill(0.0);
         }
         self.variance += (open.transpose() * self.a * open)[(0, 0)];
     }
 
-    fn push(&mut self, index: usize, cell: usize, score: [f64; 9]) {
+    /// Enters sample `index` in direction cell `cell` (its score is added to `rows` after):
+    /// the batch before is closed when this sample begins another.
+    #[inline(always)]
+    fn enter(&mut self, index: usize, cell: usize, rows: &mut CellRows) {
         let batch = index >> self.level;
         if self.batch.is_some_and(|b| b != batch) {
-            self.close();
+            self.close(rows);
         }
         self.batch = Some(batch);
         self.touched |= 1 << cell;
-        for (a, s) in self.open_cells[cell].iter_mut().zip(score) {
-            *a += s;
-        }
     }
 
     /// The sums from the batches: over batches, over the batches' cells, and each cell's total.
-    fn finish(&mut self) -> (f64, f64, [[f64; 9]; COVERAGE_CELLS]) {
-        self.close();
+    fn finish(&mut self, rows: &mut CellRows) -> (f64, f64, [[f64; 9]; COVERAGE_CELLS]) {
+        self.close(rows);
         (self.variance, self.both, self.cells)
     }
 }
+
+/// Where a sample's terms sit in its row of [`CellRows`] ([`rows_lanes`]).
+mod row {
+    /// ∂r/∂θ, 9 terms.
+    pub const JACOBIAN: usize = 0;
+    /// The residual r.
+    pub const RESIDUAL: usize = 9;
+    /// The unit direction y / ρ, 3 terms.
+    pub const DIRECTION: usize = 10;
+    /// 1 (the count).
+    pub const COUNT: usize = 13;
+    /// The score less the mean score, 9 terms (summed over the open batch only).
+    pub const SCORE: usize = 14;
+    /// Terms in a row: the last is 0, so that a row is whole vectors of 2, 4 or 8.
+    pub const LEN: usize = 24;
+}
+
+/// Per direction cell, the sums of pass 2 in [`row`]'s order: what the misfit estimate needs
+/// ([`CellSums`]) over every sample, and the scores over the open batch.
+type CellRows = [[f64; row::LEN]; COVERAGE_CELLS];
 
 /// A pass's sums over one chunk of the samples, merged with the next chunk's in order.
 pub trait Accumulate: Send {
@@ -651,15 +663,16 @@ struct Scatter {
     c: [f64; 3],
     lanes: Lanes,
     scratch: Residuals,
-    lanes_out: ScatterLanes,
+    lanes_out: RowLanes,
     mean_score: [f64; 9],
     batches: BatchScores,
     variance: f64,
     both: f64,
     /// The scores summed by direction cell (of U (h − c), on the coverage grid).
     cells: [[f64; 9]; COVERAGE_CELLS],
-    /// Per cell: the residuals' gradients, the residuals, the unit directions and the count.
-    shape: [CellSums; COVERAGE_CELLS],
+    /// Per cell: the residuals' gradients, the residuals, the unit directions, the count, and
+    /// the open batch's scores.
+    rows: CellRows,
     grid: SphereGrid,
     /// U's triangle and c at θ + step and θ − step, when the linearisation is checked.
     check: Option<[([f64; 6], [f64; 3]); 2]>,
@@ -673,7 +686,7 @@ impl Scatter {
     /// freedom), so it is scaled back by G / (G − k); with too few cells the direction clustering
     /// says nothing, and the batches alone are used. Closes the batches.
     fn clustered(&mut self, a: &SMatrix<f64, 9, 9>, k: usize, n: usize, level: u32) -> (f64, f64) {
-        let (last, last_both, last_cells) = self.batches.finish();
+        let (last, last_both, last_cells) = self.batches.finish(&mut self.rows);
         let (in_time, both) = (self.variance + last, self.both + last_both);
         let (mut in_direction, mut cells) = (0.0, 0usize);
         for (total, last) in self.cells.iter().zip(&last_cells) {
@@ -703,25 +716,10 @@ impl Scatter {
         residual_block(&self.u, self.c, &self.lanes.xyz, n, out);
         let Residuals { r, j, dist, y, rho } = out;
         // What each sample adds, lane by lane; then added one sample at a time, in order.
-        let ScatterLanes { score, unit, cell } = &mut self.lanes_out;
+        let RowLanes { rows, cell } = &mut self.lanes_out;
         self.grid.cells_of([&y[0], &y[1], &y[2]], rho, n, cell);
-        scatter_lanes(j, r, y, rho, &self.mean_score, n, score, unit);
-        for l in 0..n {
-            if dist[l] == 0.0 {
-                continue;
-            }
-            let c = usize::from(cell[l]);
-            let sums = &mut self.shape[c];
-            for a in 0..9 {
-                sums.jacobian[a] += j[a][l];
-            }
-            sums.residual += r[l];
-            for k in 0..3 {
-                sums.direction[k] += unit[k][l];
-            }
-            sums.count += 1.0;
-            self.batches.push(self.lanes.index[l], c, core::array::from_fn(|a| score[a][l]));
-        }
+        rows_lanes(j, r, y, rho, &self.mean_score, n, rows);
+        add_rows(&mut self.batches, &mut self.rows, rows, cell, dist, &self.lanes.index, n);
         if let Some(check) = self.check {
             for (cost, (u, c)) in self.costs.iter_mut().zip(check) {
                 radial_lanes(&u, c, &self.lanes.xyz, n, &mut out.r);
@@ -743,7 +741,7 @@ impl Accumulate for Scatter {
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
-        let (variance, both, cells) = next.batches.finish();
+        let (variance, both, cells) = next.batches.finish(&mut next.rows);
         self.variance += variance + next.variance;
         self.both += both + next.both;
         for ((a, b), c) in self.cells.iter_mut().zip(&next.cells).zip(&cells) {
@@ -751,52 +749,78 @@ impl Accumulate for Scatter {
                 a[k] += b[k] + c[k];
             }
         }
-        for (a, b) in self.shape.iter_mut().zip(&next.shape) {
-            a.merge(b);
+        for (a, b) in self.rows.iter_mut().zip(&next.rows) {
+            for k in row::JACOBIAN..row::SCORE {
+                a[k] += b[k];
+            }
         }
         self.costs[0] += next.costs[0];
         self.costs[1] += next.costs[1];
     }
 }
 
-/// Per lane, what a sample adds in pass 2: its score less the mean score, its unit direction
-/// y / ρ and its cell. Kept by the pass between its blocks.
-struct ScatterLanes {
-    score: [[f64; LANES]; 9],
-    unit: [[f64; LANES]; 3],
+/// Per lane, what a sample adds in pass 2 ([`row`]'s terms) and its cell. Kept by the pass
+/// between its blocks.
+struct RowLanes {
+    rows: [[f64; row::LEN]; LANES],
     cell: [u8; LANES],
 }
 
-impl ScatterLanes {
+impl RowLanes {
     fn new() -> Self {
-        Self { score: [[0.0; LANES]; 9], unit: [[0.0; LANES]; 3], cell: [0; LANES] }
+        Self { rows: [[0.0; row::LEN]; LANES], cell: [0; LANES] }
     }
 }
 
-/// [`ScatterLanes`]' scores and unit directions of the first `n` lanes, as vector code.
+/// [`RowLanes`]' rows of the first `n` lanes: ∂r/∂θ, r, y / ρ, 1 and the score less its mean.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 // The kernel's arrays one by one: a vector loop over lanes wants each its own slice.
 #[allow(clippy::too_many_arguments)]
-fn scatter_lanes(
+fn rows_lanes(
     j: &[[f64; LANES]; 9],
     r: &[f64; LANES],
     y: &[[f64; LANES]; 3],
     rho: &[f64; LANES],
     mean_score: &[f64; 9],
     n: usize,
-    score: &mut [[f64; LANES]; 9],
-    unit: &mut [[f64; LANES]; 3],
+    rows: &mut [[f64; row::LEN]; LANES],
 ) {
-    let n = n.min(LANES);
-    for a in 0..9 {
-        for l in 0..n {
-            score[a][l] = j[a][l] * r[l] - mean_score[a];
+    for (l, out) in rows.iter_mut().enumerate().take(n.min(LANES)) {
+        for a in 0..9 {
+            out[row::JACOBIAN + a] = j[a][l];
+            out[row::SCORE + a] = j[a][l] * r[l] - mean_score[a];
         }
+        out[row::RESIDUAL] = r[l];
+        for k in 0..3 {
+            out[row::DIRECTION + k] = y[k][l] / rho[l];
+        }
+        out[row::COUNT] = 1.0;
     }
-    for k in 0..3 {
-        for l in 0..n {
-            unit[k][l] = y[k][l] / rho[l];
+}
+
+/// Adds the first `n` lanes' `rows` to their cells' sums one sample after the other, each
+/// entered in its time batch first; a sample at the centre (distance 0) adds nothing. A row
+/// is added as whole vectors: term by term the same additions in the same order.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn add_rows(
+    batches: &mut BatchScores,
+    sums: &mut CellRows,
+    rows: &[[f64; row::LEN]; LANES],
+    cell: &[u8; LANES],
+    dist: &[f64; LANES],
+    index: &[usize; LANES],
+    n: usize,
+) {
+    for l in 0..n.min(LANES) {
+        if dist[l] == 0.0 {
+            continue;
+        }
+        let c = usize::from(cell[l]);
+        batches.enter(index[l], c, sums);
+        for (s, x) in sums[c].iter_mut().zip(&rows[l]) {
+            *s += x;
         }
     }
 }
@@ -808,19 +832,6 @@ struct CellSums {
     residual: f64,
     direction: [f64; 3],
     count: f64,
-}
-
-impl CellSums {
-    fn merge(&mut self, other: &Self) {
-        for a in 0..9 {
-            self.jacobian[a] += other.jacobian[a];
-        }
-        self.residual += other.residual;
-        for k in 0..3 {
-            self.direction[k] += other.direction[k];
-        }
-        self.count += other.count;
-    }
 }
 
 /// Spherical harmonics of the misfit model: degrees 3 and 4 (7 + 9).
@@ -999,13 +1010,13 @@ pub fn estimate(
         c,
         lanes: Lanes::new(),
         scratch: Residuals::new(),
-        lanes_out: ScatterLanes::new(),
+        lanes_out: RowLanes::new(),
         mean_score,
         batches: BatchScores::new(a, level),
         variance: 0.0,
         both: 0.0,
         cells: [[0.0; 9]; COVERAGE_CELLS],
-        shape: [CellSums::default(); COVERAGE_CELLS],
+        rows: [[0.0; row::LEN]; COVERAGE_CELLS],
         grid: SphereGrid::new(),
         check,
         costs: [0.0; 2],
@@ -1021,7 +1032,13 @@ pub fn estimate(
     // The noise in the misfit's explained sum of squares: white, or correlated in time (the
     // direction clusters would count the misfit itself as noise).
     let tau_time = if independent > 0.0 { (in_time / independent).max(1.0) } else { 1.0 };
-    let (misfit_variance, misfit_covariance) = misfit(&second.shape, &sigma0, &w, s2 * tau_time);
+    let shape = second.rows.map(|r| CellSums {
+        jacobian: core::array::from_fn(|a| r[row::JACOBIAN + a]),
+        residual: r[row::RESIDUAL],
+        direction: core::array::from_fn(|k| r[row::DIRECTION + k]),
+        count: r[row::COUNT],
+    });
+    let (misfit_variance, misfit_covariance) = misfit(&shape, &sigma0, &w, s2 * tau_time);
     let sigma = sigma0 * (s2 * tau) + misfit_covariance;
     // A visit: as many samples as the log has per cell of the coverage grid it reached.
     let cells = libm::round(coverage * crate::metrics::COVERAGE_CELLS as f64).max(1.0);
