@@ -61,13 +61,13 @@ fn log_err(e: magcal_io::Error) -> PyErr {
     }
 }
 
-/// The samples of an (N, 3) float64 array (any strides), copied while the GIL is held, row after
-/// row (`as_chunks::<3>` makes them triples). The work that follows runs without the GIL, when
-/// another thread may resize the array: numpy's `resize(refcheck=False)` frees its buffer under
-/// any reader, a buffer export included, so only a copy is safe (and the copy registers no
-/// borrow, which rust-numpy would fail to release once the buffer moved). It costs one pass over
-/// the samples (see docs/performance.md).
-fn copied(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<f64>> {
+/// The samples of an (N, 3) float64 array (any strides), copied while the GIL is held and
+/// checked ([`first_out_of_range`]); as a flat slice (`as_chunks::<3>` makes it triples). The
+/// work that follows runs without the GIL, when another thread may resize the array: numpy's
+/// `resize(refcheck=False)` frees its buffer under any reader, a buffer export included, so only
+/// a private copy is safe. A C-contiguous array is copied into a numpy array ([`numpy_copy`]),
+/// read through a view nobody else can reach.
+fn copied<'py>(samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Copied<'py>> {
     let shape = samples.shape();
     if shape[1] != 3 {
         return Err(PyValueError::new_err(format!("samples: expected shape (N, 3), got ({}, {})", shape[0], shape[1])));
@@ -75,36 +75,80 @@ fn copied(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<f64>> {
     // A view (np.broadcast_to) can stand for more rows than memory holds: refused before the copy.
     let copies = if samples.is_c_contiguous() { 1.0 } else { 2.0 };
     affordable("samples", shape[0] as f64 * 24.0 * copies)?;
-    let flat = if samples.is_c_contiguous() {
-        samples.to_vec()?
-    } else {
-        samples.to_owned_array().rows().into_iter().flat_map(|r| [r[0], r[1], r[2]]).collect()
+    let copy = match numpy_copy(samples)? {
+        Some(own) => Copied::Numpy(own.try_readonly()?),
+        None => Copied::Rows(samples.to_owned_array().rows().into_iter().flat_map(|r| [r[0], r[1], r[2]]).collect()),
     };
-    within_range(&flat)?;
-    Ok(flat)
+    match first_out_of_range(&copy) {
+        Some(i) => Err(out_of_range(i / 3, copy[i])),
+        None => Ok(copy),
+    }
+}
+
+/// A copy of a C-contiguous array in a new numpy array, made here while the GIL is held
+/// (numpy's own copy may let the GIL go while it copies, when another thread can free the
+/// buffer under it); `None` for another array. The buffer comes from numpy's allocator, which
+/// asks for huge pages: a large buffer allocated here faults its pages in one by one, at about
+/// four times the cost of the copy itself.
+fn numpy_copy<'py>(samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+    if !samples.is_c_contiguous() {
+        return Ok(None);
+    }
+    let copy = PyArray2::<f64>::zeros(samples.py(), [samples.shape()[0], 3], false);
+    // Allocating and registering a borrow can run Python code (a collection, an import), and with
+    // it another thread: done before the source is read. From the source's view to the end of the
+    // copy no Python code runs, so nothing can move its buffer meanwhile.
+    let mut into = copy.try_readwrite()?;
+    let source = samples.try_readonly()?;
+    match source.as_slice() {
+        // Resized (or made a view) while the copy was allocated: the caller copies it as it is now.
+        Ok(from) if from.len() == into.len() => into.as_slice_mut()?.copy_from_slice(from),
+        _ => return Ok(None),
+    }
+    drop((source, into));
+    Ok(Some(copy))
+}
+
+/// A private copy of an array's samples ([`copied`]), read as one flat slice.
+enum Copied<'py> {
+    /// numpy's copy of a C-contiguous array, through a read-only view.
+    Numpy(numpy::PyReadonlyArray2<'py, f64>),
+    /// The rows of any other array.
+    Rows(Vec<f64>),
+}
+
+impl core::ops::Deref for Copied<'_> {
+    type Target = [f64];
+    fn deref(&self) -> &[f64] {
+        match self {
+            Copied::Numpy(view) => view.as_slice().expect("numpy_copy gives a C-contiguous array"),
+            Copied::Rows(rows) => rows,
+        }
+    }
 }
 
 /// The largest value a sample may hold: 1e153, so that |h|² and its sums stay finite.
 const LARGEST_VALUE: f64 = 1e153;
 
-/// [`CalibrationError`] (a `ValueError`) naming the first sample that is not finite or beyond [`LARGEST_VALUE`] (as the CLI
-/// refuses a log with one): nothing computed from such a row would mean anything, and a NaN
-/// pushed into a live session would spoil every later fit.
-fn within_range(flat: &[f64]) -> PyResult<()> {
-    // A test of every value of a run at once (vector code), then a search in the first run that fails.
+/// Where the first value of `flat` is not finite or beyond [`LARGEST_VALUE`] (the CLI refuses a
+/// log with one): nothing computed from such a row would mean anything, and a NaN pushed into a
+/// live session would spoil every later fit. A test of every value of a run at once (vector
+/// code), then a search in the first run that fails.
+fn first_out_of_range(flat: &[f64]) -> Option<usize> {
     let in_range = |v: &f64| v.abs() <= LARGEST_VALUE;
-    let run = flat.chunks(4096).position(|run| !run.iter().fold(true, |ok, v| ok & in_range(v)));
-    let Some(i) = run.and_then(|r| flat.iter().skip(r * 4096).position(|v| !in_range(v)).map(|i| r * 4096 + i)) else {
-        return Ok(());
-    };
-    let (row, value) = (i / 3, flat[i]);
-    Err(CalibrationError::new_err(if value.is_finite() {
+    let run = flat.chunks(4096).position(|run| !run.iter().fold(true, |ok, v| ok & in_range(v)))?;
+    flat.iter().skip(run * 4096).position(|v| !in_range(v)).map(|i| run * 4096 + i)
+}
+
+/// [`CalibrationError`] (a `ValueError`) naming sample `row`, which holds `value`.
+fn out_of_range(row: usize, value: f64) -> PyErr {
+    CalibrationError::new_err(if value.is_finite() {
         format!(
             "sample {row} holds {value:e}: expected values of at most {LARGEST_VALUE:e} in magnitude (whose squares are finite)"
         )
     } else {
         format!("sample {row} is not finite ({value}): expected finite numbers")
-    }))
+    })
 }
 
 /// `MemoryError` when `bytes` are more than this process can have now, before they are asked for
@@ -315,10 +359,10 @@ impl PyCalibration {
 
     /// h_c = M (h_r − b) for an (N, 3) float64 array; a new (N, 3) array.
     fn _apply<'py>(&self, py: Python<'py>, samples: &Bound<'py, PyArray2<f64>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let mut flat = copied(samples)?;
-        let cal = self.cal;
-        py.detach(|| flat.as_chunks_mut::<3>().0.iter_mut().for_each(|x| *x = cal.apply(*x)));
-        Ok(Array2::from_shape_vec((flat.len() / 3, 3), flat).expect("rows of 3").into_pyarray(py))
+        let copy = copied(samples)?;
+        let (rows, cal) = (copy.as_chunks::<3>().0, self.cal);
+        let flat: Vec<f64> = py.detach(|| rows.iter().flat_map(|&x| cal.apply(x)).collect());
+        Ok(Array2::from_shape_vec((rows.len(), 3), flat).expect("rows of 3").into_pyarray(py))
     }
 
     /// The calibration JSON (the CLI's format, "magcal/1").
@@ -716,8 +760,8 @@ impl PyLiveCalibrator {
     /// Adds an (N, 3) float64 array; re-fits when the samples have grown by an eighth. Whether it did.
     fn _push(&mut self, py: Python<'_>, samples: &Bound<'_, PyArray2<f64>>) -> PyResult<bool> {
         let flat = copied(samples)?;
-        let session = &mut self.session;
-        Ok(py.detach(|| session.push(flat.as_chunks::<3>().0)))
+        let (session, rows) = (&mut self.session, flat.as_chunks::<3>().0);
+        Ok(py.detach(|| session.push(rows)))
     }
 
     /// Fits every sample pushed so far.
