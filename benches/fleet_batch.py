@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 
-CLI = os.path.join(os.path.dirname(__file__), "..", "target", "release", "magcal-cli")
+CLI = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(os.path.dirname(__file__), "..", "target")), "release", "magcal-cli")
 
 
 def timed(f):

@@ -26,8 +26,9 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CLI = os.path.join(ROOT, "target", "release", "magcal-cli")
-READ = os.path.join(ROOT, "target", "release", "read-throughput")
+TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+CLI = os.path.join(TARGET, "release", "magcal-cli")
+READ = os.path.join(TARGET, "release", "read-throughput")
 READER = "calibrate's reader"
 OPTIONS = ["--tolerance", "1e-9", "--force", "-q"]
 
