@@ -177,9 +177,9 @@ pub const MAX_STREAM_BYTES: u64 = 1 << 30;
 /// Reads a log: MCAP when it starts with the MCAP magic, else delimited text. `-` is standard
 /// input. Every source is read once, into memory, and sniffed from what was read: a regular file
 /// whole (not mapped: a mapped file that another process cuts meanwhile kills the reader with
-/// SIGBUS; the read costs one copy from the page cache, on all cores for a large file:
-/// [`read_regular`]), anything else (standard input, a pipe, a FIFO, a device) through one
-/// handle, up to [`MAX_STREAM_BYTES`].
+/// SIGBUS; the read costs one copy from the page cache, made in parts on all cores for a large
+/// file), anything else (standard input, a pipe, a FIFO, a device) through one handle, up to
+/// [`MAX_STREAM_BYTES`].
 pub fn read(path: &Path, selection: &Selection) -> Result<Log> {
     only_one(&path.display().to_string(), read_all(path, selection)?)
 }
