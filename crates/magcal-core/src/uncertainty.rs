@@ -826,7 +826,7 @@ fn add_rows(
 }
 
 /// The sums of one direction cell that the misfit estimate needs ([`misfit`]).
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug)]
 struct CellSums {
     jacobian: [f64; 9],
     residual: f64,
