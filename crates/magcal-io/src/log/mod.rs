@@ -229,7 +229,7 @@ fn read_ulog_file(path: &Path, selection: &Selection) -> Option<Result<Vec<Log>>
 
 /// [`read_all`] of a log already read into `bytes` (`name` for messages): a batch that hashes
 /// each file reads it once.
-pub fn read_all_from(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+pub fn read_all_from(bytes: Bytes, name: &str, selection: &Selection) -> Result<Vec<Log>> {
     let logs = parse_source(bytes, name, selection)?;
     chosen(logs, name, selection)
 }
@@ -287,21 +287,56 @@ pub fn units(name: &str, own: Option<&str>, declared: Option<&str>) -> Result<Op
 }
 
 /// The bytes of a log's source and its name for messages ("standard input" for `-`).
-pub fn read_source(path: &Path) -> Result<(String, Vec<u8>)> {
+pub fn read_source(path: &Path) -> Result<(String, Bytes)> {
     let stdin = path.as_os_str() == "-";
     let name = if stdin { "standard input".to_string() } else { path.display().to_string() };
     let bytes = if stdin {
-        read_bounded(std::io::stdin().lock(), &name)?
+        Bytes::Heap(read_bounded(std::io::stdin().lock(), &name)?)
     } else if let Some(len) = std::fs::metadata(path).ok().filter(|m| m.is_file()).map(|m| m.len()) {
         read_regular(path, len).map_err(|e| Error::reading(&name, e))?
     } else {
-        read_bounded(std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?, &name)?
+        Bytes::Heap(read_bounded(std::fs::File::open(path).map_err(|e| Error::reading(&name, e))?, &name)?)
     };
     Ok((name, bytes))
 }
 
+/// A log's bytes as [`read_source`] read them: on the heap, or (a large regular file on Linux)
+/// in memory of their own, mapped anonymously in huge pages.
+pub enum Bytes {
+    /// Bytes on the heap.
+    Heap(Vec<u8>),
+    /// Bytes in an anonymous mapping of their own.
+    Mapped(memmap2::MmapMut),
+}
+
+impl core::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Heap(v) => v,
+            Bytes::Mapped(m) => m,
+        }
+    }
+}
+
+impl From<Vec<u8>> for Bytes {
+    fn from(bytes: Vec<u8>) -> Self {
+        Bytes::Heap(bytes)
+    }
+}
+
+impl Bytes {
+    /// The bytes as a `Vec` (a copy for a mapping).
+    pub fn into_vec(self) -> Vec<u8> {
+        match self {
+            Bytes::Heap(v) => v,
+            Bytes::Mapped(m) => m.to_vec(),
+        }
+    }
+}
+
 /// The magnetometers of a source's bytes, by the format they start with.
-fn parse_source(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+fn parse_source(bytes: Bytes, name: &str, selection: &Selection) -> Result<Vec<Log>> {
     let name = name.to_owned();
     if bytes.starts_with(::mcap::MAGIC) {
         mcap::read_bytes(&bytes, &name, selection).map(|l| vec![l])
@@ -310,25 +345,25 @@ fn parse_source(bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Vec
     } else if dataflash::looks_like(&bytes) {
         dataflash::read_bytes(&bytes, &name, selection)
     } else {
-        text::parse_bytes(bytes, &name, selection).map(|l| vec![l])
+        text::parse_bytes(bytes.into_vec(), &name, selection).map(|l| vec![l])
     }
 }
 
 /// A regular file of `len` bytes (its size when opened: a file still being written is read as
-/// far as it went then). One large file is read in parts side by side, one per core: the fresh
-/// pages of its copy in memory cost more to fault in than to fill, and several cores fault them
-/// in a fraction of the time (a 106 MB file: about 80 ms against 110–150 ms here). Up to
-/// [`MAX_STREAM_BYTES`], the bound a stream has in memory; beyond it, in one read.
-fn read_regular(path: &Path, len: u64) -> std::io::Result<Vec<u8>> {
+/// far as it went then). Up to [`MAX_STREAM_BYTES`], the bound a stream has in memory, a large
+/// file goes into fresh memory of its own in huge pages, read in parts side by side, one per
+/// core: fresh pages cost more to fault in than to fill, 4 KiB at a time (a 106 MB file here,
+/// the read alone: about 80 ms on two cores in 4 KiB pages, 15–20 ms in 2 MiB pages). Other
+/// files, and where no such memory can be had, in one read onto the heap.
+fn read_regular(path: &Path, len: u64) -> std::io::Result<Bytes> {
     use std::io::{Seek, SeekFrom};
     const PART_BYTES: u64 = 16 << 20;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
-    let parts = cores.min(len / PART_BYTES);
-    if parts < 2 || len > MAX_STREAM_BYTES {
-        return std::fs::read(path);
+    let parts = cores.min(len / PART_BYTES).max(1);
+    if !(PART_BYTES..=MAX_STREAM_BYTES).contains(&len) {
+        return std::fs::read(path).map(Bytes::Heap);
     }
-    // Zeroed pages from the allocator come untouched: each reader faults in its own part.
-    let mut bytes = vec![0u8; len as usize];
+    let Some(mut bytes) = huge_pages(len as usize) else { return std::fs::read(path).map(Bytes::Heap) };
     let size = len.div_ceil(parts) as usize;
     std::thread::scope(|scope| {
         let readers: Vec<_> = bytes
@@ -344,7 +379,24 @@ fn read_regular(path: &Path, len: u64) -> std::io::Result<Vec<u8>> {
             .collect();
         readers.into_iter().try_for_each(|r| r.join().unwrap_or_else(|_| Err(std::io::Error::other("a reader failed"))))
     })?;
-    Ok(bytes)
+    Ok(Bytes::Mapped(bytes))
+}
+
+/// `len` zeroed bytes of their own, in huge pages where the kernel gives them (Linux's
+/// transparent huge pages, asked for by `madvise`); `None` on other systems.
+fn huge_pages(len: usize) -> Option<memmap2::MmapMut> {
+    #[cfg(target_os = "linux")]
+    {
+        let map = memmap2::MmapMut::map_anon(len).ok()?;
+        // Advice only: without huge pages the mapping is still fresh memory, in small pages.
+        let _ = map.advise(memmap2::Advice::HugePage);
+        Some(map)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = len;
+        None
+    }
 }
 
 /// Everything `source` holds, refused beyond [`MAX_STREAM_BYTES`].
@@ -375,7 +427,8 @@ mod tests {
             let bytes: Vec<u8> = (0..len as u64).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
             std::fs::write(&path, &bytes).unwrap();
             let read = read_regular(&path, len as u64).unwrap();
-            assert!(read == bytes, "{len} bytes");
+            assert!(cfg!(not(target_os = "linux")) || matches!(read, Bytes::Mapped(_)), "{len} bytes: not mapped");
+            assert!(*read == *bytes, "{len} bytes");
         }
         std::fs::remove_file(&path).unwrap();
     }
