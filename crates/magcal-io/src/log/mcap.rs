@@ -256,9 +256,11 @@ fn inflate<'a>(body: &'a [u8], at: usize, name: &str, out: &'a mut Vec<u8>) -> R
 /// A record inside a chunk as the worker that decompressed it leaves it for the reading, in
 /// file order.
 enum Inner<'a> {
-    /// A message on a channel whose decoder was known before the chunk's window: decoded (a
-    /// reading, or why it does not decode).
-    Decoded { channel: u16, log_time: u64, value: Result<[f64; 3], String> },
+    /// Consecutive messages on one channel whose decoder was known before the chunk's window,
+    /// decoded: their log times and readings (the reading adds them as one run).
+    Readings { channel: u16, time_ns: Vec<i64>, values: Vec<[f64; 3]> },
+    /// A message on such a channel that does not decode, and why.
+    Undecodable { channel: u16, why: String },
     /// A message on another channel: its header read, its data to be decoded in order.
     Message { channel: u16, log_time: u64, data: &'a [u8] },
     /// A schema or a channel.
@@ -298,13 +300,10 @@ fn chunk_records<'a>(inflated: &'a [u8], at: usize, name: &str, known: &[(u16, D
         match kind {
             op::MESSAGE => {
                 let (channel, log_time, data) = message_parts(body);
-                records.push(match known.iter().find(|(id, _)| *id == channel) {
-                    Some((_, decoder)) => {
-                        let value = decode(decoder, data, false).map(|(v, _)| v);
-                        Inner::Decoded { channel, log_time, value }
-                    }
-                    None => Inner::Message { channel, log_time, data },
-                });
+                match known.iter().find(|(id, _)| *id == channel) {
+                    Some((_, decoder)) => add_decoded(&mut records, channel, log_time, decode(decoder, data, false)),
+                    None => records.push(Inner::Message { channel, log_time, data }),
+                }
             }
             op::SCHEMA | op::CHANNEL => records.push(Inner::Link { kind, body }),
             _ => {}
@@ -312,6 +311,24 @@ fn chunk_records<'a>(inflated: &'a [u8], at: usize, name: &str, known: &[(u16, D
         inner += 9 + len as usize;
     }
     Ok(records)
+}
+
+/// Adds a message on `channel` decoded by a chunk's worker to the chunk's `records`: to the run
+/// of readings before it when that is on the same channel.
+fn add_decoded(
+    records: &mut Vec<Inner<'_>>,
+    channel: u16,
+    log_time: u64,
+    value: Result<([f64; 3], Option<String>), String>,
+) {
+    match (value, records.last_mut()) {
+        (Ok((v, _)), Some(Inner::Readings { channel: run, time_ns, values })) if *run == channel => {
+            time_ns.push(log_time as i64);
+            values.push(v);
+        }
+        (Ok((v, _)), _) => records.push(Inner::Readings { channel, time_ns: vec![log_time as i64], values: vec![v] }),
+        (Err(why), _) => records.push(Inner::Undecodable { channel, why }),
+    }
 }
 
 /// How many chunks are decompressed at once, on all cores: a few per core, as many as the
@@ -568,12 +585,25 @@ impl Reading<'_> {
         Ok(())
     }
 
-    /// Takes in a message that a chunk's worker decoded (its channel was met before: see
-    /// [`Reading::known`]).
-    fn decoded(&mut self, id: u16, log_time: u64, value: Result<[f64; 3], String>) -> Result<()> {
+    /// Takes in consecutive messages on channel `id` that a chunk's worker decoded (the channel
+    /// was met before: see [`Reading::known`]), at once.
+    fn decoded(&mut self, id: u16, time_ns: &[i64], values: &[[f64; 3]]) -> Result<()> {
+        let at = self.channel(id, &[])?;
+        // `channel` counted the first message of the run.
+        self.count += values.len().saturating_sub(1) as u64;
+        if self.undecodable.is_none() {
+            let ch = &mut self.channels[at];
+            ch.samples.extend_from_slice(values);
+            ch.time_ns.extend_from_slice(time_ns);
+        }
+        Ok(())
+    }
+
+    /// Takes in a message that a chunk's worker could not decode (its channel was met before).
+    fn undecodable(&mut self, id: u16, why: String) -> Result<()> {
         let at = self.channel(id, &[])?;
         if self.undecodable.is_none() {
-            self.add(at, log_time, value);
+            self.add(at, 0, Err(why));
         }
         Ok(())
     }
@@ -640,7 +670,10 @@ fn read_checked(records: &[TopRecord<'_>], name: &str, selection: &Selection) ->
                     };
                     for record in inner {
                         match record {
-                            Inner::Decoded { channel, log_time, value } => reading.decoded(channel, log_time, value)?,
+                            Inner::Readings { channel, time_ns, values } => {
+                                reading.decoded(channel, &time_ns, &values)?
+                            }
+                            Inner::Undecodable { channel, why } => reading.undecodable(channel, why)?,
                             Inner::Message { channel, log_time, data } => reading.message(channel, log_time, data)?,
                             Inner::Link { kind, body } => reading.link(kind, body)?,
                         }
