@@ -91,3 +91,89 @@ pub(crate) fn each_chunk<I: Iterator<Item = [f64; 3]>>(samples: I, mut f: impl F
 
 /// One chunk of an iterator (see [`each_chunk`]).
 pub(crate) type ChunkIter<'a, I> = core::iter::Take<&'a mut core::iter::Peekable<I>>;
+
+/// A pass's sums over one chunk of the samples, merged with the next chunk's in order.
+pub trait Accumulate: Send {
+    /// Adds sample `h`, number `index` in the input.
+    fn push(&mut self, index: usize, h: [f64; 3]);
+    /// Adds the samples of a block, one array per axis, the first number `start` in the input,
+    /// except those `outliers` marks: the same as pushing them one by one, without the walk.
+    fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
+        for i in 0..xyz[0].len() {
+            if !outliers.is_some_and(|o| o[i]) {
+                self.push(start + i, [xyz[0][i], xyz[1][i], xyz[2][i]]);
+            }
+        }
+    }
+    /// Adds the sums of the chunk after this one.
+    fn merge(&mut self, next: Self);
+}
+
+/// How a pass visits the samples a calibration was fitted on (outliers left out, with their
+/// indices in the input): in the chunks of this module, merged in order, so that a
+/// serial walk and one on all cores give the same bits.
+pub trait Visit {
+    /// The merged sums of every chunk, each begun by `start`.
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A;
+}
+
+/// A [`Visit`] of an iterator, walked once per pass (serially).
+pub struct Serial<F>(pub F);
+
+impl<F: Fn() -> I, I: Iterator<Item = (usize, [f64; 3])>> Visit for Serial<F> {
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        let (mut total, mut part, mut chunk) = (start(), start(), 0);
+        for (i, h) in (self.0)() {
+            // The chunks a threaded walk would make: merged whenever a sample starts a new one.
+            while i / CHUNK > chunk {
+                total.merge(core::mem::replace(&mut part, start()));
+                chunk += 1;
+            }
+            part.push(i, h);
+        }
+        total.merge(part);
+        total
+    }
+}
+
+/// A [`Visit`] of random-access samples, chunk by chunk: `kept(start, end)` yields the samples
+/// of `start..end` kept, with their indices in the input. With `std` on all cores.
+pub struct Chunked<K> {
+    /// Number of samples in the input.
+    pub len: usize,
+    /// The kept samples of a range of the input.
+    pub kept: K,
+}
+
+impl<K: Fn(usize, usize) -> I + Sync, I: Iterator<Item = (usize, [f64; 3])>> Visit for Chunked<K> {
+    fn visit<A: Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        visit_chunks(self.len, start, |s, e, a| (self.kept)(s, e).for_each(|(i, h)| a.push(i, h)))
+    }
+}
+
+/// The sums of `len` samples by chunks, `add(start, end, sums)` adding the kept samples of
+/// `start..end` to a chunk's sums, merged in order (with `std` on all cores): the merges of
+/// [`Serial`]'s walk, so the same bits.
+pub(crate) fn visit_chunks<A: Accumulate>(
+    len: usize,
+    start: &(impl Fn() -> A + Sync),
+    add: impl Fn(usize, usize, &mut A) + Sync,
+) -> A {
+    let mut total = start();
+    let mut chunk = 0;
+    let work = |s: usize, e: usize| {
+        let mut a = start();
+        add(s, e, &mut a);
+        (s / CHUNK, a)
+    };
+    in_chunks(len, work, |(c, a)| {
+        // As the serial walk does: one merge per chunk up to this one, empty ones included.
+        while chunk < c {
+            total.merge(start());
+            chunk += 1;
+        }
+        total.merge(a);
+        chunk = c + 1;
+    });
+    total
+}

@@ -217,10 +217,7 @@ fn calibrate_all<S: Samples + ?Sized>(
         }
         a
     };
-    let predict = |cal: &Calibration, rule: Option<Rule>, coverage: f64| {
-        cal.uncertainty_of(options.field, coverage, &KeptBlocks { samples, selector: cal, rule: rule.as_ref() }).ok()
-    };
-    let (cal, rule) = finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess, predict)?;
+    let (cal, rule) = finish(acc, repeats, options, || (0..n).map(|i| samples.get(i)), assess, &Random(samples))?;
     let counts = counted.borrow().find(&cal);
     Ok((cal, rule, counts))
 }
@@ -255,6 +252,32 @@ impl Counted {
     }
 }
 
+/// The samples that an outlier rule measured with a calibration keeps (all, without one), as the
+/// passes of the refinement and the prediction visit them: the same samples in the same chunks
+/// whether walked in order or by blocks on all cores, so the same bits.
+trait KeptSamples {
+    /// The samples `rule` measured with `selector` keeps, with their indices in the input.
+    fn kept<'a>(&'a self, selector: &'a Calibration, rule: Option<&'a Rule>) -> impl executor::Visit + 'a;
+}
+
+/// Random-access input: visited by [`KeptBlocks`].
+struct Random<'a, S: ?Sized>(&'a S);
+
+impl<S: Samples + ?Sized> KeptSamples for Random<'_, S> {
+    fn kept<'a>(&'a self, selector: &'a Calibration, rule: Option<&'a Rule>) -> impl executor::Visit + 'a {
+        KeptBlocks { samples: self.0, selector, rule }
+    }
+}
+
+/// An iterator's samples (cloned and walked once per pass, `outliers::kept_indexed`).
+struct Walked<F>(F);
+
+impl<F: Fn() -> I, I: Iterator<Item = [f64; 3]>> KeptSamples for Walked<F> {
+    fn kept<'a>(&'a self, selector: &'a Calibration, rule: Option<&'a Rule>) -> impl executor::Visit + 'a {
+        executor::Serial(move || outliers::kept_indexed((self.0)(), selector, rule))
+    }
+}
+
 /// The samples of random-access input that an outlier rule measured with `selector` keeps
 /// (all, without one), visited a block at a time, the chunks on all cores with `std`: the same
 /// samples in the same order as [`outliers::kept_indexed`], so the same bits.
@@ -264,9 +287,9 @@ struct KeptBlocks<'a, S: ?Sized> {
     rule: Option<&'a Rule>,
 }
 
-impl<S: Samples + ?Sized> uncertainty::Visit for KeptBlocks<'_, S> {
-    fn visit<A: uncertainty::Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
-        uncertainty::visit_chunks(self.samples.len(), start, |s, e, sums| {
+impl<S: Samples + ?Sized> executor::Visit for KeptBlocks<'_, S> {
+    fn visit<A: executor::Accumulate>(&self, start: &(impl Fn() -> A + Sync)) -> A {
+        executor::visit_chunks(self.samples.len(), start, |s, e, sums| {
             let (mut block, mut r, mut out) = (Block::new(), [0.0; crate::block::LEN], [false; crate::block::LEN]);
             let (mut chunk, mut index) = (Indexed::new(self.samples, s, e), s);
             while block.fill(&mut chunk) > 0 {
@@ -328,11 +351,7 @@ fn calibrate_iter_all<I: Iterator<Item = [f64; 3]> + Clone>(
     let assess = |cal: &Calibration, rule: Option<Rule>| {
         quality::assess_iter(cal.matrix, cal.offset, samples.clone(), &outliers::drop_marked(cal, rule))
     };
-    let predict = |cal: &Calibration, rule: Option<Rule>, coverage: f64| {
-        let kept = || outliers::kept_indexed(samples.clone(), cal, rule.as_ref());
-        cal.uncertainty_of(options.field, coverage, &uncertainty::Serial(kept)).ok()
-    };
-    finish(acc, repeats, options, || samples.clone(), assess, predict)
+    finish(acc, repeats, options, || samples.clone(), assess, &Walked(|| samples.clone()))
 }
 
 /// The balance of directions: how many times the mean count of the visited cells of the coverage
@@ -600,22 +619,22 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     options: &Options,
     samples: impl Fn() -> I,
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
-    predict: impl Fn(&Calibration, Option<Rule>, f64) -> Option<Uncertainty>,
+    kept: &impl KeptSamples,
 ) -> Result<(Calibration, Option<Rule>), Error> {
-    let (samples, assess, predict) = (&samples, &assess, &predict);
+    let (samples, assess) = (&samples, &assess);
     let (mut cal, rule) = match options.fit.kind() {
-        Some(FitKind::Full) => finish_kind(acc, repeats, options, FitKind::Full, samples, assess, predict)?,
+        Some(FitKind::Full) => finish_kind(acc, repeats, options, FitKind::Full, samples, assess, kept)?,
         // A poorer kind chosen by the user is judged as auto judges it: its prediction carries
         // its lack of fit against the full fit, which its statistical error alone leaves out.
         Some(kind) => {
-            let chosen = finish_kind(acc.clone(), repeats, options, kind, samples, assess, predict);
-            with_lack_of_fit(chosen?, finish_kind(acc, repeats, options, FitKind::Full, samples, assess, predict))
+            let chosen = finish_kind(acc.clone(), repeats, options, kind, samples, assess, kept);
+            with_lack_of_fit(chosen?, finish_kind(acc, repeats, options, FitKind::Full, samples, assess, kept))
         }
         None => {
-            let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, samples, assess, predict);
+            let full = finish_kind(acc.clone(), repeats, options, FitKind::Full, samples, assess, kept);
             let fit = |kind| match &full {
                 Ok((f, _)) if !needs_fitting(&acc, kind, f, options) => None,
-                _ => Some(finish_kind(acc.clone(), repeats, options, kind, samples, assess, predict)),
+                _ => Some(finish_kind(acc.clone(), repeats, options, kind, samples, assess, kept)),
             };
             let (offset, diagonal) = (fit(FitKind::Offset), fit(FitKind::Diagonal));
             choose_fit([offset, diagonal, Some(full)])?
@@ -919,7 +938,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     kind: FitKind,
     samples: &impl Fn() -> I,
     assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
-    predict: &impl Fn(&Calibration, Option<Rule>, f64) -> Option<Uncertainty>,
+    kept: &impl KeptSamples,
 ) -> Result<(Calibration, Option<Rule>), Error> {
     // The calibration of an ellipsoid with B as asked (a median over the samples that `kept`
     // selects: a rule and the calibration it was measured with, or all), with the ellipsoid.
@@ -986,7 +1005,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     };
     if refine {
         let selector = cal;
-        let refined = refine::refine(&ellipsoid, kind, || outliers::kept(samples(), &selector, rule.as_ref()));
+        let refined = refine::refine(&ellipsoid, kind, &kept.kept(&selector, rule.as_ref()));
         (cal, ellipsoid) = calibrate_from(refined, rule.map(|r| (r, &selector)))?;
         // The outlier rule was measured in the old calibration's |h_c|: measure it again in the new one.
         if rule.is_some() {
@@ -999,7 +1018,7 @@ fn finish_kind<I: Iterator<Item = [f64; 3]>>(
     check_representable(&cal, &quality)?;
     quality.repeats = repeats;
     quality.refined = refine;
-    quality.uncertainty = predict(&cal, rule, quality.coverage);
+    quality.uncertainty = cal.uncertainty_of(options.field, quality.coverage, &kept.kept(&cal, rule.as_ref())).ok();
     if options.field == FieldReference::Median && (cal.field / mean_radius - 1.0).abs() > 0.01 {
         quality.warnings.push(Warning::MedianFieldBiased { median: cal.field, mean_radius });
     }

@@ -32,6 +32,8 @@
 //! - [`filter`]: the streaming moving average.
 //! - [`executor`]: random-access samples, chunks, the passes on all cores.
 //! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
+//! - `residuals` (internal): the radial residuals of many samples at once, the block kernels
+//!   that the refinement and the prediction share.
 //! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid and its bias
 //!   correction.
 //! - [`uncertainty`]: the predicted error over the whole sphere, the parameters' uncertainty and
@@ -92,6 +94,7 @@ pub mod outliers;
 pub mod quality;
 pub mod reference;
 pub mod refine;
+mod residuals;
 #[cfg(feature = "simulation")]
 pub mod simulation;
 pub mod uncertainty;

@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, SymmetricEigen};
 use crate::choice::{FieldReference, FitKind, MatrixForm, Method};
 use crate::ellipsoid::Ellipsoid;
 use crate::error::Error;
-use crate::executor::Samples;
+use crate::executor::{self, Samples};
 use crate::math;
 use crate::quality::{self, Quality};
 use crate::uncertainty::{self, Affine, Uncertainty};
@@ -145,16 +145,16 @@ impl Calibration {
         coverage: f64,
         samples: impl Fn() -> I,
     ) -> Result<Uncertainty, Error> {
-        uncertainty::estimate(&self.affine(), field, coverage, &uncertainty::Serial(samples))
+        uncertainty::estimate(&self.affine(), field, coverage, &executor::Serial(samples))
     }
 
     /// [`uncertainty`](Self::uncertainty) from samples visited chunk by chunk
-    /// ([`uncertainty::Serial`], or [`uncertainty::Chunked`] on all cores): the same bits either way.
+    /// ([`executor::Serial`], or [`executor::Chunked`] on all cores): the same bits either way.
     pub fn uncertainty_of(
         &self,
         field: FieldReference,
         coverage: f64,
-        samples: &impl uncertainty::Visit,
+        samples: &impl executor::Visit,
     ) -> Result<Uncertainty, Error> {
         uncertainty::estimate(&self.affine(), field, coverage, samples)
     }

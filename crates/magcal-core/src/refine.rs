@@ -10,7 +10,9 @@
 //! parameters scaled by the diagonal of the normal matrix (U is in 1/units and c in units,
 //! which would otherwise leave the normal matrix hopeless to factor). On a narrow cap the
 //! algebraic start can be far off and the valley of the cost long: up to 300 steps are allowed
-//! (a median of 4 and at most 183 over the trust study's 270 calibrations).
+//! (a median of 4 and at most 183 over the trust study's 270 calibrations). A pass is the
+//! prediction's (`uncertainty`'s block kernels, by chunks on all cores with `std`): a serial walk
+//! and a walk on all cores give the same bits.
 //!
 //! The radial residual of a noisy sample is biased by O(σ²) where the ellipsoid is not a sphere;
 //! on a cap the fit turns that bias into large errors in the directions not visited (a MEMS part
@@ -29,7 +31,10 @@ use nalgebra::{Matrix3, SMatrix, SVector};
 
 use crate::choice::FitKind;
 use crate::ellipsoid::Ellipsoid;
+use crate::executor::CHUNK;
+use crate::executor::{Accumulate, Visit};
 use crate::math;
+use crate::residuals::{LANES, Lanes, Normal, Residuals, normal_block, push_block_into, residual_block, triangle};
 
 /// Whether to refine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -134,17 +139,6 @@ pub(crate) fn radial_residual(u: &Matrix3<f64>, c: [f64; 3], h: [f64; 3]) -> Opt
     ))
 }
 
-/// Adds one residual and its gradient to the upper triangle of JᵀJ and to Jᵀr.
-#[inline]
-pub(crate) fn add_normal(jtj: &mut [[f64; 9]; 9], jtr: &mut [f64; 9], r: f64, j: &[f64; 9]) {
-    for a in 0..9 {
-        jtr[a] += j[a] * r;
-        for b in a..9 {
-            jtj[a][b] += j[a] * j[b];
-        }
-    }
-}
-
 /// The symmetric matrix of an upper triangle.
 pub(crate) fn symmetric(upper: &[[f64; 9]; 9]) -> SMatrix<f64, 9, 9> {
     SMatrix::<f64, 9, 9>::from_fn(|a, b| if a <= b { upper[a][b] } else { upper[b][a] })
@@ -172,25 +166,19 @@ pub(crate) fn scaled_normal(
     (scaled, scale)
 }
 
-/// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples.
-fn normal_equations<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (f64, SMatrix<f64, 9, 9>, Params, usize) {
+/// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples, and their
+/// count: one pass (the prediction's first, `uncertainty::Normal`).
+fn normal_equations(p: &Params, samples: &impl Visit) -> (f64, SMatrix<f64, 9, 9>, Params, usize) {
     let u = upper(p);
-    let c = [p[6], p[7], p[8]];
-    let mut jtj = [[0.0f64; 9]; 9];
-    let mut jtr = [0.0f64; 9];
-    let (mut cost, mut n) = (0.0, 0);
-    for h in samples {
-        let Some((r, j)) = radial_residual(&u, c, h) else { continue };
-        cost += r * r;
-        n += 1;
-        add_normal(&mut jtj, &mut jtr, r, &j);
-    }
-    (cost, symmetric(&jtj), Params::from_column_slice(&jtr), n)
+    let mut sums = samples.visit(&|| Normal::new(&u, [p[6], p[7], p[8]]));
+    sums.flush();
+    (sums.rss, symmetric(&sums.jtj), Params::from_column_slice(&sums.jtr), sums.n)
 }
 
 /// The ellipsoid of kind `kind` that maximises the likelihood of radial noise on `samples`
-/// (walked once per step), from `start`. Returns `start` unchanged if it cannot improve on it.
-pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, samples: impl Fn() -> I) -> Ellipsoid {
+/// (visited once per step, with their indices in time order: [`crate::executor::Serial`]
+/// for an iterator), from `start`. Returns `start` unchanged if it cannot improve on it.
+pub fn refine(start: &Ellipsoid, kind: FitKind, samples: &impl Visit) -> Ellipsoid {
     let Some(l) = Matrix3::from_fn(|i, j| start.shape[i][j]).cholesky() else { return *start };
     let u0 = l.l().transpose();
     let p = Params::from_column_slice(&[
@@ -204,78 +192,226 @@ pub fn refine<I: Iterator<Item = [f64; 3]>>(start: &Ellipsoid, kind: FitKind, sa
         start.center[1],
         start.center[2],
     ]);
-    let (p, cost, n) = levenberg_marquardt(p, kind, &samples);
+    let (p, cost, n) = levenberg_marquardt(p, kind, samples);
     let k = basis(kind).1;
-    let p = if n > k { p + score_bias_step(&p, kind, &samples, cost / (n - k) as f64) } else { p };
+    let p = if n > k { p + score_bias_step(&p, kind, samples, cost / (n - k) as f64) } else { p };
     let u = upper(&p);
     let a = u.transpose() * u;
     Ellipsoid { center: [p[6], p[7], p[8]], shape: core::array::from_fn(|i| core::array::from_fn(|j| a[(i, j)])) }
 }
 
 /// Σ ψ and Σ Δψ over the samples at `p` (ψ = e ∇θe, Δ the Laplacian in the sample's
-/// coordinates, by central differences), with JᵀJ.
-fn score_sums<I: Iterator<Item = [f64; 3]>>(p: &Params, samples: I) -> (SMatrix<f64, 9, 9>, Params, Params, f64) {
-    let u = upper(p);
+/// coordinates, by central differences), with JᵀJ and the residuals' time inflation
+/// ([`ResidualBatches::inflation`]): one pass.
+fn score_sums(p: &Params, samples: &impl Visit) -> (SMatrix<f64, 9, 9>, Params, Params, f64) {
+    let u = triangle(&upper(p));
     let c = [p[6], p[7], p[8]];
-    let (mut jtj, mut jtr) = ([[0.0f64; 9]; 9], [0.0f64; 9]);
-    let mut laplacian = [0.0f64; 9];
-    let mut batches = ResidualBatches::default();
-    for h in samples {
-        let Some((r, j)) = radial_residual(&u, c, h) else { continue };
-        add_normal(&mut jtj, &mut jtr, r, &j);
-        batches.push(r);
-        // Δψ = Δe ∇θe + 2 Σ ∂e ∂∇θe + e Δ∇θe. The last term has mean O(σ²) (e has mean O(σ²)),
-        // so it adds O(σ⁴) to the correction but noise of order σ: it is left out.
-        let step = 1e-3 * math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]);
-        let (mut lap_e, mut cross) = (0.0, [0.0f64; 9]);
-        let mut complete = true;
-        for axis in 0..3 {
-            let (mut hp, mut hm) = (h, h);
-            hp[axis] += step;
-            hm[axis] -= step;
-            let (Some((ep, jp)), Some((em, jm))) = (radial_residual(&u, c, hp), radial_residual(&u, c, hm)) else {
-                complete = false;
-                break;
-            };
-            lap_e += (ep + em - 2.0 * r) / (step * step);
-            let de = (ep - em) / (2.0 * step);
-            for q in 0..9 {
-                cross[q] += de * (jp[q] - jm[q]) / (2.0 * step);
-            }
-        }
-        if complete {
-            for q in 0..9 {
-                laplacian[q] += lap_e * j[q] + 2.0 * cross[q];
-            }
-        }
-    }
+    let mut sums = samples.visit(&|| ScoreSums::new(u, c));
+    sums.flush();
+    sums.batches.finish();
+    let ScoreSums { jtj, jtr, laplacian, batches, .. } = sums;
     (symmetric(&jtj), Params::from_column_slice(&jtr), Params::from_column_slice(&laplacian), batches.inflation())
 }
 
-/// Batch sums of residuals in sample order, over batches of 2ʲ: how much more the sum over the
-/// longest batches (at least 32 of them) varies than independent residuals would.
+/// The sums of [`score_sums`] over a chunk of the samples, a block of [`LANES`] at a time.
+struct ScoreSums {
+    u: [f64; 6],
+    c: [f64; 3],
+    lanes: Lanes,
+    /// The residuals at the samples, and at the samples moved either way along one axis.
+    at: Residuals,
+    plus: Residuals,
+    minus: Residuals,
+    jtj: [[f64; 9]; 9],
+    jtr: [f64; 9],
+    rss: f64,
+    laplacian: [f64; 9],
+    batches: ResidualBatches,
+}
+
+impl ScoreSums {
+    fn new(u: [f64; 6], c: [f64; 3]) -> Self {
+        Self {
+            u,
+            c,
+            lanes: Lanes::new(),
+            at: Residuals::new(),
+            plus: Residuals::new(),
+            minus: Residuals::new(),
+            jtj: [[0.0; 9]; 9],
+            jtr: [0.0; 9],
+            rss: 0.0,
+            laplacian: [0.0; 9],
+            batches: ResidualBatches::default(),
+        }
+    }
+
+    fn flush(&mut self) {
+        let n = self.lanes.len;
+        if n == 0 {
+            return;
+        }
+        let at = &mut self.at;
+        residual_block(&self.u, self.c, &self.lanes.xyz, n, at);
+        normal_block(&at.j, &at.r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
+        for l in 0..n {
+            // A sample at the centre has no direction and adds nothing.
+            if at.dist[l] > 0.0 {
+                self.batches.push(self.lanes.index[l], at.r[l]);
+            }
+        }
+        // Δψ = Δe ∇θe + 2 Σ ∂e ∂∇θe + e Δ∇θe. The last term has mean O(σ²) (e has mean O(σ²)),
+        // so it adds O(σ⁴) to the correction but noise of order σ: it is left out.
+        let step: [f64; LANES] = core::array::from_fn(|l| 1e-3 * at.dist[l]);
+        let mut terms = LaplacianLanes::new();
+        for axis in 0..3 {
+            let mut moved = self.lanes.xyz;
+            for (m, (x, s)) in moved[axis].iter_mut().zip(self.lanes.xyz[axis].iter().zip(&step)).take(n) {
+                *m = x + s;
+            }
+            residual_block(&self.u, self.c, &moved, n, &mut self.plus);
+            for (m, (x, s)) in moved[axis].iter_mut().zip(self.lanes.xyz[axis].iter().zip(&step)).take(n) {
+                *m = x - s;
+            }
+            residual_block(&self.u, self.c, &moved, n, &mut self.minus);
+            laplacian_lanes(&self.at, &self.plus, &self.minus, &step, n, &mut terms);
+        }
+        // Samples whose every moved copy has a direction, in order.
+        for l in 0..n {
+            if self.at.dist[l] > 0.0 && terms.complete[l] {
+                for q in 0..9 {
+                    self.laplacian[q] += terms.lap_e[l] * self.at.j[q][l] + 2.0 * terms.cross[q][l];
+                }
+            }
+        }
+        self.lanes.len = 0;
+    }
+}
+
+impl Accumulate for ScoreSums {
+    fn push(&mut self, index: usize, h: [f64; 3]) {
+        if self.lanes.push(index, h) {
+            self.flush();
+        }
+    }
+    fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
+        push_block_into(self, |a| &mut a.lanes, Self::flush, start, xyz, outliers);
+    }
+    fn merge(&mut self, mut next: Self) {
+        next.flush();
+        next.batches.finish();
+        for a in 0..9 {
+            self.jtr[a] += next.jtr[a];
+            self.laplacian[a] += next.laplacian[a];
+            for b in a..9 {
+                self.jtj[a][b] += next.jtj[a][b];
+            }
+        }
+        self.rss += next.rss;
+        self.batches.merge(&next.batches);
+    }
+}
+
+/// Per lane, the central differences of the residual and its gradient summed over the axes
+/// moved so far: Δe, Σ ∂e ∂∇θe, and whether every moved copy had a direction.
+struct LaplacianLanes {
+    lap_e: [f64; LANES],
+    cross: [[f64; LANES]; 9],
+    complete: [bool; LANES],
+}
+
+impl LaplacianLanes {
+    fn new() -> Self {
+        Self { lap_e: [0.0; LANES], cross: [[0.0; LANES]; 9], complete: [true; LANES] }
+    }
+}
+
+/// Adds one axis's central differences (the residuals `plus` and `minus` of the samples moved by
+/// ± `step` along it, `at` those of the samples) to `terms`, lane by lane.
+#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn laplacian_lanes(
+    at: &Residuals,
+    plus: &Residuals,
+    minus: &Residuals,
+    step: &[f64; LANES],
+    n: usize,
+    terms: &mut LaplacianLanes,
+) {
+    for l in 0..n.min(LANES) {
+        let s = step[l];
+        terms.complete[l] &= plus.dist[l] > 0.0 && minus.dist[l] > 0.0;
+        terms.lap_e[l] += (plus.r[l] + minus.r[l] - 2.0 * at.r[l]) / (s * s);
+        let de = (plus.r[l] - minus.r[l]) / (2.0 * s);
+        for q in 0..9 {
+            terms.cross[q][l] += de * (plus.j[q][l] - minus.j[q][l]) / (2.0 * s);
+        }
+    }
+}
+
+/// Levels of [`ResidualBatches`]: batches of 2⁰ to 2¹⁶ samples, at most a chunk of the passes
+/// (so that no batch straddles two chunks).
+const BATCH_LEVELS: usize = CHUNK.trailing_zeros() as usize + 1;
+
+/// Batch sums of residuals in time order, over consecutive batches of 2ʲ input samples at each
+/// level j (by index: a sample left out leaves its batch one short): how much more the sum over
+/// the longest batches (at least 32 of them) varies than independent residuals would.
 #[derive(Default)]
 struct ResidualBatches {
-    open: [f64; 26],
-    squares: [f64; 26],
+    /// The open batch's sum at each level.
+    open: [f64; BATCH_LEVELS],
+    /// Σ over closed batches of their squared sums at each level.
+    squares: [f64; BATCH_LEVELS],
+    /// The index of the last sample pushed.
+    last: Option<usize>,
+    /// Residuals pushed.
     count: usize,
 }
 
 impl ResidualBatches {
-    fn push(&mut self, r: f64) {
-        for j in 0..26 {
-            self.open[j] += r;
-            if (self.count + 1).is_multiple_of(1 << j) {
-                self.squares[j] += self.open[j] * self.open[j];
-                self.open[j] = 0.0;
+    /// Adds residual `r` of sample `index` (indices rising).
+    fn push(&mut self, index: usize, r: f64) {
+        if let Some(last) = self.last {
+            // The levels whose batch changes: those below the highest bit in which the indices differ.
+            let changed = (usize::BITS - (last ^ index).leading_zeros()) as usize;
+            self.close(changed.min(BATCH_LEVELS));
+        }
+        self.squares[0] += r * r;
+        if BATCH_LEVELS > 1 {
+            self.open[1] += r;
+        }
+        self.last = Some(index);
+        self.count += 1;
+    }
+
+    /// Closes the open batches of levels 1 to `below` − 1, each sum added to the batch above.
+    fn close(&mut self, below: usize) {
+        for j in 1..below {
+            let sum = core::mem::take(&mut self.open[j]);
+            self.squares[j] += sum * sum;
+            if j + 1 < BATCH_LEVELS {
+                self.open[j + 1] += sum;
             }
         }
-        self.count += 1;
+    }
+
+    /// Closes every open batch (the end of a chunk).
+    fn finish(&mut self) {
+        self.close(BATCH_LEVELS);
+    }
+
+    /// Adds the closed batches of the chunk after this one.
+    fn merge(&mut self, next: &Self) {
+        for (s, n) in self.squares.iter_mut().zip(&next.squares) {
+            *s += n;
+        }
+        self.count += next.count;
+        self.last = next.last.or(self.last);
     }
 
     /// The ratio at the longest batches that leave at least 32, at least 1.
     fn inflation(&self) -> f64 {
-        let j = (1..26).take_while(|&j| self.count >> j >= 32).last().unwrap_or(0);
+        let j = (1..BATCH_LEVELS).take_while(|&j| self.count >> j >= 32).last().unwrap_or(0);
         if self.squares[0] > 0.0 { (self.squares[j] / self.squares[0]).max(1.0) } else { 1.0 }
     }
 }
@@ -293,14 +429,9 @@ impl ResidualBatches {
 /// moves it by less than that, or the step does not approximate the corrected root and feeds the
 /// noise back in), and the bias it removes must exceed the fit's statistical error, both
 /// measured as errors of |h_c| over the whole sphere.
-fn score_bias_step<I: Iterator<Item = [f64; 3]>>(
-    p: &Params,
-    kind: FitKind,
-    samples: &impl Fn() -> I,
-    variance: f64,
-) -> Params {
+fn score_bias_step(p: &Params, kind: FitKind, samples: &impl Visit, variance: f64) -> Params {
     let (basis, k) = basis(kind);
-    let (jtj, jtr, laplacian, inflation) = score_sums(p, samples());
+    let (jtj, jtr, laplacian, inflation) = score_sums(p, samples);
     // The residuals' variance is the sensor's noise only if neighbours are independent: when
     // their batch sums vary twice as much or more, at least half of it moves with time (motion,
     // a disturbance, a lack of fit), and the correction, made for noise, would not apply.
@@ -334,7 +465,7 @@ fn score_bias_step<I: Iterator<Item = [f64; 3]>>(
         return Params::zeros();
     }
     let shift = basis * d * eig.eigenvectors.column(weakest).into_owned() * math::sqrt(variance / lo);
-    let moved = correction(&score_sums(&(p + shift), samples()).2) - correction(&laplacian);
+    let moved = correction(&score_sums(&(p + shift), samples).2) - correction(&laplacian);
     let feedback = moved.dot(&shift) / shift.dot(&shift);
     if feedback.abs() < 1.0 { step } else { Params::zeros() }
 }
@@ -376,13 +507,9 @@ pub(crate) fn sphere_weights(p: &Params) -> SMatrix<f64, 9, 9> {
 
 /// Levenberg–Marquardt on the kind's parameters from `p`: the parameters, their cost and the
 /// samples counted.
-fn levenberg_marquardt<I: Iterator<Item = [f64; 3]>>(
-    mut p: Params,
-    kind: FitKind,
-    samples: &impl Fn() -> I,
-) -> (Params, f64, usize) {
+fn levenberg_marquardt(mut p: Params, kind: FitKind, samples: &impl Visit) -> (Params, f64, usize) {
     let (basis, k) = basis(kind);
-    let (mut cost, mut jtj, mut jtr, n) = normal_equations(&p, samples());
+    let (mut cost, mut jtj, mut jtr, n) = normal_equations(&p, samples);
     let mut lambda = 1e-3;
     for _ in 0..MAX_STEPS {
         // The kind's own normal equations, scaled to unit diagonal.
@@ -405,7 +532,7 @@ fn levenberg_marquardt<I: Iterator<Item = [f64; 3]>>(
                 lambda *= 10.0;
                 continue;
             }
-            let (trial_cost, trial_jtj, trial_jtr, _) = normal_equations(&trial, samples());
+            let (trial_cost, trial_jtj, trial_jtr, _) = normal_equations(&trial, samples);
             if trial_cost < cost {
                 let converged = cost - trial_cost <= CONVERGED * cost;
                 (p, cost, jtj, jtr) = (trial, trial_cost, trial_jtj, trial_jtr);
