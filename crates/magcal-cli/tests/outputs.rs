@@ -12,7 +12,7 @@ use common::{assert_one_line_error, repo, run};
 
 /// A fresh directory holding a copy of the sample log and of a calibration of it.
 fn workspace(name: &str) -> (PathBuf, PathBuf, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("magcal-outputs-{}-{name}", std::process::id()));
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("magcal-outputs-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("log.csv");

@@ -153,5 +153,6 @@ mod tests {
             let e = read(Path::new("/dev/zero")).unwrap_err().to_string();
             assert!(e.contains("more than 16 MiB"), "{e}");
         }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

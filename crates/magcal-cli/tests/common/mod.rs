@@ -14,9 +14,10 @@ pub fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_magcal-cli")).args(args).output().unwrap()
 }
 
-/// A path in a scratch directory of this test process.
+/// A path in a scratch directory of this test process, under the target directory (which
+/// `cargo clean` empties), not the system's temporary directory, which nothing would empty.
 pub fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("magcal-cli-test-{}", std::process::id()));
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("magcal-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
 }
