@@ -10,9 +10,9 @@
 //! parameters scaled by the diagonal of the normal matrix (U is in 1/units and c in units,
 //! which would otherwise leave the normal matrix hopeless to factor). On a narrow cap the
 //! algebraic start can be far off and the valley of the cost long: up to 300 steps are allowed
-//! (a median of 4 and at most 183 over the trust study's 270 calibrations). A pass is the
-//! prediction's (`uncertainty`'s block kernels, by chunks on all cores with `std`): a serial walk
-//! and a walk on all cores give the same bits.
+//! (a median of 4 and at most 183 over the trust study's 270 calibrations). Each step's pass
+//! runs the prediction's block kernels (`residuals`), by chunks on all cores with `std`: a
+//! serial walk and a walk on all cores give the same bits.
 //!
 //! The radial residual of a noisy sample is biased by O(σ²) where the ellipsoid is not a sphere;
 //! on a cap the fit turns that bias into large errors in the directions not visited (a MEMS part
@@ -167,7 +167,7 @@ pub(crate) fn scaled_normal(
 }
 
 /// Sum of squared residuals, normal matrix JᵀJ and gradient Jᵀr over the samples, and their
-/// count: one pass (the prediction's first, `uncertainty::Normal`).
+/// count: one pass (the same sums as the prediction's first, `residuals::Normal`).
 fn normal_equations(p: &Params, samples: &impl Visit) -> (f64, SMatrix<f64, 9, 9>, Params, usize) {
     let u = upper(p);
     let mut sums = samples.visit(&|| Normal::new(&u, [p[6], p[7], p[8]]));
