@@ -64,7 +64,7 @@ fn main() {
     }
     println!("  calibrate is {:.1}x the reference's throughput", reference / full);
 
-    // On a partial sphere the default refines (a pass per step, in series): what that costs.
+    // On a partial sphere the default refines (a pass per step, on all cores): what that costs.
     let half = fluxgate_run(1, 0.1, 0.5, N).1.samples;
     let refined = time(3, || calibrate(&half, &Options::default()).unwrap());
     let algebraic = time(3, || calibrate(&half, &Options { refine: Refinement::Off, ..Options::default() }).unwrap());

@@ -163,7 +163,7 @@ fn the_summary_states_its_verdict_in_units() {
     let err = stderr(&out);
     assert!(
         err.contains(
-            "verdict: accepted: predicted error up to 0.1256143 µT (90% bound), within the tolerance of 0.8818411 µT"
+            "verdict: accepted: predicted error up to 0.1256055 µT (90% bound), within the tolerance of 0.8818401 µT"
         ),
         "{err}"
     );
@@ -173,7 +173,7 @@ fn the_summary_states_its_verdict_in_units() {
     let err = stderr(&refused);
     assert!(
         err.contains(
-            "verdict: refused: predicted error up to 0.1256143 µT (90% bound), above the tolerance of 0.001000000 µT"
+            "verdict: refused: predicted error up to 0.1256055 µT (90% bound), above the tolerance of 0.001000000 µT"
         ),
         "{err}"
     );

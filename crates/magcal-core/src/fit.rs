@@ -310,8 +310,8 @@ impl<S: Samples + ?Sized> executor::Visit for KeptBlocks<'_, S> {
 /// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
 /// round and refinement step, with the bias correction's one or two; all of it for each kind
 /// the automatic fit kind tries; then one for the balance of directions, and all of it again
-/// when that thins the samples (28 walks on a clean 60 % cap of 20,000 samples, where it tries
-/// all three kinds, 71 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
+/// when that thins the samples (22 walks on a clean 60 % cap of 20,000 samples, where it tries
+/// all three kinds, 64 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,

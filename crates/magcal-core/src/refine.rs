@@ -66,6 +66,12 @@ const MAX_REJECTED: usize = 4;
 /// A step that lowers the cost by less than this fraction ends the refinement: what is left is
 /// far below the statistical error of any fit.
 const CONVERGED: f64 = 1e-10;
+/// The refinement also ends, before the step is tried, when the undamped step to the optimum of
+/// the linearised cost is shorter than this many standard errors (its length in the metric of
+/// the Fisher information JᵀJ/σ², σ² the residuals' variance): what it could still move adds at
+/// most 0.5 % to the result's error (√(1 + 0.1²)). On a clean log that is often the algebraic
+/// start itself, and the steps' passes are saved.
+const SETTLED: f64 = 0.1;
 
 /// Parameters: the six entries of U (u00, u01, u02, u11, u12, u22) then c.
 pub(crate) type Params = SVector<f64, 9>;
@@ -505,6 +511,14 @@ pub(crate) fn sphere_weights(p: &Params) -> SMatrix<f64, 9, 9> {
     w
 }
 
+/// True when the Gauss–Newton step of the scaled normal equations `scaled` x = `rhs` is shorter
+/// than [`SETTLED`] standard errors: xᵀ `scaled` x (= xᵀ `rhs`, the cost it would remove) below
+/// SETTLED² σ². False when the equations are singular.
+fn settled(scaled: &SMatrix<f64, 9, 9>, rhs: &SVector<f64, 9>, variance: f64) -> bool {
+    let Some(ch) = scaled.cholesky() else { return false };
+    ch.solve(rhs).dot(rhs) < SETTLED * SETTLED * variance
+}
+
 /// Levenberg–Marquardt on the kind's parameters from `p`: the parameters, their cost and the
 /// samples counted.
 fn levenberg_marquardt(mut p: Params, kind: FitKind, samples: &impl Visit) -> (Params, f64, usize) {
@@ -515,13 +529,16 @@ fn levenberg_marquardt(mut p: Params, kind: FitKind, samples: &impl Visit) -> (P
         // The kind's own normal equations, scaled to unit diagonal.
         let (scaled, scale) = scaled_normal(&jtj, &basis, k);
         let b = basis.transpose() * jtr;
+        let rhs = SVector::<f64, 9>::from_fn(|i, _| if i < k { -scale[i] * b[i] } else { 0.0 });
+        if n > k && settled(&scaled, &rhs, cost / (n - k) as f64) {
+            break;
+        }
         let mut improved = false;
         for _ in 0..MAX_REJECTED {
             let mut a = scaled;
             for i in 0..k {
                 a[(i, i)] += lambda;
             }
-            let rhs = SVector::<f64, 9>::from_fn(|i, _| if i < k { -scale[i] * b[i] } else { 0.0 });
             let Some(ch) = a.cholesky() else {
                 lambda *= 10.0;
                 continue;
