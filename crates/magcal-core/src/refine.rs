@@ -207,7 +207,7 @@ pub fn refine(start: &Ellipsoid, kind: FitKind, samples: &impl Visit) -> Ellipso
 }
 
 /// Σ ψ and Σ Δψ over the samples at `p` (ψ = e ∇θe, Δ the Laplacian in the sample's
-/// coordinates, by central differences), with JᵀJ and the residuals' time inflation
+/// coordinates, in closed form: [`laplacian_lanes`]), with JᵀJ and the residuals' time inflation
 /// ([`ResidualBatches::inflation`]): one pass.
 fn score_sums(p: &Params, samples: &impl Visit) -> (SMatrix<f64, 9, 9>, Params, Params, f64) {
     let u = triangle(&upper(p));
@@ -224,10 +224,10 @@ struct ScoreSums {
     u: [f64; 6],
     c: [f64; 3],
     lanes: Lanes,
-    /// The residuals at the samples, and at the samples moved either way along one axis.
+    /// The residuals of the block's samples and their gradients.
     at: Residuals,
-    plus: Residuals,
-    minus: Residuals,
+    /// Δψ of each of the block's samples.
+    terms: [[f64; LANES]; 9],
     jtj: [[f64; 9]; 9],
     jtr: [f64; 9],
     rss: f64,
@@ -242,8 +242,7 @@ impl ScoreSums {
             c,
             lanes: Lanes::new(),
             at: Residuals::new(),
-            plus: Residuals::new(),
-            minus: Residuals::new(),
+            terms: [[0.0; LANES]; 9],
             jtj: [[0.0; 9]; 9],
             jtr: [0.0; 9],
             rss: 0.0,
@@ -260,33 +259,13 @@ impl ScoreSums {
         let at = &mut self.at;
         residual_block(&self.u, self.c, &self.lanes.xyz, n, at);
         normal_block(&at.j, &at.r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
+        laplacian_lanes(&self.u, self.c, &self.lanes.xyz, at, n, &mut self.terms);
+        // A sample at the centre has no direction and adds nothing.
         for l in 0..n {
-            // A sample at the centre has no direction and adds nothing.
             if at.dist[l] > 0.0 {
                 self.batches.push(self.lanes.index[l], at.r[l]);
-            }
-        }
-        // Δψ = Δe ∇θe + 2 Σ ∂e ∂∇θe + e Δ∇θe. The last term has mean O(σ²) (e has mean O(σ²)),
-        // so it adds O(σ⁴) to the correction but noise of order σ: it is left out.
-        let step: [f64; LANES] = core::array::from_fn(|l| 1e-3 * at.dist[l]);
-        let mut terms = LaplacianLanes::new();
-        for axis in 0..3 {
-            let mut moved = self.lanes.xyz;
-            for (m, (x, s)) in moved[axis].iter_mut().zip(self.lanes.xyz[axis].iter().zip(&step)).take(n) {
-                *m = x + s;
-            }
-            residual_block(&self.u, self.c, &moved, n, &mut self.plus);
-            for (m, (x, s)) in moved[axis].iter_mut().zip(self.lanes.xyz[axis].iter().zip(&step)).take(n) {
-                *m = x - s;
-            }
-            residual_block(&self.u, self.c, &moved, n, &mut self.minus);
-            laplacian_lanes(&self.at, &self.plus, &self.minus, &step, n, &mut terms);
-        }
-        // Samples whose every moved copy has a direction, in order.
-        for l in 0..n {
-            if self.at.dist[l] > 0.0 && terms.complete[l] {
                 for q in 0..9 {
-                    self.laplacian[q] += terms.lap_e[l] * self.at.j[q][l] + 2.0 * terms.cross[q][l];
+                    self.laplacian[q] += self.terms[q][l];
                 }
             }
         }
@@ -318,39 +297,64 @@ impl Accumulate for ScoreSums {
     }
 }
 
-/// Per lane, the central differences of the residual and its gradient summed over the axes
-/// moved so far: Δe, Σ ∂e ∂∇θe, and whether every moved copy had a direction.
-struct LaplacianLanes {
-    lap_e: [f64; LANES],
-    cross: [[f64; LANES]; 9],
-    complete: [bool; LANES],
-}
-
-impl LaplacianLanes {
-    fn new() -> Self {
-        Self { lap_e: [0.0; LANES], cross: [[0.0; LANES]; 9], complete: [true; LANES] }
-    }
-}
-
-/// Adds one axis's central differences (the residuals `plus` and `minus` of the samples moved by
-/// ± `step` along it, `at` those of the samples) to `terms`, lane by lane.
+/// Δψ = Δe ∇θe + 2 (∇e · ∇)∇θe of the first `n` samples of `x`, lane by lane, from their
+/// residuals `at` (gradients ∇θe, y = U d and ρ), in closed form; 0 for a sample at the centre.
+/// The third term of Δψ, e Δ∇θe, has mean O(σ²) (e has mean O(σ²)), so it adds O(σ⁴) to the
+/// correction but noise of order σ: it is left out.
+///
+/// With d = h − c, s = |d|, y = U d, ρ = |y|: e = s − s/ρ, so Δe = 2/s − s (3 |Uᵀy|²/ρ² − ‖U‖²)/ρ³
+/// (Δs = 2/s, ∇ρ = Uᵀy/ρ, Δρ = (‖U‖² − |Uᵀy|²/ρ²)/ρ). The gradient in h is ∇e = v = −∂e/∂c, and
+/// the second term is the derivative of ∇θe along v: with α = d·v/s (the change of s) and
+/// β = y·Uv/ρ (of ρ), and m = s/ρ³ (its change m′ = α/ρ³ − 3sβ/ρ⁴), ∂e/∂U_jk = m y_j d_k moves by
+/// m′ y_j d_k + m ((Uv)_j d_k + y_j v_k), and ∂e/∂c = −((1 − 1/ρ) d/s + m Uᵀy) by
+/// −(β/ρ² · d/s + (1 − 1/ρ)(v − α d/s)/s + m′ Uᵀy + m UᵀUv). A unit test checks both against
+/// central differences of the residual.
 #[inline(never)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn laplacian_lanes(
+    u: &[f64; 6],
+    c: [f64; 3],
+    x: &[[f64; LANES]; 3],
     at: &Residuals,
-    plus: &Residuals,
-    minus: &Residuals,
-    step: &[f64; LANES],
     n: usize,
-    terms: &mut LaplacianLanes,
+    terms: &mut [[f64; LANES]; 9],
 ) {
+    let [u00, u01, u02, u11, u12, u22] = *u;
+    let frobenius = u00 * u00 + u01 * u01 + u02 * u02 + u11 * u11 + u12 * u12 + u22 * u22;
+    let ut = |a: [f64; 3]| [u00 * a[0], u01 * a[0] + u11 * a[1], u02 * a[0] + u12 * a[1] + u22 * a[2]];
     for l in 0..n.min(LANES) {
-        let s = step[l];
-        terms.complete[l] &= plus.dist[l] > 0.0 && minus.dist[l] > 0.0;
-        terms.lap_e[l] += (plus.r[l] + minus.r[l] - 2.0 * at.r[l]) / (s * s);
-        let de = (plus.r[l] - minus.r[l]) / (2.0 * s);
+        let s = at.dist[l];
+        let ok = s > 0.0;
+        let (is, ir) = if ok { (1.0 / s, 1.0 / at.rho[l]) } else { (0.0, 0.0) };
+        let d = [x[0][l] - c[0], x[1][l] - c[1], x[2][l] - c[2]];
+        let y = [at.y[0][l], at.y[1][l], at.y[2][l]];
+        let uty = ut(y);
+        let (ir2, ir3) = (ir * ir, ir * ir * ir);
+        let uty2 = uty[0] * uty[0] + uty[1] * uty[1] + uty[2] * uty[2];
+        let lap_e = 2.0 * is - s * (3.0 * uty2 * ir2 - frobenius) * ir3;
+        let v = [-at.j[6][l], -at.j[7][l], -at.j[8][l]];
+        let uv = [u00 * v[0] + u01 * v[1] + u02 * v[2], u11 * v[1] + u12 * v[2], u22 * v[2]];
+        let utuv = ut(uv);
+        let alpha = (d[0] * v[0] + d[1] * v[1] + d[2] * v[2]) * is;
+        let beta = (y[0] * uv[0] + y[1] * uv[1] + y[2] * uv[2]) * ir;
+        let (m, dm) = (s * ir3, alpha * ir3 - 3.0 * s * beta * ir2 * ir2);
+        let dir = [d[0] * is, d[1] * is, d[2] * is];
+        let moved_u = |j: usize, k: usize| dm * y[j] * d[k] + m * (uv[j] * d[k] + y[j] * v[k]);
+        let moved_c =
+            |a: usize| -(beta * ir2 * dir[a] + (1.0 - ir) * (v[a] - alpha * dir[a]) * is + dm * uty[a] + m * utuv[a]);
+        let cross = [
+            moved_u(0, 0),
+            moved_u(0, 1),
+            moved_u(0, 2),
+            moved_u(1, 1),
+            moved_u(1, 2),
+            moved_u(2, 2),
+            moved_c(0),
+            moved_c(1),
+            moved_c(2),
+        ];
         for q in 0..9 {
-            terms.cross[q][l] += de * (plus.j[q][l] - minus.j[q][l]) / (2.0 * s);
+            terms[q][l] = if ok { lap_e * at.j[q][l] + 2.0 * cross[q] } else { 0.0 };
         }
     }
 }
@@ -564,4 +568,57 @@ fn levenberg_marquardt(mut p: Params, kind: FitKind, samples: &impl Visit) -> (P
         }
     }
     (p, cost, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_closed_form_laplacian_is_the_central_differences() {
+        // A skewed ellipsoid off the origin; samples in many directions, on, inside and outside it.
+        let u = Matrix3::new(1.03, 0.04, -0.02, 0.0, 0.97, 0.05, 0.0, 0.0, 1.08);
+        let c = [0.1, -0.2, 0.05];
+        let mut lanes = Lanes::new();
+        let n = 40;
+        for i in 0..n {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let (ring, angle) = (math::sqrt(1.0 - z * z), 2.4 * i as f64);
+            let r = 0.7 + 0.6 * (i % 5) as f64 / 4.0;
+            lanes.push(i, [c[0] + r * ring * angle.cos(), c[1] + r * ring * angle.sin(), c[2] + r * z]);
+        }
+        lanes.push(n, c); // at the centre: no direction, nothing added
+        let mut at = Residuals::new();
+        let mut terms = [[f64::NAN; LANES]; 9];
+        residual_block(&triangle(&u), c, &lanes.xyz, n + 1, &mut at);
+        laplacian_lanes(&triangle(&u), c, &lanes.xyz, &at, n + 1, &mut terms);
+        for l in 0..n {
+            let h = [lanes.xyz[0][l], lanes.xyz[1][l], lanes.xyz[2][l]];
+            let (e, j) = radial_residual(&u, c, h).unwrap();
+            let step = 1e-4 * math::norm([h[0] - c[0], h[1] - c[1], h[2] - c[2]]);
+            let (mut lap_e, mut cross) = (0.0, [0.0f64; 9]);
+            for axis in 0..3 {
+                let (mut plus, mut minus) = (h, h);
+                plus[axis] += step;
+                minus[axis] -= step;
+                let ((ep, jp), (em, jm)) =
+                    (radial_residual(&u, c, plus).unwrap(), radial_residual(&u, c, minus).unwrap());
+                lap_e += (ep + em - 2.0 * e) / (step * step);
+                for q in 0..9 {
+                    cross[q] += (ep - em) / (2.0 * step) * (jp[q] - jm[q]) / (2.0 * step);
+                }
+            }
+            let reference: [f64; 9] = core::array::from_fn(|q| lap_e * j[q] + 2.0 * cross[q]);
+            let size = reference.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+            for q in 0..9 {
+                assert!(
+                    (terms[q][l] - reference[q]).abs() <= 1e-5 * size,
+                    "sample {l}, term {q}: {} vs {}",
+                    terms[q][l],
+                    reference[q]
+                );
+            }
+        }
+        assert!((0..9).all(|q| terms[q][n] == 0.0));
+    }
 }
