@@ -31,10 +31,9 @@ use nalgebra::{Matrix3, SMatrix, SVector};
 
 use crate::choice::FitKind;
 use crate::ellipsoid::Ellipsoid;
-use crate::executor::CHUNK;
-use crate::executor::{Accumulate, Visit};
+use crate::executor::{Accumulate, CHUNK, Visit};
 use crate::math;
-use crate::residuals::{LANES, Lanes, Normal, Residuals, normal_block, push_block_into, residual_block, triangle};
+use crate::residuals::{LANES, Normal, Residuals, push_block_into};
 
 /// Whether to refine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -210,89 +209,76 @@ pub fn refine(start: &Ellipsoid, kind: FitKind, samples: &impl Visit) -> Ellipso
 /// coordinates, in closed form: [`laplacian_lanes`]), with JᵀJ and the residuals' time inflation
 /// ([`ResidualBatches::inflation`]): one pass.
 fn score_sums(p: &Params, samples: &impl Visit) -> (SMatrix<f64, 9, 9>, Params, Params, f64) {
-    let u = triangle(&upper(p));
-    let c = [p[6], p[7], p[8]];
-    let mut sums = samples.visit(&|| ScoreSums::new(u, c));
+    let mut sums = samples.visit(&|| ScoreSums::new(&upper(p), [p[6], p[7], p[8]]));
     sums.flush();
     sums.batches.finish();
-    let ScoreSums { jtj, jtr, laplacian, batches, .. } = sums;
-    (symmetric(&jtj), Params::from_column_slice(&jtr), Params::from_column_slice(&laplacian), batches.inflation())
+    let ScoreSums { normal, laplacian, batches, .. } = sums;
+    (
+        symmetric(&normal.jtj),
+        Params::from_column_slice(&normal.jtr),
+        Params::from_column_slice(&laplacian),
+        batches.inflation(),
+    )
 }
 
-/// The sums of [`score_sums`] over a chunk of the samples, a block of [`LANES`] at a time.
+/// The sums of [`score_sums`] over a chunk of the samples, a block of [`LANES`] at a time: the
+/// normal equations' and, from the same residuals, Σ Δψ and the residuals' time batches.
 struct ScoreSums {
-    u: [f64; 6],
-    c: [f64; 3],
-    lanes: Lanes,
-    /// The residuals of the block's samples and their gradients.
-    at: Residuals,
+    normal: Normal,
     /// Δψ of each of the block's samples.
     terms: [[f64; LANES]; 9],
-    jtj: [[f64; 9]; 9],
-    jtr: [f64; 9],
-    rss: f64,
     laplacian: [f64; 9],
     batches: ResidualBatches,
 }
 
 impl ScoreSums {
-    fn new(u: [f64; 6], c: [f64; 3]) -> Self {
+    fn new(u: &Matrix3<f64>, c: [f64; 3]) -> Self {
         Self {
-            u,
-            c,
-            lanes: Lanes::new(),
-            at: Residuals::new(),
+            normal: Normal::new(u, c),
             terms: [[0.0; LANES]; 9],
-            jtj: [[0.0; 9]; 9],
-            jtr: [0.0; 9],
-            rss: 0.0,
             laplacian: [0.0; 9],
             batches: ResidualBatches::default(),
         }
     }
 
     fn flush(&mut self) {
-        let n = self.lanes.len;
+        let normal = &mut self.normal;
+        let n = normal.lanes.len;
         if n == 0 {
             return;
         }
-        let at = &mut self.at;
-        residual_block(&self.u, self.c, &self.lanes.xyz, n, at);
-        normal_block(&at.j, &at.r, n, &mut self.jtj, &mut self.jtr, &mut self.rss);
-        laplacian_lanes(&self.u, self.c, &self.lanes.xyz, at, n, &mut self.terms);
+        normal.add_lanes();
+        let at = &normal.scratch;
+        laplacian_lanes(&normal.u, normal.c, &normal.lanes.xyz, at, n, &mut self.terms);
         // A sample at the centre has no direction and adds nothing.
         for l in 0..n {
             if at.dist[l] > 0.0 {
-                self.batches.push(self.lanes.index[l], at.r[l]);
+                self.batches.push(normal.lanes.index[l], at.r[l]);
                 for q in 0..9 {
                     self.laplacian[q] += self.terms[q][l];
                 }
             }
         }
-        self.lanes.len = 0;
+        normal.lanes.len = 0;
     }
 }
 
 impl Accumulate for ScoreSums {
     fn push(&mut self, index: usize, h: [f64; 3]) {
-        if self.lanes.push(index, h) {
+        if self.normal.lanes.push(index, h) {
             self.flush();
         }
     }
     fn push_block(&mut self, start: usize, xyz: [&[f64]; 3], outliers: Option<&[bool]>) {
-        push_block_into(self, |a| &mut a.lanes, Self::flush, start, xyz, outliers);
+        push_block_into(self, |a| &mut a.normal.lanes, Self::flush, start, xyz, outliers);
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
         next.batches.finish();
-        for a in 0..9 {
-            self.jtr[a] += next.jtr[a];
-            self.laplacian[a] += next.laplacian[a];
-            for b in a..9 {
-                self.jtj[a][b] += next.jtj[a][b];
-            }
+        self.normal.add_sums(&next.normal);
+        for (a, b) in self.laplacian.iter_mut().zip(&next.laplacian) {
+            *a += b;
         }
-        self.rss += next.rss;
         self.batches.merge(&next.batches);
     }
 }
@@ -573,6 +559,7 @@ fn levenberg_marquardt(mut p: Params, kind: FitKind, samples: &impl Visit) -> (P
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::residuals::{Lanes, residual_block, triangle};
 
     #[test]
     fn the_closed_form_laplacian_is_the_central_differences() {

@@ -232,10 +232,11 @@ pub(crate) fn triangle(u: &Matrix3<f64>) -> [f64; 6] {
 
 /// Pass 1: the cost, JᵀJ, Jᵀr, the count and the largest distance from the centre.
 pub(crate) struct Normal {
-    u: [f64; 6],
-    c: [f64; 3],
-    lanes: Lanes,
-    scratch: Residuals,
+    pub(crate) u: [f64; 6],
+    pub(crate) c: [f64; 3],
+    pub(crate) lanes: Lanes,
+    /// The last block's residuals.
+    pub(crate) scratch: Residuals,
     pub(crate) jtj: [[f64; 9]; 9],
     pub(crate) jtr: [f64; 9],
     pub(crate) rss: f64,
@@ -259,6 +260,13 @@ impl Normal {
     }
 
     pub(crate) fn flush(&mut self) {
+        self.add_lanes();
+        self.lanes.len = 0;
+    }
+
+    /// Adds the gathered samples, leaving them and their residuals (`scratch`) in place for a
+    /// pass that needs more of them.
+    pub(crate) fn add_lanes(&mut self) {
         let n = self.lanes.len;
         if n == 0 {
             return;
@@ -272,7 +280,19 @@ impl Normal {
                 self.extent = self.extent.max(d);
             }
         }
-        self.lanes.len = 0;
+    }
+
+    /// Adds the sums of the chunk after this one (flushed).
+    pub(crate) fn add_sums(&mut self, next: &Self) {
+        for a in 0..9 {
+            self.jtr[a] += next.jtr[a];
+            for b in a..9 {
+                self.jtj[a][b] += next.jtj[a][b];
+            }
+        }
+        self.rss += next.rss;
+        self.n += next.n;
+        self.extent = self.extent.max(next.extent);
     }
 }
 
@@ -287,14 +307,6 @@ impl Accumulate for Normal {
     }
     fn merge(&mut self, mut next: Self) {
         next.flush();
-        for a in 0..9 {
-            self.jtr[a] += next.jtr[a];
-            for b in a..9 {
-                self.jtj[a][b] += next.jtj[a][b];
-            }
-        }
-        self.rss += next.rss;
-        self.n += next.n;
-        self.extent = self.extent.max(next.extent);
+        self.add_sums(&next);
     }
 }
