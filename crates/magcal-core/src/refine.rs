@@ -10,7 +10,8 @@
 //! parameters scaled by the diagonal of the normal matrix (U is in 1/units and c in units,
 //! which would otherwise leave the normal matrix hopeless to factor). On a narrow cap the
 //! algebraic start can be far off and the valley of the cost long: up to 300 steps are allowed
-//! (a median of 4 and at most 183 over the trust study's 270 calibrations). Each step's pass
+//! (over the trust study's 2,711 refinements a median of 1 and at most 179, ending when a step
+//! could move the result by less than a tenth of its standard error). Each step's pass
 //! runs the prediction's block kernels (`residuals`), by chunks on all cores with `std`: a
 //! serial walk and a walk on all cores give the same bits.
 //!
