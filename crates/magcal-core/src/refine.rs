@@ -34,7 +34,7 @@ use crate::choice::FitKind;
 use crate::ellipsoid::Ellipsoid;
 use crate::executor::{Accumulate, CHUNK, Visit};
 use crate::math;
-use crate::residuals::{LANES, Normal, Residuals, push_block_into};
+use crate::residuals::{LANES, Normal, Residuals, push_block_into, radial_gradient};
 
 /// Whether to refine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -129,20 +129,7 @@ pub(crate) fn radial_residual(u: &Matrix3<f64>, c: [f64; 3], h: [f64; 3]) -> Opt
     let (g, f) = (dist / (rho * rho), 1.0 - 1.0 / rho);
     let utw =
         [u[(0, 0)] * w[0], u[(0, 1)] * w[0] + u[(1, 1)] * w[1], u[(0, 2)] * w[0] + u[(1, 2)] * w[1] + u[(2, 2)] * w[2]];
-    Some((
-        r,
-        [
-            g * w[0] * d[0],
-            g * w[0] * d[1],
-            g * w[0] * d[2],
-            g * w[1] * d[1],
-            g * w[1] * d[2],
-            g * w[2] * d[2],
-            -(f * n[0] + g * utw[0]),
-            -(f * n[1] + g * utw[1]),
-            -(f * n[2] + g * utw[2]),
-        ],
-    ))
+    Some((r, radial_gradient(d, w, n, g, f, utw)))
 }
 
 /// The symmetric matrix of an upper triangle.

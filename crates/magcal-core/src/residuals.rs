@@ -143,21 +143,30 @@ fn residual_lanes(
         let utw = [u00 * w[0], u01 * w[0] + u11 * w[1], u02 * w[0] + u12 * w[1] + u22 * w[2]];
         r[l] = if ok { len - len * ir } else { 0.0 };
         dist[l] = if ok { len } else { 0.0 };
-        let jl = [
-            g * w[0] * d[0],
-            g * w[0] * d[1],
-            g * w[0] * d[2],
-            g * w[1] * d[1],
-            g * w[1] * d[2],
-            g * w[2] * d[2],
-            -(f * nn[0] + g * utw[0]),
-            -(f * nn[1] + g * utw[1]),
-            -(f * nn[2] + g * utw[2]),
-        ];
+        let jl = radial_gradient(d, w, nn, g, f, utw);
         for a in 0..9 {
             j[a][l] = if ok { jl[a] } else { 0.0 };
         }
     }
+}
+
+/// The radial residual's gradient in the nine parameters (U's six entries, then c) from
+/// d = h − c, w = U d/ρ, n = d/|d|, g = |d|/ρ², f = 1 − 1/ρ and Uᵀw: ∂e/∂U_jk = g w_j d_k
+/// (j ≤ k), ∂e/∂c = −(f n + g Uᵀw). Shared by the scalar `refine::radial_residual` and the
+/// lane kernel, each forming its inputs in its own arithmetic.
+#[inline(always)]
+pub(crate) fn radial_gradient(d: [f64; 3], w: [f64; 3], n: [f64; 3], g: f64, f: f64, utw: [f64; 3]) -> [f64; 9] {
+    [
+        g * w[0] * d[0],
+        g * w[0] * d[1],
+        g * w[0] * d[2],
+        g * w[1] * d[1],
+        g * w[1] * d[2],
+        g * w[2] * d[2],
+        -(f * n[0] + g * utw[0]),
+        -(f * n[1] + g * utw[1]),
+        -(f * n[2] + g * utw[2]),
+    ]
 }
 
 /// Lane `l`'s d = h − c, y = U d, ρ = |y| and |d|: what both residual kernels start from.
