@@ -137,7 +137,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__calibrate)
-            opts="-o -q -h --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --reference --yaw --table --device-from --jobs --help"
+            opts="-o -q -h --method --fit --matrix --refine --field --location --date --tolerance --window --rate --min-coverage --keep-outliers --keep-repeats --validate --force --reference --yaw --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --columns --topic --json-pointers --units --salvage --instance --output --quiet --table --device-from --jobs --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -151,8 +151,12 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -W "auto offset diagonal full" -- "${cur}"))
                     return 0
                     ;;
-                --tolerance)
-                    COMPREPLY=($(compgen -f "${cur}"))
+                --matrix)
+                    COMPREPLY=($(compgen -W "cholesky symmetric" -- "${cur}"))
+                    return 0
+                    ;;
+                --refine)
+                    COMPREPLY=($(compgen -W "auto always off" -- "${cur}"))
                     return 0
                     ;;
                 --field)
@@ -167,11 +171,7 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
-                --matrix)
-                    COMPREPLY=($(compgen -W "cholesky symmetric" -- "${cur}"))
-                    return 0
-                    ;;
-                --rate)
+                --tolerance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -179,31 +179,19 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
-                --columns)
+                --rate)
                     COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --topic)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --json-pointers)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --units)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --instance)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --refine)
-                    COMPREPLY=($(compgen -W "auto always off" -- "${cur}"))
                     return 0
                     ;;
                 --min-coverage)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --reference)
+                    COMPREPLY=($(compgen -W "wmm" -- "${cur}"))
+                    return 0
+                    ;;
+                --yaw)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -247,19 +235,31 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
+                --columns)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --topic)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --json-pointers)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --units)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
                 --output)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
                 -o)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --reference)
-                    COMPREPLY=($(compgen -W "wmm" -- "${cur}"))
-                    return 0
-                    ;;
-                --yaw)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -501,7 +501,7 @@ _magcal__cli() {
             return 0
             ;;
         magcal__subcmd__cli__subcmd__live)
-            opts="-o -q -h --serial --baud --record --method --fit --tolerance --field --location --date --matrix --rate --window --columns --topic --json-pointers --units --salvage --instance --validate --force --keep-outliers --keep-repeats --refine --min-coverage --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --output --quiet --help"
+            opts="-o -q -h --serial --baud --record --method --fit --matrix --refine --field --location --date --tolerance --window --rate --min-coverage --keep-outliers --keep-repeats --validate --force --targets --epochs --dropout --optimizer --seed --batch-size --learning-rate --validation --patience --rounds --columns --topic --json-pointers --units --salvage --instance --output --quiet --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -527,8 +527,12 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -W "auto offset diagonal full" -- "${cur}"))
                     return 0
                     ;;
-                --tolerance)
-                    COMPREPLY=($(compgen -f "${cur}"))
+                --matrix)
+                    COMPREPLY=($(compgen -W "cholesky symmetric" -- "${cur}"))
+                    return 0
+                    ;;
+                --refine)
+                    COMPREPLY=($(compgen -W "auto always off" -- "${cur}"))
                     return 0
                     ;;
                 --field)
@@ -543,11 +547,7 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
-                --matrix)
-                    COMPREPLY=($(compgen -W "cholesky symmetric" -- "${cur}"))
-                    return 0
-                    ;;
-                --rate)
+                --tolerance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
@@ -555,28 +555,8 @@ _magcal__cli() {
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
-                --columns)
+                --rate)
                     COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --topic)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --json-pointers)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --units)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --instance)
-                    COMPREPLY=($(compgen -f "${cur}"))
-                    return 0
-                    ;;
-                --refine)
-                    COMPREPLY=($(compgen -W "auto always off" -- "${cur}"))
                     return 0
                     ;;
                 --min-coverage)
@@ -620,6 +600,26 @@ _magcal__cli() {
                     return 0
                     ;;
                 --rounds)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --columns)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --topic)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --json-pointers)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --units)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;

@@ -37,32 +37,29 @@ complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "completions" 
 complete -c magcal-cli -n "__fish_magcal_cli_needs_command" -f -a "help" -d 'Print this message or the help of the given subcommand(s)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l method -d 'Calibration method: the geometric ellipsoid fit or the paper\'s linear network [default: ellipsoid]' -r -f -a "ellipsoid\t''
 network\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why) [default: auto]' -r -f -a "auto\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto [default: auto]' -r -f -a "auto\t''
 offset\t''
 diagonal\t''
 full\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l tolerance -d 'Largest predicted error of |h| over the whole sphere that is accepted (its 90% upper bound, over the calibrations such a recording would give): in the log\'s units (25), with a unit (1nT, 0.5uT, 2mG; the log\'s units must be known) or relative to B (0.5%). 2% of B goes with a heading error of about 1.15 deg / cos(inclination), 2.3 deg at 60 deg [default: 2%]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l location -d 'B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the total field; needs the log\'s units (T, uT, nT, G, ...). Instead of --field' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l date -d 'The date for --location, YYYY-MM-DD (default: today, UTC)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: symmetric (minimal rotation: the sensor\'s frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|) [default: symmetric]' -r -f -a "cholesky\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l matrix -d 'Form of M: symmetric (the sensor\'s frame kept) or upper-triangular cholesky [default: symmetric]' -r -f -a "cholesky\t''
 symmetric\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to the nearest whole number of samples (at least 1). Needs a rate. Default: none' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given; default per fit kind (full 0.5, diagonal 0.35, offset 0.2). A warning only: the gate is --tolerance' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l targets -d 'Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper\'s eq. 3 targets; reprojected: paper targets re-projected round after round) [default: magnitude]' -r -f -a "magnitude\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l field -d 'Reference field B: mean-radius, median, or a value in the log\'s units [default: mean-radius]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l location -d 'B from the World Magnetic Model (WMM2025) at this place, instead of a given field' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l date -d 'The date of the place\'s field, YYYY-MM-DD (default: today, UTC)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l tolerance -d 'Largest predicted error of |h| over the whole sphere that is accepted (90% bound) [default: 2%]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l reference -d 'Calibrate against the field the magnetometer should have read (wmm)' -r -f -a "wmm\t''"
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l yaw -d 'The quick form: the vehicle held still at this yaw, degrees from true north' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l targets -d 'Network: what it is trained on (magnitude, paper, reprojected) [default: magnitude]' -r -f -a "magnitude\t''
 paper\t''
 reprojected\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l epochs -d 'Network: epochs per round (extended to make at least 3000 gradient steps) [default: 300]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = no dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l epochs -d 'Network: epochs per round (extended to make enough gradient steps) [default: 300]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = none [default: 0]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l optimizer -d 'Network: gradient step rule [default: adam]' -r -f -a "adam\t''
 sgd\t''"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l seed -d 'Network: seed of the split, initial weights, batch order and dropout [default: 0]' -r
@@ -70,18 +67,21 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l batc
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l learning-rate -d 'Network: initial step size in normalised units (default: the optimiser\'s own)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validation -d 'Network: fraction of the samples held out for validation and early stopping [default: 0.1]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l rounds -d 'Network: re-projection rounds of targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l reference -d 'Calibrate against the field the magnetometer should have read: the log\'s attitude turning the World Magnetic Model\'s field at its GPS position and date (or --location, --date) into the body frame; M and b by robust vector regression, so that a flight with turns or a slow yaw on the ground suffices. The yaw is the GPS\'s where the log has one, else the autopilot\'s estimate (which used this magnetometer: the output says so)' -r -f -a "wmm\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l yaw -d 'The quick form: the vehicle held still at this yaw (degrees from true north), the log\'s roll and pitch (level without an attitude), the World Magnetic Model at the log\'s place (or --location); offsets only, as ArduPilot\'s and PX4\'s quick calibrations' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l table -d 'Calibrate every log given (several paths, directories walked for logs, glob patterns) on every core into one table, .csv or .parquet: a row per log and magnetometer with its device, time, place, fit, M (row-major), b, B, predicted error, 1-sigma, coverage, warnings, and for a log that fails its reason. Rows already in the table (the same file content and options) are kept, not redone' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l device-from -d 'A regular expression over each log\'s path: its `device` group (else its whole match) names the device of a log that does not say its own, its `date` group (`YYYY-MM-DD`, optionally `THH:MM:SS`) dates it, e.g. `(?P<device>[^/]+)/(?P<date>\\d{4}-\\d{2}-\\d{2})`' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l jobs -d 'Logs calibrated at once (default: one per core)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validate -d 'Cross-validate in time order: 5 contiguous blocks, each judged by the others\' fit'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the predicted error is above the tolerance or unknown'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l validate -d 'Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in the summary and the JSON\'s `validation`, beside the in-sample figures'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l force -d 'Calibrate even when the predicted error over the whole sphere is above the tolerance or unknown (the warning is kept in the JSON)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s q -l quiet -d 'No summary on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand calibrate" -s h -l help -d 'Print help (see more with \'--help\')'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l serial -d 'Read a serial port instead (8N1), e.g. /dev/ttyACM0: lines as for SOURCE' -r -F
@@ -89,32 +89,27 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l baud -d '
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l record -d 'Keep the raw readings the calibration was fitted to: RAW.csv (x,y,z, the units in the header) or RAW.mcap (JSON messages on /magnetometer/raw, the units in the channel\'s metadata); `magcal-cli calibrate RAW` with the same options gives the same calibration to the bit. Written also when the source fails or the calibration is refused or discarded' -r -F
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l method -d 'Calibration method: the geometric ellipsoid fit or the paper\'s linear network [default: ellipsoid]' -r -f -a "ellipsoid\t''
 network\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto (each is fitted; the one with the smallest predicted error over the whole sphere is kept, and the JSON says why) [default: auto]' -r -f -a "auto\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l fit -d 'Ellipsoid kind: offset (sphere), diagonal (axis-aligned), full, or auto [default: auto]' -r -f -a "auto\t''
 offset\t''
 diagonal\t''
 full\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l tolerance -d 'Largest predicted error of |h| over the whole sphere that is accepted (its 90% upper bound, over the calibrations such a recording would give): in the log\'s units (25), with a unit (1nT, 0.5uT, 2mG; the log\'s units must be known) or relative to B (0.5%). 2% of B goes with a heading error of about 1.15 deg / cos(inclination), 2.3 deg at 60 deg [default: 2%]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l field -d 'Reference field B: the fitted ellipsoid\'s mean radius (mean-radius), the median of the raw norms (median, the paper\'s choice; right only for small offsets), or a value in the log\'s units (a scalar magnetometer or a geomagnetic model) [default: mean-radius]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l location -d 'B from the World Magnetic Model (WMM2025) at this place: latitude and longitude in degrees, altitude in metres above the WGS 84 ellipsoid (default 0), so that |h| is the total field; needs the log\'s units (T, uT, nT, G, ...). Instead of --field' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l date -d 'The date for --location, YYYY-MM-DD (default: today, UTC)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l matrix -d 'Form of M: symmetric (minimal rotation: the sensor\'s frame kept) or upper-triangular cholesky (turns the frame; the same |h_c|) [default: symmetric]' -r -f -a "cholesky\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l matrix -d 'Form of M: symmetric (the sensor\'s frame kept) or upper-triangular cholesky [default: symmetric]' -r -f -a "cholesky\t''
 symmetric\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1), rounded to the nearest whole number of samples (at least 1). Needs a rate. Default: none' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise: auto (when the coverage is below 1 or the cv of |h| after the fit exceeds 1/sqrt(N), where the algebraic fit\'s bias can exceed its statistical error), always, or off [default: auto]' -r -f -a "auto\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l refine -d 'Refine the algebraic fit to the maximum-likelihood one under radial noise [default: auto]' -r -f -a "auto\t''
 always\t''
 off\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given; default per fit kind (full 0.5, diagonal 0.35, offset 0.2). A warning only: the gate is --tolerance' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l targets -d 'Network: what it is trained on (magnitude: loss (|y| - B)^2 from a sphere fit; paper: the paper\'s eq. 3 targets; reprojected: paper targets re-projected round after round) [default: magnitude]' -r -f -a "magnitude\t''
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l field -d 'Reference field B: mean-radius, median, or a value in the log\'s units [default: mean-radius]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l location -d 'B from the World Magnetic Model (WMM2025) at this place, instead of a given field' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l date -d 'The date of the place\'s field, YYYY-MM-DD (default: today, UTC)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l tolerance -d 'Largest predicted error of |h| over the whole sphere that is accepted (90% bound) [default: 2%]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l window -d 'Moving-average window in seconds applied before fitting (the paper: 0.1)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rate -d 'Sample rate in Hz (default: from the log\'s time column or metadata)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l min-coverage -d 'Coverage (0..1) below which a low-coverage warning is given' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l targets -d 'Network: what it is trained on (magnitude, paper, reprojected) [default: magnitude]' -r -f -a "magnitude\t''
 paper\t''
 reprojected\t''"
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l epochs -d 'Network: epochs per round (extended to make at least 3000 gradient steps) [default: 300]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = no dropout [default: 0]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l epochs -d 'Network: epochs per round (extended to make enough gradient steps) [default: 300]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l dropout -d 'Network: hidden neurons dropped on every dropout epoch (the paper: 2); 0 = none [default: 0]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l optimizer -d 'Network: gradient step rule [default: adam]' -r -f -a "adam\t''
 sgd\t''"
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l seed -d 'Network: seed of the split, initial weights, batch order and dropout [default: 0]' -r
@@ -122,13 +117,18 @@ complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l batch-siz
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l learning-rate -d 'Network: initial step size in normalised units (default: the optimiser\'s own)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l validation -d 'Network: fraction of the samples held out for validation and early stopping [default: 0.1]' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l patience -d 'Network: epochs without a better validation loss before a round stops; 0 = never [default: 100]' -r
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rounds -d 'Network: re-projection rounds of --targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l rounds -d 'Network: re-projection rounds of targets reprojected [default: 20]' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l topic -d 'MCAP logs: the topic to read (needed when several carry magnetometer messages)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l json-pointers -d 'MCAP JSON channels: three JSON pointers to x, y, z (default: /magnetic_field/x… or /x…)' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l units -d 'The units of a log whose header does not say them (T, mT, uT, nT, G, mG, counts, …): recorded in the calibration and used by apply and export' -r
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l instance -d 'Vehicle logs (PX4 ULog): the one magnetometer instance to read, by its multi_id (default: every one)' -r
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s o -l output -d 'Write the calibration JSON here instead of stdout' -r -F
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l validate -d 'Cross-validate in time order: 5 contiguous blocks, each judged by the others\' fit'
+complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l force -d 'Calibrate even when the predicted error is above the tolerance or unknown'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l salvage -d 'A file cut short (a crashed recording): use its complete records (MCAP) or lines (text) and say what was dropped, instead of refusing it'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l validate -d 'Cross-validate in time order: cut the log into 5 contiguous blocks and judge each by the calibration fitted on the others (5 more calibrations; ellipsoid method). Reported in the summary and the JSON\'s `validation`, beside the in-sample figures'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l force -d 'Calibrate even when the predicted error over the whole sphere is above the tolerance or unknown (the warning is kept in the JSON)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-outliers -d 'Keep every sample in the fit: no outlier rejection (by default samples whose calibrated |h| lies farther from the others\' than Gaussian noise goes, about 5-7 standard deviations by the log\'s length, are left out, with a warning)'
-complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -l keep-repeats -d 'Keep in the fit a sample equal to the one before it (by default such repeats, a log written faster than the sensor updates, are left out of the fit and counted)'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s q -l quiet -d 'No summary on stderr'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand live" -s h -l help -d 'Print help (see more with \'--help\')'
 complete -c magcal-cli -n "__fish_magcal_cli_using_subcommand apply" -l columns -d 'Text logs: the three magnetometer columns, by header name or 0-based number: "mx,my,mz" or "3,4,5"' -r

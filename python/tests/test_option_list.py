@@ -1,6 +1,7 @@
 """The package offers every option of a calibration request, as the command line does: the list
-is the log library's (`request::OPTIONS`, read through `_magcal._request_options`), which the
-CLI's definition is checked against too (crates/magcal-cli/src/main.rs, `mod options`)."""
+is the log library's table (`options::OPTIONS`, read through `_magcal._request_options`), which
+the CLI's flags are built from (crates/magcal-cli/src/cli.rs). `units` is the reader's setting,
+a keyword here because an array does not carry its units."""
 
 import inspect
 
@@ -15,12 +16,12 @@ def keywords(function):
 
 
 def test_calibrate_takes_every_option_of_a_request_and_no_other():
-    assert keywords(magcal.calibrate) == set(_magcal._request_options())
+    assert keywords(magcal.calibrate) == set(_magcal._request_options()) | {"units"}
 
 
 def test_the_live_calibrator_takes_every_option_of_an_ellipsoid_session():
     # A live session fits the ellipsoid; force is asked for per calibration, validation after.
-    every, network = set(_magcal._request_options()), set(_magcal._request_options("network"))
+    every, network = set(_magcal._request_options()) | {"units"}, set(_magcal._request_options("network"))
     assert keywords(magcal.LiveCalibrator.__init__) == every - network - {"method", "validate", "force"}
     assert "force" in keywords(magcal.LiveCalibrator.calibration)
 

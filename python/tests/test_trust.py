@@ -57,8 +57,9 @@ def test_a_tight_tolerance_is_refused_unless_forced_with_the_clis_message(cli, c
         magcal.calibrate(x, tolerance="0.001nT", units="nT")
     assert "predicted error too large" in str(refusal.value)
     out = subprocess.run([cli, "calibrate", str(path), "-q", "--tolerance", "0.001nT"], capture_output=True, text=True)
-    reason = str(refusal.value).split(" (force=True")[0]
-    assert out.returncode == 1 and reason in out.stderr, out.stderr
+    # One refusal text, each front end naming its own samples and its own way to force it.
+    reason = str(refusal.value).split(" (force=True")[0].removeprefix("the samples: ")
+    assert reason.startswith("refused: ") and out.returncode == 1 and f"{path}: {reason} (--force" in out.stderr, out.stderr
     forced = magcal.calibrate(x, tolerance="0.001nT", units="nT", force=True)
     assert forced.tolerance == pytest.approx(0.001)
     with pytest.raises(ValueError):

@@ -17,9 +17,9 @@ pub struct ApplyArgs {
     /// The log to calibrate (MCAP or text).
     log: PathBuf,
     #[command(flatten)]
-    select: crate::SelectArgs,
+    select: crate::cli::SelectArgs,
     /// Sample rate in Hz, for MCAP time stamps when the log has no times.
-    #[arg(long, value_parser = crate::positive_number)]
+    #[arg(long, value_parser = crate::cli::positive_number)]
     rate: Option<f64>,
     /// Output: OUT.csv (t, x, y, z, magnitude) or OUT.mcap (calibrated MagneticField on
     /// /magcal/magnetic_field in tesla and std_msgs/Float64 |h_c| on /magcal/field_magnitude).
@@ -32,17 +32,20 @@ pub struct ApplyArgs {
 
 /// Runs `apply`.
 impl ApplyArgs {
-    pub(crate) fn files(&self) -> crate::Files {
-        crate::Files { inputs: vec![self.calibration.clone(), self.log.clone()], outputs: vec![self.output.clone()] }
+    pub(crate) fn files(&self) -> crate::files::Files {
+        crate::files::Files {
+            inputs: vec![self.calibration.clone(), self.log.clone()],
+            outputs: vec![self.output.clone()],
+        }
     }
 }
 
 pub fn run(args: &ApplyArgs) -> Result<()> {
-    let all = crate::read_calibrations(&args.calibration)?;
+    let all = crate::files::read_calibrations(&args.calibration)?;
     let log = args.select.read(&args.log, args.quiet)?;
     // A file of several calibrations gives this magnetometer's own.
     let (cal, doc) = magcal_io::calibration::of_instance(&args.calibration.display().to_string(), all, log.instance)?;
-    let cal = crate::in_log_units(&cal, &doc, &args.calibration, &args.log, &log, args.quiet)?;
+    let cal = crate::files::in_log_units(&cal, &doc, &args.calibration, &args.log, &log, args.quiet)?;
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     // Every value written must be finite: the vector and its magnitude (1e300 squared is not).
     if let Some(i) = calibrated.iter().position(|&v| !norm(v).is_finite()) {

@@ -94,9 +94,9 @@ fn to_gauss(units: Option<&str>) -> Option<f64> {
 
 /// Runs `export`.
 impl ExportArgs {
-    pub(crate) fn files(&self) -> crate::Files {
-        let outputs = crate::output_file(&self.output).map(std::path::Path::to_owned).into_iter().collect();
-        crate::Files { inputs: vec![self.calibration.clone()], outputs }
+    pub(crate) fn files(&self) -> crate::files::Files {
+        let outputs = crate::files::output_file(&self.output).map(std::path::Path::to_owned).into_iter().collect();
+        crate::files::Files { inputs: vec![self.calibration.clone()], outputs }
     }
 }
 
@@ -110,7 +110,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         bail!("--system-id and --component-id apply to --as px4 only (the QGroundControl file)");
     }
     let name = args.calibration.display().to_string();
-    let mut all = crate::read_calibrations(&args.calibration)?;
+    let mut all = crate::files::read_calibrations(&args.calibration)?;
     if args.instance.is_some() || all.len() == 1 {
         all = vec![magcal_io::calibration::of_instance(&name, all, args.instance)?];
     } else if !matches!(args.form, Form::Ardupilot | Form::Px4 | Form::Json) {
@@ -133,7 +133,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
         let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
     }
-    match crate::output_file(&args.output) {
+    match crate::files::output_file(&args.output) {
         Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
         None => Ok(std::io::stdout().write_all(text.as_bytes())?),
     }

@@ -5,15 +5,17 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use magcal_io::fleet::{Batch, DeviceHistory, Row, date_of};
 
-use crate::{CalibrateArgs, Flags, table};
+use crate::cli::{CalibrateArgs, Flags};
+use crate::table;
 
 /// Calibrates every log `args` names into `table`, keeping the rows already there.
 pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
-    if args.reference.reference.is_some() || args.reference.yaw.is_some() {
+    let request = &args.fit.request.0;
+    if request.against_reference() {
         bail!(
             "--table with --reference or --yaw: a batch against a reference is not built yet; calibrate each log alone"
         );
@@ -22,33 +24,17 @@ pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
         bail!("--table writes the table: -o is for the JSON of one log");
     }
     table::check(table_path)?;
-    let device_from = match &args.batch.device_from {
-        Some(pattern) => Some(regex::Regex::new(pattern).map_err(|e| {
-            // The regex crate draws the error over several lines; its last says what.
-            let why = e.to_string();
-            let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("").to_owned();
-            anyhow::anyhow!("--device-from {pattern}: not a regular expression ({why})")
-        })?),
-        None => None,
-    };
+    let mut batch = Batch::new(args.fit.select.selection(), request.clone(), args.batch.device_from.as_deref())?;
     let paths = magcal_io::fleet::expand(&args.log)?;
     let old = table::read(table_path)?;
-    let mut batch = Batch {
-        selection: args.fit.select.selection(),
-        request: args.fit.request(),
-        device_from,
-        skip: Default::default(),
-    };
-    let key = batch.options_key();
-    batch.skip = old.iter().filter(|r| r.options == key).map(|r| (r.hash.clone(), r.options.clone())).collect();
+    batch.skip_done(&old);
 
     let bar = if args.fit.quiet { ProgressBar::hidden() } else { ProgressBar::new(paths.len() as u64) };
     bar.set_style(
         ProgressStyle::with_template("calibrating {bar:30} {pos}/{len} logs [{elapsed}]").expect("valid template"),
     );
-    let jobs = args.batch.jobs.map_or(0, usize::from);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build().context("cannot start the batch's threads")?;
-    let (new, skipped) = pool.install(|| batch.run(&paths, &Flags, &|| bar.inc(1)));
+    let jobs = args.batch.jobs.map(usize::from);
+    let (new, skipped) = batch.run_on(jobs, &paths, &Flags, &|| bar.inc(1))?;
     bar.finish_and_clear();
 
     let count = |status: &str| new.iter().filter(|r| r.status == status).count();
@@ -92,8 +78,8 @@ pub struct HistoryArgs {
 }
 
 impl HistoryArgs {
-    pub(crate) fn files(&self) -> crate::Files {
-        crate::Files { inputs: vec![self.table.clone()], outputs: self.report.iter().cloned().collect() }
+    pub(crate) fn files(&self) -> crate::files::Files {
+        crate::files::Files { inputs: vec![self.table.clone()], outputs: self.report.iter().cloned().collect() }
     }
 }
 

@@ -19,7 +19,7 @@ pub struct ReportArgs {
     /// A calibration JSON to show; without it the log is calibrated with the defaults.
     calibration: Option<PathBuf>,
     #[command(flatten)]
-    select: crate::SelectArgs,
+    select: crate::cli::SelectArgs,
     /// Output HTML file.
     #[arg(short, long)]
     output: PathBuf,
@@ -53,9 +53,9 @@ pub(crate) fn register_font() -> Result<()> {
 
 /// Runs `report`.
 impl ReportArgs {
-    pub(crate) fn files(&self) -> crate::Files {
+    pub(crate) fn files(&self) -> crate::files::Files {
         let inputs = std::iter::once(&self.log).chain(&self.calibration).cloned().collect();
-        crate::Files { inputs, outputs: vec![self.output.clone()] }
+        crate::files::Files { inputs, outputs: vec![self.output.clone()] }
     }
 }
 
@@ -70,9 +70,9 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let mut reference = None;
     let (cal, source, refusal) = match &args.calibration {
         Some(p) => {
-            let all = crate::read_calibrations(p)?;
+            let all = crate::files::read_calibrations(p)?;
             let (cal, doc) = magcal_io::calibration::of_instance(&p.display().to_string(), all, log.instance)?;
-            let mut cal = crate::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
+            let mut cal = crate::files::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
             // A fit to a reference needs no coverage: no threshold for it.
             let threshold = (cal.method == magcal_core::Method::Reference).then_some(0.0);
             let mut q = cal.assess(log.samples.iter().copied(), threshold);

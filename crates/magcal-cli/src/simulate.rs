@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use magcal_core::document::{self, CalibrationDocument};
 use magcal_core::simulation::{Scenario, simulate};
 
-use crate::help;
+use crate::cli::help;
 use magcal_io::output::{self, AtomicFile};
 
 /// Options of `magcal-cli simulate`; every default is the core's (`Scenario::DEFAULT`).
@@ -47,8 +47,8 @@ const D: Scenario = Scenario::DEFAULT;
 /// Runs the simulation and writes the log and its truth.
 impl SimulateArgs {
     /// The log and its truth beside it: both claimed before either is written.
-    pub(crate) fn files(&self) -> crate::Files {
-        crate::Files { inputs: Vec::new(), outputs: vec![self.output.clone(), truth_path(&self.output)] }
+    pub(crate) fn files(&self) -> crate::files::Files {
+        crate::files::Files { inputs: Vec::new(), outputs: vec![self.output.clone(), truth_path(&self.output)] }
     }
 }
 

@@ -129,7 +129,7 @@ fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calib
 
 /// The predicted error, the parameters' 1σ, and the turns worth making.
 fn predicted_error(err: &mut impl Write, u: &magcal_core::Uncertainty, field: f64, unit: &Unit) {
-    let heading = |inclination: f64| crate::heading_degrees(Tolerance::Relative(u.upper / field), inclination);
+    let heading = |inclination: f64| heading_degrees(Tolerance::Relative(u.upper / field), inclination);
     let _ = writeln!(
         err,
         "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {}{} (from {:.0} \
@@ -232,4 +232,10 @@ fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, forced: bool) -> Stri
         Some(_) if forced => format!("verdict: refused{against}; calibrated anyway (--force)"),
         Some(_) => format!("verdict: refused{against} (--force calibrates anyway)"),
     }
+}
+
+/// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an
+/// inclination of `inclination` degrees (the horizontal field is B cos I).
+pub fn heading_degrees(tolerance: Tolerance, inclination: f64) -> f64 {
+    tolerance.of(1.0).to_degrees() / inclination.to_radians().cos()
 }

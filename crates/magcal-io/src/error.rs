@@ -5,158 +5,7 @@
 
 use std::fmt;
 
-/// A setting a user gives (a flag on the command line, a keyword argument in Python): those
-/// of the readers, of the field model, and of a calibration request ([`crate::request`]). Each
-/// front end spells them its own way ([`Spelling`]); [`Setting::name`] is the library's name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[non_exhaustive]
-pub enum Setting {
-    /// The three magnetometer columns of a text log ([`crate::log::Selection::columns`]).
-    Columns,
-    /// The MCAP topic to read.
-    Topic,
-    /// The three JSON pointers of an MCAP JSON channel.
-    JsonPointers,
-    /// The units of a log that does not say them.
-    Units,
-    /// Reading the complete part of a file cut short.
-    Salvage,
-    /// The one magnetometer of a vehicle log to read.
-    Instance,
-    /// The place, for the geomagnetic model.
-    Location,
-    /// The date, for the geomagnetic model.
-    Date,
-    /// The field a vehicle's log says it should have read, to calibrate against (`wmm`).
-    Reference,
-    /// The vehicle's yaw, held still, for offsets against the geomagnetic model.
-    Yaw,
-    /// The calibration method.
-    Method,
-    /// The ellipsoid kind.
-    Fit,
-    /// The form of M.
-    Matrix,
-    /// The maximum-likelihood refinement.
-    Refine,
-    /// Validation in time order and by regions of directions.
-    Validate,
-    /// The reference field B.
-    Field,
-    /// The largest predicted error accepted.
-    Tolerance,
-    /// The moving-average window, seconds.
-    Window,
-    /// The sample rate, Hz.
-    Rate,
-    /// The coverage below which a warning is given.
-    MinCoverage,
-    /// Leaving outliers out of the fit.
-    RejectOutliers,
-    /// Leaving repeated samples out of the fit.
-    SkipRepeats,
-    /// Calibrating in spite of a refusal.
-    Force,
-    /// Network: what it is trained on.
-    Targets,
-    /// Network: epochs per round.
-    Epochs,
-    /// Network: neurons dropped per dropout epoch.
-    Dropout,
-    /// Network: the gradient step rule.
-    Optimizer,
-    /// Network: the seed.
-    Seed,
-    /// Network: samples per gradient step.
-    BatchSize,
-    /// Network: the initial step size.
-    LearningRate,
-    /// Network: the fraction held out for early stopping.
-    Validation,
-    /// Network: epochs without improvement before a round stops.
-    Patience,
-    /// Network: re-projection rounds.
-    Rounds,
-}
-
-impl Setting {
-    /// Every setting, in the order above.
-    pub const ALL: [Setting; 33] = [
-        Setting::Columns,
-        Setting::Topic,
-        Setting::JsonPointers,
-        Setting::Units,
-        Setting::Salvage,
-        Setting::Instance,
-        Setting::Location,
-        Setting::Date,
-        Setting::Reference,
-        Setting::Yaw,
-        Setting::Method,
-        Setting::Fit,
-        Setting::Matrix,
-        Setting::Refine,
-        Setting::Validate,
-        Setting::Field,
-        Setting::Tolerance,
-        Setting::Window,
-        Setting::Rate,
-        Setting::MinCoverage,
-        Setting::RejectOutliers,
-        Setting::SkipRepeats,
-        Setting::Force,
-        Setting::Targets,
-        Setting::Epochs,
-        Setting::Dropout,
-        Setting::Optimizer,
-        Setting::Seed,
-        Setting::BatchSize,
-        Setting::LearningRate,
-        Setting::Validation,
-        Setting::Patience,
-        Setting::Rounds,
-    ];
-
-    /// The library's own name of the setting, in snake case: `columns`, `json_pointers`,
-    /// `min_coverage`, `reject_outliers`, …
-    pub fn name(self) -> &'static str {
-        match self {
-            Setting::Columns => "columns",
-            Setting::Topic => "topic",
-            Setting::JsonPointers => "json_pointers",
-            Setting::Units => "units",
-            Setting::Salvage => "salvage",
-            Setting::Instance => "instance",
-            Setting::Location => "location",
-            Setting::Date => "date",
-            Setting::Reference => "reference",
-            Setting::Yaw => "yaw",
-            Setting::Method => "method",
-            Setting::Fit => "fit",
-            Setting::Matrix => "matrix",
-            Setting::Refine => "refine",
-            Setting::Validate => "validate",
-            Setting::Field => "field",
-            Setting::Tolerance => "tolerance",
-            Setting::Window => "window",
-            Setting::Rate => "rate",
-            Setting::MinCoverage => "min_coverage",
-            Setting::RejectOutliers => "reject_outliers",
-            Setting::SkipRepeats => "skip_repeats",
-            Setting::Force => "force",
-            Setting::Targets => "targets",
-            Setting::Epochs => "epochs",
-            Setting::Dropout => "dropout",
-            Setting::Optimizer => "optimizer",
-            Setting::Seed => "seed",
-            Setting::BatchSize => "batch_size",
-            Setting::LearningRate => "learning_rate",
-            Setting::Validation => "validation",
-            Setting::Patience => "patience",
-            Setting::Rounds => "rounds",
-        }
-    }
-}
+pub use crate::options::Setting;
 
 /// How a front end spells settings in the words of an error.
 pub trait Spelling {
@@ -314,6 +163,23 @@ pub enum Error {
         /// Why (the message names the settings).
         message: Message,
     },
+    /// No calibration can be made of these samples (too few, a plane, a bad option value).
+    Fit {
+        /// The samples, as messages name them.
+        name: String,
+        /// What could not be done: "calibrate", "cross-validate".
+        what: String,
+        /// The core's reason.
+        source: magcal_core::Error,
+    },
+    /// A calibration was made and is refused: its predicted error is above the tolerance or
+    /// unknown. Rendered with the front end's way to override it (`--force`, `force=True`).
+    Refused {
+        /// The samples, as messages name them.
+        name: String,
+        /// Why, in the samples' units.
+        why: String,
+    },
 }
 
 /// The library's result.
@@ -356,6 +222,10 @@ impl Error {
                 format!("{name}: {}", message.render(spell))
             }
             Error::Setting { message, .. } | Error::Model { message } => message.render(spell),
+            Error::Fit { name, what, source } => format!("{name}: cannot {what}: {source}"),
+            Error::Refused { name, why } => {
+                format!("{name}: refused: {why} ({} calibrates anyway)", spell.setting(Setting::Force))
+            }
         }
     }
 
@@ -418,11 +288,5 @@ mod tests {
         assert!(e.to_string().starts_with("cannot read missing.csv: "), "{e}");
         // The system's error is in the message once, not again as a source.
         assert!(std::error::Error::source(&e).is_none());
-    }
-
-    #[test]
-    fn every_setting_has_its_own_name() {
-        let names: std::collections::BTreeSet<&str> = Setting::ALL.iter().map(|s| s.name()).collect();
-        assert_eq!(names.len(), Setting::ALL.len());
     }
 }

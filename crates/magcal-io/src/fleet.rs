@@ -11,14 +11,14 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
 use rayon::prelude::*;
 
-use crate::error::{Error, Result, Setting, Spelling};
+use crate::error::{Error, Part, Result, Setting, Spelling};
 use crate::log::{self, Log, Selection};
 use crate::message;
-use crate::request::{Request, Settings};
+use crate::request::Request;
+use crate::workflow::Input;
 
 /// What a batch does to each log: the reader's selection, the calibration request, where the
 /// device and the date come from when the log does not say.
@@ -257,6 +257,53 @@ pub fn column_names() -> Vec<&'static str> {
 }
 
 impl Batch {
+    /// A batch of the reader's `selection` and the calibration `request`, the device and date
+    /// from the path by the regular expression `device_from` (checked here), no row skipped.
+    pub fn new(selection: Selection, request: Request, device_from: Option<&str>) -> Result<Batch> {
+        let device_from = match device_from {
+            Some(pattern) => Some(regex::Regex::new(pattern).map_err(|e| {
+                // The regex crate draws the error over several lines; its last says what.
+                let why = e.to_string();
+                let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("").to_owned();
+                Error::Setting {
+                    setting: Setting::DeviceFrom,
+                    message: message![
+                        Part::Given(Setting::DeviceFrom, pattern.to_owned()),
+                        format!(": not a regular expression ({why})")
+                    ],
+                }
+            })?),
+            None => None,
+        };
+        Ok(Batch { selection, request, device_from, skip: HashSet::new() })
+    }
+
+    /// Skips the rows of `table` made with this batch's options (a rerun redoes only what
+    /// changed).
+    pub fn skip_done(&mut self, table: &[Row]) {
+        let key = self.options_key();
+        self.skip = table.iter().filter(|r| r.options == key).map(|r| (r.hash.clone(), r.options.clone())).collect();
+    }
+
+    /// [`Batch::run`] on `jobs` threads (`None`: one per core).
+    pub fn run_on(
+        &self,
+        jobs: Option<usize>,
+        paths: &[PathBuf],
+        spell: &(dyn Spelling + Sync),
+        done: &(dyn Fn() + Sync),
+    ) -> Result<(Vec<Row>, usize)> {
+        let pool =
+            rayon::ThreadPoolBuilder::new().num_threads(jobs.unwrap_or(0)).build().map_err(|e| Error::Setting {
+                setting: Setting::Jobs,
+                message: message![
+                    Part::Given(Setting::Jobs, format!("{}", jobs.unwrap_or(0))),
+                    format!(": cannot start the threads: {e}")
+                ],
+            })?;
+        Ok(pool.install(|| self.run(paths, spell, done)))
+    }
+
     /// The key of the options: what the rows were made with, so that a change of them redoes
     /// the logs (the library's version included).
     pub fn options_key(&self) -> String {
@@ -326,17 +373,14 @@ impl Batch {
                         samples: log.samples.len(),
                         ..base.clone()
                     };
-                    match calibrate_log(log, &label, &self.request) {
-                        Ok(doc) => {
-                            let refusal = doc.calibration_refusal.clone();
-                            Row {
-                                status: if refusal.is_some() { "refused" } else { "accepted" }.into(),
-                                reason: refusal,
-                                calibration: Some(Fitted::of(&doc.document)),
-                                document: Some(doc.document),
-                                ..row
-                            }
-                        }
+                    match self.request.calibrate(&Input::log(log, &label), &mut |_| {}) {
+                        Ok(done) => Row {
+                            status: if done.refusal.is_some() { "refused" } else { "accepted" }.into(),
+                            reason: done.refusal,
+                            calibration: Some(Fitted::of(&done.document)),
+                            document: Some(done.document),
+                            ..row
+                        },
                         Err(e) => Row { status: "failed".into(), reason: Some(e.render(spell)), ..row },
                     }
                 })
@@ -352,43 +396,6 @@ impl Batch {
         let date = found.name("date").and_then(|m| parse_time(m.as_str()));
         (device, date)
     }
-}
-
-/// A calibrated log: its document, and the refusal it would get.
-struct Calibrated {
-    document: CalibrationDocument,
-    calibration_refusal: Option<String>,
-}
-
-/// One log calibrated as `magcal-cli calibrate` calibrates it (`name` for messages), the
-/// refusal kept beside the calibration rather than instead of it.
-fn calibrate_log(log: &Log, name: &str, request: &Request) -> Result<Calibrated> {
-    let resolved = request.resolve(name, log.units.as_deref(), || log.rate_or_why())?;
-    let fit = |e: magcal_core::Error| Error::format(name, message![format!("cannot calibrate: {e}")]);
-    let mut cal: Calibration = match &resolved.settings {
-        Settings::Geometric(o) => magcal_core::calibrate(&log.samples, o).map_err(fit)?,
-        Settings::Network(o) => magcal_core::network::calibrate(&log.samples, o, &mut |_| {}).map_err(fit)?,
-    };
-    let validation = match (&resolved.settings, resolved.folds) {
-        (Settings::Geometric(o), Some(folds)) => {
-            Some(magcal_core::fit::validate(&log.samples, o, folds, &mut cal).map_err(fit)?)
-        }
-        _ => None,
-    };
-    let unit = crate::figures::Unit::of(log.units.as_deref(), cal.field);
-    let refusal = cal.quality.as_ref().and_then(|q| q.warnings.refusal()).map(|w| crate::figures::warning(w, &unit));
-    let mut doc = CalibrationDocument::new(&cal, log.units.clone());
-    doc.warnings.extend(log.salvaged.clone());
-    if resolved.field_source.is_some() {
-        doc.warnings.extend(crate::geomag::disagreement(&cal));
-    }
-    doc.field_source = resolved.field_source;
-    doc.validation = validation;
-    (doc.device_id, doc.instance) = (log.device_id, log.instance);
-    if let Settings::Network(o) = &resolved.settings {
-        doc.network = Some(magcal_core::document::NetworkSettings::new(o));
-    }
-    Ok(Calibrated { document: doc, calibration_refusal: refusal })
 }
 
 /// When a log was recorded, seconds since 1970: a vehicle log's first GPS time, an MCAP log's

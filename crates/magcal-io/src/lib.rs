@@ -6,7 +6,12 @@
 //! - [`output`]: output files that appear whole or not at all, and never replace an input;
 //! - [`geomag`]: B at a place and date from the World Magnetic Model;
 //! - [`calibration`]: calibration files in, read with a bound and checked;
+//! - [`options`]: every setting and calibration option, defined once (names, kinds, help);
 //! - [`request`]: a calibration request resolved once for every front end;
+//! - [`workflow`]: the calibration of one magnetometer, as every front end asks for it;
+//! - [`fleet`]: many logs into one table, and each device's history;
+//! - [`flight`]: the field a vehicle should have seen, from its log;
+//! - [`figures`]: the words and units of a calibration's figures;
 //! - [`error`]: what can go wrong, typed, with the settings named for each front end to spell.
 //!
 //! Portable: the Unix-only parts (file identity by device and inode) have a fallback elsewhere;
@@ -19,7 +24,9 @@ pub mod fleet;
 pub mod flight;
 pub mod geomag;
 pub mod log;
+pub mod options;
 pub mod output;
 pub mod request;
+pub mod workflow;
 
 pub use error::{Error, Result, Setting};

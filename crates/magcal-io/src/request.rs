@@ -4,117 +4,15 @@
 //! from the World Magnetic Model in the log's units, the moving-average window in samples, the
 //! tolerance in the log's units, the validation's folds and whether a refusal stands.
 //!
-//! [`OPTIONS`] lists every option a request takes; each front end's tests check that it offers
-//! exactly these.
+//! The options themselves, and the request's fields, are defined once in [`crate::options`];
+//! each front end's tests check that it offers exactly these.
 
-use magcal_core::network::{NetworkOptions, Optimizer, Targets};
-use magcal_core::{FieldReference, FitChoice, MatrixForm, Method, Options, Refinement, Tolerance};
+use magcal_core::network::NetworkOptions;
+use magcal_core::{FieldReference, FitChoice, Method, Options, Tolerance};
 
 use crate::error::{Error, Message, Part, Result, Setting};
 use crate::message;
-
-/// What a user asks for; `None` (or `false`) takes the core's default.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Request {
-    /// The method (default: the ellipsoid fit).
-    pub method: Option<Method>,
-    /// Ellipsoid: the kind.
-    pub fit: Option<FitChoice>,
-    /// Ellipsoid: the form of M.
-    pub matrix: Option<MatrixForm>,
-    /// Ellipsoid: the maximum-likelihood refinement.
-    pub refine: Option<Refinement>,
-    /// Ellipsoid: validate in time order ([`FOLDS`] blocks) and by regions of directions.
-    pub validate: bool,
-    /// The reference field B.
-    pub field: Option<FieldReference>,
-    /// B from the World Magnetic Model at `LAT,LON[,ALT]` instead of `field`.
-    pub location: Option<String>,
-    /// The date for `location`, `YYYY-MM-DD` (default today, UTC).
-    pub date: Option<String>,
-    /// The largest predicted error accepted, as written: `25` (the log's units), `1nT`, `0.5%`.
-    pub tolerance: Option<String>,
-    /// The moving-average window, seconds.
-    pub window: Option<f64>,
-    /// The sample rate, Hz (default: the log's).
-    pub rate: Option<f64>,
-    /// The coverage below which a warning is given.
-    pub min_coverage: Option<f64>,
-    /// Leave outliers out of the fit (default: yes).
-    pub reject_outliers: Option<bool>,
-    /// Leave repeated samples out of the fit (default: yes).
-    pub skip_repeats: Option<bool>,
-    /// Calibrate in spite of a refusal.
-    pub force: bool,
-    /// Network: what it is trained on.
-    pub targets: Option<Targets>,
-    /// Network: epochs per round.
-    pub epochs: Option<usize>,
-    /// Network: hidden neurons dropped per dropout epoch.
-    pub dropout: Option<usize>,
-    /// Network: the gradient step rule.
-    pub optimizer: Option<Optimizer>,
-    /// Network: the seed.
-    pub seed: Option<u64>,
-    /// Network: samples per gradient step.
-    pub batch_size: Option<usize>,
-    /// Network: the initial step size.
-    pub learning_rate: Option<f64>,
-    /// Network: the fraction of the samples held out for early stopping.
-    pub validation: Option<f64>,
-    /// Network: epochs without a better validation loss before a round stops.
-    pub patience: Option<usize>,
-    /// Network: re-projection rounds.
-    pub rounds: Option<usize>,
-}
-
-/// Every option of a [`Request`], as the settings that name them, with the log's `units` (the
-/// request's companion, read from the log or given).
-pub const OPTIONS: [Setting; 26] = [
-    Setting::Method,
-    Setting::Fit,
-    Setting::Matrix,
-    Setting::Refine,
-    Setting::Validate,
-    Setting::Field,
-    Setting::Location,
-    Setting::Date,
-    Setting::Tolerance,
-    Setting::Window,
-    Setting::Rate,
-    Setting::MinCoverage,
-    Setting::RejectOutliers,
-    Setting::SkipRepeats,
-    Setting::Force,
-    Setting::Units,
-    Setting::Targets,
-    Setting::Epochs,
-    Setting::Dropout,
-    Setting::Optimizer,
-    Setting::Seed,
-    Setting::BatchSize,
-    Setting::LearningRate,
-    Setting::Validation,
-    Setting::Patience,
-    Setting::Rounds,
-];
-
-/// The options of the ellipsoid fit only ([`OPTIONS`]).
-pub const ELLIPSOID_OPTIONS: [Setting; 4] = [Setting::Fit, Setting::Matrix, Setting::Refine, Setting::Validate];
-
-/// The options of the network only ([`OPTIONS`]).
-pub const NETWORK_OPTIONS: [Setting; 10] = [
-    Setting::Targets,
-    Setting::Epochs,
-    Setting::Dropout,
-    Setting::Optimizer,
-    Setting::Seed,
-    Setting::BatchSize,
-    Setting::LearningRate,
-    Setting::Validation,
-    Setting::Patience,
-    Setting::Rounds,
-];
+pub use crate::options::{OPTIONS, Positive, ReferenceField, Request, Spec, ToleranceText};
 
 /// Blocks of the validation in time order.
 pub const FOLDS: usize = 5;
@@ -126,6 +24,23 @@ pub enum Settings {
     Geometric(Options),
     /// The paper's linear network.
     Network(NetworkOptions),
+    /// The fit to the field a vehicle log says it should have read.
+    Reference(ReferenceSettings),
+}
+
+/// What the fit to a reference field is asked for.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ReferenceSettings {
+    /// The kind (auto, offset, diagonal, full).
+    pub fit: FitChoice,
+    /// The largest predicted error accepted.
+    pub tolerance: Tolerance,
+    /// `LAT,LON[,ALT]` instead of the log's GPS position.
+    pub location: Option<String>,
+    /// `YYYY-MM-DD` instead of the log's GPS date.
+    pub date: Option<String>,
+    /// The yaw the vehicle was held at (the quick form), degrees from true north.
+    pub yaw: Option<f64>,
 }
 
 /// A request resolved for one log.
@@ -147,37 +62,53 @@ pub struct Resolved {
 /// Why samples without times give no rate, for front ends whose samples never carry them.
 pub const NO_RATE: &str = "the samples carry no times";
 
+/// The options that apply to `method` only of the two fits to samples (the ellipsoid's, the
+/// network's), in [`OPTIONS`] order.
+pub fn only_for(method: Method) -> impl Iterator<Item = Setting> {
+    OPTIONS.iter().filter(move |s| s.applies.to(method) && !s.applies.to(other_fit(method))).map(|s| s.setting)
+}
+
+/// The other of the two fits to samples.
+fn other_fit(method: Method) -> Method {
+    match method {
+        Method::Network => Method::Ellipsoid,
+        _ => Method::Network,
+    }
+}
+
 impl Request {
-    /// Whether the option `setting` of one method only was given ([`ELLIPSOID_OPTIONS`],
-    /// [`NETWORK_OPTIONS`]); false for the shared ones.
-    fn given(&self, setting: Setting) -> bool {
-        match setting {
-            Setting::Fit => self.fit.is_some(),
-            Setting::Matrix => self.matrix.is_some(),
-            Setting::Refine => self.refine.is_some(),
-            Setting::Validate => self.validate,
-            Setting::Targets => self.targets.is_some(),
-            Setting::Epochs => self.epochs.is_some(),
-            Setting::Dropout => self.dropout.is_some(),
-            Setting::Optimizer => self.optimizer.is_some(),
-            Setting::Seed => self.seed.is_some(),
-            Setting::BatchSize => self.batch_size.is_some(),
-            Setting::LearningRate => self.learning_rate.is_some(),
-            Setting::Validation => self.validation.is_some(),
-            Setting::Patience => self.patience.is_some(),
-            Setting::Rounds => self.rounds.is_some(),
-            _ => false,
-        }
+    /// Whether the request is for the fit to a reference field (`reference` or `yaw` given).
+    pub fn against_reference(&self) -> bool {
+        self.reference.is_some() || self.yaw.is_some()
     }
 
-    /// The method asked for, refused where it cannot find a calibration or where an option of
-    /// the other method was given.
-    fn checked_method(&self) -> Result<Method> {
+    /// The method asked for, refused where it cannot find a calibration or where an option that
+    /// does not apply to it was given.
+    fn checked_method(&self, name: &str) -> Result<Method> {
+        if self.against_reference() {
+            let expected: Vec<Part> = OPTIONS
+                .iter()
+                .filter(|s| s.applies.reference && !matches!(s.setting, Setting::Reference | Setting::Yaw))
+                .enumerate()
+                .flat_map(|(i, s)| [Part::from(if i == 0 { "" } else { ", " }), Part::Setting(s.setting)])
+                .collect();
+            if let Some(spec) = OPTIONS.iter().find(|s| !s.applies.reference && self.given(s.setting)) {
+                let mut parts = vec![
+                    Part::from(format!("{name}: ")),
+                    Part::Setting(spec.setting),
+                    Part::from(" does not apply to a calibration against a reference ("),
+                    Part::Setting(Setting::Reference),
+                    Part::from(", "),
+                    Part::Setting(Setting::Yaw),
+                    Part::from("): expected "),
+                ];
+                parts.extend(expected);
+                return Err(Error::Setting { setting: spec.setting, message: Message(parts) });
+            }
+            return Ok(Method::Reference);
+        }
         let method = self.method.unwrap_or_default();
-        let first_given = |list: &[Setting]| list.iter().copied().find(|&s| self.given(s));
-        let (foreign, other) = match method {
-            Method::Ellipsoid => (first_given(&NETWORK_OPTIONS), Method::Network),
-            Method::Network => (first_given(&ELLIPSOID_OPTIONS), Method::Ellipsoid),
+        match method {
             Method::Truth => {
                 return Err(Error::Setting {
                     setting: Setting::Method,
@@ -192,13 +123,18 @@ impl Request {
                     setting: Setting::Method,
                     message: message![
                         Part::Given(Setting::Method, "reference".into()),
-                        " is the fit to the field a vehicle's log says it should have read, asked for by the reference \
-                         itself (the command line's --reference wmm or --yaw): expected ellipsoid or network"
+                        " is the fit to the field a vehicle's log says it should have read, asked for by ",
+                        Setting::Reference,
+                        " or ",
+                        Setting::Yaw,
+                        ": expected ellipsoid or network"
                     ],
                 });
             }
-        };
-        match foreign {
+            Method::Ellipsoid | Method::Network => {}
+        }
+        let other = other_fit(method);
+        match only_for(other).find(|&s| self.given(s)) {
             Some(setting) => Err(Error::Setting {
                 setting,
                 message: message![
@@ -216,9 +152,9 @@ impl Request {
     /// The moving-average window in samples: `window` seconds at the given rate, else at the
     /// log's (`log_rate`, asked for only then: the rate, or why the log has none).
     fn window_samples(&self, name: &str, log_rate: impl FnOnce() -> Result<f64, String>) -> Result<usize> {
-        let Some(seconds) = self.window else { return Ok(0) };
+        let Some(Positive(seconds)) = self.window else { return Ok(0) };
         let rate = match self.rate {
-            Some(rate) => rate,
+            Some(Positive(rate)) => rate,
             None => log_rate().map_err(|why| Error::Setting {
                 setting: Setting::Window,
                 message: message![
@@ -288,16 +224,33 @@ impl Request {
         units: Option<&str>,
         log_rate: impl FnOnce() -> Result<f64, String>,
     ) -> Result<Resolved> {
-        let method = self.checked_method()?;
-        let window = self.window_samples(name, log_rate)?;
-        let model = self.model_field(name, units)?;
+        let method = self.checked_method(name)?;
         let tolerance = match &self.tolerance {
-            Some(t) => Tolerance::parse(t, units).map_err(|e| Error::Setting {
+            Some(ToleranceText(t)) => Tolerance::parse(t, units).map_err(|e| Error::Setting {
                 setting: Setting::Tolerance,
                 message: message![Part::Given(Setting::Tolerance, t.clone()), format!(": {e}")],
             })?,
             None => Options::DEFAULT.tolerance,
         };
+        let force = self.force.unwrap_or(false);
+        if method == Method::Reference {
+            let reference = ReferenceSettings {
+                fit: self.fit.unwrap_or_default(),
+                tolerance,
+                location: self.location.clone(),
+                date: self.date.clone(),
+                yaw: self.yaw,
+            };
+            return Ok(Resolved {
+                settings: Settings::Reference(reference),
+                field_source: None,
+                window: 0,
+                folds: None,
+                force,
+            });
+        }
+        let window = self.window_samples(name, log_rate)?;
+        let model = self.model_field(name, units)?;
         let field = model.as_ref().map(|m| FieldReference::Value(m.0)).or(self.field);
         let settings = match method {
             Method::Network => {
@@ -341,8 +294,8 @@ impl Request {
             settings,
             field_source: model.map(|m| m.1),
             window,
-            folds: self.validate.then_some(FOLDS),
-            force: self.force,
+            folds: self.validate.unwrap_or(false).then_some(FOLDS),
+            force,
         })
     }
 }
@@ -352,28 +305,43 @@ mod tests {
     use super::*;
 
     #[test]
-    fn each_method_only_option_is_one_of_the_requests_and_given_when_set() {
-        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|s| OPTIONS.contains(s)));
-        let none = Request::default();
-        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|&s| !none.given(s)));
-        let all = Request {
-            fit: Some(FitChoice::Auto),
-            matrix: Some(MatrixForm::Symmetric),
-            refine: Some(Refinement::Auto),
-            validate: true,
-            targets: Some(Targets::Magnitude),
-            epochs: Some(1),
-            dropout: Some(0),
-            optimizer: Some(Optimizer::Adam),
-            seed: Some(1),
-            batch_size: Some(1),
-            learning_rate: Some(0.1),
-            validation: Some(0.1),
-            patience: Some(1),
-            rounds: Some(1),
+    fn each_method_only_option_is_refused_with_the_other_method() {
+        let ellipsoid: Vec<Setting> = only_for(Method::Ellipsoid).collect();
+        let network: Vec<Setting> = only_for(Method::Network).collect();
+        assert_eq!(ellipsoid, [Setting::Fit, Setting::Matrix, Setting::Refine, Setting::Validate]);
+        assert_eq!(network.len(), 10);
+        for (method, foreign) in [(Method::Network, &ellipsoid), (Method::Ellipsoid, &network)] {
+            for &setting in foreign.iter() {
+                let mut r = Request { method: Some(method), ..Request::default() };
+                let spec = crate::options::spec(setting).unwrap();
+                let value = match spec.kind {
+                    crate::options::Kind::Switch => crate::options::Value::Bool(true),
+                    crate::options::Kind::Choice(n) => crate::options::Value::Text(n[0].into()),
+                    _ => crate::options::Value::Integer(1),
+                };
+                r.set(setting, value).unwrap();
+                let e = r.resolve("log", None, || Err(NO_RATE.into())).unwrap_err();
+                assert!(e.to_string().starts_with(&format!("{} applies to method", setting.name())), "{e}");
+            }
+        }
+    }
+
+    #[test]
+    fn an_option_that_does_not_apply_to_a_reference_fit_is_refused_naming_those_that_do() {
+        let r = Request {
+            reference: Some(ReferenceField::Wmm),
+            matrix: Some(magcal_core::MatrixForm::Symmetric),
             ..Request::default()
         };
-        assert!(ELLIPSOID_OPTIONS.iter().chain(&NETWORK_OPTIONS).all(|&s| all.given(s)));
+        let e = r.resolve("log", Some("G"), || Err(NO_RATE.into())).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "log: matrix does not apply to a calibration against a reference (reference, yaw): expected fit, \
+             location, date, tolerance, rate, reject_outliers, skip_repeats, force"
+        );
+        let ok = Request { yaw: Some(10.0), fit: Some(FitChoice::Offset), ..Request::default() };
+        let resolved = ok.resolve("log", Some("G"), || Err(NO_RATE.into())).unwrap();
+        assert!(matches!(resolved.settings, Settings::Reference(ReferenceSettings { yaw: Some(10.0), .. })));
     }
 
     #[test]
@@ -399,9 +367,9 @@ mod tests {
 
     #[test]
     fn the_window_is_in_samples_at_the_rate_given_or_the_logs() {
-        let r = Request { window: Some(0.1), ..Request::default() };
+        let r = Request { window: Some(Positive(0.1)), ..Request::default() };
         assert_eq!(r.resolve("log", None, || Ok(50.0)).unwrap().window, 5);
-        let given = Request { rate: Some(100.0), ..r.clone() };
+        let given = Request { rate: Some(Positive(100.0)), ..r.clone() };
         assert_eq!(given.resolve("log", None, || panic!("the given rate is used")).unwrap().window, 10);
         assert!(
             r.resolve("log", None, || Err(NO_RATE.into()))
@@ -427,9 +395,9 @@ mod tests {
 
     #[test]
     fn validation_has_its_folds_and_a_bad_tolerance_names_itself() {
-        let r = Request { validate: true, ..Request::default() };
+        let r = Request { validate: Some(true), ..Request::default() };
         assert_eq!(r.resolve("log", None, || Err(NO_RATE.into())).unwrap().folds, Some(FOLDS));
-        let bad = Request { tolerance: Some("lots".into()), ..Request::default() };
+        let bad = Request { tolerance: Some(ToleranceText("lots".into())), ..Request::default() };
         assert!(
             bad.resolve("log", None, || Err(NO_RATE.into())).unwrap_err().to_string().starts_with("tolerance lots: ")
         );

@@ -6,17 +6,15 @@
 //! become `magcal.CalibrationError`, and the log library's errors the exceptions Python users
 //! expect (`log_err`), its settings named as keyword arguments.
 
-use magcal_core::document::{self, CalibrationDocument, NetworkSettings};
+use magcal_core::document::{self, CalibrationDocument};
 use magcal_core::live::LiveCalibrator;
 use magcal_core::metrics::COVERAGE_CELLS;
-use magcal_core::network;
 use magcal_core::simulation::{self, Scenario};
-use magcal_core::{
-    Calibration, Choice, CoverageMap, FieldReference, FitKind, MagnitudeStats, Method, Metrics, Options, Refinement,
-    filter,
-};
+use magcal_core::{Calibration, CoverageMap, FitKind, MagnitudeStats, Method, Metrics, Options, filter};
 use magcal_io::Setting;
+use magcal_io::options::{Invalid, OPTIONS, Value};
 use magcal_io::request::{self, Request, Settings};
+use magcal_io::workflow::Input;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
@@ -57,6 +55,8 @@ fn log_err(e: magcal_io::Error) -> PyErr {
         (Some(std::io::ErrorKind::IsADirectory), _) => PyIsADirectoryError::new_err(message),
         (Some(_), _) => PyOSError::new_err(message),
         (None, magcal_io::Error::Setting { .. } | magcal_io::Error::Model { .. }) => PyValueError::new_err(message),
+        (None, magcal_io::Error::Fit { source, .. }) => CalibrationError::new_err(source.to_string()),
+        (None, magcal_io::Error::Refused { .. }) => CalibrationError::new_err(message),
         (None, _) => LogError::new_err(message),
     }
 }
@@ -195,19 +195,6 @@ fn json_value<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<
 /// `units` spelled as the log readers spell them ("ut" and "microtesla" are uT).
 fn spelled(units: Option<String>) -> Option<String> {
     magcal_io::log::units("the samples", None, units.as_deref()).ok().flatten()
-}
-
-/// A tolerance from Python: a number (the samples' units) or a string as the CLI takes it.
-/// `tolerance`: a number in the samples' units, or a string with a unit or a percentage, as
-/// the request takes it (text; a number written to read back as itself).
-fn tolerance_text(value: &Bound<'_, PyAny>) -> PyResult<String> {
-    if let Ok(text) = value.extract::<String>() {
-        return Ok(text);
-    }
-    let t: f64 = value
-        .extract()
-        .map_err(|_| PyTypeError::new_err("tolerance: expected a number or a string such as \"0.5%\""))?;
-    Ok(format!("{t:e}"))
 }
 
 fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict>> {
@@ -412,35 +399,6 @@ impl PyCalibration {
     }
 }
 
-fn parse<T: Choice>(option: &str, value: &Bound<'_, PyAny>) -> PyResult<T> {
-    let name: String = value
-        .extract()
-        .map_err(|_| PyTypeError::new_err(format!("{option}: expected a string, one of {}", T::NAMES.join(", "))))?;
-    name.parse().map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("{option}={name:?}: {e}")))
-}
-
-/// `field`: a number in the samples' units, "mean-radius" or "median".
-fn field_reference(value: &Bound<'_, PyAny>) -> PyResult<FieldReference> {
-    if let Ok(name) = value.extract::<String>() {
-        return name
-            .parse()
-            .map_err(|e: magcal_core::UnknownName| PyValueError::new_err(format!("field={name:?}: {e}")));
-    }
-    value
-        .extract::<f64>()
-        .map(FieldReference::Value)
-        .map_err(|_| PyTypeError::new_err("field: expected a number, \"mean-radius\" or \"median\""))
-}
-
-/// `refine`: "auto", "always", "off", or a bool (True = always, False = off).
-fn refinement(value: &Bound<'_, PyAny>) -> PyResult<Refinement> {
-    match value.extract::<bool>() {
-        Ok(true) => Ok(Refinement::Always),
-        Ok(false) => Ok(Refinement::Off),
-        Err(_) => parse("refine", value),
-    }
-}
-
 /// This package's spelling of the log library's settings: keyword arguments (`columns=`,
 /// `method="network"`, `salvage=True`).
 struct Keywords;
@@ -458,61 +416,76 @@ impl magcal_io::error::Spelling for Keywords {
 }
 
 /// The calibration request of `calibrate`'s and `LiveCalibrator`'s keyword arguments, the
-/// options among them in `options` (by their names, [`request::OPTIONS`]); the log library
+/// options among them in `options` (by their names, the log library's table
+/// [`magcal_io::options::OPTIONS`], each checked as the request takes it); the log library
 /// resolves it, as it does the command line's.
 fn request(
-    method: Option<Method>,
+    method: Option<&Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
     force: bool,
     validate: bool,
     location: Option<String>,
     date: Option<String>,
 ) -> PyResult<Request> {
-    let mut r = Request { method, force, validate, location, date, ..Request::default() };
+    let mut r = Request {
+        force: force.then_some(true),
+        validate: validate.then_some(true),
+        location,
+        date,
+        ..Request::default()
+    };
+    if let Some(m) = method {
+        set(&mut r, "method", m)?;
+    }
     for (key, value) in options.into_iter().flat_map(|d| d.iter()) {
         let key: String = key.extract()?;
-        match key.as_str() {
-            "fit" => r.fit = Some(parse("fit", &value)?),
-            "matrix" => r.matrix = Some(parse("matrix", &value)?),
-            "refine" => r.refine = Some(refinement(&value)?),
-            "field" => r.field = Some(field_reference(&value)?),
-            "window" => r.window = Some(value.extract()?),
-            "rate" => r.rate = Some(value.extract()?),
-            "min_coverage" => r.min_coverage = Some(value.extract()?),
-            "tolerance" => r.tolerance = Some(tolerance_text(&value)?),
-            "skip_repeats" => r.skip_repeats = Some(value.extract()?),
-            "reject_outliers" => r.reject_outliers = Some(value.extract()?),
-            "epochs" => r.epochs = Some(value.extract()?),
-            "seed" => r.seed = Some(value.extract()?),
-            "targets" => r.targets = Some(parse("targets", &value)?),
-            "dropout" => r.dropout = Some(value.extract()?),
-            "optimizer" => r.optimizer = Some(parse("optimizer", &value)?),
-            "batch_size" => r.batch_size = Some(value.extract()?),
-            "learning_rate" => r.learning_rate = Some(value.extract()?),
-            "validation" => r.validation = Some(value.extract()?),
-            "patience" => r.patience = Some(value.extract()?),
-            "rounds" => r.rounds = Some(value.extract()?),
-            other => {
-                let known: Vec<&str> = request::OPTIONS.iter().map(|s| s.name()).collect();
-                return Err(PyTypeError::new_err(format!(
-                    "calibrate() got an unknown option {other:?}; known: {}",
-                    known.join(", ")
-                )));
-            }
-        }
+        set(&mut r, &key, &value)?;
     }
     Ok(r)
 }
 
-/// The library's name of every option of a calibration request (`request::OPTIONS`), or of
-/// the network's only with `which="network"`: what the tests check the signatures against.
+/// Sets the option called `name` of `request` to a Python value, checked as the table says.
+fn set(request: &mut Request, name: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
+    let Some(spec) = OPTIONS.iter().find(|s| s.setting.name() == name) else {
+        let known: Vec<&str> = OPTIONS.iter().map(|s| s.setting.name()).collect();
+        return Err(PyTypeError::new_err(format!(
+            "calibrate() got an unknown option {name:?}; known: {}",
+            known.join(", ")
+        )));
+    };
+    // bool first: a Python bool is also an int.
+    let given = if let Ok(b) = value.cast::<pyo3::types::PyBool>() {
+        Value::Bool(b.is_true())
+    } else if let Ok(i) = value.cast::<pyo3::types::PyInt>() {
+        Value::Integer(i.extract()?)
+    } else if let Ok(x) = value.extract::<f64>() {
+        Value::Number(x)
+    } else if let Ok(t) = value.extract::<String>() {
+        Value::Text(t)
+    } else {
+        return Err(PyTypeError::new_err(format!("{name}: expected a bool, a number or a string")));
+    };
+    match request.set(spec.setting, given) {
+        Ok(_) => Ok(()),
+        Err(Invalid::Type(why)) => Err(PyTypeError::new_err(format!("{name}: {why}"))),
+        Err(Invalid::Value(why)) => Err(PyValueError::new_err(format!("{name}={}: {why}", value.repr()?))),
+    }
+}
+
+/// The names of the options of a calibration of samples (every row of the table that applies
+/// to the ellipsoid fit or the network), or with `which="network"` of the network's only, or
+/// with `which="reference"` of the fit to a reference field: what the tests check the
+/// signatures against.
 #[pyfunction]
 #[pyo3(signature = (which=None))]
 fn _request_options(which: Option<&str>) -> PyResult<Vec<&'static str>> {
-    let list: &[Setting] = match which {
-        None => &request::OPTIONS,
-        Some("network") => &request::NETWORK_OPTIONS,
-        Some(other) => return Err(PyValueError::new_err(format!("which={other:?}: expected None or \"network\""))),
+    let list: Vec<Setting> = match which {
+        None => OPTIONS.iter().filter(|s| s.applies.ellipsoid || s.applies.network).map(|s| s.setting).collect(),
+        Some("network") => request::only_for(Method::Network).collect(),
+        Some("reference") => OPTIONS.iter().filter(|s| s.applies.reference).map(|s| s.setting).collect(),
+        Some(other) => {
+            return Err(PyValueError::new_err(format!("which={other:?}: expected None, \"network\" or \"reference\"")));
+        }
     };
     Ok(list.iter().map(|s| s.name()).collect())
 }
@@ -532,35 +505,12 @@ fn _calibrate(
     location: Option<String>,
     date: Option<String>,
 ) -> PyResult<PyCalibration> {
-    let method = method.map(|m| parse::<Method>("method", m)).transpose()?;
+    let request = request(method, options, force, validate, location, date)?;
     let units = spelled(units);
-    let resolved = request(method, options, force, validate, location, date)?
-        .resolve("the samples", units.as_deref(), || Err(magcal_io::request::NO_RATE.into()))
-        .map_err(log_err)?;
     let flat = copied(samples)?;
-    let samples = flat.as_chunks::<3>().0;
-    let mut cal = match &resolved.settings {
-        Settings::Geometric(geo) => py.detach(|| magcal_core::calibrate(samples, geo)).map_err(core_err)?,
-        Settings::Network(net) => py.detach(|| network::calibrate(samples, net, &mut |_| {})).map_err(core_err)?,
-    };
-    // The validation can add the refusal that regions held out and missed give.
-    let validation = match (&resolved.settings, resolved.folds) {
-        (Settings::Geometric(geo), Some(folds)) => {
-            Some(py.detach(|| magcal_core::fit::validate(samples, geo, folds, &mut cal)).map_err(core_err)?)
-        }
-        _ => None,
-    };
-    refuse_unless(&cal, resolved.force, units.as_deref())?;
-    let mut doc = CalibrationDocument::new(&cal, units);
-    if resolved.field_source.is_some() {
-        doc.warnings.extend(magcal_io::geomag::disagreement(&cal));
-    }
-    doc.field_source = resolved.field_source;
-    doc.validation = validation;
-    if let Settings::Network(net) = &resolved.settings {
-        doc.network = Some(NetworkSettings::new(net));
-    }
-    Ok(PyCalibration { cal, doc })
+    let input = Input::samples(flat.as_chunks::<3>().0, units.as_deref());
+    let done = py.detach(|| request.calibrate(&input, &mut |_| {})).and_then(|d| d.accepted()).map_err(log_err)?;
+    Ok(PyCalibration { cal: done.calibration, doc: done.document })
 }
 
 /// The calibration of a vehicle log's magnetometer against the field it should have read (see
@@ -584,16 +534,12 @@ fn _calibrate_flight(
     let selection = magcal_io::log::Selection { units, salvage, instance, ..Default::default() };
     let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
     let name = path.display().to_string();
-    let resolved = request(None, options, force, false, location.clone(), date.clone())?
-        .resolve(&name, log.units.as_deref(), || log.rate_or_why())
-        .map_err(log_err)?;
-    let Settings::Geometric(o) = resolved.settings else {
-        return Err(PyValueError::new_err("the reference fit is not the network's"));
-    };
-    let given = magcal_io::flight::Given { location: location.as_deref(), date: date.as_deref(), yaw };
-    let done = py.detach(|| magcal_io::flight::calibrate(&log, &name, &given, o.fit, o.tolerance)).map_err(log_err)?;
-    refuse_unless(&done.calibration, force, log.units.as_deref())?;
-    Ok(PyCalibration { cal: done.calibration, doc: done.document(&log) })
+    let mut request = request(None, options, force, false, location, date)?;
+    request.reference = Some(magcal_io::options::ReferenceField::Wmm);
+    request.yaw = yaw;
+    let input = Input::log(&log, &name);
+    let done = py.detach(|| request.calibrate(&input, &mut |_| {})).and_then(|d| d.accepted()).map_err(log_err)?;
+    Ok(PyCalibration { cal: done.calibration, doc: done.document })
 }
 
 /// Many logs calibrated on Rust threads without the GIL (see `magcal.calibrate_many`): the table
@@ -618,27 +564,11 @@ fn _calibrate_many<'py>(
     device_from: Option<String>,
     jobs: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let device_from = device_from
-        .map(|p| {
-            regex::Regex::new(&p).map_err(|e| {
-                let why = e.to_string();
-                let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("").to_owned();
-                PyValueError::new_err(format!("device_from={p:?}: not a regular expression ({why})"))
-            })
-        })
-        .transpose()?;
-    let batch = magcal_io::fleet::Batch {
-        selection: magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance: None },
-        request: request(None, options, force, validate, location, date)?,
-        device_from,
-        skip: Default::default(),
-    };
+    let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance: None };
+    let request = request(None, options, force, validate, location, date)?;
+    let batch = magcal_io::fleet::Batch::new(selection, request, device_from.as_deref()).map_err(log_err)?;
     let paths = magcal_io::fleet::expand(&paths).map_err(log_err)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
-        .build()
-        .map_err(|e| PyValueError::new_err(format!("jobs={jobs:?}: cannot start the threads: {e}")))?;
-    let (rows, _) = py.detach(|| pool.install(|| batch.run(&paths, &Keywords, &|| {})));
+    let (rows, _) = py.detach(|| batch.run_on(jobs, &paths, &Keywords, &|| {})).map_err(log_err)?;
     let table = PyDict::new(py);
     let cells: Vec<Vec<magcal_io::fleet::Cell>> = rows.iter().map(magcal_io::fleet::Row::cells).collect();
     for (c, name) in magcal_io::fleet::column_names().into_iter().enumerate() {
@@ -701,12 +631,13 @@ fn _history<'py>(py: Python<'py>, columns: &Bound<'py, PyDict>) -> PyResult<Boun
     json_value(py, &magcal_io::fleet::history_json(&devices, &rows))
 }
 
-/// Refused where the CLI refuses: a predicted error above the tolerance or unknown, unless forced.
+/// Refused where the CLI refuses, in the words of the workflow's refusal: a predicted error
+/// above the tolerance or unknown, unless forced.
 fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<()> {
     match cal.quality.as_ref().and_then(|q| q.warnings.refusal()) {
         Some(w) if !force => {
             let why = magcal_io::figures::warning(w, &magcal_io::figures::Unit::of(units, cal.field));
-            Err(CalibrationError::new_err(format!("refused: {why} (force=True calibrates anyway)")))
+            Err(log_err(magcal_io::Error::Refused { name: "the samples".into(), why }))
         }
         _ => Ok(()),
     }

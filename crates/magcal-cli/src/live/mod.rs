@@ -22,7 +22,8 @@ use magcal_io::log::stream::{self, Event, Found, Source};
 use magcal_io::log::{self, text};
 use magcal_io::output;
 
-use crate::{FitArgs, Settings};
+use crate::cli::FitArgs;
+use magcal_io::request::Settings;
 
 mod view;
 
@@ -50,7 +51,7 @@ pub struct LiveArgs {
     #[arg(long, value_name = "RAW.csv|RAW.mcap")]
     record: Option<PathBuf>,
     #[command(flatten)]
-    fit: FitArgs,
+    fit: FitArgs<false>,
 }
 
 /// The shortest time between two fits: 0.25 s.
@@ -223,10 +224,10 @@ impl LiveArgs {
     }
 
     /// The source (standard input as the file it was redirected from), the record and `-o`.
-    pub(crate) fn files(&self) -> crate::Files {
+    pub(crate) fn files(&self) -> crate::files::Files {
         let inputs = self.source.iter().chain(&self.serial).cloned().collect();
-        let outputs = self.record.iter().cloned().chain(self.fit.json_output()).collect();
-        crate::Files { inputs, outputs }
+        let outputs = self.record.iter().cloned().chain(crate::files::json_output(&self.fit.output)).collect();
+        crate::files::Files { inputs, outputs }
     }
 }
 
@@ -301,7 +302,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
     };
     let why = match ending {
         Ending::Failed(e) if n == 0 => return Err(e.into()),
-        Ending::Failed(e) => bail!("{}; {n} readings read before{recorded}", e.render(&crate::Flags)),
+        Ending::Failed(e) => bail!("{}; {n} readings read before{recorded}", e.render(&crate::cli::Flags)),
         Ending::Discarded => bail!("{name}: stopped by a key after {n} readings, no calibration written{recorded}"),
         Ending::Done => "the predicted error is within the tolerance",
         Ending::SourceEnded => "the source ended",
@@ -338,7 +339,12 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         channels: Vec::new(),
         assumed: None,
     };
-    crate::calibrate_log(&args.fit, &name, &log, args.fit.force || matches!(ending, Ending::Kept))
+    // A session the user ended by keeping it is calibrated as asked, whatever its predicted error.
+    let mut request = args.fit.request.0.clone();
+    if matches!(ending, Ending::Kept) {
+        request.force = Some(true);
+    }
+    crate::calibrate::recorded(&args.fit, &request, &name, &log)
 }
 
 /// Reads the events until the session ends.
@@ -468,7 +474,8 @@ fn settled(session: &Session, name: &str, say: bool, said: &mut bool) -> bool {
 /// The layout is known: the units settle, and with them the options.
 fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Result<()> {
     let units = log::units(name, found.units.as_deref(), args.fit.select.units.as_deref())?;
-    let setup = args.fit.resolve(name, units.as_deref(), || Err("live needs it before the first reading".into()))?;
+    let setup =
+        args.fit.request.0.resolve(name, units.as_deref(), || Err("live needs it before the first reading".into()))?;
     // The network is trained once, at the end; the stop is judged by the ellipsoid fit.
     let options = match setup.settings {
         Settings::Geometric(o) => o,
@@ -481,6 +488,7 @@ fn begin(args: &LiveArgs, name: &str, session: &mut Session, found: Found) -> Re
             reject_outliers: n.reject_outliers,
             ..Options::DEFAULT
         },
+        Settings::Reference(_) => bail!("{name}: live has no fit to a reference field; calibrate the recording"),
     };
     options.validate().with_context(|| name.to_string())?;
     session.options = Some(options);
