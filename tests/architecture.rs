@@ -75,3 +75,52 @@ fn modules_import_from_home_modules_without_cycles() {
         !graph["model"].contains("fit") && !graph["quality"].contains("model") && !graph["error"].contains("ellipsoid")
     );
 }
+
+/// The Rust sources under `dir` (a path from the repository's root), each with its code only
+/// (comment lines left out), by its path.
+fn sources(dir: &str) -> BTreeMap<String, String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut found = BTreeMap::new();
+    let mut stack = vec![root.join(dir)];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let code: Vec<&str> = text.lines().filter(|l| !l.trim_start().starts_with("//")).collect();
+                found.insert(path.strip_prefix(&root).unwrap().display().to_string(), code.join("\n"));
+            }
+        }
+    }
+    found
+}
+
+/// The rule of docs/architecture.md: a front end (the CLI, the Python binding) calibrates only
+/// through the application layer (`magcal_io::workflow`, `fleet::Batch`); the steps the
+/// workflow puts together (the fits, the validation, the model's disagreement) are
+/// called from nowhere else, so that there is one workflow to read and to change.
+#[test]
+fn front_ends_calibrate_only_through_the_application_layer() {
+    let steps = [
+        "magcal_core::calibrate(",
+        "fit::validate(",
+        "network::calibrate(",
+        "flight::calibrate(",
+        "geomag::disagreement(",
+    ];
+    let front_ends: BTreeMap<String, String> =
+        sources("crates/magcal-cli/src").into_iter().chain(sources("crates/magcal-py/src")).collect();
+    assert!(front_ends.len() > 10, "the front ends' sources are found");
+    for (path, code) in &front_ends {
+        for step in steps {
+            assert!(!code.contains(step), "{path} calls `{step}`: calibrate through magcal_io::workflow instead");
+        }
+    }
+    // And the application layer is where they are put together.
+    let workflow = &sources("crates/magcal-io/src")["crates/magcal-io/src/workflow.rs"];
+    for step in ["magcal_core::calibrate(", "fit::validate(", "network::calibrate(", "flight::calibrate("] {
+        assert!(workflow.contains(step), "the workflow puts `{step}` together");
+    }
+}

@@ -7,7 +7,7 @@
 //! - peak stack of the fit, by painting the stack before it and finding the deepest word touched,
 //! - the same for the crates.io `magcal` 0.1.0 crate's `push_sample` and `solve`, on the same samples.
 //!
-//! `crates/magcal-cli/tests/firmware_qemu.rs` compares the printed calibration with the host's.
+//! `tests/firmware.rs` (`the_firmware_under_qemu`) compares the printed calibration with the host's.
 #![no_std]
 #![no_main]
 

@@ -22,6 +22,7 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 import numpy as np
 
 from ._magcal import Calibration, CalibrationError, LogError, __version__
+from . import results
 from . import _magcal
 
 __all__ = [
@@ -64,6 +65,11 @@ _Location = Union[None, str, Tuple[float, float], Tuple[float, float, float]]
 def _given(options: Dict[str, Any]) -> Dict[str, Any]:
     """The options given (not None): the others take the core's defaults."""
     return {k: v for k, v in options.items() if v is not None}
+
+
+def _switch(on: bool) -> Optional[bool]:
+    """A switch off by default, as the command line gives it: True when on, else not given."""
+    return True if on else None
 
 
 def _place(location: _Location) -> Optional[str]:
@@ -149,14 +155,15 @@ def calibrate(
     Raises CalibrationError (a ValueError) for unfit data, with the reason.
     """
     given = {
-        "fit": fit, "field": field, "matrix": matrix, "rate": rate, "window": window,
+        "method": method, "fit": fit, "field": field, "matrix": matrix, "rate": rate, "window": window,
         "min_coverage": min_coverage, "tolerance": tolerance, "skip_repeats": skip_repeats,
         "reject_outliers": reject_outliers,
         "refine": refine, "epochs": epochs, "seed": seed, "targets": targets, "dropout": dropout,
         "optimizer": optimizer, "batch_size": batch_size, "learning_rate": learning_rate,
         "validation": validation, "patience": patience, "rounds": rounds,
+        "force": _switch(force), "validate": _switch(validate), "location": _place(location), "date": date,
     }
-    return _magcal._calibrate(_samples(samples), method, _given(given), units, force, validate, _place(location), date)
+    return _magcal._calibrate(_samples(samples), units=units, **_given(given))
 
 
 def calibrate_flight(
@@ -190,11 +197,14 @@ def calibrate_flight(
     before and after, the inclination and total field against the model, the residual.
     Raises `LogError` for a log without what the reference needs (times, an attitude or a yaw,
     a place, a date, units), `CalibrationError` for a refused calibration."""
-    if reference != "wmm":
-        raise ValueError(f"reference={reference!r}: expected \"wmm\"")
-    given = {"fit": fit, "tolerance": tolerance}
-    return _magcal._calibrate_flight(os.fspath(path), instance, salvage, units, yaw, _place(location), date,
-                                     _given(given), force)
+    if reference is None and yaw is None:
+        raise ValueError("reference=None: calibrate_flight fits to a reference field: expected \"wmm\" or a yaw=")
+    given = {
+        "reference": reference, "yaw": yaw, "location": _place(location), "date": date, "fit": fit,
+        "tolerance": tolerance, "force": _switch(force),
+    }
+    return _magcal._calibrate_flight(os.fspath(path), instance=instance, salvage=salvage, units=units,
+                                     **_given(given))
 
 
 #: The table's text columns (the others hold numbers): the row's own, the method, the fit, the
@@ -236,13 +246,14 @@ def calibrate_many(
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     listed = [os.fspath(p) for p in paths]
-    table = _magcal._calibrate_many(listed, columns, topic, json_pointers, units, salvage, _given(options), force,
-                                    validate, _place(location), date, device_from, jobs)
+    given = dict(options, force=_switch(force), validate=_switch(validate), location=_place(location), date=date)
+    table = _magcal._calibrate_many(listed, columns=columns, topic=topic, json_pointers=json_pointers, units=units,
+                                    salvage=salvage, device_from=device_from, jobs=jobs, **_given(given))
     schema = pa.schema([(name, pa.string() if name in _TEXT_COLUMNS else pa.float64()) for name in table])
     return pa.table(table, schema=schema)
 
 
-def history(table: Any) -> List[Dict[str, Any]]:
+def history(table: Any) -> List[results.DeviceHistory]:
     """Each device's history in a table of `calibrate_many` (a pyarrow Table, or a dict of
     columns), as ``magcal-cli history --json``: per device its logs in time order, whether a
     calibration changed beyond the two calibrations' combined uncertainty, and each change
@@ -252,19 +263,7 @@ def history(table: Any) -> List[Dict[str, Any]]:
     return list(_magcal._history(columns))
 
 
-def _apply(self: Calibration, samples: Any) -> np.ndarray:
-    """h_c = M (h_r - b) for one sample (shape (3,)) or many (shape (N, 3))."""
-    a = np.asarray(samples)
-    if a.shape == (3,):
-        one: np.ndarray = self._apply(_samples(a.reshape(1, 3)))[0]
-        return one
-    return self._apply(_samples(a))
-
-
-Calibration.apply = _apply  # type: ignore[method-assign]
-
-
-def metrics(samples: Any) -> Dict[str, float]:
+def metrics(samples: Any) -> results.Metrics:
     """Statistics of |h| of (N, 3) samples: count, mean, std, variance, ptp, rms_error (about the mean)."""
     return _magcal._metrics(_samples(samples))
 
@@ -344,7 +343,8 @@ def read_log(
     expected, naming these keyword arguments. What the file does not say and the reader
     assumed (a time column's unit, a last line without its end, a channel that does not say
     what it carries) is warned (`UserWarning`) and kept in ``Log.assumed``."""
-    parts = _magcal._read_log(os.fspath(path), columns, topic, json_pointers, units, salvage, instance, False)
+    parts = _magcal._read_log(os.fspath(path), columns=columns, topic=topic, json_pointers=json_pointers,
+                              units=units, salvage=salvage, instance=instance)
     return _logs(path, parts)[0]
 
 
@@ -359,18 +359,22 @@ def read_logs(
 ) -> List[Log]:
     """Every magnetometer of a log, read as `read_log` reads one: a vehicle log's instances in
     order (PX4 ULog, ArduPilot DataFlash), the one of any other log. Raises as `read_log`."""
-    parts = _magcal._read_log(os.fspath(path), columns, topic, json_pointers, units, salvage, None, True)
+    parts = _magcal._read_log(os.fspath(path), columns=columns, topic=topic, json_pointers=json_pointers,
+                              units=units, salvage=salvage, all=True)
     return _logs(path, parts)
 
 
-def _logs(path: Union[str, "os.PathLike[str]"], parts: List[Any]) -> List[Log]:
+def _logs(path: Union[str, "os.PathLike[str]"], parts: List[results.LogParts]) -> List[Log]:
     logs = []
-    for s, t, u, c, topic_read, salvaged, rate, assumed, device_id, inst, chans in parts:
-        if assumed is not None:
-            warnings.warn(f"{os.fspath(path)}: {assumed}", stacklevel=3)
-        channels = {name: Channel(time, values, tuple(cols), tuple(units), source)
-                    for name, source, cols, units, time, values in chans}
-        logs.append(Log(s, t, u, (c[0], c[1], c[2]), topic_read, salvaged, rate, assumed, device_id, inst, channels))
+    for p in parts:
+        if p["assumed"] is not None:
+            warnings.warn(f"{os.fspath(path)}: {p['assumed']}", stacklevel=3)
+        channels = {c["name"]: Channel(time=c["time"], values=c["values"], columns=tuple(c["columns"]),
+                                       units=tuple(c["units"]), source=c["source"]) for c in p["channels"]}
+        c = p["columns"]
+        logs.append(Log(samples=p["samples"], time=p["time"], units=p["units"], columns=(c[0], c[1], c[2]),
+                        topic=p["topic"], salvaged=p["salvaged"], declared_rate=p["declared_rate"],
+                        assumed=p["assumed"], device_id=p["device_id"], instance=p["instance"], channels=channels))
     return logs
 
 
@@ -407,8 +411,8 @@ def simulate(
         "coverage": coverage, "samples": samples, "duration": duration, "rotation": rotation, "noise": noise,
         "rate": rate, "bandwidth": bandwidth, "lsb": lsb, "field": field, "seed": seed,
     }
-    t, x, d, truth = _magcal._simulate({k: v for k, v in given.items() if v is not None})
-    return Simulation(t, x, d, truth)
+    run = _magcal._simulate(**_given(given))
+    return Simulation(time=run["time"], samples=run["samples"], directions=run["directions"], truth=run["truth"])
 
 
 class LiveCalibrator:
@@ -451,7 +455,8 @@ class LiveCalibrator:
             "min_coverage": min_coverage, "tolerance": tolerance, "skip_repeats": skip_repeats,
             "reject_outliers": reject_outliers, "refine": refine,
         }
-        self._session = _magcal._LiveCalibrator(_given(given), units, _place(location), date)
+        given.update(location=_place(location), date=date)
+        self._session = _magcal._LiveCalibrator(units=units, **_given(given))
 
     def push(self, samples: Any) -> bool:
         """Adds raw readings: one (shape (3,)) or many (shape (N, 3)). Returns whether it re-fitted."""
@@ -466,7 +471,7 @@ class LiveCalibrator:
         """The calibration of every sample pushed so far; raises `CalibrationError` where
         `calibrate` does (unfit data; a predicted error above the tolerance or unknown, unless
         ``force``)."""
-        return self._session.calibration(force)
+        return self._session.calibration(force=force)
 
     @property
     def latest(self) -> Optional[Calibration]:
@@ -479,13 +484,13 @@ class LiveCalibrator:
         return self._session.error
 
     @property
-    def uncertainty(self) -> Optional[Dict[str, Any]]:
+    def uncertainty(self) -> Optional[results.Uncertainty]:
         """The latest fit's predicted error over the whole sphere (rms, p95) and the parameters'
         uncertainty, as `Calibration.uncertainty`; None before a fit."""
         return self._session.uncertainty
 
     @property
-    def guidance(self) -> List[Dict[str, Any]]:
+    def guidance(self) -> List[results.Advice]:
         """What to turn next by the latest fit, as `Calibration.guidance` (empty before a fit)."""
         return self._session.guidance
 

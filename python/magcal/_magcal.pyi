@@ -1,14 +1,26 @@
-"""Type stubs of the compiled core (magcal._magcal). The public API is re-exported by magcal."""
+"""Type stubs of the compiled core (magcal._magcal). The public API is re-exported by magcal.
 
-from typing import Any, Dict, List, Optional, Tuple, final
+The structured results are the TypedDicts of magcal.results, whose keys are those of the
+calibration JSON (docs/json.md); every call into this module from the pure-Python half passes
+keywords."""
+
+from typing import Any, Dict, List, Optional, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
+from magcal.results import (
+    Advice, DeviceHistory, LogParts, Metrics, Reference, Selection, SimulationParts, Uncertainty, Validation,
+)
+
 __all__ = [
-    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_calibrate_flight", "_calibrate_many", "_history", "_expand_paths", "_metrics", "_coverage", "_coverage_cells",
-    "_moving_average", "_simulate", "_read_log", "_request_options",
+    "__version__", "CalibrationError", "LogError", "Calibration", "_LiveCalibrator", "_calibrate", "_calibrate_flight",
+    "_calibrate_many", "_history", "_expand_paths", "_metrics", "_coverage", "_coverage_cells", "_moving_average",
+    "_simulate", "_read_log", "_request_options",
 ]
+
+#: A value of a calibration option, checked by the log library's table.
+_Option = Union[None, bool, int, float, str]
 
 __version__: str
 
@@ -58,28 +70,28 @@ class Calibration:
     def refined(self) -> bool:
         """Whether the algebraic fit was refined to the maximum-likelihood one."""
     @property
-    def before(self) -> Optional[Dict[str, float]]:
+    def before(self) -> Optional[Metrics]:
         """|h_r| statistics of the calibration data: ptp, variance, std, mean, count, rms_error."""
     @property
-    def after(self) -> Optional[Dict[str, float]]:
+    def after(self) -> Optional[Metrics]:
         """|h_c| statistics of the calibration data."""
     @property
     def warnings(self) -> List[str]: ...
     @property
-    def uncertainty(self) -> Optional[Dict[str, Any]]:
+    def uncertainty(self) -> Optional[Uncertainty]:
         """The predicted error of |h_c| over the whole sphere (rms, upper, p95) and the parameters'
         1-sigma uncertainty (offset, gains, nonorthogonality, field), effective_samples, doubt;
         in the samples' units, as in the JSON."""
     @property
-    def guidance(self) -> List[Dict[str, Any]]:
+    def guidance(self) -> List[Advice]:
         """What to turn next, best first: advice (in words), direction (the field in the sensor's
         axes), predicted_after (the predicted error once visited)."""
     @property
-    def validation(self) -> Optional[Dict[str, Any]]:
+    def validation(self) -> Optional[Validation]:
         """The cross-validation in time order (validate=True): folds, fitted, rms_error, cv,
         samples."""
     @property
-    def selection(self) -> Optional[Dict[str, Any]]:
+    def selection(self) -> Optional[Selection]:
         """How the automatic fit kind was chosen: every candidate's predicted error."""
     @property
     def tolerance(self) -> Optional[float]:
@@ -88,7 +100,7 @@ class Calibration:
     def field_source(self) -> Optional[str]:
         """Where B came from when a geomagnetic model gave it (location=): model, place, date, value."""
     @property
-    def reference(self) -> Optional[Dict[str, Any]]:
+    def reference(self) -> Optional[Reference]:
         """For a calibration against a reference field (method "reference"): the reference, which
         yaw, the heading error before and after (degrees), inclination and total field against
         the model, the residual, as in the JSON; None otherwise."""
@@ -97,7 +109,6 @@ class Calibration:
         """Where the calibration's magnetometer came from in a vehicle log: its device id."""
     def apply(self, samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """h_c = M (h_r - b) for shape (3,) or (N, 3)."""
-    def _apply(self, samples: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
     def to_json(self) -> str:
         """The CLI's calibration JSON ("magcal/1")."""
     @staticmethod
@@ -109,21 +120,18 @@ class Calibration:
 class _LiveCalibrator:
     """A calibration session (see magcal.LiveCalibrator)."""
 
-    def __new__(
-        cls, options: Optional[Dict[str, Any]] = None, units: Optional[str] = None, location: Optional[str] = None,
-        date: Optional[str] = None,
-    ) -> "_LiveCalibrator": ...
+    def __new__(cls, *, units: Optional[str] = None, **options: _Option) -> "_LiveCalibrator": ...
     def _push(self, samples: npt.NDArray[np.float64]) -> bool: ...
     def refit(self) -> None: ...
-    def calibration(self, force: bool = False) -> Calibration: ...
+    def calibration(self, *, force: bool = False) -> Calibration: ...
     @property
     def latest(self) -> Optional[Calibration]: ...
     @property
     def error(self) -> Optional[str]: ...
     @property
-    def uncertainty(self) -> Optional[Dict[str, Any]]: ...
+    def uncertainty(self) -> Optional[Uncertainty]: ...
     @property
-    def guidance(self) -> List[Dict[str, Any]]: ...
+    def guidance(self) -> List[Advice]: ...
     @property
     def done(self) -> bool: ...
     @property
@@ -135,44 +143,26 @@ class _LiveCalibrator:
     def __len__(self) -> int: ...
 
 def _calibrate_many(
-    paths: List[str], columns: Optional[str] = None, topic: Optional[str] = None, json_pointers: Optional[str] = None,
-    units: Optional[str] = None, salvage: bool = False, options: Optional[Dict[str, Any]] = None, force: bool = False,
-    validate: bool = False, location: Optional[str] = None, date: Optional[str] = None,
-    device_from: Optional[str] = None, jobs: Optional[int] = None,
-) -> Dict[str, List[Any]]: ...
-def _history(columns: Dict[str, List[Any]]) -> List[Dict[str, Any]]: ...
+    paths: List[str], *, columns: Optional[str] = None, topic: Optional[str] = None,
+    json_pointers: Optional[str] = None, units: Optional[str] = None, salvage: bool = False,
+    device_from: Optional[str] = None, jobs: Optional[int] = None, **options: _Option,
+) -> Dict[str, List[Union[str, float, None]]]: ...
+def _history(columns: Dict[str, List[Any]]) -> List[DeviceHistory]: ...
 def _expand_paths(paths: List[str]) -> List[str]: ...
 def _calibrate_flight(
-    path: str, instance: Optional[int] = None, salvage: bool = False, units: Optional[str] = None,
-    yaw: Optional[float] = None, location: Optional[str] = None, date: Optional[str] = None,
-    options: Optional[Dict[str, Any]] = None, force: bool = False,
+    path: str, *, instance: Optional[int] = None, salvage: bool = False, units: Optional[str] = None,
+    **options: _Option,
 ) -> Calibration: ...
-def _calibrate(
-    samples: npt.NDArray[np.float64], method: Optional[str] = None, options: Optional[Dict[str, Any]] = None,
-    units: Optional[str] = None, force: bool = False, validate: bool = False, location: Optional[str] = None,
-    date: Optional[str] = None,
-) -> Calibration: ...
+def _calibrate(samples: npt.NDArray[np.float64], *, units: Optional[str] = None, **options: _Option) -> Calibration: ...
 def _request_options(which: Optional[str] = None) -> List[str]: ...
-def _metrics(samples: npt.NDArray[np.float64]) -> Dict[str, float]: ...
+def _metrics(samples: npt.NDArray[np.float64]) -> Metrics: ...
 def _coverage(samples: npt.NDArray[np.float64], calibration: Optional[Calibration] = None) -> float: ...
 def _coverage_cells(
     samples: npt.NDArray[np.float64], calibration: Calibration,
 ) -> Tuple[List[int], List[Tuple[float, float, float, float]]]: ...
 def _moving_average(samples: npt.NDArray[np.float64], window: int) -> npt.NDArray[np.float64]: ...
-def _simulate(
-    settings: Optional[Dict[str, Any]] = None,
-) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], Calibration]: ...
+def _simulate(**settings: Union[int, float]) -> SimulationParts: ...
 def _read_log(
-    path: Any,
-    columns: Optional[str] = None,
-    topic: Optional[str] = None,
-    json_pointers: Optional[str] = None,
-    units: Optional[str] = None,
-    salvage: bool = False,
-    instance: Optional[int] = None,
-    all: bool = False,
-) -> List[Tuple[
-    npt.NDArray[np.float64], Optional[npt.NDArray[np.float64]], Optional[str], List[str], Optional[str],
-    Optional[str], Optional[float], Optional[str], Optional[int], Optional[int],
-    List[Tuple[str, str, List[str], List[str], npt.NDArray[np.float64], npt.NDArray[np.float64]]],
-]]: ...
+    path: Any, *, columns: Optional[str] = None, topic: Optional[str] = None, json_pointers: Optional[str] = None,
+    units: Optional[str] = None, salvage: bool = False, instance: Optional[int] = None, all: bool = False,
+) -> List[LogParts]: ...

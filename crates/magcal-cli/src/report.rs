@@ -6,10 +6,14 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, Options, metrics::COVERAGE_CELLS};
+use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, metrics::COVERAGE_CELLS};
 use plotters::prelude::*;
 
 use magcal_io::log::Log;
+use magcal_io::request::Request;
+use magcal_io::workflow::Input;
+
+use crate::cli::Flags;
 
 /// Options of `magcal-cli report`.
 #[derive(clap::Args)]
@@ -91,18 +95,24 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             reference = doc.reference.clone();
             (cal, p.display().to_string(), None)
         }
-        None => match magcal_core::calibrate(&log.samples, &Options::default()) {
-            Ok(cal) => {
-                let refusal = cal.quality.and_then(|q| q.warnings.refusal().map(|w| w.to_string()));
-                (cal, "the default geometric fit".into(), refusal)
+        // The workflow's calibrations, its refusal in its words; the report is drawn either way.
+        None => {
+            let input = Input::log(&log, &name);
+            match Request::default().calibrate(&input, &mut |_| {}) {
+                Ok(done) => (done.calibration, "the default geometric fit".into(), done.refusal),
+                Err(e) => {
+                    let why = match e {
+                        magcal_io::Error::Fit { source, .. } => source.to_string(),
+                        other => other.render(&Flags),
+                    };
+                    let sphere = Request { fit: Some(FitKind::Offset.into()), ..Request::default() };
+                    let done = sphere
+                        .calibrate(&input, &mut |_| {})
+                        .with_context(|| format!("{name}: cannot calibrate ({why}), not even a sphere"))?;
+                    (done.calibration, "a sphere fit (offset), drawn because the default fit failed".into(), Some(why))
+                }
             }
-            Err(e) => {
-                let sphere = Options { fit: FitKind::Offset.into(), ..Options::default() };
-                let cal = magcal_core::calibrate(&log.samples, &sphere)
-                    .with_context(|| format!("{name}: cannot calibrate ({e}), not even a sphere"))?;
-                (cal, "a sphere fit (offset), drawn because the default fit failed".into(), Some(e.to_string()))
-            }
-        },
+        }
     };
     // A plot's axes span its values: one that is not finite would never end the scale.
     let unbounded = |x: [f64; 3]| !norm(x).is_finite() || !norm(cal.apply(x)).is_finite();

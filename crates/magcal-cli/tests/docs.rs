@@ -116,3 +116,58 @@ fn the_summary_the_readme_shows_is_what_the_command_prints() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(String::from_utf8_lossy(&r.stderr), shown, "the README's summary is not what calibrate prints");
 }
+
+/// The fuzz README names every target there is, and counts them right.
+#[test]
+fn the_fuzz_readme_names_every_target() {
+    let readme = std::fs::read_to_string(repo().join("fuzz/README.md")).unwrap();
+    let targets: Vec<String> = std::fs::read_dir(repo().join("fuzz/fuzz_targets"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "rs"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    for t in &targets {
+        assert!(readme.contains(&format!("| `{t}` |")), "fuzz/README.md has no row for the target {t}");
+    }
+    let words = ["One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine", "Ten"];
+    let count = words.get(targets.len() - 1).expect("a count in words");
+    assert!(readme.contains(&format!("{count} [cargo-fuzz]")), "fuzz/README.md does not say {count} targets");
+}
+
+/// A path a source comment names in backticks (under crates/, tests/, docs/, …) exists.
+#[test]
+fn paths_named_in_comments_exist() {
+    let mut stale = Vec::new();
+    let mut stack =
+        vec![repo().join("crates"), repo().join("tests"), repo().join("firmware/src"), repo().join("benches")];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                if !path.ends_with("data") && !path.ends_with("target") {
+                    stack.push(path);
+                }
+                continue;
+            }
+            if path.extension().is_none_or(|e| e != "rs") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            for line in text.lines().filter(|l| l.trim_start().starts_with("//")) {
+                for quoted in line.split('`').skip(1).step_by(2) {
+                    let named = quoted.split_whitespace().next().unwrap_or("");
+                    let rooted = ["crates/", "tests/", "benches/", "docs/", "python/", "scripts/", "firmware/"];
+                    if rooted.iter().any(|r| named.starts_with(r))
+                        && !named.contains(['*', '{', '<', '…'])
+                        && named.rsplit('/').next().is_some_and(|f| f.contains('.'))
+                        && !repo().join(named).exists()
+                    {
+                        stale.push(format!("{}: {named}", path.strip_prefix(repo()).unwrap().display()));
+                    }
+                }
+            }
+        }
+    }
+    assert!(stale.is_empty(), "comments name paths that do not exist: {stale:?}");
+}

@@ -82,3 +82,21 @@ pub fn warning(w: &Warning, unit: &Unit) -> String {
         ref other => other.to_string(),
     }
 }
+
+/// The fraction (0..1) of the sphere of directions that `samples` cover: about `calibration`'s
+/// offset, through its matrix; without one, about the centre of a sphere fitted to them.
+pub fn coverage(
+    samples: &[[f64; 3]],
+    calibration: Option<&magcal_core::Calibration>,
+) -> Result<f64, magcal_core::Error> {
+    let sphere = magcal_core::Options {
+        fit: magcal_core::FitKind::Offset.into(),
+        min_coverage: Some(0.0),
+        ..magcal_core::Options::default()
+    };
+    let cal = match calibration {
+        Some(c) => *c,
+        None => magcal_core::calibrate(samples, &sphere)?,
+    };
+    Ok(cal.assess_samples(samples, None).coverage)
+}

@@ -97,6 +97,14 @@ impl Calibrated {
     }
 }
 
+/// Why `calibration` of samples in `units` is refused (its predicted error above the tolerance,
+/// or unknown), in those units; `None` when it is accepted. For a front end that fits by
+/// itself (a live session): the same words as [`Calibrated::refusal`].
+pub fn refusal(calibration: &Calibration, units: Option<&str>) -> Option<String> {
+    let unit = Unit::of(units, calibration.field);
+    calibration.quality.as_ref().and_then(|q| q.warnings.refusal()).map(|w| warning(w, &unit))
+}
+
 impl Request {
     /// Calibrates `input` as asked: the request resolved for it ([`Request::resolve`]), then
     /// [`Resolved::calibrate`]. `progress` hears the network's epochs.
@@ -106,6 +114,28 @@ impl Request {
 }
 
 impl Resolved {
+    /// The calibration JSON of a fit to samples in `units` made by this request, for a front end
+    /// that fitted them itself (a live session) as [`Resolved::calibrate`] writes it: the
+    /// field's source, and where a model gave the field its disagreement with the fit, which is
+    /// also returned to be said as it happens.
+    pub fn document(&self, calibration: &Calibration, units: Option<&str>) -> (CalibrationDocument, Vec<String>) {
+        let mut document = CalibrationDocument::new(calibration, units.map(str::to_owned));
+        let said = self.field_of(&mut document, calibration);
+        (document, said)
+    }
+
+    /// Writes where the field came from into `document`, and the model's disagreement with
+    /// the fit's field when a model gave it: the warnings added.
+    fn field_of(&self, document: &mut CalibrationDocument, calibration: &Calibration) -> Vec<String> {
+        let mut said = Vec::new();
+        if self.field_source.is_some() {
+            said.extend(crate::geomag::disagreement(calibration));
+            document.warnings.extend(said.iter().cloned());
+        }
+        document.field_source = self.field_source.clone();
+        said
+    }
+
     /// Calibrates `input` by the resolved request: the fit, the validation when asked, the
     /// calibration JSON and the verdict. An error only when no calibration can be made; a
     /// refusal is [`Calibrated::refusal`].
@@ -142,27 +172,20 @@ impl Resolved {
             document.warnings.extend(log.salvaged.clone());
             (document.device_id, document.instance) = (log.device_id, log.instance);
         }
-        let mut said = Vec::new();
-        match &reference {
+        let said = match &reference {
             Some((figures, warnings)) => {
                 document.warnings.extend(warnings.iter().cloned());
                 document.field_source = Some(figures.model.clone());
                 document.reference = Some(figures.to_value());
+                Vec::new()
             }
-            None => {
-                if self.field_source.is_some() {
-                    said.extend(crate::geomag::disagreement(&calibration));
-                    document.warnings.extend(said.iter().cloned());
-                }
-                document.field_source = self.field_source.clone();
-            }
-        }
+            None => self.field_of(&mut document, &calibration),
+        };
         document.validation = validation;
         if let Settings::Network(o) = &self.settings {
             document.network = Some(NetworkSettings::new(o));
         }
-        let unit = Unit::of(input.units, calibration.field);
-        let refusal = calibration.quality.as_ref().and_then(|q| q.warnings.refusal()).map(|w| warning(w, &unit));
+        let refusal = refusal(&calibration, input.units);
         Ok(Calibrated {
             name: name.to_owned(),
             calibration,

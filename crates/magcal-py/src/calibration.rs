@@ -1,0 +1,223 @@
+//! `Calibration`: h_c = M (h_r − b) and its calibration JSON, as Python objects.
+
+use magcal_core::document::CalibrationDocument;
+use magcal_core::{Calibration, Metrics};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::{copied, float_rows};
+use crate::errors::{CalibrationError, core_err};
+
+/// A value as Python objects, through its JSON form (the same numbers as the JSON, to the bit).
+pub(crate) fn json_value<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("count", m.count)?;
+    d.set_item("mean", m.mean)?;
+    d.set_item("std", m.std)?;
+    d.set_item("variance", m.variance)?;
+    d.set_item("ptp", m.ptp)?;
+    d.set_item("rms_error", m.rms_error)?;
+    Ok(d)
+}
+
+/// A magnetometer calibration: h_c = M (h_r − b), column vectors, M row-major.
+#[pyclass(name = "Calibration", module = "magcal._magcal", frozen)]
+pub(crate) struct PyCalibration {
+    pub(crate) cal: Calibration,
+    pub(crate) doc: CalibrationDocument,
+}
+
+#[pymethods]
+impl PyCalibration {
+    /// M, shape (3, 3): h_c = M (h_r − b).
+    #[getter]
+    fn matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        Array2::from_shape_fn((3, 3), |(i, j)| self.cal.matrix[i][j]).into_pyarray(py)
+    }
+    /// b, shape (3,), in the samples' units; subtracted before M.
+    #[getter]
+    fn offset<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_vec(self.cal.offset.to_vec()).into_pyarray(py)
+    }
+    /// B, the magnitude |h_c| has in every orientation (samples' units).
+    #[getter]
+    fn field(&self) -> f64 {
+        self.cal.field
+    }
+    /// "ellipsoid", "network", "truth" or "reference".
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.cal.method.name()
+    }
+    /// "offset", "diagonal" or "full".
+    #[getter]
+    fn fit(&self) -> &'static str {
+        self.cal.fit.name()
+    }
+    /// Units of the samples, when known.
+    #[getter]
+    fn units(&self) -> Option<String> {
+        self.doc.units.clone()
+    }
+    /// Fraction (0..1) of the sphere of directions covered by the calibrated samples.
+    #[getter]
+    fn coverage(&self) -> Option<f64> {
+        self.doc.coverage
+    }
+    /// Samples the calibration was computed from (outliers included).
+    #[getter]
+    fn samples(&self) -> usize {
+        self.doc.samples
+    }
+    /// Samples left out of the fit as repeats of the one before.
+    #[getter]
+    fn repeats(&self) -> usize {
+        self.doc.repeats
+    }
+    /// Samples left out of the fit (not of the figures) to balance the directions: those of a
+    /// direction held far longer than the others (a sensor at rest).
+    #[getter]
+    fn thinned(&self) -> usize {
+        self.doc.thinned
+    }
+    /// Samples left out of the fit and of the figures as outliers.
+    #[getter]
+    fn outliers(&self) -> usize {
+        self.doc.outliers
+    }
+    /// Whether the algebraic fit was refined to the maximum-likelihood one.
+    #[getter]
+    fn refined(&self) -> bool {
+        self.doc.refined
+    }
+    /// Statistics of |h_r| of the calibration data: ptp, variance, std, mean, count, rms_error.
+    #[getter]
+    fn before<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.doc.before.as_ref().map(|m| metrics_dict(py, m)).transpose()
+    }
+    /// Statistics of |h_c| of the calibration data.
+    #[getter]
+    fn after<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.doc.after.as_ref().map(|m| metrics_dict(py, m)).transpose()
+    }
+    /// Reasons to distrust the calibration, in words.
+    #[getter]
+    fn warnings(&self) -> Vec<String> {
+        self.doc.warnings.clone()
+    }
+
+    /// The predicted error over the whole sphere and the parameters' uncertainty, as in the JSON.
+    #[getter]
+    pub(crate) fn uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.uncertainty.as_ref().map(|u| json_value(py, u)).transpose()
+    }
+
+    /// What to turn next, as in the JSON: a list of {advice, direction, predicted_after}.
+    #[getter]
+    pub(crate) fn guidance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_value(py, &self.doc.guidance)
+    }
+
+    /// The cross-validation in time order, as in the JSON (`None` unless asked for).
+    #[getter]
+    fn validation<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.validation.as_ref().map(|v| json_value(py, v)).transpose()
+    }
+
+    /// How the automatic fit kind was chosen, as in the JSON (`None` when a kind was asked for).
+    #[getter]
+    fn selection<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.selection.as_ref().map(|s| json_value(py, s)).transpose()
+    }
+
+    /// For a calibration against a reference field (method "reference"): the reference, which
+    /// yaw, the heading error before and after (degrees), inclination and total field against the
+    /// model, the residual, as in the JSON; `None` otherwise.
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc.reference.as_ref().map(|r| json_value(py, r)).transpose()
+    }
+
+    /// Where the calibration's magnetometer came from in a vehicle log: its device id.
+    #[getter]
+    fn device_id(&self) -> Option<u32> {
+        self.doc.device_id
+    }
+
+    /// The tolerance on the predicted RMS error it was judged against, in its units.
+    #[getter]
+    fn tolerance(&self) -> Option<f64> {
+        self.doc.tolerance
+    }
+
+    /// Where B came from when a geomagnetic model gave it (`location=`): model, place, date, value.
+    #[getter]
+    fn field_source(&self) -> Option<String> {
+        self.doc.field_source.clone()
+    }
+
+    /// h_c = M (h_r − b) for one reading (shape (3,)) or many (shape (N, 3)), any numeric
+    /// dtype, order and strides; a new float64 array of the same shape.
+    fn apply<'py>(&self, py: Python<'py>, samples: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (array, one) = float_rows(samples, "samples")?;
+        let copy = copied(&array)?;
+        let (rows, cal) = (copy.as_chunks::<3>().0, self.cal);
+        let flat: Vec<f64> = py.detach(|| rows.iter().flat_map(|&x| cal.apply(x)).collect());
+        let out = Array2::from_shape_vec((rows.len(), 3), flat).expect("rows of 3").into_pyarray(py).into_any();
+        if one { out.get_item(0) } else { Ok(out) }
+    }
+
+    /// The calibration JSON (the CLI's format, "magcal/1").
+    fn to_json(&self) -> PyResult<String> {
+        self.doc.to_json().map_err(core_err)
+    }
+
+    /// A calibration from the CLI's JSON.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        let doc = CalibrationDocument::from_json(text)
+            .map_err(|e| CalibrationError::new_err(format!("not a magcal calibration JSON ({e})")))?;
+        let cal = doc.calibration().map_err(core_err)?;
+        Ok(Self { cal, doc })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let from_json = slf.get_type().getattr("from_json")?;
+        Ok((from_json, (slf.get().to_json()?,)))
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.doc == other.doc
+    }
+
+    fn __repr__(&self) -> String {
+        let m = &self.cal.matrix;
+        let after = self.doc.after.map(|a| format!(", std |h_c| = {:.6e}", a.std)).unwrap_or_default();
+        format!(
+            "Calibration(method={:?}, fit={:?}, field={:.6e}{after}, offset=[{:.6e}, {:.6e}, {:.6e}], matrix=[[{:.6e}, {:.6e}, {:.6e}], [{:.6e}, {:.6e}, {:.6e}], [{:.6e}, {:.6e}, {:.6e}]])  # h_c = M (h_r - b)",
+            self.cal.method.name(),
+            self.cal.fit.name(),
+            self.cal.field,
+            self.cal.offset[0],
+            self.cal.offset[1],
+            self.cal.offset[2],
+            m[0][0],
+            m[0][1],
+            m[0][2],
+            m[1][0],
+            m[1][1],
+            m[1][2],
+            m[2][0],
+            m[2][1],
+            m[2][2],
+        )
+    }
+}
