@@ -105,7 +105,7 @@ fn sources(dir: &str) -> BTreeMap<String, String> {
 fn front_ends_calibrate_only_through_the_application_layer() {
     let steps = [
         "magcal_core::calibrate(",
-        "fit::validate(",
+        "validation::validate(",
         "network::calibrate(",
         "flight::calibrate(",
         "geomag::disagreement(",
@@ -120,7 +120,7 @@ fn front_ends_calibrate_only_through_the_application_layer() {
     }
     // And the application layer is where they are put together.
     let workflow = &sources("crates/magcal-io/src")["crates/magcal-io/src/workflow.rs"];
-    for step in ["magcal_core::calibrate(", "fit::validate(", "network::calibrate(", "flight::calibrate("] {
+    for step in ["magcal_core::calibrate(", "validation::validate(", "network::calibrate(", "flight::calibrate("] {
         assert!(workflow.contains(step), "the workflow puts `{step}` together");
     }
 }

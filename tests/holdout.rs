@@ -1,6 +1,6 @@
 //! The trust figures on recordings nobody simulated (tests/lib.rs `holdout`): every whole-sphere
 //! real log cut into caps of 60, 40, 26 and 15 % of the sphere, each calibrated alone with the
-//! defaults and judged against the whole log's calibration. `cargo run --release -p magcal-bench
+//! defaults and judged against the whole log's calibration. `cargo run --release -p magcal-studies
 //! --bin holdout-table` prints the same study with the validation of each cap and the whole-log
 //! verdicts (docs/trust.md's tables).
 

@@ -148,7 +148,7 @@ pub struct ReadmeSnippets;
 pub struct RustPageSnippets;
 
 /// The trust study: simulated calibrations whose predicted error over the whole sphere is
-/// compared with the true one (tests/uncertainty.rs and `cargo run -p magcal-bench --bin
+/// compared with the true one (tests/uncertainty.rs and `cargo run -p magcal-studies --bin
 /// uncertainty-table`).
 pub mod trust {
     use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, fibonacci_directions, simulate};
@@ -535,7 +535,7 @@ pub mod trust {
 /// reference (readings made from the reference at 5,000 directions; |h_c| − B with the cap's own
 /// B), and, from the real samples, the excess residual of those outside the cap over the
 /// reference's own residual there. tests/holdout.rs holds its figures; `cargo run --release -p
-/// magcal-bench --bin holdout-table` prints them.
+/// magcal-studies --bin holdout-table` prints them.
 pub mod holdout {
     use magcal_core::simulation::fibonacci_directions;
     use magcal_core::{Calibration, FitChoice, FitKind, Options, calibrate};
@@ -553,7 +553,7 @@ pub mod holdout {
     pub const MIN_CAP_SAMPLES: usize = 30;
 
     /// A validation of a cap's calibration (the cap's samples, the calibration): its score, the
-    /// calibration flagged when it is above `fit::MISSED_BY`; `None` for no verdict.
+    /// calibration flagged when it is above `validation::MISSED_BY`; `None` for no verdict.
     pub type Validator = dyn Fn(&[[f64; 3]], &Calibration) -> Option<f64>;
 
     /// What the defaults did with a cap.
@@ -617,7 +617,7 @@ pub mod holdout {
         }
         /// Whether the validation flagged the calibration (None: not run or not possible).
         pub fn flagged(&self) -> Option<bool> {
-            self.held_out.map(|r| r > magcal_core::fit::MISSED_BY)
+            self.held_out.map(|r| r > magcal_core::validation::MISSED_BY)
         }
     }
 
@@ -763,7 +763,7 @@ pub mod holdout {
     /// regions held out missed by (`RegionCheck::ratio`; 0 when none can be held out, which is no
     /// evidence against the prediction).
     pub fn validate(cap: &[[f64; 3]], cal: &Calibration) -> Option<f64> {
-        let check = magcal_core::fit::hold_out_regions(cap, &Options::default(), cal);
+        let check = magcal_core::validation::hold_out_regions(cap, &Options::default(), cal);
         Some(check.map_or(0.0, |r| r.ratio))
     }
 

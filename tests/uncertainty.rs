@@ -1,6 +1,6 @@
 //! How far to trust a calibration: the predicted error over the whole sphere against the true
 //! one on simulated sensors (tests/lib.rs `trust`), acceptance by tolerance, the automatic fit
-//! kind and the guidance. `cargo run --release -p magcal-bench --bin uncertainty-table` prints
+//! kind and the guidance. `cargo run --release -p magcal-studies --bin uncertainty-table` prints
 //! the same table with one row per case.
 
 use magcal_core::{FitKind, Options, calibrate};

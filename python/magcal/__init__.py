@@ -498,7 +498,7 @@ class LiveCalibrator:
     def done(self) -> bool:
         """True when the predicted error over the whole sphere is known and within the tolerance
         on the latest two fits, the latest on more samples (a single fit's prediction is a draw:
-        stopping at the first low one picks lucky draws; ``benches/live_stopping.py``)."""
+        stopping at the first low one picks lucky draws; ``studies/live_stopping.py``)."""
         return self._session.done
 
     @property

@@ -4,7 +4,7 @@
 
 use std::io::Write;
 
-use magcal_core::fit::Validation;
+use magcal_core::validation::Validation;
 use magcal_core::{Calibration, Method, Tolerance};
 use magcal_io::figures::{Unit, warning};
 use magcal_io::log;
@@ -208,7 +208,7 @@ fn validated(err: &mut impl Write, v: &Validation, q: &magcal_core::quality::Qua
             unit.show(r.observed),
             unit.show(r.predicted),
             r.ratio,
-            magcal_core::fit::MISSED_BY
+            magcal_core::validation::MISSED_BY
         );
     }
 }

@@ -157,7 +157,8 @@ fn paths_named_in_comments_exist() {
             for line in text.lines().filter(|l| l.trim_start().starts_with("//")) {
                 for quoted in line.split('`').skip(1).step_by(2) {
                     let named = quoted.split_whitespace().next().unwrap_or("");
-                    let rooted = ["crates/", "tests/", "benches/", "docs/", "python/", "scripts/", "firmware/"];
+                    let rooted =
+                        ["crates/", "tests/", "benches/", "studies/", "docs/", "python/", "scripts/", "firmware/"];
                     if rooted.iter().any(|r| named.starts_with(r))
                         && !named.contains(['*', '{', '<', '…'])
                         && named.rsplit('/').next().is_some_and(|f| f.contains('.'))

@@ -16,11 +16,11 @@ use serde_json::Value;
 
 use crate::choice::{FitKind, Method};
 use crate::error::Error;
-use crate::fit::Validation;
 use crate::metrics::Metrics;
 use crate::model::Calibration;
 use crate::quality::FitSelection;
 use crate::uncertainty::Uncertainty;
+use crate::validation::Validation;
 
 /// Value of the `format` key.
 pub const FORMAT: &str = "magcal/1";
@@ -100,7 +100,7 @@ pub struct CalibrationDocument {
     /// best first.
     #[serde(default)]
     pub guidance: Vec<Advice>,
-    /// The cross-validation in time order, when asked for (`fit::cross_validate`), in `units`.
+    /// The cross-validation in time order, when asked for (`validation::cross_validate`), in `units`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub validation: Option<Validation>,
     /// How `fit` was chosen when it was automatic: every kind's predicted error.

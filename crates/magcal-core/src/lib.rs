@@ -42,7 +42,9 @@
 //! - [`model`]: the calibration h_c = M (h_r − b): construction, apply, assess.
 //! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
 //! - [`fit`]: the geometric method: its options, the pipeline of `calibrate`, the automatic fit
-//!   kind, cross-validation.
+//!   kind.
+//! - [`validation`]: how a calibration does on samples it was not fitted on (in time order, by
+//!   regions of directions).
 //! - [`reference`](mod@reference): calibration against the field each reading should have read (a vehicle's
 //!   attitude and a geomagnetic model): robust vector regression and its uncertainty.
 //! - [`network`]: the paper's linear-network calibration (feature `alloc`).
@@ -98,6 +100,7 @@ mod residuals;
 #[cfg(feature = "simulation")]
 pub mod simulation;
 pub mod uncertainty;
+pub mod validation;
 
 pub use choice::{Choice, FieldReference, FitChoice, FitKind, MatrixForm, Method, Tolerance, UnknownName};
 pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, EllipsoidAccumulatorF32};

@@ -96,7 +96,7 @@ pub enum Doubt {
     },
     /// Held out in turn, regions of the directions visited were missed by the calibrations
     /// fitted without them by `ratio` times the error those predicted there
-    /// (`fit::hold_out_regions`): the prediction is too low for these samples.
+    /// (`validation::hold_out_regions`): the prediction is too low for these samples.
     MissedHeldOut {
         /// Observed over predicted error on the held-out regions.
         ratio: f64,

@@ -12,7 +12,7 @@
 //! [`Calibrated::accepted`] turns it into the one error every front end spells.
 
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
-use magcal_core::fit::Validation;
+use magcal_core::validation::Validation;
 use magcal_core::{Calibration, Quality, network};
 
 use crate::error::{Error, Result};
@@ -161,10 +161,16 @@ impl Resolved {
         };
         // The validation can add the refusal that regions held out and missed give.
         let validation = match (&self.settings, self.folds) {
-            (Settings::Geometric(o), Some(folds)) => Some(
-                magcal_core::fit::validate(input.samples, o, folds, &mut calibration)
-                    .map_err(|e| failed("cross-validate", e))?,
-            ),
+            (Settings::Geometric(o), Some(folds)) => {
+                let v = magcal_core::validation::validate(input.samples, o, folds, &calibration)
+                    .map_err(|e| failed("cross-validate", e))?;
+                if let Some(q) = calibration.quality.as_mut()
+                    && let Some(w) = v.warning(q.coverage)
+                {
+                    q.warnings.push(w);
+                }
+                Some(v)
+            }
             _ => None,
         };
         let mut document = CalibrationDocument::new(&calibration, input.units.map(str::to_owned));

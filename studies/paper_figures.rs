@@ -2,7 +2,7 @@
 //! project's simulator, for every calibration method the project has: the geometric fit and the
 //! linear network with each of its target modes.
 //!
-//! `cargo run --release -p magcal-bench --bin paper-figures [-- OUT.svg]`
+//! `cargo run --release -p magcal-studies --bin paper-figures [-- OUT.svg]`
 //!
 //! Prints Markdown tables and writes the plot (default `docs/paper-figures.svg`).
 //! - Figs. 7–8: a paper-typical fluxgate (44,000 nT, gains ±0.5 %, angles < 1°, offsets ±10 nT)

@@ -20,7 +20,7 @@ The peers are optional (`pip install magyc==1.0.0 magcc==0.1.1`, in an environme
 numpy < 2); a missing one is skipped and said so.
 
     pip install .
-    python benches/low_coverage_peers.py [SEEDS]
+    python studies/low_coverage_peers.py [SEEDS]
 """
 
 import sys

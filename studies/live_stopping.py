@@ -7,7 +7,7 @@ CONFIRMING_FITS, is 2). Printed: the true RMS error of |h_c| over the whole sphe
 simulator's truth) over the tolerance, the samples at the stop, and the predicted over the true
 error, over the seeds that stopped.
 
-    python benches/live_stopping.py [TOLERANCE_NT] [NOISE_NT] [CONFIRM] [SEEDS]
+    python studies/live_stopping.py [TOLERANCE_NT] [NOISE_NT] [CONFIRM] [SEEDS]
 """
 import sys
 import numpy as np

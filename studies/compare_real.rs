@@ -2,7 +2,7 @@
 //! tests/data/real: cv (std/mean of |h_c|, in-sample) and, since real logs have no truth, a
 //! two-fold cross-validation: fit on the even samples, measure on the odd ones and back.
 //!
-//! `cargo run --release -p magcal-bench --bin compare-real`
+//! `cargo run --release -p magcal-studies --bin compare-real`
 
 use magcal_core::network::{self, NetworkOptions, Targets};
 use magcal_core::{Calibration, Error, MagnitudeStats, Options, calibrate};

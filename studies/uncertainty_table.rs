@@ -3,7 +3,7 @@
 //! noise), with the automatic fit kind against each fixed kind. Prints one row per case with
 //! `--cases`, and the summary table (docs/trust.md's).
 //!
-//! `cargo run --release -p magcal-bench --bin uncertainty-table [-- --seeds N] [--cases]`
+//! `cargo run --release -p magcal-studies --bin uncertainty-table [-- --seeds N] [--cases]`
 
 use magcal_testsuite::trust::{study, table};
 

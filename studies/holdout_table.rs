@@ -3,7 +3,7 @@
 //! summary per log, per cap size and overall (docs/trust.md's table), and one row per cap with
 //! `--caps`.
 //!
-//! `cargo run --release -p magcal-bench --bin holdout-table [-- --caps]`
+//! `cargo run --release -p magcal-studies --bin holdout-table [-- --caps]`
 
 use magcal_core::Options;
 use magcal_testsuite::holdout::{self, CapRow, FRACTIONS, HEADER, Verdict};
@@ -60,7 +60,7 @@ fn main() {
     println!(
         "\nThe validation at best: a threshold of {threshold:.2} on its score (now {:.1}) flags 20 % of the caps \
          within 1.5× their prediction and {flagged} of the {low} above 2×.",
-        magcal_core::fit::MISSED_BY
+        magcal_core::validation::MISSED_BY
     );
     println!("\n| whole log | verdict | predicted RMS / B | cv | reference cv |\n|---|---|---|---|---|");
     for log in real::available().into_iter().filter(|l| only.as_ref().is_none_or(|o| l.file.contains(o.as_str()))) {
