@@ -4,8 +4,9 @@
 //!
 //! `cargo run --release -p magcal-studies --bin compare-real`
 
+use magcal_core::metrics::MagnitudeStats;
 use magcal_core::network::{self, NetworkOptions, Targets};
-use magcal_core::{Calibration, Error, MagnitudeStats, Options, calibrate};
+use magcal_core::{Calibration, Error, Options, calibrate};
 use magcal_testsuite::real;
 
 fn method(name: &str, samples: &[[f64; 3]]) -> Result<Calibration, Error> {

@@ -217,8 +217,12 @@ type Series = (&'static str, f64, Vec<(f64, Figures)>);
 
 fn plot(path: &str, grid: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
     let grid: Vec<&Series> = grid.iter().filter(|(_, s, _)| *s == 0.3).collect();
-    plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"))
-        .map_err(|_| "cannot load the embedded font")?;
+    plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        include_bytes!("../crates/magcal-cli/assets/DejaVuSans.ttf"),
+    )
+    .map_err(|_| "cannot load the embedded font")?;
     if let Some(dir) = std::path::Path::new(path).parent() {
         std::fs::create_dir_all(dir)?;
     }

@@ -124,7 +124,7 @@ fn the_network_trains_without_the_outliers_the_geometric_method_finds() {
     let q = net.quality.unwrap();
     assert_eq!((q.outliers, q.samples), (11, 20_000));
     assert!(
-        q.warnings.iter().any(|w| matches!(w, magcal_core::Warning::Outliers { first: 100, .. })),
+        q.warnings.iter().any(|w| matches!(w, magcal_core::quality::Warning::Outliers { first: 100, .. })),
         "{:?}",
         q.warnings
     );

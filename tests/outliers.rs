@@ -1,8 +1,9 @@
 //! Outliers on synthetic truth: spikes far out, dropouts read as zeros, a burst of garbage, and
 //! clean logs that must lose nothing. Fluxgate at 44,000 nT, σ = 0.1 nT.
 
+use magcal_core::quality::Warning;
 use magcal_core::simulation::full_sphere;
-use magcal_core::{Calibration, Error, Options, Warning, calibrate, calibrate_iter};
+use magcal_core::{Calibration, Error, Options, calibrate, calibrate_iter};
 use magcal_testsuite::{FIELD, fluxgate_run};
 
 const SIGMA: f64 = 0.1;

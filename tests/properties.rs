@@ -96,7 +96,7 @@ proptest! {
         let k = 2f64.powi(exp);
         let scaled: Vec<[f64; 3]> = samples.iter().map(|x| [x[0] * k, x[1] * k, x[2] * k]).collect();
         let a = calibrate(&samples, &Options::default()).unwrap();
-        let [low, high] = magcal_core::ellipsoid::SPREAD_RANGE;
+        let [low, high] = magcal_core::SPREAD_RANGE;
         match calibrate(&scaled, &Options::default()) {
             Ok(b) => {
                 let a_in_k = Calibration { offset: a.offset.map(|v| v * k), field: a.field * k, ..a };

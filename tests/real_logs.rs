@@ -5,7 +5,8 @@
 //! The logs are read with a minimal reader (the CLI's own reader has its own tests and the CLI
 //! tests run it on the same files).
 
-use magcal_core::{Error, Options, Warning, calibrate};
+use magcal_core::quality::Warning;
+use magcal_core::{Error, Options, calibrate};
 use magcal_testsuite::real;
 
 #[test]

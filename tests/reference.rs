@@ -4,9 +4,10 @@
 //! error over the whole sphere must bracket the true one as the trust study's does
 //! (tests/uncertainty.rs).
 
+use magcal_core::quality::Warning;
 use magcal_core::reference::{ReferenceFit, fit_reference};
 use magcal_core::simulation::{Flight, FlightLog, fly};
-use magcal_core::{Calibration, FitChoice, FitKind, Warning};
+use magcal_core::{Calibration, FitChoice, FitKind};
 use magcal_testsuite::trust::true_error;
 
 /// The field near Zurich (north, east, down; nT): 48,000 nT inclined 63° down.

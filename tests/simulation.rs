@@ -1,8 +1,8 @@
 //! The simulator delivers what it is asked for, measured from the samples it returns (not read
 //! back from the settings): coverage, noise, rate, bandwidth, quantisation and truth.
 
+use magcal_core::metrics::{CoverageMap, MagnitudeStats};
 use magcal_core::simulation::{Sensor, Settings, Trajectory, earth_field, simulate};
-use magcal_core::{CoverageMap, MagnitudeStats};
 
 fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()

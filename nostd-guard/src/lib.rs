@@ -4,10 +4,9 @@
 //! global memory allocator found".
 #![no_std]
 
-use magcal_core::{
-    Calibration, CoverageMap, EllipsoidAccumulator, FitKind, MagnitudeStats, MatrixForm, MovingAverage, Options,
-    calibrate,
-};
+use magcal_core::filter::MovingAverage;
+use magcal_core::metrics::{CoverageMap, MagnitudeStats};
+use magcal_core::{Calibration, EllipsoidAccumulator, FitKind, MatrixForm, Options, calibrate};
 
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {

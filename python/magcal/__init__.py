@@ -271,14 +271,14 @@ def metrics(samples: Any) -> results.Metrics:
 def coverage(samples: Any, calibration: Optional[Calibration] = None) -> float:
     """Fraction (0..1) of the sphere's area covered by the directions of the samples, measured
     after removing the offset: the calibration's, or a sphere fit's when none is given."""
-    return _magcal._coverage(_samples(samples), calibration)
+    return _magcal._coverage(_samples(samples), calibration=calibration)
 
 
 def moving_average(samples: Any, window: int) -> np.ndarray:
     """Boxcar average over `window` samples: shape (N - window + 1, 3)."""
     if int(window) < 1:
         raise ValueError(f"window={window}: expected at least 1 sample")
-    return _magcal._moving_average(_samples(samples), int(window))
+    return _magcal._moving_average(_samples(samples), window=int(window))
 
 
 class Channel(NamedTuple):

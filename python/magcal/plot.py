@@ -63,7 +63,7 @@ def coverage_map(samples: Any, calibration: Calibration, ax: Any = None) -> Any:
     plt = _plt()
     from matplotlib.patches import Rectangle
 
-    hits, bounds = _magcal._coverage_cells(np.ascontiguousarray(samples, dtype=np.float64), calibration)
+    hits, bounds = _magcal._coverage_cells(np.ascontiguousarray(samples, dtype=np.float64), calibration=calibration)
     most = max(max(hits), 1)
     ax = ax or plt.figure(figsize=(8, 4)).gca()
     for n, (z0, z1, a0, a1) in zip(hits, bounds):

@@ -184,7 +184,7 @@ def test_the_coverage_cells_are_the_reports_map(run):
     # magcal.plot draws these: the 100 equal-area cells whose hit fraction is the coverage.
     cap = magcal.simulate(coverage=0.4, samples=4000, seed=2)
     cal = magcal.calibrate(cap.samples, min_coverage=0.0)
-    hits, bounds = magcal._magcal._coverage_cells(cap.samples, cal)
+    hits, bounds = magcal._magcal._coverage_cells(cap.samples, calibration=cal)
     assert len(hits) == len(bounds) == 100 and sum(hits) == len(cap.samples)
     assert sum(1 for n in hits if n) / 100 == cal.coverage
     area = sum((z1 - z0) * (a1 - a0) for z0, z1, a0, a1 in bounds)

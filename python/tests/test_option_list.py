@@ -21,7 +21,7 @@ def test_calibrate_takes_every_option_of_a_request_and_no_other():
 
 def test_the_live_calibrator_takes_every_option_of_an_ellipsoid_session():
     # A live session fits the ellipsoid; force is asked for per calibration, validation after.
-    every, network = set(_magcal._request_options()) | {"units"}, set(_magcal._request_options("network"))
+    every, network = set(_magcal._request_options()) | {"units"}, set(_magcal._request_options(which="network"))
     assert keywords(magcal.LiveCalibrator.__init__) == every - network - {"method", "validate", "force"}
     assert "force" in keywords(magcal.LiveCalibrator.calibration)
 
@@ -46,3 +46,14 @@ def test_no_message_names_a_command_line_flag(tmp_path):
             call()
         message = str(error.value)
         assert keyword in message and "--" not in message, message
+
+
+def test_the_compiled_half_takes_keywords_after_its_first_argument():
+    """The two halves talk by name: past its first argument (the samples, a path, a table), a
+    function of the compiled module takes keywords only, so no two arguments can be swapped."""
+    functions = [getattr(_magcal, n) for n in dir(_magcal) if n.startswith("_") and not n.startswith("__")]
+    functions = [f for f in functions if callable(f) and not isinstance(f, type)]
+    assert len(functions) >= 10
+    for f in functions:
+        params = list(inspect.signature(f).parameters.values())[1:]
+        assert all(p.kind in (p.KEYWORD_ONLY, p.VAR_KEYWORD) for p in params), f.__name__

@@ -149,7 +149,7 @@ fn write_mcap(
         _ => bail!("{}: MCAP output needs time stamps: the log has no time column, give --rate HZ", source.display()),
     };
     // ROS MagneticField is in tesla.
-    let scale = match log.units.as_deref().and_then(magcal_core::choice::tesla_per) {
+    let scale = match log.units.as_deref().and_then(magcal_core::tesla_per) {
         Some(s) => s,
         None => {
             if !quiet {

@@ -9,7 +9,7 @@ use anyhow::{Result, bail};
 use clap::ValueEnum;
 use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
-use nalgebra::{Matrix3, SymmetricEigen};
+use nalgebra::Matrix3;
 
 /// Options of `magcal-cli export`.
 #[derive(clap::Args)]
@@ -77,19 +77,9 @@ fn rows(m: &[[f64; 3]; 3], open: &str, close: &str, sep: &str) -> String {
     m.iter().map(|r| format!("{open}{}{close}", r.map(fmt).join(", "))).collect::<Vec<_>>().join(sep)
 }
 
-/// The symmetric S with |S y| = |M y| for every y (the polar factor, S = (MᵀM)^½): the form
-/// ArduPilot and PX4 take, which equals M up to a rotation of the output frame.
-fn symmetric(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let a = Matrix3::from_fn(|i, j| m[i][j]);
-    let eig = SymmetricEigen::new(a.transpose() * a);
-    let root = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
-    let s = eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose();
-    core::array::from_fn(|i| core::array::from_fn(|j| s[(i, j)]))
-}
-
 /// Gauss per unit of the calibration (1 G = 1e-4 T).
 fn to_gauss(units: Option<&str>) -> Option<f64> {
-    magcal_core::choice::tesla_per(units?).map(|t| t * 1e4)
+    magcal_core::tesla_per(units?).map(|t| t * 1e4)
 }
 
 /// Runs `export`.
@@ -231,7 +221,7 @@ impl Firmware {
                 ),
             }
         };
-        let s = symmetric(m);
+        let s = magcal_core::Calibration::new(*m, b, 1.0).symmetric_matrix();
         // The firmware's symmetric S is M itself when M is symmetric (the default form):
         // then the vectors are the same, else only the magnitudes (the frames differ by a rotation).
         let same_frame =
@@ -382,23 +372,5 @@ impl Export<'_> {
             b.map(fmt).join(" "),
             fmt(field)
         )
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn symmetric_form_keeps_magnitudes() {
-        let m = [[1.2, 0.1, -0.05], [0.0, 0.9, 0.2], [0.0, 0.0, 1.05]];
-        let s = symmetric(&m);
-        assert!((s[0][1] - s[1][0]).abs() < 1e-12 && (s[1][2] - s[2][1]).abs() < 1e-12);
-        for y in [[1.0, 0.0, 0.0], [0.3, -0.7, 0.2], [0.0, 0.5, 0.5]] {
-            let n = |a: &[[f64; 3]; 3]| {
-                (0..3).map(|i| (0..3).map(|j| a[i][j] * y[j]).sum::<f64>().powi(2)).sum::<f64>().sqrt()
-            };
-            assert!((n(&m) - n(&s)).abs() < 1e-12);
-        }
     }
 }

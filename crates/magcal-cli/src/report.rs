@@ -6,7 +6,8 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use magcal_core::{Calibration, CoverageMap, FieldReference, FitKind, metrics::COVERAGE_CELLS};
+use magcal_core::metrics::{COVERAGE_CELLS, CoverageMap};
+use magcal_core::{Calibration, FieldReference, FitKind};
 use plotters::prelude::*;
 
 use magcal_io::log::Log;
@@ -45,12 +46,8 @@ fn thin<T: Copy>(v: &[T]) -> Vec<T> {
 pub(crate) fn register_font() -> Result<()> {
     static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *FONT.get_or_init(|| {
-        plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../../../assets/DejaVuSans.ttf"),
-        )
-        .is_ok()
+        plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"))
+            .is_ok()
     });
     if ok { Ok(()) } else { bail!("cannot load the embedded font") }
 }
@@ -186,11 +183,7 @@ fn heading(
 ) -> Section {
     write!(
         h,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\
-         body{{font-family:sans-serif;margin:2em;max-width:1250px;color:#222}} table{{border-collapse:collapse}} \
-         td,th{{border:1px solid #bbb;padding:4px 10px;text-align:right}} th{{background:#eee}} .warn{{color:#a40000}} \
-         .refused{{background:#fde8e8;border:2px solid #a40000;padding:8px 12px;font-weight:bold}} \
-         code{{background:#f3f3f3;padding:1px 4px}} canvas{{border:1px solid #ccc;cursor:grab}}</style></head><body>\n\
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\n{STYLE}</style></head><body>\n\
          <h1>magcal report</h1>\n{refused}<p><b>Log:</b> {n} ({count} samples, {units})<br><b>Calibration:</b> {s} \
          (method {m}, fit {f})<br><b>Model:</b> <code>h_c = M (h_r − b)</code>, column vectors, M row-major, b subtracted first.</p>\n",
         refused = refusal.map_or(String::new(), |r| format!(
@@ -209,7 +202,7 @@ fn heading(
 }
 
 /// |h| before and after, B and the coverage.
-fn figures(h: &mut String, q: &magcal_core::Quality, cal: &Calibration, scale: &Scale) -> Section {
+fn figures(h: &mut String, q: &magcal_core::quality::Quality, cal: &Calibration, scale: &Scale) -> Section {
     let units = &scale.label;
     writeln!(
         h,
@@ -269,7 +262,7 @@ fn against_reference(h: &mut String, r: &serde_json::Value, scale: &Scale) -> Se
 }
 
 /// The predicted error over the whole sphere, and what to turn next.
-fn prediction(h: &mut String, u: &magcal_core::Uncertainty, scale: &Scale) -> Section {
+fn prediction(h: &mut String, u: &magcal_core::uncertainty::Uncertainty, scale: &Scale) -> Section {
     let units = &scale.label;
     writeln!(
         h,
@@ -353,7 +346,7 @@ fn coverage(h: &mut String, calibrated: &[[f64; 3]]) -> Result<CoverageMap, Box<
 /// The map of the predicted error over the sphere, in the coverage map's cells.
 fn error_map(
     h: &mut String,
-    u: &magcal_core::Uncertainty,
+    u: &magcal_core::uncertainty::Uncertainty,
     cal: &Calibration,
     map: &CoverageMap,
     scale: &Scale,
@@ -460,7 +453,7 @@ struct Scale {
 
 impl Scale {
     fn of(units: Option<&str>, field: f64) -> Self {
-        let Some(tesla) = units.and_then(magcal_core::choice::tesla_per) else {
+        let Some(tesla) = units.and_then(magcal_core::tesla_per) else {
             return Self { factor: 1.0, label: units.unwrap_or("log units").to_string() };
         };
         let b = field.abs() * tesla;
@@ -594,6 +587,12 @@ fn hemispheres(map: &CoverageMap, colours: &[RGBColor], title: &str, legend: &[(
     Ok(svg + "\n")
 }
 
+/// The 3-D view's script (a file beside the crate's sources: no network, no external script).
+const VIEW3D_SCRIPT: &str = include_str!("../assets/view3d.js");
+
+/// The page's style.
+const STYLE: &str = include_str!("../assets/report.css");
+
 /// A 3-D view of the raw cloud (centred on the offset, scaled by the fitted field) and of the
 /// calibrated one, turned with the mouse: two canvases and a script in the page (no network, no
 /// external script). The script marks the page `data-view3d="drawn"` once it has drawn.
@@ -614,28 +613,8 @@ fn view3d(raw: &[[f64; 3]], cal: &Calibration) -> String {
         "<h2>3-D view: raw (left, centred on b) and calibrated (right, on the sphere |h_c| = B)</h2>\n\
          <p>Drag to turn both views; the circles are the unit sphere's great circles.</p>\n\
          <canvas id=\"raw3d\" width=\"560\" height=\"460\"></canvas> <canvas id=\"cal3d\" width=\"560\" height=\"460\"></canvas>\n\
-         <script>\n(function () {{\n\
-         window.addEventListener('error', function (e) {{ document.body.dataset.scriptError = String(e.message); }});\n\
-         var raw = {raw_js}, cal = {cal_js};\n\
-         var yaw = 0.6, pitch = 0.35, last = null;\n\
-         function draw(id, pts, colour) {{\n\
-           var c = document.getElementById(id), g = c.getContext('2d'), w = c.width, h = c.height, s = 0.36 * Math.min(w, h);\n\
-           var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);\n\
-           function at(x, y, z) {{ var X = cy * x - sy * y, Y = sy * x + cy * y; return [w / 2 + s * X, h / 2 - s * (cp * z - sp * Y)]; }}\n\
-           g.clearRect(0, 0, w, h); g.strokeStyle = '#bbb';\n\
-           for (var k = 0; k < 3; k++) {{ g.beginPath(); for (var i = 0; i <= 72; i++) {{ var t = i / 72 * 2 * Math.PI, a = Math.cos(t), b = Math.sin(t);\n\
-             var p = k == 0 ? at(a, b, 0) : k == 1 ? at(a, 0, b) : at(0, a, b); if (i) g.lineTo(p[0], p[1]); else g.moveTo(p[0], p[1]); }} g.stroke(); }}\n\
-           var axes = [[1.25, 0, 0, 'x'], [0, 1.25, 0, 'y'], [0, 0, 1.25, 'z']]; g.fillStyle = '#444'; g.font = '13px sans-serif';\n\
-           axes.forEach(function (e) {{ var o = at(0, 0, 0), p = at(e[0], e[1], e[2]); g.beginPath(); g.moveTo(o[0], o[1]); g.lineTo(p[0], p[1]); g.stroke(); g.fillText(e[3], p[0] + 3, p[1]); }});\n\
-           g.fillStyle = colour;\n\
-           for (var i = 0; i + 2 < pts.length; i += 3) {{ var p = at(pts[i], pts[i + 1], pts[i + 2]); g.fillRect(p[0] - 1, p[1] - 1, 2, 2); }}\n\
-         }}\n\
-         function redraw() {{ draw('raw3d', raw, 'rgba(110,110,110,0.6)'); draw('cal3d', cal, 'rgba(31,119,180,0.6)'); }}\n\
-         ['raw3d', 'cal3d'].forEach(function (id) {{ var c = document.getElementById(id);\n\
-           c.addEventListener('mousedown', function (e) {{ last = [e.clientX, e.clientY]; }});\n\
-           c.addEventListener('mousemove', function (e) {{ if (!last) return; yaw += 0.01 * (e.clientX - last[0]); pitch += 0.01 * (e.clientY - last[1]); last = [e.clientX, e.clientY]; redraw(); }}); }});\n\
-         window.addEventListener('mouseup', function () {{ last = null; }});\n\
-         redraw(); document.body.dataset.view3d = 'drawn';\n\
-         }})();\n</script>\n"
+         <script>var magcalView3d = {{ raw: {raw_js}, cal: {cal_js} }};</script>\n\
+         <script>\n{script}</script>\n",
+        script = VIEW3D_SCRIPT
     )
 }

@@ -128,7 +128,7 @@ fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calib
 }
 
 /// The predicted error, the parameters' 1σ, and the turns worth making.
-fn predicted_error(err: &mut impl Write, u: &magcal_core::Uncertainty, field: f64, unit: &Unit) {
+fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertainty, field: f64, unit: &Unit) {
     let heading = |inclination: f64| heading_degrees(Tolerance::Relative(u.upper / field), inclination);
     let _ = writeln!(
         err,

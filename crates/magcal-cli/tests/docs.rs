@@ -172,3 +172,16 @@ fn paths_named_in_comments_exist() {
     }
     assert!(stale.is_empty(), "comments name paths that do not exist: {stale:?}");
 }
+
+/// Each library's crate documentation names every public module it has.
+#[test]
+fn the_crate_docs_name_every_module() {
+    for krate in ["magcal-core", "magcal-io"] {
+        let lib = std::fs::read_to_string(repo().join("crates").join(krate).join("src/lib.rs")).unwrap();
+        let docs: String = lib.lines().filter(|l| l.starts_with("//!")).collect::<Vec<_>>().join("\n");
+        for line in lib.lines().filter(|l| l.starts_with("pub mod ")) {
+            let module = line.trim_start_matches("pub mod ").trim_end_matches(';');
+            assert!(docs.contains(&format!("[`{module}`]")), "{krate}'s lib.rs docs do not name its module {module}");
+        }
+    }
+}

@@ -245,7 +245,7 @@ pub const FLATNESS_LIMIT: f64 = 1e-2;
 /// The streaming accumulator in single precision, for microcontrollers whose FPU is f32 only (a
 /// Cortex-M4F emulates every f64 operation in software). As in [`EllipsoidAccumulator`], the
 /// samples are taken relative to the first one. Each sample's power terms go into a short block
-/// of plain f32 sums ([`F32_BLOCK`] samples), and each block into a compensated total: the exact
+/// of plain f32 sums (`F32_BLOCK` samples), and each block into a compensated total: the exact
 /// rounding error of that addition (Knuth's TwoSum) is carried in a second f32, so the total
 /// keeps about twice f32's precision over any number of samples, while the block's and the
 /// products' own roundings, unbiased, average out. The fit runs once, in f64, on

@@ -54,12 +54,12 @@ pub struct Options {
     /// ([`Uncertainty::upper`]).
     pub tolerance: Tolerance,
     /// Leave out of the fit and of the figures samples whose calibrated magnitude lies farther
-    /// from the others' than Gaussian noise goes ([`outliers::sigmas`] standard deviations),
-    /// refitting until the kept set settles (see [`crate::outliers`]); warned about. Default true.
+    /// from the others' than Gaussian noise goes (`outliers::sigmas` standard deviations),
+    /// refitting until the kept set settles (see `crate::outliers`); warned about. Default true.
     pub reject_outliers: bool,
     /// Refine the algebraic ellipsoid to the maximum-likelihood one under radial noise
-    /// ([`crate::refine`]). Default [`Refinement::Auto`]: when the coverage is below 1 or the
-    /// cv of |h_c| exceeds 1/√n (see [`refine::worth_refining`]).
+    /// (`crate::refine`). Default [`Refinement::Auto`]: when the coverage is below 1 or the
+    /// cv of |h_c| exceeds 1/√n (see `refine::worth_refining`).
     pub refine: Refinement,
 }
 
@@ -139,13 +139,29 @@ pub(crate) fn validate_window(window: usize) -> Result<(), Error> {
     Ok(())
 }
 
-/// Calibrates a slice of raw samples (sample units, any). See [`calibrate_samples`].
+/// Calibrates a slice of raw samples (sample units, any) by the geometric method:
+///
+/// 1. optional moving average ([`Options::window`]);
+/// 2. the power sums of every sample, repeats of the one before left out
+///    ([`EllipsoidAccumulator`]);
+/// 3. the algebraic ellipsoid fit, M and b from it, B as asked;
+/// 4. outliers left out and the ellipsoid refitted until the kept set settles
+///    ([`Options::reject_outliers`]);
+/// 5. the maximum-likelihood refinement when it can matter ([`Options::refine`]);
+/// 6. the figures and warnings over every sample ([`crate::quality`]), with the predicted error
+///    over the whole sphere ([`crate::uncertainty`]);
+/// 7. the balance of directions: when a direction holds far more samples than the others (a
+///    rest), it is thinned and steps 2–6 are made again; the thinned fit is kept only when it
+///    departs from the fit of every sample by more than chance would.
+///
+/// With `std` the passes run on all cores; the result is the same to the bit as the serial
+/// passes of [`calibrate_iter`].
 pub fn calibrate(samples: &[[f64; 3]], options: &Options) -> Result<Calibration, Error> {
     calibrate_samples(samples, options)
 }
 
-/// Calibrates random-access samples by the geometric method (the steps in the [module
-/// documentation](self)). With `std` the passes run on all cores; the result is the same to the
+/// Calibrates random-access samples by the geometric method (the steps of [`calibrate`]). With
+/// `std` the passes run on all cores; the result is the same to the
 /// bit as [`calibrate_iter`]'s.
 pub fn calibrate_samples<S: Samples + ?Sized>(samples: &S, options: &Options) -> Result<Calibration, Error> {
     calibrate_with_outliers(samples, options).map(|(cal, _)| cal)

@@ -22,37 +22,34 @@
 //! # Ok::<(), magcal_core::Error>(())
 //! ```
 //!
-//! ## Modules
-//! Each is one concept; they import each other from their home modules, never through the
-//! re-exports below, and without cycles (listed here from the bottom up).
-//! - [`choice`]: the option enums and their names (fit kind, matrix form, field reference,
-//!   tolerance, …).
-//! - [`error`]: the one error type.
-//! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere.
-//! - [`filter`]: the streaming moving average.
-//! - [`executor`]: random-access samples, chunks, the passes on all cores.
-//! - [`ellipsoid`]: the streaming accumulator and the algebraic fit (offset, diagonal, full).
-//! - `residuals` (internal): the radial residuals of many samples at once, the block kernels
-//!   that the refinement and the prediction share.
-//! - [`refine`]: the maximum-likelihood refinement of the algebraic ellipsoid and its bias
-//!   correction.
+//! ## The root and the namespaces
+//! The root tells the calibration story: [`calibrate`] (or [`calibrate_iter`],
+//! [`calibrate_samples`]) with its [`Options`] and their choices ([`FitChoice`], [`MatrixForm`],
+//! [`FieldReference`], [`Tolerance`], [`Refinement`], …) gives a [`Calibration`] (and its f32
+//! form for firmware, [`CalibrationF32`]); [`EllipsoidAccumulator`] and
+//! [`EllipsoidAccumulatorF32`] fit in constant memory as samples stream; [`Error`] says why a
+//! fit failed, [`SPREAD_RANGE`] the sizes of readings it takes. Each item has one path. The rest is in namespaces:
+//! - [`quality`]: the figures and warnings of a calibration on its samples ([`quality::Quality`]);
 //! - [`uncertainty`]: the predicted error over the whole sphere, the parameters' uncertainty and
-//!   what to turn next.
-//! - [`quality`]: the figures and warnings of a calibration on its samples.
-//! - [`model`]: the calibration h_c = M (h_r − b): construction, apply, assess.
-//! - [`outliers`]: spikes, dropouts and bursts left out of the fit (residual clipping).
-//! - [`fit`]: the geometric method: its options, the pipeline of `calibrate`, the automatic fit
-//!   kind.
-//! - [`validation`]: how a calibration does on samples it was not fitted on (in time order, by
-//!   regions of directions).
-//! - [`reference`](mod@reference): calibration against the field each reading should have read (a vehicle's
-//!   attitude and a geomagnetic model): robust vector regression and its uncertainty.
-//! - [`network`]: the paper's linear-network calibration (feature `alloc`).
-//! - [`live`]: calibration while the readings arrive: re-fitted, judged, told when to stop
-//!   (feature `alloc`).
-//! - [`document`]: the calibration JSON and its writer (features `serde` + `alloc`).
+//!   what to turn next;
+//! - [`validation`]: how a calibration does on samples it was not fitted on;
+//! - [`metrics`]: |h| statistics (PTP, variance, …) and the coverage of the sphere;
+//! - [`filter`]: the streaming moving average;
+//! - [`reference`](mod@reference): calibration against the field each reading should have read
+//!   (a vehicle's attitude and a geomagnetic model): robust vector regression;
+//! - [`network`]: the paper's linear-network calibration (feature `alloc`);
+//! - [`live`]: calibration while the readings arrive (feature `alloc`);
+//! - [`document`]: the calibration JSON (feature `document`);
 //! - [`simulation`]: sensor model, trajectories and the truth-referenced judge (feature
 //!   `simulation`).
+//!
+//! Inside, one concept per module, importing each other from their home modules and without
+//! cycles (from the bottom up): `choice` (the option enums), `error`, `math`, `metrics`,
+//! `filter`, `executor` (random-access samples, the passes on all cores), `block`, `ellipsoid`
+//! (the accumulator and the algebraic fit), `residuals`, `refine` (the maximum-likelihood
+//! refinement), `uncertainty`, `quality`, `model` (h_c = M (h_r − b)), `outliers`, `fit` (the
+//! pipeline of `calibrate`, the automatic fit kind), `validation`, `reference`, `network`,
+//! `live`, `document`, `simulation`.
 //!
 //! ## Features
 //! - `std` (default): implies `alloc`, native float math.
@@ -77,39 +74,37 @@
 extern crate alloc;
 
 mod block;
-pub mod choice;
+mod choice;
 #[cfg(feature = "document")]
 pub mod document;
-pub mod ellipsoid;
-pub mod error;
-pub mod executor;
+mod ellipsoid;
+mod error;
+mod executor;
 pub mod filter;
-pub mod fit;
+mod fit;
 #[cfg(feature = "alloc")]
 pub mod live;
 mod math;
 pub mod metrics;
-pub mod model;
+mod model;
 #[cfg(feature = "alloc")]
 pub mod network;
-pub mod outliers;
+mod outliers;
 pub mod quality;
 pub mod reference;
-pub mod refine;
+mod refine;
 mod residuals;
 #[cfg(feature = "simulation")]
 pub mod simulation;
 pub mod uncertainty;
 pub mod validation;
 
-pub use choice::{Choice, FieldReference, FitChoice, FitKind, MatrixForm, Method, Tolerance, UnknownName};
-pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, EllipsoidAccumulatorF32};
+pub use choice::{
+    Choice, FieldReference, FitChoice, FitKind, InvalidTolerance, MatrixForm, Method, Tolerance, UnknownName, tesla_per,
+};
+pub use ellipsoid::{Ellipsoid, EllipsoidAccumulator, EllipsoidAccumulatorF32, SPREAD_RANGE};
 pub use error::{Degeneracy, Error};
 pub use executor::Samples;
-pub use filter::MovingAverage;
 pub use fit::{Options, calibrate, calibrate_iter, calibrate_samples};
-pub use metrics::{CoverageMap, MagnitudeStats, Metrics};
 pub use model::{Calibration, CalibrationF32};
-pub use quality::{Quality, Warning, Warnings};
 pub use refine::Refinement;
-pub use uncertainty::Uncertainty;

@@ -92,9 +92,7 @@ impl Calibration {
                 .l()
                 .transpose(),
             MatrixForm::Symmetric => {
-                let eig = SymmetricEigen::new(a);
-                let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));
-                let s = eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose();
+                let s = square_root(a);
                 // Symmetric to the last bit, not only to rounding.
                 (s + s.transpose()) * 0.5
             }
@@ -102,6 +100,15 @@ impl Calibration {
         let m = unit * field;
         let matrix = core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)]));
         Ok(Self { fit, ..Self::new(matrix, ellipsoid.center, field) })
+    }
+
+    /// M in symmetric form: S = (MᵀM)^½, the polar factor of M, with |S y| = |M y| for every y.
+    /// It equals M up to a rotation of the calibrated frame, and is the form autopilots take
+    /// (ArduPilot's and PX4's soft-iron matrices are symmetric).
+    pub fn symmetric_matrix(&self) -> [[f64; 3]; 3] {
+        let m = Matrix3::from_fn(|i, j| self.matrix[i][j]);
+        let s = square_root(m.transpose() * m);
+        core::array::from_fn(|i| core::array::from_fn(|j| s[(i, j)]))
     }
 
     /// h_c = M (h_r − b) for one sample.
@@ -176,5 +183,31 @@ impl Calibration {
     pub fn assess_samples<S: Samples + ?Sized>(&self, samples: &S, min_coverage: Option<f64>) -> Quality {
         let a = quality::assess_indexed(self.matrix, self.offset, samples, &quality::keep_all);
         a.quality(self.fit, self.field, min_coverage)
+    }
+}
+
+/// The square root of a symmetric positive semi-definite matrix, by its eigen-decomposition
+/// (eigenvalues below 0 by rounding taken as 0).
+fn square_root(a: Matrix3<f64>) -> Matrix3<f64> {
+    let eig = SymmetricEigen::new(a);
+    let root = eig.eigenvalues.map(|l| math::sqrt(l.max(0.0)));
+    eig.eigenvectors * Matrix3::from_diagonal(&root) * eig.eigenvectors.transpose()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_symmetric_form_keeps_magnitudes() {
+        let m = [[1.2, 0.1, -0.05], [0.0, 0.9, 0.2], [0.0, 0.0, 1.05]];
+        let s = Calibration::new(m, [0.0; 3], 1.0).symmetric_matrix();
+        assert!((s[0][1] - s[1][0]).abs() < 1e-12 && (s[1][2] - s[2][1]).abs() < 1e-12);
+        for y in [[1.0, 0.0, 0.0], [0.3, -0.7, 0.2], [0.0, 0.5, 0.5]] {
+            let n = |a: &[[f64; 3]; 3]| {
+                math::sqrt((0..3).map(|i| (0..3).map(|j| a[i][j] * y[j]).sum::<f64>().powi(2)).sum::<f64>())
+            };
+            assert!((n(&m) - n(&s)).abs() < 1e-12);
+        }
     }
 }

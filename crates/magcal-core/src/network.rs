@@ -121,7 +121,7 @@ pub struct NetworkOptions {
     /// Seed of the split, the initial weights, the batch order and the dropout (default: 0).
     pub seed: u64,
     /// Train on the samples the geometric method keeps, leaving out the outliers it finds
-    /// ([`crate::outliers`]), and measure the figures without them (default: true).
+    /// (`crate::outliers`), and measure the figures without them (default: true).
     pub reject_outliers: bool,
     /// Leave out of training a sample bit-identical to the one before it, as the geometric fit
     /// does (default: true). The figures still count every sample.

@@ -33,7 +33,9 @@ use crate::error::Error;
 use crate::math;
 use crate::metrics::MagnitudeStats;
 use crate::model::Calibration;
-use crate::quality::{self, Assessment, DropOutliers, Quality};
+#[cfg(feature = "alloc")]
+use crate::quality::{self, Quality};
+use crate::quality::{Assessment, DropOutliers};
 
 /// Expected number of samples of pure Gaussian noise wrongly left out, per log: 0.001.
 pub const FALSE_ALARMS: f64 = 1e-3;
@@ -224,7 +226,8 @@ fn accumulate_unmarked<I: Iterator<Item = [f64; 3]>>(
 }
 
 /// The samples `rule` keeps under `selector` (all of them without a rule), in order, as an
-/// iterator (no allocation).
+/// iterator (no allocation; its callers, the median field and the network, need a heap).
+#[cfg(feature = "alloc")]
 pub fn kept<'a, I: Iterator<Item = [f64; 3]> + 'a>(
     samples: I,
     selector: &'a Calibration,
@@ -290,6 +293,7 @@ pub(crate) fn drop_marked(cal: &Calibration, rule: Option<Rule>) -> impl DropOut
 /// rule), and the figures of `cal` on the samples it keeps, with the outliers counted and warned
 /// about (coverage threshold `min_coverage`, or the fit kind's default). The rule is `None` when
 /// it keeps every sample. Three passes over the samples, or more while the clipping settles.
+#[cfg(feature = "alloc")]
 pub fn assess_without_outliers(
     cal: &Calibration,
     samples: &[[f64; 3]],

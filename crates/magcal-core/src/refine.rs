@@ -40,7 +40,7 @@ use crate::residuals::{LANES, Normal, Residuals, push_block_into, radial_gradien
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
 pub enum Refinement {
-    /// When it can matter ([`worth_refining`]): coverage below 1, or the cv of |h_c| after the
+    /// When it can matter (`worth_refining`): coverage below 1, or the cv of |h_c| after the
     /// algebraic fit above 1/√n. The default.
     #[default]
     Auto,

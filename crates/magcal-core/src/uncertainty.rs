@@ -2,7 +2,7 @@
 //! over the whole sphere of directions, and the parameters' uncertainty.
 //!
 //! The fit is a least-squares problem in the nine parameters θ of the ellipsoid (U upper
-//! triangular, centre c; [`crate::refine`]): near the optimum its estimate scatters as
+//! triangular, centre c; `crate::refine`): near the optimum its estimate scatters as
 //! Σ = s² τ (JᵀJ)⁻¹, J the gradient of the radial residuals, s² their variance and τ the
 //! inflation of a sum of time-correlated residuals over independent ones. The calibrated
 //! magnitude of a reading in direction u (a unit vector of the calibrated frame) is
@@ -164,7 +164,7 @@ pub struct Uncertainty {
     /// The orientations whose visit would most lower the predicted error.
     pub guidance: Guidance,
     /// Σ, the covariance of the nine parameters θ (U's upper triangle, then c; see
-    /// [`crate::refine`]) in the units of U and c, for [`Uncertainty::error_at`]. Not in the JSON.
+    /// `crate::refine`) in the units of U and c, for [`Uncertainty::error_at`]. Not in the JSON.
     #[cfg_attr(feature = "serde", serde(skip, default))]
     pub covariance: [[f64; 9]; 9],
 }

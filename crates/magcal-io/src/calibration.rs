@@ -112,7 +112,7 @@ pub fn in_log_units(
     log_name: &str,
 ) -> Result<(Calibration, Option<String>)> {
     let (Some(from), Some(to)) = (cal_units, log_units) else { return Ok((*cal, None)) };
-    let tesla_per = magcal_core::choice::tesla_per;
+    let tesla_per = magcal_core::tesla_per;
     let same = |a: &str, b: &str| a == b || (tesla_per(a).is_some() && tesla_per(a) == tesla_per(b));
     if same(from, to) {
         return Ok((*cal, None));

@@ -164,7 +164,7 @@ pub fn expected(log: &Log, name: &str, given: &Given) -> Result<Expected> {
         .time_ns
         .as_ref()
         .ok_or_else(|| Error::format(name, message!["the log has no times to align an attitude with"]))?;
-    let tesla = log.units.as_deref().and_then(magcal_core::choice::tesla_per).ok_or_else(|| Error::Setting {
+    let tesla = log.units.as_deref().and_then(magcal_core::tesla_per).ok_or_else(|| Error::Setting {
         setting: Setting::Units,
         message: message![
             format!("{name}: the reference needs the log's units, to put the model's field in them: give "),

@@ -1,8 +1,8 @@
 //! Magnetometer logs in and outputs out, for every front end of magcal: the command line, the
 //! Python package, the live view and the fuzz targets.
 //!
-//! - [`log`]: logs read whole (delimited text, MCAP) or as they arrive ([`log::stream`]), and
-//!   the MCAP writer of calibrated logs;
+//! - [`log`]: logs read whole (delimited text, MCAP, PX4 ULog, ArduPilot DataFlash) or as they
+//!   arrive ([`log::stream`]), and the MCAP writer of calibrated logs;
 //! - [`output`]: output files that appear whole or not at all, and never replace an input;
 //! - [`geomag`]: B at a place and date from the World Magnetic Model;
 //! - [`calibration`]: calibration files in, read with a bound and checked;

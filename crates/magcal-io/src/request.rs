@@ -198,7 +198,7 @@ impl Request {
             ));
         }
         let m = crate::geomag::total_field(location, self.date.as_deref())?;
-        let tesla = units.and_then(magcal_core::choice::tesla_per).ok_or_else(|| {
+        let tesla = units.and_then(magcal_core::tesla_per).ok_or_else(|| {
             setting(
                 Setting::Units,
                 message![

@@ -12,8 +12,9 @@
 //! [`Calibrated::accepted`] turns it into the one error every front end spells.
 
 use magcal_core::document::{CalibrationDocument, NetworkSettings};
+use magcal_core::quality::Quality;
 use magcal_core::validation::Validation;
-use magcal_core::{Calibration, Quality, network};
+use magcal_core::{Calibration, network};
 
 use crate::error::{Error, Result};
 use crate::figures::{Unit, warning};

@@ -1,7 +1,8 @@
 //! `Calibration`: h_c = M (h_r − b) and its calibration JSON, as Python objects.
 
+use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
-use magcal_core::{Calibration, Metrics};
+use magcal_core::metrics::Metrics;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;

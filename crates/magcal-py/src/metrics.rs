@@ -1,7 +1,8 @@
 //! The figures of samples: |h| statistics, coverage, the coverage map, the moving average.
 
+use magcal_core::filter;
 use magcal_core::metrics::COVERAGE_CELLS;
-use magcal_core::{CoverageMap, MagnitudeStats, filter};
+use magcal_core::metrics::{CoverageMap, MagnitudeStats};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -28,7 +29,7 @@ pub(crate) fn _metrics<'py>(py: Python<'py>, samples: &Bound<'py, PyArray2<f64>>
 /// Coverage of the sphere of directions: about `calibration`'s offset, through its matrix; or,
 /// without one, about the centre of a sphere fit to the samples.
 #[pyfunction]
-#[pyo3(signature = (samples, calibration=None))]
+#[pyo3(signature = (samples, *, calibration=None))]
 pub(crate) fn _coverage(
     py: Python<'_>,
     samples: &Bound<'_, PyArray2<f64>>,
@@ -44,6 +45,7 @@ pub(crate) fn _coverage(
 /// 100 equal-area cells, and each cell's bounds `[z_low, z_high, azimuth_low, azimuth_high]`
 /// (azimuth in radians).
 #[pyfunction]
+#[pyo3(signature = (samples, *, calibration))]
 pub(crate) fn _coverage_cells(
     py: Python<'_>,
     samples: &Bound<'_, PyArray2<f64>>,
@@ -63,6 +65,7 @@ pub(crate) fn _coverage_cells(
 
 /// Moving average over `window` samples: (N − window + 1, 3).
 #[pyfunction]
+#[pyo3(signature = (samples, *, window))]
 pub(crate) fn _moving_average<'py>(
     py: Python<'py>,
     samples: &Bound<'py, PyArray2<f64>>,
@@ -73,7 +76,7 @@ pub(crate) fn _moving_average<'py>(
     let samples = flat.as_chunks::<3>().0;
     let out = py
         .detach(|| {
-            let mut avg = magcal_core::MovingAverage::new(window)?;
+            let mut avg = magcal_core::filter::MovingAverage::new(window)?;
             let mut out = Vec::new();
             samples.iter().for_each(|&x| out.extend(avg.push(x)));
             Ok::<_, magcal_core::Error>(out)

@@ -66,7 +66,7 @@ fn set(request: &mut Request, function: &str, name: &str, value: &Bound<'_, PyAn
 /// with `which="reference"` of the fit to a reference field: what the tests check the
 /// signatures against.
 #[pyfunction]
-#[pyo3(signature = (which=None))]
+#[pyo3(signature = (*, which=None))]
 pub(crate) fn _request_options(which: Option<&str>) -> PyResult<Vec<&'static str>> {
     let list: Vec<Setting> = match which {
         None => OPTIONS.iter().filter(|s| s.applies.ellipsoid || s.applies.network).map(|s| s.setting).collect(),

@@ -17,7 +17,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use magcal_core::live::{self, FIRST_FIT, Verdict};
-use magcal_core::{Calibration, CoverageMap, Error, Options};
+use magcal_core::metrics::CoverageMap;
+use magcal_core::{Calibration, Error, Options};
 use magcal_io::log::stream::{self, Event, Found, Source};
 use magcal_io::log::{self, text};
 use magcal_io::output;
@@ -513,35 +514,8 @@ const RECORD_TOPIC: &str = "/magnetometer/raw";
 fn write_record(path: &Path, mcap_record: bool, session: &Session) -> Result<()> {
     let samples = session.samples();
     if mcap_record {
-        use std::collections::BTreeMap;
-        let file = output::AtomicFile::create(path)?;
-        let context = |e: mcap::McapError| anyhow::Error::new(e).context(format!("cannot write {}", path.display()));
-        let mut w =
-            mcap::Writer::with_options(file, mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)))
-                .map_err(context)?;
-        let schema = w
-            .add_schema(
-                "magcal.RawMagnetometer",
-                "jsonschema",
-                br#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#,
-            )
-            .map_err(context)?;
-        let metadata: BTreeMap<String, String> =
-            session.units.iter().map(|u| ("units".to_string(), u.clone())).collect();
-        let channel = w.add_channel(schema, RECORD_TOPIC, "json", &metadata).map_err(context)?;
         let times = session.arrived_ns.as_deref().expect("kept for an MCAP record");
-        for (i, (v, &t)) in samples.iter().zip(times).enumerate() {
-            let message = serde_json::to_vec(&serde_json::json!({"x": v[0], "y": v[1], "z": v[2]}))?;
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: i as u32,
-                log_time: t as u64,
-                publish_time: t as u64,
-            };
-            w.write_to_known_channel(&header, &message).map_err(context)?;
-        }
-        w.finish().map_err(context)?;
-        Ok(w.into_inner().commit()?)
+        Ok(magcal_io::log::mcap::write_raw(path, times, samples, session.units.as_deref(), RECORD_TOPIC)?)
     } else {
         let (header, kept) = text::header(session.units.as_deref());
         if !kept {

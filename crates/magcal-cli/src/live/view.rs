@@ -5,8 +5,8 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use magcal_core::CoverageMap;
 use magcal_core::live::FIRST_FIT;
+use magcal_core::metrics::CoverageMap;
 use magcal_core::uncertainty::Turn;
 
 use super::Session;

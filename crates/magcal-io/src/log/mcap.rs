@@ -1057,6 +1057,42 @@ pub fn write(
     w.into_inner().commit()
 }
 
+/// Writes raw readings (in `units`, said in the channel's metadata) as JSON messages
+/// `{"x", "y", "z"}` on `topic`, times `stamps_ns`: a recording this crate's reader reads back
+/// as it was (the JSON-channel path). zstd chunks; the file appears only when complete.
+pub fn write_raw(path: &Path, stamps_ns: &[i64], vectors: &[[f64; 3]], units: Option<&str>, topic: &str) -> Result<()> {
+    use std::collections::BTreeMap;
+    let file = crate::output::AtomicFile::create(path)?;
+    let context = |e: mcap::McapError| match e {
+        mcap::McapError::Io(e) => crate::output::write_error(path, e),
+        e => crate::output::write_error(path, std::io::Error::other(e)),
+    };
+    let mut w = mcap::Writer::with_options(file, mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)))
+        .map_err(context)?;
+    let schema = w
+        .add_schema(
+            "magcal.RawMagnetometer",
+            "jsonschema",
+            br#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#,
+        )
+        .map_err(context)?;
+    let metadata: BTreeMap<String, String> = units.iter().map(|u| ("units".to_string(), u.to_string())).collect();
+    let channel = w.add_channel(schema, topic, "json", &metadata).map_err(context)?;
+    for (i, (v, &t)) in vectors.iter().zip(stamps_ns).enumerate() {
+        let message = serde_json::to_vec(&serde_json::json!({"x": v[0], "y": v[1], "z": v[2]}))
+            .map_err(|e| crate::output::write_error(path, std::io::Error::other(e)))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: i as u32,
+            log_time: t as u64,
+            publish_time: t as u64,
+        };
+        w.write_to_known_channel(&header, &message).map_err(context)?;
+    }
+    w.finish().map_err(context)?;
+    w.into_inner().commit()
+}
+
 /// The ROS 2 message definition of `sensor_msgs/msg/MagneticField` with its dependencies, as
 /// MCAP `ros2msg` schemas carry it.
 pub const MAGNETIC_FIELD_MSGDEF: &str = "std_msgs/Header header

@@ -28,7 +28,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use super::mcap::{
     Decoder, MAGNETIC_FIELD, MAX_CHUNK_BYTES, check_fields, decode_json, decode_magnetic_field, json_decoder,
 };
-use super::text::Layout;
+use super::text::{Layout, MAX_LINE_BYTES};
 
 /// Where a live log comes from.
 #[derive(Debug, Clone)]
@@ -111,10 +111,6 @@ const POLL: Duration = Duration::from_millis(20);
 /// banner, a logger's preamble of settings; the layout is looked for after each of the first 64
 /// lines, then at each doubling, so a long preamble costs little).
 pub const HEAD_LINES: usize = 4096;
-
-/// The longest line of a text stream held: 64 KiB (a reading takes tens of bytes; a source that
-/// sends no line ends must not fill the memory).
-pub const MAX_LINE_BYTES: usize = 1 << 16;
 
 /// Starts reading `source` on a thread; events go to `events` until the source ends or fails,
 /// or `stop` is set. `columns`, `topic` and `json_pointers` choose the magnetometer as

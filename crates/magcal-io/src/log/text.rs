@@ -471,10 +471,11 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
     })
 }
 
-/// The longest line a text log may have, in bytes: the stream's bound
-/// ([`super::stream::MAX_LINE_BYTES`], 64 KiB), hundreds of columns of numbers; a longer
-/// line is not a row of readings and would cost the layout search its length squared.
-const MAX_LINE_BYTES: usize = super::stream::MAX_LINE_BYTES;
+/// The longest line a text log may have, and a text stream holds: 64 KiB, hundreds of columns
+/// of numbers (a reading takes tens of bytes). A longer line is not a row of readings; it would
+/// cost the layout search its length squared, and a source that sends no line ends must not
+/// fill the memory.
+pub const MAX_LINE_BYTES: usize = 1 << 16;
 
 /// The lines of `text`, refused at the first one longer than [`MAX_LINE_BYTES`].
 fn count_lines(text: &str) -> Result<usize, Message> {
