@@ -6,7 +6,6 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use magcal_core::document::CalibrationDocument;
 use magcal_core::network::{self, Targets};
 use magcal_io::log;
 use magcal_io::request::{Request, Settings};
@@ -26,9 +25,21 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         bail!("{} logs given: calibrate takes one, or many with --table TABLE.csv|TABLE.parquet", args.log.len());
     };
     let logs = args.fit.select.read_all(path, args.fit.quiet)?;
-    let docs = logs
+    let done = logs
         .iter()
-        .map(|log| document(&args.fit, &args.fit.request.0, &magnetometer_name(path, log, logs.len()), log))
+        .map(|log| calibrated(&args.fit, &args.fit.request.0, &magnetometer_name(path, log, logs.len()), log))
+        .collect::<Result<Vec<_>>>()?;
+    // One refused magnetometer blocks the file, and its error names the ones accepted beside it.
+    let accepted: Vec<u32> =
+        done.iter().filter(|d| d.refusal.is_none()).filter_map(|d| d.document.instance).collect();
+    let docs = done
+        .into_iter()
+        .map(|d| match d.accepted() {
+            Err(magcal_io::Error::Refused { name, why, .. }) => {
+                Err(magcal_io::Error::Refused { name, why, accepted: accepted.clone() }.into())
+            }
+            other => other.map(|d| d.document).map_err(anyhow::Error::from),
+        })
         .collect::<Result<Vec<_>>>()?;
     let json = match docs.as_slice() {
         [one] => one.to_json().map_err(anyhow::Error::from),
@@ -44,19 +55,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
 
 /// Calibrates a log recorded by `live` (`name` for messages) by `request`, as [`run`] one log.
 pub fn recorded<const R: bool>(args: &FitArgs<R>, request: &Request, name: &str, log: &log::Log) -> Result<()> {
-    let doc = document(args, request, name, log)?;
+    let doc = calibrated(args, request, name, log)?.accepted()?.document;
     let json = doc.to_json().with_context(|| format!("{name}: cannot write the calibration"))?;
     write_json(&args.output, &json)
 }
 
-/// The calibration of one magnetometer's log (`name` for messages), with the summary on stderr;
-/// refused when its predicted error is above the tolerance or unknown, unless forced.
-fn document<const R: bool>(
-    args: &FitArgs<R>,
-    request: &Request,
-    name: &str,
-    log: &log::Log,
-) -> Result<CalibrationDocument> {
+/// The calibration of one magnetometer's log (`name` for messages), with the summary on stderr,
+/// not yet judged ([`Calibrated::accepted`]).
+fn calibrated<const R: bool>(args: &FitArgs<R>, request: &Request, name: &str, log: &log::Log) -> Result<Calibrated> {
     let input = Input::log(log, name);
     let resolved = request.resolve(name, input.units, || input.rate())?;
     let done = match &resolved.settings {
@@ -66,7 +72,7 @@ fn document<const R: bool>(
     if !args.quiet {
         say(&done, log);
     }
-    Ok(done.accepted()?.document)
+    Ok(done)
 }
 
 /// The summary of a calibration on stderr, and what it had to say as it went.

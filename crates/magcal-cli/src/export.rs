@@ -9,6 +9,7 @@ use anyhow::{Result, bail};
 use clap::ValueEnum;
 use magcal_core::Calibration;
 use magcal_core::document::CalibrationDocument;
+use magcal_io::output::one_line;
 use nalgebra::Matrix3;
 
 /// Options of `magcal-cli export`.
@@ -50,6 +51,8 @@ struct Target {
 /// ArduPilot refuses offsets beyond COMPASS_OFFS_MAX (1800 mG by default) on any axis, and a
 /// soft-iron matrix with a diagonal element outside 0.2..5 or an off-diagonal beyond ±1.
 const ARDUPILOT_OFFSET_MAX_MG: f64 = 1800.0;
+/// ArduPilot applies COMPASS_SCALE only strictly between 1/1.5 and 1.5 (COMPASS_MAX_SCALE_FACTOR).
+const ARDUPILOT_SCALE_MAX: f64 = 1.5;
 /// PX4 warns of an offset beyond 1.3 G on any axis (a compass too close to iron or current).
 const PX4_OFFSET_WARN_G: f64 = 1.3;
 
@@ -113,15 +116,27 @@ pub fn run(args: &ExportArgs) -> Result<()> {
             all.len()
         );
     }
+    if matches!(args.form, Form::Ardupilot | Form::Px4) {
+        in_slots(&name, args.form, &all)?;
+    }
+    let mut said = Vec::new();
     let text = match args.form {
         Form::Json if all.len() > 1 => {
             let docs = all.iter().map(|(_, d)| d.to_value()).collect::<Result<Vec<_>, _>>()?;
+            said.extend(all.iter().filter_map(|(_, d)| forced(d)));
             magcal_core::document::to_json(&serde_json::Value::Array(docs))
         }
-        _ => all.iter().map(|(cal, doc)| one(args, cal, doc, &name)).collect::<Result<Vec<_>>>()?.join("\n"),
+        _ => all
+            .iter()
+            .map(|(cal, doc)| one(args, cal, doc, &name, &mut said))
+            .collect::<Result<Vec<_>>>()?
+            .join("\n"),
     };
-    for w in text.lines().filter_map(|l| l.strip_prefix("# WARNING: ")) {
-        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {}: {w}", args.calibration.display());
+    if matches!(args.form, Form::Json) && all.len() == 1 {
+        said.extend(forced(&all[0].1));
+    }
+    for w in &said {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {}", one_line(w));
     }
     match crate::files::output_file(&args.output) {
         Some(p) => Ok(magcal_io::output::write_atomically(p, text.as_bytes())?),
@@ -132,13 +147,20 @@ pub fn run(args: &ExportArgs) -> Result<()> {
 /// One calibration in the form asked for, in the firmware's parameter slot of its instance
 /// (ArduPilot's COMPASS_OFS2_*, PX4's CAL_MAG1_* for instance 1), with its device id unless
 /// `--device-id` gives one.
-fn one(args: &ExportArgs, cal: &Calibration, doc: &CalibrationDocument, name: &str) -> Result<String> {
+/// What the firmware's limits give and the forced refusal go into `said`, for stderr.
+fn one(
+    args: &ExportArgs,
+    cal: &Calibration,
+    doc: &CalibrationDocument,
+    name: &str,
+    said: &mut Vec<String>,
+) -> Result<String> {
     let target = Target {
         device_id: args.device_id.or(doc.device_id),
         system_id: args.system_id.unwrap_or(1),
         component_id: args.component_id.unwrap_or(1),
     };
-    let text = render(cal, doc, args.form, name, target)?;
+    let text = render(cal, doc, args.form, name, target, said)?;
     Ok(match doc.instance.unwrap_or(0) {
         0 => text,
         i => in_slot(&text, i),
@@ -162,17 +184,72 @@ fn in_slot(text: &str, i: u32) -> String {
     out
 }
 
-fn render(cal: &Calibration, doc: &CalibrationDocument, form: Form, source: &str, target: Target) -> Result<String> {
+/// The firmware's slots: ArduPilot's three compasses (COMPASS_OFS_, OFS2_, OFS3_), PX4's four
+/// (CAL_MAG0_ to CAL_MAG3_). An instance beyond them, or two calibrations of one instance, would
+/// write parameters that do not exist or one compass's twice: refused, naming the instance.
+fn in_slots(name: &str, form: Form, all: &[(Calibration, CalibrationDocument)]) -> Result<()> {
+    let (firmware, slots) = match form {
+        Form::Ardupilot => ("ArduPilot", 3),
+        _ => ("PX4", 4),
+    };
+    let mut seen = Vec::new();
+    for (i, (_, doc)) in all.iter().enumerate() {
+        let instance = doc.instance.unwrap_or(0);
+        if instance >= slots {
+            bail!(
+                "{name}: calibration {i} is of instance {instance}, and {firmware} has compass slots 0 to {}: \
+                 expected an instance the firmware has parameters for",
+                slots - 1
+            );
+        }
+        if seen.contains(&instance) {
+            bail!(
+                "{name}: two calibrations of instance {instance}: expected one per compass \
+                 (choose one with --instance, or remove the other from the file)"
+            );
+        }
+        seen.push(instance);
+    }
+    Ok(())
+}
+
+/// The warning an export of a calibration refused and written anyway gives.
+fn forced(doc: &CalibrationDocument) -> Option<String> {
+    doc.refused.as_ref().map(|why| {
+        format!("this calibration was refused ({why}) and written only because it was forced: check it before use")
+    })
+}
+
+fn render(
+    cal: &Calibration,
+    doc: &CalibrationDocument,
+    form: Form,
+    source: &str,
+    target: Target,
+    said: &mut Vec<String>,
+) -> Result<String> {
     let units = doc.units.as_deref();
-    let e = Export { m: &cal.matrix, b: cal.offset, field: cal.field, u: units.unwrap_or("the log's units"), source };
+    // Everything from outside (the file's name, its units label and warnings) is made one line
+    // fit for a comment in any of the languages written.
+    let (source, u) = (one_line(source), one_line(units.unwrap_or("the log's units")));
+    said.extend(forced(doc));
+    let notes: Vec<String> = forced(doc).into_iter().chain(doc.warnings.iter().cloned()).collect();
+    let with = |first: &[String]| first.iter().chain(&notes).map(|n| one_line(n)).collect();
+    let e = Export { m: &cal.matrix, b: cal.offset, field: cal.field, u: &u, source: &source, notes: with(&[]) };
     Ok(match form {
         Form::CHeader => e.c_header(),
         Form::Rust => e.rust(),
         // The document as read (figures, warnings and settings kept), checked, in the one layout.
         Form::Json => doc.to_json()?,
-        Form::Ardupilot => e.ardupilot(&Firmware::of(&e, units)?, target),
-        Form::Px4 => e.px4(&Firmware::of(&e, units)?, target),
         Form::Matlab => e.matlab(),
+        Form::Ardupilot | Form::Px4 => {
+            let f = Firmware::of(&e, units)?;
+            let ardupilot = matches!(form, Form::Ardupilot);
+            let limits = if ardupilot { f.ardupilot_limits() } else { f.px4_limits() };
+            said.extend(limits.iter().cloned());
+            let e = Export { notes: with(&limits), ..e };
+            if ardupilot { e.ardupilot(&f, target) } else { e.px4(&f, target) }
+        }
     })
 }
 
@@ -184,6 +261,15 @@ struct Export<'a> {
     /// The units, in words.
     u: &'a str,
     source: &'a str,
+    /// Warnings to write in the file's comments, each one line.
+    notes: Vec<String>,
+}
+
+impl Export<'_> {
+    /// The notes as comment lines, each starting `prefix` (`# `, `// `, ` * `).
+    fn warnings(&self, prefix: &str) -> String {
+        self.notes.iter().map(|n| format!("{prefix}WARNING: {n}\n")).collect()
+    }
 }
 
 /// The convention every export states.
@@ -245,13 +331,62 @@ impl Firmware {
         }
         Ok(Self { k, n, det, scaled, frame })
     }
+
+    /// Where these parameters pass ArduPilot's limits: it refuses offsets beyond
+    /// COMPASS_OFFS_MAX and a soft-iron matrix beyond its ranges, and applies COMPASS_SCALE only
+    /// within 1/1.5..1.5 (outside, silently not at all).
+    fn ardupilot_limits(&self) -> Vec<String> {
+        let (n, det) = (self.n, self.det);
+        let mut warnings = Vec::new();
+        for (axis, v) in ["X", "Y", "Z"].iter().zip(self.scaled.map(|v| -v)) {
+            if !(v.abs() <= ARDUPILOT_OFFSET_MAX_MG) {
+                warnings.push(format!(
+                    "COMPASS_OFS_{axis} = {v:.0} mG is beyond ArduPilot's COMPASS_OFFS_MAX ({ARDUPILOT_OFFSET_MAX_MG:.0} mG by default): \
+                     the firmware refuses it; raise COMPASS_OFFS_MAX or mount the compass away from iron and current"
+                ));
+            }
+        }
+        for (name, v) in [("DIA_X", n[0][0]), ("DIA_Y", n[1][1]), ("DIA_Z", n[2][2])] {
+            if !(0.2..=5.0).contains(&v) {
+                warnings.push(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted 0.2 to 5"));
+            }
+        }
+        for (name, v) in [("ODI_X", n[0][1]), ("ODI_Y", n[0][2]), ("ODI_Z", n[1][2])] {
+            if !(v.abs() < 1.0) {
+                warnings.push(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted -1 to 1"));
+            }
+        }
+        if !(det > 1.0 / ARDUPILOT_SCALE_MAX && det < ARDUPILOT_SCALE_MAX) {
+            warnings.push(format!(
+                "COMPASS_SCALE = {det:.4} is outside the 1/{ARDUPILOT_SCALE_MAX}..{ARDUPILOT_SCALE_MAX} ArduPilot applies: \
+                 the firmware ignores it and reads the field {det:.4} times off (check the log's units and the sensor's scale)"
+            ));
+        }
+        warnings
+    }
+
+    /// Where these parameters pass PX4's warnings: an offset beyond 1.3 G on any axis.
+    fn px4_limits(&self) -> Vec<String> {
+        let off = self.scaled.map(|v| v / 1000.0);
+        ["X", "Y", "Z"]
+            .iter()
+            .zip(off)
+            .filter(|(_, v)| !(v.abs() <= PX4_OFFSET_WARN_G))
+            .map(|(axis, v)| {
+                format!(
+                    "CAL_MAG0_{axis}OFF = {v:.3} G is beyond the {PX4_OFFSET_WARN_G} G PX4 warns of: mount the compass away from iron and current"
+                )
+            })
+            .collect()
+    }
 }
 
 impl Export<'_> {
     fn c_header(&self) -> String {
         let (m, b, field, u, source, convention) = (self.m, self.b, self.field, self.u, self.source, CONVENTION);
+        let warnings = self.warnings(" * ");
         format!(
-            "/* magcal calibration from {source}.\n * {convention}.\n * Offset and field in {u}; |h_c| = MAGCAL_FIELD in every orientation. */\n\
+            "/* magcal calibration from {source}.\n * {convention}.\n * Offset and field in {u}; |h_c| = MAGCAL_FIELD in every orientation.\n{warnings} */\n\
          #ifndef MAGCAL_CALIBRATION_H\n#define MAGCAL_CALIBRATION_H\n\n\
          static const double MAGCAL_MATRIX[3][3] = {{\n    {}\n}};\n\
          static const double MAGCAL_OFFSET[3] = {{{}}};\n\
@@ -270,8 +405,9 @@ impl Export<'_> {
 
     fn rust(&self) -> String {
         let (m, b, field, u, source, convention) = (self.m, self.b, self.field, self.u, self.source, CONVENTION);
+        let warnings = self.warnings("// ");
         format!(
-            "// magcal calibration from {source}.\n// {convention}.\n// Offset and field in {u}.\n\n\
+            "// magcal calibration from {source}.\n// {convention}.\n// Offset and field in {u}.\n{warnings}\n\
          /// M, row-major: h_c[i] = sum_j MATRIX[i][j] * (h_r[j] - OFFSET[j]).\n\
          pub const MATRIX: [[f64; 3]; 3] = [\n    {},\n];\n\
          /// b, subtracted before M.\npub const OFFSET: [f64; 3] = [{}];\n\
@@ -288,28 +424,8 @@ impl Export<'_> {
     fn ardupilot(&self, f: &Firmware, target: Target) -> String {
         let (source, convention) = (self.source, CONVENTION);
         let (n, det, scaled, frame) = (f.n, f.det, f.scaled, f.frame);
-        let mut warnings = String::new();
-        let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
-
+        let warnings = self.warnings("# ");
         let ofs = scaled.map(|v| -v);
-        for (axis, v) in ["X", "Y", "Z"].iter().zip(ofs) {
-            if !(v.abs() <= ARDUPILOT_OFFSET_MAX_MG) {
-                warn(format!(
-                    "COMPASS_OFS_{axis} = {v:.0} mG is beyond ArduPilot's COMPASS_OFFS_MAX ({ARDUPILOT_OFFSET_MAX_MG:.0} mG by default): \
-                     the firmware refuses it; raise COMPASS_OFFS_MAX or mount the compass away from iron and current"
-                ));
-            }
-        }
-        for (name, v) in [("DIA_X", n[0][0]), ("DIA_Y", n[1][1]), ("DIA_Z", n[2][2])] {
-            if !(0.2..=5.0).contains(&v) {
-                warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted 0.2 to 5"));
-            }
-        }
-        for (name, v) in [("ODI_X", n[0][1]), ("ODI_Y", n[0][2]), ("ODI_Z", n[1][2])] {
-            if !(v.abs() < 1.0) {
-                warn(format!("COMPASS_{name} = {v} is outside ArduPilot's accepted -1 to 1"));
-            }
-        }
         let id = target.device_id.map_or(String::new(), |id| format!("COMPASS_DEV_ID {id}\n"));
         format!(
             "# magcal calibration from {source}, for ArduPilot (Mission Planner / MAVProxy parameter file).\n\
@@ -329,17 +445,8 @@ impl Export<'_> {
     fn px4(&self, f: &Firmware, target: Target) -> String {
         let (b, source, convention) = (self.b, self.source, CONVENTION);
         let (k, n, det, frame) = (f.k, f.n, f.det, f.frame);
-        let mut warnings = String::new();
-        let mut warn = |w: String| warnings += &format!("# WARNING: {w}\n");
-
+        let warnings = self.warnings("# ");
         let off = b.map(|v| v * k);
-        for (axis, v) in ["X", "Y", "Z"].iter().zip(off) {
-            if !(v.abs() <= PX4_OFFSET_WARN_G) {
-                warn(format!(
-                    "CAL_MAG0_{axis}OFF = {v:.3} G is beyond the {PX4_OFFSET_WARN_G} G PX4 warns of: mount the compass away from iron and current"
-                ));
-            }
-        }
         let (sys, comp) = (target.system_id, target.component_id);
         let id = target.device_id.map_or(String::new(), |id| format!("{sys}\t{comp}\tCAL_MAG0_ID\t{id}\t6\n"));
         format!(
@@ -363,10 +470,12 @@ impl Export<'_> {
         let (m, b, field, u, source) = (self.m, self.b, self.field, self.u, self.source);
 
         let a: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]));
+        let warnings = self.warnings("% ");
         format!(
             "% magcal calibration from {source}, in MATLAB magcal's row-vector convention:\n\
              % C = (D - b) * A, with D an N-by-3 matrix of raw samples (one per row).\n\
              % A = M' (the transpose of magcal's M), b = magcal's offset as a row. Units: {u}.\n\
+             {warnings}\
              A = [{}];\nb = [{}];\nexpmfs = {};\n",
             rows(&a, "", "", "; "),
             b.map(fmt).join(" "),

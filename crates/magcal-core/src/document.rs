@@ -119,6 +119,10 @@ pub struct CalibrationDocument {
     /// and how the calibration matches it (heading, inclination, total field, residual).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference: Option<Value>,
+    /// Why the calibration was refused, when it was written anyway (`--force`, `force=True`):
+    /// an export of it says so in the file it writes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refused: Option<String>,
 }
 
 /// One orientation to visit next (see `uncertainty::Turn`).
@@ -265,6 +269,7 @@ impl CalibrationDocument {
             network: None,
             simulation: None,
             reference: None,
+            refused: None,
         }
     }
 

@@ -179,6 +179,9 @@ pub enum Error {
         name: String,
         /// Why, in the samples' units.
         why: String,
+        /// The instances of the same log that are accepted, which the front end's `instance`
+        /// calibrates alone.
+        accepted: Vec<u32>,
     },
 }
 
@@ -223,8 +226,20 @@ impl Error {
             }
             Error::Setting { message, .. } | Error::Model { message } => message.render(spell),
             Error::Fit { name, what, source } => format!("{name}: cannot {what}: {source}"),
-            Error::Refused { name, why } => {
-                format!("{name}: refused: {why} ({} calibrates anyway)", spell.setting(Setting::Force))
+            Error::Refused { name, why, accepted } => {
+                let force = spell.setting(Setting::Force);
+                match accepted.as_slice() {
+                    [] => format!("{name}: refused: {why} ({force} calibrates anyway)"),
+                    some => {
+                        let instance = spell.setting(Setting::Instance);
+                        let list = some.iter().map(u32::to_string).collect::<Vec<_>>().join(", ");
+                        format!(
+                            "{name}: refused: {why} ({force} calibrates anyway; the log's instance {list} accepted: \
+                             {instance} {} calibrates it alone)",
+                            some[0]
+                        )
+                    }
+                }
             }
         }
     }

@@ -69,6 +69,32 @@ pub fn remove_temporaries() {
     }
 }
 
+/// Text from outside (a file name, a units label, a warning read from a file) as it may stand
+/// in a comment of generated code or of a parameter file, in any of the languages magcal writes
+/// (C, Rust, MATLAB, ArduPilot's and PX4's parameter files): one line, so no comment ends early
+/// and no parameter line is added; every control, line-separating and direction-changing
+/// character written as `\u{…}` (a name cannot then hide text or reorder it on screen); `\`
+/// doubled, so the escapes read back unambiguously; and the comment delimiters `*/` and `/*`
+/// broken, so a C block comment cannot be closed from inside.
+pub fn one_line(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut previous = '\0';
+    for c in text.chars() {
+        let hidden = c.is_control()
+            || matches!(c, '\u{200b}'..='\u{200f}' | '\u{2028}'..='\u{202e}' | '\u{2060}'..='\u{206f}' | '\u{feff}');
+        match c {
+            '\\' => out.push_str("\\\\"),
+            _ if hidden => out.push_str(&format!("\\u{{{:x}}}", c as u32)),
+            // `*/` and `/*` become `*\/` and `/\*`.
+            '/' if previous == '*' => out.push_str("\\/"),
+            '*' if previous == '/' => out.push_str("\\*"),
+            _ => out.push(c),
+        }
+        previous = c;
+    }
+    out
+}
+
 /// Writes `bytes` to `path` through a temporary file in the same directory.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut file = AtomicFile::create(path)?;

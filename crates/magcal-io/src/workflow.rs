@@ -90,10 +90,18 @@ impl Calibrated {
 
     /// Itself, unless refused and not forced: then [`Error::Refused`], which each front end
     /// spells with its own name of `force`.
-    pub fn accepted(self) -> Result<Self> {
+    /// A forced refusal is written into the document ([`CalibrationDocument::refused`]), so that
+    /// an export of it says so.
+    pub fn accepted(mut self) -> Result<Self> {
         match &self.refusal {
-            Some(why) if !self.force => Err(Error::Refused { name: self.name.clone(), why: why.clone() }),
-            _ => Ok(self),
+            Some(why) if !self.force => {
+                Err(Error::Refused { name: self.name.clone(), why: why.clone(), accepted: Vec::new() })
+            }
+            Some(why) => {
+                self.document.refused = Some(why.clone());
+                Ok(self)
+            }
+            None => Ok(self),
         }
     }
 }
