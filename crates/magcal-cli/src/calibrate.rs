@@ -30,8 +30,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         .map(|log| calibrated(&args.fit, &args.fit.request.0, &magnetometer_name(path, log, logs.len()), log))
         .collect::<Result<Vec<_>>>()?;
     // One refused magnetometer blocks the file, and its error names the ones accepted beside it.
-    let accepted: Vec<u32> =
-        done.iter().filter(|d| d.refusal.is_none()).filter_map(|d| d.document.instance).collect();
+    let accepted: Vec<u32> = done.iter().filter(|d| d.refusal.is_none()).filter_map(|d| d.document.instance).collect();
     let docs = done
         .into_iter()
         .map(|d| match d.accepted() {

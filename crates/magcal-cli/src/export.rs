@@ -126,11 +126,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
             said.extend(all.iter().filter_map(|(_, d)| forced(d)));
             magcal_core::document::to_json(&serde_json::Value::Array(docs))
         }
-        _ => all
-            .iter()
-            .map(|(cal, doc)| one(args, cal, doc, &name, &mut said))
-            .collect::<Result<Vec<_>>>()?
-            .join("\n"),
+        _ => all.iter().map(|(cal, doc)| one(args, cal, doc, &name, &mut said)).collect::<Result<Vec<_>>>()?.join("\n"),
     };
     if matches!(args.form, Form::Json) && all.len() == 1 {
         said.extend(forced(&all[0].1));

@@ -25,7 +25,7 @@ pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
     }
     table::check(table_path)?;
     let mut batch = Batch::new(args.fit.select.selection(), request.clone(), args.batch.device_from.as_deref())?;
-    let paths = magcal_io::fleet::expand(&args.log)?;
+    let paths = magcal_io::fleet::expand(&args.log, &[table_path])?;
     let old = table::read(table_path)?;
     batch.skip_done(&old);
 
@@ -38,12 +38,7 @@ pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
     bar.finish_and_clear();
 
     let count = |status: &str| new.iter().filter(|r| r.status == status).count();
-    let redone: std::collections::HashSet<&str> = new.iter().map(|r| r.path.as_str()).collect();
-    // A log calibrated again (its content or the options changed) replaces its old rows.
-    let mut rows: Vec<Row> = old.into_iter().filter(|r| !redone.contains(r.path.as_str())).collect();
-    rows.extend(new.iter().cloned());
-    rows.sort_by(|a, b| a.path.cmp(&b.path).then(a.instance.cmp(&b.instance)));
-    table::write(table_path, &rows)?;
+    table::update(table_path, &new)?;
     if !args.fit.quiet {
         let _ = writeln!(
             std::io::stderr(),

@@ -120,6 +120,39 @@ fn read_parquet(path: &Path) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// Adds the rows of a batch (`new`, made for the logs `redone`) to the table at `path`: under an
+/// exclusive lock, the table read again as it is now (another batch may have written it since
+/// this one began), its rows of other logs kept, the new ones put in, and the whole written
+/// atomically. Two batches on one table then keep the rows of both.
+pub fn update(path: &Path, new: &[Row]) -> Result<()> {
+    let _lock = lock(path)?;
+    let redone: std::collections::HashSet<&str> = new.iter().map(|r| r.path.as_str()).collect();
+    let mut rows: Vec<Row> = read(path)?.into_iter().filter(|r| !redone.contains(r.path.as_str())).collect();
+    rows.extend(new.iter().cloned());
+    rows.sort_by(|a, b| a.path.cmp(&b.path).then(a.instance.cmp(&b.instance)));
+    write(path, &rows)
+}
+
+/// An exclusive lock of a table, held until the file returned is closed: on Unix the lock of
+/// its directory (nothing is left behind), elsewhere of a file `.NAME.lock` beside it.
+fn lock(table: &Path) -> Result<std::fs::File> {
+    {
+        let dir = match table.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let file = if cfg!(unix) {
+            std::fs::File::open(dir)
+        } else {
+            let name = table.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(format!(".{name}.lock")))
+        }
+        .with_context(|| format!("{}: cannot lock the table", table.display()))?;
+        file.lock().with_context(|| format!("{}: cannot lock the table", table.display()))?;
+        Ok(file)
+    }
+}
+
 /// Writes `rows` to the table at `path`, whole and atomically.
 pub fn write(path: &Path, rows: &[Row]) -> Result<()> {
     let bytes = match format(path)? {

@@ -113,7 +113,10 @@ fn exports_keep_to_the_firmware_slots_and_limits() {
         *d = serde_json::Value::Array(vec![d.clone(), d.clone()]);
     });
     for form in ["ardupilot", "px4"] {
-        assert_one_line_error(&run(&["export", twice.to_str().unwrap(), "--as", form]), "two calibrations of instance 0");
+        assert_one_line_error(
+            &run(&["export", twice.to_str().unwrap(), "--as", form]),
+            "two calibrations of instance 0",
+        );
     }
     let far = edited("export-far.json", |d| d["instance"] = 5.into());
     assert_one_line_error(&run(&["export", far.to_str().unwrap(), "--as", "ardupilot"]), "slots 0 to 2");
@@ -164,4 +167,155 @@ fn a_refused_compass_names_the_instance_that_would_calibrate() {
         &run(&["calibrate", &log, "-q", "--tolerance", &tolerance, "-o", "unwritten.json"]),
         &format!("--instance {accepted} calibrates it alone"),
     );
+}
+
+/// A fleet folder: `n` copies of the sample CSV under `dir/dev*/`.
+fn fleet(dir: &Path, n: usize) {
+    let sample = std::fs::read(repo().join("data/sample.csv")).unwrap();
+    for i in 0..n {
+        let d = dir.join(format!("dev{i}"));
+        std::fs::create_dir_all(&d).unwrap();
+        // Each log's own bytes: a comment line naming it.
+        let mut bytes = format!("# log {i}\n").into_bytes();
+        bytes.extend_from_slice(&sample);
+        std::fs::write(d.join("log.csv"), bytes).unwrap();
+    }
+}
+
+fn table_rows(table: &Path) -> Vec<csv::StringRecord> {
+    csv::Reader::from_path(table).unwrap().records().map(Result::unwrap).collect()
+}
+
+fn parquet_rows(table: &Path) -> usize {
+    let file = std::fs::File::open(table).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap();
+    reader.build().unwrap().map(|b| b.unwrap().num_rows()).sum()
+}
+
+fn batch(logs: &[&Path], table: &Path) -> std::process::Output {
+    let mut args: Vec<&str> = vec!["calibrate", "-q", "--table", table.to_str().unwrap()];
+    args.extend(logs.iter().map(|p| p.to_str().unwrap()));
+    run(&args)
+}
+
+/// Runs `command` for at most `seconds`; false when it had to be killed.
+fn finishes(mut command: Command, seconds: u64) -> bool {
+    let mut child = command.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    for _ in 0..seconds * 10 {
+        if child.try_wait().unwrap().is_some() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    child.kill().unwrap();
+    false
+}
+
+/// Two batches on one table at once keep the rows of both (CSV and Parquet).
+#[test]
+fn two_batches_at_once_keep_both_batches_rows() {
+    for ext in ["csv", "parquet"] {
+        let dir = scratch(&format!("fleet-concurrent-{ext}"));
+        let (a, b) = (dir.join("a"), dir.join("b"));
+        fleet(&a, 4);
+        fleet(&b, 4);
+        let table = dir.join(format!("fleet.{ext}"));
+        let start = |logs: &Path| {
+            Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+                .args(["calibrate", "-q", "--table", table.to_str().unwrap(), logs.to_str().unwrap()])
+                .spawn()
+                .unwrap()
+        };
+        let (mut one, mut two) = (start(&a), start(&b));
+        assert!(one.wait().unwrap().success() && two.wait().unwrap().success());
+        let written = match ext {
+            "csv" => table_rows(&table).len(),
+            _ => parquet_rows(&table),
+        };
+        assert_eq!(written, 8, "{ext}");
+    }
+}
+
+/// Names that are not UTF-8 are two rows, and a rerun keeps both.
+#[test]
+#[cfg(unix)]
+fn names_that_are_not_utf8_keep_their_own_rows() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = scratch("fleet-bytes");
+    std::fs::create_dir_all(&dir).unwrap();
+    let sample = std::fs::read(repo().join("data/sample.csv")).unwrap();
+    for (i, name) in [&b"a\xff.csv"[..], &b"a\xfe.csv"[..], &b"a\\xff.csv"[..]].iter().enumerate() {
+        let mut bytes = format!("# {i}\n").into_bytes();
+        bytes.extend_from_slice(&sample);
+        std::fs::write(dir.join(std::ffi::OsStr::from_bytes(name)), bytes).unwrap();
+    }
+    let table = scratch("fleet-bytes.csv");
+    for _ in 0..2 {
+        assert!(batch(&[&dir], &table).status.success());
+        let paths: std::collections::HashSet<String> = table_rows(&table).iter().map(|r| r[0].to_owned()).collect();
+        assert_eq!(paths.len(), 3, "{paths:?}");
+    }
+}
+
+/// A log copied under another device's folder is another row; a rerun adds nothing.
+#[test]
+fn a_copy_under_another_device_is_its_own_row() {
+    let dir = scratch("fleet-copy");
+    fleet(&dir, 2);
+    let table = scratch("fleet-copy.csv");
+    assert!(batch(&[&dir], &table).status.success());
+    std::fs::create_dir_all(dir.join("dev9")).unwrap();
+    std::fs::copy(dir.join("dev0/log.csv"), dir.join("dev9/log.csv")).unwrap();
+    assert!(batch(&[&dir], &table).status.success());
+    let rows = table_rows(&table);
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().any(|r| r[0].ends_with("dev9/log.csv")));
+    assert!(batch(&[&dir], &table).status.success());
+    assert_eq!(table_rows(&table).len(), 3);
+}
+
+/// Symbolic link loops, a second link to a log, a FIFO and the table itself inside the walked
+/// folder: each log once, the batch ends, the table is not read as a log.
+#[test]
+#[cfg(unix)]
+fn a_walk_visits_each_log_once_and_never_its_own_table() {
+    let dir = scratch("fleet-walk");
+    fleet(&dir, 6);
+    std::os::unix::fs::symlink(&dir, dir.join("dev0/loop")).unwrap();
+    std::os::unix::fs::symlink("..", dir.join("dev1/up")).unwrap();
+    std::os::unix::fs::symlink(dir.join("dev2/log.csv"), dir.join("dev3/again.csv")).unwrap();
+    let fifo = dir.join("pipe.csv");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let table = dir.join("fleet.csv");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_magcal-cli"));
+    command.args(["calibrate", "-q", "--table", table.to_str().unwrap(), dir.to_str().unwrap()]);
+    assert!(finishes(command, 60), "the batch did not end");
+    assert_eq!(table_rows(&table).len(), 6);
+    assert!(batch(&[&dir], &table).status.success());
+    let rows = table_rows(&table);
+    assert_eq!(rows.len(), 6, "{:?}", rows.iter().map(|r| r[0].to_owned()).collect::<Vec<_>>());
+}
+
+/// A Parquet table as pyarrow writes it by default (Snappy) is read.
+#[test]
+fn a_snappy_parquet_table_is_read() {
+    use parquet::arrow::ArrowWriter;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let dir = scratch("fleet-snappy");
+    fleet(&dir, 2);
+    let table = scratch("fleet-snappy.parquet");
+    assert!(batch(&[&dir], &table).status.success());
+    let reader = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&table).unwrap()).unwrap();
+    let schema = reader.schema().clone();
+    let batches: Vec<_> = reader.build().unwrap().map(Result::unwrap).collect();
+    let props = parquet::file::properties::WriterProperties::builder()
+        .set_compression(parquet::basic::Compression::SNAPPY)
+        .build();
+    let mut writer = ArrowWriter::try_new(std::fs::File::create(&table).unwrap(), schema, Some(props)).unwrap();
+    for b in &batches {
+        writer.write(b).unwrap();
+    }
+    writer.close().unwrap();
+    let out = run(&["history", table.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
 }

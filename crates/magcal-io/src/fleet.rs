@@ -2,8 +2,9 @@
 //! (a log that fails gives a row with its reason and never stops the rest), and each device's
 //! history judged against the calibrations' own uncertainty ([`history`]).
 //!
-//! A row is keyed by the log's content (a 128-bit XXH3 hash of its bytes) and the options that
-//! made it, so a batch run again over the same table redoes nothing ([`Batch::skip`]). The
+//! A row is keyed by the log's path ([`row_path`], lossless), its content (a 128-bit XXH3 hash
+//! of its bytes) and the options that made it, so a batch run again over the same table redoes
+//! nothing ([`Batch::skip`]). The
 //! device comes from the log (a vehicle log's device id) or from its path (a pattern with a
 //! `device` group, e.g. the folder name); the time from the log (a vehicle log's GPS time, an
 //! MCAP log's first message) or from the path (a `date` group).
@@ -31,8 +32,10 @@ pub struct Batch {
     /// A pattern over the path whose `device` group (else its whole match) names the device,
     /// and whose `date` group (`YYYY-MM-DD`, optionally `THH:MM:SS`) dates a log that does not.
     pub device_from: Option<regex::Regex>,
-    /// The rows already done: their (hash, options) keys.
-    pub skip: HashSet<(String, String)>,
+    /// The rows already done: their (path, hash, options) keys. A log is redone when any of
+    /// them changed: its bytes, the options, or where it lies (a copy under another device's
+    /// folder is another log).
+    pub skip: HashSet<(String, String, String)>,
 }
 
 /// One log's magnetometer, calibrated or not.
@@ -282,7 +285,11 @@ impl Batch {
     /// changed).
     pub fn skip_done(&mut self, table: &[Row]) {
         let key = self.options_key();
-        self.skip = table.iter().filter(|r| r.options == key).map(|r| (r.hash.clone(), r.options.clone())).collect();
+        self.skip = table
+            .iter()
+            .filter(|r| r.options == key)
+            .map(|r| (r.path.clone(), r.hash.clone(), r.options.clone()))
+            .collect();
     }
 
     /// [`Batch::run`] on `jobs` threads (`None`: one per core).
@@ -341,7 +348,7 @@ impl Batch {
 
     /// The rows of one log; `None` when it is already in the table.
     fn log_rows(&self, path: &Path, key: &str, spell: &dyn Spelling) -> Option<Vec<Row>> {
-        let name = path.display().to_string();
+        let name = row_path(path);
         let base = Row { path: name.clone(), options: key.to_owned(), ..Row::default() };
         let failed = |base: Row, why: String| vec![Row { status: "failed".into(), reason: Some(why), ..base }];
         // Read once: the hash, then the reader, from the same bytes.
@@ -349,7 +356,7 @@ impl Batch {
             Ok((_, bytes)) => (format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)), bytes),
             Err(e) => return Some(failed(base, e.render(spell))),
         };
-        if self.skip.contains(&(hash.clone(), key.to_owned())) {
+        if self.skip.contains(&(name.clone(), hash.clone(), key.to_owned())) {
             return None;
         }
         let base = Row { hash, ..base };
@@ -426,26 +433,51 @@ pub fn parse_time(text: &str) -> Option<f64> {
 
 /// Every log a batch's arguments name: files as given, directories walked for the formats the
 /// readers take (by extension: csv, txt, tsv, dat, log, mcap, ulg, bin), glob patterns
-/// expanded; sorted, each once.
-pub fn expand(arguments: &[PathBuf]) -> Result<Vec<PathBuf>> {
+/// expanded; sorted. A walk and a pattern visit each file and directory once (by identity, so a
+/// symbolic link loop or a second link to a file adds nothing), take regular files only (a FIFO
+/// or a device would block or never end), and leave out the files of `own` (the batch's own
+/// table, which is not a log).
+pub fn expand(arguments: &[PathBuf], own: &[&Path]) -> Result<Vec<PathBuf>> {
     const EXTENSIONS: [&str; 8] = ["csv", "txt", "tsv", "dat", "log", "mcap", "ulg", "bin"];
+    let mut seen = Seen::default();
+    for p in own {
+        if let Ok(meta) = std::fs::metadata(p) {
+            seen.files.insert(identity(p, &meta));
+        }
+    }
     let mut out = Vec::new();
     for argument in arguments {
         let text = argument.to_string_lossy();
         if argument.is_dir() {
-            walk(argument, &EXTENSIONS, &mut out)?;
+            walk(argument, &EXTENSIONS, &mut seen, &mut out)?;
         } else if !argument.exists() && text.contains(['*', '?', '[']) {
             let found = glob::glob(&text).map_err(|e| Error::Setting {
                 setting: Setting::Columns,
                 message: message![format!("{text}: not a glob pattern: {e}")],
             })?;
-            let before = out.len();
-            out.extend(found.filter_map(std::result::Result::ok).filter(|p| p.is_file()));
-            if out.len() == before {
+            let mut matched = false;
+            for path in found.filter_map(std::result::Result::ok) {
+                matched = true;
+                if let Ok(meta) = std::fs::metadata(&path)
+                    && meta.is_file()
+                    && seen.files.insert(identity(&path, &meta))
+                {
+                    out.push(path);
+                }
+            }
+            if !matched {
                 return Err(Error::format(text.to_string(), message!["the pattern matches no file"]));
             }
         } else {
-            out.push(argument.clone());
+            // A file named as it is is the user's choice: read (a FIFO given so is read as a
+            // stream), unless it is the table itself.
+            let own = std::fs::metadata(argument).is_ok_and(|meta| {
+                let id = identity(argument, &meta);
+                own.iter().any(|p| std::fs::metadata(p).is_ok_and(|m| identity(p, &m) == id))
+            });
+            if !own {
+                out.push(argument.clone());
+            }
         }
     }
     out.sort();
@@ -453,21 +485,78 @@ pub fn expand(arguments: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-fn walk(dir: &Path, extensions: &[&str], out: &mut Vec<PathBuf>) -> Result<()> {
+/// What a walk has visited, by identity.
+#[derive(Default)]
+struct Seen {
+    directories: HashSet<FileId>,
+    files: HashSet<FileId>,
+}
+
+/// (device, inode) on Unix; elsewhere the canonical path.
+#[cfg(unix)]
+type FileId = (u64, u64);
+#[cfg(not(unix))]
+type FileId = PathBuf;
+
+#[cfg(unix)]
+fn identity(_path: &Path, meta: &std::fs::Metadata) -> FileId {
+    use std::os::unix::fs::MetadataExt;
+    (meta.dev(), meta.ino())
+}
+
+#[cfg(not(unix))]
+fn identity(path: &Path, _meta: &std::fs::Metadata) -> FileId {
+    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_owned())
+}
+
+fn walk(dir: &Path, extensions: &[&str], seen: &mut Seen, out: &mut Vec<PathBuf>) -> Result<()> {
     let io = |e| Error::Io { name: dir.display().to_string(), access: crate::error::Access::Read, source: e };
-    for entry in std::fs::read_dir(dir).map_err(io)? {
-        let path = entry.map_err(io)?.path();
-        if path.is_dir() {
-            walk(&path, extensions, out)?;
-        } else if path
-            .extension()
-            .and_then(|e| e.to_str())
-            .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+    let meta = std::fs::metadata(dir).map_err(io)?;
+    if !seen.directories.insert(identity(dir, &meta)) {
+        return Ok(());
+    }
+    let mut entries =
+        std::fs::read_dir(dir).map_err(io)?.map(|e| e.map(|e| e.path())).collect::<Result<Vec<_>, _>>().map_err(io)?;
+    // Sorted, so that of two links to one file the first name is the one kept, run after run.
+    entries.sort();
+    for path in entries {
+        // A link that leads nowhere (or a file that vanished) is no log.
+        let Ok(meta) = std::fs::metadata(&path) else { continue };
+        if meta.is_dir() {
+            walk(&path, extensions, seen, out)?;
+        } else if meta.is_file()
+            && path
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+            && seen.files.insert(identity(&path, &meta))
         {
             out.push(path);
         }
     }
     Ok(())
+}
+
+/// A path as a row holds it: its text, lossless. On Unix a name may hold any bytes but `/` and
+/// NUL: there `\` is written `\\` and each byte that is not UTF-8 `\xNN`, so that two names
+/// never give one row path. Elsewhere the path as the system shows it.
+pub fn row_path(path: &Path) -> String {
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let mut out = String::new();
+        for chunk in path.as_os_str().as_bytes().utf8_chunks() {
+            out.push_str(&chunk.valid().replace('\\', "\\\\"));
+            for byte in chunk.invalid() {
+                out.push_str(&format!("\\x{byte:02x}"));
+            }
+        }
+        out
+    }
+    #[cfg(not(unix))]
+    {
+        path.display().to_string()
+    }
 }
 
 /// A change between two calibrations of one device, judged against their combined uncertainty.

@@ -30,7 +30,7 @@ pub(crate) fn _calibrate_many<'py>(
     let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance: None };
     let request = request("calibrate_many", options)?;
     let batch = magcal_io::fleet::Batch::new(selection, request, device_from.as_deref()).map_err(log_err)?;
-    let paths = magcal_io::fleet::expand(&paths).map_err(log_err)?;
+    let paths = magcal_io::fleet::expand(&paths, &[]).map_err(log_err)?;
     let (rows, _) = py.detach(|| batch.run_on(jobs, &paths, &Keywords, &|| {})).map_err(log_err)?;
     let table = PyDict::new(py);
     let cells: Vec<Vec<magcal_io::fleet::Cell>> = rows.iter().map(magcal_io::fleet::Row::cells).collect();
@@ -51,7 +51,7 @@ pub(crate) fn _calibrate_many<'py>(
 /// sorted: what `magcal.dask` cuts into tasks.
 #[pyfunction]
 pub(crate) fn _expand_paths(paths: Vec<std::path::PathBuf>) -> PyResult<Vec<std::path::PathBuf>> {
-    magcal_io::fleet::expand(&paths).map_err(log_err)
+    magcal_io::fleet::expand(&paths, &[]).map_err(log_err)
 }
 
 /// The history of a table given as columns (see `magcal.history`): the CLI's `history --json`.

@@ -18,7 +18,9 @@ use crate::request::{request, spelled};
 /// above the tolerance or unknown, unless forced.
 pub(crate) fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<()> {
     match magcal_io::workflow::refusal(cal, units) {
-        Some(why) if !force => Err(log_err(magcal_io::Error::Refused { name: "the samples".into(), why, accepted: Vec::new() })),
+        Some(why) if !force => {
+            Err(log_err(magcal_io::Error::Refused { name: "the samples".into(), why, accepted: Vec::new() }))
+        }
         _ => Ok(()),
     }
 }
