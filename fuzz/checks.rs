@@ -14,7 +14,7 @@ fn well_formed(log: &Log) {
     if let Some(t) = &log.time_ns {
         assert_eq!(t.len(), log.samples.len(), "times and samples differ in number");
     }
-    for c in &log.channels {
+    for c in log.channels.iter() {
         assert_eq!(c.values.len(), c.time_ns.len() * c.columns.len(), "a channel's rows and times differ");
     }
 }

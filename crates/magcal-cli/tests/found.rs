@@ -319,3 +319,270 @@ fn a_snappy_parquet_table_is_read() {
     let out = run(&["history", table.to_str().unwrap()]);
     assert!(out.status.success(), "{}", stderr(&out));
 }
+
+/// Directions spread over the whole sphere (a Fibonacci spiral), `n` of them.
+fn sphere(n: usize) -> Vec<[f64; 3]> {
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = i as f64 * 2.399_963_229_728_653;
+            [r * phi.cos(), r * phi.sin(), z]
+        })
+        .collect()
+}
+
+/// A DataFlash log written from the format's description: FMT messages, then what `body` adds.
+struct DataFlash(Vec<u8>);
+
+impl DataFlash {
+    fn new() -> Self {
+        let mut log = DataFlash(Vec::new());
+        log.fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns", None);
+        log.fmt(64, "PARM", "QNf", "TimeUS,Name,Value", None);
+        log
+    }
+
+    fn size(c: char) -> usize {
+        match c {
+            'b' | 'B' | 'M' => 1,
+            'h' | 'H' | 'c' | 'C' => 2,
+            'i' | 'I' | 'f' | 'e' | 'E' | 'L' | 'n' => 4,
+            'd' | 'q' | 'Q' => 8,
+            'N' => 16,
+            _ => 64,
+        }
+    }
+
+    /// An FMT of `kind`; `length` as declared (default: the fields' own).
+    fn fmt(&mut self, kind: u8, name: &str, types: &str, columns: &str, length: Option<usize>) {
+        let length = length.unwrap_or(3 + types.chars().map(Self::size).sum::<usize>());
+        let mut m = vec![0xA3, 0x95, 128, kind, length as u8];
+        let pad = |s: &str, n: usize| {
+            let mut b = s.as_bytes().to_vec();
+            b.resize(n, 0);
+            b
+        };
+        m.extend(pad(name, 4));
+        m.extend(pad(types, 16));
+        m.extend(pad(columns, 64));
+        self.0.extend(m);
+    }
+
+    fn message(&mut self, kind: u8, payload: &[u8]) {
+        self.0.extend([0xA3, 0x95, kind]);
+        self.0.extend_from_slice(payload);
+    }
+
+    fn parameter(&mut self, name: &str, value: f32) {
+        let mut p = 1000u64.to_le_bytes().to_vec();
+        let mut key = name.as_bytes().to_vec();
+        key.resize(16, 0);
+        p.extend(key);
+        p.extend(value.to_le_bytes());
+        self.message(64, &p);
+    }
+}
+
+/// The modern compass message: TimeUS, I, MagX..Z, OfsX..Z, MOX..Z, Health, S.
+const MAG_TYPES: &str = "QBhhhhhhhhhBI";
+const MAG_COLUMNS: &str = "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S";
+
+/// One MAG reading of compass `i` at `t` µs: the field (mG, no calibration applied), health.
+fn mag(log: &mut DataFlash, t: u64, i: u8, field: [f64; 3], health: u8) {
+    let mut p = t.to_le_bytes().to_vec();
+    p.push(i);
+    for v in field.iter().map(|v| v.round() as i16).chain([0i16; 6]) {
+        p.extend(v.to_le_bytes());
+    }
+    p.push(health);
+    p.extend(0u32.to_le_bytes());
+    log.message(65, &p);
+}
+
+/// A tumble of `n` readings of compass `i`, |B| 450 mG around `hard` iron, from `t0` µs at 10 Hz.
+fn tumble(log: &mut DataFlash, i: u8, hard: [f64; 3], n: usize, t0: u64) {
+    for (k, d) in sphere(n).into_iter().enumerate() {
+        mag(log, t0 + 100_000 * k as u64, i, core::array::from_fn(|a| 450.0 * d[a] + hard[a]), 1);
+    }
+}
+
+fn write_log(name: &str, bytes: &[u8]) -> String {
+    let path = scratch(name);
+    std::fs::write(&path, bytes).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+fn calibrations(out: &std::process::Output) -> Vec<serde_json::Value> {
+    assert!(out.status.success(), "{}", stderr(out));
+    match serde_json::from_slice(&out.stdout).unwrap() {
+        serde_json::Value::Array(all) => all,
+        one => vec![one],
+    }
+}
+
+fn offset(doc: &serde_json::Value) -> [f64; 3] {
+    core::array::from_fn(|k| doc["offset"][k].as_f64().unwrap())
+}
+
+fn near(a: [f64; 3], b: [f64; 3], within: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= within)
+}
+
+/// An FMT declaring MAG shorter than its fields is refused by name; an odd FMT of a message the
+/// calibration does not read leaves that message out, said.
+#[test]
+fn dataflash_formats_that_contradict_themselves() {
+    let mut short = DataFlash::new();
+    short.fmt(65, "MAG", MAG_TYPES, MAG_COLUMNS, Some(30));
+    tumble(&mut short, 0, [100.0, -50.0, 20.0], 400, 0);
+    assert_one_line_error(&run(&["calibrate", &write_log("fmt-short.bin", &short.0), "-q"]), "FMT message at byte");
+    let e = stderr(&run(&["calibrate", &write_log("fmt-short.bin", &short.0), "-q"]));
+    assert!(e.contains("of MAG") && e.contains("declares 30 bytes"), "{e}");
+
+    let mut odd = DataFlash::new();
+    odd.fmt(70, "XKF1", "QBccCfffff", "TimeUS,C,Roll", None);
+    odd.fmt(71, "XKF2", "Qy", "TimeUS,Weird", None);
+    odd.fmt(65, "MAG", MAG_TYPES, MAG_COLUMNS, None);
+    tumble(&mut odd, 0, [100.0, -50.0, 20.0], 400, 0);
+    let out = run(&["calibrate", &write_log("fmt-odd.bin", &odd.0)]);
+    let docs = calibrations(&out);
+    assert!(near(offset(&docs[0]), [100.0, -50.0, 20.0], 2.0), "{}", docs[0]);
+    assert!(stderr(&out).contains("the FMT of XKF1") && stderr(&out).contains("the FMT of XKF2"), "{}", stderr(&out));
+}
+
+/// Older firmware's MAG with TimeMS (ArduCopter before 3.3) reads; readings flagged unhealthy
+/// (Health 0, zeros) are left out.
+#[test]
+fn dataflash_as_older_firmware_wrote_it_and_health_flags() {
+    let mut old = DataFlash::new();
+    old.fmt(65, "MAG", "Ihhhhhhhhh", "TimeMS,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOfsX,MOfsY,MOfsZ", None);
+    for (k, d) in sphere(400).into_iter().enumerate() {
+        let mut p = (100 * k as u32).to_le_bytes().to_vec();
+        for v in d.map(|v| (450.0 * v + 70.0).round() as i16).into_iter().chain([0; 6]) {
+            p.extend(v.to_le_bytes());
+        }
+        old.message(65, &p);
+    }
+    let docs = calibrations(&run(&["calibrate", &write_log("old.bin", &old.0), "-q"]));
+    assert!(near(offset(&docs[0]), [70.0; 3], 2.0), "{}", docs[0]);
+
+    let mut sick = DataFlash::new();
+    sick.fmt(65, "MAG", MAG_TYPES, MAG_COLUMNS, None);
+    tumble(&mut sick, 0, [100.0, -50.0, 20.0], 400, 0);
+    for k in 0..60 {
+        mag(&mut sick, 50_000_000 + 100_000 * k, 0, [0.0; 3], 0);
+    }
+    let out = run(&["calibrate", &write_log("health.bin", &sick.0)]);
+    let docs = calibrations(&out);
+    assert!(near(offset(&docs[0]), [100.0, -50.0, 20.0], 2.0), "{}", docs[0]);
+    assert!(stderr(&out).contains("60 readings flagged unhealthy"), "{}", stderr(&out));
+}
+
+/// A slot whose COMPASS_DEV_ID changes in the log gives a calibration per device.
+#[test]
+fn a_dataflash_device_change_splits_the_compass() {
+    let mut log = DataFlash::new();
+    log.fmt(65, "MAG", MAG_TYPES, MAG_COLUMNS, None);
+    log.parameter("COMPASS_DEV_ID", 1111.0);
+    tumble(&mut log, 0, [100.0, -50.0, 20.0], 400, 0);
+    log.parameter("COMPASS_DEV_ID", 2222.0);
+    tumble(&mut log, 0, [-80.0, 30.0, 60.0], 400, 60_000_000);
+    let docs = calibrations(&run(&["calibrate", &write_log("swapped.bin", &log.0), "-q"]));
+    assert_eq!(docs.len(), 2, "{docs:?}");
+    assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
+    assert!(near(offset(&docs[0]), [100.0, -50.0, 20.0], 2.0) && near(offset(&docs[1]), [-80.0, 30.0, 60.0], 2.0));
+}
+
+/// A ULog written from the format's description: header, formats, subscriptions, parameters
+/// and data of `vehicle_magnetometer` (PX4's calibration applied, gauss).
+struct ULog(Vec<u8>);
+
+impl ULog {
+    fn new() -> Self {
+        let mut log = ULog(b"ULog\x01\x12\x35\x01".to_vec());
+        log.0.extend(0u64.to_le_bytes());
+        log.message(b'F', b"vehicle_magnetometer:uint64_t timestamp;uint32_t device_id;float[3] magnetometer_ga");
+        log
+    }
+
+    fn message(&mut self, kind: u8, payload: &[u8]) {
+        self.0.extend((payload.len() as u16).to_le_bytes());
+        self.0.push(kind);
+        self.0.extend_from_slice(payload);
+    }
+
+    fn subscribe(&mut self) {
+        let mut p = vec![0u8];
+        p.extend(0u16.to_le_bytes());
+        p.extend(b"vehicle_magnetometer");
+        self.message(b'A', &p);
+    }
+
+    fn parameter(&mut self, name: &str, value: f32) {
+        let key = format!("float {name}");
+        let mut p = vec![key.len() as u8];
+        p.extend(key.as_bytes());
+        p.extend(value.to_le_bytes());
+        self.message(b'P', &p);
+    }
+
+    fn reading(&mut self, t: u64, device: u32, c: [f64; 3]) {
+        let mut p = 0u16.to_le_bytes().to_vec();
+        p.extend(t.to_le_bytes());
+        p.extend(device.to_le_bytes());
+        for v in c {
+            p.extend((v as f32).to_le_bytes());
+        }
+        self.message(b'D', &p);
+    }
+}
+
+/// PX4's calibration of slot `n` for device `id`: offsets `o`, unit scales.
+fn px4_slot(log: &mut ULog, n: u32, id: u32, o: [f64; 3]) {
+    log.parameter(&format!("CAL_MAG{n}_ID"), id as f32);
+    for (axis, v) in ["X", "Y", "Z"].iter().zip(o) {
+        log.parameter(&format!("CAL_MAG{n}_{axis}OFF"), v as f32);
+        log.parameter(&format!("CAL_MAG{n}_{axis}SCALE"), 1.0);
+    }
+}
+
+/// A vehicle_magnetometer tumble: raw = 0.45 G along each direction + `hard`, logged as PX4
+/// applies offsets `o` (c = r − o), from `t0` µs at 10 Hz.
+fn ulog_tumble(log: &mut ULog, device: u32, hard: [f64; 3], o: [f64; 3], n: usize, t0: u64) {
+    for (k, d) in sphere(n).into_iter().enumerate() {
+        log.reading(t0 + 100_000 * k as u64, device, core::array::from_fn(|a| 0.45 * d[a] + hard[a] - o[a]));
+    }
+}
+
+/// PX4 saves learned offsets at disarm: CAL_MAG0_XOFF changes in the data section, and each
+/// reading is undone with the value in force when it was logged.
+#[test]
+fn px4_parameters_changed_in_the_log_are_undone_as_they_were_in_force() {
+    let hard = [0.12, -0.05, 0.08];
+    let mut log = ULog::new();
+    px4_slot(&mut log, 0, 4242, [0.05, 0.0, 0.0]);
+    log.subscribe();
+    ulog_tumble(&mut log, 4242, hard, [0.05, 0.0, 0.0], 400, 0);
+    log.parameter("CAL_MAG0_XOFF", 0.10);
+    ulog_tumble(&mut log, 4242, hard, [0.10, 0.0, 0.0], 400, 60_000_000);
+    let out = run(&["calibrate", &write_log("learned.ulg", &log.0)]);
+    let docs = calibrations(&out);
+    assert!(near(offset(&docs[0]), hard, 0.002), "{}", docs[0]);
+    assert!(stderr(&out).contains("CAL_MAG0 changes during the log"), "{}", stderr(&out));
+}
+
+/// A device_id that changes in one instance gives a calibration per device.
+#[test]
+fn a_ulog_device_change_splits_the_instance() {
+    let mut log = ULog::new();
+    px4_slot(&mut log, 0, 1111, [0.0; 3]);
+    px4_slot(&mut log, 1, 2222, [0.0; 3]);
+    log.subscribe();
+    ulog_tumble(&mut log, 1111, [0.1, 0.0, 0.0], [0.0; 3], 400, 0);
+    ulog_tumble(&mut log, 2222, [-0.1, 0.05, 0.0], [0.0; 3], 400, 60_000_000);
+    let docs = calibrations(&run(&["calibrate", &write_log("swapped.ulg", &log.0), "-q"]));
+    assert_eq!(docs.len(), 2);
+    assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
+    assert!(near(offset(&docs[0]), [0.1, 0.0, 0.0], 0.002) && near(offset(&docs[1]), [-0.1, 0.05, 0.0], 0.002));
+}

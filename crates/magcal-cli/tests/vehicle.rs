@@ -68,8 +68,9 @@ fn the_array_of_calibrations_serves_apply_and_export() {
     assert!((mean - one["field"].as_f64().unwrap()).abs() < 0.1, "{mean} against {}", one["field"]);
 }
 
-/// A vehicle log cut inside a message is one line naming --salvage, and reads with it; a ULog of
-/// several magnetometers read where one is needed names them.
+/// A vehicle log cut inside its last message (where the logger stopped writing: neither format
+/// marks its end) is read to the message before, and says so; a ULog of several magnetometers
+/// read where one is needed names them.
 #[test]
 fn cut_vehicle_logs_are_one_line_and_salvaged() {
     for (name, cut) in
@@ -79,10 +80,11 @@ fn cut_vehicle_logs_are_one_line_and_salvaged() {
         let path = scratch(&format!("cut-{}", name.rsplit('/').next().unwrap()));
         std::fs::write(&path, &bytes[..cut]).unwrap();
         let p = path.to_str().unwrap();
-        assert_one_line_error(&run(&["calibrate", p, "-q", "--instance", "1", "--force"]), "--salvage");
-        let salvaged = run(&["calibrate", p, "--instance", "1", "--force", "--salvage"]);
-        let err = String::from_utf8_lossy(&salvaged.stderr);
-        assert!(err.contains("salvaged: the file ends inside"), "{name}: {err}");
+        for salvage in [&[][..], &["--salvage"][..]] {
+            let salvaged = run(&[&["calibrate", p, "--instance", "1", "--force"][..], salvage].concat());
+            let err = String::from_utf8_lossy(&salvaged.stderr);
+            assert!(err.contains("salvaged: the file ends inside its last message"), "{name}: {err}");
+        }
     }
     let ulog = fixture("tests/data/ulog/pyulog__sample_log_small.ulg");
     assert_one_line_error(

@@ -52,16 +52,20 @@ fn log_parts(py: Python<'_>, log: magcal_io::log::Log) -> PyResult<Bound<'_, PyD
     d.set_item("device_id", log.device_id)?;
     d.set_item("instance", log.instance)?;
     let mut channels = Vec::with_capacity(log.channels.len());
-    for c in log.channels {
+    // The logs of one file share their channels: each is converted from the shared copy.
+    for c in log.channels.iter() {
         let channel = PyDict::new(py);
         let (k, n) = (c.columns.len(), c.time_ns.len());
-        let (names, units): (Vec<String>, Vec<String>) = c.columns.into_iter().unzip();
-        channel.set_item("name", c.name)?;
-        channel.set_item("source", c.source)?;
+        let (names, units): (Vec<&str>, Vec<&str>) = c.columns.iter().map(|(n, u)| (n.as_str(), u.as_str())).unzip();
+        channel.set_item("name", &c.name)?;
+        channel.set_item("source", &c.source)?;
         channel.set_item("columns", names)?;
         channel.set_item("units", units)?;
-        channel.set_item("time", Array1::from_vec(seconds(c.time_ns)).into_pyarray(py))?;
-        channel.set_item("values", Array2::from_shape_vec((n, k), c.values).expect("rows of k").into_pyarray(py))?;
+        channel.set_item("time", Array1::from_iter(c.time_ns.iter().map(|&ns| ns as f64 * 1e-9)).into_pyarray(py))?;
+        channel.set_item(
+            "values",
+            Array2::from_shape_vec((n, k), c.values.clone()).expect("rows of k").into_pyarray(py),
+        )?;
         channels.push(channel);
     }
     d.set_item("channels", channels)?;

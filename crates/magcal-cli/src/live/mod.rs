@@ -337,7 +337,7 @@ pub fn run(args: &LiveArgs) -> Result<()> {
         salvaged: None,
         device_id: None,
         instance: None,
-        channels: Vec::new(),
+        channels: Default::default(),
         assumed: None,
     };
     // A session the user ended by keeping it is calibrated as asked, whatever its predicted error.

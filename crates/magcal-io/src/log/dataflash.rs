@@ -16,6 +16,7 @@
 
 use std::collections::HashMap;
 
+use super::source::{BUFFER_BYTES, Buffered, InMemory, Source};
 use super::{ChannelRows, Log, Selection};
 use crate::error::{Error, Result};
 use crate::message;
@@ -25,7 +26,7 @@ pub const HEAD: [u8; 2] = [0xA3, 0x95];
 
 /// The FMT message's own type and length: type, length, name (4), format (16), columns (64).
 const FMT_TYPE: u8 = 128;
-const FMT_LENGTH: usize = 3 + 1 + 1 + 4 + 16 + 64;
+pub(crate) const FMT_LENGTH: usize = 3 + 1 + 1 + 4 + 16 + 64;
 
 /// Whether `bytes` begin as a DataFlash log does: a whole FMT message describing FMT itself.
 pub fn looks_like(bytes: &[u8]) -> bool {
@@ -50,42 +51,75 @@ struct Format {
     name: String,
     length: usize,
     /// Each field's name, format character and byte offset in the message (header included);
-    /// none when the declared fields do not fit in the declared length.
+    /// none when the FMT cannot be read ([`Format::problem`]).
     fields: Vec<(String, u8, usize)>,
+    /// Why the fields cannot be read: as many names as types, known types, within the length.
+    problem: Option<String>,
 }
 
+/// The message types the calibration rests on: an FMT of one of them that cannot be read
+/// refuses the log by name; any other type's is left out, said.
+const ESSENTIAL: [&str; 4] = ["MAG", "MAG2", "MAG3", "PARM"];
+
 impl Format {
-    /// The FMT message at the start of `m` (a whole one), or why it cannot be one.
-    fn parse(m: &[u8]) -> std::result::Result<(u8, Format), String> {
+    /// The FMT message at the start of `m` (a whole one).
+    fn parse(m: &[u8]) -> (u8, Format) {
         let text = |b: &[u8]| String::from_utf8_lossy(b.split(|&c| c == 0).next().unwrap_or(b)).trim().to_string();
         let (kind, length) = (m[3], m[4] as usize);
         let (name, types, columns) = (text(&m[5..9]), &m[9..25], text(&m[25..89]));
         let types: Vec<u8> = types.iter().copied().take_while(|&c| c != 0).collect();
         let names: Vec<&str> = if columns.is_empty() { Vec::new() } else { columns.split(',').collect() };
-        if names.len() != types.len() {
-            return Err(format!("FMT of {name:?} gives {} field types and {} names", types.len(), names.len()));
-        }
         let mut fields = Vec::with_capacity(types.len());
         let mut at = 3;
+        let mut problem = None;
+        if names.len() != types.len() {
+            problem = Some(format!("gives {} field types and {} names", types.len(), names.len()));
+        }
         for (&c, n) in types.iter().zip(names) {
-            let size =
-                field_size(c).ok_or_else(|| format!("FMT of {name:?} has an unknown field type {:?}", c as char))?;
+            let Some(size) = field_size(c) else {
+                problem.get_or_insert(format!("has an unknown field type {:?}", c as char));
+                break;
+            };
             fields.push((n.trim().to_string(), c, at));
             at += size;
         }
         // Messages are framed by the declared length (some firmware pads a message beyond its
-        // fields, as pymavlink accepts); fields that would lie beyond it are not read at all.
+        // fields, as pymavlink accepts); fields beyond it contradict it.
         if length < 3 {
-            return Err(format!("FMT of {name:?} declares {length} bytes, fewer than a message's 3-byte head"));
+            problem = Some(format!("declares {length} bytes, fewer than a message's 3-byte head"));
+        } else if at > length {
+            problem.get_or_insert(format!("declares {length} bytes and its fields take {at}"));
         }
-        if at > length {
+        if problem.is_some() {
             fields.clear();
         }
-        Ok((kind, Format { name, length, fields }))
+        (kind, Format { name, length, fields, problem })
     }
 
     fn offset(&self, field: &str, kinds: &[u8]) -> Option<usize> {
         self.fields.iter().find(|(n, c, _)| n == field && kinds.contains(c)).map(|(_, _, at)| *at)
+    }
+}
+
+/// Where a message's time lies: `TimeUS` (µs, `Q`), or `TimeMS` (ms, `I`) in the logs of
+/// firmware before ArduCopter 3.3.
+#[derive(Clone, Copy)]
+enum Clock {
+    Micros(usize),
+    Millis(usize),
+}
+
+impl Clock {
+    fn of(f: &Format) -> Option<Clock> {
+        f.offset("TimeUS", b"Q").map(Clock::Micros).or_else(|| f.offset("TimeMS", b"I").map(Clock::Millis))
+    }
+
+    /// The time of message `m`, µs.
+    fn read(self, m: &[u8]) -> u64 {
+        match self {
+            Clock::Micros(o) => u64::from_le_bytes(m[o..o + 8].try_into().expect("8 bytes")),
+            Clock::Millis(o) => u64::from(u32::from_le_bytes(m[o..o + 4].try_into().expect("4 bytes"))) * 1000,
+        }
     }
 }
 
@@ -95,7 +129,9 @@ struct MagLayout {
     /// MAG2 is compass 1, MAG3 compass 2; `None` for MAG, whose `I` field says (or 0).
     fixed: Option<u8>,
     instance: Option<usize>,
-    time_us: usize,
+    time: Clock,
+    /// The health flag: a reading flagged 0 (the driver saw no valid sample) is left out.
+    health: Option<usize>,
     field: [usize; 3],
     offsets: [usize; 3],
     motor: Option<[usize; 3]>,
@@ -114,7 +150,8 @@ impl MagLayout {
         Some(MagLayout {
             fixed,
             instance: f.offset("I", b"B"),
-            time_us: f.offset("TimeUS", b"Q")?,
+            time: Clock::of(f)?,
+            health: f.offset("Health", b"B"),
             field: three("MagX", "MagY", "MagZ")?,
             offsets: three("OfsX", "OfsY", "OfsZ")?,
             motor: three("MOfsX", "MOfsY", "MOfsZ").or_else(|| three("MOX", "MOY", "MOZ")),
@@ -144,7 +181,7 @@ const CHANNELS: [(&str, &str, &[Column]); 9] = [
 /// each column's offset and format character.
 struct ChannelLayout {
     spec: usize,
-    time_us: usize,
+    time: Clock,
     instance: Option<usize>,
     columns: Vec<(usize, u8)>,
 }
@@ -232,11 +269,16 @@ impl Undo {
     }
 }
 
-/// One compass's readings, raw again, and its calibration as last undone.
+/// One compass's readings, raw again, and its calibration as last undone: one sensor's, so a
+/// slot whose COMPASS_DEV_ID changes in the log (a compass swapped or re-probed) is two.
 #[derive(Default)]
 struct Compass {
+    /// COMPASS_DEV_ID of its slot while these readings were logged.
+    device_id: Option<u32>,
     time_us: Vec<u64>,
     samples: Vec<[f64; 3]>,
+    /// Readings left out because the driver flagged them unhealthy.
+    unhealthy: usize,
     scaled: bool,
     matrix: bool,
     motor: bool,
@@ -250,46 +292,83 @@ struct Reader {
     parameters: HashMap<String, f64>,
     /// Bumped whenever a COMPASS_ parameter changes, so a compass undoes anew.
     generation: u64,
-    compasses: Vec<Option<Compass>>,
+    /// Each slot's compasses, one per device it held, in the order they appeared.
+    compasses: Vec<Vec<Compass>>,
+    /// The message types whose FMT could not be read, left out: (name, why).
+    unreadable: Vec<(String, String)>,
     /// (spec, instance) → times (µs) and rows.
     channels: HashMap<(usize, u8), ChannelRows>,
 }
 
 /// Reads every compass of the DataFlash `bytes` (called `name` in messages), in instance order.
-/// A file cut inside a message is refused, or with `salvage` read to its last whole message;
-/// bytes between messages that are not one (a log written over, a card's damage) are skipped,
-/// and said, as ArduPilot's own tools do.
+/// The format marks no end: a file ends wherever the logger stopped writing, so a last message
+/// cut short is dropped and said. Bytes between messages that are not one (a log written over,
+/// a card's damage) are skipped, and said, as ArduPilot's own tools do. An FMT that cannot be
+/// read refuses the log where it declares a compass or the parameters, and leaves its type out,
+/// said, elsewhere.
 pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    read_messages(InMemory { bytes, at: 0 }, name, selection)
+}
+
+/// [`read_bytes`] of a DataFlash log read from `source` as it is parsed, through a buffer of
+/// 96 KiB: a flight's log of hundreds of megabytes costs only what is kept of it.
+pub fn read_from(source: impl std::io::Read, name: &str, selection: &Selection) -> Result<Vec<Log>> {
+    read_messages(Buffered::new(source, vec![0; BUFFER_BYTES]), name, selection)
+}
+
+/// The DataFlash log of `source`, message by message.
+fn read_messages(mut source: impl Source, name: &str, _selection: &Selection) -> Result<Vec<Log>> {
+    let reading = |e| Error::reading(name, e);
     let mut r = Reader {
         kinds: (0..256).map(|_| None).collect(),
         parameters: HashMap::new(),
         generation: 0,
-        compasses: (0..256).map(|_| None).collect(),
+        compasses: (0..256).map(|_| Vec::new()).collect(),
+        unreadable: Vec::new(),
         channels: HashMap::new(),
     };
     let (mut at, mut skipped, mut first_skipped, mut cut) = (0usize, 0usize, None, None);
     let bad = |m: String| Error::format(name, message![m]);
-    while at + 3 <= bytes.len() {
-        let kind = bytes[at + 2];
-        let length = match (bytes[at..at + 2] == HEAD, kind, &r.kinds[kind as usize]) {
+    loop {
+        let Some(head) = source.peek(3).map_err(reading)? else {
+            // Fewer than three bytes: the end, or a message cut inside its head.
+            if source.peek(1).map_err(reading)?.is_some() {
+                cut = Some(at);
+            }
+            break;
+        };
+        let kind = head[2];
+        let length = match (head[..2] == HEAD, kind, &r.kinds[kind as usize]) {
             (true, FMT_TYPE, _) => FMT_LENGTH,
             (true, _, Some(k)) => k.length,
             _ => {
-                // Not a message here: on to the next head.
+                // Not a message here: on to the next byte.
                 first_skipped.get_or_insert(at);
-                let next = memchr::memmem::find(&bytes[at + 1..], &HEAD).map_or(bytes.len(), |n| at + 1 + n);
-                skipped += next - at;
-                at = next;
+                source.take(1).map_err(reading)?;
+                skipped += 1;
+                at += 1;
                 continue;
             }
         };
-        let Some(m) = bytes.get(at..at + length) else {
+        let Some(m) = source.take(length).map_err(reading)? else {
             cut = Some(at);
             break;
         };
         if kind == FMT_TYPE {
-            let (declared, format) = Format::parse(m).map_err(|e| bad(format!("the FMT message at byte {at}: {e}")))?;
-            r.kinds[declared as usize] = Some(Kind::of(format));
+            let (declared, format) = Format::parse(m);
+            match &format.problem {
+                Some(why) if ESSENTIAL.contains(&format.name.as_str()) => {
+                    return Err(bad(format!(
+                        "the FMT message at byte {at} of {}: it {why}: expected fields that fit the declared length",
+                        format.name
+                    )));
+                }
+                Some(why) => r.unreadable.push((format.name.clone(), why.clone())),
+                None => {}
+            }
+            // A type whose length cannot frame a message is none: its messages are skipped as
+            // bytes that are not messages.
+            r.kinds[declared as usize] = (format.length >= 3).then(|| Kind::of(format));
         } else {
             r.message(kind, m).map_err(|e| {
                 let name = r.kinds[kind as usize].as_ref().map_or("", |k| k.name.as_str());
@@ -298,21 +377,25 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
         }
         at += length;
     }
-    if at < bytes.len() && cut.is_none() {
-        cut = Some(at);
-    }
     let mut notes = Vec::new();
-    if let Some(at) = cut {
-        let what = format!("the file ends inside a message at byte {at}");
-        super::refuse_unless_salvaged(name, &what, "DataFlash log", selection)?;
-        notes.push(format!("salvaged: {what}; that message is dropped"));
-    }
+    // Fewer bytes than a whole last message: where the logger stopped writing.
+    let salvaged = cut.map(|at| {
+        format!("salvaged: the file ends inside its last message at byte {at} (where the logger stopped writing); that message is dropped")
+    });
     if let Some(first) = first_skipped {
         notes.push(format!("{skipped} bytes that are not DataFlash messages were skipped, the first at byte {first}"));
     }
-    let channels = channels_of(&r.channels);
-    let compasses = r.compasses.into_iter().enumerate().filter_map(|(i, c)| Some((i as u8, c?))).collect();
-    let mut logs = logs(compasses, &r.parameters, name, notes)?;
+    for (kind, why) in &r.unreadable {
+        notes.push(format!("the FMT of {kind} {why}: its messages are left out"));
+    }
+    let channels: std::sync::Arc<[super::Channel]> = channels_of(r.channels).into();
+    let compasses = r
+        .compasses
+        .into_iter()
+        .enumerate()
+        .flat_map(|(i, parts)| parts.into_iter().map(move |c| (i as u8, c)))
+        .collect();
+    let mut logs = logs(compasses, name, notes, salvaged)?;
     for log in &mut logs {
         log.channels = channels.clone();
     }
@@ -337,7 +420,7 @@ impl Kind {
                 .filter_map(|(spec, (_, _, columns))| {
                     Some(ChannelLayout {
                         spec,
-                        time_us: format.offset("TimeUS", b"Q")?,
+                        time: Clock::of(&format)?,
                         instance: format.offset("I", b"B"),
                         columns: columns
                             .iter()
@@ -377,7 +460,7 @@ impl Reader {
                 for l in layouts {
                     let instance = l.instance.map_or(0, |o| m[o]);
                     let (times, rows) = self.channels.entry((l.spec, instance)).or_default();
-                    times.push(u64::from_le_bytes(m[l.time_us..l.time_us + 8].try_into().expect("8 bytes")));
+                    times.push(l.time.read(m));
                     rows.extend(l.columns.iter().map(|&(at, c)| value(&m[at..], c)));
                 }
                 Ok(())
@@ -391,7 +474,20 @@ impl Reader {
         let i16_at = |o: usize| i16::from_le_bytes([m[o], m[o + 1]]) as f64;
         let i = layout.fixed.or(layout.instance.map(|o| m[o])).unwrap_or(0);
         let generation = self.generation;
-        let compass = self.compasses[i as usize].get_or_insert_with(Compass::default);
+        let device_id =
+            self.parameters.get(&format!("COMPASS_DEV_ID{}", suffix(i))).filter(|&&v| v > 0.0).map(|&v| v as u32);
+        let parts = &mut self.compasses[i as usize];
+        match parts.last_mut() {
+            // The slot's device is known from here on (its parameter logged after the first readings).
+            Some(c) if c.device_id.is_none() => c.device_id = device_id,
+            Some(c) if device_id.is_none() || c.device_id == device_id => {}
+            _ => parts.push(Compass { device_id, ..Compass::default() }),
+        }
+        let compass = parts.last_mut().expect("a compass of the slot");
+        if layout.health.is_some_and(|o| m[o] == 0) {
+            compass.unhealthy += 1;
+            return Ok(());
+        }
         let undo = match compass.undo {
             Some((g, undo)) if g == generation => undo,
             _ => {
@@ -419,26 +515,25 @@ impl Reader {
         compass.scaled |= undo.scaled;
         compass.matrix |= undo.matrix;
         compass.motor |= motor != [0.0; 3];
-        compass.time_us.push(u64::from_le_bytes(m[layout.time_us..layout.time_us + 8].try_into().expect("8 bytes")));
+        compass.time_us.push(layout.time.read(m));
         compass.samples.push(raw);
         Ok(())
     }
 }
 
 /// The channels read, in [`CHANNELS`] order, each instance after the first named "imu 1" style.
-fn channels_of(read: &HashMap<(usize, u8), ChannelRows>) -> Vec<super::Channel> {
-    let mut keys: Vec<&(usize, u8)> = read.keys().collect();
-    keys.sort_unstable();
-    keys.into_iter()
-        .map(|&(spec, i)| {
+fn channels_of(read: HashMap<(usize, u8), ChannelRows>) -> Vec<super::Channel> {
+    let mut read: Vec<((usize, u8), ChannelRows)> = read.into_iter().collect();
+    read.sort_unstable_by_key(|(key, _)| *key);
+    read.into_iter()
+        .map(|((spec, i), (times, values))| {
             let (name, kind, columns) = CHANNELS[spec];
-            let (times, values) = &read[&(spec, i)];
             super::Channel {
                 name: if i == 0 { name.to_string() } else { format!("{name} {i}") },
                 source: format!("{kind} {i}: {}", columns.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")),
                 columns: columns.iter().map(|c| (c.1.to_string(), c.2.to_string())).collect(),
-                time_ns: super::nanoseconds(times.clone()),
-                values: values.clone(),
+                time_ns: super::nanoseconds(times),
+                values,
             }
         })
         .collect()
@@ -449,10 +544,11 @@ fn suffix(i: u8) -> String {
     if i == 0 { String::new() } else { (i as u16 + 1).to_string() }
 }
 
-fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, notes: Vec<String>) -> Result<Vec<Log>> {
+fn logs(compasses: Vec<(u8, Compass)>, name: &str, notes: Vec<String>, salvaged: Option<String>) -> Result<Vec<Log>> {
     if compasses.is_empty() {
         return Err(Error::format(name, message!["no compass: expected MAG, MAG2 or MAG3 messages"]));
     }
+    let swapped: Vec<u8> = compasses.windows(2).filter(|w| w[0].0 == w[1].0).map(|w| w[0].0).collect::<Vec<_>>();
     Ok(compasses
         .into_iter()
         .map(|(i, c)| {
@@ -468,13 +564,20 @@ fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, not
             }
             let s = suffix(i);
             let what = format!(
-                "compass {i} carries ArduPilot's calibration: its {} were undone from the logged offsets and COMPASS_*{s} parameters",
+                "compass {i} carries ArduPilot's calibration: its {} were undone from the logged offsets and COMPASS_*{s} parameters in force at each reading",
                 undone.join(", ")
             );
-            let mut assumed = notes.iter().filter(|n| !n.starts_with("salvaged")).cloned().collect::<Vec<_>>();
+            let mut assumed = notes.clone();
             assumed.push(what);
-            let device_id = p.get(&format!("COMPASS_DEV_ID{s}")).filter(|&&v| v > 0.0).map(|&v| v as u32);
+            if c.unhealthy > 0 {
+                assumed.push(format!("{} readings flagged unhealthy (Health 0) were left out", c.unhealthy));
+            }
             let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", i + 1) };
+            if swapped.contains(&i) {
+                assumed.push(format!(
+                    "COMPASS_DEV_ID{s} changes in the log: the readings of each device are calibrated apart"
+                ));
+            }
             Log {
                 samples: c.samples,
                 time_ns: Some(super::nanoseconds(c.time_us)),
@@ -483,11 +586,11 @@ fn logs(compasses: Vec<(u8, Compass)>, p: &HashMap<String, f64>, name: &str, not
                 columns: ["MagX", "MagY", "MagZ"].map(|f| format!("{topic}.{f}")),
                 topic: Some(format!("compass {i}")),
                 frame_id: None,
-                salvaged: notes.iter().find(|n| n.starts_with("salvaged")).cloned(),
+                salvaged: salvaged.clone(),
                 assumed: Some(assumed.join("; ")),
-                device_id,
+                device_id: c.device_id,
                 instance: Some(u32::from(i)),
-                channels: Vec::new(),
+                channels: Default::default(),
             }
         })
         .collect())

@@ -3,6 +3,7 @@
 
 pub mod dataflash;
 pub mod mcap;
+mod source;
 pub mod stream;
 pub mod text;
 pub mod ulog;
@@ -43,7 +44,7 @@ pub struct Log {
     pub instance: Option<u32>,
     /// What a vehicle log holds beside the field (attitude, accelerometer, gyro, GPS, battery,
     /// actuator outputs, temperature), each in its own times; empty for other logs.
-    pub channels: Vec<Channel>,
+    pub channels: std::sync::Arc<[Channel]>,
 }
 
 /// A signal a vehicle log holds beside the magnetometer, in its own times (align it to the
@@ -203,28 +204,42 @@ pub fn only_one(name: &str, mut logs: Vec<Log>) -> Result<Log> {
 /// Every magnetometer a log holds: a vehicle log's instances (only `selection.instance` when
 /// given), one for the other formats. Never empty.
 pub fn read_all(path: &Path, selection: &Selection) -> Result<Vec<Log>> {
-    if let Some(logs) = read_ulog_file(path, selection) {
+    if let Some(logs) = read_vehicle_file(path, selection) {
         return logs.and_then(|logs| chosen(logs, &path.display().to_string(), selection));
     }
     let (name, bytes) = read_source(path)?;
     read_all_from(bytes, &name, selection)
 }
 
-/// The magnetometers of a ULog file parsed as it is read ([`ulog::read_from`]), `None` when
-/// `path` is no regular file that starts as a ULog. A flight log runs to gigabytes, most of it
-/// topics this reader skips: reading it whole first would cost its size in fresh memory.
-fn read_ulog_file(path: &Path, selection: &Selection) -> Option<Result<Vec<Log>>> {
+/// The magnetometers of a vehicle log file (ULog or DataFlash) parsed as it is read
+/// ([`ulog::read_from`], [`dataflash::read_from`]), `None` when `path` is no regular file that
+/// starts as one. A flight log runs to gigabytes, most of it messages this reader skips: reading
+/// it whole first would cost its size in fresh memory.
+fn read_vehicle_file(path: &Path, selection: &Selection) -> Option<Result<Vec<Log>>> {
     if path.as_os_str() == "-" || !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
         return None;
     }
     let mut file = std::fs::File::open(path).ok()?;
-    let mut magic = [0; ulog::MAGIC.len()];
-    if file.read_exact(&mut magic).is_err() || magic != ulog::MAGIC {
-        return None;
+    let mut start = [0; dataflash::FMT_LENGTH];
+    let mut read = 0;
+    while read < start.len() {
+        match file.read(&mut start[read..]) {
+            Ok(0) => break,
+            Ok(n) => read += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(_) => return None,
+        }
     }
+    let start = &start[..read];
     let name = path.display().to_string();
-    let whole = std::io::Cursor::new(magic).chain(file);
-    Some(ulog::read_from(whole, &name, selection))
+    let whole = std::io::Cursor::new(start.to_vec()).chain(file);
+    if start.starts_with(ulog::MAGIC) {
+        Some(ulog::read_from(whole, &name, selection))
+    } else if dataflash::looks_like(start) {
+        Some(dataflash::read_from(whole, &name, selection))
+    } else {
+        None
+    }
 }
 
 /// [`read_all`] of a log already read into `bytes` (`name` for messages): a batch that hashes

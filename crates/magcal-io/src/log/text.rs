@@ -466,7 +466,7 @@ pub fn parse(text: &str, columns: Option<&str>) -> Result<Log, Message> {
         salvaged: None,
         device_id: None,
         instance: None,
-        channels: Vec::new(),
+        channels: Default::default(),
         assumed: layout.assumed.clone(),
     })
 }

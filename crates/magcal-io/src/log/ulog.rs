@@ -18,6 +18,7 @@
 
 use std::collections::HashMap;
 
+use super::source::{BUFFER_BYTES, Buffered, InMemory, Source};
 use super::{ChannelRows, Log, Selection};
 use crate::error::{Error, Result};
 use crate::message;
@@ -362,14 +363,26 @@ struct Layout {
     device_id: Option<usize>,
 }
 
-/// The readings of one (topic, multi_id).
+/// The readings of one (topic, multi_id): one part per sensor, since its `device_id` may change
+/// in the log (a sensor re-probed or swapped), which would mix two sensors in one fit.
 #[derive(Default)]
 struct Instance {
+    parts: Vec<Part>,
+    /// The first message whose reading is not finite, and that reading.
+    not_finite: Option<(usize, [f64; 3])>,
+    /// Messages read, over the parts.
+    count: usize,
+}
+
+/// One sensor's readings of an instance.
+#[derive(Default)]
+struct Part {
     time_us: Vec<u64>,
     samples: Vec<[f64; 3]>,
     device_id: Option<u32>,
-    /// The first message whose reading is not finite, and that reading.
-    not_finite: Option<(usize, [f64; 3])>,
+    /// (first sample, parameter epoch): where the parameters in force change, so that PX4's
+    /// calibration is undone with the values in force at each reading.
+    segments: Vec<(usize, usize)>,
 }
 
 /// Everything the reader keeps from a ULog file.
@@ -386,7 +399,14 @@ struct Collected {
     channels: Vec<((usize, String, u8), ChannelRows)>,
     /// Each (source, multi_id) subscribed, with its readings.
     instances: Vec<((usize, u8), Instance)>,
+    /// The calibration parameters as last logged.
     parameters: HashMap<String, f64>,
+    /// The parameters in force over the data, each epoch a snapshot taken at the first reading
+    /// after a change (PX4 logs a parameter again where it changes, e.g. learned offsets saved
+    /// at disarm).
+    epochs: Vec<HashMap<String, f64>>,
+    /// Whether a parameter changed since the last snapshot.
+    changed: bool,
 }
 
 impl Collected {
@@ -445,8 +465,11 @@ impl Collected {
                 };
                 let name = key.split_once(' ').map_or("", |(_, n)| n);
                 // The last value logged is the one in force (a parameter changed in flight is logged again).
-                if (name.starts_with("CAL_MAG") || name == "SENS_BOARD_ROT") && value.is_finite() {
-                    self.parameters.insert(name.to_owned(), value);
+                if (name.starts_with("CAL_MAG") || name == "SENS_BOARD_ROT")
+                    && value.is_finite()
+                    && self.parameters.insert(name.to_owned(), value) != Some(value)
+                {
+                    self.changed = true;
                 }
             }
             b'D' => {
@@ -491,16 +514,28 @@ impl Collected {
 
     /// One sample; `data` is as long as the layout's format, which holds every offset.
     fn data(&mut self, layout: Layout, slot: usize, data: &[u8]) {
+        if self.changed || self.epochs.is_empty() {
+            self.epochs.push(self.parameters.clone());
+            self.changed = false;
+        }
+        let epoch = self.epochs.len() - 1;
         let instance = &mut self.instances[slot].1;
-        instance.time_us.push(Base::U64.read(&data[layout.timestamp..]) as u64);
+        let device_id = layout.device_id.map(|o| u32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")));
+        match instance.parts.last() {
+            Some(part) if part.device_id == device_id => {}
+            _ => instance.parts.push(Part { device_id, ..Part::default() }),
+        }
+        let part = instance.parts.last_mut().expect("a part");
+        if part.segments.last().map(|s| s.1) != Some(epoch) {
+            part.segments.push((part.samples.len(), epoch));
+        }
+        part.time_us.push(Base::U64.read(&data[layout.timestamp..]) as u64);
         let reading = layout.xyz.map(|at| Base::F32.read(&data[at..]));
         if instance.not_finite.is_none() && !reading.iter().all(|v| v.is_finite()) {
-            instance.not_finite = Some((instance.samples.len(), reading));
+            instance.not_finite = Some((instance.count, reading));
         }
-        instance.samples.push(reading);
-        if let Some(o) = layout.device_id {
-            instance.device_id = Some(u32::from_le_bytes(data[o..o + 4].try_into().expect("4 bytes")));
-        }
+        part.samples.push(reading);
+        instance.count += 1;
     }
 }
 
@@ -508,8 +543,9 @@ impl Collected {
 const HEADER_BYTES: usize = 16;
 
 /// Reads every magnetometer instance of the ULog `bytes` (called `name` in messages), in the
-/// order of their `multi_id`. A file cut inside a message, or a message that contradicts its
-/// format, is refused, or with `salvage` read to the message before it and said so.
+/// order of their `multi_id`. A file whose last message is cut short (where the logger stopped
+/// writing) is read to the message before it, said; a message that contradicts its format is
+/// refused, or with `salvage` read to the message before it and said so.
 pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec<Log>> {
     read_messages(InMemory { bytes, at: 0 }, name, selection)
 }
@@ -519,80 +555,7 @@ pub fn read_bytes(bytes: &[u8], name: &str, selection: &Selection) -> Result<Vec
 /// none of its bytes is copied twice.
 pub fn read_from(source: impl std::io::Read, name: &str, selection: &Selection) -> Result<Vec<Log>> {
     let buffer = vec![0; BUFFER_BYTES];
-    read_messages(Buffered { source, buffer, start: 0, end: 0, done: false }, name, selection)
-}
-
-/// The bytes [`read_from`] holds of a log at once: 96 KiB, more than a whole message (at most
-/// 3 + 65,535 bytes) and reads large enough that the system calls cost little beside the copy,
-/// yet under the size from which allocators map fresh pages for each buffer (glibc's 128 KiB),
-/// so that a read of a small log costs no page faults for it.
-const BUFFER_BYTES: usize = 96 << 10;
-
-/// Where a ULog's bytes come from: memory or a reader.
-trait Source {
-    /// The next `n` bytes (n ≤ [`BUFFER_BYTES`]), or `None` when the log ends before them.
-    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>>;
-}
-
-struct InMemory<'a> {
-    bytes: &'a [u8],
-    at: usize,
-}
-
-impl Source for InMemory<'_> {
-    #[inline]
-    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
-        let taken = self.bytes.get(self.at..self.at + n);
-        if taken.is_some() {
-            self.at += n;
-        }
-        Ok(taken)
-    }
-}
-
-/// A reader's bytes through a buffer: `buffer[start..end]` is read and not yet taken.
-struct Buffered<R> {
-    source: R,
-    buffer: Vec<u8>,
-    start: usize,
-    end: usize,
-    done: bool,
-}
-
-impl<R: std::io::Read> Source for Buffered<R> {
-    #[inline]
-    fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
-        if self.end - self.start < n {
-            self.fill(n)?;
-            if self.end - self.start < n {
-                return Ok(None);
-            }
-        }
-        self.start += n;
-        Ok(Some(&self.buffer[self.start - n..self.start]))
-    }
-}
-
-impl<R: std::io::Read> Buffered<R> {
-    /// Reads until the buffer holds `n` bytes or the source ends, moving what it holds to its
-    /// start when `n` would not fit after it.
-    #[cold]
-    fn fill(&mut self, n: usize) -> std::io::Result<()> {
-        while self.end - self.start < n && !self.done {
-            if self.buffer.len() - self.start < n {
-                self.buffer.copy_within(self.start..self.end, 0);
-                self.end -= self.start;
-                self.start = 0;
-            }
-            match self.source.read(&mut self.buffer[self.end..]) {
-                Ok(0) => self.done = true,
-                Ok(read) => self.end += read,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(e),
-            }
-        }
-        Ok(())
-    }
+    read_messages(Buffered::new(source, buffer), name, selection)
 }
 
 /// The ULog of `source`, message by message.
@@ -603,18 +566,20 @@ fn read_messages(mut source: impl Source, name: &str, selection: &Selection) -> 
     }
     let mut collected = Collected::default();
     let mut at = HEADER_BYTES;
-    let mut damage = None;
+    // The format marks no end: a last message cut short is where the logger stopped writing,
+    // dropped and said; a corrupt message before the end is damage, refused unless salvaged.
+    let (mut cut, mut damage) = (None, None);
     loop {
         let Some(head) = source.take(3).map_err(reading)? else {
             // Fewer than three bytes: the end of the log, or a header cut short.
             if source.take(1).map_err(reading)?.is_some() {
-                damage = Some(format!("the file ends inside a message header at byte {at}"));
+                cut = Some(format!("the file ends inside its last message header at byte {at}"));
             }
             break;
         };
         let (size, kind) = (u16::from_le_bytes([head[0], head[1]]) as usize, head[2]);
         let Some(payload) = source.take(size).map_err(reading)? else {
-            damage = Some(format!("the file ends inside a message at byte {at} (it declares {size} bytes)"));
+            cut = Some(format!("the file ends inside its last message at byte {at}, of {size} bytes"));
             break;
         };
         if let Err(e) = collected.message(kind, payload) {
@@ -623,11 +588,14 @@ fn read_messages(mut source: impl Source, name: &str, selection: &Selection) -> 
         }
         at += 3 + size;
     }
-    let mut salvaged = None;
-    if let Some(what) = damage {
-        super::refuse_unless_salvaged(name, &what, "ULog file", selection)?;
-        salvaged = Some(format!("salvaged: {what}; it and the messages after it are dropped"));
-    }
+    let salvaged = match (damage, cut) {
+        (Some(what), _) => {
+            super::refuse_unless_salvaged(name, &what, "ULog file", selection)?;
+            Some(format!("salvaged: {what}; it and the messages after it are dropped"))
+        }
+        (None, Some(what)) => Some(format!("salvaged: {what} (where the logger stopped writing); it is dropped")),
+        (None, None) => None,
+    };
     instances(collected, name, salvaged)
 }
 
@@ -635,7 +603,7 @@ fn read_messages(mut source: impl Source, name: &str, selection: &Selection) -> 
 /// applied it.
 fn instances(mut collected: Collected, name: &str, salvaged: Option<String>) -> Result<Vec<Log>> {
     // An instance subscribed to and never logged is none.
-    collected.instances.retain(|(_, instance)| !instance.samples.is_empty());
+    collected.instances.retain(|(_, instance)| instance.count > 0);
     let Some(source) = (0..SOURCES.len()).find(|s| collected.instances.iter().any(|((k, _), _)| k == s)) else {
         return Err(Error::format(
             name,
@@ -647,14 +615,8 @@ fn instances(mut collected: Collected, name: &str, salvaged: Option<String>) -> 
         collected.instances.iter().filter(|((s, _), _)| *s == source).map(|((_, id), _)| *id).collect();
     ids.sort_unstable();
     let mut logs = Vec::with_capacity(ids.len());
-    let (mut shared, mut temperatures) = take_channels(&mut collected);
-    for (nth, &multi_id) in ids.iter().enumerate() {
-        // Each instance carries the channels; the last takes them, the others a copy.
-        let mut channels = match nth + 1 == ids.len() {
-            true => std::mem::take(&mut shared),
-            false => shared.clone(),
-        };
-        channels.extend(temperatures.remove(&(topic, multi_id)));
+    let (shared, mut temperatures) = take_channels(&mut collected);
+    for &multi_id in &ids {
         let at =
             collected.instances.iter().position(|(k, _)| *k == (source, multi_id)).expect("an instance of the source");
         let (_, instance) = collected.instances.swap_remove(at);
@@ -664,34 +626,56 @@ fn instances(mut collected: Collected, name: &str, salvaged: Option<String>) -> 
                 message![format!("{topic} {multi_id}: message {} holds {reading:?}: expected finite readings", i + 1)],
             ));
         }
-        let mut samples = instance.samples;
-        let undone = if calibrated {
-            let calibration = px4_calibration(&collected.parameters, instance.device_id)
-                .map_err(|why| Error::format(name, message![format!("{topic} {multi_id}: {why}")]))?;
-            for s in &mut samples {
-                *s = calibration.undo(*s);
+        let temperature = temperatures.remove(&(topic, multi_id));
+        let split = instance.parts.len() > 1;
+        for part in instance.parts {
+            let mut channels = shared.clone();
+            channels.extend(temperature.clone());
+            let mut samples = part.samples;
+            let mut assumed = Vec::new();
+            if calibrated {
+                let mut slots = Vec::new();
+                let ends = part.segments.iter().skip(1).map(|s| s.0).chain([samples.len()]);
+                for (&(start, epoch), end) in part.segments.iter().zip(ends) {
+                    let calibration = px4_calibration(&collected.epochs[epoch], part.device_id)
+                        .map_err(|why| Error::format(name, message![format!("{topic} {multi_id}: {why}")]))?;
+                    for s in &mut samples[start..end] {
+                        *s = calibration.undo(*s);
+                    }
+                    slots.push((calibration.slot, calibration.offset, calibration.inverse_scale));
+                }
+                let slot = slots[0].0;
+                assumed.push(format!(
+                    "{topic} carries PX4's calibration: CAL_MAG{slot}'s offsets and scales were undone from the log's parameters"
+                ));
+                if slots.windows(2).any(|w| w[0] != w[1]) {
+                    assumed.push(format!(
+                        "CAL_MAG{slot} changes during the log ({} values; PX4 saves learned offsets at disarm): each reading \
+                         was undone with the values in force when it was logged",
+                        slots.len()
+                    ));
+                }
             }
-            Some(format!(
-                "{topic} carries PX4's calibration: CAL_MAG{}'s offsets and scales were undone from the log's parameters",
-                calibration.slot
-            ))
-        } else {
-            None
-        };
-        logs.push(Log {
-            samples,
-            time_ns: Some(super::nanoseconds(instance.time_us)),
-            declared_rate: None,
-            units: Some("G".to_string()),
-            columns: fields.names().map(|f| format!("{topic}.{f}")),
-            topic: Some(format!("{topic} {multi_id}")),
-            frame_id: None,
-            salvaged: salvaged.clone(),
-            assumed: undone,
-            device_id: instance.device_id,
-            instance: Some(u32::from(multi_id)),
-            channels,
-        });
+            if split {
+                assumed.push(format!(
+                    "{topic} {multi_id}'s device_id changes in the log: the readings of each device are calibrated apart"
+                ));
+            }
+            logs.push(Log {
+                samples,
+                time_ns: Some(super::nanoseconds(part.time_us)),
+                declared_rate: None,
+                units: Some("G".to_string()),
+                columns: fields.names().map(|f| format!("{topic}.{f}")),
+                topic: Some(format!("{topic} {multi_id}")),
+                frame_id: None,
+                salvaged: salvaged.clone(),
+                assumed: (!assumed.is_empty()).then(|| assumed.join("; ")),
+                device_id: part.device_id,
+                instance: Some(u32::from(multi_id)),
+                channels: channels.into(),
+            });
+        }
     }
     Ok(logs)
 }
@@ -740,6 +724,7 @@ fn take_channels(collected: &mut Collected) -> (Vec<super::Channel>, HashMap<(&'
 
 /// PX4's magnetometer calibration as it applies it: c = S (r − o), S symmetric with the scales
 /// on its diagonal and XODIAG, YODIAG, ZODIAG at (0,1), (0,2), (1,2).
+#[derive(Clone, Copy)]
 struct Px4Calibration {
     slot: usize,
     offset: [f64; 3],
@@ -825,7 +810,7 @@ mod tests {
                     // Compared as printed: a channel's NaN (no GPS yaw) is not equal to itself.
                     let whole = format!("{:?}", read_bytes(part, file, &selection).map_err(|e| e.to_string()));
                     let source = Trickle { bytes: part, at: 0 };
-                    let buffered = Buffered { source, buffer: vec![0; 3 + 65_535 + 1], start: 0, end: 0, done: false };
+                    let buffered = Buffered::new(source, vec![0; 3 + 65_535 + 1]);
                     let streamed =
                         format!("{:?}", read_messages(buffered, file, &selection).map_err(|e| e.to_string()));
                     assert_eq!(streamed, whole, "{file} cut at {cut}, salvage {salvage}");
