@@ -77,13 +77,14 @@ fn calibrated<const R: bool>(args: &FitArgs<R>, request: &Request, name: &str, l
 /// The summary of a calibration on stderr, and what it had to say as it went.
 fn say(done: &Calibrated, log: &log::Log) {
     let name = &done.name;
-    summary::print(name, log, &done.calibration, done.window, done.validation(), done.force);
+    // What bears on the verdict comes before it.
+    for w in &done.said {
+        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {w}");
+    }
+    summary::print(done, log);
     if let Some((figures, warnings)) = &done.reference {
         let unit = magcal_io::figures::Unit::of(log.units.as_deref(), done.calibration.field);
         summary::reference(figures, warnings, &unit);
-    }
-    for w in &done.said {
-        let _ = writeln!(std::io::stderr(), "magcal-cli: warning: {name}: {w}");
     }
 }
 

@@ -8,18 +8,14 @@ use magcal_core::validation::Validation;
 use magcal_core::{Calibration, Method, Tolerance};
 use magcal_io::figures::{Unit, warning};
 use magcal_io::log;
+use magcal_io::workflow::Calibrated;
 
-/// Writes the summary of `cal`, fitted to `log` (`name`), with the validation when one was run;
-/// `forced`: a refusal is overridden.
-pub fn print(
-    name: &str,
-    log: &log::Log,
-    cal: &Calibration,
-    window: usize,
-    validation: Option<&Validation>,
-    forced: bool,
-) {
-    let q = cal.quality.as_ref().expect("calibrate() always measures quality");
+/// Writes the summary of a calibration fitted to `log`: its figures, the validation when one was
+/// run, and the verdict the workflow gave ([`Calibrated::refusal`], overridden when forced).
+pub fn print(done: &Calibrated, log: &log::Log) {
+    let (name, cal, window, validation) = (&done.name, &done.calibration, done.window, done.validation());
+    let (refusal, forced) = (done.refusal.as_deref(), done.force);
+    let q = done.quality();
     let unit = Unit::of(log.units.as_deref(), cal.field);
     let mut err = std::io::stderr().lock();
     read_and_fitted(&mut err, name, log, cal, window);
@@ -62,7 +58,7 @@ pub fn print(
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {}", warning(w, &unit));
     }
-    let _ = writeln!(err, "  {}", verdict(q, &unit, forced));
+    let _ = writeln!(err, "  {}", verdict(q, &unit, refusal, forced));
 }
 
 /// The reference fit's lines: what the reference was, and how the calibration matches it.
@@ -213,8 +209,9 @@ fn validated(err: &mut impl Write, v: &Validation, q: &magcal_core::quality::Qua
     }
 }
 
-/// Accepted or refused, and why: the predicted error's 90% bound against the tolerance.
-fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, forced: bool) -> String {
+/// Accepted or refused, and why: the predicted error's 90% bound against the tolerance, or the
+/// workflow's `refusal` where it is not a warning of the fit's (a field no model would give).
+fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, refusal: Option<&str>, forced: bool) -> String {
     let against = match (q.uncertainty, q.tolerance) {
         (Some(u), Some(t)) if u.trusted() => {
             let side = if u.upper <= t { "within" } else { "above" };
@@ -227,10 +224,14 @@ fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, forced: bool) -> Stri
         (_, Some(t)) => format!(": predicted error unknown, tolerance {}", unit.show(t)),
         _ => String::new(),
     };
-    match q.warnings.refusal() {
-        None => format!("verdict: accepted{against}"),
-        Some(_) if forced => format!("verdict: refused{against}; calibrated anyway (--force)"),
-        Some(_) => format!("verdict: refused{against} (--force calibrates anyway)"),
+    let why = match (refusal, q.warnings.refusal()) {
+        (Some(why), None) => format!(": {why}"),
+        _ => against,
+    };
+    match refusal {
+        None => format!("verdict: accepted{why}"),
+        Some(_) if forced => format!("verdict: refused{why}; calibrated anyway (--force)"),
+        Some(_) => format!("verdict: refused{why} (--force calibrates anyway)"),
     }
 }
 

@@ -586,3 +586,35 @@ fn a_ulog_device_change_splits_the_instance() {
     assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
     assert!(near(offset(&docs[0]), [0.1, 0.0, 0.0], 0.002) && near(offset(&docs[1]), [-0.1, 0.05, 0.0], 0.002));
 }
+
+/// Raw counts declared µT (or nT) against a model's field are refused before the verdict, and
+/// the summary's verdict says the same as the error.
+#[test]
+fn counts_declared_a_field_unit_are_refused_against_the_model() {
+    for units in ["uT", "nT"] {
+        let out = run(&[
+            "calibrate",
+            &fixture("data/sample.csv"),
+            "--units",
+            units,
+            "--location",
+            "48.85,2.35",
+            "--date",
+            "2026-06-01",
+            "-o",
+            "unwritten.json",
+        ]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains(&format!("the log's units are not {units}")), "{err}");
+        let verdict = err.lines().find(|l| l.contains("verdict:")).unwrap();
+        assert!(verdict.contains("refused"), "{verdict}");
+        // The warning about the model comes before the verdict.
+        let model = err.find("the model's field B").unwrap();
+        assert!(model < err.find("verdict:").unwrap());
+    }
+    // Real units against the model: accepted as before.
+    let mcap =
+        run(&["calibrate", &fixture("data/sample.mcap"), "-q", "--location", "48.85,2.35", "--date", "2026-06-01"]);
+    assert!(mcap.status.success(), "{}", stderr(&mcap));
+}

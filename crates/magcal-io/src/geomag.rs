@@ -170,14 +170,39 @@ fn today() -> Result<Date> {
 /// moves B by tens).
 pub const DISAGREEMENT: f64 = 0.10;
 
+/// The factor beyond which the readings' own field and a model's cannot be the same field in the
+/// same units: a magnetometer's gain is off by tens of percent at worst (MEMS parts ±15 %), a unit
+/// mistaken by 10 or more (counts for µT, G for µT, nT for µT).
+pub const IMPLAUSIBLE: f64 = 2.0;
+
+/// The readings' own field: their ellipsoid's mean radius, B over the cube root of det M.
+fn own_field(cal: &magcal_core::Calibration) -> f64 {
+    let m = &cal.matrix;
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    cal.field / det.abs().cbrt()
+}
+
+/// Why the calibration `cal`, scaled to a model's B, is refused: the readings show a field more
+/// than [`IMPLAUSIBLE`] times the model's, or less than its 1/[`IMPLAUSIBLE`], in the units
+/// `units` (in words) the log declares. `None` when it is plausible.
+pub fn implausible(cal: &magcal_core::Calibration, units: &str) -> Option<String> {
+    let own = own_field(cal);
+    let ratio = own / cal.field;
+    (!(ratio > 1.0 / IMPLAUSIBLE && ratio < IMPLAUSIBLE)).then(|| {
+        format!(
+            "the readings show a field of {own:.4e} {units}, {ratio:.3} times the model's {:.4e} {units}: no magnetometer's gain \
+             is that far off, so the log's units are not {units} (counts need the sensor's scale first; check --units)",
+            cal.field
+        )
+    })
+}
+
 /// A warning when the calibration `cal`, scaled to a model's B, had to stretch the readings by
 /// more than [`DISAGREEMENT`]: the readings' own field is their ellipsoid's mean radius, B over
 /// the cube root of det M.
 pub fn disagreement(cal: &magcal_core::Calibration) -> Option<String> {
-    let m = &cal.matrix;
-    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    let own = cal.field / det.abs().cbrt();
+    let own = own_field(cal);
     let off = own / cal.field - 1.0;
     (off.abs() > DISAGREEMENT).then(|| {
         format!(

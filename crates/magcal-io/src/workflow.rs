@@ -200,7 +200,13 @@ impl Resolved {
         if let Settings::Network(o) = &self.settings {
             document.network = Some(NetworkSettings::new(o));
         }
-        let refusal = refusal(&calibration, input.units);
+        // A model's field that the readings cannot be in these units refuses the calibration
+        // before anything else is judged: its M would hold the unit's factor.
+        let implausible = match (&reference, &self.field_source) {
+            (None, Some(_)) => crate::geomag::implausible(&calibration, input.units.unwrap_or("the log's units")),
+            _ => None,
+        };
+        let refusal = implausible.or_else(|| refusal(&calibration, input.units));
         Ok(Calibrated {
             name: name.to_owned(),
             calibration,
