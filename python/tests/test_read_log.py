@@ -45,7 +45,8 @@ def test_what_the_file_does_not_say_is_warned_and_kept(tmp_path):
     unitless.write_text("time,x,y,z\n" + rows + "\n")
     with pytest.warns(UserWarning, match="millis.csv: the time column \"time\" does not say its unit"):
         log = magcal.read_log(unitless)
-    assert "read as seconds" in log.assumed
+    # Steps of 20 are 50 Hz in milliseconds, a reading every 20 s in seconds: milliseconds.
+    assert "read as milliseconds" in log.assumed and log.time[1] == pytest.approx(0.02)
     said = tmp_path / "said.csv"
     said.write_text("time (ms),x,y,z\n" + rows + "\n")
     with warnings.catch_warnings():

@@ -618,3 +618,27 @@ fn counts_declared_a_field_unit_are_refused_against_the_model() {
         run(&["calibrate", &fixture("data/sample.mcap"), "-q", "--location", "48.85,2.35", "--date", "2026-06-01"]);
     assert!(mcap.status.success(), "{}", stderr(&mcap));
 }
+
+/// A time column without a unit is read in the unit in which its steps are a rate magnetometers
+/// are logged at, and the warning says which: Arduino's millis() at 50 Hz is milliseconds, not
+/// 20 s between readings.
+#[test]
+fn a_unitless_time_column_takes_the_unit_its_rate_gives() {
+    for (step, first, unit) in [
+        (20.0, 1000.0, "milliseconds"),
+        (0.02, 12.5, "seconds"),
+        (10_000.0, 3.0e6, "microseconds"),
+        (1.0e7, 0.0, "nanoseconds"),
+    ] {
+        let mut text = String::from("time,x,y,z\n");
+        for (k, d) in sphere(400).into_iter().enumerate() {
+            let t = first + step * k as f64;
+            text += &format!("{t},{},{},{}\n", 40.0 * d[0] + 3.0, 40.0 * d[1] - 2.0, 40.0 * d[2] + 1.0);
+        }
+        let log = write_log(&format!("time-{unit}.csv"), text.as_bytes());
+        let out = run(&["calibrate", &log, "-o", scratch(&format!("time-{unit}.json")).to_str().unwrap()]);
+        let err = stderr(&out);
+        assert!(out.status.success(), "{err}");
+        assert!(err.contains(&format!("read as {unit}, in which its median step")), "{unit}: {err}");
+    }
+}

@@ -104,13 +104,12 @@ fn time_columns_in_other_units_are_read_or_said_to_be_assumed() {
     let named = table("named_ms.csv", "time (ms),x,y,z", Some(&|i| (20 * i).to_string()));
     let out = run(&["calibrate", &named, "--window", "0.1", "--force"]);
     assert!(!stderr(&out).contains("does not say its unit") && stderr(&out).contains(five), "{}", stderr(&out));
-    // Arduino's millis() in a column called time: read as seconds, and said so; the window that
-    // would then average one sample is refused.
+    // Arduino's millis() in a column called time: read as milliseconds (steps of 20 are 50 Hz
+    // there, 0.05 Hz in seconds), and said so.
     let millis = table("millis.csv", "time,x,y,z", Some(&|i| (20 * i).to_string()));
-    let out = run(&["calibrate", &millis, "--window", "0.1"]);
+    let out = run(&["calibrate", &millis, "--window", "0.1", "--force"]);
     let err = stderr(&out);
-    assert!(err.contains("does not say its unit: read as seconds") && err.contains("at least two samples"), "{err}");
-    assert_eq!(out.status.code(), Some(1));
+    assert!(err.contains("does not say its unit: read as milliseconds") && err.contains(five), "{err}");
     for (name, clock) in [
         (
             "clock.csv",

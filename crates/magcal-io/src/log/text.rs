@@ -218,23 +218,44 @@ fn time_unit(name: &str) -> Option<Option<f64>> {
 /// The largest time in seconds a nanosecond count holds (i64): about 292 years.
 const LARGEST_SECONDS: f64 = i64::MAX as f64 * 1e-9;
 
-/// The unit a time column whose name says none is read in, and what is said of it: seconds,
-/// unless its first value `first` would then not fit a nanosecond count (an epoch in ms, µs or
-/// ns), then the first of ms, µs, ns that fits.
-fn assumed_time_unit(name: &str, first: Option<f64>) -> (f64, String) {
-    let v = first.unwrap_or(0.0).abs();
-    let (scale, unit) = [(1.0, "seconds"), (1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds")]
-        .into_iter()
-        .find(|(scale, _)| v * scale <= LARGEST_SECONDS)
-        .unwrap_or((1e-9, "nanoseconds"));
-    let why = if scale == 1.0 {
-        format!(
-            "the time column {name:?} does not say its unit: read as seconds (\"{name} (ms)\" in the header if it counts milliseconds, as Arduino's millis() does)"
-        )
-    } else {
-        format!(
+/// The rates a magnetometer is logged at, Hz: from a survey's slow logger to a fast IMU's.
+const PLAUSIBLE_RATES: core::ops::RangeInclusive<f64> = 0.5..=5_000.0;
+
+/// The unit a time column whose name says none is read in, and what is said of it, from its
+/// values `times` (the first rows'): the sample rate a magnetometer can be logged at decides.
+/// The first of seconds, milliseconds, microseconds and nanoseconds in which the median step
+/// between rows is a rate in [`PLAUSIBLE_RATES`] and the first value fits a nanosecond count;
+/// without steps (one row, or steps of zero), seconds unless the first value is too large for
+/// them.
+fn assumed_time_unit(name: &str, times: &[f64]) -> (f64, String) {
+    const UNITS: [(f64, &str); 4] =
+        [(1.0, "seconds"), (1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds")];
+    let v = times.first().copied().unwrap_or(0.0).abs();
+    let fits = |scale: f64| v * scale <= LARGEST_SECONDS;
+    let mut steps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).filter(|d| d.is_finite() && *d > 0.0).collect();
+    steps.sort_by(f64::total_cmp);
+    let step = steps.get(steps.len() / 2).copied();
+    let by_rate = step.and_then(|d| {
+        UNITS.into_iter().find(|&(scale, _)| fits(scale) && PLAUSIBLE_RATES.contains(&(1.0 / (d * scale))))
+    });
+    let (scale, unit) =
+        by_rate.or_else(|| UNITS.into_iter().find(|&(scale, _)| fits(scale))).unwrap_or((1e-9, "nanoseconds"));
+    let hint = format!("\"{name} (ms)\" in the header says milliseconds, as Arduino's millis() counts");
+    let why = match (by_rate, step) {
+        (Some(_), Some(d)) => format!(
+            "the time column {name:?} does not say its unit: read as {unit}, in which its median step of {d} is a reading every \
+             {} s ({:.4} Hz), a rate magnetometers are logged at ({hint})",
+            d * scale,
+            1.0 / (d * scale)
+        ),
+        (None, Some(d)) => format!(
+            "the time column {name:?} does not say its unit: read as {unit}, though its median step of {d} is no rate \
+             magnetometers are logged at in any unit ({hint})"
+        ),
+        _ if scale == 1.0 => format!("the time column {name:?} does not say its unit: read as seconds ({hint})"),
+        _ => format!(
             "the time column {name:?} does not say its unit: read as {unit} (its first value, {v:e}, is too large for seconds)"
-        )
+        ),
     };
     (scale, why)
 }
@@ -767,7 +788,13 @@ impl Layout {
                         _ if number.is_none() && parse_clock(first).is_some() => (Some((i, TimeBase::Clock)), None),
                         Some(scale) => (Some((i, TimeBase::Seconds(scale))), None),
                         None => {
-                            let (scale, why) = assumed_time_unit(&names[i], number);
+                            // The steps of the first rows of the table say the rate.
+                            let times: Vec<f64> = rows[start..]
+                                .iter()
+                                .take(64)
+                                .map_while(|r| r.fields.get(i).and_then(|c| parse_number(c, decimal_comma)))
+                                .collect();
+                            let (scale, why) = assumed_time_unit(&names[i], &times);
                             (Some((i, TimeBase::Seconds(scale))), Some(why))
                         }
                     }
