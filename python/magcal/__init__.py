@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -47,8 +47,20 @@ __all__ = [
     "__version__",
 ]
 
-def _samples(samples: Any, name: str = "samples") -> np.ndarray:
-    """`samples` as an (N, 3) float64 array (converted from other numeric dtypes; the binding copies it)."""
+def _samples(samples: Any, name: str = "samples", *, masked: str = "drop") -> np.ndarray:
+    """`samples` as an (N, 3) float64 array (converted from other numeric dtypes; the binding copies it).
+    A numpy masked array's rows with any component masked are left out (``masked="drop"``: a fit,
+    metrics, a live session), or refused (``"refuse"``: a moving average, whose rows are times)."""
+    if isinstance(samples, np.ma.MaskedArray):
+        mask = np.ma.getmaskarray(samples)
+        if mask.any():
+            if masked == "refuse":
+                raise ValueError(f"{name}: a masked array with {int(mask.any(axis=-1).sum())} masked rows: "
+                                 "expected rows without gaps (drop or fill the masked rows first)")
+            keep = ~mask.any(axis=-1) if mask.ndim == 2 else ~mask.any(keepdims=True)
+            samples = np.asarray(samples.data)[keep] if mask.ndim == 2 else np.asarray(samples.data)[None][keep]
+        else:
+            samples = np.asarray(samples.data)
     a = np.asarray(samples)
     if a.dtype != np.float64:
         if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
@@ -70,6 +82,17 @@ def _given(options: Dict[str, Any]) -> Dict[str, Any]:
 def _switch(on: bool) -> Optional[bool]:
     """A switch off by default, as the command line gives it: True when on, else not given."""
     return True if on else None
+
+
+def _columns(columns: Union[None, str, Sequence[Union[str, int]]]) -> Optional[str]:
+    """Columns as the CLI's --columns takes them: "mx,my,mz" as given, or a sequence of three
+    names or 0-based numbers joined."""
+    if columns is None or isinstance(columns, str):
+        return columns
+    listed = list(columns)
+    if not all(isinstance(c, (str, int)) and not isinstance(c, bool) for c in listed):
+        raise TypeError(f"columns={columns!r}: expected \"x,y,z\" or a sequence of names or 0-based numbers")
+    return ",".join(str(c) for c in listed)
 
 
 def _place(location: _Location) -> Optional[str]:
@@ -215,7 +238,7 @@ _TEXT_COLUMNS = ("path", "hash", "options", "device", "status", "reason", "metho
 def calibrate_many(
     paths: Any,
     *,
-    columns: Optional[str] = None,
+    columns: Union[None, str, Sequence[Union[str, int]]] = None,
     topic: Optional[str] = None,
     json_pointers: Optional[str] = None,
     units: Optional[str] = None,
@@ -247,7 +270,7 @@ def calibrate_many(
         paths = [paths]
     listed = [os.fspath(p) for p in paths]
     given = dict(options, force=_switch(force), validate=_switch(validate), location=_place(location), date=date)
-    table = _magcal._calibrate_many(listed, columns=columns, topic=topic, json_pointers=json_pointers, units=units,
+    table = _magcal._calibrate_many(listed, columns=_columns(columns), topic=topic, json_pointers=json_pointers, units=units,
                                     salvage=salvage, device_from=device_from, jobs=jobs, **_given(given))
     schema = pa.schema([(name, pa.string() if name in _TEXT_COLUMNS else pa.float64()) for name in table])
     return pa.table(table, schema=schema)
@@ -278,7 +301,7 @@ def moving_average(samples: Any, window: int) -> np.ndarray:
     """Boxcar average over `window` samples: shape (N - window + 1, 3)."""
     if int(window) < 1:
         raise ValueError(f"window={window}: expected at least 1 sample")
-    return _magcal._moving_average(_samples(samples), window=int(window))
+    return _magcal._moving_average(_samples(samples, masked="refuse"), window=int(window))
 
 
 class Channel(NamedTuple):
@@ -322,7 +345,7 @@ class Log(NamedTuple):
 def read_log(
     path: Union[str, "os.PathLike[str]"],
     *,
-    columns: Optional[str] = None,
+    columns: Union[None, str, Sequence[Union[str, int]]] = None,
     topic: Optional[str] = None,
     json_pointers: Optional[str] = None,
     units: Optional[str] = None,
@@ -330,8 +353,8 @@ def read_log(
     instance: Optional[int] = None,
 ) -> Log:
     """Read a log as ``magcal-cli`` reads it: MCAP (ROS 2 MagneticField in CDR, or JSON
-    channels) or delimited text with header detection. ``columns="mx,my,mz"`` (names or 0-based
-    numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
+    channels) or delimited text with header detection. ``columns="mx,my,mz"`` or ``["mx", "my", "mz"]``
+    (names or 0-based numbers), ``topic``, ``json_pointers="/mag/x,/mag/y,/mag/z"`` and ``units`` as the CLI's
     options; ``salvage=True`` uses the complete records or lines of a file cut short (a crashed
     recording) and says in ``Log.salvaged`` what was dropped. A vehicle log (PX4 ULog, ArduPilot
     DataFlash) with several magnetometers needs ``instance`` (PX4's multi_id, ArduPilot's compass
@@ -343,7 +366,7 @@ def read_log(
     expected, naming these keyword arguments. What the file does not say and the reader
     assumed (a time column's unit, a last line without its end, a channel that does not say
     what it carries) is warned (`UserWarning`) and kept in ``Log.assumed``."""
-    parts = _magcal._read_log(os.fspath(path), columns=columns, topic=topic, json_pointers=json_pointers,
+    parts = _magcal._read_log(os.fspath(path), columns=_columns(columns), topic=topic, json_pointers=json_pointers,
                               units=units, salvage=salvage, instance=instance)
     return _logs(path, parts)[0]
 
@@ -351,7 +374,7 @@ def read_log(
 def read_logs(
     path: Union[str, "os.PathLike[str]"],
     *,
-    columns: Optional[str] = None,
+    columns: Union[None, str, Sequence[Union[str, int]]] = None,
     topic: Optional[str] = None,
     json_pointers: Optional[str] = None,
     units: Optional[str] = None,
@@ -359,7 +382,7 @@ def read_logs(
 ) -> List[Log]:
     """Every magnetometer of a log, read as `read_log` reads one: a vehicle log's instances in
     order (PX4 ULog, ArduPilot DataFlash), the one of any other log. Raises as `read_log`."""
-    parts = _magcal._read_log(os.fspath(path), columns=columns, topic=topic, json_pointers=json_pointers,
+    parts = _magcal._read_log(os.fspath(path), columns=_columns(columns), topic=topic, json_pointers=json_pointers,
                               units=units, salvage=salvage, all=True)
     return _logs(path, parts)
 

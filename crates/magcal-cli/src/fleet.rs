@@ -38,6 +38,16 @@ pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
     bar.finish_and_clear();
 
     let count = |status: &str| new.iter().filter(|r| r.status == status).count();
+    // A batch in which every log failed is an option or an input no log could take: said as an
+    // error, no table of failed rows written.
+    if !new.is_empty() && new.iter().all(|r| r.status == "failed") {
+        let first = new[0].reason.as_deref().unwrap_or("no reason given");
+        bail!(
+            "{}: every one of the {} logs failed and the table is not written; the first: {first}",
+            table_path.display(),
+            paths.len() - skipped
+        );
+    }
     table::update(table_path, &new)?;
     if !args.fit.quiet {
         let _ = writeln!(

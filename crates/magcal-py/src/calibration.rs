@@ -7,6 +7,7 @@ use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::IntoPyDict;
 use pyo3::types::PyDict;
 
 use crate::arrays::{copied, float_rows};
@@ -166,8 +167,18 @@ impl PyCalibration {
     }
 
     /// h_c = M (h_r − b) for one reading (shape (3,)) or many (shape (N, 3)), any numeric
-    /// dtype, order and strides; a new float64 array of the same shape.
+    /// dtype, order and strides; a new float64 array of the same shape. A numpy masked array
+    /// gives a masked array: a reading with any component masked is masked whole (its data
+    /// not used).
     fn apply<'py>(&self, py: Python<'py>, samples: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let ma = py.import("numpy")?.getattr("ma")?;
+        if ma.call_method1("isMaskedArray", (samples,))?.is_truthy()? {
+            let mask = ma.call_method1("getmaskarray", (samples,))?;
+            let rows = mask.call_method("any", (-1,), Some(&[("keepdims", true)].into_py_dict(py)?))?;
+            let out = self.apply(py, &samples.call_method1("filled", (0.0,))?)?;
+            let whole = py.import("numpy")?.call_method1("broadcast_to", (rows, out.getattr("shape")?))?;
+            return ma.call_method1("masked_array", (out, whole));
+        }
         let (array, one) = float_rows(samples, "samples")?;
         let copy = copied(&array)?;
         let (rows, cal) = (copy.as_chunks::<3>().0, self.cal);

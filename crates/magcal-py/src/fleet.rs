@@ -8,6 +8,7 @@ use pyo3::types::{PyDict, PyList};
 use crate::calibration::json_value;
 use crate::errors::{Keywords, log_err};
 use crate::request::request;
+use crate::signals::interruptible;
 
 /// Many logs calibrated on Rust threads without the GIL (see `magcal.calibrate_many`): the table
 /// as columns, each a list (text or None, numbers or None) under its name, in
@@ -31,7 +32,7 @@ pub(crate) fn _calibrate_many<'py>(
     let request = request("calibrate_many", options)?;
     let batch = magcal_io::fleet::Batch::new(selection, request, device_from.as_deref()).map_err(log_err)?;
     let paths = magcal_io::fleet::expand(&paths, &[]).map_err(log_err)?;
-    let (rows, _) = py.detach(|| batch.run_on(jobs, &paths, &Keywords, &|| {})).map_err(log_err)?;
+    let (rows, _) = interruptible(py, move || batch.run_on(jobs, &paths, &Keywords, &|| {}))?.map_err(log_err)?;
     let table = PyDict::new(py);
     let cells: Vec<Vec<magcal_io::fleet::Cell>> = rows.iter().map(magcal_io::fleet::Row::cells).collect();
     for (c, name) in magcal_io::fleet::column_names().into_iter().enumerate() {

@@ -4,7 +4,9 @@
 //! shapes and converts dtypes; here arrays are copied while the GIL is held (another thread may
 //! resize them once it is released), the GIL is released while the core works, core errors
 //! become `magcal.CalibrationError`, and the log library's errors the exceptions Python users
-//! expect (`log_err`), its settings named as keyword arguments.
+//! expect (`log_err`), its settings named as keyword arguments. A long calibration runs on a
+//! thread of its own while the caller checks Python's signals (`signals`), so Ctrl-C stops the
+//! wait at once.
 
 mod arrays;
 mod calibration;
@@ -14,6 +16,7 @@ mod live;
 mod logs;
 mod metrics;
 mod request;
+mod signals;
 mod simulate;
 
 use pyo3::prelude::*;

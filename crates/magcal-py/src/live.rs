@@ -15,13 +15,14 @@ use crate::errors::{CalibrationError, core_err, log_err};
 use crate::request::{request, spelled};
 
 /// Refused where the CLI refuses, in the words of the workflow's refusal: a predicted error
-/// above the tolerance or unknown, unless forced.
-pub(crate) fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<()> {
+/// above the tolerance or unknown, unless forced; the refusal forced (for the document's
+/// `refused`), else `None`.
+pub(crate) fn refuse_unless(cal: &Calibration, force: bool, units: Option<&str>) -> PyResult<Option<String>> {
     match magcal_io::workflow::refusal(cal, units) {
         Some(why) if !force => {
             Err(log_err(magcal_io::Error::Refused { name: "the samples".into(), why, accepted: Vec::new() }))
         }
-        _ => Ok(()),
+        forced => Ok(forced),
     }
 }
 
@@ -90,8 +91,10 @@ impl PyLiveCalibrator {
         }
         match self.session.latest().expect("fitted above") {
             Ok(cal) => {
-                refuse_unless(cal, force, self.units.as_deref())?;
-                Ok(self.document(cal))
+                let refused = refuse_unless(cal, force, self.units.as_deref())?;
+                let mut calibration = self.document(cal);
+                calibration.doc.refused = refused;
+                Ok(calibration)
             }
             Err(e) => Err(CalibrationError::new_err(e.to_string())),
         }

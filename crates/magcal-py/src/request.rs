@@ -15,6 +15,7 @@ use pyo3::types::PyDict;
 use crate::arrays::copied;
 use crate::calibration::PyCalibration;
 use crate::errors::log_err;
+use crate::signals::interruptible;
 
 /// `units` spelled as the log readers spell them ("ut" and "microtesla" are uT).
 pub(crate) fn spelled(units: Option<String>) -> Option<String> {
@@ -92,8 +93,14 @@ pub(crate) fn _calibrate(
     let request = request("calibrate", options)?;
     let units = spelled(units);
     let flat = copied(samples)?;
-    let input = Input::samples(flat.as_chunks::<3>().0, units.as_deref());
-    let done = py.detach(|| request.calibrate(&input, &mut |_| {})).and_then(|d| d.accepted()).map_err(log_err)?;
+    // Owned by the work's thread, which Ctrl-C may leave running.
+    let owned: Vec<[f64; 3]> = flat.as_chunks::<3>().0.to_vec();
+    drop(flat);
+    let done = interruptible(py, move || {
+        let input = Input::samples(&owned, units.as_deref());
+        request.calibrate(&input, &mut |_| {}).and_then(|d| d.accepted())
+    })?
+    .map_err(log_err)?;
     Ok(PyCalibration { cal: done.calibration, doc: done.document })
 }
 
@@ -113,9 +120,11 @@ pub(crate) fn _calibrate_flight(
 ) -> PyResult<PyCalibration> {
     let request = request("calibrate_flight", options)?;
     let selection = magcal_io::log::Selection { units, salvage, instance, ..Default::default() };
-    let log = py.detach(|| magcal_io::log::read(&path, &selection)).map_err(log_err)?;
-    let name = path.display().to_string();
-    let input = Input::log(&log, &name);
-    let done = py.detach(|| request.calibrate(&input, &mut |_| {})).and_then(|d| d.accepted()).map_err(log_err)?;
+    let done = interruptible(py, move || {
+        let log = magcal_io::log::read(&path, &selection)?;
+        let name = path.display().to_string();
+        request.calibrate(&Input::log(&log, &name), &mut |_| {}).and_then(|d| d.accepted())
+    })?
+    .map_err(log_err)?;
     Ok(PyCalibration { cal: done.calibration, doc: done.document })
 }
