@@ -198,7 +198,7 @@ impl Iterator for Counted<'_> {
 
 #[test]
 fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
-    // The doc of calibrate_iter: "22 walks on a clean 60 % cap of 20,000 samples, 64 with one spike".
+    // The doc of calibrate_iter: "24 walks on a clean 60 % cap of 20,000 samples, 66 with one spike".
     let cap = fluxgate_run(5, SIGMA, 0.6, 20_000).1.samples;
     let mut spiked = cap.clone();
     spiked[7_000] = spiked[7_000].map(|v| v * 3.0);
@@ -211,7 +211,7 @@ fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
         walks.push(count.get());
     }
     eprintln!("calibrate_iter walks: clean 60 % cap {}, with one spike {}", walks[0], walks[1]);
-    assert_eq!(walks, [22, 64], "update calibrate_iter's documentation");
+    assert_eq!(walks, [24, 66], "update calibrate_iter's documentation");
 }
 
 #[test]
@@ -242,4 +242,28 @@ fn a_spike_too_large_to_square_is_an_outlier_not_a_still_sensor() {
         assert!((a - b).abs() < 1e-6 * FIELD, "{:?} vs {:?}", cal.offset, reference.offset);
     }
     assert!((cal.field / reference.field - 1.0).abs() < 1e-9);
+}
+
+/// One spike at 5 to 100 times the field in a clean whole-sphere tumble of 2,000 samples is left
+/// out, whatever its size: the robust start (the gross screening) keeps it from bending the first
+/// ellipsoid, where the spike alone used to decide the shell test ("not an ellipsoid shell") or
+/// the fit kind.
+#[test]
+fn one_spike_of_any_size_never_decides_the_shell_test() {
+    for seed in 0..6u64 {
+        let (_, sim) = fluxgate_run(100 + seed, SIGMA, 1.0, 2_000);
+        let clean = calibrate(&sim.samples, &Options::default()).unwrap();
+        for times in [5.0, 8.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 60.0, 100.0] {
+            let mut samples = sim.samples.clone();
+            let at = (seed as usize * 331 + 17) % samples.len();
+            samples[at] = samples[at].map(|v| v * times);
+            let cal =
+                calibrate(&samples, &Options::default()).unwrap_or_else(|e| panic!("seed {seed}, spike {times}x: {e}"));
+            let q = cal.quality.unwrap();
+            assert_eq!(q.outliers, 1, "seed {seed}, spike {times}x");
+            assert!(q.warnings.refusal().is_none(), "seed {seed}, spike {times}x: {:?}", q.warnings);
+            let d = (0..3).map(|k| (cal.offset[k] - clean.offset[k]).abs()).fold(0.0, f64::max);
+            assert!(d < 0.05, "seed {seed}, spike {times}x: offset moved {d} nT");
+        }
+    }
 }

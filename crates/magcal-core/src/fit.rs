@@ -326,8 +326,9 @@ impl<S: Samples + ?Sized> executor::Visit for KeptBlocks<'_, S> {
 /// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
 /// round and refinement step, with the bias correction's one or two; all of it for each kind
 /// the automatic fit kind tries; then one for the balance of directions, and all of it again
-/// when that thins the samples (22 walks on a clean 60 % cap of 20,000 samples, where it tries
-/// all three kinds, 64 with one spike: tests/outliers.rs), so it must be cheap to clone and walk.
+/// when that thins the samples (24 walks on a clean 60 % cap of 20,000 samples, where it tries
+/// all three kinds, two of them the gross screening of the robust start; 66 with one spike:
+/// tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
     I: IntoIterator<Item = [f64; 3]>,
@@ -627,8 +628,14 @@ fn accumulate_chunk<I: Source>(
     Ok((acc, repeats, previous))
 }
 
-/// The steps after the accumulation: one kind, or every kind and the best ([`choose_fit`]);
-/// then the warnings of the predicted error.
+/// The steps after the accumulation ([`finish_from`]), from a robust start where a few samples
+/// lie grossly far out: one spike at twenty times the field owns the fourth-power sums of the
+/// algebraic fit and bends the first ellipsoid so that the residual clipping cannot find it. The
+/// gross screening ([`outliers::screen_gross`]) costs a few passes; where it sets samples aside,
+/// the steps run again from the fit of the rest (the residual clipping then judges every sample
+/// again, the set-aside ones included), and the calibration with the smaller predicted error
+/// over the whole sphere is kept (an error, or a prediction that cannot be trusted, counts as
+/// the largest; a tie keeps the plain start's).
 fn finish<I: Iterator<Item = [f64; 3]>>(
     acc: EllipsoidAccumulator,
     repeats: usize,
@@ -637,7 +644,33 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
     kept: &impl KeptSamples,
 ) -> Result<(Calibration, Option<Rule>), Error> {
-    let (samples, assess) = (&samples, &assess);
+    let screened = options.reject_outliers.then(|| outliers::screen_gross(&samples, options.skip_repeats)).flatten();
+    let plain = finish_from(acc, repeats, options, &samples, &assess, kept);
+    let Some(screened) = screened else { return plain };
+    let robust = finish_from(screened, repeats, options, &samples, &assess, kept);
+    let predicted = |r: &Result<(Calibration, Option<Rule>), Error>| match r {
+        Ok((cal, _)) => {
+            cal.quality.and_then(|q| q.uncertainty).filter(|u| u.trusted()).map_or(f64::INFINITY, |u| u.upper)
+        }
+        Err(_) => f64::INFINITY,
+    };
+    match (&plain, &robust) {
+        (Err(_), Ok(_)) => robust,
+        (Ok(_), Ok(_)) if predicted(&robust) < predicted(&plain) => robust,
+        _ => plain,
+    }
+}
+
+/// The steps after the accumulation of `acc`: one kind, or every kind and the best
+/// ([`choose_fit`]); then the warnings of the predicted error.
+fn finish_from<I: Iterator<Item = [f64; 3]>>(
+    acc: EllipsoidAccumulator,
+    repeats: usize,
+    options: &Options,
+    samples: &impl Fn() -> I,
+    assess: &impl Fn(&Calibration, Option<Rule>) -> Assessment,
+    kept: &impl KeptSamples,
+) -> Result<(Calibration, Option<Rule>), Error> {
     let (mut cal, rule) = match options.fit.kind() {
         Some(FitKind::Full) => finish_kind(acc, repeats, options, FitKind::Full, samples, assess, kept)?,
         // A poorer kind chosen by the user is judged as auto judges it: its prediction carries
