@@ -39,12 +39,17 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Completions { shell } => {
-            clap_complete::generate(shell, &mut command_line(), "magcal-cli", &mut std::io::stdout());
-            Ok(())
+            // Written whole, so that a closed pipe is an error here, not a panic inside clap.
+            let mut script = Vec::new();
+            clap_complete::generate(shell, &mut command_line(), "magcal-cli", &mut script);
+            std::io::stdout().write_all(&script).map_err(anyhow::Error::from)
         }
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of standard output went away (`| head -1`): what it wanted it has; as a
+        // Unix tool ends on SIGPIPE, end quietly.
+        Err(e) if closed_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             // One line: the context chain, outermost first; the log library's settings as flags.
             let msg: Vec<String> = e
@@ -55,6 +60,15 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Whether `e` comes from writing to a pipe whose reader has gone.
+fn closed_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            || c.downcast_ref::<magcal_io::Error>().and_then(magcal_io::Error::io_kind)
+                == Some(std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 #[cfg(test)]

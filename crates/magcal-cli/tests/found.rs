@@ -642,3 +642,73 @@ fn a_unitless_time_column_takes_the_unit_its_rate_gives() {
         assert!(err.contains(&format!("read as {unit}, in which its median step")), "{unit}: {err}");
     }
 }
+
+/// Output to a reader that has gone (`| head -1`) ends quietly: no panic, no "Broken pipe".
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    let table = scratch("pipe-table.csv");
+    let dir = scratch("pipe-fleet");
+    fleet(&dir, 3);
+    assert!(
+        run(&[
+            "calibrate",
+            "-q",
+            "--table",
+            table.to_str().unwrap(),
+            "--device-from",
+            "dev[0-9]",
+            dir.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let cal = scratch("pipe-cal.json");
+    calibration_at(&cal);
+    let sample = fixture("data/sample.csv");
+    let commands: [&[&str]; 6] = [
+        &["completions", "bash"],
+        &["completions", "zsh"],
+        &["history", table.to_str().unwrap()],
+        &["history", table.to_str().unwrap(), "--json"],
+        &["calibrate", &sample, "-q"],
+        &["export", cal.to_str().unwrap(), "--as", "c-header"],
+    ];
+    for args in commands {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_magcal-cli"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = stderr(&out);
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+    }
+}
+
+/// Lines ended by CR alone read as lines; a saved MotionCal capture (which `live` reads)
+/// calibrates.
+#[test]
+fn cr_line_ends_and_a_motioncal_capture_read() {
+    let mut text = String::from("time,x,y,z\r");
+    for (k, d) in sphere(400).into_iter().enumerate() {
+        text += &format!("{},{},{},{}\r", 0.02 * k as f64, 40.0 * d[0] + 3.0, 40.0 * d[1] - 2.0, 40.0 * d[2] + 1.0);
+    }
+    let out = run(&["calibrate", &write_log("cr.csv", text.as_bytes())]);
+    let docs = calibrations(&out);
+    assert!(near(offset(&docs[0]), [3.0, -2.0, 1.0], 0.05), "{}", docs[0]);
+    assert!(stderr(&out).contains("CR alone"), "{}", stderr(&out));
+
+    let mut capture = String::from("MotionCal demo, hello\nCal1:0,0,0,0,0,0,0,0,0,0\n");
+    for d in sphere(400) {
+        let counts = d.map(|v| ((500.0 * v) + 120.0).round() as i64);
+        capture += &format!("Raw:10,-20,4000,1,2,3,{},{},{}\n", counts[0], counts[1], counts[2]);
+    }
+    let out = run(&["calibrate", &write_log("motioncal.txt", capture.as_bytes())]);
+    let docs = calibrations(&out);
+    assert_eq!(docs[0]["units"], "uT");
+    assert!(near(offset(&docs[0]), [12.0; 3], 0.1), "{}", docs[0]);
+    assert!(stderr(&out).contains("2 lines of the protocol"), "{}", stderr(&out));
+}

@@ -214,8 +214,16 @@ impl AtomicFile {
     pub fn create(path: &Path) -> Result<Self> {
         let target = target_of(path)?;
         let tmp = temporary_path(path, &target)?;
-        let file = File::create(&tmp).map_err(|e| Error::writing(path.display().to_string(), e))?;
+        // Registered before it exists: a signal between the creation and the registration would
+        // leave the file behind (removing one not yet made is harmless).
         locked(&TEMPORARIES).push(tmp.clone());
+        let file = match File::create(&tmp) {
+            Ok(file) => file,
+            Err(e) => {
+                locked(&TEMPORARIES).retain(|t| t != &tmp);
+                return Err(Error::writing(path.display().to_string(), e));
+            }
+        };
         Ok(Self { path: path.to_owned(), target, tmp, out: Some(BufWriter::new(file)) })
     }
 

@@ -563,7 +563,7 @@ fn table_line(layout: &Layout, line: &str, number: usize, batch: &mut Batch) {
 
 /// The magnetometer of a MotionCal `Raw:` (counts of 0.1 µT) or `Uni:` (µT) line, in µT; `None`
 /// when the line is neither.
-fn motioncal(line: &str) -> Option<Result<[f64; 3], String>> {
+pub(crate) fn motioncal(line: &str) -> Option<Result<[f64; 3], String>> {
     let line = line.trim();
     let (fields, raw) =
         if let Some(rest) = line.strip_prefix("Raw:") { (rest, true) } else { (line.strip_prefix("Uni:")?, false) };

@@ -371,6 +371,13 @@ pub fn header(units: Option<&str>) -> (String, bool) {
 /// or "3,4,5"); `selection.salvage` drops a last line the file does not end (a recording cut
 /// mid-line).
 pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Result<Log> {
+    // Lines ended by CR alone (classic Mac OS, some serial terminals' captures) are lines.
+    let cr_only = memchr::memchr(b'\n', &bytes).is_none() && memchr::memchr(b'\r', &bytes).is_some();
+    if cr_only {
+        for b in bytes.iter_mut().filter(|b| **b == b'\r') {
+            *b = b'\n';
+        }
+    }
     // A file cut inside a character ends in an incomplete UTF-8 sequence: with salvage, cut it
     // back to the last whole character (the line it is in goes below, as any cut last line).
     if selection.salvage
@@ -426,9 +433,19 @@ pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Res
         text.truncate(end + 1);
     }
     // A byte-order mark (spreadsheet exports write one) is not part of the first field.
-    let mut log = parse(text.strip_prefix('\u{feff}').unwrap_or(&text), selection.columns.as_deref())
-        .map_err(|m| Error::format(name, m))?;
+    let body = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let mut log = match motioncal_capture(body) {
+        Some(read) => read.map_err(|m| Error::format(name, m))?,
+        None => parse(body, selection.columns.as_deref()).map_err(|m| Error::format(name, m))?,
+    };
     log.salvaged = salvaged;
+    if cr_only {
+        let note = "its lines end in CR alone (classic Mac OS line ends): read as lines".to_string();
+        log.assumed = Some(match log.assumed.take() {
+            Some(other) => format!("{other}; {note}"),
+            None => note,
+        });
+    }
     if let Some(why) = unended {
         log.assumed = Some(match log.assumed.take() {
             Some(other) => format!("{other}; {why}"),
@@ -436,6 +453,45 @@ pub fn parse_bytes(mut bytes: Vec<u8>, name: &str, selection: &Selection) -> Res
         });
     }
     Ok(log)
+}
+
+/// A saved capture of PJRC MotionCal's serial protocol (what `live` reads from a board): its
+/// `Raw:` (counts of 0.1 µT) and `Uni:` (µT) lines' magnetometer in µT, the protocol's other
+/// lines (`Cal1:`, a board's greeting) left out and counted; `None` when none of the first 20
+/// lines that are not blank is a `Raw:` or `Uni:` line.
+fn motioncal_capture(text: &str) -> Option<Result<Log, Message>> {
+    let protocol = |l: &str| l.starts_with("Raw:") || l.starts_with("Uni:");
+    if !text.lines().map(str::trim).filter(|l| !l.is_empty()).take(20).any(protocol) {
+        return None;
+    }
+    let (mut samples, mut other) = (Vec::new(), 0usize);
+    for (i, line) in text.lines().enumerate() {
+        match super::stream::motioncal(line) {
+            Some(Ok(v)) => samples.push(v),
+            Some(Err(e)) => return Some(Err(message![format!("line {}: {e}", i + 1)])),
+            None if line.trim().is_empty() => {}
+            None => other += 1,
+        }
+    }
+    let mut assumed =
+        vec!["a MotionCal capture: the magnetometer of its Raw: (0.1 uT counts) and Uni: lines, in uT".to_string()];
+    if other > 0 {
+        assumed.push(format!("{other} lines of the protocol that are not Raw: or Uni: were left out"));
+    }
+    Some(Ok(Log {
+        samples,
+        time_ns: None,
+        declared_rate: None,
+        units: Some("uT".to_string()),
+        columns: ["mx", "my", "mz"].map(|c| format!("MotionCal {c}")),
+        topic: None,
+        frame_id: None,
+        salvaged: None,
+        assumed: Some(assumed.join("; ")),
+        device_id: None,
+        instance: None,
+        channels: Default::default(),
+    }))
 }
 
 /// Parses the text of a log (see [`parse_bytes`]): the layout from its first lines, then every
