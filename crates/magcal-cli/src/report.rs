@@ -64,16 +64,45 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     if args.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() != Some("html") {
         bail!("{}: expected an .html output file", args.output.display());
     }
-    let log = args.select.read(&args.log, args.quiet)?;
-    let name = args.log.display().to_string();
-    // The calibration shown, what it is, and why it would be refused (a refused log is when the
-    // coverage map is needed most: it is drawn about a sphere fit if nothing else fits).
+    // Every magnetometer of the log, each with its own calibration: one page, a section each.
+    let logs = args.select.read_all(&args.log, args.quiet)?;
+    let calibrations = args.calibration.as_ref().map(|p| crate::files::read_calibrations(p)).transpose()?;
+    let mut sections = Vec::with_capacity(logs.len());
+    for log in &logs {
+        let name = crate::files::magnetometer_name(&args.log, log, logs.len());
+        sections.push(shown(args, &name, log, calibrations.clone())?);
+    }
+    register_font()?;
+    let mut html = head(&args.log.display().to_string());
+    for (section, log) in sections.iter().zip(&logs) {
+        let (name, source, refusal, cal, reference) = section;
+        html += &page(name, source, refusal.as_deref(), log, cal, reference.as_ref(), logs.len() > 1)
+            .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
+    }
+    html += "</body></html>\n";
+    Ok(magcal_io::output::write_atomically(&args.output, html.as_bytes())?)
+}
+
+/// What a section shows: the magnetometer's name, where its calibration came from, why it is
+/// refused (when it is), the calibration assessed on the log, and a reference fit's figures.
+type Shown = (String, String, Option<String>, Calibration, Option<serde_json::Value>);
+
+/// The calibration shown for one magnetometer `log` (`name`): its own of the file given
+/// (`calibrations`), assessed on the log and judged against that calibration's tolerance, or
+/// the workflow's, its refusal in its words.
+fn shown(
+    args: &ReportArgs,
+    name: &str,
+    log: &Log,
+    calibrations: Option<Vec<(Calibration, magcal_core::document::CalibrationDocument)>>,
+) -> Result<Shown> {
+    // A refused log is when the coverage map is needed most: it is drawn about a sphere fit if
+    // nothing else fits.
     let mut reference = None;
-    let (cal, source, refusal) = match &args.calibration {
-        Some(p) => {
-            let all = crate::files::read_calibrations(p)?;
+    let (cal, source, refusal) = match (&args.calibration, calibrations) {
+        (Some(p), Some(all)) => {
             let (cal, doc) = magcal_io::calibration::of_instance(&p.display().to_string(), all, log.instance)?;
-            let mut cal = crate::files::in_log_units(&cal, &doc, p, &args.log, &log, args.quiet)?;
+            let mut cal = crate::files::in_log_units(&cal, &doc, p, &args.log, log, args.quiet)?;
             // A fit to a reference needs no coverage: no threshold for it.
             let threshold = (cal.method == magcal_core::Method::Reference).then_some(0.0);
             let mut q = cal.assess(log.samples.iter().copied(), threshold);
@@ -88,13 +117,26 @@ pub fn run(args: &ReportArgs) -> Result<()> {
                     })
                     .ok(),
             };
+            // Judged as it was: against its own tolerance, on this log.
+            q.tolerance = doc.tolerance.map(|t| t * cal.field / doc.field);
+            let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
+            let trusted = q.uncertainty.as_ref().and_then(magcal_io::figures::known).filter(|u| u.trusted());
+            let refusal = match (trusted, q.tolerance) {
+                (Some(u), Some(t)) if u.upper > t => Some(format!(
+                    "predicted error on this log up to {} (90% bound), above the calibration's tolerance of {}",
+                    unit.show(u.upper),
+                    unit.show(t)
+                )),
+                (None, Some(t)) => Some(format!("predicted error on this log unknown (tolerance {})", unit.show(t))),
+                _ => doc.refused.clone(),
+            };
             cal.quality = Some(q);
             reference = doc.reference.clone();
-            (cal, p.display().to_string(), None)
+            (cal, p.display().to_string(), refusal)
         }
         // The workflow's calibrations, its refusal in its words; the report is drawn either way.
-        None => {
-            let input = Input::log(&log, &name);
+        _ => {
+            let input = Input::log(log, name);
             match Request::default().calibrate(&input, &mut |_| {}) {
                 Ok(done) => (done.calibration, "the default geometric fit".into(), done.refusal),
                 Err(e) => {
@@ -120,10 +162,16 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             log.samples[i]
         );
     }
-    register_font()?;
-    let html = page(&name, &source, refusal.as_deref(), &log, &cal, reference.as_ref())
-        .map_err(|e| anyhow::anyhow!("cannot draw the report: {e}"))?;
-    Ok(magcal_io::output::write_atomically(&args.output, html.as_bytes())?)
+    Ok((name.to_owned(), source, refusal, cal, reference))
+}
+
+/// The page's head: its title, style and heading.
+fn head(name: &str) -> String {
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\n{STYLE}</style></head><body>\n\
+         <h1>magcal report</h1>\n",
+        n = escape(name)
+    )
 }
 
 fn norm(v: [f64; 3]) -> f64 {
@@ -134,6 +182,7 @@ pub(crate) fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// The section of one magnetometer: titled by its name when the log holds several.
 fn page(
     name: &str,
     source: &str,
@@ -141,13 +190,21 @@ fn page(
     log: &Log,
     cal: &Calibration,
     reference: Option<&serde_json::Value>,
+    titled: bool,
 ) -> Result<String, Box<dyn std::error::Error>> {
     let q = cal.quality.expect("assessed");
     let calibrated: Vec<[f64; 3]> = log.samples.iter().map(|&x| cal.apply(x)).collect();
     let scale = Scale::of(log.units.as_deref(), cal.field);
     let units = scale.label.clone();
     let mut h = String::new();
+    if titled {
+        writeln!(h, "<h2 class=\"magnetometer\">{}</h2>", escape(name))?;
+    }
     heading(&mut h, name, source, refusal, log, cal, &units)?;
+    let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
+    let verdict = magcal_io::figures::verdict(&q, &unit, refusal, None, "--force");
+    let class = if refusal.is_some() { "refused" } else { "accepted" };
+    writeln!(h, "<p class=\"{class}\"><b>Verdict:</b> {}</p>", escape(&verdict))?;
     figures(&mut h, &q, cal, &scale)?;
     if let Some(u) = &q.uncertainty {
         prediction(&mut h, u, &scale)?;
@@ -162,9 +219,8 @@ fn page(
     let map = coverage(&mut h, &calibrated)?;
     // A covariance read from JSON is not there (zeros): no map of it.
     if let Some(u) = q.uncertainty.filter(|u| u.covariance.iter().flatten().any(|&x| x != 0.0)) {
-        error_map(&mut h, &u, cal, &map, &scale)?;
+        error_map(&mut h, &u, cal, &map, &scale, q.tolerance)?;
     }
-    h += "</body></html>\n";
     Ok(h)
 }
 
@@ -181,11 +237,10 @@ fn heading(
     cal: &Calibration,
     units: &str,
 ) -> Section {
-    write!(
+    writeln!(
         h,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>magcal report: {n}</title>\n<style>\n{STYLE}</style></head><body>\n\
-         <h1>magcal report</h1>\n{refused}<p><b>Log:</b> {n} ({count} samples, {units})<br><b>Calibration:</b> {s} \
-         (method {m}, fit {f})<br><b>Model:</b> <code>h_c = M (h_r − b)</code>, column vectors, M row-major, b subtracted first.</p>\n",
+        "{refused}<p><b>Log:</b> {n} ({count} samples, {units})<br><b>Calibration:</b> {s} \
+         (method {m}, fit {f})<br><b>Model:</b> <code>h_c = M (h_r − b)</code>, column vectors, M row-major, b subtracted first.</p>",
         refused = refusal.map_or(String::new(), |r| format!(
             "<p class=\"refused\">Refused: {} (the calibration below is shown to help fix it; \
              <code>--force</code> would write it)</p>\n",
@@ -264,6 +319,11 @@ fn against_reference(h: &mut String, r: &serde_json::Value, scale: &Scale) -> Se
 /// The predicted error over the whole sphere, and what to turn next.
 fn prediction(h: &mut String, u: &magcal_core::uncertainty::Uncertainty, scale: &Scale) -> Section {
     let units = &scale.label;
+    if magcal_io::figures::known(u).is_none() {
+        let why = "its RMS is zero or not finite: a fit that explains the samples exactly, or a degenerate one";
+        writeln!(h, "<p><b>Predicted error of |h_c| over the whole sphere:</b> unknown ({why}).</p>")?;
+        return Ok(());
+    }
     writeln!(
         h,
         "<p><b>Predicted error of |h_c| over the whole sphere:</b> RMS {} {units}, 95th percentile {} {units}{} \
@@ -279,7 +339,15 @@ fn prediction(h: &mut String, u: &magcal_core::uncertainty::Uncertainty, scale: 
         u.samples,
         units = escape(units)
     )?;
-    let turns: Vec<_> = u.guidance.turns.iter().flatten().collect();
+    // The turns the command line names, judged by the same margin.
+    let (margin, turns) = magcal_io::figures::worthwhile_turns(u).unwrap_or_default();
+    if let Some(margin) = margin.filter(|_| turns.is_empty() && u.guidance.turns.iter().flatten().next().is_some()) {
+        writeln!(
+            h,
+            "<p><b>What to turn next:</b> none would lower the predicted error by more than its own {:.0} % margin.</p>",
+            100.0 * margin
+        )?;
+    }
     if !turns.is_empty() {
         *h += "<p><b>What to turn next</b> (the orientations whose visit most lowers the predicted error):</p><ol>\n";
         for t in turns {
@@ -350,14 +418,26 @@ fn error_map(
     cal: &Calibration,
     map: &CoverageMap,
     scale: &Scale,
+    tolerance: Option<f64>,
 ) -> Section {
     let (f, units) = (scale.factor, &scale.label);
     let errors: Vec<f64> = (0..COVERAGE_CELLS).map(|i| u.error_at(&cal.affine(), cell_centre(map, i)) * f).collect();
     if errors.iter().all(|e| e.is_finite()) {
         *h += "<h2>Predicted error over the sphere</h2>\n<p>The predicted standard deviation of the error of |h_c| \
               at the centre of each cell (same projection), first order: where the samples did not go it is \
-              largest.</p>\n";
-        let top = errors.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+              largest.";
+        // The colours run to the tolerance at least, so a map within it never looks alarming.
+        let tolerance = tolerance.filter(|t| t.is_finite() && *t > 0.0).map(|t| t * f);
+        if let Some(t) = tolerance {
+            write!(
+                h,
+                " The tolerance, {} {}, is the top of the scale or within it.",
+                scale.show(t / f),
+                escape(units)
+            )?;
+        }
+        *h += "</p>\n";
+        let top = errors.iter().copied().chain(tolerance).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
         let colours: Vec<RGBColor> = errors.iter().map(|&e| error_colour(e / top)).collect();
         let legend =
             [0.0, 0.25, 0.5, 0.75, 1.0].map(|x| (error_colour(x), format!("{} {units}", scale.show(x * top / f))));
@@ -465,9 +545,13 @@ impl Scale {
         Self { factor: tesla / 1e-12, label: "pT".into() }
     }
 
-    /// A value in sample units, shown to five significant digits in the shown unit.
+    /// A value in sample units, shown to five significant digits in the shown unit; "unknown"
+    /// when it is not finite.
     fn show(&self, v: f64) -> String {
         let x = v * self.factor;
+        if !x.is_finite() {
+            return "unknown".into();
+        }
         let a = x.abs();
         if a != 0.0 && !(1e-3..1e7).contains(&a) {
             return format!("{x:.4e}");

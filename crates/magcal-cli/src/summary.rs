@@ -5,7 +5,7 @@
 use std::io::Write;
 
 use magcal_core::validation::Validation;
-use magcal_core::{Calibration, Method, Tolerance};
+use magcal_core::{Calibration, Method};
 use magcal_io::figures::{Unit, warning};
 use magcal_io::log;
 use magcal_io::workflow::Calibrated;
@@ -58,7 +58,8 @@ pub fn print(done: &Calibrated, log: &log::Log) {
     for w in q.warnings.iter() {
         let _ = writeln!(err, "  warning: {}", warning(w, &unit));
     }
-    let _ = writeln!(err, "  {}", verdict(q, &unit, refusal, forced));
+    let force = if forced { Some("--force") } else { None };
+    let _ = writeln!(err, "  verdict: {}", magcal_io::figures::verdict(q, &unit, refusal, force, "--force"));
 }
 
 /// The reference fit's lines: what the reference was, and how the calibration matches it.
@@ -125,20 +126,40 @@ fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calib
 
 /// The predicted error, the parameters' 1σ, and the turns worth making.
 fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertainty, field: f64, unit: &Unit) {
-    let heading = |inclination: f64| heading_degrees(Tolerance::Relative(u.upper / field), inclination);
-    let _ = writeln!(
-        err,
-        "  predicted error of |h| over the whole sphere: RMS {}, up to {} (90% bound), 95th percentile {}{} (from {:.0} \
-         effective samples of {}); heading error about {:.2} deg / cos(inclination), {:.1} deg at 60 deg",
-        unit.number(u.rms),
-        unit.number(u.upper),
-        unit.show(u.p95),
-        if u.trusted() { "" } else { " (not to be trusted)" },
-        u.effective_samples,
-        u.samples,
-        heading(0.0),
-        heading(60.0),
-    );
+    let Some(known) = magcal_io::figures::known(u) else {
+        let why = "its RMS is zero or not finite: a fit that explains the samples exactly, or a degenerate one";
+        let _ = writeln!(err, "  predicted error of |h| over the whole sphere: unknown ({why})");
+        return;
+    };
+    let p95 = if known.p95.is_finite() { unit.show(known.p95) } else { "unknown".into() };
+    let trust = if u.trusted() { "" } else { " (not to be trusted)" };
+    let line = if known.upper.is_finite() {
+        let heading = |inclination: f64| {
+            magcal_io::figures::heading_degrees(known.upper / field, inclination).map_or_else(
+                || "unknown".to_string(),
+                |d| if d >= 0.01 { format!("{d:.2} deg") } else { format!("{d:.1e} deg") },
+            )
+        };
+        format!(
+            "RMS {}, up to {} (90% bound), 95th percentile {p95}{trust} (from {:.0} effective samples of {}); heading \
+             error about {} / cos(inclination), {} at 60 deg",
+            unit.number(known.rms),
+            unit.number(known.upper),
+            known.effective_samples,
+            known.samples,
+            heading(0.0),
+            heading(60.0),
+        )
+    } else {
+        format!(
+            "RMS {}{}, its 90% bound unknown ({:.0} effective samples of {} are too few for one){trust}; heading error unknown",
+            unit.number(known.rms),
+            unit.suffix(),
+            known.effective_samples,
+            known.samples,
+        )
+    };
+    let _ = writeln!(err, "  predicted error of |h| over the whole sphere: {line}");
     let _ = writeln!(
         err,
         "  1-sigma: offset {} {} {}{}; gains {:.2e} {:.2e} {:.2e}; non-orthogonality {:.2e} {:.2e} {:.2e} rad{}",
@@ -154,13 +175,8 @@ fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertain
         u.nonorthogonality[2],
         u.field.map(|f| format!("; B {}", unit.show(f))).unwrap_or_default()
     );
-    // A turn is worth saying only when it would lower the prediction by more than the prediction's
-    // own margin (its 90% bound over its RMS): a smaller gain is within what a second recording
-    // of the same turns would scatter by.
-    let margin = (u.upper / u.rms - 1.0).max(0.0);
-    let worth = |after: f64| u.rms > 0.0 && (u.rms - after) / u.rms > margin;
-    let turns: Vec<_> = u.guidance.turns.iter().flatten().take_while(|t| worth(t.predicted_after)).collect();
-    if turns.is_empty() && u.guidance.turns.iter().flatten().next().is_some() {
+    let Some((margin, turns)) = magcal_io::figures::worthwhile_turns(u) else { return };
+    if let Some(margin) = margin.filter(|_| turns.is_empty() && u.guidance.turns.iter().flatten().next().is_some()) {
         let _ = writeln!(
             err,
             "  turns: none would lower the predicted error by more than its own {:.0}% margin",
@@ -172,7 +188,7 @@ fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertain
         let _ = writeln!(
             err,
             "  {} turn: {} (field along {:+.2} {:+.2} {:+.2} in the sensor's axes): predicted error then {}",
-            ["next", "then", "then"][i],
+            if i == 0 { "next" } else { "then" },
             t,
             d[0],
             d[1],
@@ -207,36 +223,4 @@ fn validated(err: &mut impl Write, v: &Validation, q: &magcal_core::quality::Qua
             magcal_core::validation::MISSED_BY
         );
     }
-}
-
-/// Accepted or refused, and why: the predicted error's 90% bound against the tolerance, or the
-/// workflow's `refusal` where it is not a warning of the fit's (a field no model would give).
-fn verdict(q: &magcal_core::quality::Quality, unit: &Unit, refusal: Option<&str>, forced: bool) -> String {
-    let against = match (q.uncertainty, q.tolerance) {
-        (Some(u), Some(t)) if u.trusted() => {
-            let side = if u.upper <= t { "within" } else { "above" };
-            format!(
-                ": predicted error up to {} (90% bound), {side} the tolerance of {}",
-                unit.show(u.upper),
-                unit.show(t)
-            )
-        }
-        (_, Some(t)) => format!(": predicted error unknown, tolerance {}", unit.show(t)),
-        _ => String::new(),
-    };
-    let why = match (refusal, q.warnings.refusal()) {
-        (Some(why), None) => format!(": {why}"),
-        _ => against,
-    };
-    match refusal {
-        None => format!("verdict: accepted{why}"),
-        Some(_) if forced => format!("verdict: refused{why}; calibrated anyway (--force)"),
-        Some(_) => format!("verdict: refused{why} (--force calibrates anyway)"),
-    }
-}
-
-/// The heading error, in degrees, that goes with a relative error `tolerance` of |h| at an
-/// inclination of `inclination` degrees (the horizontal field is B cos I).
-pub fn heading_degrees(tolerance: Tolerance, inclination: f64) -> f64 {
-    tolerance.of(1.0).to_degrees() / inclination.to_radians().cos()
 }

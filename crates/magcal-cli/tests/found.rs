@@ -712,3 +712,78 @@ fn cr_line_ends_and_a_motioncal_capture_read() {
     assert!(near(offset(&docs[0]), [12.0; 3], 0.1), "{}", docs[0]);
     assert!(stderr(&out).contains("2 lines of the protocol"), "{}", stderr(&out));
 }
+
+/// A report of a two-compass log draws each compass with its own calibration; it says the
+/// verdict in the command line's words, the turns by the command line's rule, and the map's
+/// scale reaches the tolerance.
+#[test]
+fn a_report_says_what_the_command_line_says() {
+    let log = fixture("tests/data/dataflash/instance.bin");
+    let cal = scratch("report-two.json");
+    assert!(run(&["calibrate", &log, "-q", "-o", cal.to_str().unwrap()]).status.success());
+    let page = scratch("report-two.html");
+    let out = run(&["report", &log, cal.to_str().unwrap(), "-q", "-o", page.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(html.contains("[compass 0 (device 97539)]") && html.contains("[compass 1 (device 131594)]"));
+    assert_eq!(html.matches("<b>Verdict:</b> accepted").count(), 2);
+
+    // The default fit of the sample: the verdict and the turns as the summary says them.
+    let page = scratch("report-sample.html");
+    let out = run(&["report", &fixture("data/sample.mcap"), "-o", page.to_str().unwrap()]);
+    assert!(out.status.success());
+    let html = std::fs::read_to_string(&page).unwrap();
+    let summary = stderr(&run(&[
+        "calibrate",
+        &fixture("data/sample.mcap"),
+        "-o",
+        scratch("report-sample.json").to_str().unwrap(),
+    ]));
+    let verdict = summary.lines().find_map(|l| l.trim().strip_prefix("verdict: ")).unwrap();
+    assert!(html.contains(&format!("<b>Verdict:</b> {}", verdict.replace('&', "&amp;"))), "{verdict}");
+    if summary.contains("turns: none would lower") {
+        assert!(html.contains("none would lower the predicted error") && !html.contains("<ol>"));
+    }
+    assert!(html.contains("The tolerance, "), "the error map names no tolerance");
+
+    // A calibration refused by its own tolerance: the report says refused.
+    let strict = scratch("report-strict.json");
+    assert!(
+        run(&[
+            "calibrate",
+            &fixture("data/sample.mcap"),
+            "-q",
+            "--tolerance",
+            "1e-15",
+            "--force",
+            "-o",
+            strict.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let page = scratch("report-strict.html");
+    assert!(
+        run(&["report", &fixture("data/sample.mcap"), strict.to_str().unwrap(), "-q", "-o", page.to_str().unwrap()])
+            .status
+            .success()
+    );
+    assert!(std::fs::read_to_string(&page).unwrap().contains("<b>Verdict:</b> refused"));
+}
+
+/// A figure that is not known is written "unknown", never "inf" or a number it is not: a 90 %
+/// bound of too few effective samples, the heading error it would give.
+#[test]
+fn unknown_figures_are_said_to_be_unknown() {
+    let log = fixture("tests/data/real/xio-fusion/sensor_data.csv");
+    let out = run(&["calibrate", &log, "--columns", "7,8,9", "-o", "unwritten.json"]);
+    let err = stderr(&out);
+    assert!(err.contains("its 90% bound unknown") && err.contains("heading error unknown"), "{err}");
+    assert!(!err.contains("inf") && !err.contains("NaN"), "{err}");
+    let verdict = err.lines().find(|l| l.contains("verdict:")).unwrap();
+    assert!(verdict.contains("refused") && verdict.contains("unknown"), "{verdict}");
+    let page = scratch("unknown.html");
+    assert!(run(&["report", &log, "--columns", "7,8,9", "-q", "-o", page.to_str().unwrap()]).status.success());
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(!html.contains(">inf") && !html.contains(" inf ") && !html.contains("NaN"));
+}

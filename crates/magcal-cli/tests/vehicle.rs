@@ -69,8 +69,8 @@ fn the_array_of_calibrations_serves_apply_and_export() {
 }
 
 /// A vehicle log cut inside its last message (where the logger stopped writing: neither format
-/// marks its end) is read to the message before, and says so; a ULog of several magnetometers
-/// read where one is needed names them.
+/// marks its end) is read to the message before, and says so; a report of a ULog of several
+/// magnetometers draws each.
 #[test]
 fn cut_vehicle_logs_are_one_line_and_salvaged() {
     for (name, cut) in
@@ -87,10 +87,11 @@ fn cut_vehicle_logs_are_one_line_and_salvaged() {
         }
     }
     let ulog = fixture("tests/data/ulog/pyulog__sample_log_small.ulg");
-    assert_one_line_error(
-        &run(&["report", &ulog, "-o", "unwritten.html"]),
-        "the log holds 2 magnetometers (sensor_mag 0 (device 589858), sensor_mag 1 (device 592905)); choose one with --instance",
-    );
+    // A report draws every magnetometer of the log, each in its own section.
+    let page = scratch("two-magnetometers.html");
+    assert!(run(&["report", &ulog, "-q", "-o", page.to_str().unwrap()]).status.success());
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(html.contains("[sensor_mag 0 (device 589858)]") && html.contains("[sensor_mag 1 (device 592905)]"));
     assert_one_line_error(
         &run(&["calibrate", &ulog, "-q", "--instance", "5"]),
         "--instance 5: the log holds sensor_mag 0",

@@ -113,11 +113,12 @@ impl fmt::Display for Warning {
             }
             Warning::AboveTolerance { predicted, upper, tolerance, coverage } => write!(
                 f,
-                "predicted error too large: {} RMS over the whole sphere, up to {} (90% bound), above the tolerance of \
+                "predicted error too large: {} RMS over the whole sphere, {}{}, above the tolerance of \
                  {} (the samples cover {:.0}% of the sphere: rotate the sensor through the orientations not visited, \
                  record more samples, or fit fewer parameters)",
                 Sig(predicted),
-                Sig(upper),
+                if upper.is_finite() { "up to " } else { "its 90% bound " },
+                Bound(upper),
                 Sig(tolerance),
                 coverage * 100.0
             ),
@@ -158,13 +159,29 @@ impl fmt::Display for Warning {
 struct Sig(f64);
 
 impl fmt::Display for Sig {
+    /// A figure that is not finite (a bound of too few effective samples) is unknown, not "inf".
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if !self.0.is_finite() {
+            return f.write_str("unknown");
+        }
         let a = self.0.abs();
         if a != 0.0 && !(1e-3..1e6).contains(&a) {
             write!(f, "{:.3e}", self.0)
         } else {
             let digits = if a == 0.0 { 0 } else { (3 - libm::floor(libm::log10(a)) as i32).max(0) as usize };
             write!(f, "{:.digits$}", self.0)
+        }
+    }
+}
+
+/// A 90 % bound as the warnings say it: its figure and "(90% bound)", or "unknown".
+struct Bound(f64);
+
+impl fmt::Display for Bound {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0.is_finite() {
+            true => write!(f, "{} (90% bound)", Sig(self.0)),
+            false => f.write_str("unknown"),
         }
     }
 }

@@ -55,8 +55,11 @@ impl Unit {
 }
 
 /// Seven significant digits, in plain notation for ordinary sizes and exponent notation for
-/// very small or large ones.
+/// very small or large ones; "unknown" for a figure that is not finite.
 fn sig(v: f64) -> String {
+    if !v.is_finite() {
+        return "unknown".into();
+    }
     let a = v.abs();
     if a != 0.0 && !(1e-3..1e7).contains(&a) {
         format!("{v:.6e}")
@@ -71,11 +74,15 @@ fn sig(v: f64) -> String {
 pub fn warning(w: &Warning, unit: &Unit) -> String {
     match *w {
         Warning::AboveTolerance { predicted, upper, tolerance, coverage } => format!(
-            "predicted error too large: {} RMS over the whole sphere, up to {} (90% bound), above the tolerance of {} \
+            "predicted error too large: {} RMS over the whole sphere, {}, above the tolerance of {} \
              (the samples cover {:.0}% of the sphere: rotate the sensor through the orientations not visited, record \
              more samples, or fit fewer parameters)",
             unit.number(predicted),
-            unit.number(upper),
+            if upper.is_finite() {
+                format!("up to {} (90% bound)", unit.number(upper))
+            } else {
+                "its 90% bound unknown".into()
+            },
             unit.show(tolerance),
             coverage * 100.0
         ),
@@ -99,4 +106,74 @@ pub fn coverage(
         None => magcal_core::calibrate(samples, &sphere)?,
     };
     Ok(cal.assess_samples(samples, None).coverage)
+}
+
+/// The predicted error as the front ends say it: `None` where its RMS is unknown (zero or not
+/// finite: a fit that explains the samples exactly, a degenerate one), so that "unknown" is
+/// written, never "RMS 0". Its bounds may be unknown still (not finite: too few effective
+/// samples), and are written so. A prediction that cannot be trusted has figures, said with
+/// its doubt.
+pub fn known(u: &magcal_core::uncertainty::Uncertainty) -> Option<&magcal_core::uncertainty::Uncertainty> {
+    (u.rms.is_finite() && u.rms > 0.0).then_some(u)
+}
+
+/// The heading error, degrees, that a relative error `relative` of |h| gives at inclination
+/// `inclination` degrees, to first order (the horizontal field is B cos I: an error e of it turns
+/// the heading by about e / (B cos I) radians); `None` where that means nothing (an error of the
+/// whole horizontal field or more, an inclination of ±90°, a relative error not finite).
+pub fn heading_degrees(relative: f64, inclination: f64) -> Option<f64> {
+    let horizontal = inclination.to_radians().cos();
+    let r = relative / horizontal;
+    (relative.is_finite() && relative >= 0.0 && horizontal > 1e-9 && r < 1.0).then(|| r.to_degrees())
+}
+
+/// The turns worth saying, and the prediction's own margin they are judged by: a turn is worth
+/// it only when it would lower the predicted error by more than that margin (its 90 % bound over
+/// its RMS, less one), a smaller gain being within what a second recording of the same turns
+/// would scatter by. Where the bound is unknown, so is the margin (`None`), and every turn is
+/// said, best first. Nothing for a prediction that is unknown ([`known`]).
+pub fn worthwhile_turns(
+    u: &magcal_core::uncertainty::Uncertainty,
+) -> Option<(Option<f64>, Vec<&magcal_core::uncertainty::Turn>)> {
+    let u = known(u)?;
+    let margin = u.upper.is_finite().then(|| (u.upper / u.rms - 1.0).max(0.0));
+    let worth = |after: f64| margin.is_none_or(|m| (u.rms - after) / u.rms > m);
+    Some((margin, u.guidance.turns.iter().flatten().take_while(|t| worth(t.predicted_after)).collect()))
+}
+
+/// Accepted or refused, and why, in the words every front end uses (the summary's `verdict:`
+/// line, the report's): the predicted error's 90 % bound against the tolerance, or the
+/// workflow's `refusal` where it is not a warning of the fit's (a field no model would give).
+/// `forced` names the override when it was given; `force` how a front end spells it.
+pub fn verdict(
+    q: &magcal_core::quality::Quality,
+    unit: &Unit,
+    refusal: Option<&str>,
+    forced: Option<&str>,
+    force: &str,
+) -> String {
+    let against = match (q.uncertainty.as_ref().and_then(known).filter(|u| u.trusted()), q.tolerance) {
+        (Some(u), Some(t)) if !u.upper.is_finite() => {
+            format!(": predicted error's 90% bound unknown (too few effective samples), tolerance {}", unit.show(t))
+        }
+        (Some(u), Some(t)) => {
+            let side = if u.upper <= t { "within" } else { "above" };
+            format!(
+                ": predicted error up to {} (90% bound), {side} the tolerance of {}",
+                unit.show(u.upper),
+                unit.show(t)
+            )
+        }
+        (None, Some(t)) => format!(": predicted error unknown, tolerance {}", unit.show(t)),
+        _ => String::new(),
+    };
+    let why = match (refusal, q.warnings.refusal()) {
+        (Some(why), None) => format!(": {why}"),
+        _ => against,
+    };
+    match (refusal, forced) {
+        (None, _) => format!("accepted{why}"),
+        (Some(_), Some(given)) => format!("refused{why}; calibrated anyway ({given})"),
+        (Some(_), None) => format!("refused{why} ({force} calibrates anyway)"),
+    }
 }
