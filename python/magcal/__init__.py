@@ -233,6 +233,8 @@ def calibrate_flight(
 #: The table's text columns (the others hold numbers): the row's own, the method, the fit, the
 #: units, the warnings.
 _TEXT_COLUMNS = ("path", "hash", "options", "device", "status", "reason", "method", "fit", "units", "warnings")
+#: The columns of whole numbers: which magnetometer, how many samples.
+_INTEGER_COLUMNS = ("instance", "samples")
 
 
 def calibrate_many(
@@ -272,7 +274,8 @@ def calibrate_many(
     given = dict(options, force=_switch(force), validate=_switch(validate), location=_place(location), date=date)
     table = _magcal._calibrate_many(listed, columns=_columns(columns), topic=topic, json_pointers=json_pointers, units=units,
                                     salvage=salvage, device_from=device_from, jobs=jobs, **_given(given))
-    schema = pa.schema([(name, pa.string() if name in _TEXT_COLUMNS else pa.float64()) for name in table])
+    kind = lambda name: pa.string() if name in _TEXT_COLUMNS else pa.int64() if name in _INTEGER_COLUMNS else pa.float64()
+    schema = pa.schema([(name, kind(name)) for name in table])
     return pa.table(table, schema=schema)
 
 

@@ -129,6 +129,7 @@ class DeviceHistory(TypedDict):
     device: str
     instance: Optional[int]
     changed: bool
+    compared: int
     logs: List[HistoryLog]
     changes: List[Change]
 

@@ -25,7 +25,18 @@ pub fn batch(args: &CalibrateArgs, table_path: &Path) -> Result<()> {
     }
     table::check(table_path)?;
     let mut batch = Batch::new(args.fit.select.selection(), request.clone(), args.batch.device_from.as_deref())?;
-    let paths = magcal_io::fleet::expand(&args.log, &[table_path])?;
+    let (paths, others) = magcal_io::fleet::expand_said(&args.log, &[table_path])?;
+    if !others.is_empty() && !args.fit.quiet {
+        let list: Vec<String> = others.iter().take(5).map(|p| p.display().to_string()).collect();
+        let _ = writeln!(
+            std::io::stderr(),
+            "magcal-cli: note: {} files of the walk left out, their names say accelerometer or gyroscope ({}{}): name \
+             one as an argument to calibrate it",
+            others.len(),
+            list.join(", "),
+            if others.len() > 5 { ", …" } else { "" }
+        );
+    }
     let old = table::read(table_path)?;
     batch.skip_done(&old);
 
@@ -117,6 +128,15 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
     }
     let drifted = devices.iter().filter(|h| !h.changes.is_empty()).count();
     writeln!(out, "{} devices, {drifted} with a change beyond the uncertainty", devices.len())?;
+    let orphans = magcal_io::fleet::without_device(&rows);
+    if orphans > 0 {
+        writeln!(
+            out,
+            "{orphans} of {} rows have no device and are in no history: their logs carry no device id (calibrate them \
+             with --device-from REGEX, e.g. the folder's name)",
+            rows.len()
+        )?;
+    }
     for h in &devices {
         let accepted = h.rows.iter().filter(|&&i| rows[i].status == "accepted").count();
         let span = match (h.rows.first().and_then(|&i| rows[i].time), h.rows.last().and_then(|&i| rows[i].time)) {
@@ -124,8 +144,13 @@ pub fn history(args: &HistoryArgs) -> Result<()> {
             _ => String::new(),
         };
         let instance = h.instance.map(|i| format!(" (magnetometer {i})")).unwrap_or_default();
-        let verdict = if h.changes.is_empty() { "no change beyond the uncertainty" } else { "CHANGED" };
-        writeln!(out, "device {}{instance}: {} logs, {accepted} accepted{span}: {verdict}", h.device, h.rows.len())?;
+        writeln!(
+            out,
+            "device {}{instance}: {} logs, {accepted} accepted{span}: {}",
+            h.device,
+            h.rows.len(),
+            h.verdict()
+        )?;
         let unit = h.rows.iter().find_map(|&i| rows[i].calibration.as_ref()?.units.clone()).unwrap_or_default();
         for c in &h.changes {
             writeln!(out, "  {}", c.describe(&unit))?;
@@ -149,11 +174,16 @@ fn report(table: &Path, devices: &[DeviceHistory], rows: &[Row]) -> Result<Strin
         t = escape(&table.display().to_string()),
         n = devices.len(),
     );
+    let orphans = magcal_io::fleet::without_device(rows);
+    if orphans > 0 {
+        writeln!(h, "<p class=\"changed\">{orphans} of {} rows have no device and are in no history.</p>", rows.len())?;
+    }
     for d in devices {
         let unit = d.rows.iter().find_map(|&i| rows[i].calibration.as_ref()?.units.clone()).unwrap_or_default();
         let instance = d.instance.map(|i| format!(" (magnetometer {i})")).unwrap_or_default();
         let class = if d.changes.is_empty() { "" } else { " class=\"changed\"" };
         writeln!(h, "<h2{class}>device {}{}</h2>", escape(&d.device), escape(&instance))?;
+        writeln!(h, "<p>{}</p>", escape(&d.verdict()))?;
         for c in &d.changes {
             writeln!(h, "<p class=\"changed\">{}</p>", escape(&c.describe(&unit)))?;
         }
@@ -171,14 +201,20 @@ fn report(table: &Path, devices: &[DeviceHistory], rows: &[Row]) -> Result<Strin
 /// One device's offset over its accepted calibrations, each component with its ±1σ bar.
 fn offsets(rows: &[&Row], unit: &str) -> Result<String, Box<dyn std::error::Error>> {
     use plotters::prelude::*;
+    // Along time where every calibration is dated, else in order (1, 2, …).
+    let dated = rows.iter().all(|r| r.time.is_some_and(f64::is_finite));
     let points: Vec<(f64, [f64; 3], [f64; 3])> = rows
         .iter()
         .enumerate()
         .filter_map(|(i, r)| {
             let c = r.calibration.as_ref()?;
-            Some((i as f64, c.offset, c.sigma.map_or([0.0; 3], |s| s[0])))
+            let x = if dated { r.time.unwrap_or_default() } else { i as f64 + 1.0 };
+            Some((x, c.offset, c.sigma.map_or([0.0; 3], |s| s[0])))
         })
         .collect();
+    let (first, last) = (points.first().map_or(0.0, |p| p.0), points.last().map_or(1.0, |p| p.0));
+    let half = if dated { ((last - first) * 0.05).max(43_200.0) } else { 0.5 };
+    let label = |v: &f64| if dated { date_of(*v) } else { format!("{}", v.round() as i64) };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 220)).into_drawing_area();
@@ -194,8 +230,13 @@ fn offsets(rows: &[&Row], unit: &str) -> Result<String, Box<dyn std::error::Erro
                 .margin(8)
                 .x_label_area_size(25)
                 .y_label_area_size(60)
-                .build_cartesian_2d(-0.5..(points.len() as f64 - 0.5), (lo - pad)..(hi + pad))?;
-            chart.configure_mesh().x_desc("calibration").x_labels(points.len().min(10)).draw()?;
+                .build_cartesian_2d((first - half)..(last + half), (lo - pad)..(hi + pad))?;
+            chart
+                .configure_mesh()
+                .x_desc(if dated { "date (UTC)" } else { "calibration" })
+                .x_labels(points.len().clamp(2, if dated { 4 } else { 10 }))
+                .x_label_formatter(&label)
+                .draw()?;
             let colour = colours[k];
             chart.draw_series(
                 points.iter().map(|p| PathElement::new(vec![(p.0, p.1[k] - p.2[k]), (p.0, p.1[k] + p.2[k])], colour)),

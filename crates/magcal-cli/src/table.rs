@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
-use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray};
+use arrow_array::{Array, ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use magcal_io::fleet::{Cell, Row, column_names};
 
@@ -28,6 +28,11 @@ fn format(path: &Path) -> Result<Format> {
 /// Checks the table's name before any work.
 pub fn check(path: &Path) -> Result<()> {
     format(path).map(|_| ())
+}
+
+/// Whether a column holds whole numbers ([`magcal_io::fleet::INTEGER_COLUMNS`]).
+fn is_integer(column: usize) -> bool {
+    magcal_io::fleet::INTEGER_COLUMNS.contains(&column_names()[column])
 }
 
 /// Whether a column holds text (else numbers).
@@ -104,13 +109,15 @@ fn read_parquet(path: &Path) -> Result<Vec<Row>> {
                                 .filter(|a| a.is_valid(r))
                                 .map(|a| a.value(r).to_owned()),
                         ),
-                        false => Cell::Number(
-                            column
+                        // Whole numbers as integers (a table of an earlier version holds floats).
+                        false => Cell::Number(match column.as_any().downcast_ref::<Int64Array>() {
+                            Some(a) => a.is_valid(r).then(|| a.value(r) as f64),
+                            None => column
                                 .as_any()
                                 .downcast_ref::<Float64Array>()
                                 .filter(|a| a.is_valid(r))
                                 .map(|a| a.value(r)),
-                        ),
+                        }),
                     }
                 })
                 .collect();
@@ -181,7 +188,14 @@ fn parquet_bytes(rows: &[Row]) -> Result<Vec<u8>> {
     let fields: Vec<Field> = names
         .iter()
         .enumerate()
-        .map(|(c, n)| Field::new(*n, if is_text(c) { DataType::Utf8 } else { DataType::Float64 }, true))
+        .map(|(c, n)| {
+            let kind = match (is_text(c), is_integer(c)) {
+                (true, _) => DataType::Utf8,
+                (false, true) => DataType::Int64,
+                (false, false) => DataType::Float64,
+            };
+            Field::new(*n, kind, true)
+        })
         .collect();
     let columns: Vec<ArrayRef> = (0..names.len())
         .map(|c| -> ArrayRef {
@@ -189,6 +203,10 @@ fn parquet_bytes(rows: &[Row]) -> Result<Vec<u8>> {
                 true => Arc::new(StringArray::from_iter(cells.iter().map(|r| match &r[c] {
                     Cell::Text(t) => t.clone(),
                     Cell::Number(n) => n.map(|v| v.to_string()),
+                }))),
+                false if is_integer(c) => Arc::new(Int64Array::from_iter(cells.iter().map(|r| match &r[c] {
+                    Cell::Number(n) => n.map(|v| v as i64),
+                    Cell::Text(t) => t.as_deref().and_then(|t| t.parse().ok()),
                 }))),
                 false => Arc::new(Float64Array::from_iter(cells.iter().map(|r| match &r[c] {
                     Cell::Number(n) => *n,

@@ -787,3 +787,75 @@ fn unknown_figures_are_said_to_be_unknown() {
     let html = std::fs::read_to_string(&page).unwrap();
     assert!(!html.contains(">inf") && !html.contains(" inf ") && !html.contains("NaN"));
 }
+
+/// The history says when it compared nothing, counts the rows it holds no device for, and a
+/// walk leaves an accelerometer's log out, said; the fleet report dates its axis; `instance`
+/// is an integer in a Parquet table.
+#[test]
+fn the_history_says_what_it_compared_and_left_out() {
+    let dir = scratch("history-walk");
+    fleet(&dir, 2);
+    let sample = std::fs::read(repo().join("data/sample.csv")).unwrap();
+    std::fs::write(dir.join("dev0/acc.txt"), &sample).unwrap();
+    std::fs::write(dir.join("dev1/acc_mag_log.csv"), &sample).unwrap();
+    let table = scratch("history-walk.csv");
+    let out =
+        run(&["calibrate", "--table", table.to_str().unwrap(), "--device-from", "dev[0-9]", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("1 files of the walk left out") && stderr(&out).contains("acc.txt"),
+        "{}",
+        stderr(&out)
+    );
+    let rows = table_rows(&table);
+    assert_eq!(rows.len(), 3);
+    assert!(!rows.iter().any(|r| r[0].ends_with("acc.txt")));
+    let history = String::from_utf8(run(&["history", table.to_str().unwrap()]).stdout).unwrap();
+    // dev1 has two logs (a comparison), dev0 one (nothing compared).
+    assert!(history.contains("device dev0: 1 logs, 1 accepted: nothing compared"), "{history}");
+    assert!(
+        history.contains("device dev1: 2 logs, 2 accepted: no change beyond the uncertainty (1 comparisons)"),
+        "{history}"
+    );
+
+    let orphan_table = scratch("history-orphans.csv");
+    assert!(
+        run(&["calibrate", "-q", "--table", orphan_table.to_str().unwrap(), dir.to_str().unwrap()]).status.success()
+    );
+    let history = String::from_utf8(run(&["history", orphan_table.to_str().unwrap()]).stdout).unwrap();
+    assert!(history.contains("3 of 3 rows have no device"), "{history}");
+
+    // Dated logs: the fleet report's axis shows dates.
+    let dated = scratch("history-dated");
+    for (i, day) in ["2026-01-05", "2026-02-05"].iter().enumerate() {
+        let d = dated.join("dev7");
+        std::fs::create_dir_all(&d).unwrap();
+        let mut bytes = format!("# {i}\n").into_bytes();
+        bytes.extend_from_slice(&sample);
+        std::fs::write(d.join(format!("{day}.csv")), bytes).unwrap();
+    }
+    let parquet = scratch("history-dated.parquet");
+    let pattern = "(?P<device>dev[0-9])/(?P<date>[0-9-]{10})";
+    assert!(
+        run(&[
+            "calibrate",
+            "-q",
+            "--table",
+            parquet.to_str().unwrap(),
+            "--device-from",
+            pattern,
+            dated.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let page = scratch("history-dated.html");
+    assert!(run(&["history", parquet.to_str().unwrap(), "--report", page.to_str().unwrap()]).status.success());
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(html.contains("2026-01") && html.contains("date (UTC)"), "no dates on the axis");
+    let file = std::fs::File::open(&parquet).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap();
+    let schema = reader.schema().clone();
+    assert_eq!(schema.field_with_name("instance").unwrap().data_type(), &arrow_schema::DataType::Int64);
+    assert_eq!(schema.field_with_name("samples").unwrap().data_type(), &arrow_schema::DataType::Int64);
+}

@@ -254,6 +254,10 @@ impl Row {
     }
 }
 
+/// The columns that hold whole numbers (written as integers, not floats, in Parquet and by
+/// Python): which magnetometer, how many samples.
+pub const INTEGER_COLUMNS: [&str; 2] = ["instance", "samples"];
+
 /// The columns with the last, `warnings`.
 pub fn column_names() -> Vec<&'static str> {
     COLUMNS.iter().copied().chain(["warnings"]).collect()
@@ -438,6 +442,14 @@ pub fn parse_time(text: &str) -> Option<f64> {
 /// or a device would block or never end), and leave out the files of `own` (the batch's own
 /// table, which is not a log).
 pub fn expand(arguments: &[PathBuf], own: &[&Path]) -> Result<Vec<PathBuf>> {
+    expand_said(arguments, own).map(|(paths, _)| paths)
+}
+
+/// [`expand`], and the files a directory walk left out as the logs of another sensor: a name
+/// that says accelerometer or gyroscope (`acc.txt`, `imu_accel.csv`, `gyro.log`) and no
+/// magnetometer (`acc_mag_log.csv` is read). Their readings would make an ellipsoid too (1 g
+/// of gravity turned about), so only the name can tell; a file named as an argument is read.
+pub fn expand_said(arguments: &[PathBuf], own: &[&Path]) -> Result<(Vec<PathBuf>, Vec<PathBuf>)> {
     const EXTENSIONS: [&str; 8] = ["csv", "txt", "tsv", "dat", "log", "mcap", "ulg", "bin"];
     let mut seen = Seen::default();
     for p in own {
@@ -482,14 +494,27 @@ pub fn expand(arguments: &[PathBuf], own: &[&Path]) -> Result<Vec<PathBuf>> {
     }
     out.sort();
     out.dedup();
-    Ok(out)
+    seen.other_sensors.sort();
+    Ok((out, seen.other_sensors))
 }
 
-/// What a walk has visited, by identity.
+/// Whether a file's name says it is the log of an accelerometer or a gyroscope, not of a
+/// magnetometer: a word of its stem (split at what is not a letter) is one of theirs and none
+/// is a magnetometer's.
+fn other_sensor(path: &Path) -> bool {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let words: Vec<&str> = stem.split(|c: char| !c.is_ascii_alphabetic()).filter(|w| !w.is_empty()).collect();
+    let theirs = ["acc", "accel", "accelerometer", "acceleration", "gyr", "gyro", "gyroscope"];
+    let ours = ["mag", "magn", "magnetometer", "compass", "field"];
+    words.iter().any(|w| theirs.contains(w)) && !words.iter().any(|w| ours.contains(w))
+}
+
+/// What a walk has visited, by identity, and what it left out as another sensor's.
 #[derive(Default)]
 struct Seen {
     directories: HashSet<FileId>,
     files: HashSet<FileId>,
+    other_sensors: Vec<PathBuf>,
 }
 
 /// (device, inode) on Unix; elsewhere the canonical path.
@@ -531,7 +556,11 @@ fn walk(dir: &Path, extensions: &[&str], seen: &mut Seen, out: &mut Vec<PathBuf>
                 .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
             && seen.files.insert(identity(&path, &meta))
         {
-            out.push(path);
+            if other_sensor(&path) {
+                seen.other_sensors.push(path);
+            } else {
+                out.push(path);
+            }
         }
     }
     Ok(())
@@ -596,8 +625,28 @@ pub struct DeviceHistory {
     pub instance: Option<u32>,
     /// Its rows' indices in the table, in time order (then path order).
     pub rows: Vec<usize>,
+    /// How many pairs of consecutive accepted calibrations were compared (none for a device
+    /// with fewer than two: then nothing is known of a change).
+    pub compared: usize,
     /// The changes beyond the uncertainty.
     pub changes: Vec<Change>,
+}
+
+impl DeviceHistory {
+    /// The verdict in words: a change, none beyond the uncertainty, or nothing compared.
+    pub fn verdict(&self) -> String {
+        match (self.compared, self.changes.is_empty()) {
+            (0, _) => "nothing compared (fewer than two accepted calibrations)".into(),
+            (n, true) => format!("no change beyond the uncertainty ({n} comparisons)"),
+            (_, false) => "CHANGED".into(),
+        }
+    }
+}
+
+/// The rows of `rows` that no history holds: those without a device (a log that carries none,
+/// calibrated without a `device_from` pattern).
+pub fn without_device(rows: &[Row]) -> usize {
+    rows.iter().filter(|r| r.device.is_none()).count()
 }
 
 /// Every device's history: its accepted calibrations in time order, each compared with the one
@@ -622,7 +671,8 @@ pub fn history(rows: &[Row]) -> Vec<DeviceHistory> {
             let accepted: Vec<usize> = mine.iter().copied().filter(|&i| rows[i].status == "accepted").collect();
             let changes =
                 accepted.windows(2).flat_map(|w| compare(&rows[w[0]], &rows[w[1]], &device, instance)).collect();
-            DeviceHistory { device, instance, rows: mine, changes }
+            let compared = accepted.len().saturating_sub(1);
+            DeviceHistory { device, instance, rows: mine, compared, changes }
         })
         .collect();
     out.sort_by_key(|h| h.changes.is_empty());
@@ -729,6 +779,7 @@ fn device_json(h: &DeviceHistory, rows: &[Row]) -> serde_json::Value {
         "device": h.device,
         "instance": h.instance,
         "changed": !h.changes.is_empty(),
+        "compared": h.compared,
         "logs": h.rows.iter().map(|&i| serde_json::json!({
             "path": rows[i].path,
             "time": rows[i].time,

@@ -31,15 +31,26 @@ pub(crate) fn _calibrate_many<'py>(
     let selection = magcal_io::log::Selection { columns, topic, json_pointers, units, salvage, instance: None };
     let request = request("calibrate_many", options)?;
     let batch = magcal_io::fleet::Batch::new(selection, request, device_from.as_deref()).map_err(log_err)?;
-    let paths = magcal_io::fleet::expand(&paths, &[]).map_err(log_err)?;
+    let (paths, others) = magcal_io::fleet::expand_said(&paths, &[]).map_err(log_err)?;
+    if !others.is_empty() {
+        let list: Vec<String> = others.iter().take(5).map(|p| p.display().to_string()).collect();
+        let message = format!(
+            "{} files of the walk left out, their names say accelerometer or gyroscope ({}): name one to calibrate it",
+            others.len(),
+            list.join(", ")
+        );
+        py.import("warnings")?.call_method1("warn", (message,))?;
+    }
     let (rows, _) = interruptible(py, move || batch.run_on(jobs, &paths, &Keywords, &|| {}))?.map_err(log_err)?;
     let table = PyDict::new(py);
     let cells: Vec<Vec<magcal_io::fleet::Cell>> = rows.iter().map(magcal_io::fleet::Row::cells).collect();
     for (c, name) in magcal_io::fleet::column_names().into_iter().enumerate() {
         let column = PyList::empty(py);
+        let whole = magcal_io::fleet::INTEGER_COLUMNS.contains(&name);
         for row in &cells {
             match &row[c] {
                 magcal_io::fleet::Cell::Text(t) => column.append(t.as_deref())?,
+                magcal_io::fleet::Cell::Number(n) if whole => column.append(n.map(|v| v as i64))?,
                 magcal_io::fleet::Cell::Number(n) => column.append(*n)?,
             }
         }

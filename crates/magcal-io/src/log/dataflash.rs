@@ -548,6 +548,17 @@ fn logs(compasses: Vec<(u8, Compass)>, name: &str, notes: Vec<String>, salvaged:
     if compasses.is_empty() {
         return Err(Error::format(name, message!["no compass: expected MAG, MAG2 or MAG3 messages"]));
     }
+    // A compass (or one device of its slot) whose every reading was flagged unhealthy has none.
+    let unhealthy: usize = compasses.iter().filter(|(_, c)| c.samples.is_empty()).map(|(_, c)| c.unhealthy).sum();
+    let compasses: Vec<(u8, Compass)> = compasses.into_iter().filter(|(_, c)| !c.samples.is_empty()).collect();
+    if compasses.is_empty() {
+        return Err(Error::format(
+            name,
+            message![format!(
+                "no compass reading: all {unhealthy} MAG readings are flagged unhealthy (Health 0): expected readings the driver found valid"
+            )],
+        ));
+    }
     let swapped: Vec<u8> = compasses.windows(2).filter(|w| w[0].0 == w[1].0).map(|w| w[0].0).collect::<Vec<_>>();
     Ok(compasses
         .into_iter()
@@ -572,7 +583,7 @@ fn logs(compasses: Vec<(u8, Compass)>, name: &str, notes: Vec<String>, salvaged:
             if c.unhealthy > 0 {
                 assumed.push(format!("{} readings flagged unhealthy (Health 0) were left out", c.unhealthy));
             }
-            let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", i + 1) };
+            let topic = if i == 0 { "MAG".to_string() } else { format!("MAG{}", u16::from(i) + 1) };
             if swapped.contains(&i) {
                 assumed.push(format!(
                     "COMPASS_DEV_ID{s} changes in the log: the readings of each device are calibrated apart"
