@@ -274,7 +274,11 @@ def calibrate_many(
     given = dict(options, force=_switch(force), validate=_switch(validate), location=_place(location), date=date)
     table = _magcal._calibrate_many(listed, columns=_columns(columns), topic=topic, json_pointers=json_pointers, units=units,
                                     salvage=salvage, device_from=device_from, jobs=jobs, **_given(given))
-    kind = lambda name: pa.string() if name in _TEXT_COLUMNS else pa.int64() if name in _INTEGER_COLUMNS else pa.float64()
+    def kind(name: str) -> Any:
+        if name in _TEXT_COLUMNS:
+            return pa.string()
+        return pa.int64() if name in _INTEGER_COLUMNS else pa.float64()
+
     schema = pa.schema([(name, kind(name)) for name in table])
     return pa.table(table, schema=schema)
 

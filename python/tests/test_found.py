@@ -81,3 +81,17 @@ def test_the_fleet_and_dask_extras_install_pandas():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     for extra in ("fleet", "dask"):
         assert any(r.startswith("pandas") for r in extras[extra]), extras[extra]
+
+
+def test_calibrate_many_keeps_whole_numbers_whole_and_says_what_a_walk_left_out(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    sample = (ROOT / "data" / "sample.csv").read_bytes()
+    (tmp_path / "dev0").mkdir()
+    (tmp_path / "dev0" / "log.csv").write_bytes(sample)
+    (tmp_path / "dev0" / "accel.csv").write_bytes(sample)
+    with pytest.warns(UserWarning, match="1 files of the walk left out"):
+        table = magcal.calibrate_many(tmp_path, force=True)
+    assert table.num_rows == 1
+    assert table.schema.field("instance").type == pa.int64()
+    assert table.schema.field("samples").type == pa.int64()
+    assert table.column("samples").to_pylist()[0] > 0
