@@ -201,7 +201,8 @@ fn page(
         writeln!(h, "<h2 class=\"magnetometer\">{}</h2>", escape(name))?;
     }
     heading(&mut h, name, source, refusal, log, cal, &units)?;
-    let unit = magcal_io::figures::Unit::of(log.units.as_deref(), cal.field);
+    // The page's unit for every figure, the verdict's and the warnings' too.
+    let unit = magcal_io::figures::Unit::shown_as(1.0 / scale.factor, &scale.label);
     let verdict = magcal_io::figures::verdict(&q, &unit, refusal, None, "--force");
     let class = if refusal.is_some() { "refused" } else { "accepted" };
     writeln!(h, "<p class=\"{class}\"><b>Verdict:</b> {}</p>", escape(&verdict))?;
@@ -213,7 +214,7 @@ fn page(
         against_reference(&mut h, r, &scale)?;
     }
     for w in q.warnings.iter() {
-        writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&w.to_string()))?;
+        writeln!(h, "<p class=\"warn\">warning: {}</p>", escape(&magcal_io::figures::warning(w, &unit)))?;
     }
     plots(&mut h, log, &calibrated, cal, &scale)?;
     let map = coverage(&mut h, &calibrated)?;

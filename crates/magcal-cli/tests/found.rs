@@ -727,6 +727,9 @@ fn a_report_says_what_the_command_line_says() {
     let html = std::fs::read_to_string(&page).unwrap();
     assert!(html.contains("[compass 0 (device 97539)]") && html.contains("[compass 1 (device 131594)]"));
     assert_eq!(html.matches("<b>Verdict:</b> accepted").count(), 2);
+    // One unit on the page: a log in mG is drawn in µT, and its verdict is said in µT too.
+    assert!(html.contains("<b>Field B:</b> 45.000 µT"), "the field's unit");
+    assert!(!html.contains(" mG"), "a figure in the log's mG among the page's µT");
 
     // The default fit of the sample: the verdict and the turns as the summary says them.
     let page = scratch("report-sample.html");

@@ -27,6 +27,12 @@ impl Unit {
         }
     }
 
+    /// A display of its own: `per_shown` log units per unit shown, called `name` (a front end
+    /// that draws in a unit of its choice says its figures in the same one).
+    pub fn shown_as(per_shown: f64, name: &str) -> Self {
+        Self { factor: per_shown, name: name.into() }
+    }
+
     /// A figure in the unit shown.
     pub fn scaled(&self, v: f64) -> f64 {
         v / self.factor
