@@ -198,7 +198,7 @@ impl Iterator for Counted<'_> {
 
 #[test]
 fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
-    // The doc of calibrate_iter: "24 walks on a clean 60 % cap of 20,000 samples, 66 with one spike".
+    // The doc of calibrate_iter: "22 walks on a clean 60 % cap of 20,000 samples, 66 with one spike".
     let cap = fluxgate_run(5, SIGMA, 0.6, 20_000).1.samples;
     let mut spiked = cap.clone();
     spiked[7_000] = spiked[7_000].map(|v| v * 3.0);
@@ -211,7 +211,7 @@ fn calibrate_iter_walks_the_samples_as_often_as_its_documentation_says() {
         walks.push(count.get());
     }
     eprintln!("calibrate_iter walks: clean 60 % cap {}, with one spike {}", walks[0], walks[1]);
-    assert_eq!(walks, [24, 66], "update calibrate_iter's documentation");
+    assert_eq!(walks, [22, 66], "update calibrate_iter's documentation");
 }
 
 #[test]

@@ -326,8 +326,8 @@ impl<S: Samples + ?Sized> executor::Visit for KeptBlocks<'_, S> {
 /// figures and the two passes of the uncertainty, and on top of those every outlier-clipping
 /// round and refinement step, with the bias correction's one or two; all of it for each kind
 /// the automatic fit kind tries; then one for the balance of directions, and all of it again
-/// when that thins the samples (24 walks on a clean 60 % cap of 20,000 samples, where it tries
-/// all three kinds, two of them the gross screening of the robust start; 66 with one spike:
+/// when that thins the samples (22 walks on a clean 60 % cap of 20,000 samples, where it tries
+/// all three kinds; 66 with one spike, two of them the gross screening of the robust start:
 /// tests/outliers.rs), so it must be cheap to clone and walk.
 pub fn calibrate_iter<I>(samples: I, options: &Options) -> Result<Calibration, Error>
 where
@@ -630,9 +630,10 @@ fn accumulate_chunk<I: Source>(
 
 /// The steps after the accumulation ([`finish_from`]), from a robust start where a few samples
 /// lie grossly far out: one spike at twenty times the field owns the fourth-power sums of the
-/// algebraic fit and bends the first ellipsoid so that the residual clipping cannot find it. The
-/// gross screening ([`outliers::screen_gross`]) costs a few passes; where it sets samples aside,
-/// the steps run again from the fit of the rest (the residual clipping then judges every sample
+/// algebraic fit and bends the first ellipsoid so that the residual clipping cannot find it.
+/// Where the fit failed, left samples out or would be refused, the gross screening
+/// ([`outliers::screen_gross`], two passes or a few more) looks for such samples; where it sets
+/// some aside, the steps run again from the fit of the rest (the residual clipping then judges every sample
 /// again, the set-aside ones included), and the calibration with the smaller predicted error
 /// over the whole sphere is kept (an error, or a prediction that cannot be trusted, counts as
 /// the largest; a tie keeps the plain start's).
@@ -644,9 +645,17 @@ fn finish<I: Iterator<Item = [f64; 3]>>(
     assess: impl Fn(&Calibration, Option<Rule>) -> Assessment,
     kept: &impl KeptSamples,
 ) -> Result<(Calibration, Option<Rule>), Error> {
-    let screened = options.reject_outliers.then(|| outliers::screen_gross(&samples, options.skip_repeats)).flatten();
     let plain = finish_from(acc, repeats, options, &samples, &assess, kept);
-    let Some(screened) = screened else { return plain };
+    // Only a fit that failed, left samples out or would be refused can have been bent by a few:
+    // a clean log costs nothing more.
+    let doubtful = match &plain {
+        Err(_) => true,
+        Ok((cal, _)) => cal.quality.is_none_or(|q| q.outliers > 0 || q.warnings.refusal().is_some()),
+    };
+    if !(options.reject_outliers && doubtful) {
+        return plain;
+    }
+    let Some(screened) = outliers::screen_gross(&samples, options.skip_repeats) else { return plain };
     let robust = finish_from(screened, repeats, options, &samples, &assess, kept);
     let predicted = |r: &Result<(Calibration, Option<Rule>), Error>| match r {
         Ok((cal, _)) => {
