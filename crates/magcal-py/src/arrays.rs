@@ -155,3 +155,40 @@ pub(crate) fn available_memory() -> Option<f64> {
         (a, b) => a.or(b),
     }
 }
+
+/// Samples a worker thread owns ([`crate::signals::interruptible`]), copied into memory of
+/// their own: in huge pages where the kernel gives them, as numpy's copy is. A fit walks its
+/// samples about twenty times, and over small pages the TLB's misses cost about half again
+/// (2,000,000 samples from Python: 192 ms against 108 ms, with a plain `Vec`).
+pub(crate) struct OwnedRows {
+    map: Option<memmap2::MmapMut>,
+    heap: Vec<[f64; 3]>,
+    len: usize,
+}
+
+impl OwnedRows {
+    /// A copy of `rows`.
+    pub(crate) fn copy_of(rows: &[[f64; 3]]) -> Self {
+        // Huge pages are 2 MiB: a smaller copy has nothing to gain from them.
+        if cfg!(target_os = "linux")
+            && rows.len() * 24 >= 2 << 20
+            && let Ok(mut map) = memmap2::MmapMut::map_anon(rows.len() * 24)
+        {
+            // Advice before the first touch, so that the faults take huge pages; advice only.
+            let _ = map.advise(memmap2::Advice::HugePage);
+            if let Ok(into) = bytemuck::try_cast_slice_mut::<u8, [f64; 3]>(&mut map[..]) {
+                into.copy_from_slice(rows);
+                return Self { map: Some(map), heap: Vec::new(), len: rows.len() };
+            }
+        }
+        Self { map: None, heap: rows.to_vec(), len: rows.len() }
+    }
+
+    /// The samples.
+    pub(crate) fn rows(&self) -> &[[f64; 3]] {
+        match &self.map {
+            Some(map) => bytemuck::cast_slice(&map[..self.len * 24]),
+            None => &self.heap,
+        }
+    }
+}
