@@ -167,6 +167,39 @@ pub(crate) struct OwnedRows {
 }
 
 impl OwnedRows {
+    /// A checked copy of an (N, 3) float64 array, as [`copied`] makes one: a C-contiguous
+    /// array is copied once, here, while the GIL is held and no Python code runs (so nothing can
+    /// move its buffer meanwhile); another through [`copied`].
+    pub(crate) fn of_array(samples: &Bound<'_, PyArray2<f64>>) -> PyResult<Self> {
+        let shape = samples.shape();
+        if shape[1] != 3 {
+            return Err(PyValueError::new_err(format!(
+                "samples: expected shape (N, 3), got ({}, {})",
+                shape[0], shape[1]
+            )));
+        }
+        if !samples.is_c_contiguous() {
+            let copy = copied(samples)?;
+            return Ok(Self::copy_of(copy.as_chunks::<3>().0));
+        }
+        affordable("samples", shape[0] as f64 * 24.0)?;
+        let view = samples.try_readonly()?;
+        let owned = match view.as_slice() {
+            Ok(flat) => Self::copy_of(flat.as_chunks::<3>().0),
+            // Made a view meanwhile: copied as it is now.
+            Err(_) => {
+                drop(view);
+                let copy = copied(samples)?;
+                return Ok(Self::copy_of(copy.as_chunks::<3>().0));
+            }
+        };
+        drop(view);
+        match first_out_of_range(owned.rows().as_flattened()) {
+            Some(i) => Err(out_of_range(i / 3, owned.rows().as_flattened()[i])),
+            None => Ok(owned),
+        }
+    }
+
     /// A copy of `rows`.
     pub(crate) fn copy_of(rows: &[[f64; 3]]) -> Self {
         // Huge pages are 2 MiB: a smaller copy has nothing to gain from them.

@@ -12,7 +12,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::arrays::{OwnedRows, copied};
+use crate::arrays::OwnedRows;
 use crate::calibration::PyCalibration;
 use crate::errors::log_err;
 use crate::signals::interruptible;
@@ -92,10 +92,8 @@ pub(crate) fn _calibrate(
 ) -> PyResult<PyCalibration> {
     let request = request("calibrate", options)?;
     let units = spelled(units);
-    let flat = copied(samples)?;
     // Owned by the work's thread, which Ctrl-C may leave running.
-    let owned = OwnedRows::copy_of(flat.as_chunks::<3>().0);
-    drop(flat);
+    let owned = OwnedRows::of_array(samples)?;
     let done = interruptible(py, move || {
         let input = Input::samples(owned.rows(), units.as_deref());
         request.calibrate(&input, &mut |_| {}).and_then(|d| d.accepted())
