@@ -291,6 +291,23 @@ fn a_walk_visits_each_log_once_and_never_its_own_table() {
     command.args(["calibrate", "-q", "--table", table.to_str().unwrap(), dir.to_str().unwrap()]);
     assert!(finishes(command, 60), "the batch did not end");
     assert_eq!(table_rows(&table).len(), 6);
+    // A FIFO named as an argument is not waited on: its row says why.
+    let named = scratch("fleet-walk-named.csv");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_magcal-cli"));
+    let log = dir.join("dev0/log.csv");
+    command.args([
+        "calibrate",
+        "-q",
+        "--table",
+        named.to_str().unwrap(),
+        fifo.to_str().unwrap(),
+        log.to_str().unwrap(),
+    ]);
+    assert!(finishes(command, 60), "a batch naming a FIFO did not end");
+    let rows = table_rows(&named);
+    assert!(
+        rows.iter().any(|r| r[0].ends_with("pipe.csv") && r[9] == *"failed" && r[10].contains("not a regular file"))
+    );
     assert!(batch(&[&dir], &table).status.success());
     let rows = table_rows(&table);
     assert_eq!(rows.len(), 6, "{:?}", rows.iter().map(|r| r[0].to_owned()).collect::<Vec<_>>());

@@ -355,6 +355,12 @@ impl Batch {
         let name = row_path(path);
         let base = Row { path: name.clone(), options: key.to_owned(), ..Row::default() };
         let failed = |base: Row, why: String| vec![Row { status: "failed".into(), reason: Some(why), ..base }];
+        // A FIFO or a device named in a batch would be waited on, perhaps for ever: a batch
+        // reads files.
+        if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+            let why = format!("{name}: not a regular file (a FIFO, a device or a directory): a batch reads files only");
+            return Some(failed(base, why));
+        }
         // Read once: the hash, then the reader, from the same bytes.
         let (hash, bytes) = match log::read_source(path) {
             Ok((_, bytes)) => (format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)), bytes),
