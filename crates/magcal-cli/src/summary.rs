@@ -134,10 +134,11 @@ fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertain
     let p95 = if known.p95.is_finite() { unit.show(known.p95) } else { "unknown".into() };
     let trust = if u.trusted() { "" } else { " (not to be trusted)" };
     let line = if known.upper.is_finite() {
-        let heading = |inclination: f64| {
+        // The rule of thumb's figure per cos(I) to two decimals, at 60° to one, as before.
+        let heading = |inclination: f64, decimals: usize| {
             magcal_io::figures::heading_degrees(known.upper / field, inclination).map_or_else(
                 || "unknown".to_string(),
-                |d| if d >= 0.01 { format!("{d:.2} deg") } else { format!("{d:.1e} deg") },
+                |d| if d >= 0.01 { format!("{d:.decimals$} deg") } else { format!("{d:.1e} deg") },
             )
         };
         format!(
@@ -147,8 +148,8 @@ fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertain
             unit.number(known.upper),
             known.effective_samples,
             known.samples,
-            heading(0.0),
-            heading(60.0),
+            heading(0.0, 2),
+            heading(60.0, 1),
         )
     } else {
         format!(
