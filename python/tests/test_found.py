@@ -95,3 +95,19 @@ def test_calibrate_many_keeps_whole_numbers_whole_and_says_what_a_walk_left_out(
     assert table.schema.field("instance").type == pa.int64()
     assert table.schema.field("samples").type == pa.int64()
     assert table.column("samples").to_pylist()[0] > 0
+
+
+def test_calibrate_many_never_waits_on_a_fifo(tmp_path):
+    pytest.importorskip("pyarrow")
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "dev0").mkdir()
+    (tmp_path / "dev0" / "log.csv").write_bytes((ROOT / "data" / "sample.csv").read_bytes())
+    os.mkfifo(tmp_path / "dev0" / "pipe.csv")
+    # In a child, so that a hang fails this test instead of stopping the suite.
+    code = f"import magcal; t = magcal.calibrate_many({str(tmp_path)!r}, force=True); print(t.num_rows)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "1"

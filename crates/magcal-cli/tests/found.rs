@@ -517,9 +517,14 @@ struct ULog(Vec<u8>);
 
 impl ULog {
     fn new() -> Self {
+        Self::of(b"vehicle_magnetometer:uint64_t timestamp;uint32_t device_id;float[3] magnetometer_ga")
+    }
+
+    /// A log of the topic that `format` describes (its three floats after the device id).
+    fn of(format: &[u8]) -> Self {
         let mut log = ULog(b"ULog\x01\x12\x35\x01".to_vec());
         log.0.extend(0u64.to_le_bytes());
-        log.message(b'F', b"vehicle_magnetometer:uint64_t timestamp;uint32_t device_id;float[3] magnetometer_ga");
+        log.message(b'F', format);
         log
     }
 
@@ -530,9 +535,13 @@ impl ULog {
     }
 
     fn subscribe(&mut self) {
+        self.subscribe_to(b"vehicle_magnetometer");
+    }
+
+    fn subscribe_to(&mut self, topic: &[u8]) {
         let mut p = vec![0u8];
         p.extend(0u16.to_le_bytes());
-        p.extend(b"vehicle_magnetometer");
+        p.extend(topic);
         self.message(b'A', &p);
     }
 
@@ -587,6 +596,20 @@ fn px4_parameters_changed_in_the_log_are_undone_as_they_were_in_force() {
     let docs = calibrations(&out);
     assert!(near(offset(&docs[0]), hard, 0.002), "{}", docs[0]);
     assert!(stderr(&out).contains("CAL_MAG0 changes during the log"), "{}", stderr(&out));
+}
+
+/// A device_id that changes in one instance of the raw `sensor_mag` gives a calibration per
+/// device, as for the calibrated topic below.
+#[test]
+fn a_sensor_mag_device_change_splits_the_instance() {
+    let mut log = ULog::of(b"sensor_mag:uint64_t timestamp;uint32_t device_id;float x;float y;float z");
+    log.subscribe_to(b"sensor_mag");
+    ulog_tumble(&mut log, 1111, [0.1, 0.0, 0.0], [0.0; 3], 400, 0);
+    ulog_tumble(&mut log, 2222, [-0.1, 0.05, 0.0], [0.0; 3], 400, 60_000_000);
+    let docs = calibrations(&run(&["calibrate", &write_log("swapped-raw.ulg", &log.0), "-q"]));
+    assert_eq!(docs.len(), 2);
+    assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
+    assert!(near(offset(&docs[0]), [0.1, 0.0, 0.0], 0.002) && near(offset(&docs[1]), [-0.1, 0.05, 0.0], 0.002));
 }
 
 /// A device_id that changes in one instance gives a calibration per device.
@@ -878,4 +901,15 @@ fn the_history_says_what_it_compared_and_left_out() {
     let schema = reader.schema().clone();
     assert_eq!(schema.field_with_name("instance").unwrap().data_type(), &arrow_schema::DataType::Int64);
     assert_eq!(schema.field_with_name("samples").unwrap().data_type(), &arrow_schema::DataType::Int64);
+}
+
+/// A batch whose every log fails (an option no log can take) is an error, and writes no table
+/// of failed rows.
+#[test]
+fn a_batch_in_which_every_log_failed_is_an_error() {
+    let table = scratch("all-failed.csv");
+    let out =
+        run(&["calibrate", &fixture("data/sample.csv"), "-q", "--table", table.to_str().unwrap(), "--instance", "3"]);
+    assert_one_line_error(&out, "every one of the 1 logs failed and the table is not written");
+    assert!(!table.exists());
 }

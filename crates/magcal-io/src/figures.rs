@@ -183,3 +183,27 @@ pub fn verdict(
         (Some(_), None) => format!("refused{why} ({force} calibrates anyway)"),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heading_error_means_something_only_below_the_horizontal_field() {
+        assert!((heading_degrees(0.01, 0.0).unwrap() - 0.01f64.to_degrees()).abs() < 1e-12);
+        assert!((heading_degrees(0.01, 60.0).unwrap() - 0.02f64.to_degrees()).abs() < 1e-9);
+        // An error of the whole horizontal field, or more: no heading at all (was 4.6e9 degrees).
+        for (relative, inclination) in [(0.6, 60.0), (1.0, 0.0), (3e7, 0.0), (f64::INFINITY, 0.0), (f64::NAN, 0.0)] {
+            assert_eq!(heading_degrees(relative, inclination), None, "{relative} at {inclination}");
+        }
+        assert_eq!(heading_degrees(0.01, 90.0), None);
+    }
+
+    #[test]
+    fn figures_that_are_not_finite_are_unknown() {
+        assert_eq!(sig(f64::INFINITY), "unknown");
+        assert_eq!(sig(f64::NAN), "unknown");
+        let unit = Unit::of(Some("uT"), 50.0);
+        assert_eq!(unit.show(f64::INFINITY), "unknown uT");
+    }
+}
