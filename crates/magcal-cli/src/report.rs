@@ -321,7 +321,7 @@ fn against_reference(h: &mut String, r: &serde_json::Value, scale: &Scale) -> Se
 fn prediction(h: &mut String, u: &magcal_core::uncertainty::Uncertainty, scale: &Scale) -> Section {
     let units = &scale.label;
     if magcal_io::figures::known(u).is_none() {
-        let why = "its RMS is zero or not finite: a fit that explains the samples exactly, or a degenerate one";
+        let why = magcal_io::figures::UNKNOWN_RMS;
         writeln!(h, "<p><b>Predicted error of |h_c| over the whole sphere:</b> unknown ({why}).</p>")?;
         return Ok(());
     }

@@ -127,7 +127,7 @@ fn read_and_fitted(err: &mut impl Write, name: &str, log: &log::Log, cal: &Calib
 /// The predicted error, the parameters' 1σ, and the turns worth making.
 fn predicted_error(err: &mut impl Write, u: &magcal_core::uncertainty::Uncertainty, field: f64, unit: &Unit) {
     let Some(known) = magcal_io::figures::known(u) else {
-        let why = "its RMS is zero or not finite: a fit that explains the samples exactly, or a degenerate one";
+        let why = magcal_io::figures::UNKNOWN_RMS;
         let _ = writeln!(err, "  predicted error of |h| over the whole sphere: unknown ({why})");
         return;
     };

@@ -606,10 +606,7 @@ fn a_sensor_mag_device_change_splits_the_instance() {
     log.subscribe_to(b"sensor_mag");
     ulog_tumble(&mut log, 1111, [0.1, 0.0, 0.0], [0.0; 3], 400, 0);
     ulog_tumble(&mut log, 2222, [-0.1, 0.05, 0.0], [0.0; 3], 400, 60_000_000);
-    let docs = calibrations(&run(&["calibrate", &write_log("swapped-raw.ulg", &log.0), "-q"]));
-    assert_eq!(docs.len(), 2);
-    assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
-    assert!(near(offset(&docs[0]), [0.1, 0.0, 0.0], 0.002) && near(offset(&docs[1]), [-0.1, 0.05, 0.0], 0.002));
+    calibrates_each_device_apart(&log, "swapped-raw.ulg");
 }
 
 /// A device_id that changes in one instance gives a calibration per device.
@@ -621,7 +618,13 @@ fn a_ulog_device_change_splits_the_instance() {
     log.subscribe();
     ulog_tumble(&mut log, 1111, [0.1, 0.0, 0.0], [0.0; 3], 400, 0);
     ulog_tumble(&mut log, 2222, [-0.1, 0.05, 0.0], [0.0; 3], 400, 60_000_000);
-    let docs = calibrations(&run(&["calibrate", &write_log("swapped.ulg", &log.0), "-q"]));
+    calibrates_each_device_apart(&log, "swapped.ulg");
+}
+
+/// The log written by the two tests above, saved as `name`: one calibration per device, each
+/// finding its own hard iron (device 1111 at [0.1, 0, 0] G, 2222 at [-0.1, 0.05, 0] G).
+fn calibrates_each_device_apart(log: &ULog, name: &str) {
+    let docs = calibrations(&run(&["calibrate", &write_log(name, &log.0), "-q"]));
     assert_eq!(docs.len(), 2);
     assert_eq!((docs[0]["device_id"].as_u64(), docs[1]["device_id"].as_u64()), (Some(1111), Some(2222)));
     assert!(near(offset(&docs[0]), [0.1, 0.0, 0.0], 0.002) && near(offset(&docs[1]), [-0.1, 0.05, 0.0], 0.002));

@@ -114,6 +114,10 @@ pub fn coverage(
     Ok(cal.assess_samples(samples, None).coverage)
 }
 
+/// Why [`known`] gives nothing, in the words the summary and the report both use.
+pub const UNKNOWN_RMS: &str =
+    "its RMS is zero or not finite: a fit that explains the samples exactly, or a degenerate one";
+
 /// The predicted error as the front ends say it: `None` where its RMS is unknown (zero or not
 /// finite: a fit that explains the samples exactly, a degenerate one), so that "unknown" is
 /// written, never "RMS 0". Its bounds may be unknown still (not finite: too few effective

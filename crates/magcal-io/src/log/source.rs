@@ -48,11 +48,8 @@ pub(crate) struct Buffered<R> {
 impl<R: std::io::Read> Source for Buffered<R> {
     #[inline]
     fn take(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
-        if self.end - self.start < n {
-            self.fill(n)?;
-            if self.end - self.start < n {
-                return Ok(None);
-            }
+        if !self.holds(n)? {
+            return Ok(None);
         }
         self.start += n;
         Ok(Some(&self.buffer[self.start - n..self.start]))
@@ -60,13 +57,7 @@ impl<R: std::io::Read> Source for Buffered<R> {
 
     #[inline]
     fn peek(&mut self, n: usize) -> std::io::Result<Option<&[u8]>> {
-        if self.end - self.start < n {
-            self.fill(n)?;
-            if self.end - self.start < n {
-                return Ok(None);
-            }
-        }
-        Ok(Some(&self.buffer[self.start..self.start + n]))
+        Ok(self.holds(n)?.then(|| &self.buffer[self.start..self.start + n]))
     }
 }
 
@@ -74,6 +65,15 @@ impl<R: std::io::Read> Buffered<R> {
     /// `source` read through `buffer` (its length the most held at once).
     pub(crate) fn new(source: R, buffer: Vec<u8>) -> Self {
         Buffered { source, buffer, start: 0, end: 0, done: false }
+    }
+
+    /// Whether the buffer holds the next `n` bytes, read from the source first where it does not.
+    #[inline]
+    fn holds(&mut self, n: usize) -> std::io::Result<bool> {
+        if self.end - self.start < n {
+            self.fill(n)?;
+        }
+        Ok(self.end - self.start >= n)
     }
 
     /// Reads until the buffer holds `n` bytes or the source ends, moving what it holds to its
